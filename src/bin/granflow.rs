@@ -1,0 +1,138 @@
+//! The `granflow` command line.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+
+use granflow::run::{run_scene, write_data_file, RunOptions};
+use granflow::scene::{derived, Scene};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "granflow",
+    version,
+    about = "Granular shear-flow validation harness"
+)]
+struct Cli {
+    /// Rayon worker threads (default: all cores). Output is identical for any count.
+    #[arg(long, global = true)]
+    threads: Option<usize>,
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Run a scene natively and write a run directory.
+    Run {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Output directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop after N protocol steps (output stays complete, with a final frame).
+        #[arg(long)]
+        steps: Option<u64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Validate a scene and print derived numbers (contact times, restitution, memory).
+    Check {
+        /// Scene file (TOML).
+        scene: PathBuf,
+    },
+    /// Write the initial state of a scene as a LAMMPS data file.
+    Data {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Output data file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    if let Some(n) = cli.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("setting up the rayon thread pool")?;
+    }
+    match cli.cmd {
+        Cmd::Run {
+            scene,
+            out,
+            steps,
+            quiet,
+        } => {
+            let sc = Scene::load(&scene)?;
+            let s = run_scene(
+                &sc,
+                &RunOptions {
+                    out: out.clone(),
+                    max_steps: steps,
+                    progress: !quiet,
+                },
+            )?;
+            println!(
+                "{}: {} steps ({:.4} τ) of {} grains in {:.2} s: {:.0} steps/s, {:.3e} particle-steps/s, {} threads{}",
+                s.scene,
+                s.steps,
+                s.time,
+                s.grains,
+                s.wall_s,
+                s.steps_per_s,
+                s.particle_steps_per_s,
+                s.threads,
+                if s.truncated { " (stopped early by --steps)" } else { "" }
+            );
+            println!("output in {}", out.display());
+        }
+        Cmd::Check { scene } => {
+            let sc = Scene::load(&scene)?;
+            println!("scene {} ({}): valid", sc.name, scene.display());
+            println!(
+                "grains: {} flowing + {} plate = {}",
+                sc.grain_count(),
+                sc.total_grains() - sc.grain_count(),
+                sc.total_grains()
+            );
+            println!(
+                "dt = {:e}; protocol: {} segments, {} steps",
+                sc.dt,
+                sc.segments.len(),
+                sc.total_steps()
+            );
+            println!(
+                "{:<24} {:>12} {:>14} {:>12} {:>14}",
+                "contact kind", "meff", "t_c", "e", "steps/contact"
+            );
+            for c in derived::contact_report(&sc) {
+                println!(
+                    "{:<24} {:>12.6} {:>14.6e} {:>12.6} {:>14.1}",
+                    c.kind,
+                    c.meff,
+                    c.collision.contact_time,
+                    c.collision.restitution,
+                    c.steps_per_contact
+                );
+                if c.steps_per_contact < 50.0 && !c.collision.overdamped {
+                    println!("  warning: fewer than 50 steps per contact (dt > t_c/50); restitution error grows");
+                }
+            }
+            println!(
+                "memory estimate: {:.1} MiB",
+                derived::memory_estimate(&sc) as f64 / (1u64 << 20) as f64
+            );
+        }
+        Cmd::Data { scene, out } => {
+            let sc = Scene::load(&scene)?;
+            write_data_file(&sc, &out)?;
+            println!("wrote {}", out.display());
+        }
+    }
+    Ok(())
+}

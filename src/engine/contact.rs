@@ -1,0 +1,187 @@
+//! The contact law of LAMMPS `pair_style gran/hooke/history` (and of
+//! `fix wall/gran hooke/history`), as a pure function of geometry, material
+//! and history. Source: LAMMPS `src/GRANULAR/pair_gran_hooke_history.cpp`
+//! (`compute()`) and `fix_wall_gran.cpp` (`hooke_history()`), tag
+//! stable_29Sep2021_update2; operation order kept so that trajectories agree
+//! with LAMMPS to round-off.
+
+use crate::math::{ang_cross, cross, AngVector, Vector};
+use crate::scene::ContactParams;
+
+/// Relative kinematics of a touching pair (i, j), or a grain and a wall.
+#[derive(Debug, Clone, Copy)]
+pub struct Kinematics {
+    /// Branch vector x_i − x_j (minimum image); for a wall, grain − wall point.
+    pub del: Vector,
+    /// |del|².
+    pub rsq: f64,
+    /// Sum of radii (the grain radius for a wall).
+    pub radsum: f64,
+    /// v_i − v_j.
+    pub v_rel: Vector,
+    /// (r_i ω_i + r_j ω_j) / r: the rolling term of LAMMPS (`wr`).
+    pub wr: AngVector,
+    /// Effective mass m_i m_j / (m_i + m_j) (m_i for a wall).
+    pub meff: f64,
+}
+
+/// Result of one contact evaluation.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ContactForce {
+    /// Total force on i (−force on j).
+    pub force: Vector,
+    /// n × fs, with n = del/r: torque on i is −r_i·this, on j −r_j·this.
+    pub n_cross_fs: AngVector,
+    /// Signed normal force r·ccel (> 0 repulsive), as `compute pair/local force`.
+    pub normal: f64,
+    /// Tangential force on i after the Coulomb cap.
+    pub tangential: Vector,
+    /// The Coulomb cap was hit (the contact is sliding).
+    pub sliding: bool,
+}
+
+/// Evaluate the Hookean contact with shear history for a touching pair.
+///
+/// `shear` is the stored tangential displacement; it is incremented by
+/// v_tr·dt and projected onto the tangent plane only when `update` is true
+/// (LAMMPS skips both in the setup call that starts every `run`), and
+/// rescaled by the Coulomb cap in either case.
+#[inline]
+pub fn hooke_history(
+    p: &ContactParams,
+    k: &Kinematics,
+    shear: &mut Vector,
+    dt: f64,
+    update: bool,
+) -> ContactForce {
+    let del = k.del;
+    let r = k.rsq.sqrt();
+    let rinv = 1.0 / r;
+    let rsqinv = 1.0 / k.rsq;
+
+    // normal and tangential relative velocity
+    let vnnr = k.v_rel.dot(&del);
+    let vn = del * (vnnr * rsqinv);
+    let vt = k.v_rel - vn;
+
+    // normal force: Hookean spring + velocity damping
+    let damp = k.meff * p.gamma_n * vnnr * rsqinv;
+    let mut ccel = p.kn * (k.radsum - r) * rinv - damp;
+    if p.limit_damping && ccel < 0.0 {
+        ccel = 0.0;
+    }
+
+    // relative tangential velocity at the contact point
+    let vtr = vt - ang_cross(k.wr, &del);
+
+    // shear history: increment, then project onto the tangent plane
+    if update {
+        *shear += vtr * dt;
+    }
+    let shrmag = shear.norm();
+    if update {
+        let rsht = shear.dot(&del) * rsqinv;
+        *shear -= del * rsht;
+    }
+
+    // tangential force: spring + damping, then the Coulomb cap
+    let damp_t = k.meff * p.gamma_t;
+    let mut fs = -(*shear * p.kt + vtr * damp_t);
+    let fs_mag = fs.norm();
+    let fn_max = p.mu * (ccel * r).abs();
+    let mut sliding = false;
+    if fs_mag > fn_max {
+        sliding = true;
+        if shrmag != 0.0 {
+            let ratio = fn_max / fs_mag;
+            let slip = vtr * damp_t / p.kt;
+            *shear = (*shear + slip) * ratio - slip;
+            fs *= ratio;
+        } else {
+            fs = Vector::zeros();
+        }
+    }
+
+    ContactForce {
+        force: del * ccel + fs,
+        n_cross_fs: rinv * cross(&del, &fs),
+        normal: ccel * r,
+        tangential: fs,
+        sliding,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::vector;
+
+    fn pair(del: Vector, v_rel: Vector, wr: f64) -> Kinematics {
+        Kinematics {
+            del,
+            rsq: del.norm_squared(),
+            radsum: 1.0,
+            v_rel,
+            wr,
+            meff: 0.5,
+        }
+    }
+
+    #[test]
+    fn static_overlap_gives_hooke_force() {
+        let p = ContactParams::SILBERT;
+        let mut shear = Vector::zeros();
+        let k = pair(vector(0.99, 0.0), Vector::zeros(), 0.0);
+        let c = hooke_history(&p, &k, &mut shear, 1e-4, true);
+        // F = kn * overlap along del
+        assert!((c.force.x - 2e5 * 0.01).abs() < 1e-9);
+        assert!((c.normal - 2e5 * 0.01).abs() < 1e-9);
+        assert_eq!(c.force.y, 0.0);
+        assert!(!c.sliding);
+    }
+
+    #[test]
+    fn normal_damping_opposes_approach() {
+        let p = ContactParams::SILBERT;
+        let mut shear = Vector::zeros();
+        // i at +x of j, moving towards j (v_rel along −x): damping adds repulsion
+        let k = pair(vector(0.999, 0.0), vector(-1.0, 0.0), 0.0);
+        let c = hooke_history(&p, &k, &mut shear, 1e-4, true);
+        let expected = 2e5 * 0.001 + 0.5 * 50.0 * 1.0;
+        assert!((c.normal - expected).abs() < 1e-9, "{}", c.normal);
+    }
+
+    #[test]
+    fn coulomb_cap_limits_tangential_force_and_rescales_history() {
+        let p = ContactParams::SILBERT;
+        let mut shear = vector(0.0, 0.1); // large stored displacement
+        let k = pair(vector(0.99, 0.0), Vector::zeros(), 0.0);
+        let c = hooke_history(&p, &k, &mut shear, 1e-4, false);
+        assert!(c.sliding);
+        let cap = 0.5 * 2e5 * 0.01;
+        assert!((c.tangential.norm() - cap).abs() < 1e-9);
+        // history rescaled so that kt |shear| = cap (no velocity, no damping term)
+        assert!((p.kt * shear.norm() - cap).abs() < 1e-9);
+    }
+
+    #[test]
+    fn history_is_projected_onto_tangent_plane() {
+        let p = ContactParams::SILBERT;
+        let mut shear = vector(1e-6, 1e-6);
+        let k = pair(vector(0.99, 0.0), Vector::zeros(), 0.0);
+        hooke_history(&p, &k, &mut shear, 1e-4, true);
+        assert_eq!(shear.x, 0.0);
+        assert_eq!(shear.y, 1e-6);
+    }
+
+    #[test]
+    fn rolling_term_enters_contact_velocity() {
+        // del along +x; i spinning +w with radius sum at lever 1: contact point of
+        // i moves along −y relative... vtr = vt − wr × del = −(wr)(−dy, dx) → (0, −wr·dx)
+        let p = ContactParams::SILBERT;
+        let mut shear = Vector::zeros();
+        let k = pair(vector(0.99, 0.0), Vector::zeros(), 2.0);
+        hooke_history(&p, &k, &mut shear, 1e-4, true);
+        assert!((shear.y - (-2.0 * 0.99 * 1e-4)).abs() < 1e-15);
+    }
+}

@@ -1,0 +1,530 @@
+//! The native DEM: a [`System`] holds every piece of state; [`System::step`]
+//! advances it by one velocity-Verlet step in the LAMMPS order
+//! (initial_integrate → neighbour rebuild if due → forces: pair, gravity,
+//! walls, plates → final_integrate). The engine does no I/O.
+
+pub mod contact;
+pub mod init;
+pub mod neighbor;
+pub mod state;
+
+use rayon::prelude::*;
+
+use crate::math::{Vector, INERTIA_FACTOR};
+use crate::scene::{ContactParams, Drive, Plate, Scene, Walls};
+use contact::{hooke_history, ContactForce, Kinematics};
+use neighbor::Periodic;
+pub use state::{Grains, Group};
+
+/// Pairs below this count are evaluated serially (rayon overhead); the
+/// result is identical either way.
+const PARALLEL_PAIRS: usize = 4096;
+
+/// Marker of "not in contact" in [`PairSlot::start`].
+pub const NOT_TOUCHING: u64 = u64::MAX;
+
+/// History and per-step output of one candidate pair.
+#[derive(Debug, Clone, Copy)]
+pub struct PairSlot {
+    /// Accumulated tangential displacement (LAMMPS `shear[3]`), in i−j orientation.
+    pub shear: Vector,
+    /// Step at which the contact formed, or [`NOT_TOUCHING`].
+    pub start: u64,
+    /// Forces of the last evaluation (meaningful while touching).
+    pub out: ContactForce,
+}
+
+impl Default for PairSlot {
+    fn default() -> Self {
+        Self {
+            shear: Vector::zeros(),
+            start: NOT_TOUCHING,
+            out: ContactForce::default(),
+        }
+    }
+}
+
+impl PairSlot {
+    /// Currently overlapping.
+    pub fn touching(&self) -> bool {
+        self.start != NOT_TOUCHING
+    }
+}
+
+/// Candidate pairs (i < j) with their contact history, keyed by grain ids:
+/// history survives neighbour rebuilds.
+#[derive(Debug, Clone, Default)]
+pub struct Contacts {
+    /// Sorted candidate pairs.
+    pub pairs: Vec<(u32, u32)>,
+    /// One slot per pair.
+    pub slots: Vec<PairSlot>,
+}
+
+impl Contacts {
+    /// Replace the pair list, carrying over the history of pairs present in both
+    /// (both lists are sorted: a linear merge).
+    fn rebuild(&mut self, new_pairs: Vec<(u32, u32)>) {
+        let mut slots = Vec::with_capacity(new_pairs.len());
+        let mut k = 0;
+        for p in &new_pairs {
+            while k < self.pairs.len() && self.pairs[k] < *p {
+                k += 1;
+            }
+            if k < self.pairs.len() && self.pairs[k] == *p {
+                slots.push(self.slots[k]);
+            } else {
+                slots.push(PairSlot::default());
+            }
+        }
+        self.pairs = new_pairs;
+        self.slots = slots;
+    }
+
+    /// Number of touching pairs.
+    pub fn touching(&self) -> usize {
+        self.slots.iter().filter(|s| s.touching()).count()
+    }
+}
+
+/// Wall history per grain (only the nearer plane acts, as in LAMMPS).
+#[derive(Debug, Clone, Default)]
+pub struct WallContacts {
+    /// Per-grain slot.
+    pub slots: Vec<PairSlot>,
+}
+
+/// Run-time state of one plate.
+#[derive(Debug, Clone)]
+pub struct PlateBody {
+    /// Scene description (driving).
+    pub spec: Plate,
+    /// Index range of its grains.
+    pub range: std::ops::Range<usize>,
+    /// Unwrapped positions at `origin_step` (for prescribed-velocity components).
+    pub origin: Vec<Vector>,
+    /// Step of the origin.
+    pub origin_step: u64,
+}
+
+impl PlateBody {
+    /// Mean position, velocity and total contact force of the plate
+    /// (plate grains move rigidly, so any grain's velocity is the plate's).
+    pub fn velocity(&self, grains: &Grains) -> Vector {
+        grains.v[self.range.start]
+    }
+}
+
+/// Static parameters of a run.
+#[derive(Debug, Clone)]
+pub struct Params {
+    /// Time step.
+    pub dt: f64,
+    /// Pair contact law.
+    pub contact: ContactParams,
+    /// Walls, if any.
+    pub walls: Option<Walls>,
+    /// Gravity along −y on free grains.
+    pub gravity: Option<f64>,
+    /// Periodic geometry.
+    pub geo: Periodic,
+    /// Verlet skin.
+    pub skin: f64,
+}
+
+/// Counters.
+#[derive(Debug, Clone, Copy, Default, serde::Serialize)]
+pub struct Stats {
+    /// Neighbour-list builds.
+    pub rebuilds: u64,
+}
+
+/// Everything the engine integrates.
+#[derive(Debug, Clone)]
+pub struct System {
+    /// Grains.
+    pub grains: Grains,
+    /// Pair history.
+    pub contacts: Contacts,
+    /// Wall history.
+    pub walls: WallContacts,
+    /// Plates.
+    pub plates: Vec<PlateBody>,
+    /// Parameters.
+    pub params: Params,
+    /// Completed steps (LAMMPS `ntimestep`).
+    pub step: u64,
+    /// Current driving parameter δ (plate forces).
+    pub delta: f64,
+    /// Counters.
+    pub stats: Stats,
+    x_at_build: Vec<Vector>,
+}
+
+impl System {
+    /// Build the initial state of a scene (deterministic from its seed).
+    pub fn new(scene: &Scene) -> crate::Result<System> {
+        let grains = init::initial_grains(scene)?;
+        Ok(Self::from_grains(scene, grains))
+    }
+
+    /// A system from explicit grains (plates must be the trailing grains, in
+    /// the layout of [`init::initial_grains`]).
+    pub fn from_grains(scene: &Scene, grains: Grains) -> System {
+        let n_free = grains.group.iter().filter(|g| **g == Group::Free).count();
+        let mut plates = Vec::new();
+        let mut start = n_free;
+        for p in &scene.plates {
+            let range = start..start + p.count;
+            start += p.count;
+            plates.push(PlateBody {
+                spec: p.clone(),
+                origin: grains.x[range.clone()].to_vec(),
+                range,
+                origin_step: 0,
+            });
+        }
+        let n = grains.len();
+        let mut sys = System {
+            walls: WallContacts {
+                slots: if scene.walls.is_some() {
+                    vec![PairSlot::default(); n]
+                } else {
+                    Vec::new()
+                },
+            },
+            grains,
+            contacts: Contacts::default(),
+            plates,
+            params: Params {
+                dt: scene.dt,
+                contact: scene.contact,
+                walls: scene.walls,
+                gravity: scene.gravity,
+                geo: Periodic::new(&scene.domain),
+                skin: scene.skin,
+            },
+            step: 0,
+            delta: 0.0,
+            stats: Stats::default(),
+            x_at_build: Vec::new(),
+        };
+        // prescribed velocities hold from the start
+        for plate in &sys.plates {
+            for c in 0..2 {
+                if let Drive::Velocity(v) = plate.spec.drive[c] {
+                    for i in plate.range.clone() {
+                        sys.grains.v[i][c] = v;
+                    }
+                }
+            }
+        }
+        sys.rebuild_neighbors();
+        sys
+    }
+
+    /// Simulated time.
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.params.dt
+    }
+
+    /// Start a protocol segment at driving parameter `delta`: the equivalent
+    /// of LAMMPS' setup at the start of every `run` (neighbour build, forces
+    /// with full-step velocities and no history increment).
+    pub fn setup(&mut self, delta: f64) {
+        self.delta = delta;
+        self.rebuild_neighbors();
+        self.compute_forces(false);
+    }
+
+    /// Advance one step.
+    pub fn step(&mut self) {
+        self.step += 1;
+        self.initial_integrate();
+        if self.needs_rebuild() {
+            self.rebuild_neighbors();
+        }
+        self.compute_forces(true);
+        self.final_integrate();
+    }
+
+    fn needs_rebuild(&self) -> bool {
+        let lim = 0.25 * self.params.skin * self.params.skin;
+        let geo = &self.params.geo;
+        self.grains
+            .x
+            .iter()
+            .zip(&self.x_at_build)
+            .any(|(x, x0)| geo.delta(x, x0).norm_squared() > lim)
+    }
+
+    fn rebuild_neighbors(&mut self) {
+        let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
+        neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
+        self.contacts.rebuild(pairs);
+        self.x_at_build.clear();
+        self.x_at_build.extend_from_slice(&self.grains.x);
+        self.stats.rebuilds += 1;
+    }
+
+    fn initial_integrate(&mut self) {
+        let dt = self.params.dt;
+        let dtf = 0.5 * dt;
+        let dtfrotate = dtf / INERTIA_FACTOR;
+        let g = &mut self.grains;
+        let geo = self.params.geo;
+        for i in 0..g.len() {
+            if g.group[i] != Group::Free {
+                continue;
+            }
+            // fix nve/sphere disc
+            let dtfm = dtf / g.mass[i];
+            g.v[i] += g.f[i] * dtfm;
+            g.x[i] += g.v[i] * dt;
+            let dtirotate = dtfrotate / (g.radius[i] * g.radius[i] * g.mass[i]);
+            g.omega[i] += dtirotate * g.torque[i];
+            geo.wrap(&mut g.x[i]);
+        }
+        for plate in &self.plates {
+            let elapsed = (self.step - plate.origin_step) as f64 * dt;
+            for (k, i) in plate.range.clone().enumerate() {
+                let dtfm = dtf / g.mass[i];
+                for c in 0..2 {
+                    match plate.spec.drive[c] {
+                        // fix move linear: x = x_origin + V·(t − t_origin)
+                        Drive::Velocity(v) => {
+                            g.v[i][c] = v;
+                            g.x[i][c] = plate.origin[k][c] + v * elapsed;
+                        }
+                        // fix nve
+                        _ => {
+                            g.v[i][c] += dtfm * g.f[i][c];
+                            g.x[i][c] += dt * g.v[i][c];
+                        }
+                    }
+                }
+                geo.wrap(&mut g.x[i]);
+            }
+        }
+    }
+
+    fn final_integrate(&mut self) {
+        let dtf = 0.5 * self.params.dt;
+        let dtfrotate = dtf / INERTIA_FACTOR;
+        let g = &mut self.grains;
+        for i in 0..g.len() {
+            if g.group[i] != Group::Free {
+                continue;
+            }
+            let dtfm = dtf / g.mass[i];
+            g.v[i] += g.f[i] * dtfm;
+            let dtirotate = dtfrotate / (g.radius[i] * g.radius[i] * g.mass[i]);
+            g.omega[i] += dtirotate * g.torque[i];
+        }
+        for plate in &self.plates {
+            for i in plate.range.clone() {
+                let dtfm = dtf / g.mass[i];
+                for c in 0..2 {
+                    if !matches!(plate.spec.drive[c], Drive::Velocity(_)) {
+                        g.v[i][c] += dtfm * g.f[i][c];
+                    }
+                }
+            }
+        }
+    }
+
+    /// Zero and recompute all forces and torques. `update` = false is the
+    /// LAMMPS setup call (no history increment).
+    fn compute_forces(&mut self, update: bool) {
+        let g = &mut self.grains;
+        g.f.iter_mut().for_each(|f| *f = Vector::zeros());
+        g.torque.iter_mut().for_each(|t| *t = 0.0);
+        pair_forces(g, &mut self.contacts, &self.params, self.step, update);
+        if let Some(gmag) = self.params.gravity {
+            for i in 0..g.len() {
+                if g.group[i] == Group::Free {
+                    g.f[i].y += g.mass[i] * -gmag;
+                }
+            }
+        }
+        if let Some(w) = &self.params.walls {
+            wall_forces(g, &mut self.walls, w, self.params.dt, self.step, update);
+        }
+        plate_forces(g, &self.plates, self.delta);
+    }
+
+    /// Translational + rotational kinetic energy of all grains (plates translate only).
+    pub fn kinetic_energy(&self) -> f64 {
+        let g = &self.grains;
+        (0..g.len())
+            .map(|i| {
+                let t = 0.5 * g.mass[i] * g.v[i].norm_squared();
+                let r = 0.5
+                    * INERTIA_FACTOR
+                    * g.mass[i]
+                    * g.radius[i]
+                    * g.radius[i]
+                    * g.omega[i]
+                    * g.omega[i];
+                t + r
+            })
+            .sum()
+    }
+
+    /// Elastic energy stored in touching pair contacts (½ kn δ² + ½ kt |shear|²).
+    pub fn contact_energy(&self) -> f64 {
+        let p = &self.params.contact;
+        let g = &self.grains;
+        let geo = &self.params.geo;
+        self.contacts
+            .pairs
+            .iter()
+            .zip(&self.contacts.slots)
+            .map(|(&(i, j), s)| {
+                let (i, j) = (i as usize, j as usize);
+                let r = geo.delta(&g.x[i], &g.x[j]).norm();
+                let overlap = g.radius[i] + g.radius[j] - r;
+                if overlap > 0.0 {
+                    0.5 * p.kn * overlap * overlap + 0.5 * p.kt * s.shear.norm_squared()
+                } else {
+                    0.0
+                }
+            })
+            .sum()
+    }
+
+    /// Total linear momentum.
+    pub fn momentum(&self) -> Vector {
+        let g = &self.grains;
+        (0..g.len()).fold(Vector::zeros(), |acc, i| acc + g.v[i] * g.mass[i])
+    }
+}
+
+fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u64, update: bool) {
+    let p = params.contact;
+    let dt = params.dt;
+    let geo = params.geo;
+    let gr: &Grains = g;
+    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot| {
+        let (i, j) = (i as usize, j as usize);
+        let del = geo.delta(&gr.x[i], &gr.x[j]);
+        let rsq = del.norm_squared();
+        let radsum = gr.radius[i] + gr.radius[j];
+        if rsq >= radsum * radsum {
+            // out of contact: the only reset of the history
+            slot.shear = Vector::zeros();
+            slot.start = NOT_TOUCHING;
+            return;
+        }
+        if slot.start == NOT_TOUCHING {
+            slot.start = step;
+        }
+        let r = rsq.sqrt();
+        let (mi, mj) = (gr.mass[i], gr.mass[j]);
+        let k = Kinematics {
+            del,
+            rsq,
+            radsum,
+            v_rel: gr.v[i] - gr.v[j],
+            wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
+            meff: mi * mj / (mi + mj),
+        };
+        slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
+    };
+    if contacts.pairs.len() >= PARALLEL_PAIRS {
+        contacts
+            .pairs
+            .par_iter()
+            .zip(contacts.slots.par_iter_mut())
+            .with_min_len(1024)
+            .for_each(|(pr, s)| eval(pr, s));
+    } else {
+        contacts
+            .pairs
+            .iter()
+            .zip(contacts.slots.iter_mut())
+            .for_each(|(pr, s)| eval(pr, s));
+    }
+    // deterministic gather in pair order
+    for (&(i, j), s) in contacts.pairs.iter().zip(&contacts.slots) {
+        if !s.touching() {
+            continue;
+        }
+        let (i, j) = (i as usize, j as usize);
+        g.f[i] += s.out.force;
+        g.f[j] -= s.out.force;
+        g.torque[i] -= g.radius[i] * s.out.n_cross_fs;
+        g.torque[j] -= g.radius[j] * s.out.n_cross_fs;
+    }
+}
+
+fn wall_forces(
+    g: &mut Grains,
+    walls: &mut WallContacts,
+    w: &Walls,
+    dt: f64,
+    step: u64,
+    update: bool,
+) {
+    let lo = w.ylo.unwrap_or(f64::NEG_INFINITY);
+    let hi = w.yhi.unwrap_or(f64::INFINITY);
+    for i in 0..g.len() {
+        if g.group[i] != Group::Free {
+            continue;
+        }
+        let y = g.x[i].y;
+        let d1 = y - lo;
+        let d2 = hi - y;
+        let dy = if d1 < d2 { d1 } else { -d2 };
+        let rsq = dy * dy;
+        let r_i = g.radius[i];
+        let slot = &mut walls.slots[i];
+        if rsq > r_i * r_i {
+            slot.shear = Vector::zeros();
+            slot.start = NOT_TOUCHING;
+            continue;
+        }
+        if slot.start == NOT_TOUCHING {
+            slot.start = step;
+        }
+        let del = Vector::new(0.0, dy);
+        let r = rsq.sqrt();
+        let k = Kinematics {
+            del,
+            rsq,
+            radsum: r_i,
+            v_rel: g.v[i],
+            wr: r_i * g.omega[i] * (1.0 / r),
+            meff: g.mass[i],
+        };
+        let c = hooke_history(&w.contact, &k, &mut slot.shear, dt, update);
+        slot.out = c;
+        g.f[i] += c.force;
+        g.torque[i] -= r_i * c.n_cross_fs;
+    }
+}
+
+/// LAMMPS `fix aveforce` / `fix setforce` on each plate: every grain gets the
+/// group-average force plus applied/N (free components) or zero (fixed).
+fn plate_forces(g: &mut Grains, plates: &[PlateBody], delta: f64) {
+    for plate in plates {
+        let n = plate.range.len() as f64;
+        for c in 0..2 {
+            match plate.spec.drive[c] {
+                Drive::Force { .. } => {
+                    let sum: f64 = plate.range.clone().map(|i| g.f[i][c]).sum();
+                    let fave = sum / n + plate.spec.drive[c].applied_force(delta) / n;
+                    for i in plate.range.clone() {
+                        g.f[i][c] = fave;
+                    }
+                }
+                Drive::Fixed => {
+                    for i in plate.range.clone() {
+                        g.f[i][c] = 0.0;
+                    }
+                }
+                Drive::Velocity(_) => {}
+            }
+        }
+    }
+}

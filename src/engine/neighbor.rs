@@ -1,0 +1,229 @@
+//! Cell-list neighbour search with a Verlet skin: builds the list of candidate
+//! pairs (i < j) within r_i + r_j + skin, minimum image in periodic directions.
+
+use crate::math::Vector;
+use crate::scene::Domain;
+
+use super::state::{Grains, Group};
+
+/// Periodic geometry helper: minimum image and wrapping.
+#[derive(Debug, Clone, Copy)]
+pub struct Periodic {
+    /// Box length along x.
+    pub lx: f64,
+    /// Box height along y (used only when `periodic_y`).
+    pub ly: f64,
+    /// Lower y bound.
+    pub ylo: f64,
+    /// y is periodic.
+    pub periodic_y: bool,
+}
+
+impl Periodic {
+    /// From a scene domain.
+    pub fn new(d: &Domain) -> Self {
+        Self {
+            lx: d.lx,
+            ly: d.ly(),
+            ylo: d.ylo,
+            periodic_y: d.periodic_y,
+        }
+    }
+
+    /// Minimum-image separation a − b.
+    #[inline]
+    pub fn delta(&self, a: &Vector, b: &Vector) -> Vector {
+        let mut d = a - b;
+        let hx = 0.5 * self.lx;
+        if d.x > hx {
+            d.x -= self.lx;
+        } else if d.x < -hx {
+            d.x += self.lx;
+        }
+        if self.periodic_y {
+            let hy = 0.5 * self.ly;
+            if d.y > hy {
+                d.y -= self.ly;
+            } else if d.y < -hy {
+                d.y += self.ly;
+            }
+        }
+        d
+    }
+
+    /// Wrap a position into the primary box.
+    #[inline]
+    pub fn wrap(&self, x: &mut Vector) {
+        if x.x >= self.lx {
+            x.x -= self.lx;
+        } else if x.x < 0.0 {
+            x.x += self.lx;
+        }
+        if self.periodic_y {
+            let yhi = self.ylo + self.ly;
+            if x.y >= yhi {
+                x.y -= self.ly;
+            } else if x.y < self.ylo {
+                x.y += self.ly;
+            }
+        }
+    }
+}
+
+/// Do grains of these groups interact? (Grains of one plate do not.)
+#[inline]
+pub fn interacts(a: Group, b: Group) -> bool {
+    !matches!((a, b), (Group::Plate(p), Group::Plate(q)) if p == q)
+}
+
+/// Build the sorted candidate pair list (i < j).
+pub fn build_pairs(grains: &Grains, geo: &Periodic, skin: f64, out: &mut Vec<(u32, u32)>) {
+    out.clear();
+    let n = grains.len();
+    if n < 2 {
+        return;
+    }
+    let rmax = grains.max_radius();
+    let reach = 2.0 * rmax + skin;
+    let ymin = grains.x.iter().map(|x| x.y).fold(f64::INFINITY, f64::min);
+    let ymax = grains
+        .x
+        .iter()
+        .map(|x| x.y)
+        .fold(f64::NEG_INFINITY, f64::max);
+    let (y0, height) = if geo.periodic_y {
+        (geo.ylo, geo.ly)
+    } else {
+        (ymin, (ymax - ymin).max(reach))
+    };
+    let nx = ((geo.lx / reach).floor() as usize).max(1);
+    let ny = ((height / reach).floor() as usize).max(1);
+    let cx = geo.lx / nx as f64;
+    let cy = height / ny as f64;
+    let cell_of = |x: &Vector| -> (usize, usize) {
+        let ix = ((x.x / cx).floor() as isize).clamp(0, nx as isize - 1) as usize;
+        let iy = (((x.y - y0) / cy).floor() as isize).clamp(0, ny as isize - 1) as usize;
+        (ix, iy)
+    };
+    // counting sort of grains into cells
+    let mut start = vec![0u32; nx * ny + 1];
+    let cells: Vec<usize> = grains
+        .x
+        .iter()
+        .map(|x| {
+            let (ix, iy) = cell_of(x);
+            iy * nx + ix
+        })
+        .collect();
+    for &c in &cells {
+        start[c + 1] += 1;
+    }
+    for c in 0..nx * ny {
+        start[c + 1] += start[c];
+    }
+    let mut fill = start.clone();
+    let mut members = vec![0u32; n];
+    for (i, &c) in cells.iter().enumerate() {
+        members[fill[c] as usize] = i as u32;
+        fill[c] += 1;
+    }
+    let wrap_x = |i: isize| -> Option<usize> { Some(i.rem_euclid(nx as isize) as usize) };
+    let wrap_y = |i: isize| -> Option<usize> {
+        if geo.periodic_y {
+            Some(i.rem_euclid(ny as isize) as usize)
+        } else if i < 0 || i >= ny as isize {
+            None
+        } else {
+            Some(i as usize)
+        }
+    };
+    let mut stencil: Vec<usize> = Vec::with_capacity(9);
+    for i in 0..n {
+        let (ix, iy) = cell_of(&grains.x[i]);
+        stencil.clear();
+        for dy in -1isize..=1 {
+            let Some(jy) = wrap_y(iy as isize + dy) else {
+                continue;
+            };
+            for dx in -1isize..=1 {
+                let Some(jx) = wrap_x(ix as isize + dx) else {
+                    continue;
+                };
+                stencil.push(jy * nx + jx);
+            }
+        }
+        stencil.sort_unstable();
+        stencil.dedup();
+        let xi = grains.x[i];
+        let ri = grains.radius[i];
+        let gi = grains.group[i];
+        for &c in &stencil {
+            for &j in &members[start[c] as usize..start[c + 1] as usize] {
+                let j = j as usize;
+                if j <= i || !interacts(gi, grains.group[j]) {
+                    continue;
+                }
+                let cut = ri + grains.radius[j] + skin;
+                if geo.delta(&xi, &grains.x[j]).norm_squared() < cut * cut {
+                    out.push((i as u32, j as u32));
+                }
+            }
+        }
+    }
+    out.sort_unstable();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::vector;
+    use crate::rng::SplitMix64;
+
+    #[test]
+    fn cell_list_matches_brute_force() {
+        let geo = Periodic {
+            lx: 7.3,
+            ly: 6.1,
+            ylo: -1.0,
+            periodic_y: true,
+        };
+        let mut g = Grains::default();
+        let mut rng = SplitMix64::new(3);
+        for _ in 0..300 {
+            let x = vector(rng.range(0.0, geo.lx), rng.range(-1.0, 5.1));
+            g.push(
+                Group::Free,
+                x,
+                Vector::zeros(),
+                0.0,
+                rng.range(0.2, 0.6),
+                1.0,
+            );
+        }
+        let mut pairs = Vec::new();
+        build_pairs(&g, &geo, 0.25, &mut pairs);
+        let mut brute = Vec::new();
+        for i in 0..g.len() {
+            for j in i + 1..g.len() {
+                let cut = g.radius[i] + g.radius[j] + 0.25;
+                if geo.delta(&g.x[i], &g.x[j]).norm_squared() < cut * cut {
+                    brute.push((i as u32, j as u32));
+                }
+            }
+        }
+        assert_eq!(pairs, brute);
+        assert!(!pairs.is_empty());
+    }
+
+    #[test]
+    fn minimum_image_wraps_x() {
+        let geo = Periodic {
+            lx: 10.0,
+            ly: 10.0,
+            ylo: 0.0,
+            periodic_y: false,
+        };
+        let d = geo.delta(&vector(9.8, 1.0), &vector(0.1, 1.0));
+        assert!((d.x - (-0.3)).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,59 @@
+//! Library error type: every failure at the edges (scene files, dumps, I/O)
+//! names the file, the field or line, and a fix.
+
+use std::path::PathBuf;
+
+/// Errors raised by the library. The hot loop of the engine cannot fail; these
+/// come from parsing, validation and I/O.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// The scene file is not valid TOML or has unknown/mistyped keys.
+    #[error("{file}: {message}")]
+    SceneParse {
+        /// The scene file.
+        file: PathBuf,
+        /// What the parser said, with line and column.
+        message: String,
+    },
+    /// A scene field has an impossible value.
+    #[error("{file}: field `{field}`: {message}")]
+    SceneInvalid {
+        /// The scene file.
+        file: PathBuf,
+        /// Dotted path of the offending field, e.g. `contact.kn`.
+        field: String,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
+    /// An I/O failure on a named file.
+    #[error("{file}: {source}")]
+    Io {
+        /// The file being read or written.
+        file: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A dump file is malformed or truncated.
+    #[error("{file}:{line}: {message}")]
+    Dump {
+        /// The dump file.
+        file: PathBuf,
+        /// 1-based line number.
+        line: u64,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// Library result type.
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    /// Wrap an I/O error with the file it concerns.
+    pub fn io(file: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Error::Io {
+            file: file.into(),
+            source,
+        }
+    }
+}

@@ -1,0 +1,25 @@
+//! # granflow
+//!
+//! A validation harness for dense granular shear flow (Volfson, Tsimring &
+//! Aranson, "MD simulations and continuum theory of partially fluidized shear
+//! granular flows"): a native 2D soft-disc DEM equivalent to LAMMPS
+//! `pair_style gran/hooke/history`, reference decks for LAMMPS/LIGGGHTS,
+//! one measurement pipeline for either engine's dumps, and the continuum
+//! order-parameter theory.
+//!
+//! Codemap:
+//! - [`math`]: the one place where the dimension lives.
+//! - [`scene`]: TOML scene files → validated [`scene::Scene`].
+//! - [`engine`]: the native DEM (state, neighbour grid, contact law, integrator, plates).
+//! - [`dump`]: LAMMPS-format dump writer (and reader).
+//! - [`run`]: executes a scene's protocol and writes a run directory.
+
+pub mod dump;
+pub mod engine;
+pub mod error;
+pub mod math;
+pub mod rng;
+pub mod run;
+pub mod scene;
+
+pub use error::{Error, Result};

@@ -1,0 +1,313 @@
+//! Typed scene description: a TOML file ([`file::SceneFile`]) validated once
+//! into a [`Scene`]. The engine, the deck writers and the measurement code
+//! only ever see a `Scene`.
+
+pub mod derived;
+pub mod file;
+mod validate;
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+pub use validate::validate;
+
+/// Parameters of the LAMMPS `gran/hooke/history` contact law (see lammps.md).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ContactParams {
+    /// Normal stiffness kn.
+    pub kn: f64,
+    /// Tangential stiffness kt.
+    pub kt: f64,
+    /// Normal damping γn (multiplied by meff).
+    pub gamma_n: f64,
+    /// Tangential damping γt (multiplied by meff).
+    pub gamma_t: f64,
+    /// Friction coefficient μ.
+    pub mu: f64,
+    /// Clamp the normal force at ≥ 0 (LAMMPS `limit_damping`).
+    pub limit_damping: bool,
+}
+
+impl ContactParams {
+    /// The Silbert-type default of physics.md: kn = 2e5, kt = 2/7 kn, γn = 50, γt = γn/2, μ = 0.5.
+    pub const SILBERT: ContactParams = ContactParams {
+        kn: 2.0e5,
+        kt: 2.0e5 * 2.0 / 7.0,
+        gamma_n: 50.0,
+        gamma_t: 25.0,
+        mu: 0.5,
+        limit_damping: false,
+    };
+
+    /// Duration and restitution of a head-on contact between bodies of
+    /// effective mass `meff` (lammps.md, "Analytic targets").
+    pub fn collision(&self, meff: f64) -> Collision {
+        let omega0_sq = self.kn / meff;
+        let omega_d_sq = omega0_sq - self.gamma_n * self.gamma_n / 4.0;
+        if omega_d_sq <= 0.0 {
+            return Collision {
+                contact_time: f64::INFINITY,
+                restitution: 0.0,
+                overdamped: true,
+            };
+        }
+        let t_c = std::f64::consts::PI / omega_d_sq.sqrt();
+        Collision {
+            contact_time: t_c,
+            restitution: (-self.gamma_n * t_c / 2.0).exp(),
+            overdamped: false,
+        }
+    }
+}
+
+/// Analytic head-on collision of the linear spring-dashpot.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Collision {
+    /// t_c = π / sqrt(kn/meff − γn²/4).
+    pub contact_time: f64,
+    /// e = exp(−γn t_c / 2).
+    pub restitution: f64,
+    /// γn ≥ 2 sqrt(kn/meff): no rebound.
+    pub overdamped: bool,
+}
+
+/// Simulation domain: periodic in x, `[ylo, yhi]` in y.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Domain {
+    /// Periodic length along x (box spans [0, lx)).
+    pub lx: f64,
+    /// Lower y bound.
+    pub ylo: f64,
+    /// Upper y bound.
+    pub yhi: f64,
+    /// y periodic too.
+    pub periodic_y: bool,
+}
+
+impl Domain {
+    /// Height of the box.
+    pub fn ly(&self) -> f64 {
+        self.yhi - self.ylo
+    }
+}
+
+/// How grains are placed initially.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub enum Placement {
+    /// Jittered square lattice filling the region row by row.
+    Lattice,
+    /// Random sequential addition without overlap.
+    Random,
+}
+
+/// One initial grain.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct GrainInit {
+    /// Centre.
+    pub x: [f64; 2],
+    /// Radius.
+    pub radius: f64,
+    /// Velocity.
+    pub v: [f64; 2],
+    /// Angular velocity.
+    pub omega: f64,
+}
+
+/// The flowing grains of a scene.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub enum GrainSet {
+    /// Generated from the seed.
+    Generated {
+        /// Number of grains.
+        count: usize,
+        /// Mean diameter.
+        diameter: f64,
+        /// Relative width Δr of the uniform diameter distribution.
+        width: f64,
+        /// Placement algorithm.
+        placement: Placement,
+        /// y range of placement.
+        region_y: [f64; 2],
+        /// Amplitude of random initial velocities.
+        velocity: f64,
+    },
+    /// Listed explicitly.
+    Listed(Vec<GrainInit>),
+}
+
+/// Driving of one component of a plate's motion.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Drive {
+    /// Moves under contact forces plus applied total force `force + per_delta·δ`.
+    Force {
+        /// Constant applied total force.
+        force: f64,
+        /// Added total force per unit δ.
+        per_delta: f64,
+    },
+    /// At rest.
+    Fixed,
+    /// Prescribed velocity.
+    Velocity(f64),
+}
+
+impl Drive {
+    /// Applied total force at driving parameter `delta` (zero unless `Force`).
+    pub fn applied_force(&self, delta: f64) -> f64 {
+        match *self {
+            Drive::Force { force, per_delta } => force + per_delta * delta,
+            _ => 0.0,
+        }
+    }
+}
+
+/// A rough plate: a straight chain of `count` glued grains.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Plate {
+    /// Name.
+    pub name: String,
+    /// Height of its centre line.
+    pub y: f64,
+    /// Plate-grain radius.
+    pub radius: f64,
+    /// Centre spacing.
+    pub spacing: f64,
+    /// Number of grains (lx / spacing).
+    pub count: usize,
+    /// Mass of one plate grain.
+    pub grain_mass: f64,
+    /// x and y driving.
+    pub drive: [Drive; 2],
+}
+
+/// Flat walls (LAMMPS `fix wall/gran hooke/history ... yplane lo hi`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Walls {
+    /// Lower plane.
+    pub ylo: Option<f64>,
+    /// Upper plane.
+    pub yhi: Option<f64>,
+    /// Contact law for grain–wall contacts (meff = grain mass).
+    pub contact: ContactParams,
+}
+
+/// What a protocol segment is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SegmentKind {
+    /// Not recorded.
+    Settle,
+    /// Recorded.
+    Record,
+}
+
+/// One protocol segment: a fixed δ for `steps` steps, one LAMMPS `run`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Segment {
+    /// Index of the stage in the scene file.
+    pub stage: usize,
+    /// Stop number within a ramp stage.
+    pub stop: Option<usize>,
+    /// Settle or record.
+    pub kind: SegmentKind,
+    /// Driving parameter δ.
+    pub delta: f64,
+    /// Number of steps.
+    pub steps: u64,
+    /// Dump cadence (steps), 0 for none.
+    pub dump_every: u64,
+    /// Thermo cadence (steps).
+    pub thermo_every: u64,
+}
+
+/// A validated scene. Construct with [`Scene::load`] or [`Scene::from_toml`].
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Scene {
+    /// Name (file stem unless given).
+    pub name: String,
+    /// The file it came from.
+    pub source: PathBuf,
+    /// Time step.
+    pub dt: f64,
+    /// Seed of the initial state.
+    pub seed: u64,
+    /// Box.
+    pub domain: Domain,
+    /// Flowing grains.
+    pub grains: GrainSet,
+    /// Mass per unit area: m = density · π r².
+    pub density: f64,
+    /// Grain–grain and grain–plate contacts.
+    pub contact: ContactParams,
+    /// Gravity magnitude along −y on free grains.
+    pub gravity: Option<f64>,
+    /// Flat walls.
+    pub walls: Option<Walls>,
+    /// Plates.
+    pub plates: Vec<Plate>,
+    /// The protocol as a flat list of segments.
+    pub segments: Vec<Segment>,
+    /// Write the per-contact dump.
+    pub dump_contacts: bool,
+    /// Neighbour skin.
+    pub skin: f64,
+}
+
+impl Scene {
+    /// Read and validate a scene file.
+    pub fn load(path: &Path) -> Result<Scene> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Scene::from_toml(&text, path)
+    }
+
+    /// Parse and validate scene text; `path` names it in errors.
+    pub fn from_toml(text: &str, path: &Path) -> Result<Scene> {
+        let raw: file::SceneFile = toml::from_str(text).map_err(|e| Error::SceneParse {
+            file: path.to_path_buf(),
+            message: format!(
+                "{}\n  hint: every key is listed in docs/scenes.md",
+                e.to_string().trim_end()
+            ),
+        })?;
+        validate(raw, path)
+    }
+
+    /// Total protocol steps.
+    pub fn total_steps(&self) -> u64 {
+        self.segments.iter().map(|s| s.steps).sum()
+    }
+
+    /// Number of flowing grains.
+    pub fn grain_count(&self) -> usize {
+        match &self.grains {
+            GrainSet::Generated { count, .. } => *count,
+            GrainSet::Listed(list) => list.len(),
+        }
+    }
+
+    /// Total number of grains including plate grains.
+    pub fn total_grains(&self) -> usize {
+        self.grain_count() + self.plates.iter().map(|p| p.count).sum::<usize>()
+    }
+
+    /// Smallest and largest flowing-grain radius.
+    pub fn radius_range(&self) -> (f64, f64) {
+        match &self.grains {
+            GrainSet::Generated {
+                diameter, width, ..
+            } => (
+                0.5 * diameter * (1.0 - width / 2.0),
+                0.5 * diameter * (1.0 + width / 2.0),
+            ),
+            GrainSet::Listed(list) => list.iter().fold((f64::INFINITY, 0.0), |(lo, hi), g| {
+                (lo.min(g.radius), hi.max(g.radius))
+            }),
+        }
+    }
+
+    /// Mass of a flowing grain of radius `r`.
+    pub fn grain_mass(&self, r: f64) -> f64 {
+        self.density * crate::math::grain_volume(r)
+    }
+}

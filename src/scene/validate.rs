@@ -1,0 +1,568 @@
+//! Validation of a parsed scene file into a [`Scene`]: every impossible value
+//! is refused here, once, with the field and a fix.
+
+use std::path::Path;
+
+use super::file::{ContactFile, DriveFile, SceneFile, StageFile};
+use super::*;
+
+struct Ctx<'a> {
+    file: &'a Path,
+}
+
+impl Ctx<'_> {
+    fn err(&self, field: impl Into<String>, message: impl Into<String>) -> Error {
+        Error::SceneInvalid {
+            file: self.file.to_path_buf(),
+            field: field.into(),
+            message: message.into(),
+        }
+    }
+
+    fn positive(&self, field: &str, v: f64) -> Result<f64> {
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(field, format!("must be a finite number > 0, got {v}")))
+        }
+    }
+
+    fn non_negative(&self, field: &str, v: f64) -> Result<f64> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(self.err(field, format!("must be a finite number ≥ 0, got {v}")))
+        }
+    }
+
+    fn finite(&self, field: &str, v: f64) -> Result<f64> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(self.err(field, format!("must be finite, got {v}")))
+        }
+    }
+
+    /// Convert a duration to a whole number of steps (rounded; at least 1).
+    fn steps(&self, field: &str, duration: f64, dt: f64) -> Result<u64> {
+        let d = self.positive(field, duration)?;
+        let n = (d / dt).round();
+        if n < 1.0 {
+            return Err(self.err(
+                field,
+                format!("duration {d} is shorter than one time step dt = {dt}"),
+            ));
+        }
+        if n > 1e15 {
+            return Err(self.err(field, format!("duration {d} is {n} steps: too long")));
+        }
+        Ok(n as u64)
+    }
+}
+
+fn contact_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactParams> {
+    let kn = ctx.positive(&format!("{prefix}.kn"), c.kn.unwrap_or(2.0e5))?;
+    let kt = ctx.non_negative(&format!("{prefix}.kt"), c.kt.unwrap_or(kn * 2.0 / 7.0))?;
+    let gamma_n = ctx.non_negative(&format!("{prefix}.gamma_n"), c.gamma_n.unwrap_or(50.0))?;
+    let dampflag = c.dampflag.unwrap_or(true);
+    let gamma_t = match (dampflag, c.gamma_t) {
+        (true, Some(g)) => ctx.non_negative(&format!("{prefix}.gamma_t"), g)?,
+        (true, None) => gamma_n / 2.0,
+        (false, None) => 0.0,
+        (false, Some(0.0)) => 0.0,
+        (false, Some(_)) => {
+            return Err(ctx.err(
+                format!("{prefix}.gamma_t"),
+                "dampflag = false sets gamma_t = 0; remove gamma_t or set dampflag = true",
+            ))
+        }
+    };
+    let mu = ctx.non_negative(&format!("{prefix}.mu"), c.mu.unwrap_or(0.5))?;
+    if kt == 0.0 && gamma_t > 0.0 {
+        return Err(ctx.err(
+            format!("{prefix}.kt"),
+            "kt = 0 with gamma_t > 0 is undefined in gran/hooke/history (the Coulomb \
+             rescaling divides by kt); set gamma_t = 0 or dampflag = false",
+        ));
+    }
+    Ok(ContactParams {
+        kn,
+        kt,
+        gamma_n,
+        gamma_t,
+        mu,
+        limit_damping: c.limit_damping.unwrap_or(false),
+    })
+}
+
+fn drive(ctx: &Ctx, field: &str, d: &DriveFile) -> Result<Drive> {
+    Ok(match *d {
+        DriveFile::Force { force, per_delta } => Drive::Force {
+            force: ctx.finite(&format!("{field}.force"), force)?,
+            per_delta: ctx.finite(&format!("{field}.per_delta"), per_delta)?,
+        },
+        DriveFile::Fixed => Drive::Fixed,
+        DriveFile::Velocity { value } => {
+            Drive::Velocity(ctx.finite(&format!("{field}.value"), value)?)
+        }
+    })
+}
+
+fn ramp_deltas(ctx: &Ctx, field: &str, s: &StageFile) -> Result<Vec<f64>> {
+    if let Some(list) = &s.deltas {
+        if s.from.is_some() || s.to.is_some() || s.step.is_some() || s.back_to.is_some() {
+            return Err(ctx.err(
+                field,
+                "give either `deltas = [...]` or `from`/`to`/`step`[/`back_to`], not both",
+            ));
+        }
+        if list.is_empty() {
+            return Err(ctx.err(format!("{field}.deltas"), "is empty"));
+        }
+        for (i, d) in list.iter().enumerate() {
+            ctx.finite(&format!("{field}.deltas[{i}]"), *d)?;
+        }
+        return Ok(list.clone());
+    }
+    let (Some(from), Some(to), Some(step)) = (s.from, s.to, s.step) else {
+        return Err(ctx.err(
+            field,
+            "a ramp needs `deltas = [...]` or all of `from`, `to`, `step`",
+        ));
+    };
+    let step = ctx.positive(&format!("{field}.step"), step)?;
+    let span = (ctx.finite(&format!("{field}.to"), to)?
+        - ctx.finite(&format!("{field}.from"), from)?)
+    .abs();
+    let n = span / step;
+    if (n - n.round()).abs() > 1e-6 {
+        return Err(ctx.err(
+            format!("{field}.step"),
+            format!("|to − from| = {span} is not a multiple of step = {step}"),
+        ));
+    }
+    let n = n.round() as i64;
+    let sign = if to >= from { 1.0 } else { -1.0 };
+    let mut out: Vec<f64> = (0..=n).map(|k| from + sign * step * k as f64).collect();
+    if let Some(back) = s.back_to {
+        let back_span = (to - ctx.finite(&format!("{field}.back_to"), back)?).abs();
+        let m = back_span / step;
+        if (m - m.round()).abs() > 1e-6 {
+            return Err(ctx.err(
+                format!("{field}.back_to"),
+                format!("|to − back_to| = {back_span} is not a multiple of step = {step}"),
+            ));
+        }
+        let bsign = if back >= to { 1.0 } else { -1.0 };
+        out.extend((1..=m.round() as i64).map(|k| to + bsign * step * k as f64));
+    }
+    Ok(out)
+}
+
+fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
+    if stages.is_empty() {
+        return Err(ctx.err(
+            "protocol",
+            "no stages: add at least one [[protocol]] table, e.g. kind = \"hold\", duration = 1.0",
+        ));
+    }
+    let mut out = Vec::new();
+    for (i, s) in stages.iter().enumerate() {
+        let field = format!("protocol[{i}]");
+        let thermo_every = s.thermo_every.unwrap_or(1000).max(1);
+        let dump_every = s.dump_every.unwrap_or(0);
+        let single = |kind: SegmentKind| -> Result<Segment> {
+            if s.deltas.is_some() || s.from.is_some() || s.settle.is_some() || s.record.is_some() {
+                return Err(ctx.err(
+                    &field,
+                    "ramp keys (deltas/from/to/step/settle/record) only belong to kind = \"ramp\"",
+                ));
+            }
+            let duration = s
+                .duration
+                .ok_or_else(|| ctx.err(format!("{field}.duration"), "missing"))?;
+            Ok(Segment {
+                stage: i,
+                stop: None,
+                kind,
+                delta: ctx.finite(&format!("{field}.delta"), s.delta.unwrap_or(0.0))?,
+                steps: ctx.steps(&format!("{field}.duration"), duration, dt)?,
+                dump_every: if kind == SegmentKind::Settle {
+                    0
+                } else {
+                    dump_every
+                },
+                thermo_every,
+            })
+        };
+        match s.kind.as_str() {
+            "settle" => out.push(single(SegmentKind::Settle)?),
+            "hold" => out.push(single(SegmentKind::Record)?),
+            "ramp" => {
+                if s.duration.is_some() || s.delta.is_some() {
+                    return Err(ctx.err(
+                        &field,
+                        "a ramp has `settle` and `record` per stop, not `duration`/`delta`",
+                    ));
+                }
+                let deltas = ramp_deltas(ctx, &field, s)?;
+                let settle = s
+                    .settle
+                    .ok_or_else(|| ctx.err(format!("{field}.settle"), "missing"))?;
+                let record = s
+                    .record
+                    .ok_or_else(|| ctx.err(format!("{field}.record"), "missing"))?;
+                let settle_steps = ctx.steps(&format!("{field}.settle"), settle, dt)?;
+                let record_steps = ctx.steps(&format!("{field}.record"), record, dt)?;
+                for (k, &delta) in deltas.iter().enumerate() {
+                    out.push(Segment {
+                        stage: i,
+                        stop: Some(k),
+                        kind: SegmentKind::Settle,
+                        delta,
+                        steps: settle_steps,
+                        dump_every: 0,
+                        thermo_every,
+                    });
+                    out.push(Segment {
+                        stage: i,
+                        stop: Some(k),
+                        kind: SegmentKind::Record,
+                        delta,
+                        steps: record_steps,
+                        dump_every,
+                        thermo_every,
+                    });
+                }
+            }
+            other => {
+                return Err(ctx.err(
+                    format!("{field}.kind"),
+                    format!("unknown stage kind {other:?}; use \"settle\", \"hold\" or \"ramp\""),
+                ))
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Validate a parsed scene file. `path` is used in error messages.
+pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
+    let ctx = Ctx { file: path };
+    let dt = ctx.positive("dt", raw.dt)?;
+    let lx = ctx.positive("box.lx", raw.domain.lx)?;
+    let ly = ctx.positive("box.ly", raw.domain.ly)?;
+    let ylo = ctx.finite("box.ylo", raw.domain.ylo)?;
+    let domain = Domain {
+        lx,
+        ylo,
+        yhi: ylo + ly,
+        periodic_y: raw.domain.periodic_y,
+    };
+    let inside_y = |field: &str, y: f64, r: f64| -> Result<()> {
+        if domain.periodic_y {
+            return Ok(());
+        }
+        if y - r < domain.ylo || y + r > domain.yhi {
+            Err(ctx.err(
+                field,
+                format!(
+                    "y = {y} with radius {r} leaves the box y ∈ [{}, {}]; move it or enlarge box.ly",
+                    domain.ylo, domain.yhi
+                ),
+            ))
+        } else {
+            Ok(())
+        }
+    };
+
+    let contact = contact_params(&ctx, "contact", &raw.contact)?;
+    let gravity = match &raw.gravity {
+        Some(g) => Some(ctx.non_negative("gravity.g", g.g.unwrap_or(1.0))?),
+        None => None,
+    };
+
+    // Grain density: either given, or from the mass of a mean grain.
+    let g = raw.grains.clone();
+    let mean_d = match &g {
+        Some(g) => ctx.positive("grains.diameter", g.diameter.unwrap_or(1.0))?,
+        None => 1.0,
+    };
+    let density = match g.as_ref().map(|g| (g.density, g.mass)) {
+        Some((Some(_), Some(_))) => {
+            return Err(ctx.err("grains.mass", "give `density` or `mass`, not both"))
+        }
+        Some((Some(rho), None)) => ctx.positive("grains.density", rho)?,
+        Some((None, Some(m))) => {
+            ctx.positive("grains.mass", m)? / crate::math::grain_volume(mean_d / 2.0)
+        }
+        _ => 1.0 / crate::math::grain_volume(mean_d / 2.0),
+    };
+
+    // Walls.
+    let walls = match &raw.walls {
+        None => None,
+        Some(w) => {
+            if domain.periodic_y {
+                return Err(ctx.err("walls", "walls need a bounded y: remove box.periodic_y"));
+            }
+            let wc = match &w.contact {
+                Some(c) => contact_params(&ctx, "walls.contact", c)?,
+                None => contact,
+            };
+            for (name, v) in [("walls.ylo", w.ylo), ("walls.yhi", w.yhi)] {
+                if let Some(y) = v {
+                    ctx.finite(name, y)?;
+                    if y < domain.ylo || y > domain.yhi {
+                        return Err(ctx.err(
+                            name,
+                            format!(
+                                "wall at {y} is outside the box [{}, {}]",
+                                domain.ylo, domain.yhi
+                            ),
+                        ));
+                    }
+                }
+            }
+            if w.ylo.is_none() && w.yhi.is_none() {
+                return Err(ctx.err("walls", "give ylo and/or yhi"));
+            }
+            if let (Some(a), Some(b)) = (w.ylo, w.yhi) {
+                if a >= b {
+                    return Err(ctx.err("walls.yhi", format!("yhi = {b} must exceed ylo = {a}")));
+                }
+            }
+            Some(Walls {
+                ylo: w.ylo,
+                yhi: w.yhi,
+                contact: wc,
+            })
+        }
+    };
+
+    // Plates.
+    let mut plates: Vec<Plate> = Vec::new();
+    if domain.periodic_y && !raw.plates.is_empty() {
+        return Err(ctx.err("plates", "plates need a bounded y: remove box.periodic_y"));
+    }
+    for (i, p) in raw.plates.iter().enumerate() {
+        let f = format!("plates[{i}]");
+        let diameter = ctx.positive(&format!("{f}.diameter"), p.diameter)?;
+        let spacing = ctx.positive(&format!("{f}.spacing"), p.spacing.unwrap_or(diameter))?;
+        let n = lx / spacing;
+        if (n - n.round()).abs() > 1e-9 * n.max(1.0) || n.round() < 1.0 {
+            return Err(ctx.err(
+                format!("{f}.spacing"),
+                format!("box.lx = {lx} must be a whole multiple of the spacing {spacing} (periodic chain)"),
+            ));
+        }
+        let radius = diameter / 2.0;
+        let y = ctx.finite(&format!("{f}.y"), p.y)?;
+        inside_y(&format!("{f}.y"), y, radius)?;
+        if plates.iter().any(|q| q.name == p.name) {
+            return Err(ctx.err(
+                format!("{f}.name"),
+                format!("duplicate plate name {:?}", p.name),
+            ));
+        }
+        for q in &plates {
+            if (q.y - y).abs() < q.radius + radius {
+                return Err(ctx.err(
+                    format!("{f}.y"),
+                    format!("plate {:?} overlaps plate {:?}: their centre lines are {} apart, less than the sum of radii {}", p.name, q.name, (q.y - y).abs(), q.radius + radius),
+                ));
+            }
+        }
+        let grain_mass = match p.grain_mass {
+            Some(m) => ctx.positive(&format!("{f}.grain_mass"), m)?,
+            None => density * crate::math::grain_volume(radius),
+        };
+        plates.push(Plate {
+            name: p.name.clone(),
+            y,
+            radius,
+            spacing,
+            count: n.round() as usize,
+            grain_mass,
+            drive: [
+                drive(&ctx, &format!("{f}.drive_x"), &p.drive_x)?,
+                drive(&ctx, &format!("{f}.drive_y"), &p.drive_y)?,
+            ],
+        });
+    }
+
+    // Default placement band: between the plates / walls, else the box.
+    let mut band = [domain.ylo, domain.yhi];
+    if let Some(w) = &walls {
+        if let Some(a) = w.ylo {
+            band[0] = band[0].max(a);
+        }
+        if let Some(b) = w.yhi {
+            band[1] = band[1].min(b);
+        }
+    }
+    // The lowest plate bounds the band from below and the highest from above;
+    // a single plate bounds the side of the box it sits in.
+    let mid = 0.5 * (domain.ylo + domain.yhi);
+    let lowest = plates.iter().min_by(|a, b| a.y.total_cmp(&b.y));
+    let highest = plates.iter().max_by(|a, b| a.y.total_cmp(&b.y));
+    if let Some(lo) = lowest.filter(|p| plates.len() >= 2 || p.y < mid) {
+        band[0] = band[0].max(lo.y + lo.radius);
+    }
+    if let Some(hi) = highest.filter(|p| plates.len() >= 2 || p.y >= mid) {
+        band[1] = band[1].min(hi.y - hi.radius);
+    }
+
+    let grains = match g {
+        None => GrainSet::Listed(Vec::new()),
+        Some(g) if !g.list.is_empty() => {
+            if g.count.is_some() || g.packing.is_some() {
+                return Err(ctx.err(
+                    "grains.list",
+                    "give either `count`/`packing` (generated) or [[grains.list]] entries, not both",
+                ));
+            }
+            let mut list = Vec::with_capacity(g.list.len());
+            for (i, e) in g.list.iter().enumerate() {
+                let f = format!("grains.list[{i}]");
+                let d = ctx.positive(&format!("{f}.diameter"), e.diameter.unwrap_or(mean_d))?;
+                let x = ctx.finite(&format!("{f}.x"), e.x)?;
+                let y = ctx.finite(&format!("{f}.y"), e.y)?;
+                if !(0.0..lx).contains(&x) {
+                    return Err(ctx.err(format!("{f}.x"), format!("x = {x} is outside [0, {lx})")));
+                }
+                inside_y(&format!("{f}.y"), y, 0.0)?;
+                list.push(GrainInit {
+                    x: [x, y],
+                    radius: d / 2.0,
+                    v: [
+                        ctx.finite(&format!("{f}.vx"), e.vx)?,
+                        ctx.finite(&format!("{f}.vy"), e.vy)?,
+                    ],
+                    omega: ctx.finite(&format!("{f}.omega"), e.omega)?,
+                });
+            }
+            GrainSet::Listed(list)
+        }
+        Some(g) => {
+            let width = ctx.non_negative("grains.width", g.width.unwrap_or(0.2))?;
+            if width >= 2.0 {
+                return Err(ctx.err(
+                    "grains.width",
+                    format!("Δr = {width} must be < 2 (diameters d(1 ± Δr/2) must stay positive)"),
+                ));
+            }
+            let region_y = match g.region_y {
+                Some([a, b]) => {
+                    inside_y("grains.region_y", a, 0.0)?;
+                    inside_y("grains.region_y", b, 0.0)?;
+                    [a, b]
+                }
+                None => band,
+            };
+            if region_y[1] - region_y[0] < mean_d * (1.0 + width / 2.0) {
+                return Err(ctx.err(
+                    "grains.region_y",
+                    format!(
+                        "placement band y ∈ [{}, {}] is thinner than one grain (d_max = {}); enlarge box.ly or move the plates",
+                        region_y[0],
+                        region_y[1],
+                        mean_d * (1.0 + width / 2.0)
+                    ),
+                ));
+            }
+            let mean_area =
+                std::f64::consts::PI / 4.0 * mean_d * mean_d * (1.0 + width * width / 12.0);
+            let count = match (g.count, g.packing) {
+                (Some(_), Some(_)) => {
+                    return Err(ctx.err("grains.packing", "give `count` or `packing`, not both"))
+                }
+                (Some(n), None) => n,
+                (None, Some(phi)) => {
+                    let phi = ctx.positive("grains.packing", phi)?;
+                    (phi * lx * (region_y[1] - region_y[0]) / mean_area).round() as usize
+                }
+                (None, None) => {
+                    return Err(ctx.err("grains", "give `count`, `packing` or [[grains.list]]"))
+                }
+            };
+            let placement = match g.placement.as_deref().unwrap_or("lattice") {
+                "lattice" => Placement::Lattice,
+                "random" => Placement::Random,
+                other => {
+                    return Err(ctx.err(
+                        "grains.placement",
+                        format!("unknown placement {other:?}; use \"lattice\" or \"random\""),
+                    ))
+                }
+            };
+            GrainSet::Generated {
+                count,
+                diameter: mean_d,
+                width,
+                placement,
+                region_y,
+                velocity: ctx.non_negative("grains.velocity", g.velocity.unwrap_or(0.0))?,
+            }
+        }
+    };
+
+    let skin = ctx.positive("neighbor.skin", raw.neighbor.skin.unwrap_or(0.3 * mean_d))?;
+    let segments = segments(&ctx, &raw.protocol, dt)?;
+    let name = raw.name.clone().unwrap_or_else(|| {
+        path.file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "scene".into())
+    });
+    let scene = Scene {
+        name,
+        source: path.to_path_buf(),
+        dt,
+        seed: raw.seed,
+        domain,
+        grains,
+        density,
+        contact,
+        gravity,
+        walls,
+        plates,
+        segments,
+        dump_contacts: raw.output.contacts.unwrap_or(true),
+        skin,
+    };
+    check_timestep(&ctx, &scene, raw.allow_large_dt)?;
+    Ok(scene)
+}
+
+/// Refuse a time step above t_c/10 of the fastest contact (issue 8).
+fn check_timestep(ctx: &Ctx, scene: &Scene, allow: bool) -> Result<()> {
+    let report = crate::scene::derived::contact_report(scene);
+    if let Some(fastest) = report
+        .iter()
+        .filter(|c| !c.collision.overdamped)
+        .min_by(|a, b| {
+            a.collision
+                .contact_time
+                .total_cmp(&b.collision.contact_time)
+        })
+    {
+        let t_c = fastest.collision.contact_time;
+        if scene.dt > t_c / 10.0 && !allow {
+            return Err(ctx.err(
+                "dt",
+                format!(
+                    "dt = {} is above t_c/10 for {} contacts (t_c = {:.4e}, {:.1} steps per contact); \
+                     the largest safe dt is {:.4e} (t_c/50 recommended: {:.4e}); \
+                     set allow_large_dt = true only if you know why",
+                    scene.dt,
+                    fastest.kind,
+                    t_c,
+                    t_c / scene.dt,
+                    t_c / 10.0,
+                    t_c / 50.0
+                ),
+            ));
+        }
+    }
+    Ok(())
+}

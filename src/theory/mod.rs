@@ -1,0 +1,42 @@
+//! Continuum order-parameter (OP) theory of partially fluidized shear flow.
+//!
+//! Reproduces the continuum side of Volfson, Tsimring & Aranson, "MD
+//! simulations and continuum theory of partially fluidized shear granular
+//! flows" (the Letter; LaTeX in `shared/seeds/000_1c9c972efcd6d640.txt`) and
+//! `shared/notes/physics.md` §5. The derivations and the measured numbers are
+//! in `docs/theory.md`.
+//!
+//! Codemap:
+//! - [`model`]: `F(ρ,δ)` (Letter Eq. FF), `q`, `q_x`, `q_y`, `μ_f(γ̇)`, the
+//!   sign of the OP equation and its derivation.
+//! - [`params`]: the serde parameter file (JSON or TOML, unknown keys rejected).
+//! - [`homogeneous`]: thin Couette layer: branches, stability, thresholds,
+//!   quasi-static hysteresis ramp with a fluctuation model.
+//! - [`layer`]: thick layer under gravity, steady 1D BVP in `y`, force- and
+//!   velocity-driven plate, continuation along the fluid branch.
+//! - [`transient`]: implicit BDF2 solver for `∂ρ/∂t = Dρ'' + F`.
+//! - [`fit`]: least-squares fit of `D` to measured profiles, with uncertainty.
+//! - [`numeric`]: tridiagonal solver, Brent root/minimum, Sturm eigenvalue
+//!   bound, seeded RNG.
+//! - [`cli`]: `granflow theory bifurcation|layer`.
+//! - [`error`]: [`TheoryError`].
+//!
+//! Sibling modules are referenced with `super::` only, so this directory can
+//! be compiled both as `crate::theory` and as the root of a scratch crate.
+
+#![warn(missing_docs)]
+
+pub mod cli;
+pub mod error;
+pub mod fit;
+pub mod homogeneous;
+pub mod layer;
+pub mod model;
+pub mod numeric;
+pub mod params;
+pub mod transient;
+
+pub use self::error::{TheoryError, TheoryResult};
+pub use self::layer::{Layer, LayerSolution};
+pub use self::model::ModelParams;
+pub use self::params::TheoryParams;
