@@ -63,6 +63,8 @@ pub struct RunSummary {
     pub rebuilds: u64,
     /// Touching contacts at the end.
     pub final_contacts: usize,
+    /// Candidate (neighbour-list) pairs at the end.
+    pub final_pairs: usize,
     /// The run stopped early because of `--steps`.
     pub truncated: bool,
 }
@@ -258,6 +260,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         frames,
         rebuilds: sys.stats.rebuilds,
         final_contacts: sys.contacts.touching(),
+        final_pairs: sys.contacts.pairs.len(),
         truncated,
     };
     let mut json = serde_json::to_vec_pretty(&summary).expect("serializable");

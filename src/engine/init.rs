@@ -76,27 +76,35 @@ fn placement_error(scene: &Scene, message: String) -> Error {
     }
 }
 
-/// Square lattice of pitch d_max·1.05 filling rows from the bottom of the
-/// band, each grain jittered inside its cell so that no two overlap.
+/// Triangular (hexagonal) lattice of pitch 1.02·d_max filling rows from the
+/// bottom of the band, each grain jittered so that no two can overlap
+/// (jitter box half-width 0.45 (pitch − 2r)/√2: two neighbours together move
+/// at most 0.9 of their gap).
 fn lattice(
     scene: &Scene,
     radii: &[f64],
     band: [f64; 2],
     rng: &mut SplitMix64,
 ) -> Result<Vec<Vector>> {
-    let rmax = radii.iter().copied().fold(0.0, f64::max);
-    let pitch = 2.0 * rmax * 1.05;
-    let lx = scene.domain.lx;
-    let nx = (lx / pitch).floor() as usize;
-    let ny = ((band[1] - band[0]) / pitch).floor() as usize;
     if radii.is_empty() {
         return Ok(Vec::new());
     }
+    let rmax = radii.iter().copied().fold(0.0, f64::max);
+    let pitch = 2.0 * rmax * 1.02;
+    let row = pitch * 3f64.sqrt() / 2.0;
+    let lx = scene.domain.lx;
+    let nx = (lx / pitch).floor() as usize;
+    let height = band[1] - band[0];
+    let ny = if height >= pitch {
+        1 + ((height - pitch) / row).floor() as usize
+    } else {
+        0
+    };
     if nx == 0 || nx * ny < radii.len() {
         return Err(placement_error(
             scene,
             format!(
-                "{} grains do not fit a lattice of pitch {:.3} in the band y ∈ [{}, {}] (room for {}); \
+                "{} grains do not fit a triangular lattice of pitch {:.3} in the band y ∈ [{}, {}] (room for {}); \
                  lower the count, enlarge box.ly, or use placement = \"random\"",
                 radii.len(),
                 pitch,
@@ -111,12 +119,16 @@ fn lattice(
         .iter()
         .enumerate()
         .map(|(k, r)| {
-            let (col, row) = (k % nx, k / nx);
-            let free_x = 0.5 * (cell_x - 2.0 * r) * 0.9;
-            let free_y = 0.5 * (pitch - 2.0 * r) * 0.9;
-            let x = (col as f64 + 0.5) * cell_x + rng.range(-free_x, free_x);
-            let y = band[0] + (row as f64 + 0.5) * pitch + rng.range(-free_y, free_y);
-            vector(x, y)
+            let (col, rw) = (k % nx, k / nx);
+            let a = 0.45 * (pitch - 2.0 * r) / std::f64::consts::SQRT_2;
+            let shift = if rw % 2 == 1 { 0.5 } else { 0.0 };
+            let x = (col as f64 + 0.5 + shift) * cell_x + rng.range(-a, a);
+            let y = band[0] + 0.5 * pitch + rw as f64 * row + rng.range(-a, a);
+            let mut p = vector(x, y);
+            if p.x >= lx {
+                p.x -= lx;
+            }
+            p
         })
         .collect())
 }

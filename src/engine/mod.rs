@@ -18,7 +18,7 @@ pub use state::{Grains, Group};
 
 /// Pairs below this count are evaluated serially (rayon overhead); the
 /// result is identical either way.
-const PARALLEL_PAIRS: usize = 4096;
+pub const PARALLEL_PAIRS: usize = 2048;
 
 /// Marker of "not in contact" in [`PairSlot::start`].
 pub const NOT_TOUCHING: u64 = u64::MAX;

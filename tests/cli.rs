@@ -1,0 +1,239 @@
+//! The `granflow` binary end to end (assert_cmd + tempfile).
+
+use std::path::Path;
+
+use assert_cmd::Command;
+use predicates::prelude::*;
+
+fn granflow() -> Command {
+    Command::cargo_bin("granflow").expect("binary built")
+}
+
+/// A 1000-grain cell between two plates, compressed and sheared: dense
+/// enough (> 2048 candidate pairs) to take the parallel force path.
+const SHEARED_1000: &str = r#"
+name = "sheared-1000"
+dt = 1e-4
+seed = 42
+[box]
+lx = 40.0
+ly = 31.0
+[grains]
+count = 1000
+velocity = 0.5
+[[plates]]
+name = "bottom"
+y = 0.5
+diameter = 1.0
+drive_x = { mode = "force", per_delta = -800.0 }
+drive_y = { mode = "fixed" }
+[[plates]]
+name = "top"
+y = 30.4
+diameter = 1.0
+drive_x = { mode = "force", per_delta = 800.0 }
+drive_y = { mode = "force", force = -800.0 }
+[[protocol]]
+kind = "hold"
+duration = 0.2
+delta = 0.3
+dump_every = 500
+"#;
+
+#[test]
+fn check_prints_contact_times() {
+    granflow()
+        .args(["check", "scenes/verify/head-on.toml"])
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("grain–grain"))
+        .stdout(predicate::str::contains("4.971179e-3"))
+        .stdout(predicate::str::contains("0.883133"));
+}
+
+#[test]
+fn every_shipped_scene_validates() {
+    for entry in ["scenes", "scenes/verify"] {
+        for f in std::fs::read_dir(entry).expect("scenes dir") {
+            let p = f.expect("entry").path();
+            if p.extension().is_some_and(|e| e == "toml") {
+                granflow().arg("check").arg(&p).assert().success();
+            }
+        }
+    }
+}
+
+#[test]
+fn unknown_key_names_the_key_and_the_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("typo.toml");
+    let text = std::fs::read_to_string("scenes/verify/head-on.toml")
+        .expect("scene")
+        .replace("[contact]", "[contact]\nkn_typo = 3.0");
+    std::fs::write(&path, text).expect("write");
+    granflow()
+        .arg("check")
+        .arg(&path)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("typo.toml"))
+        .stderr(predicate::str::contains("kn_typo"));
+}
+
+#[test]
+fn impossible_values_name_the_field() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cases = [
+        ("[contact]", "[contact]\nkn = -1.0", "contact.kn"),
+        ("dt = 1e-4", "dt = 1e-2", "dt"),
+        ("[contact]", "[contact]\nkt = 0.0", "contact.kt"),
+        ("diameter = 1.0\n", "diameter = 0.0\n", "grains.diameter"),
+    ];
+    for (from, to, field) in cases {
+        let path = dir.path().join("bad.toml");
+        let text = std::fs::read_to_string("scenes/verify/head-on.toml")
+            .expect("scene")
+            .replacen(from, to, 1);
+        std::fs::write(&path, text).expect("write");
+        granflow()
+            .arg("check")
+            .arg(&path)
+            .assert()
+            .failure()
+            .stderr(predicate::str::contains(format!("`{field}`")));
+    }
+}
+
+#[test]
+fn run_with_steps_writes_complete_output_with_final_frame() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("run");
+    granflow()
+        .args([
+            "run",
+            "scenes/couette.toml",
+            "--steps",
+            "150",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains("stopped early"));
+    for f in [
+        "grains.dump",
+        "contacts.dump",
+        "thermo.txt",
+        "summary.json",
+        "protocol.json",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let dump = std::fs::read_to_string(out.join("grains.dump")).expect("dump");
+    assert!(
+        dump.contains("ITEM: TIMESTEP\n150\n"),
+        "final frame at step 150 missing"
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary"))
+            .expect("json");
+    assert_eq!(summary["steps"], 150);
+    assert_eq!(summary["truncated"], true);
+    // no temporary files left behind
+    for e in std::fs::read_dir(&out).expect("dir") {
+        let name = e.expect("entry").file_name();
+        assert!(!name.to_string_lossy().ends_with(".partial"));
+    }
+}
+
+fn run_threads(scene: &Path, threads: usize, out: &Path) {
+    granflow()
+        .args(["--threads", &threads.to_string(), "run", "--quiet"])
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .assert()
+        .success();
+}
+
+#[test]
+fn output_is_byte_identical_for_one_and_two_threads() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("sheared.toml");
+    std::fs::write(&scene, SHEARED_1000).expect("write");
+    let (a, b) = (dir.path().join("t1"), dir.path().join("t2"));
+    run_threads(&scene, 1, &a);
+    run_threads(&scene, 2, &b);
+    for f in ["grains.dump", "contacts.dump", "thermo.txt"] {
+        let x = std::fs::read(a.join(f)).expect("read");
+        let y = std::fs::read(b.join(f)).expect("read");
+        assert!(!x.is_empty());
+        assert!(x == y, "{f} differs between 1 and 2 threads");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).expect("summary"))
+            .expect("json");
+    let pairs = summary["final_pairs"].as_u64().expect("final_pairs");
+    assert!(
+        pairs as usize >= granflow::engine::PARALLEL_PAIRS,
+        "scene too sparse to exercise the parallel force path ({pairs} pairs)"
+    );
+}
+
+#[test]
+fn dumps_round_trip_f64_exactly() {
+    use granflow::engine::System;
+    use granflow::scene::Scene;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = dir.path().join("run");
+    granflow()
+        .args([
+            "run",
+            "scenes/verify/oblique.toml",
+            "--steps",
+            "1234",
+            "--quiet",
+            "--out",
+        ])
+        .arg(&out)
+        .assert()
+        .success();
+    let sc = Scene::load(Path::new("scenes/verify/oblique.toml")).expect("scene");
+    let mut sys = System::new(&sc).expect("state");
+    sys.setup(0.0);
+    for _ in 0..1234 {
+        sys.step();
+    }
+    let dump = std::fs::read_to_string(out.join("grains.dump")).expect("dump");
+    let last = dump.rsplit("ITEM: ATOMS").next().expect("frame");
+    let rows: Vec<Vec<f64>> = last
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split_whitespace()
+                .map(|t| t.parse().expect("number"))
+                .collect()
+        })
+        .collect();
+    assert_eq!(rows.len(), 2);
+    for (i, row) in rows.iter().enumerate() {
+        let g = &sys.grains;
+        let expect = [
+            g.x[i].x,
+            g.x[i].y,
+            g.v[i].x,
+            g.v[i].y,
+            g.omega[i],
+            g.f[i].x,
+            g.f[i].y,
+            g.torque[i],
+        ];
+        let got = [
+            row[2], row[3], row[4], row[5], row[6], row[9], row[10], row[11],
+        ];
+        for (e, r) in expect.iter().zip(got) {
+            assert_eq!(e.to_bits(), r.to_bits(), "grain {i}: {e} vs {r}");
+        }
+    }
+}
