@@ -1,0 +1,338 @@
+//! `granflow theory …` subcommands: the homogeneous bifurcation diagram and the thick-layer profile.
+//!
+//! Outputs are written atomically (temporary file in the target directory, then rename).
+//!
+//! - `granflow theory bifurcation [--params FILE] --out DIR` writes `bifurcation.json`
+//!   (thresholds closed/numeric, ramp jump points, sensitivity table), `branches.csv`,
+//!   `hysteresis.csv`, `sensitivity.csv`.
+//! - `granflow theory layer --p-ext 50 (--v 5 | --tau T | --force F) --d 5 [--params FILE] [--n N] --out DIR`
+//!   writes `layer.json` (all stable solutions, τ, V, eigenvalues, thresholds τ_c) and
+//!   `layer_profile.csv`; with `--branch` also `layer_branch.csv` (fluid branch traced in V).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use serde::Serialize;
+
+use super::homogeneous::{self, Stability};
+use super::layer::{Layer, LayerSolution};
+use super::params::TheoryParams;
+
+/// The `theory` subcommands.
+#[derive(clap::Subcommand, Debug)]
+pub enum TheoryCommand {
+    /// Homogeneous (thin Couette) bifurcation diagram, thresholds, hysteresis ramp and its sensitivity.
+    Bifurcation {
+        /// Params file (TOML, or JSON if it ends in .json); defaults are the Letter's values.
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of δ points of the branch table.
+        #[arg(long, default_value_t = 401)]
+        points: usize,
+        /// Skip the (slower) sensitivity table.
+        #[arg(long)]
+        no_sensitivity: bool,
+    },
+    /// Thick layer under gravity: steady ρ(y), Vx(y) for a velocity- or force-driven plate.
+    #[command(group(clap::ArgGroup::new("drive").required(true).args(["v", "force", "tau"])))]
+    Layer {
+        /// Plate weight per length P_ext.
+        #[arg(long)]
+        p_ext: f64,
+        /// Plate velocity V (velocity-driven plate; τ is solved for).
+        #[arg(long)]
+        v: Option<f64>,
+        /// Total plate force F (force-driven plate; τ = F/Lx).
+        #[arg(long)]
+        force: Option<f64>,
+        /// Shear stress τ directly (force-driven plate).
+        #[arg(long)]
+        tau: Option<f64>,
+        /// OP diffusion coefficient D.
+        #[arg(long)]
+        d: f64,
+        /// Params file (TOML, or JSON if it ends in .json).
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// Grid points (overrides layer.n of the params file).
+        #[arg(long)]
+        n: Option<usize>,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Also trace the fluid branch τ(V) and write layer_branch.csv.
+        #[arg(long)]
+        branch: bool,
+    },
+}
+
+/// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().context("output path has no file name")?.to_string_lossy().to_string();
+    let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
+    {
+        let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        f.sync_all().ok();
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let mut s = serde_json::to_string_pretty(value)?;
+    s.push('\n');
+    write_atomic(path, s.as_bytes())
+}
+
+fn opt(x: Option<f64>) -> String {
+    x.map_or(String::new(), |v| format!("{v:.12e}"))
+}
+
+#[derive(Serialize)]
+struct BifurcationReport<'a> {
+    params: &'a TheoryParams,
+    op_equation: &'static str,
+    thresholds: homogeneous::Thresholds,
+    ramp: RampSummary,
+    relaxation: Vec<homogeneous::RelaxationRates>,
+    sensitivity: Option<Vec<homogeneous::SensitivityRow>>,
+}
+
+#[derive(Serialize)]
+struct RampSummary {
+    delta_up: Option<f64>,
+    delta_down: Option<f64>,
+    mark: f64,
+    steps: usize,
+}
+
+#[derive(Serialize)]
+struct LayerReport<'a> {
+    params: &'a TheoryParams,
+    p_ext: f64,
+    d: f64,
+    n: usize,
+    drive: String,
+    tau_solid_threshold: Option<f64>,
+    solutions: Vec<SolutionSummary>,
+}
+
+#[derive(Serialize)]
+struct SolutionSummary {
+    branch: super::layer::Branch,
+    tau: f64,
+    v_top: f64,
+    lambda_max: f64,
+    stability: Stability,
+    front_y: Option<f64>,
+    front_cells: f64,
+    iterations: usize,
+    note: &'static str,
+}
+
+fn summary(s: &LayerSolution, note: &'static str) -> SolutionSummary {
+    SolutionSummary {
+        branch: s.branch,
+        tau: s.tau,
+        v_top: s.v_top,
+        lambda_max: s.lambda_max,
+        stability: s.stability,
+        front_y: s.front_y,
+        front_cells: s.front_cells,
+        iterations: s.iterations,
+        note,
+    }
+}
+
+fn profile_csv(layer: &Layer, sols: &[&LayerSolution]) -> String {
+    let m = &layer.model;
+    let mut s = String::from("solution,branch,y,sigma_yy,delta,rho,q,qx,qy,gdot,vx\n");
+    for (k, sol) in sols.iter().enumerate() {
+        for i in 0..sol.y.len() {
+            let r = sol.rho[i];
+            s.push_str(&format!(
+                "{k},{:?},{:.10e},{:.10e},{:.10e},{:.12e},{:.10e},{:.10e},{:.10e},{:.10e},{:.10e}\n",
+                sol.branch,
+                sol.y[i],
+                sol.sigma_yy[i],
+                sol.delta[i],
+                r,
+                m.q(r),
+                m.qx(r),
+                m.qy(r),
+                sol.gdot[i],
+                sol.vx[i]
+            ));
+        }
+    }
+    s
+}
+
+/// Run a `theory` subcommand.
+pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
+    match cmd {
+        TheoryCommand::Bifurcation {
+            params,
+            out,
+            points,
+            no_sensitivity,
+        } => {
+            let p = TheoryParams::load_or_default(params.as_deref())?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let m = &p.model;
+            let th = homogeneous::thresholds(m)?;
+            let (d0, d1) = (p.ramp.delta_min, p.ramp.delta_max);
+            let k = points.max(2);
+            let deltas: Vec<f64> = (0..k).map(|i| d0 + (d1 - d0) * i as f64 / (k - 1) as f64).collect();
+            let br = homogeneous::branches(m, &deltas);
+            let mut csv = String::from("delta,rate_solid,solid_stability,rho_minus,rate_minus,rho_plus,rate_plus\n");
+            for b in &br {
+                csv.push_str(&format!(
+                    "{:.10e},{:.10e},{:?},{},{},{},{}\n",
+                    b.delta,
+                    b.rate_solid,
+                    b.solid,
+                    opt(b.rho_minus),
+                    opt(b.rate_minus),
+                    opt(b.rho_plus),
+                    opt(b.rate_plus)
+                ));
+            }
+            write_atomic(&out.join("branches.csv"), csv.as_bytes())?;
+            let ramp = homogeneous::ramp(m, &p.ramp)?;
+            let mut csv = String::from("delta,rho,up\n");
+            for s in &ramp.samples {
+                csv.push_str(&format!("{:.10e},{:.12e},{}\n", s.delta, s.rho, s.up));
+            }
+            write_atomic(&out.join("hysteresis.csv"), csv.as_bytes())?;
+            let sensitivity = if no_sensitivity {
+                None
+            } else {
+                let rows = homogeneous::ramp_sensitivity(m, &p.ramp)?;
+                let mut csv = String::from(
+                    "kind,level,rate,delta_up,delta_up_std,delta_up_predicted,delta_down,delta_down_std,delta_down_predicted,jumped,runs\n",
+                );
+                for r in &rows {
+                    csv.push_str(&format!(
+                        "{:?},{:e},{:e},{},{:.3e},{},{},{:.3e},{:.10e},{},{}\n",
+                        r.kind,
+                        r.level,
+                        r.rate,
+                        opt(r.delta_up),
+                        r.delta_up_std,
+                        opt(r.delta_up_predicted),
+                        opt(r.delta_down),
+                        r.delta_down_std,
+                        r.delta_down_predicted,
+                        r.jumped.0,
+                        r.jumped.1
+                    ));
+                }
+                write_atomic(&out.join("sensitivity.csv"), csv.as_bytes())?;
+                Some(rows)
+            };
+            let relaxation = [0.2, 0.25, 0.27, 0.28, 0.29, 0.3, 0.32, 0.35, 0.4]
+                .iter()
+                .map(|&d| homogeneous::relaxation_rates(m, d))
+                .collect();
+            let report = BifurcationReport {
+                params: &p,
+                op_equation: "d rho/dt = D lap rho + F(rho, delta)",
+                thresholds: th,
+                ramp: RampSummary {
+                    delta_up: ramp.delta_up,
+                    delta_down: ramp.delta_down,
+                    mark: ramp.mark,
+                    steps: ramp.steps,
+                },
+                relaxation,
+                sensitivity,
+            };
+            write_json(&out.join("bifurcation.json"), &report)?;
+            Ok(())
+        }
+        TheoryCommand::Layer {
+            p_ext,
+            v,
+            force,
+            tau,
+            d,
+            params,
+            n,
+            out,
+            branch,
+        } => {
+            let mut p = TheoryParams::load_or_default(params.as_deref())?;
+            if let Some(n) = n {
+                p.layer.n = n;
+            }
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let layer = Layer::new(p.model.clone(), p.layer.clone(), p_ext, d)?;
+            let tau_c = layer.tau_solid_threshold().ok();
+            let (drive, owned): (String, Vec<(LayerSolution, &'static str)>) = if let Some(v) = v {
+                let sol = layer.solve_velocity(v)?;
+                let note = if sol.stability == Stability::Stable {
+                    "velocity-driven: the unique fluid-branch solution with Vx(H) = V (force-stable)"
+                } else {
+                    "velocity-driven: unique solution with Vx(H) = V, on the force-unstable part of the branch (below the fold); stable under rigid velocity control"
+                };
+                (format!("velocity V = {v}"), vec![(sol, note)])
+            } else {
+                let t = match (tau, force) {
+                    (Some(t), _) => t,
+                    (None, Some(f)) => layer.tau_from_force(f),
+                    (None, None) => anyhow::bail!("one of --v, --tau, --force is required"),
+                };
+                let fs = layer.solve_force(t)?;
+                let mut v = Vec::new();
+                if let Some(f) = fs.fluid {
+                    v.push((f, "force-driven: most fluid steady state"));
+                }
+                v.push((fs.solid, "force-driven: solid state rho = 1 (exact solution)"));
+                // report stable ones; keep an unstable solid only if it is the only one
+                let any_stable = v.iter().any(|(s, _)| s.stability != Stability::Unstable);
+                if any_stable {
+                    v.retain(|(s, _)| s.stability != Stability::Unstable);
+                }
+                (format!("force tau = {t}"), v)
+            };
+            let refs: Vec<&LayerSolution> = owned.iter().map(|(s, _)| s).collect();
+            write_atomic(&out.join("layer_profile.csv"), profile_csv(&layer, &refs).as_bytes())?;
+            if branch {
+                let v_ref = owned.first().map_or(1.0, |(s, _)| s.v_top.max(1e-3));
+                let vs: Vec<f64> = (0..=40).map(|i| v_ref * 10f64.powf(-3.0 + 5.0 * i as f64 / 40.0)).collect();
+                let pts = layer.trace_branch(&vs)?;
+                let mut csv = String::from("v,tau,lambda_max,stability,front_y,rho_top\n");
+                for b in &pts {
+                    csv.push_str(&format!(
+                        "{:.10e},{:.10e},{:.6e},{:?},{},{:.10e}\n",
+                        b.v,
+                        b.tau,
+                        b.lambda_max,
+                        b.stability,
+                        opt(b.front_y),
+                        b.rho_top
+                    ));
+                }
+                write_atomic(&out.join("layer_branch.csv"), csv.as_bytes())?;
+            }
+            let report = LayerReport {
+                params: &p,
+                p_ext,
+                d,
+                n: layer.n(),
+                drive,
+                tau_solid_threshold: tau_c,
+                solutions: owned.iter().map(|(s, note)| summary(s, note)).collect(),
+            };
+            write_json(&out.join("layer.json"), &report)?;
+            Ok(())
+        }
+    }
+}
