@@ -322,3 +322,30 @@ fn rolling_on_a_wall_ends_at_two_thirds() {
     assert!((ratio - 2.0 / 3.0).abs() <= 1e-3);
     assert!((roll - 1.0).abs() <= 1e-3, "not rolling: ωR/v = {roll}");
 }
+
+#[test]
+fn oblique_impact_rolling_regime_ends_rolling_at_two_thirds() {
+    // Below the gross-sliding threshold μ(1+e)Vn(1 + 1/κ) ≈ 2.8 the rigid-body
+    // impact theory has the contact point stick: Vt' = Vt/(1+κ) = 2/3 Vt and
+    // ω'R = Vt' (rolling). A DEM tangential spring reaches that limit only
+    // when it is stiff against the contact duration; with the Silbert default
+    // kt = 2/7 kn the contact point reverses (measured Vt'/Vt = 0.42, ω'R/Vt'
+    // = 2.8: the negative tangential restitution of the Cundall–Strack
+    // spring, lammps.md). So the limit is checked with kt = 100 kn, and the
+    // default's reversal is checked as the documented behaviour.
+    let t_c = ContactParams::SILBERT.collision(1.0).contact_time;
+    let dt = t_c / 1000.0;
+    let (vx, _, w, r) = wall_impact(1.0, 1.0, dt, "kt = 2e7");
+    println!(
+        "kt = 100 kn: Vt'/Vt = {vx:.6}, ω'R/Vt' = {:.6}",
+        -w * r / vx
+    );
+    assert!((vx - 2.0 / 3.0).abs() <= 1e-3, "Vt'/Vt = {vx}");
+    assert!((-w * r / vx - 1.0).abs() <= 1e-3);
+    let (vx, _, w, r) = wall_impact(1.0, 1.0, dt, "");
+    println!(
+        "kt = 2/7 kn: Vt'/Vt = {vx:.6}, ω'R/Vt' = {:.6}",
+        -w * r / vx
+    );
+    assert!(vx < 0.5 && -w * r / vx > 2.0, "spring reversal expected");
+}

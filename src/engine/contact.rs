@@ -71,6 +71,19 @@ pub fn hooke_history(
         ccel = 0.0;
     }
 
+    // Frictionless scenes pay for no tangential work: with μ = 0 LAMMPS caps
+    // the tangential force to zero anyway (the history it keeps never enters
+    // a force). Every contact counts as sliding (|Ft| < μ|Fn| cannot hold).
+    if p.mu == 0.0 {
+        return ContactForce {
+            force: del * ccel,
+            n_cross_fs: 0.0,
+            normal: ccel * r,
+            tangential: Vector::zeros(),
+            sliding: true,
+        };
+    }
+
     // relative tangential velocity at the contact point
     let vtr = vt - ang_cross(k.wr, &del);
 
@@ -162,6 +175,22 @@ mod tests {
         assert!((c.tangential.norm() - cap).abs() < 1e-9);
         // history rescaled so that kt |shear| = cap (no velocity, no damping term)
         assert!((p.kt * shear.norm() - cap).abs() < 1e-9);
+    }
+
+    #[test]
+    fn frictionless_fast_path_matches_the_full_law() {
+        let mut p = ContactParams::SILBERT;
+        p.mu = 0.0;
+        let k = pair(vector(0.99, 0.05), vector(-0.3, 0.7), 1.5);
+        let mut shear = Vector::zeros();
+        let fast = hooke_history(&p, &k, &mut shear, 1e-4, true);
+        // the full law with a vanishing friction coefficient
+        p.mu = 1e-300;
+        let mut shear_full = Vector::zeros();
+        let full = hooke_history(&p, &k, &mut shear_full, 1e-4, true);
+        assert_eq!(fast.normal, full.normal);
+        assert!((fast.force - full.force).norm() < 1e-290);
+        assert!(fast.sliding && full.sliding);
     }
 
     #[test]

@@ -156,9 +156,9 @@ pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptio
             reason: "need 0 < d_min < d_max",
         });
     }
-    let mut evals = 0usize;
-    let mut chi2 = |d: f64| -> f64 {
-        evals += 1;
+    let evals = std::cell::Cell::new(0usize);
+    let chi2 = |d: f64| -> f64 {
+        evals.set(evals.get() + 1);
         match model_at(template, drive, d) {
             Ok(sol) if sol.branch == Branch::Fluid => residuals_of(&sol, data).iter().map(|x| x * x).sum(),
             _ => f64::INFINITY,
@@ -199,7 +199,7 @@ pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptio
     let hd = opts.rel_step * d;
     let rp = residuals(template, drive, data, d + hd)?;
     let rm = residuals(template, drive, data, d - hd)?;
-    evals += 3;
+    evals.set(evals.get() + 3);
     let jtj: f64 = rp.iter().zip(&rm).map(|(p, m)| ((p - m) / (2.0 * hd)).powi(2)).sum();
     let dof = npts - 1;
     let scaled = data.rho_err.is_none() && !data.rho.is_empty() || data.vx_err.is_none() && !data.vx.is_empty();
@@ -224,7 +224,7 @@ pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptio
         scaled,
         tau: sol.tau,
         v_top: sol.v_top,
-        evaluations: evals,
+        evaluations: evals.get(),
     })
 }
 

@@ -979,7 +979,7 @@ mod tests {
             .collect();
         let l = base.with_source(src).unwrap();
         let sol = l.solve_force_from(tau, vec![0.5; n]).unwrap();
-        sol.rho.iter().zip(&exact).fold(0.0, |m, (a, b)| m.max((a - b).abs()))
+        sol.rho.iter().zip(&exact).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()))
     }
 
     #[test]
@@ -1005,7 +1005,7 @@ mod tests {
         assert!(fl.v_top > 0.0);
         // the fast path agrees with the monotone reference path
         let reference = l.solve_force_minimal(tau).unwrap();
-        let diff = fl.rho.iter().zip(&reference.rho).fold(0.0, |m, (a, b)| m.max((a - b).abs()));
+        let diff = fl.rho.iter().zip(&reference.rho).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
         assert!(diff < 1e-7, "fast vs monotone path: {diff}");
         // solid stable below τ_c, unstable above
         assert_eq!(fs.solid.stability, Stability::Stable);

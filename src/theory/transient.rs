@@ -332,7 +332,7 @@ mod tests {
         let r0 = l.model.roots(tau / 50.0).minus.unwrap();
         let tr = run_force(&l, tau, &vec![r0; l.n()], &TransientOptions::default()).unwrap();
         assert!(tr.steady, "rate {}", tr.rate);
-        let diff = tr.rho.iter().zip(&steady.rho).fold(0.0, |m, (a, b)| m.max((a - b).abs()));
+        let diff = tr.rho.iter().zip(&steady.rho).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
         assert!(diff < 1e-8, "transient vs steady {diff}");
     }
 
@@ -351,7 +351,7 @@ mod tests {
                     .collect();
                 let tr = run_velocity(&l, v, &r0, steady.tau, &TransientOptions::default()).unwrap();
                 assert!(tr.steady, "V {v}: rate {}", tr.rate);
-                let diff = tr.rho.iter().zip(&steady.rho).fold(0.0, |m, (a, b)| m.max((a - b).abs()));
+                let diff = tr.rho.iter().zip(&steady.rho).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
                 assert!(diff < 1e-7, "V {v} sign {sign}: {diff}, τ {} vs {}", tr.tau, steady.tau);
                 assert!((tr.tau - steady.tau).abs() < 1e-7 * steady.tau);
             }
