@@ -18,6 +18,7 @@ pub mod dump;
 pub mod engine;
 pub mod error;
 pub mod math;
+pub mod measure;
 pub mod rng;
 pub mod run;
 pub mod scene;

@@ -72,15 +72,25 @@ pub enum TheoryCommand {
 
 /// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().context("output path has no file name")?.to_string_lossy().to_string();
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    let name = path
+        .file_name()
+        .context("output path has no file name")?
+        .to_string_lossy()
+        .to_string();
     let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
     {
-        let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+        let mut f =
+            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+        f.write_all(bytes)
+            .with_context(|| format!("writing {}", tmp.display()))?;
         f.sync_all().ok();
     }
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
@@ -189,9 +199,13 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
             let th = homogeneous::thresholds(m)?;
             let (d0, d1) = (p.ramp.delta_min, p.ramp.delta_max);
             let k = points.max(2);
-            let deltas: Vec<f64> = (0..k).map(|i| d0 + (d1 - d0) * i as f64 / (k - 1) as f64).collect();
+            let deltas: Vec<f64> = (0..k)
+                .map(|i| d0 + (d1 - d0) * i as f64 / (k - 1) as f64)
+                .collect();
             let br = homogeneous::branches(m, &deltas);
-            let mut csv = String::from("delta,rate_solid,solid_stability,rho_minus,rate_minus,rho_plus,rate_plus\n");
+            let mut csv = String::from(
+                "delta,rate_solid,solid_stability,rho_minus,rate_minus,rho_plus,rate_plus\n",
+            );
             for b in &br {
                 csv.push_str(&format!(
                     "{:.10e},{:.10e},{:?},{},{},{},{}\n",
@@ -294,7 +308,10 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
                 if let Some(f) = fs.fluid {
                     v.push((f, "force-driven: most fluid steady state"));
                 }
-                v.push((fs.solid, "force-driven: solid state rho = 1 (exact solution)"));
+                v.push((
+                    fs.solid,
+                    "force-driven: solid state rho = 1 (exact solution)",
+                ));
                 // report stable ones; keep an unstable solid only if it is the only one
                 let any_stable = v.iter().any(|(s, _)| s.stability != Stability::Unstable);
                 if any_stable {
@@ -303,10 +320,15 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
                 (format!("force tau = {t}"), v)
             };
             let refs: Vec<&LayerSolution> = owned.iter().map(|(s, _)| s).collect();
-            write_atomic(&out.join("layer_profile.csv"), profile_csv(&layer, &refs).as_bytes())?;
+            write_atomic(
+                &out.join("layer_profile.csv"),
+                profile_csv(&layer, &refs).as_bytes(),
+            )?;
             if branch {
                 let v_ref = owned.first().map_or(1.0, |(s, _)| s.v_top.max(1e-3));
-                let vs: Vec<f64> = (0..=40).map(|i| v_ref * 10f64.powf(-3.0 + 5.0 * i as f64 / 40.0)).collect();
+                let vs: Vec<f64> = (0..=40)
+                    .map(|i| v_ref * 10f64.powf(-3.0 + 5.0 * i as f64 / 40.0))
+                    .collect();
                 let pts = layer.trace_branch(&vs)?;
                 let mut csv = String::from("v,tau,lambda_max,stability,front_y,rho_top\n");
                 for b in &pts {

@@ -61,12 +61,21 @@ pub fn manufactured_profile(y: f64, height: f64) -> (f64, f64) {
 }
 
 /// Manufactured-solution study: source S = −(Dρ_e'' + F(ρ_e, δ)) added, so ρ_e is the exact steady solution.
-pub fn manufactured_study(template: &Layer, tau: f64, ns: &[usize], reps: usize) -> TheoryResult<Vec<ConvergenceRow>> {
+pub fn manufactured_study(
+    template: &Layer,
+    tau: f64,
+    ns: &[usize],
+    reps: usize,
+) -> TheoryResult<Vec<ConvergenceRow>> {
     let mut rows = Vec::new();
     for &n in ns {
         let base = template.with_n(n)?;
         let hgt = base.geom.height;
-        let exact: Vec<f64> = base.y().iter().map(|&y| manufactured_profile(y, hgt).0).collect();
+        let exact: Vec<f64> = base
+            .y()
+            .iter()
+            .map(|&y| manufactured_profile(y, hgt).0)
+            .collect();
         let src: Vec<f64> = base
             .y()
             .iter()
@@ -97,7 +106,11 @@ pub fn manufactured_study(template: &Layer, tau: f64, ns: &[usize], reps: usize)
         rows.push(ConvergenceRow {
             n,
             h: l.h(),
-            err_rho: sol.rho.iter().zip(&exact).fold(0.0_f64, |a, (x, y)| a.max((x - y).abs())),
+            err_rho: sol
+                .rho
+                .iter()
+                .zip(&exact)
+                .fold(0.0_f64, |a, (x, y)| a.max((x - y).abs())),
             err_scalar: (sol.v_top - v_exact).abs(),
             order_rho: None,
             order_scalar: None,
@@ -110,21 +123,29 @@ pub fn manufactured_study(template: &Layer, tau: f64, ns: &[usize], reps: usize)
 
 /// Grid refinement of the velocity-driven problem at plate velocity V against a reference grid `n_ref`
 /// (`n_ref − 1` must be a multiple of every `n − 1`); scalar error is |τ − τ_ref|.
-pub fn refinement_study(template: &Layer, v: f64, ns: &[usize], n_ref: usize, reps: usize) -> TheoryResult<Vec<ConvergenceRow>> {
+pub fn refinement_study(
+    template: &Layer,
+    v: f64,
+    ns: &[usize],
+    n_ref: usize,
+    reps: usize,
+) -> TheoryResult<Vec<ConvergenceRow>> {
     let reference = template.with_n(n_ref)?.solve_velocity(v)?;
     let mut rows = Vec::new();
     for &n in ns {
         if (n_ref - 1) % (n - 1) != 0 {
-            return Err(TheoryError::InvalidInput(format!("n_ref − 1 = {} is not a multiple of n − 1 = {}", n_ref - 1, n - 1)));
+            return Err(TheoryError::InvalidInput(format!(
+                "n_ref − 1 = {} is not a multiple of n − 1 = {}",
+                n_ref - 1,
+                n - 1
+            )));
         }
         let stride = (n_ref - 1) / (n - 1);
         let l = template.with_n(n)?;
         let (sol, secs) = best_time(reps, || l.solve_velocity(v))?;
-        let err_rho = sol
-            .rho
-            .iter()
-            .enumerate()
-            .fold(0.0_f64, |a, (i, r)| a.max((r - reference.rho[i * stride]).abs()));
+        let err_rho = sol.rho.iter().enumerate().fold(0.0_f64, |a, (i, r)| {
+            a.max((r - reference.rho[i * stride]).abs())
+        });
         rows.push(ConvergenceRow {
             n,
             h: l.h(),
@@ -178,6 +199,10 @@ mod tests {
         let l = case_a().with_n(1000).unwrap();
         let (_, tv) = best_time(5, || l.solve_velocity(5.0)).unwrap();
         let (_, tf) = best_time(5, || l.solve_force(15.44)).unwrap();
-        println!("steady layer solve n=1000 (release): velocity-driven {:.3} ms, force-driven {:.3} ms", tv * 1e3, tf * 1e3);
+        println!(
+            "steady layer solve n=1000 (release): velocity-driven {:.3} ms, force-driven {:.3} ms",
+            tv * 1e3,
+            tf * 1e3
+        );
     }
 }

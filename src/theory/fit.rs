@@ -97,14 +97,18 @@ pub struct DFit {
 
 fn check_series(name: &str, y: &[f64], v: &[f64], e: &Option<Vec<f64>>) -> TheoryResult<()> {
     if y.len() != v.len() || e.as_ref().is_some_and(|e| e.len() != v.len()) {
-        return Err(TheoryError::InvalidInput(format!("{name}: heights, values and errors differ in length")));
+        return Err(TheoryError::InvalidInput(format!(
+            "{name}: heights, values and errors differ in length"
+        )));
     }
     if y.iter().chain(v).any(|x| !x.is_finite()) {
         return Err(TheoryError::NonFinite("profile data"));
     }
     if let Some(e) = e {
         if e.iter().any(|&x| !(x > 0.0 && x.is_finite())) {
-            return Err(TheoryError::InvalidInput(format!("{name}: error bars must be > 0")));
+            return Err(TheoryError::InvalidInput(format!(
+                "{name}: error bars must be > 0"
+            )));
         }
     }
     Ok(())
@@ -112,7 +116,12 @@ fn check_series(name: &str, y: &[f64], v: &[f64], e: &Option<Vec<f64>>) -> Theor
 
 /// Solve the layer model at diffusion coefficient D for the given drive.
 pub fn model_at(template: &Layer, drive: Drive, d: f64) -> TheoryResult<LayerSolution> {
-    let l = Layer::new(template.model.clone(), template.geom.clone(), template.p_ext, d)?;
+    let l = Layer::new(
+        template.model.clone(),
+        template.geom.clone(),
+        template.p_ext,
+        d,
+    )?;
     match drive {
         Drive::Velocity(v) => l.solve_velocity(v),
         Drive::Force(tau) => {
@@ -123,7 +132,12 @@ pub fn model_at(template: &Layer, drive: Drive, d: f64) -> TheoryResult<LayerSol
 }
 
 /// Weighted residuals of the data against the model at D.
-pub fn residuals(template: &Layer, drive: Drive, data: &ProfileData, d: f64) -> TheoryResult<Vec<f64>> {
+pub fn residuals(
+    template: &Layer,
+    drive: Drive,
+    data: &ProfileData,
+    d: f64,
+) -> TheoryResult<Vec<f64>> {
     let sol = model_at(template, drive, d)?;
     Ok(residuals_of(&sol, data))
 }
@@ -142,12 +156,19 @@ fn residuals_of(sol: &LayerSolution, data: &ProfileData) -> Vec<f64> {
 }
 
 /// Fit D to the profiles by least squares, with Gauss–Newton and curvature uncertainties.
-pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptions) -> TheoryResult<DFit> {
+pub fn fit_d(
+    template: &Layer,
+    drive: Drive,
+    data: &ProfileData,
+    opts: &FitOptions,
+) -> TheoryResult<DFit> {
     check_series("rho", &data.y_rho, &data.rho, &data.rho_err)?;
     check_series("vx", &data.y_vx, &data.vx, &data.vx_err)?;
     let npts = data.rho.len() + data.vx.len();
     if npts < 2 {
-        return Err(TheoryError::InvalidInput("need at least 2 data points to fit D".into()));
+        return Err(TheoryError::InvalidInput(
+            "need at least 2 data points to fit D".into(),
+        ));
     }
     if !(opts.d_min > 0.0 && opts.d_max > opts.d_min && opts.d_max.is_finite()) {
         return Err(TheoryError::InvalidParam {
@@ -160,13 +181,17 @@ pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptio
     let chi2 = |d: f64| -> f64 {
         evals.set(evals.get() + 1);
         match model_at(template, drive, d) {
-            Ok(sol) if sol.branch == Branch::Fluid => residuals_of(&sol, data).iter().map(|x| x * x).sum(),
+            Ok(sol) if sol.branch == Branch::Fluid => {
+                residuals_of(&sol, data).iter().map(|x| x * x).sum()
+            }
             _ => f64::INFINITY,
         }
     };
     let (l0, l1) = (opts.d_min.ln(), opts.d_max.ln());
     let k = opts.scan.max(3);
-    let grid: Vec<f64> = (0..k).map(|i| l0 + (l1 - l0) * i as f64 / (k - 1) as f64).collect();
+    let grid: Vec<f64> = (0..k)
+        .map(|i| l0 + (l1 - l0) * i as f64 / (k - 1) as f64)
+        .collect();
     let vals: Vec<f64> = grid.iter().map(|&l| chi2(l.exp())).collect();
     let (ib, best) = vals
         .iter()
@@ -174,7 +199,9 @@ pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptio
         .min_by(|a, b| a.1.total_cmp(b.1))
         .ok_or(TheoryError::NoBracket("χ²(D) minimum"))?;
     if !best.is_finite() {
-        return Err(TheoryError::NoSolution("no fluidized model solution anywhere in [d_min, d_max]".into()));
+        return Err(TheoryError::NoSolution(
+            "no fluidized model solution anywhere in [d_min, d_max]".into(),
+        ));
     }
     let a = grid[ib.saturating_sub(1)];
     let b = grid[(ib + 1).min(k - 1)];
@@ -200,9 +227,14 @@ pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptio
     let rp = residuals(template, drive, data, d + hd)?;
     let rm = residuals(template, drive, data, d - hd)?;
     evals.set(evals.get() + 3);
-    let jtj: f64 = rp.iter().zip(&rm).map(|(p, m)| ((p - m) / (2.0 * hd)).powi(2)).sum();
+    let jtj: f64 = rp
+        .iter()
+        .zip(&rm)
+        .map(|(p, m)| ((p - m) / (2.0 * hd)).powi(2))
+        .sum();
     let dof = npts - 1;
-    let scaled = data.rho_err.is_none() && !data.rho.is_empty() || data.vx_err.is_none() && !data.vx.is_empty();
+    let scaled = data.rho_err.is_none() && !data.rho.is_empty()
+        || data.vx_err.is_none() && !data.vx.is_empty();
     let s2 = if scaled { c0 / dof as f64 } else { 1.0 };
     let sigma_gn = (s2 / jtj).sqrt();
     // curvature with a larger step (χ² is flat to second order)
@@ -210,9 +242,15 @@ pub fn fit_d(template: &Layer, drive: Drive, data: &ProfileData, opts: &FitOptio
     let cp = chi2(d + hc);
     let cm = chi2(d - hc);
     let curv = (cp - 2.0 * c0 + cm) / (hc * hc);
-    let sigma_curvature = if curv > 0.0 { (2.0 * s2 / curv).sqrt() } else { f64::INFINITY };
+    let sigma_curvature = if curv > 0.0 {
+        (2.0 * s2 / curv).sqrt()
+    } else {
+        f64::INFINITY
+    };
     if !sigma_gn.is_finite() {
-        return Err(TheoryError::NonFinite("D uncertainty (data insensitive to D?)"));
+        return Err(TheoryError::NonFinite(
+            "D uncertainty (data insensitive to D?)",
+        ));
     }
     Ok(DFit {
         d,
@@ -251,21 +289,29 @@ mod tests {
         for k in 0..40 {
             let y = 40.0 + 1.5 * k as f64;
             data.y_rho.push(y);
-            data.rho.push(interp_linear(&truth.y, &truth.rho, y) + sr * rng.normal());
+            data.rho
+                .push(interp_linear(&truth.y, &truth.rho, y) + sr * rng.normal());
             data.y_vx.push(y);
-            data.vx.push(interp_linear(&truth.y, &truth.vx, y) + sv * rng.normal());
+            data.vx
+                .push(interp_linear(&truth.y, &truth.vx, y) + sv * rng.normal());
         }
         data.rho_err = Some(vec![sr; 40]);
         data.vx_err = Some(vec![sv; 40]);
         let fit = fit_d(&template, Drive::Velocity(v), &data, &FitOptions::default()).unwrap();
         assert!((fit.d - d_true).abs() < 3.0 * fit.sigma_gn, "{fit:?}");
         assert!(fit.sigma_gn < 0.5 && fit.sigma_gn > 0.0, "{fit:?}");
-        assert!((fit.sigma_curvature / fit.sigma_gn - 1.0).abs() < 0.3, "{fit:?}");
+        assert!(
+            (fit.sigma_curvature / fit.sigma_gn - 1.0).abs() < 0.3,
+            "{fit:?}"
+        );
         assert!(fit.reduced_chi2 > 0.5 && fit.reduced_chi2 < 2.0, "{fit:?}");
         // without error bars: scaled by the scatter, same D
         data.rho_err = None;
         data.vx_err = None;
         let fit2 = fit_d(&template, Drive::Velocity(v), &data, &FitOptions::default()).unwrap();
-        assert!(fit2.scaled && (fit2.d - d_true).abs() < 3.0 * fit2.sigma_gn, "{fit2:?}");
+        assert!(
+            fit2.scaled && (fit2.d - d_true).abs() < 3.0 * fit2.sigma_gn,
+            "{fit2:?}"
+        );
     }
 }

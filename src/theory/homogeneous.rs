@@ -159,7 +159,12 @@ pub fn delta_maxwell_closed(m: &ModelParams) -> f64 {
 }
 
 /// Bracket a sign change of `f` on `[lo, lo + step·k]`, k doubling, up to `hi_max`.
-fn bracket_up<F: FnMut(f64) -> f64>(mut f: F, lo: f64, step: f64, hi_max: f64) -> Option<(f64, f64)> {
+fn bracket_up<F: FnMut(f64) -> f64>(
+    mut f: F,
+    lo: f64,
+    step: f64,
+    hi_max: f64,
+) -> Option<(f64, f64)> {
     let f0 = f(lo);
     let mut a = lo;
     let mut h = step;
@@ -277,7 +282,7 @@ impl Default for RampParams {
     fn default() -> Self {
         Self {
             delta_min: 0.1,
-            delta_max: 0.45,
+            delta_max: 0.5,
             rate: 5e-4,
             dt_max: 0.05,
             record_step: 0.0025,
@@ -300,8 +305,13 @@ impl RampParams {
                 reason,
             })
         };
-        if !(self.delta_min >= 0.0 && self.delta_min < self.delta_max && self.delta_max.is_finite()) {
-            return bad("ramp.delta_min", self.delta_min, "need 0 ≤ delta_min < delta_max");
+        if !(self.delta_min >= 0.0 && self.delta_min < self.delta_max && self.delta_max.is_finite())
+        {
+            return bad(
+                "ramp.delta_min",
+                self.delta_min,
+                "need 0 ≤ delta_min < delta_max",
+            );
         }
         if !(self.rate > 0.0 && self.rate.is_finite()) {
             return bad("ramp.rate", self.rate, "must be > 0");
@@ -309,7 +319,7 @@ impl RampParams {
         if !(self.dt_max > 0.0 && self.dt_max.is_finite()) {
             return bad("ramp.dt_max", self.dt_max, "must be > 0");
         }
-        if !(self.record_step > 0.0) {
+        if self.record_step.is_nan() || self.record_step <= 0.0 {
             return bad("ramp.record_step", self.record_step, "must be > 0");
         }
         let f = &self.fluctuation;
@@ -585,15 +595,27 @@ mod tests {
             },
         ] {
             let t = thresholds(&m).unwrap();
-            assert!((t.delta_fluid_closed - t.delta_fluid_numeric).abs() < 1e-10, "{t:?}");
-            let (c, n) = (t.delta_solid_closed.unwrap(), t.delta_solid_numeric.unwrap());
+            assert!(
+                (t.delta_fluid_closed - t.delta_fluid_numeric).abs() < 1e-10,
+                "{t:?}"
+            );
+            let (c, n) = (
+                t.delta_solid_closed.unwrap(),
+                t.delta_solid_numeric.unwrap(),
+            );
             assert!((c - n).abs() < 1e-10, "{c} {n}");
-            assert!((t.delta_maxwell_closed - t.delta_maxwell_numeric).abs() < 1e-10, "{t:?}");
+            assert!(
+                (t.delta_maxwell_closed - t.delta_maxwell_numeric).abs() < 1e-10,
+                "{t:?}"
+            );
             assert!(t.delta_fluid_closed < t.delta_maxwell_closed && t.delta_maxwell_closed < c);
         }
         let t = thresholds(&ModelParams::default()).unwrap();
         // ρ* = 0.6: s1 = 5/9, ρ−(δ1) = 0.2
-        assert!((t.delta_solid_closed.unwrap() - (0.0676f64 + (1.8f64).ln() / 25.0).sqrt()).abs() < 1e-15);
+        assert!(
+            (t.delta_solid_closed.unwrap() - (0.0676f64 + (1.8f64).ln() / 25.0).sqrt()).abs()
+                < 1e-15
+        );
         assert!((t.rho_minus_at_solid.unwrap() - 0.2).abs() < 1e-12);
         // ρ* ≤ 1/2: the solid never loses stability.
         let m = ModelParams {

@@ -82,13 +82,28 @@ impl LayerParams {
                 })
             }
         };
-        chk("layer.height", self.height, self.height > 0.0, "must be > 0")?;
+        chk(
+            "layer.height",
+            self.height,
+            self.height > 0.0,
+            "must be > 0",
+        )?;
         chk("layer.nu_m", self.nu_m, self.nu_m >= 0.0, "must be ≥ 0")?;
         chk("layer.g", self.g, self.g >= 0.0, "must be ≥ 0")?;
         chk("layer.lx", self.lx, self.lx > 0.0, "must be > 0")?;
-        chk("layer.n", self.n as f64, self.n >= 5, "need at least 5 grid points")?;
+        chk(
+            "layer.n",
+            self.n as f64,
+            self.n >= 5,
+            "need at least 5 grid points",
+        )?;
         chk("layer.tol", self.tol, self.tol > 0.0, "must be > 0")?;
-        chk("layer.max_newton", self.max_newton as f64, self.max_newton >= 1, "must be ≥ 1")
+        chk(
+            "layer.max_newton",
+            self.max_newton as f64,
+            self.max_newton >= 1,
+            "must be ≥ 1",
+        )
     }
 }
 
@@ -322,7 +337,10 @@ impl Layer {
 
     /// s(δ(y_i)) for all i at shear stress τ.
     pub(super) fn s_profile(&self, tau: f64) -> Vec<f64> {
-        self.sigma_yy.iter().map(|&sy| self.model.s(tau / sy)).collect()
+        self.sigma_yy
+            .iter()
+            .map(|&sy| self.model.s(tau / sy))
+            .collect()
     }
 
     /// Steady residual R_i = D(Lρ)_i + F(ρ_i, δ_i) + S_i and its tridiagonal Jacobian.
@@ -359,7 +377,11 @@ impl Layer {
 
     fn residual_norm(&self, rho: &[f64], s: &[f64], w: &mut Work) -> f64 {
         let Work {
-            res, sub, diag, sup, ..
+            res,
+            sub,
+            diag,
+            sup,
+            ..
         } = w;
         self.residual_jacobian(rho, s, res, sub, diag, sup);
         max_abs(res)
@@ -439,7 +461,11 @@ impl Layer {
             diag[i] = -2.0 * c + self.model.f_and_drho_s(rho[i], s).1;
             if i > 0 {
                 // symmetrized: boundary rows carry 2c, so the products are 2c² there
-                let a = if i == 1 || i == n - 1 { 2.0 * c * c } else { c * c };
+                let a = if i == 1 || i == n - 1 {
+                    2.0 * c * c
+                } else {
+                    c * c
+                };
                 off2[i] = a;
             }
         }
@@ -461,11 +487,20 @@ impl Layer {
     }
 
     /// Vx(H), ∂Vx(H)/∂ρ_i (into `dv_drho`) and ∂Vx(H)/∂τ.
-    pub(super) fn v_top_derivs(&self, tau: f64, rho: &[f64], dv_drho: &mut [f64]) -> TheoryResult<(f64, f64)> {
+    pub(super) fn v_top_derivs(
+        &self,
+        tau: f64,
+        rho: &[f64],
+        dv_drho: &mut [f64],
+    ) -> TheoryResult<(f64, f64)> {
         let n = rho.len();
         let (mut v, mut dvt) = (0.0, 0.0);
         for i in 0..n {
-            let wgt = if i == 0 || i == n - 1 { 0.5 * self.h } else { self.h };
+            let wgt = if i == 0 || i == n - 1 {
+                0.5 * self.h
+            } else {
+                self.h
+            };
             let q = self.model.q(rho[i]);
             let (g, dg) = self.model.strain_rate(q * tau)?;
             v += wgt * g;
@@ -483,7 +518,12 @@ impl Layer {
     }
 
     /// Assemble a [`LayerSolution`] (velocity, stability, front) from a converged (ρ, τ).
-    pub fn solution(&self, tau: f64, rho: Vec<f64>, iterations: usize) -> TheoryResult<LayerSolution> {
+    pub fn solution(
+        &self,
+        tau: f64,
+        rho: Vec<f64>,
+        iterations: usize,
+    ) -> TheoryResult<LayerSolution> {
         let (gdot, vx) = self.velocity(tau, &rho)?;
         if rho.iter().chain(vx.iter()).any(|x| !x.is_finite()) {
             return Err(TheoryError::NonFinite("layer solution"));
@@ -506,7 +546,11 @@ impl Layer {
             tau,
             branch: if solid { Branch::Solid } else { Branch::Fluid },
             lambda_max,
-            stability: Stability::from_rate(if lambda_max.abs() < 1e-9 { 0.0 } else { lambda_max }),
+            stability: Stability::from_rate(if lambda_max.abs() < 1e-9 {
+                0.0
+            } else {
+                lambda_max
+            }),
             front_y,
             front_cells: self.front_cells(),
             rho,
@@ -560,7 +604,11 @@ impl Layer {
         let rs = m.rho_star;
         let rc = ((1.0 + 2.0 * rs) / 3.0).clamp(0.0, 1.0);
         let lmax = m.f_and_drho_s(rc, s_min).1.max(0.0);
-        let dt = if lmax > 0.0 { (0.5 / lmax).min(50.0) } else { 50.0 };
+        let dt = if lmax > 0.0 {
+            (0.5 / lmax).min(50.0)
+        } else {
+            50.0
+        };
         let tol = self.tol_eff();
         let mut rho = vec![rho_lo; n];
         let mut old = vec![0.0; n];
@@ -573,7 +621,13 @@ impl Layer {
             let mut conv = false;
             for _ in 0..30 {
                 let Work {
-                    res, sub, diag, sup, x1, tmp, ..
+                    res,
+                    sub,
+                    diag,
+                    sup,
+                    x1,
+                    tmp,
+                    ..
                 } = w;
                 self.residual_jacobian(&rho, s, res, sub, diag, sup);
                 for i in 0..n {
@@ -611,7 +665,10 @@ impl Layer {
             if rn <= tol {
                 return Ok((rho, step + 1));
             }
-            let change = rho.iter().zip(&old).fold(0.0_f64, |a, (x, y)| a.max((x - y).abs()));
+            let change = rho
+                .iter()
+                .zip(&old)
+                .fold(0.0_f64, |a, (x, y)| a.max((x - y).abs()));
             if (rn < 1e-3 || change < 1e-6) && step >= last_try + 5 {
                 last_try = step;
                 cand.copy_from_slice(&rho);
@@ -685,16 +742,31 @@ impl Layer {
     }
 
     /// Bordered Newton in (ρ, τ) for R(ρ, τ) = 0, Vx(H; ρ, τ) = V, from (rho, tau).
-    fn bordered_newton(&self, v: f64, rho: &mut [f64], tau: &mut f64, w: &mut Work) -> TheoryResult<usize> {
+    fn bordered_newton(
+        &self,
+        v: f64,
+        rho: &mut [f64],
+        tau: &mut f64,
+        w: &mut Work,
+    ) -> TheoryResult<usize> {
         let n = rho.len();
         let tol = self.tol_eff();
         let vtol = 1e-12;
         let mut dvdr = vec![0.0; n];
         let mut b = vec![0.0; n];
-        let eval = |rho: &[f64], tau: f64, w: &mut Work, dvdr: &mut [f64], b: &mut [f64]| -> TheoryResult<(f64, f64, f64)> {
+        let eval = |rho: &[f64],
+                    tau: f64,
+                    w: &mut Work,
+                    dvdr: &mut [f64],
+                    b: &mut [f64]|
+         -> TheoryResult<(f64, f64, f64)> {
             let s = self.s_profile(tau);
             let Work {
-                res, sub, diag, sup, ..
+                res,
+                sub,
+                diag,
+                sup,
+                ..
             } = w;
             self.residual_jacobian(rho, &s, res, sub, diag, sup);
             self.dres_dtau(tau, rho, &s, b);
@@ -815,7 +887,12 @@ impl Layer {
     }
 
     /// Velocity-driven solve from a given start (ρ, τ), e.g. the neighbouring point of a continuation.
-    pub fn solve_velocity_from(&self, v: f64, rho: Vec<f64>, tau: f64) -> TheoryResult<LayerSolution> {
+    pub fn solve_velocity_from(
+        &self,
+        v: f64,
+        rho: Vec<f64>,
+        tau: f64,
+    ) -> TheoryResult<LayerSolution> {
         Self::check_v(v)?;
         Self::check_tau(tau)?;
         let mut rho = rho;
@@ -837,7 +914,9 @@ impl Layer {
             }
             tau_a *= 2.0;
             if tau_a > 1e12 {
-                return Err(TheoryError::NoSolution("no fluid state found for any τ".into()));
+                return Err(TheoryError::NoSolution(
+                    "no fluid state found for any τ".into(),
+                ));
             }
         };
         let (mut rho, mut tau, mut lv) = (start.rho, start.tau, start.v_top.ln());
@@ -901,8 +980,10 @@ impl Layer {
     pub fn tau_solid_threshold(&self) -> TheoryResult<f64> {
         let ones = vec![1.0; self.n()];
         let f = |tau: f64| self.lambda_max(tau, &ones);
-        let mut hi = self.p_ext * super::homogeneous::delta_solid_closed(&self.model)
-            .ok_or_else(|| TheoryError::NoSolution("ρ* ≤ 1/2: the solid never loses stability".into()))?;
+        let mut hi = self.p_ext
+            * super::homogeneous::delta_solid_closed(&self.model).ok_or_else(|| {
+                TheoryError::NoSolution("ρ* ≤ 1/2: the solid never loses stability".into())
+            })?;
         let mut k = 0;
         while f(hi) < 0.0 {
             hi *= 1.5;
@@ -930,7 +1011,9 @@ impl Layer {
             .min_by(|a, b| a.1.tau.total_cmp(&b.1.tau))
             .ok_or(TheoryError::NoBracket("τ_fold"))?;
         if imin == 0 || imin == k {
-            return Err(TheoryError::NoBracket("τ_fold (minimum at the end of the V range)"));
+            return Err(TheoryError::NoBracket(
+                "τ_fold (minimum at the end of the V range)",
+            ));
         }
         let (a, b) = (vs[imin - 1].ln(), vs[imin + 1].ln());
         let start = self.solve_velocity(vs[imin])?;
@@ -956,43 +1039,6 @@ mod tests {
         Layer::new(ModelParams::default(), g, 50.0, d).unwrap()
     }
 
-    /// Manufactured solution ρ_e = 0.55 + 0.3 cos(πy/H) + 0.05 cos(3πy/H) (satisfies ρ' = 0 at both ends).
-    fn mms_error(n: usize) -> f64 {
-        let base = case_a(n, 5.0);
-        let h_tot = base.geom.height;
-        let k = std::f64::consts::PI / h_tot;
-        let tau = 14.0;
-        let exact: Vec<f64> = base
-            .y()
-            .iter()
-            .map(|&y| 0.55 + 0.3 * (k * y).cos() + 0.05 * (3.0 * k * y).cos())
-            .collect();
-        let src: Vec<f64> = base
-            .y()
-            .iter()
-            .zip(base.sigma_yy())
-            .zip(&exact)
-            .map(|((&y, &sy), &re)| {
-                let lap = -0.3 * k * k * (k * y).cos() - 0.05 * 9.0 * k * k * (3.0 * k * y).cos();
-                -(base.d * lap + base.model.f(re, tau / sy))
-            })
-            .collect();
-        let l = base.with_source(src).unwrap();
-        let sol = l.solve_force_from(tau, vec![0.5; n]).unwrap();
-        sol.rho.iter().zip(&exact).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()))
-    }
-
-    #[test]
-    fn manufactured_solution_second_order() {
-        let ns = [51, 101, 201, 401, 801];
-        let errs: Vec<f64> = ns.iter().map(|&n| mms_error(n)).collect();
-        for k in 1..ns.len() {
-            let order = (errs[k - 1] / errs[k]).ln() / 2f64.ln();
-            assert!((order - 2.0).abs() < 0.05, "order {order} errs {errs:?}");
-        }
-        assert!(errs[4] < 1e-5);
-    }
-
     #[test]
     fn force_driven_case_a_has_fluid_and_solid() {
         let l = case_a(401, 5.0);
@@ -1005,7 +1051,11 @@ mod tests {
         assert!(fl.v_top > 0.0);
         // the fast path agrees with the monotone reference path
         let reference = l.solve_force_minimal(tau).unwrap();
-        let diff = fl.rho.iter().zip(&reference.rho).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+        let diff = fl
+            .rho
+            .iter()
+            .zip(&reference.rho)
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
         assert!(diff < 1e-7, "fast vs monotone path: {diff}");
         // solid stable below τ_c, unstable above
         assert_eq!(fs.solid.stability, Stability::Stable);
@@ -1040,7 +1090,11 @@ mod tests {
         let dm = delta_maxwell_closed(&l.model);
         let y_front = sol.front_y.unwrap();
         let i = ((y_front / l.h()).round() as usize).min(l.n() - 1);
-        assert!((sol.delta[i] - dm).abs() < 2e-3, "δ at front {} vs δ_M {dm}", sol.delta[i]);
+        assert!(
+            (sol.delta[i] - dm).abs() < 2e-3,
+            "δ at front {} vs δ_M {dm}",
+            sol.delta[i]
+        );
         // A = 100
         let m = ModelParams {
             big_a: 100.0,
@@ -1052,13 +1106,21 @@ mod tests {
         let l = case_a(401, 5.0);
         let tau_c = l.tau_solid_threshold().unwrap();
         let small = l.solve_velocity(1e-6).unwrap();
-        assert!((small.tau - tau_c).abs() < 1e-2 * tau_c, "{} vs τ_c {tau_c}", small.tau);
+        assert!(
+            (small.tau - tau_c).abs() < 1e-2 * tau_c,
+            "{} vs τ_c {tau_c}",
+            small.tau
+        );
         assert_eq!(small.stability, Stability::Unstable);
         let big = l.solve_velocity(1e6).unwrap();
         assert!((big.v_top / 1e6 - 1.0).abs() < 1e-9);
         assert!((big.tau - 1e6 * 12.0 / 100.0).abs() < 1e-3 * big.tau);
         // δ exactly at the thresholds (top of the layer)
-        for tau in [50.0 * l.model.delta_star, 50.0 * super::super::homogeneous::delta_solid_closed(&l.model).unwrap(), tau_c] {
+        for tau in [
+            50.0 * l.model.delta_star,
+            50.0 * super::super::homogeneous::delta_solid_closed(&l.model).unwrap(),
+            tau_c,
+        ] {
             let fs = l.solve_force(tau).unwrap();
             assert!(fs.solid.rho.iter().all(|r| r.is_finite()));
         }
@@ -1067,6 +1129,28 @@ mod tests {
         assert!(l.solve_velocity(f64::NAN).is_err());
         assert!(l.solve_force(-1.0).is_err());
         assert!(Layer::new(ModelParams::default(), LayerParams::default(), 0.0, 5.0).is_err());
+    }
+
+    #[test]
+    fn fold_is_where_force_stability_changes() {
+        let l = case_a(201, 5.0);
+        let (tau_f, v_f) = l.tau_fold(1e-3, 1e2).unwrap();
+        let tau_c = l.tau_solid_threshold().unwrap();
+        assert!(tau_f < tau_c);
+        let at = l.solve_velocity(v_f).unwrap();
+        assert!(at.lambda_max.abs() < 2e-3, "λ at fold {}", at.lambda_max);
+        assert_eq!(
+            l.solve_velocity(2.0 * v_f).unwrap().stability,
+            Stability::Stable
+        );
+        assert_eq!(
+            l.solve_velocity(0.5 * v_f).unwrap().stability,
+            Stability::Unstable
+        );
+        // below the fold only the solid exists under force control
+        let fs = l.solve_force(tau_f * 0.999).unwrap();
+        assert!(fs.fluid.is_none());
+        assert_eq!(fs.stable().len(), 1);
     }
 
     #[test]

@@ -14,19 +14,23 @@
 //!   quasi-static hysteresis ramp with a fluctuation model.
 //! - [`layer`]: thick layer under gravity, steady 1D BVP in `y`, force- and
 //!   velocity-driven plate, continuation along the fluid branch.
+//! - [`convergence`]: manufactured-solution and grid-refinement studies, timing.
 //! - [`transient`]: implicit BDF2 solver for `∂ρ/∂t = Dρ'' + F`.
 //! - [`fit`]: least-squares fit of `D` to measured profiles, with uncertainty.
 //! - [`numeric`]: tridiagonal solver, Brent root/minimum, Sturm eigenvalue
 //!   bound, seeded RNG.
 //! - [`cli`]: `granflow theory bifurcation|layer`.
-//! - [`error`]: [`TheoryError`].
+//! - [`error`]: the error type [`TheoryError`].
 //!
 //! Sibling modules are referenced with `super::` only, so this directory can
 //! be compiled both as `crate::theory` and as the root of a scratch crate.
 
 #![warn(missing_docs)]
+// Numerical kernels index several arrays in lockstep; index loops are clearer there.
+#![allow(clippy::needless_range_loop)]
 
 pub mod cli;
+pub mod convergence;
 pub mod error;
 pub mod fit;
 pub mod homogeneous;

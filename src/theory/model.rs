@@ -143,7 +143,12 @@ impl ModelParams {
             self.big_a * self.delta_star * self.delta_star < 700.0,
             "A δ*² must be < 700 (exp overflow)",
         )?;
-        check("delta_star", self.delta_star, self.delta_star > 0.0, "must be > 0")?;
+        check(
+            "delta_star",
+            self.delta_star,
+            self.delta_star > 0.0,
+            "must be > 0",
+        )?;
         check(
             "q_exp",
             self.q_exp,
@@ -151,11 +156,21 @@ impl ModelParams {
             "must be ≥ 1 (q differentiable at ρ = 1)",
         )?;
         check("qx_exp", self.qx_exp, self.qx_exp > 0.0, "must be > 0")?;
-        check("qy_inner_exp", self.qy_inner_exp, self.qy_inner_exp > 0.0, "must be > 0")?;
+        check(
+            "qy_inner_exp",
+            self.qy_inner_exp,
+            self.qy_inner_exp > 0.0,
+            "must be > 0",
+        )?;
         check("qy_exp", self.qy_exp, self.qy_exp > 0.0, "must be > 0")?;
         check("mu_f", self.mu_f, self.mu_f > 0.0, "must be > 0")?;
         if let Some(st) = &self.shear_thinning {
-            check("shear_thinning.gdot_c", st.gdot_c, st.gdot_c > 0.0, "must be > 0")?;
+            check(
+                "shear_thinning.gdot_c",
+                st.gdot_c,
+                st.gdot_c > 0.0,
+                "must be > 0",
+            )?;
             check("shear_thinning.n", st.n, st.n > 0.0, "must be > 0")?;
             check(
                 "shear_thinning.mu_inf",

@@ -21,7 +21,10 @@ pub fn solve_tridiagonal(
     if n == 0 {
         return Ok(());
     }
-    let scale = diag.iter().fold(0.0_f64, |m, d| m.max(d.abs())).max(f64::MIN_POSITIVE);
+    let scale = diag
+        .iter()
+        .fold(0.0_f64, |m, d| m.max(d.abs()))
+        .max(f64::MIN_POSITIVE);
     let tiny = scale * 1e-300_f64.max(f64::EPSILON * 1e-6);
     let mut piv = diag[0];
     if piv.abs() <= tiny || !piv.is_finite() {
@@ -254,7 +257,8 @@ pub fn sym_tridiag_max_eig(diag: &[f64], off2: &[f64], tol: f64) -> f64 {
     let n = diag.len();
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for i in 0..n {
-        let r = if i > 0 { off2[i].sqrt() } else { 0.0 } + if i + 1 < n { off2[i + 1].sqrt() } else { 0.0 };
+        let r = if i > 0 { off2[i].sqrt() } else { 0.0 }
+            + if i + 1 < n { off2[i + 1].sqrt() } else { 0.0 };
         lo = lo.min(diag[i] - r);
         hi = hi.max(diag[i] + r);
     }

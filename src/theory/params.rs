@@ -101,7 +101,10 @@ mod tests {
 
         let err = TheoryParams::from_str_at("[model]\nrho_starr = 0.5\n", false, p).unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("rho_starr") && msg.contains("/tmp/x.toml"), "{msg}");
+        assert!(
+            msg.contains("rho_starr") && msg.contains("/tmp/x.toml"),
+            "{msg}"
+        );
         let err = TheoryParams::from_str_at(
             r#"{"layer": {"hieght": 3}}"#,
             true,
@@ -109,7 +112,10 @@ mod tests {
         )
         .unwrap_err();
         let msg = err.to_string();
-        assert!(msg.contains("hieght") && msg.contains("params.json"), "{msg}");
+        assert!(
+            msg.contains("hieght") && msg.contains("params.json"),
+            "{msg}"
+        );
         let err = TheoryParams::from_str_at("[model]\nrho_star = 2.0\n", false, p).unwrap_err();
         assert!(err.to_string().contains("rho_star"));
     }

@@ -96,7 +96,12 @@ fn max_abs(v: &[f64]) -> f64 {
 }
 
 /// Transient at fixed shear stress τ from the initial profile `rho0`.
-pub fn run_force(layer: &Layer, tau: f64, rho0: &[f64], opts: &TransientOptions) -> TheoryResult<TransientResult> {
+pub fn run_force(
+    layer: &Layer,
+    tau: f64,
+    rho0: &[f64],
+    opts: &TransientOptions,
+) -> TheoryResult<TransientResult> {
     run(layer, Drive::Force, tau, rho0, opts)
 }
 
@@ -141,11 +146,20 @@ fn validate(opts: &TransientOptions) -> TheoryResult<()> {
     Ok(())
 }
 
-fn run(layer: &Layer, drive: Drive, tau0: f64, rho0: &[f64], opts: &TransientOptions) -> TheoryResult<TransientResult> {
+fn run(
+    layer: &Layer,
+    drive: Drive,
+    tau0: f64,
+    rho0: &[f64],
+    opts: &TransientOptions,
+) -> TheoryResult<TransientResult> {
     validate(opts)?;
     let n = layer.n();
     if rho0.len() != n {
-        return Err(TheoryError::InvalidInput(format!("initial profile has {} points, grid has {n}", rho0.len())));
+        return Err(TheoryError::InvalidInput(format!(
+            "initial profile has {} points, grid has {n}",
+            rho0.len()
+        )));
     }
     if !(tau0 >= 0.0 && tau0.is_finite()) {
         return Err(TheoryError::InvalidParam {
@@ -159,8 +173,15 @@ fn run(layer: &Layer, drive: Drive, tau0: f64, rho0: &[f64], opts: &TransientOpt
     let mut prev = rho.clone();
     let mut tau = tau0;
     let mut s = layer.s_profile(tau);
-    let (mut res, mut sub, mut diag, mut sup) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    let (mut x1, mut x2, mut tmp, mut b, mut dvdr) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (mut res, mut sub, mut diag, mut sup) =
+        (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    let (mut x1, mut x2, mut tmp, mut b, mut dvdr) = (
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+        vec![0.0; n],
+    );
     let mut hist = vec![0.0; n];
     let mut trial = vec![0.0; n];
     let mut t = 0.0;
@@ -271,7 +292,11 @@ fn run(layer: &Layer, drive: Drive, tau0: f64, rho0: &[f64], opts: &TransientOpt
             continue;
         }
         fails = 0;
-        rate = trial.iter().zip(&rho).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs())) / dt_n;
+        rate = trial
+            .iter()
+            .zip(&rho)
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()))
+            / dt_n;
         prev.copy_from_slice(&rho);
         rho.copy_from_slice(&trial);
         tau = tau_t;
@@ -283,7 +308,12 @@ fn run(layer: &Layer, drive: Drive, tau0: f64, rho0: &[f64], opts: &TransientOpt
         }
         if opts.record_every > 0 && steps % opts.record_every == 0 {
             let v_top = layer.velocity(tau, &rho)?.1[n - 1];
-            history.push(TransientSample { t, tau, v_top, rate });
+            history.push(TransientSample {
+                t,
+                tau,
+                v_top,
+                rate,
+            });
         }
         if opts.steady_tol > 0.0 && rate < opts.steady_tol {
             return Ok(TransientResult {
@@ -332,7 +362,11 @@ mod tests {
         let r0 = l.model.roots(tau / 50.0).minus.unwrap();
         let tr = run_force(&l, tau, &vec![r0; l.n()], &TransientOptions::default()).unwrap();
         assert!(tr.steady, "rate {}", tr.rate);
-        let diff = tr.rho.iter().zip(&steady.rho).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+        let diff = tr
+            .rho
+            .iter()
+            .zip(&steady.rho)
+            .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
         assert!(diff < 1e-8, "transient vs steady {diff}");
     }
 
@@ -347,12 +381,24 @@ mod tests {
                     .rho
                     .iter()
                     .zip(l.y())
-                    .map(|(r, y)| (r + sign * 0.02 * (-(y - 90.0).powi(2) / 50.0).exp()).clamp(0.0, 1.0))
+                    .map(|(r, y)| {
+                        (r + sign * 0.02 * (-(y - 90.0).powi(2) / 50.0).exp()).clamp(0.0, 1.0)
+                    })
                     .collect();
-                let tr = run_velocity(&l, v, &r0, steady.tau, &TransientOptions::default()).unwrap();
+                let tr =
+                    run_velocity(&l, v, &r0, steady.tau, &TransientOptions::default()).unwrap();
                 assert!(tr.steady, "V {v}: rate {}", tr.rate);
-                let diff = tr.rho.iter().zip(&steady.rho).fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
-                assert!(diff < 1e-7, "V {v} sign {sign}: {diff}, τ {} vs {}", tr.tau, steady.tau);
+                let diff = tr
+                    .rho
+                    .iter()
+                    .zip(&steady.rho)
+                    .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()));
+                assert!(
+                    diff < 1e-7,
+                    "V {v} sign {sign}: {diff}, τ {} vs {}",
+                    tr.tau,
+                    steady.tau
+                );
                 assert!((tr.tau - steady.tau).abs() < 1e-7 * steady.tau);
             }
             if v < 1.0 {
