@@ -151,8 +151,29 @@ fn unstable(scene: &Scene, sys: &System, i: usize, what: &str) -> Error {
     }
 }
 
+/// Receives every dumped frame of a native run in memory (the measurement
+/// pipeline's in-memory path; it sees exactly the frames the dumps hold).
+pub trait FrameObserver {
+    /// Called after each dump frame; `segment` indexes `scene.segments`.
+    fn frame(&mut self, sys: &System, segment: usize);
+}
+
+/// No observer.
+impl FrameObserver for () {
+    fn frame(&mut self, _: &System, _: usize) {}
+}
+
 /// Run a scene's protocol natively and write the run directory.
 pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
+    run_scene_with(scene, opts, &mut ())
+}
+
+/// [`run_scene`] with an observer of the dumped frames.
+pub fn run_scene_with(
+    scene: &Scene,
+    opts: &RunOptions,
+    observer: &mut dyn FrameObserver,
+) -> Result<RunSummary> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut sys = System::new(scene)?;
     let mut dumps = DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?;
@@ -182,7 +203,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let mut done: u64 = 0;
     let mut truncated = false;
     let result = (|| -> Result<()> {
-        for seg in &scene.segments {
+        for (seg_index, seg) in scene.segments.iter().enumerate() {
             if done >= total {
                 truncated = true;
                 break;
@@ -192,6 +213,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             let recording = seg.kind == SegmentKind::Record && seg.dump_every > 0;
             if recording && sys.step % seg.dump_every == 0 && dumps.last_step != Some(sys.step) {
                 dumps.frame(&sys)?;
+                observer.frame(&sys, seg_index);
             }
             if done == 0 {
                 line.clear();
@@ -205,6 +227,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                 if recording && sys.step % seg.dump_every == 0 {
                     check_state(&sys, scene)?;
                     dumps.frame(&sys)?;
+                    observer.frame(&sys, seg_index);
                 }
                 if sys.step % seg.thermo_every == 0 {
                     check_state(&sys, scene)?;

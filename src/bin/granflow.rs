@@ -5,7 +5,8 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
-use granflow::run::{run_scene, write_data_file, RunOptions};
+use granflow::measure::pipeline::{settings_for, RunMeasure};
+use granflow::run::{run_scene, run_scene_with, write_data_file, RunOptions};
 use granflow::scene::{derived, Scene};
 
 #[derive(Parser, Debug)]
@@ -37,6 +38,9 @@ enum Cmd {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        /// Measure every recorded stop in memory and write stops.json.
+        #[arg(long)]
+        measure: bool,
     },
     /// Validate a scene and print derived numbers (contact times, restitution, memory).
     Check {
@@ -67,16 +71,26 @@ fn main() -> Result<()> {
             out,
             steps,
             quiet,
+            measure,
         } => {
             let sc = Scene::load(&scene)?;
-            let s = run_scene(
-                &sc,
-                &RunOptions {
-                    out: out.clone(),
-                    max_steps: steps,
-                    progress: !quiet,
-                },
-            )?;
+            let opts = RunOptions {
+                out: out.clone(),
+                max_steps: steps,
+                progress: !quiet,
+            };
+            let mut meas = RunMeasure::new(&sc, settings_for(&sc));
+            let s = if measure {
+                run_scene_with(&sc, &opts, &mut meas)?
+            } else {
+                run_scene(&sc, &opts)?
+            };
+            if measure {
+                let rows = meas.finish();
+                print!("{}", granflow::measure::pipeline::table(&rows));
+                let json = serde_json::to_vec_pretty(&rows)?;
+                granflow::dump::writer::write_atomic(&out.join("stops.json"), &json)?;
+            }
             println!(
                 "{}: {} steps ({:.4} τ) of {} grains in {:.2} s: {:.0} steps/s, {:.3e} particle-steps/s, {} threads{}",
                 s.scene,

@@ -48,7 +48,11 @@ impl Layout {
     pub fn edges(&self, k: usize) -> (f64, f64) {
         let h = self.bin();
         let lo = self.y0 + k as f64 * h;
-        let hi = if k + 1 == self.nbins() { self.y1 } else { lo + h };
+        let hi = if k + 1 == self.nbins() {
+            self.y1
+        } else {
+            lo + h
+        };
         (lo, hi)
     }
 
@@ -158,7 +162,12 @@ fn fraction(a: f64, b: f64, lo: f64, hi: f64) -> f64 {
 }
 
 /// Per-bin sums of one frame. `ages[k]` is the age of `frame.contacts[k]`.
-pub fn bin_frame(frame: &Snapshot, layout: &Layout, cls: &Classifier, ages: &[f64]) -> Vec<BinSums> {
+pub fn bin_frame(
+    frame: &Snapshot,
+    layout: &Layout,
+    cls: &Classifier,
+    ages: &[f64],
+) -> Vec<BinSums> {
     let nb = layout.nbins();
     let mut bins = vec![BinSums::default(); nb];
     for (k, b) in bins.iter_mut().enumerate() {
@@ -209,12 +218,20 @@ pub fn bin_frame(frame: &Snapshot, layout: &Layout, cls: &Classifier, ages: &[f6
         };
         for (k, b) in bins.iter_mut().enumerate().take(hi_k + 1).skip(lo_k) {
             let (lo, hi) = layout.edges(k);
-            let hi = if k == nb - 1 { hi + f64::EPSILON * hi.abs().max(1.0) } else { hi };
+            let hi = if k == nb - 1 {
+                hi + f64::EPSILON * hi.abs().max(1.0)
+            } else {
+                hi
+            };
             let w = fraction(ya, yb, lo, hi);
             if w == 0.0 {
                 continue;
             }
-            let t = if solid { &mut b.w_solid } else { &mut b.w_fluid };
+            let t = if solid {
+                &mut b.w_solid
+            } else {
+                &mut b.w_fluid
+            };
             for a in 0..2 {
                 for e in 0..2 {
                     t[a][e] += w * d[a] * f[e];
@@ -313,11 +330,30 @@ mod tests {
                 grain(3, 1, [5.3, 3.94], [0.0, 0.0]),
             ],
             contacts: vec![
-                ContactRow { id1: 2, id2: 1, normal: 10.0, ft: [1.0, 0.0], age: Some(1.0), sliding: Some(false) },
-                ContactRow { id1: 3, id2: 2, normal: 4.0, ft: [0.0, 0.0], age: Some(0.001), sliding: Some(false) },
+                ContactRow {
+                    id1: 2,
+                    id2: 1,
+                    normal: 10.0,
+                    ft: [1.0, 0.0],
+                    age: Some(1.0),
+                    sliding: Some(false),
+                },
+                ContactRow {
+                    id1: 3,
+                    id2: 2,
+                    normal: 4.0,
+                    ft: [0.0, 0.0],
+                    age: Some(0.001),
+                    sliding: Some(false),
+                },
             ],
         };
-        let layout = Layout { y0: 0.0, y1: 10.0, nbins: 1, lx: 10.0 };
+        let layout = Layout {
+            y0: 0.0,
+            y1: 10.0,
+            nbins: 1,
+            lx: 10.0,
+        };
         let bins = bin_frame(&frame, &layout, &CLS, &[1.0, 0.001]);
         let t = total(&bins);
         assert_eq!((t.z, t.z_solid), (2.0, 1.0));
@@ -346,10 +382,25 @@ mod tests {
         let frame = Snapshot {
             step: 0,
             geom: geom(),
-            grains: vec![grain(1, 1, [5.0, 1.5], [0.0, 0.0]), grain(2, 1, [5.0, 2.3], [0.0, 0.0])],
-            contacts: vec![ContactRow { id1: 2, id2: 1, normal: 8.0, ft: [0.0, 0.0], age: Some(0.0), sliding: None }],
+            grains: vec![
+                grain(1, 1, [5.0, 1.5], [0.0, 0.0]),
+                grain(2, 1, [5.0, 2.3], [0.0, 0.0]),
+            ],
+            contacts: vec![ContactRow {
+                id1: 2,
+                id2: 1,
+                normal: 8.0,
+                ft: [0.0, 0.0],
+                age: Some(0.0),
+                sliding: None,
+            }],
         };
-        let layout = Layout { y0: 0.0, y1: 4.0, nbins: 4, lx: 10.0 };
+        let layout = Layout {
+            y0: 0.0,
+            y1: 4.0,
+            nbins: 4,
+            lx: 10.0,
+        };
         let bins = bin_frame(&frame, &layout, &CLS, &[0.0]);
         // segment y ∈ [1.5, 2.3]: 0.5/0.8 in bin 1, 0.3/0.8 in bin 2
         let w = 0.8 * 8.0;
@@ -372,8 +423,18 @@ mod tests {
                 id += 1;
             }
         }
-        let frame = Snapshot { step: 0, geom: geom(), grains, contacts: vec![] };
-        let layout = Layout { y0: 0.0, y1: 10.0, nbins: 10, lx: 10.0 };
+        let frame = Snapshot {
+            step: 0,
+            geom: geom(),
+            grains,
+            contacts: vec![],
+        };
+        let layout = Layout {
+            y0: 0.0,
+            y1: 10.0,
+            nbins: 10,
+            lx: 10.0,
+        };
         let bins = bin_frame(&frame, &layout, &CLS, &[]);
         let k = total(&bins).kinetic;
         for row in k {

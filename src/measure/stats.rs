@@ -99,10 +99,17 @@ pub fn blocking(x: &[f64]) -> Blocking {
     }
     let (converged, (block, err)) = match chosen {
         Some(c) => (true, c),
-        None => (false, (block / 2, levels.iter().copied().fold(0.0, f64::max))),
+        None => (
+            false,
+            (block / 2, levels.iter().copied().fold(0.0, f64::max)),
+        ),
     };
     let se1 = levels[0];
-    let tau = if se1 > 0.0 { 0.5 * (err / se1).powi(2) } else { 0.5 };
+    let tau = if se1 > 0.0 {
+        0.5 * (err / se1).powi(2)
+    } else {
+        0.5
+    };
     Blocking {
         estimate: Estimate { mean, err },
         block,
@@ -115,7 +122,11 @@ pub fn blocking(x: &[f64]) -> Blocking {
 /// Ratio of averages r = ā / b̄ of two aligned series, with the delta-method
 /// error: SE(r) = SE of the mean of (a_t − r b_t)/b̄, by blocking.
 pub fn ratio_of_means(a: &[f64], b: &[f64]) -> Estimate {
-    assert_eq!(a.len(), b.len(), "ratio_of_means: series of different length");
+    assert_eq!(
+        a.len(),
+        b.len(),
+        "ratio_of_means: series of different length"
+    );
     let n = a.len() as f64;
     let ma = a.iter().sum::<f64>() / n;
     let mb = b.iter().sum::<f64>() / n;
@@ -170,7 +181,11 @@ pub fn drift(x: &[f64], abs_tol: f64) -> Drift {
     let mean = x.iter().sum::<f64>() / nf;
     let stt: f64 = (0..n).map(|t| (t as f64 - tbar).powi(2)).sum();
     let slope = if stt > 0.0 {
-        x.iter().enumerate().map(|(t, v)| (t as f64 - tbar) * (v - mean)).sum::<f64>() / stt
+        x.iter()
+            .enumerate()
+            .map(|(t, v)| (t as f64 - tbar) * (v - mean))
+            .sum::<f64>()
+            / stt
     } else {
         0.0
     };
@@ -190,7 +205,11 @@ pub fn drift(x: &[f64], abs_tol: f64) -> Drift {
     } else {
         0.0
     };
-    let slope_err = if stt > 0.0 { (var_r / stt * inflation).sqrt() } else { 0.0 };
+    let slope_err = if stt > 0.0 {
+        (var_r / stt * inflation).sqrt()
+    } else {
+        0.0
+    };
     let trend = Estimate {
         mean: slope * nf,
         err: slope_err * nf,
@@ -250,11 +269,15 @@ mod tests {
                 let x = ar1(phi, n, 100 + seed);
                 let b = blocking(&x);
                 assert!(b.converged, "φ = {phi}: not converged");
-                let truth = ((1.0 / (1.0 - phi * phi)) * (1.0 + phi) / (1.0 - phi) / n as f64).sqrt();
+                let truth =
+                    ((1.0 / (1.0 - phi * phi)) * (1.0 + phi) / (1.0 - phi) / n as f64).sqrt();
                 ratios.push(b.estimate.err / truth);
             }
             let mean_ratio = ratios.iter().sum::<f64>() / ratios.len() as f64;
-            assert!((mean_ratio - 1.0).abs() < 0.1, "φ = {phi}: estimated/true = {mean_ratio}");
+            assert!(
+                (mean_ratio - 1.0).abs() < 0.1,
+                "φ = {phi}: estimated/true = {mean_ratio}"
+            );
         }
     }
 
@@ -267,7 +290,11 @@ mod tests {
         for seed in 0..40 {
             let b: Vec<f64> = ar1(0.8, 4096, seed).iter().map(|v| 10.0 + v).collect();
             let noise = ar1(0.5, 4096, 1000 + seed);
-            let a: Vec<f64> = b.iter().zip(&noise).map(|(y, e)| 0.3 * y + 0.2 * e).collect();
+            let a: Vec<f64> = b
+                .iter()
+                .zip(&noise)
+                .map(|(y, e)| 0.3 * y + 0.2 * e)
+                .collect();
             let r = ratio_of_means(&a, &b);
             ratios.push(r.mean);
             errs.push(r.err);
@@ -277,7 +304,10 @@ mod tests {
         let mean_err = errs.iter().sum::<f64>() / 40.0;
         assert!((m - 0.3).abs() < 3.0 * sd / 40f64.sqrt());
         // the spread of 40 replicas is itself uncertain by ~11%
-        assert!((mean_err / sd - 1.0).abs() < 0.3, "err {mean_err} vs spread {sd}");
+        assert!(
+            (mean_err / sd - 1.0).abs() < 0.3,
+            "err {mean_err} vs spread {sd}"
+        );
     }
 
     #[test]

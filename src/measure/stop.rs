@@ -1,0 +1,305 @@
+//! Aggregation of the frames of one protocol stop into means with standard
+//! errors, stationarity flags and y-profiles.
+
+use super::contacts::{AgeTracker, Classifier};
+use super::frame::{bin_frame, strain_rate, total, BinSums, Layout, Tensor};
+use super::snapshot::Snapshot;
+use super::stats::{blocking, drift, ratio_of_means, Drift, Estimate};
+
+/// How the measured region is found in each frame.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum Region {
+    /// Between the centre lines of the lowest and highest plate (atom types ≥ 2).
+    Plates,
+    /// A fixed y range.
+    Fixed(f64, f64),
+}
+
+/// Settings of a stop measurement.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct StopSettings {
+    /// Contact classification.
+    pub classifier: Classifier,
+    /// Time step (for reconstructed ages).
+    pub dt: f64,
+    /// External pressure P_ext (δ = −σ_yx / P_ext).
+    pub p_ext: f64,
+    /// Region.
+    pub region: Region,
+    /// Number of profile bins.
+    pub nbins: usize,
+    /// Distance from the region boundaries excluded from the strain-rate fit
+    /// and the bulk density.
+    pub edge: f64,
+    /// Absolute floor of the drift test on ρ.
+    pub rho_floor: f64,
+}
+
+/// Per-frame whole-region series of a stop.
+#[derive(Debug, Clone, Default)]
+struct Series {
+    z: Vec<f64>,
+    z_solid: Vec<f64>,
+    sigma: [Vec<f64>; 4],
+    sigma_f: [Vec<f64>; 4],
+    gamma_dot: Vec<f64>,
+    nu: Vec<f64>,
+    height: Vec<f64>,
+    grains: Vec<f64>,
+}
+
+/// Tensor components in the order xx, yy, xy, yx (σ_ab = Σ d_a F_b / A).
+pub const COMPONENTS: [&str; 4] = ["xx", "yy", "xy", "yx"];
+
+fn comps(t: &Tensor) -> [f64; 4] {
+    [t[0][0], t[1][1], t[0][1], t[1][0]]
+}
+
+/// Accumulates the frames of one stop.
+#[derive(Debug, Clone)]
+pub struct StopAccumulator {
+    settings: StopSettings,
+    ages: AgeTracker,
+    warmup_until: Option<u64>,
+    series: Series,
+    bins: Vec<Vec<BinSums>>,
+    bin_y: Vec<Vec<f64>>,
+}
+
+/// One y-bin of a stop's profile.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct ProfileBin {
+    /// Mean bin centre.
+    pub y: f64,
+    /// Order parameter in the bin.
+    pub rho: Estimate,
+    /// Mean x-velocity.
+    pub vx: Estimate,
+    /// Area fraction.
+    pub nu: Estimate,
+    /// Contacts per frame.
+    pub z: f64,
+}
+
+/// The measured means of one stop.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct StopResult {
+    /// Frames used.
+    pub frames: usize,
+    /// Order parameter ρ = ⟨Z_s⟩/⟨Z⟩ (ratio of averages).
+    pub rho: Estimate,
+    /// Contacts in the region per frame.
+    pub z: Estimate,
+    /// Total stress σ (xx, yy, xy, yx).
+    pub sigma: [Estimate; 4],
+    /// Fluid part σ^f (xx, yy, xy, yx).
+    pub sigma_fluid: [Estimate; 4],
+    /// Normalised shear stress δ = −σ_yx / P_ext.
+    pub delta: Estimate,
+    /// q = σ^f_yx / σ_yx.
+    pub q: Estimate,
+    /// q_x = σ^f_xx / σ_xx.
+    pub q_x: Estimate,
+    /// q_y = σ^f_yy / σ_yy.
+    pub q_y: Estimate,
+    /// Strain rate γ̇ = ∂Vx/∂y in the bulk.
+    pub gamma_dot: Estimate,
+    /// Bulk area fraction ν.
+    pub nu: Estimate,
+    /// Region height.
+    pub height: Estimate,
+    /// Stationarity of the per-frame ρ.
+    pub drift_rho: Drift,
+    /// Stationarity of γ̇.
+    pub drift_gamma_dot: Drift,
+    /// Both stationary.
+    pub stationary: bool,
+    /// y-profile.
+    pub profile: Vec<ProfileBin>,
+}
+
+fn region_of(frame: &Snapshot, region: Region) -> (f64, f64) {
+    match region {
+        Region::Fixed(a, b) => (a, b),
+        Region::Plates => {
+            let mut kinds: Vec<u32> = frame
+                .grains
+                .iter()
+                .map(|g| g.kind)
+                .filter(|&k| k >= 2)
+                .collect();
+            kinds.sort_unstable();
+            kinds.dedup();
+            let mean_y = |kind: u32| {
+                let (s, n) = frame
+                    .grains
+                    .iter()
+                    .filter(|g| g.kind == kind)
+                    .fold((0.0, 0.0), |(s, n), g| (s + g.x[1], n + 1.0));
+                s / n
+            };
+            let ys: Vec<f64> = kinds.iter().map(|&k| mean_y(k)).collect();
+            if ys.len() >= 2 {
+                (
+                    ys.iter().copied().fold(f64::INFINITY, f64::min),
+                    ys.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                )
+            } else if ys.len() == 1 {
+                (ys[0], frame.geom.yhi)
+            } else {
+                (frame.geom.ylo, frame.geom.yhi)
+            }
+        }
+    }
+}
+
+impl StopAccumulator {
+    /// A new stop.
+    pub fn new(settings: StopSettings) -> Self {
+        Self {
+            settings,
+            ages: AgeTracker::default(),
+            warmup_until: None,
+            series: Series::default(),
+            bins: Vec::new(),
+            bin_y: Vec::new(),
+        }
+    }
+
+    /// Add a frame. With reconstructed ages, frames within t_c of the stop's
+    /// first frame only prime the age tracker (their contacts' ages are unknown).
+    pub fn push(&mut self, frame: &Snapshot) {
+        let s = self.settings;
+        let ages = self.ages.ages(frame, s.dt);
+        let exact = frame.contacts.iter().all(|c| c.age.is_some());
+        let until = *self
+            .warmup_until
+            .get_or_insert(frame.step + (s.classifier.t_c / s.dt).ceil() as u64);
+        if !exact && frame.step < until {
+            return;
+        }
+        let (y0, y1) = region_of(frame, s.region);
+        let layout = Layout {
+            y0,
+            y1,
+            nbins: s.nbins,
+            lx: frame.geom.lx,
+        };
+        let bins = bin_frame(frame, &layout, &s.classifier, &ages);
+        let t = total(&bins);
+        let se = &mut self.series;
+        se.z.push(t.z);
+        se.z_solid.push(t.z_solid);
+        let sig = comps(&t.stress());
+        let sig_f = comps(&t.stress_fluid());
+        for k in 0..4 {
+            se.sigma[k].push(sig[k]);
+            se.sigma_f[k].push(sig_f[k]);
+        }
+        if let Some(g) = strain_rate(&bins, &layout, s.edge) {
+            se.gamma_dot.push(g);
+        }
+        // bulk area fraction: bins whose centres are at least `edge` inside
+        let mut bulk = BinSums::default();
+        for (k, b) in bins.iter().enumerate() {
+            let (lo, hi) = layout.edges(k);
+            let yc = 0.5 * (lo + hi);
+            if yc >= y0 + s.edge && yc <= y1 - s.edge {
+                bulk.add(b);
+            }
+        }
+        if bulk.area > 0.0 {
+            se.nu.push(bulk.grain_area / bulk.area);
+        }
+        se.height.push(y1 - y0);
+        se.grains.push(t.grains);
+        self.bin_y.push(
+            (0..layout.nbins())
+                .map(|k| {
+                    let (lo, hi) = layout.edges(k);
+                    0.5 * (lo + hi)
+                })
+                .collect(),
+        );
+        self.bins.push(bins);
+    }
+
+    /// Frames used so far.
+    pub fn frames(&self) -> usize {
+        self.series.z.len()
+    }
+
+    /// The stop's means and errors; None without frames.
+    pub fn finish(&self) -> Option<StopResult> {
+        let se = &self.series;
+        if se.z.is_empty() {
+            return None;
+        }
+        let est = |x: &[f64]| {
+            if x.is_empty() {
+                Estimate {
+                    mean: f64::NAN,
+                    err: f64::NAN,
+                }
+            } else {
+                blocking(x).estimate
+            }
+        };
+        let sigma: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma[k]));
+        let sigma_fluid: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma_f[k]));
+        let p = self.settings.p_ext;
+        let delta = Estimate {
+            mean: -sigma[3].mean / p,
+            err: sigma[3].err / p.abs(),
+        };
+        let per_frame_rho: Vec<f64> = se
+            .z_solid
+            .iter()
+            .zip(&se.z)
+            .filter(|(_, &z)| z > 0.0)
+            .map(|(s, z)| s / z)
+            .collect();
+        let drift_rho = drift(&per_frame_rho, self.settings.rho_floor);
+        let drift_gamma_dot = drift(&se.gamma_dot, 0.0);
+        let nb = self.bins[0].len();
+        let profile = (0..nb)
+            .map(|k| {
+                let zs: Vec<f64> = self.bins.iter().map(|b| b[k].z_solid).collect();
+                let z: Vec<f64> = self.bins.iter().map(|b| b[k].z).collect();
+                let px: Vec<f64> = self.bins.iter().map(|b| b[k].momentum[0]).collect();
+                let m: Vec<f64> = self.bins.iter().map(|b| b[k].mass).collect();
+                let nu: Vec<f64> = self
+                    .bins
+                    .iter()
+                    .map(|b| b[k].grain_area / b[k].area)
+                    .collect();
+                let y = self.bin_y.iter().map(|v| v[k]).sum::<f64>() / self.bin_y.len() as f64;
+                ProfileBin {
+                    y,
+                    rho: ratio_of_means(&zs, &z),
+                    vx: ratio_of_means(&px, &m),
+                    nu: blocking(&nu).estimate,
+                    z: z.iter().sum::<f64>() / z.len() as f64,
+                }
+            })
+            .collect();
+        Some(StopResult {
+            frames: se.z.len(),
+            rho: ratio_of_means(&se.z_solid, &se.z),
+            z: est(&se.z),
+            q: ratio_of_means(&se.sigma_f[3], &se.sigma[3]),
+            q_x: ratio_of_means(&se.sigma_f[0], &se.sigma[0]),
+            q_y: ratio_of_means(&se.sigma_f[1], &se.sigma[1]),
+            sigma,
+            sigma_fluid,
+            delta,
+            gamma_dot: est(&se.gamma_dot),
+            nu: est(&se.nu),
+            height: est(&se.height),
+            stationary: !drift_rho.relaxing && !drift_gamma_dot.relaxing,
+            drift_rho,
+            drift_gamma_dot,
+            profile,
+        })
+    }
+}
