@@ -13,6 +13,8 @@
 //! - [`engine`]: the native DEM (state, neighbour grid, contact law, integrator, plates).
 //! - [`dump`]: LAMMPS-format dump writer (and reader).
 //! - [`run`]: executes a scene's protocol and writes a run directory.
+//! - [`measure`]: order parameter, stress split, strain rate, error bars.
+//! - [`theory`]: the continuum order-parameter theory.
 
 pub mod dump;
 pub mod engine;
@@ -22,5 +24,6 @@ pub mod measure;
 pub mod rng;
 pub mod run;
 pub mod scene;
+pub mod theory;
 
 pub use error::{Error, Result};

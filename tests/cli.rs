@@ -237,3 +237,28 @@ fn dumps_round_trip_f64_exactly() {
         }
     }
 }
+
+#[test]
+fn theory_layer_case_a_and_bifurcation_write_results() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    granflow()
+        .args([
+            "theory", "layer", "--p-ext", "50", "--v", "5", "--d", "5", "--out",
+        ])
+        .arg(dir.path())
+        .assert()
+        .success();
+    let v: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.path().join("layer.json")).expect("json"),
+    )
+    .expect("valid json");
+    let tau = v["solutions"][0]["tau"].as_f64().expect("tau");
+    // case (a) of the Letter with its fitted F: τ = 15.44 (docs/theory.md)
+    assert!((tau - 15.44).abs() < 0.01, "tau = {tau}");
+    granflow()
+        .args(["theory", "bifurcation", "--out"])
+        .arg(dir.path())
+        .assert()
+        .success();
+    assert!(dir.path().join("branches.csv").exists());
+}

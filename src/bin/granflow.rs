@@ -47,6 +47,11 @@ enum Cmd {
         /// Scene file (TOML).
         scene: PathBuf,
     },
+    /// Continuum order-parameter theory: bifurcation diagram, thick-layer profiles.
+    Theory {
+        #[command(subcommand)]
+        cmd: granflow::theory::cli::TheoryCommand,
+    },
     /// Write the initial state of a scene as a LAMMPS data file.
     Data {
         /// Scene file (TOML).
@@ -142,6 +147,7 @@ fn main() -> Result<()> {
                 derived::memory_estimate(&sc) as f64 / (1u64 << 20) as f64
             );
         }
+        Cmd::Theory { cmd } => granflow::theory::cli::run(cmd)?,
         Cmd::Data { scene, out } => {
             let sc = Scene::load(&scene)?;
             write_data_file(&sc, &out)?;

@@ -275,10 +275,10 @@ pub fn sym_tridiag_max_eig(diag: &[f64], off2: &[f64], tol: f64) -> f64 {
     0.5 * (lo + hi)
 }
 
-/// Seeded pseudo-random generator (SplitMix64) with Gaussian deviates (Box–Muller).
+/// Seeded Gaussian deviates (Box–Muller) on the crate's SplitMix64.
 #[derive(Clone, Debug)]
 pub struct Rng {
-    state: u64,
+    bits: crate::rng::SplitMix64,
     spare: Option<f64>,
 }
 
@@ -286,23 +286,14 @@ impl Rng {
     /// New generator from a seed.
     pub fn new(seed: u64) -> Self {
         Self {
-            state: seed ^ 0x9E37_79B9_7F4A_7C15,
+            bits: crate::rng::SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15),
             spare: None,
         }
     }
 
-    /// Next raw 64-bit value.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform deviate in (0, 1).
+    /// Uniform deviate in the open interval (0, 1).
     pub fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+        ((self.bits.next_u64() >> 11) as f64 + 0.5) / (1u64 << 53) as f64
     }
 
     /// Standard normal deviate.

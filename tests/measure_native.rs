@@ -1,0 +1,83 @@
+//! The measurement pipeline on native runs: age reconstruction from dump
+//! frames against the engine's exact ages.
+
+use std::path::Path;
+
+use granflow::engine::System;
+use granflow::measure::pipeline::settings_for;
+use granflow::measure::snapshot::Snapshot;
+use granflow::measure::stop::StopAccumulator;
+use granflow::scene::Scene;
+
+/// Strip what LAMMPS cannot dump: exact ages and sliding flags.
+fn as_lammps(mut s: Snapshot) -> Snapshot {
+    for c in &mut s.contacts {
+        c.age = None;
+        c.sliding = None;
+    }
+    s
+}
+
+#[test]
+fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
+    let sc = Scene::load(Path::new("scenes/couette.toml")).expect("scene");
+    let settings = settings_for(&sc);
+    let mut sys = System::new(&sc).expect("state");
+    // compress, then shear in the flowing range
+    sys.setup(0.0);
+    for _ in 0..40_000 {
+        sys.step();
+    }
+    sys.setup(0.35);
+    for _ in 0..10_000 {
+        sys.step();
+    }
+    let t_c_steps = settings.classifier.t_c / sc.dt;
+    let intervals = [5u64, 10, 25, 50, 100];
+    let mut exact: Vec<StopAccumulator> = intervals
+        .iter()
+        .map(|_| StopAccumulator::new(settings))
+        .collect();
+    let mut rec: Vec<StopAccumulator> = intervals
+        .iter()
+        .map(|_| StopAccumulator::new(settings))
+        .collect();
+    for _ in 0..20_000 {
+        sys.step();
+        for (k, &every) in intervals.iter().enumerate() {
+            if sys.step % every == 0 {
+                let snap = Snapshot::from_system(&sys);
+                exact[k].push(&snap);
+                rec[k].push(&as_lammps(snap));
+            }
+        }
+    }
+    let mut errors = Vec::new();
+    for (k, &every) in intervals.iter().enumerate() {
+        let e = exact[k].finish().expect("frames");
+        let r = rec[k].finish().expect("frames");
+        let err = r.rho.mean - e.rho.mean;
+        println!(
+            "dump every {every:>3} steps ({:.2} t_c): ρ exact {:.4} ± {:.4}, reconstructed {:.4} (error {err:+.4})",
+            every as f64 / t_c_steps,
+            e.rho.mean,
+            e.rho.err,
+            r.rho.mean
+        );
+        errors.push(err.abs());
+        // the exact-age result does not depend on the interval beyond its error
+        assert!(e.rho.err > 0.0);
+    }
+    // Two effects: the reconstructed age is a lower bound (contacts look
+    // younger, ρ lower), and a contact that breaks and re-forms between two
+    // frames looks continuous (older, ρ higher); the second wins here. The
+    // error is largest near an interval of t_c and falls towards zero with the
+    // interval; at ≤ t_c/5 it is far below the block error (measured: 2e-4 at
+    // t_c/10, 1.3e-3 at t_c/5, 2.4e-2 at t_c, block error 1.3e-2).
+    assert!(errors[0] <= 0.005, "error at t_c/10: {}", errors[0]);
+    assert!(errors[1] <= 0.005, "error at t_c/5: {}", errors[1]);
+    assert!(
+        errors[3] > errors[1] && errors[1] > errors[0],
+        "error does not grow with the interval"
+    );
+}
