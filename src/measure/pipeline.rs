@@ -17,15 +17,17 @@ use super::stop::{Region, StopAccumulator, StopResult, StopSettings};
 pub fn settings_for(scene: &Scene) -> StopSettings {
     let m = scene.grain_mass(0.5);
     let t_c = scene.contact.collision(0.5 * m).contact_time;
-    let p_ext = scene
-        .plates
-        .iter()
-        .filter_map(|p| match p.drive[1] {
-            Drive::Force { force, .. } if force < 0.0 => Some(-force / scene.domain.lx),
-            _ => None,
-        })
-        .next()
-        .unwrap_or(1.0);
+    let p_ext = scene.p_ext.unwrap_or_else(|| {
+        scene
+            .plates
+            .iter()
+            .filter_map(|p| match p.drive[1] {
+                Drive::Force { force, .. } if force < 0.0 => Some(-force / scene.domain.lx),
+                _ => None,
+            })
+            .next()
+            .unwrap_or(1.0)
+    });
     let region = if scene.plates.len() >= 2 {
         Region::Plates
     } else {

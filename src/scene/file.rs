@@ -47,6 +47,12 @@ pub struct SceneFile {
     /// Expert override: accept dt > t_c/10 (normally refused as unstable).
     #[serde(default)]
     pub allow_large_dt: bool,
+    /// Path of a parent scene this one overrides (resolved before parsing;
+    /// tables merge key by key, everything else is replaced).
+    pub extends: Option<String>,
+    /// External pressure P_ext on the layer (force per length); plate drives
+    /// refer to it through `pressure` and `shear`.
+    pub p_ext: Option<f64>,
 }
 
 /// `[box]`: periodic in x; y bounded unless `periodic_y`.
@@ -178,7 +184,7 @@ pub struct PlateFile {
 #[serde(deny_unknown_fields, tag = "mode", rename_all = "lowercase")]
 pub enum DriveFile {
     /// Free: moves under the total contact force plus an applied total force
-    /// `force + per_delta · δ` (LAMMPS `fix aveforce`).
+    /// `force + per_delta·δ + (pressure + shear·δ)·P_ext·Lx` (LAMMPS `fix aveforce`).
     Force {
         /// Applied total force on the plate.
         #[serde(default)]
@@ -186,6 +192,12 @@ pub enum DriveFile {
         /// Added total force per unit of the protocol's δ.
         #[serde(default)]
         per_delta: f64,
+        /// Added total force in units of P_ext·Lx (e.g. −1 on a top plate).
+        #[serde(default)]
+        pressure: f64,
+        /// Added total force per unit δ in units of P_ext·Lx (±1: the Letter's F1 = −F2 = δ P_ext Lx).
+        #[serde(default)]
+        shear: f64,
     },
     /// Held at rest (`fix setforce 0`).
     Fixed,

@@ -8,9 +8,65 @@ mod validate;
 
 use std::path::{Path, PathBuf};
 
+use serde::Deserialize;
+
 use crate::error::{Error, Result};
 
 pub use validate::validate;
+
+/// Parse TOML text and merge it over its `extends` chain. Returns the merged
+/// table and the chain of files (this one first).
+fn resolve(text: &str, path: &Path, depth: usize) -> Result<(toml::Value, Vec<PathBuf>)> {
+    let parse_err = |message: String| Error::SceneParse {
+        file: path.to_path_buf(),
+        message,
+    };
+    let mut value: toml::Value = toml::from_str(text).map_err(|e| {
+        parse_err(format!(
+            "{}\n  hint: every key is listed in docs/scenes.md",
+            e.to_string().trim_end()
+        ))
+    })?;
+    let parent = match value.as_table_mut().and_then(|t| t.remove("extends")) {
+        None => return Ok((value, vec![path.to_path_buf()])),
+        Some(toml::Value::String(p)) => p,
+        Some(other) => {
+            return Err(parse_err(format!(
+                "`extends` must be a path string, got {}",
+                other.type_str()
+            )))
+        }
+    };
+    if depth >= 8 {
+        return Err(parse_err(
+            "`extends` chain deeper than 8 files (a cycle?)".into(),
+        ));
+    }
+    let parent_path = path.parent().unwrap_or(Path::new(".")).join(&parent);
+    let parent_text =
+        std::fs::read_to_string(&parent_path).map_err(|e| Error::io(&parent_path, e))?;
+    let (mut base, mut chain) = resolve(&parent_text, &parent_path, depth + 1)?;
+    merge(&mut base, value);
+    chain.insert(0, path.to_path_buf());
+    Ok((base, chain))
+}
+
+/// Deep-merge `over` into `base`: tables key by key, anything else replaced.
+fn merge(base: &mut toml::Value, over: toml::Value) {
+    match (base, over) {
+        (toml::Value::Table(b), toml::Value::Table(o)) => {
+            for (k, v) in o {
+                match b.get_mut(&k) {
+                    Some(slot) => merge(slot, v),
+                    None => {
+                        b.insert(k, v);
+                    }
+                }
+            }
+        }
+        (slot, v) => *slot = v,
+    }
+}
 
 /// Parameters of the LAMMPS `gran/hooke/history` contact law (see lammps.md).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -250,23 +306,46 @@ pub struct Scene {
     pub segments: Vec<Segment>,
     /// Write the per-contact dump.
     pub dump_contacts: bool,
+    /// External pressure P_ext, if the scene declares it.
+    pub p_ext: Option<f64>,
     /// Neighbour skin.
     pub skin: f64,
 }
 
 impl Scene {
-    /// Read and validate a scene file.
+    /// Read and validate a scene file (resolving `extends`).
     pub fn load(path: &Path) -> Result<Scene> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         Scene::from_toml(&text, path)
     }
 
-    /// Parse and validate scene text; `path` names it in errors.
+    /// Parse and validate scene text; `path` names it in errors and anchors a
+    /// relative `extends`.
     pub fn from_toml(text: &str, path: &Path) -> Result<Scene> {
-        let raw: file::SceneFile = toml::from_str(text).map_err(|e| Error::SceneParse {
+        let (value, chain) = resolve(text, path, 0)?;
+        let origin = if chain.len() > 1 {
+            format!(
+                " (extends {})",
+                chain[1..]
+                    .iter()
+                    .map(|p| p.display().to_string())
+                    .collect::<Vec<_>>()
+                    .join(" → ")
+            )
+        } else {
+            String::new()
+        };
+        // A file without `extends` is parsed from its text, so that errors
+        // carry line and column.
+        let parsed = if chain.len() == 1 {
+            toml::from_str::<file::SceneFile>(text)
+        } else {
+            file::SceneFile::deserialize(value)
+        };
+        let raw = parsed.map_err(|e| Error::SceneParse {
             file: path.to_path_buf(),
             message: format!(
-                "{}\n  hint: every key is listed in docs/scenes.md",
+                "{}{origin}\n  hint: every key is listed in docs/scenes.md",
                 e.to_string().trim_end()
             ),
         })?;

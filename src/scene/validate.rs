@@ -95,12 +95,31 @@ fn contact_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactPar
     })
 }
 
-fn drive(ctx: &Ctx, field: &str, d: &DriveFile) -> Result<Drive> {
+fn drive(ctx: &Ctx, field: &str, d: &DriveFile, p_ext: Option<f64>, lx: f64) -> Result<Drive> {
     Ok(match *d {
-        DriveFile::Force { force, per_delta } => Drive::Force {
-            force: ctx.finite(&format!("{field}.force"), force)?,
-            per_delta: ctx.finite(&format!("{field}.per_delta"), per_delta)?,
-        },
+        DriveFile::Force {
+            force,
+            per_delta,
+            pressure,
+            shear,
+        } => {
+            let pressure = ctx.finite(&format!("{field}.pressure"), pressure)?;
+            let shear = ctx.finite(&format!("{field}.shear"), shear)?;
+            let load = if pressure != 0.0 || shear != 0.0 {
+                p_ext.ok_or_else(|| {
+                    ctx.err(
+                        format!("{field}.pressure"),
+                        "`pressure`/`shear` are in units of P_ext·Lx: set p_ext at the top level",
+                    )
+                })? * lx
+            } else {
+                0.0
+            };
+            Drive::Force {
+                force: ctx.finite(&format!("{field}.force"), force)? + pressure * load,
+                per_delta: ctx.finite(&format!("{field}.per_delta"), per_delta)? + shear * load,
+            }
+        }
         DriveFile::Fixed => Drive::Fixed,
         DriveFile::Velocity { value } => {
             Drive::Velocity(ctx.finite(&format!("{field}.value"), value)?)
@@ -276,6 +295,10 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
         }
     };
 
+    let p_ext = match raw.p_ext {
+        Some(p) => Some(ctx.non_negative("p_ext", p)?),
+        None => None,
+    };
     let contact = contact_params(&ctx, "contact", &raw.contact)?;
     let gravity = match &raw.gravity {
         Some(g) => Some(ctx.non_negative("gravity.g", g.g.unwrap_or(1.0))?),
@@ -385,8 +408,8 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
             count: n.round() as usize,
             grain_mass,
             drive: [
-                drive(&ctx, &format!("{f}.drive_x"), &p.drive_x)?,
-                drive(&ctx, &format!("{f}.drive_y"), &p.drive_y)?,
+                drive(&ctx, &format!("{f}.drive_x"), &p.drive_x, p_ext, lx)?,
+                drive(&ctx, &format!("{f}.drive_y"), &p.drive_y, p_ext, lx)?,
             ],
         });
     }
@@ -528,6 +551,7 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
         plates,
         segments,
         dump_contacts: raw.output.contacts.unwrap_or(true),
+        p_ext,
         skin,
     };
     check_timestep(&ctx, &scene, raw.allow_large_dt)?;
