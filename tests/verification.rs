@@ -349,3 +349,51 @@ fn oblique_impact_rolling_regime_ends_rolling_at_two_thirds() {
     );
     assert!(vx < 0.5 && -w * r / vx > 2.0, "spring reversal expected");
 }
+
+#[test]
+fn regression_prescribed_velocity_plate_stays_in_the_box_over_many_periods() {
+    // A plate pulled at V = 50 crosses the 10-wide box 5 times per unit time;
+    // its grains were once wrapped by a single period only, fell out of the
+    // cell list and let grains pass through the plate.
+    let sc = scene(
+        r#"
+dt = 1e-4
+[box]
+lx = 10.0
+ly = 6.0
+[grains]
+diameter = 1.0
+[[grains.list]]
+x = 5.0
+y = 3.4
+vy = 2.0
+[[plates]]
+name = "top"
+y = 4.5
+diameter = 1.0
+drive_x = { mode = "velocity", value = 50.0 }
+drive_y = { mode = "fixed" }
+[[protocol]]
+kind = "hold"
+duration = 1.0
+"#,
+    );
+    let mut sys = System::new(&sc).expect("state");
+    sys.setup(0.0);
+    for _ in 0..sc.total_steps() {
+        sys.step();
+        for i in 0..sys.grains.len() {
+            assert!(
+                (0.0..10.0).contains(&sys.grains.x[i].x),
+                "grain {i} at x = {}",
+                sys.grains.x[i].x
+            );
+        }
+        // the free grain bounces off the plate and never passes it
+        assert!(
+            sys.grains.x[0].y < 4.5,
+            "grain passed the plate at step {}",
+            sys.step
+        );
+    }
+}

@@ -51,23 +51,30 @@ impl Periodic {
         d
     }
 
-    /// Wrap a position into the primary box.
+    /// Wrap a position into the primary box (any number of periods away:
+    /// a prescribed-velocity plate travels many box lengths).
     #[inline]
     pub fn wrap(&self, x: &mut Vector) {
-        if x.x >= self.lx {
-            x.x -= self.lx;
-        } else if x.x < 0.0 {
-            x.x += self.lx;
-        }
+        x.x = wrap_coord(x.x, 0.0, self.lx);
         if self.periodic_y {
-            let yhi = self.ylo + self.ly;
-            if x.y >= yhi {
-                x.y -= self.ly;
-            } else if x.y < self.ylo {
-                x.y += self.ly;
-            }
+            x.y = wrap_coord(x.y, self.ylo, self.ly);
         }
     }
+}
+
+/// Wrap `v` into [lo, lo + len).
+#[inline]
+fn wrap_coord(v: f64, lo: f64, len: f64) -> f64 {
+    let hi = lo + len;
+    if v >= lo && v < hi {
+        return v;
+    }
+    let mut w = lo + (v - lo).rem_euclid(len);
+    if w >= hi {
+        // rem_euclid of a tiny negative offset rounds up to len
+        w = lo;
+    }
+    w
 }
 
 /// Do grains of these groups interact? (Grains of one plate do not.)
@@ -213,6 +220,28 @@ mod tests {
         }
         assert_eq!(pairs, brute);
         assert!(!pairs.is_empty());
+    }
+
+    #[test]
+    fn wrap_handles_many_periods_and_round_off() {
+        let geo = Periodic {
+            lx: 50.0,
+            ly: 10.0,
+            ylo: 0.0,
+            periodic_y: false,
+        };
+        for (x, expect) in [
+            (107.25, 7.25),
+            (-93.0, 7.0),
+            (50.0, 0.0),
+            (-1e-17, 0.0),
+            (49.5, 49.5),
+        ] {
+            let mut v = vector(x, 3.0);
+            geo.wrap(&mut v);
+            assert!((v.x - expect).abs() < 1e-12, "{x} -> {}", v.x);
+            assert!((0.0..50.0).contains(&v.x));
+        }
     }
 
     #[test]
