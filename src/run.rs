@@ -10,7 +10,7 @@ use crate::dump::writer::{write_atomic, AtomicFile};
 use crate::dump::DumpWriter;
 use crate::engine::{Group, System};
 use crate::error::{Error, Result};
-use crate::scene::{Scene, Segment, SegmentKind};
+use crate::scene::{Scene, Segment};
 
 /// Options of a native run.
 #[derive(Debug, Clone)]
@@ -210,8 +210,7 @@ pub fn run_scene_with(
             }
             sys.setup(seg.delta);
             let start_step = sys.step;
-            let recording = seg.kind == SegmentKind::Record && seg.dump_every > 0;
-            if recording && sys.step % seg.dump_every == 0 && dumps.last_step != Some(sys.step) {
+            if seg.dumps_at(sys.step) && dumps.last_step != Some(sys.step) {
                 dumps.frame(&sys)?;
                 observer.frame(&sys, seg_index);
             }
@@ -224,7 +223,7 @@ pub fn run_scene_with(
             for _ in 0..n {
                 sys.step();
                 done += 1;
-                if recording && sys.step % seg.dump_every == 0 {
+                if seg.dumps_at(sys.step) {
                     check_state(&sys, scene)?;
                     dumps.frame(&sys)?;
                     observer.frame(&sys, seg_index);

@@ -52,6 +52,35 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
             }
         }
     }
+    // Bursts: samples every 500 steps, each preceded by 5 frames spaced 10
+    // steps (spanning t_c); only the samples enter the statistics.
+    let burst_steps = |s: u64| {
+        let back = (500 - s % 500) % 500;
+        back % 10 == 0 && back / 10 < 6
+    };
+    let mut burst_settings = settings;
+    burst_settings.sample_every = Some(500);
+    let mut burst_rec = StopAccumulator::new(burst_settings);
+    let mut burst_exact = StopAccumulator::new(burst_settings);
+    for _ in 0..30_000 {
+        sys.step();
+        if burst_steps(sys.step) {
+            let snap = Snapshot::from_system(&sys);
+            burst_exact.push(&snap);
+            burst_rec.push(&as_lammps(snap));
+        }
+    }
+    let (be, br) = (
+        burst_exact.finish().expect("frames"),
+        burst_rec.finish().expect("frames"),
+    );
+    println!(
+        "bursts (6 frames at t_c/5 before each sample every 500 steps): ρ exact {:.4} ± {:.4}, reconstructed {:.4} ({} samples)",
+        be.rho.mean, be.rho.err, br.rho.mean, br.frames
+    );
+    assert_eq!(be.frames, br.frames);
+    assert!((be.rho.mean - br.rho.mean).abs() <= 0.005);
+
     let mut errors = Vec::new();
     for (k, &every) in intervals.iter().enumerate() {
         let e = exact[k].finish().expect("frames");

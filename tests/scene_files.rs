@@ -104,3 +104,20 @@ fn pressure_without_p_ext_is_refused() {
         .to_string();
     assert!(msg.contains("p_ext") && msg.contains("no-p.toml"), "{msg}");
 }
+
+#[test]
+fn bursts_dump_before_each_sample() {
+    let text = std::fs::read_to_string("scenes/verify/head-on.toml")
+        .expect("scene")
+        .replace("dump_every = 10", "dump_every = 100\nburst = [3, 10]");
+    let sc = Scene::from_toml(&text, Path::new("burst.toml")).expect("scene");
+    let seg = &sc.segments[0];
+    let dumped: Vec<u64> = (0..=300).filter(|&s| seg.dumps_at(s)).collect();
+    assert_eq!(dumped, vec![0, 80, 90, 100, 180, 190, 200, 280, 290, 300]);
+    assert!(seg.samples_at(200) && !seg.samples_at(190));
+    let bad = text.replace("burst = [3, 10]", "burst = [11, 10]");
+    let msg = Scene::from_toml(&bad, Path::new("burst.toml"))
+        .expect_err("too long")
+        .to_string();
+    assert!(msg.contains("burst"), "{msg}");
+}

@@ -55,6 +55,7 @@ pub fn settings_for(scene: &Scene) -> StopSettings {
         nbins: gap.round().max(1.0) as usize,
         edge: 2.0,
         rho_floor: 0.01,
+        sample_every: None,
     }
 }
 
@@ -78,7 +79,7 @@ pub struct StopRow {
 #[derive(Debug, Clone)]
 pub struct RunMeasure {
     settings: StopSettings,
-    segments: Vec<(usize, usize, Option<usize>, f64)>,
+    segments: Vec<(usize, usize, Option<usize>, f64, Option<u64>)>,
     current: Option<(usize, StopAccumulator)>,
     rows: Vec<StopRow>,
 }
@@ -93,7 +94,7 @@ impl RunMeasure {
                 .iter()
                 .enumerate()
                 .filter(|(_, s)| s.kind == SegmentKind::Record)
-                .map(|(i, s)| (i, s.stage, s.stop, s.delta))
+                .map(|(i, s)| (i, s.stage, s.stop, s.delta, s.burst.map(|_| s.dump_every)))
                 .collect(),
             current: None,
             rows: Vec::new(),
@@ -108,7 +109,12 @@ impl RunMeasure {
         if self.current.as_ref().is_some_and(|(s, _)| *s != segment) {
             self.close();
         }
-        let settings = self.settings;
+        let mut settings = self.settings;
+        settings.sample_every = self
+            .segments
+            .iter()
+            .find(|s| s.0 == segment)
+            .and_then(|s| s.4);
         let acc = &mut self
             .current
             .get_or_insert_with(|| (segment, StopAccumulator::new(settings)))
@@ -119,7 +125,7 @@ impl RunMeasure {
     fn close(&mut self) {
         if let Some((segment, acc)) = self.current.take() {
             if let Some(result) = acc.finish() {
-                let &(_, stage, stop, delta_set) = self
+                let &(_, stage, stop, delta_set, _) = self
                     .segments
                     .iter()
                     .find(|s| s.0 == segment)

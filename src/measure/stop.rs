@@ -33,6 +33,9 @@ pub struct StopSettings {
     pub edge: f64,
     /// Absolute floor of the drift test on ρ.
     pub rho_floor: f64,
+    /// With age bursts: only frames at multiples of this are samples; the
+    /// others only feed the age reconstruction.
+    pub sample_every: Option<u64>,
 }
 
 /// Per-frame whole-region series of a stop.
@@ -176,6 +179,13 @@ impl StopAccumulator {
             .warmup_until
             .get_or_insert(frame.step + (s.classifier.t_c / s.dt).ceil() as u64);
         if !exact && frame.step < until {
+            return;
+        }
+        if self
+            .settings
+            .sample_every
+            .is_some_and(|n| frame.step % n != 0)
+        {
             return;
         }
         let (y0, y1) = region_of(frame, s.region);

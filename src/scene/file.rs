@@ -234,6 +234,10 @@ pub struct StageFile {
     pub record: Option<f64>,
     /// Dump cadence in steps while recording (0 = no dumps).
     pub dump_every: Option<u64>,
+    /// Extra frames before each sample for contact-age reconstruction:
+    /// `[frames, spacing]` dumps at steps S − (frames−1)·spacing, ..., S − spacing, S
+    /// for every multiple S of `dump_every`.
+    pub burst: Option<[u64; 2]>,
     /// Thermo cadence in steps (default 1000).
     pub thermo_every: Option<u64>,
 }

@@ -271,8 +271,10 @@ pub struct Segment {
     pub delta: f64,
     /// Number of steps.
     pub steps: u64,
-    /// Dump cadence (steps), 0 for none.
+    /// Dump cadence (steps), 0 for none: the sample frames.
     pub dump_every: u64,
+    /// Age-reconstruction burst before each sample: (frames, spacing).
+    pub burst: Option<(u64, u64)>,
     /// Thermo cadence (steps).
     pub thermo_every: u64,
 }
@@ -310,6 +312,30 @@ pub struct Scene {
     pub p_ext: Option<f64>,
     /// Neighbour skin.
     pub skin: f64,
+}
+
+impl Segment {
+    /// Is a frame dumped at global step `step`? Samples at multiples of
+    /// `dump_every`; with a burst also the `frames − 1` steps spaced
+    /// `spacing` before each sample.
+    pub fn dumps_at(&self, step: u64) -> bool {
+        if self.kind != SegmentKind::Record || self.dump_every == 0 {
+            return false;
+        }
+        let r = step % self.dump_every;
+        match self.burst {
+            None => r == 0,
+            Some((frames, spacing)) => {
+                let back = (self.dump_every - r) % self.dump_every;
+                back % spacing == 0 && back / spacing < frames
+            }
+        }
+    }
+
+    /// Is `step` a sample frame (not only a burst frame)?
+    pub fn samples_at(&self, step: u64) -> bool {
+        self.kind == SegmentKind::Record && self.dump_every > 0 && step % self.dump_every == 0
+    }
 }
 
 impl Scene {

@@ -190,6 +190,20 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
         let field = format!("protocol[{i}]");
         let thermo_every = s.thermo_every.unwrap_or(1000).max(1);
         let dump_every = s.dump_every.unwrap_or(0);
+        let burst = match s.burst {
+            None => None,
+            Some([frames, spacing]) => {
+                if frames < 2 || spacing == 0 || (frames - 1) * spacing >= dump_every {
+                    return Err(ctx.err(
+                        format!("{field}.burst"),
+                        format!(
+                            "burst = [frames, spacing] needs frames ≥ 2, spacing ≥ 1 and (frames − 1)·spacing < dump_every = {dump_every}"
+                        ),
+                    ));
+                }
+                Some((frames, spacing))
+            }
+        };
         let single = |kind: SegmentKind| -> Result<Segment> {
             if s.deltas.is_some() || s.from.is_some() || s.settle.is_some() || s.record.is_some() {
                 return Err(ctx.err(
@@ -206,6 +220,7 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
                 kind,
                 delta: ctx.finite(&format!("{field}.delta"), s.delta.unwrap_or(0.0))?,
                 steps: ctx.steps(&format!("{field}.duration"), duration, dt)?,
+                burst,
                 dump_every: if kind == SegmentKind::Settle {
                     0
                 } else {
@@ -241,6 +256,7 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
                         delta,
                         steps: settle_steps,
                         dump_every: 0,
+                        burst: None,
                         thermo_every,
                     });
                     out.push(Segment {
@@ -250,6 +266,7 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
                         delta,
                         steps: record_steps,
                         dump_every,
+                        burst,
                         thermo_every,
                     });
                 }
