@@ -4,7 +4,7 @@
 
 use crate::engine::System;
 use crate::run::FrameObserver;
-use crate::scene::{Drive, Scene, SegmentKind};
+use crate::scene::{Drive, Scene, Segment, SegmentKind};
 
 use super::contacts::Classifier;
 use super::snapshot::Snapshot;
@@ -79,7 +79,7 @@ pub struct StopRow {
 #[derive(Debug, Clone)]
 pub struct RunMeasure {
     settings: StopSettings,
-    segments: Vec<(usize, usize, Option<usize>, f64, Option<u64>)>,
+    segments: Vec<(usize, Segment)>,
     current: Option<(usize, StopAccumulator)>,
     rows: Vec<StopRow>,
 }
@@ -94,7 +94,7 @@ impl RunMeasure {
                 .iter()
                 .enumerate()
                 .filter(|(_, s)| s.kind == SegmentKind::Record)
-                .map(|(i, s)| (i, s.stage, s.stop, s.delta, s.burst.map(|_| s.dump_every)))
+                .map(|(i, s)| (i, s.clone()))
                 .collect(),
             current: None,
             rows: Vec::new(),
@@ -114,7 +114,7 @@ impl RunMeasure {
             .segments
             .iter()
             .find(|s| s.0 == segment)
-            .and_then(|s| s.4);
+            .and_then(|(_, s)| s.burst.map(|_| s.dump_every));
         let acc = &mut self
             .current
             .get_or_insert_with(|| (segment, StopAccumulator::new(settings)))
@@ -125,16 +125,16 @@ impl RunMeasure {
     fn close(&mut self) {
         if let Some((segment, acc)) = self.current.take() {
             if let Some(result) = acc.finish() {
-                let &(_, stage, stop, delta_set, _) = self
+                let (_, seg) = self
                     .segments
                     .iter()
                     .find(|s| s.0 == segment)
                     .expect("known segment");
                 self.rows.push(StopRow {
                     segment,
-                    stage,
-                    stop,
-                    delta_set,
+                    stage: seg.stage,
+                    stop: seg.stop,
+                    delta_set: seg.delta,
                     result,
                 });
             }
