@@ -246,19 +246,26 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
                 let record = s
                     .record
                     .ok_or_else(|| ctx.err(format!("{field}.record"), "missing"))?;
-                let settle_steps = ctx.steps(&format!("{field}.settle"), settle, dt)?;
+                // settle = 0: record right after the step in δ (relaxation runs)
+                let settle_steps = if settle == 0.0 {
+                    0
+                } else {
+                    ctx.steps(&format!("{field}.settle"), settle, dt)?
+                };
                 let record_steps = ctx.steps(&format!("{field}.record"), record, dt)?;
                 for (k, &delta) in deltas.iter().enumerate() {
-                    out.push(Segment {
-                        stage: i,
-                        stop: Some(k),
-                        kind: SegmentKind::Settle,
-                        delta,
-                        steps: settle_steps,
-                        dump_every: 0,
-                        burst: None,
-                        thermo_every,
-                    });
+                    if settle_steps > 0 {
+                        out.push(Segment {
+                            stage: i,
+                            stop: Some(k),
+                            kind: SegmentKind::Settle,
+                            delta,
+                            steps: settle_steps,
+                            dump_every: 0,
+                            burst: None,
+                            thermo_every,
+                        });
+                    }
                     out.push(Segment {
                         stage: i,
                         stop: Some(k),
