@@ -1,0 +1,373 @@
+//! The Letter's fits, each with its uncertainty (physics.md §4, issue 5):
+//! q(ρ) = (1−ρ)^a, q_x = (1−ρ)^b, q_y = (1−ρ^c)^b', μ_f from σ^f_yx = μ_f γ̇
+//! at small γ̇, the jump points δ1 (up) and δ2 (down), and ρ*, A, δ* of F
+//! fitted to the fluid branch ρ−(δ).
+//!
+//! Fitting is weighted least squares by Levenberg–Marquardt with a
+//! central-difference Jacobian. Errors in x enter by effective variance
+//! σ² = σ_y² + (∂f/∂x σ_x)². Parameter errors are sqrt(diag((JᵀWJ)⁻¹)),
+//! scaled by sqrt(χ²/ν) when χ²/ν > 1 (the model does not describe the data
+//! within their errors: the spread, not the error bars, sets the uncertainty).
+
+use nalgebra::{DMatrix, DVector};
+
+use super::stats::Estimate;
+
+/// A fitted model.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Fit {
+    /// Parameter names.
+    pub names: Vec<&'static str>,
+    /// Best values with standard errors.
+    pub params: Vec<Estimate>,
+    /// χ² per degree of freedom.
+    pub chi2_red: f64,
+    /// Points used.
+    pub n: usize,
+}
+
+/// One data point (x ± σx, y ± σy).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Point {
+    /// Abscissa.
+    pub x: Estimate,
+    /// Ordinate.
+    pub y: Estimate,
+}
+
+/// Smallest error admitted on a point: a point quoted with zero error
+/// (e.g. ρ = 1 exactly) would otherwise get infinite weight.
+const ERR_FLOOR: f64 = 1e-6;
+
+/// Weighted Levenberg–Marquardt for y = f(x; p).
+pub fn levenberg_marquardt(
+    names: Vec<&'static str>,
+    points: &[Point],
+    p0: &[f64],
+    model: impl Fn(f64, &[f64]) -> f64,
+) -> Option<Fit> {
+    let n = points.len();
+    let m = p0.len();
+    if n <= m {
+        return None;
+    }
+    let sigma = |p: &[f64], pt: &Point| -> f64 {
+        let h = 1e-6 * pt.x.mean.abs().max(1e-3);
+        let slope = (model(pt.x.mean + h, p) - model(pt.x.mean - h, p)) / (2.0 * h);
+        let s2 = pt.y.err.powi(2) + (slope * pt.x.err).powi(2);
+        if s2.is_finite() {
+            s2.sqrt().max(ERR_FLOOR)
+        } else {
+            pt.y.err.max(ERR_FLOOR)
+        }
+    };
+    let chi2 = |p: &[f64]| -> f64 {
+        points
+            .iter()
+            .map(|pt| ((pt.y.mean - model(pt.x.mean, p)) / sigma(p, pt)).powi(2))
+            .sum()
+    };
+    let jac = |p: &[f64], s: &[f64]| -> DMatrix<f64> {
+        let mut j = DMatrix::zeros(n, m);
+        for k in 0..m {
+            let h = 1e-6 * p[k].abs().max(1e-6);
+            let mut hi = p.to_vec();
+            let mut lo = p.to_vec();
+            hi[k] += h;
+            lo[k] -= h;
+            for (i, pt) in points.iter().enumerate() {
+                j[(i, k)] = (model(pt.x.mean, &hi) - model(pt.x.mean, &lo)) / (2.0 * h) / s[i];
+            }
+        }
+        j
+    };
+    let mut p = p0.to_vec();
+    let mut c = chi2(&p);
+    if !c.is_finite() {
+        return None;
+    }
+    let mut lambda = 1e-3;
+    for _ in 0..200 {
+        let s: Vec<f64> = points.iter().map(|pt| sigma(&p, pt)).collect();
+        let j = jac(&p, &s);
+        let r = DVector::from_iterator(
+            n,
+            points
+                .iter()
+                .zip(&s)
+                .map(|(pt, si)| (pt.y.mean - model(pt.x.mean, &p)) / si),
+        );
+        let jtj = j.transpose() * &j;
+        let g = j.transpose() * r;
+        let mut improved = false;
+        let mut converged = false;
+        for _ in 0..20 {
+            let mut a = jtj.clone();
+            for k in 0..m {
+                a[(k, k)] *= 1.0 + lambda;
+                a[(k, k)] += 1e-12;
+            }
+            let Some(step) = a.lu().solve(&g) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let trial: Vec<f64> = p.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
+            let ct = chi2(&trial);
+            if ct.is_finite() && ct < c {
+                converged = (c - ct) < 1e-10 * c.max(1e-300);
+                p = trial;
+                c = ct;
+                lambda = (lambda / 10.0).max(1e-12);
+                improved = true;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved || converged {
+            break;
+        }
+    }
+    let s: Vec<f64> = points.iter().map(|pt| sigma(&p, pt)).collect();
+    let j = jac(&p, &s);
+    let cov = (j.transpose() * &j).try_inverse()?;
+    let dof = (n - m) as f64;
+    let scale = (c / dof).max(1.0).sqrt();
+    Some(Fit {
+        names,
+        params: (0..m)
+            .map(|k| Estimate {
+                mean: p[k],
+                err: cov[(k, k)].max(0.0).sqrt() * scale,
+            })
+            .collect(),
+        chi2_red: c / dof,
+        n,
+    })
+}
+
+/// q(ρ) = (1 − ρ)^a (also q_x with exponent b).
+pub fn fit_one_minus_rho_pow(points: &[Point]) -> Option<Fit> {
+    levenberg_marquardt(vec!["a"], points, &[2.0], |rho, p| {
+        (1.0 - rho).max(0.0).powf(p[0])
+    })
+}
+
+/// q_y(ρ) = (1 − ρ^c)^b'.
+pub fn fit_qy(points: &[Point]) -> Option<Fit> {
+    levenberg_marquardt(vec!["c", "b_prime"], points, &[1.0, 2.0], |rho, p| {
+        (1.0 - rho.max(0.0).powf(p[0])).max(0.0).powf(p[1])
+    })
+}
+
+/// μ_f from −σ^f_yx = μ_f γ̇ through the origin on the low-γ̇ points:
+/// points sorted by γ̇, the longest prefix (≥ 3 points) whose linear fit has
+/// χ²/ν ≤ 2 is "low". Returns the fit and the largest γ̇ used.
+pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
+    let mut pts: Vec<Point> = points.iter().copied().filter(|p| p.x.mean > 0.0).collect();
+    pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
+    let mut best = None;
+    for k in 3..=pts.len() {
+        let fit = levenberg_marquardt(vec!["mu_f"], &pts[..k], &[10.0], |g, p| p[0] * g)?;
+        if fit.chi2_red <= 2.0 || best.is_none() {
+            best = Some((fit, pts[k - 1].x.mean));
+        } else {
+            break;
+        }
+    }
+    best
+}
+
+/// The fluid branch of the Letter's F: ρ−(δ) = ρ*(1 − sqrt(1 − e^{−A(δ²−δ*²)}))
+/// for δ > δ*, fitted for (ρ*, A, δ*) to fluid-branch stops (ρ < `solid`).
+pub fn fit_fluid_branch(points: &[Point], solid: f64) -> Option<Fit> {
+    let pts: Vec<Point> = points
+        .iter()
+        .copied()
+        .filter(|p| p.y.mean < solid)
+        .collect();
+    levenberg_marquardt(
+        vec!["rho_star", "A", "delta_star"],
+        &pts,
+        &[0.6, 25.0, 0.26],
+        |d, p| {
+            let s = (-p[1] * (d * d - p[2] * p[2])).exp();
+            if s > 1.0 {
+                // below δ*: no fluid branch; continue smoothly towards ρ*
+                p[0]
+            } else {
+                p[0] * (1.0 - (1.0 - s).sqrt())
+            }
+        },
+    )
+}
+
+/// A jump of a ramp: the last stop on one branch and the first on the other.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Jump {
+    /// δ of the last stop before the jump.
+    pub before: f64,
+    /// δ of the first stop after it.
+    pub after: f64,
+    /// Midpoint with the standard deviation of a uniform distribution over the bracket.
+    pub delta: Estimate,
+}
+
+/// Jumps of a ramp given as (δ, ρ) in protocol order: δ1 where ρ first falls
+/// below `threshold` while δ rises, δ2 where it first rises above it while δ falls.
+pub fn jumps(stops: &[(f64, f64)], threshold: f64) -> (Option<Jump>, Option<Jump>) {
+    let jump = |a: f64, b: f64| Jump {
+        before: a,
+        after: b,
+        delta: Estimate {
+            mean: 0.5 * (a + b),
+            err: (b - a).abs() / 12f64.sqrt(),
+        },
+    };
+    let mut up = None;
+    let mut down = None;
+    for w in stops.windows(2) {
+        let ((d0, r0), (d1, r1)) = (w[0], w[1]);
+        if d1 > d0 && r0 >= threshold && r1 < threshold && up.is_none() {
+            up = Some(jump(d0, d1));
+        }
+        if d1 < d0 && r0 < threshold && r1 >= threshold && down.is_none() {
+            down = Some(jump(d0, d1));
+        }
+    }
+    (up, down)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    fn noisy(rng: &mut SplitMix64, v: f64, e: f64) -> Estimate {
+        // uniform noise of the same standard deviation as a Gaussian of width e
+        Estimate {
+            mean: v + e * 3f64.sqrt() * (2.0 * rng.uniform() - 1.0),
+            err: e,
+        }
+    }
+
+    #[test]
+    fn power_law_exponent_is_recovered_within_its_error() {
+        let mut rng = SplitMix64::new(9);
+        let mut pulls = Vec::new();
+        for _ in 0..50 {
+            let pts: Vec<Point> = (1..15)
+                .map(|k| {
+                    let rho = k as f64 / 16.0;
+                    Point {
+                        x: Estimate {
+                            mean: rho,
+                            err: 0.0,
+                        },
+                        y: noisy(&mut rng, (1.0 - rho).powf(2.5), 0.01),
+                    }
+                })
+                .collect();
+            let f = fit_one_minus_rho_pow(&pts).expect("fit");
+            pulls.push((f.params[0].mean - 2.5) / f.params[0].err);
+        }
+        let m = pulls.iter().sum::<f64>() / 50.0;
+        let sd = (pulls.iter().map(|p| (p - m) * (p - m)).sum::<f64>() / 49.0).sqrt();
+        assert!(
+            m.abs() < 0.4 && (sd - 1.0).abs() < 0.3,
+            "pull mean {m}, sd {sd}"
+        );
+    }
+
+    #[test]
+    fn qy_and_fluid_branch_fits_recover_the_letter_values() {
+        let mut rng = SplitMix64::new(4);
+        let pts: Vec<Point> = (1..20)
+            .map(|k| {
+                let rho = k as f64 / 20.0;
+                Point {
+                    x: Estimate {
+                        mean: rho,
+                        err: 0.0,
+                    },
+                    y: noisy(&mut rng, (1.0 - rho.powf(1.2)).powf(1.9), 0.005),
+                }
+            })
+            .collect();
+        let f = fit_qy(&pts).expect("fit");
+        assert!(
+            (f.params[0].mean - 1.2).abs() < 3.0 * f.params[0].err,
+            "{f:?}"
+        );
+        assert!(
+            (f.params[1].mean - 1.9).abs() < 3.0 * f.params[1].err,
+            "{f:?}"
+        );
+
+        let branch =
+            |d: f64| 0.6 * (1.0 - (1.0 - (-25.0 * (d * d - 0.26 * 0.26) as f64).exp()).sqrt());
+        let pts: Vec<Point> = (0..15)
+            .map(|k| {
+                let d = 0.27 + 0.015 * k as f64;
+                Point {
+                    x: Estimate { mean: d, err: 0.0 },
+                    y: noisy(&mut rng, branch(d), 0.003),
+                }
+            })
+            .collect();
+        let f = fit_fluid_branch(&pts, 0.9).expect("fit");
+        for (k, truth) in [0.6, 25.0, 0.26].iter().enumerate() {
+            assert!(
+                (f.params[k].mean - truth).abs() < 3.0 * f.params[k].err,
+                "{}: {:?}",
+                f.names[k],
+                f.params[k]
+            );
+        }
+    }
+
+    #[test]
+    fn mu_f_uses_the_linear_low_rate_points() {
+        // σ = 12 γ̇ up to γ̇ = 0.5, shear-thinning beyond
+        let pts: Vec<Point> = (1..12)
+            .map(|k| {
+                let g = 0.1 * k as f64;
+                let s = if g <= 0.5 {
+                    12.0 * g
+                } else {
+                    12.0 * 0.5 + 4.0 * (g - 0.5)
+                };
+                Point {
+                    x: Estimate {
+                        mean: g,
+                        err: 0.001,
+                    },
+                    y: Estimate { mean: s, err: 0.05 },
+                }
+            })
+            .collect();
+        let (f, gmax) = fit_mu_f(&pts).expect("fit");
+        assert!((f.params[0].mean - 12.0).abs() < 0.05, "{f:?}");
+        assert!(gmax <= 0.61, "used up to {gmax}");
+    }
+
+    #[test]
+    fn jumps_bracket_the_transitions() {
+        let ramp = [
+            (0.1, 1.0),
+            (0.2, 0.99),
+            (0.3, 0.98),
+            (0.34, 0.15),
+            (0.4, 0.05),
+            (0.3, 0.1),
+            (0.24, 0.12),
+            (0.2, 0.97),
+            (0.1, 1.0),
+        ];
+        let (up, down) = jumps(&ramp, 0.5);
+        let up = up.expect("up");
+        let down = down.expect("down");
+        assert_eq!((up.before, up.after), (0.3, 0.34));
+        assert_eq!((down.before, down.after), (0.24, 0.2));
+        assert!((up.delta.mean - 0.32).abs() < 1e-12);
+    }
+}
