@@ -303,8 +303,7 @@ mod tests {
             "{f:?}"
         );
 
-        let branch =
-            |d: f64| 0.6 * (1.0 - (1.0 - (-25.0 * (d * d - 0.26 * 0.26) as f64).exp()).sqrt());
+        let branch = |d: f64| 0.6 * (1.0 - (1.0 - (-25.0 * (d * d - 0.26 * 0.26)).exp()).sqrt());
         let pts: Vec<Point> = (0..15)
             .map(|k| {
                 let d = 0.27 + 0.015 * k as f64;
