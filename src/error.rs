@@ -43,6 +43,28 @@ pub enum Error {
         /// What is wrong.
         message: String,
     },
+    /// A reference engine's binary is not on PATH.
+    #[error("`{binary}` not found on PATH; install it with `{install}`")]
+    EngineMissing {
+        /// Binary name (`lmp`, `liggghts`).
+        binary: String,
+        /// Command that installs it.
+        install: String,
+    },
+    /// A reference engine run failed.
+    #[error("`{binary}` failed in {dir} ({status}): {error_line}{}", if context.is_empty() { String::new() } else { format!("\n{context}") })]
+    EngineFailed {
+        /// Binary name.
+        binary: String,
+        /// Deck directory it ran in.
+        dir: PathBuf,
+        /// Exit status.
+        status: String,
+        /// The engine's own `ERROR` line.
+        error_line: String,
+        /// Last lines of output when no `ERROR` line was printed.
+        context: String,
+    },
 }
 
 /// Library result type.

@@ -13,11 +13,13 @@
 //! - [`engine`]: the native DEM (state, neighbour grid, contact law, integrator, plates).
 //! - [`dump`]: LAMMPS-format dump writer (and reader).
 //! - [`run`]: executes a scene's protocol and writes a run directory.
+//! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, and their runners.
 
 pub mod dump;
 pub mod engine;
 pub mod error;
 pub mod math;
+pub mod reference;
 pub mod rng;
 pub mod run;
 pub mod scene;

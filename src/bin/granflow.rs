@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
+use granflow::reference::{run_deck, write_deck, Engine};
 use granflow::run::{run_scene, write_data_file, RunOptions};
 use granflow::scene::{derived, Scene};
 
@@ -42,6 +43,23 @@ enum Cmd {
     Check {
         /// Scene file (TOML).
         scene: PathBuf,
+    },
+    /// Write a LAMMPS or LIGGGHTS input deck and data file reproducing the native run.
+    Deck {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Reference engine: lammps or liggghts.
+        #[arg(long, default_value = "lammps")]
+        engine: String,
+        /// Output directory (created): in.deck, data.grains; dumps when run.
+        #[arg(long)]
+        out: PathBuf,
+        /// Run the engine on the deck (in --out) and stream its output.
+        #[arg(long)]
+        run: bool,
+        /// With --run: do not echo the engine's output.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Write the initial state of a scene as a LAMMPS data file.
     Data {
@@ -127,6 +145,37 @@ fn main() -> Result<()> {
                 "memory estimate: {:.1} MiB",
                 derived::memory_estimate(&sc) as f64 / (1u64 << 20) as f64
             );
+        }
+        Cmd::Deck {
+            scene,
+            engine,
+            out,
+            run,
+            quiet,
+        } => {
+            let eng = Engine::parse(&engine).with_context(|| {
+                format!("unknown engine {engine:?}: use `--engine lammps` or `--engine liggghts`")
+            })?;
+            let sc = Scene::load(&scene)?;
+            let files = write_deck(&sc, eng, &out, &scene.display().to_string())?;
+            println!(
+                "wrote {} and {}",
+                files.deck.display(),
+                files.data.display()
+            );
+            if run {
+                let report = run_deck(eng, &out, |line| {
+                    if !quiet {
+                        eprintln!("{}: {line}", eng.binary());
+                    }
+                })?;
+                println!(
+                    "{} finished in {:.2} s; dumps in {}",
+                    eng.binary(),
+                    report.wall_s,
+                    out.display()
+                );
+            }
         }
         Cmd::Data { scene, out } => {
             let sc = Scene::load(&scene)?;

@@ -117,6 +117,21 @@ pub struct GrainListFile {
 #[derive(Debug, Deserialize, Clone, Default)]
 #[serde(deny_unknown_fields)]
 pub struct ContactFile {
+    /// "lammps-hooke" (default: LAMMPS gran/hooke/history) or "liggghts-hooke"
+    /// (LIGGGHTS hooke/history from material properties).
+    pub model: Option<String>,
+    /// liggghts-hooke: Young's modulus.
+    pub youngs_modulus: Option<f64>,
+    /// liggghts-hooke: Poisson ratio.
+    pub poisson_ratio: Option<f64>,
+    /// liggghts-hooke: coefficient of restitution.
+    pub restitution: Option<f64>,
+    /// liggghts-hooke: friction coefficient (alias of `mu`).
+    pub friction: Option<f64>,
+    /// liggghts-hooke: characteristic velocity.
+    pub characteristic_velocity: Option<f64>,
+    /// liggghts-hooke: `ktToKnUser on` (kt = 2/7 kn); default false (kt = kn).
+    pub kt_to_kn: Option<bool>,
     /// Normal stiffness kn (mg/d); default 2e5.
     pub kn: Option<f64>,
     /// Tangential stiffness kt; default 2/7 kn.

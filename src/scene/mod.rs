@@ -12,9 +12,87 @@ use crate::error::{Error, Result};
 
 pub use validate::validate;
 
-/// Parameters of the LAMMPS `gran/hooke/history` contact law (see lammps.md).
+/// Which contact law a [`ContactParams`] describes.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub enum ContactModel {
+    /// LAMMPS `gran/hooke/history`: global kn, kt, γn·meff, γt·meff.
+    LammpsHooke,
+    /// LIGGGHTS 3.8 `gran model hooke tangential history`: kn, kt, γn, γt per
+    /// pair from material properties, R*, m* (see [`LiggghtsMaterial`]).
+    LiggghtsHooke(LiggghtsMaterial),
+}
+
+/// Material parameters of the LIGGGHTS Hooke model (one material for all
+/// grains, plates and walls). Source: LIGGGHTS-PUBLIC 3.8.0
+/// `src/normal_model_hooke.h`, `src/tangential_model_history.h`.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct LiggghtsMaterial {
+    /// Young's modulus Y.
+    pub youngs_modulus: f64,
+    /// Poisson ratio ν.
+    pub poisson_ratio: f64,
+    /// Coefficient of restitution e.
+    pub restitution: f64,
+    /// Characteristic velocity V_char.
+    pub characteristic_velocity: f64,
+    /// `ktToKnUser on`: kt = 0.285714286 kn (else kt = kn).
+    pub kt_to_kn: bool,
+}
+
+/// Per-pair coefficients of the LIGGGHTS Hooke model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LiggghtsPair {
+    /// Normal stiffness.
+    pub kn: f64,
+    /// Tangential stiffness.
+    pub kt: f64,
+    /// Normal damping (mass/time: F = kn δ − γn vn).
+    pub gamma_n: f64,
+    /// Tangential damping (mass/time).
+    pub gamma_t: f64,
+}
+
+impl LiggghtsMaterial {
+    /// Effective modulus Y* of two grains of this material: 1/Y* = 2 (1 − ν²)/Y
+    /// (LIGGGHTS `createYeff`).
+    pub fn y_eff(&self) -> f64 {
+        let nu = self.poisson_ratio;
+        let y = self.youngs_modulus;
+        1.0 / ((1.0 - nu * nu) / y + (1.0 - nu * nu) / y)
+    }
+
+    /// kn, kt, γn, γt for effective radius `reff` and mass `meff`, in the
+    /// operation order of `NormalModel<HOOKE>::surfacesIntersect`.
+    pub fn pair(&self, reff: f64, meff: f64) -> LiggghtsPair {
+        let y_eff = self.y_eff();
+        let sqrtval = reff.sqrt();
+        let v = self.characteristic_velocity;
+        let kn = 16. / 15.
+            * sqrtval
+            * y_eff
+            * (15. * meff * v * v / (16. * sqrtval * y_eff)).powf(0.2);
+        let kt = if self.kt_to_kn { kn * 0.285714286 } else { kn };
+        let log_e = self.restitution.ln();
+        let pi = std::f64::consts::PI;
+        let gamma_n = (4. * meff * kn / (1. + (pi / log_e) * (pi / log_e))).sqrt();
+        LiggghtsPair {
+            kn,
+            kt,
+            gamma_n,
+            gamma_t: gamma_n,
+        }
+    }
+}
+
+/// Parameters of the contact law. For [`ContactModel::LammpsHooke`] these are
+/// LAMMPS `gran/hooke/history`'s (see lammps.md); for
+/// [`ContactModel::LiggghtsHooke`] kn, kt, γn, γt hold the values of a pair of
+/// mean grains (for reports and the dt check) and the engine computes them
+/// per pair.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct ContactParams {
+    /// Contact law.
+    pub model: ContactModel,
     /// Normal stiffness kn.
     pub kn: f64,
     /// Tangential stiffness kt.
@@ -25,13 +103,14 @@ pub struct ContactParams {
     pub gamma_t: f64,
     /// Friction coefficient μ.
     pub mu: f64,
-    /// Clamp the normal force at ≥ 0 (LAMMPS `limit_damping`).
+    /// Clamp the normal force at ≥ 0 (LAMMPS `limit_damping`, LIGGGHTS `limitForce`).
     pub limit_damping: bool,
 }
 
 impl ContactParams {
     /// The Silbert-type default of physics.md: kn = 2e5, kt = 2/7 kn, γn = 50, γt = γn/2, μ = 0.5.
     pub const SILBERT: ContactParams = ContactParams {
+        model: ContactModel::LammpsHooke,
         kn: 2.0e5,
         kt: 2.0e5 * 2.0 / 7.0,
         gamma_n: 50.0,

@@ -61,6 +61,30 @@ impl Ctx<'_> {
 }
 
 fn contact_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactParams> {
+    match c.model.as_deref() {
+        None | Some("lammps-hooke") => {}
+        Some("liggghts-hooke") => return liggghts_params(ctx, prefix, c),
+        Some(other) => {
+            return Err(ctx.err(
+                format!("{prefix}.model"),
+                format!("unknown contact model {other:?}; use \"lammps-hooke\" or \"liggghts-hooke\""),
+            ))
+        }
+    }
+    let liggghts_only = [
+        ("youngs_modulus", c.youngs_modulus.is_some()),
+        ("poisson_ratio", c.poisson_ratio.is_some()),
+        ("restitution", c.restitution.is_some()),
+        ("friction", c.friction.is_some()),
+        ("characteristic_velocity", c.characteristic_velocity.is_some()),
+        ("kt_to_kn", c.kt_to_kn.is_some()),
+    ];
+    if let Some((k, _)) = liggghts_only.iter().find(|(_, set)| *set) {
+        return Err(ctx.err(
+            format!("{prefix}.{k}"),
+            "this key belongs to model = \"liggghts-hooke\"; set the model or remove the key",
+        ));
+    }
     let kn = ctx.positive(&format!("{prefix}.kn"), c.kn.unwrap_or(2.0e5))?;
     let kt = ctx.non_negative(&format!("{prefix}.kt"), c.kt.unwrap_or(kn * 2.0 / 7.0))?;
     let gamma_n = ctx.non_negative(&format!("{prefix}.gamma_n"), c.gamma_n.unwrap_or(50.0))?;
@@ -86,10 +110,71 @@ fn contact_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactPar
         ));
     }
     Ok(ContactParams {
+        model: ContactModel::LammpsHooke,
         kn,
         kt,
         gamma_n,
         gamma_t,
+        mu,
+        limit_damping: c.limit_damping.unwrap_or(false),
+    })
+}
+
+/// `model = "liggghts-hooke"`: material parameters; kn… of a mean pair
+/// (unit grains of unit mass) kept for reports.
+fn liggghts_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactParams> {
+    let lammps_only = [
+        ("kn", c.kn.is_some()),
+        ("kt", c.kt.is_some()),
+        ("gamma_n", c.gamma_n.is_some()),
+        ("gamma_t", c.gamma_t.is_some()),
+        ("dampflag", c.dampflag.is_some()),
+    ];
+    if let Some((k, _)) = lammps_only.iter().find(|(_, set)| *set) {
+        return Err(ctx.err(
+            format!("{prefix}.{k}"),
+            "model = \"liggghts-hooke\" derives kn, kt and damping from youngs_modulus, \
+             poisson_ratio, restitution and characteristic_velocity; remove this key",
+        ));
+    }
+    let need = |k: &str, v: Option<f64>| {
+        v.ok_or_else(|| ctx.err(format!("{prefix}.{k}"), "required by model = \"liggghts-hooke\""))
+    };
+    let y = ctx.positive(&format!("{prefix}.youngs_modulus"), need("youngs_modulus", c.youngs_modulus)?)?;
+    let nu = need("poisson_ratio", c.poisson_ratio)?;
+    if !(0.0..0.5).contains(&nu) {
+        return Err(ctx.err(format!("{prefix}.poisson_ratio"), format!("must be in [0, 0.5), got {nu}")));
+    }
+    let e = need("restitution", c.restitution)?;
+    if !(e > 0.0 && e <= 1.0) {
+        return Err(ctx.err(format!("{prefix}.restitution"), format!("must be in (0, 1], got {e}")));
+    }
+    let v = ctx.positive(
+        &format!("{prefix}.characteristic_velocity"),
+        need("characteristic_velocity", c.characteristic_velocity)?,
+    )?;
+    let mu = match (c.friction, c.mu) {
+        (Some(_), Some(_)) => {
+            return Err(ctx.err(format!("{prefix}.mu"), "give either friction or mu, not both"))
+        }
+        (Some(f), None) | (None, Some(f)) => ctx.non_negative(&format!("{prefix}.friction"), f)?,
+        (None, None) => 0.5,
+    };
+    let material = LiggghtsMaterial {
+        youngs_modulus: y,
+        poisson_ratio: nu,
+        restitution: e,
+        characteristic_velocity: v,
+        kt_to_kn: c.kt_to_kn.unwrap_or(false),
+    };
+    // a pair of unit grains of unit mass: R* = 1/4, m* = 1/2 (γ per meff for reports)
+    let mean = material.pair(0.25, 0.5);
+    Ok(ContactParams {
+        model: ContactModel::LiggghtsHooke(material),
+        kn: mean.kn,
+        kt: mean.kt,
+        gamma_n: mean.gamma_n / 0.5,
+        gamma_t: mean.gamma_t / 0.5,
         mu,
         limit_damping: c.limit_damping.unwrap_or(false),
     })

@@ -1,0 +1,406 @@
+//! LAMMPS decks (`pair_style gran/hooke/history`, 29 Sep 2021) reproducing a
+//! native run: same initial state (data file with bit-exact masses), same
+//! contact law, plates, walls, gravity, protocol segments and dump cadence.
+//! Semantics follow /work/shared/notes/lammps.md; each detail relied upon is
+//! confirmed by a deck in `tests/lammps_details.rs`.
+
+use std::fmt::Write as _;
+
+use crate::engine::System;
+use crate::error::Result;
+use crate::scene::{ContactModel, ContactParams, Drive, Scene, SegmentKind};
+
+use super::{next_dump_formula, num, output_plan, CONTACT_DUMP, DATA_FILE, GRAIN_DUMP};
+
+/// `dump custom` keywords, in the order of [`crate::dump::GRAIN_COLUMNS`].
+pub const GRAIN_DUMP_KEYWORDS: &str = "id type x y vx vy omegaz radius mass fx fy tqz";
+
+/// ID of the `compute pair/local` of the contact dump.
+pub const PAIR_COMPUTE: &str = "gf_pair";
+/// ID of the `compute property/local` of the contact dump.
+pub const PROP_COMPUTE: &str = "gf_ids";
+
+/// LAMMPS column names of the contact dump and the native names they map to
+/// (`dump local` has no `colname` in this LAMMPS version).
+pub const CONTACT_ALIASES: &[(&str, &str)] = &[
+    ("c_gf_ids[1]", "id1"),
+    ("c_gf_ids[2]", "id2"),
+    ("c_gf_pair[1]", "dist"),
+    ("c_gf_pair[2]", "fn"),
+    ("c_gf_pair[3]", "ftx"),
+    ("c_gf_pair[4]", "fty"),
+    ("c_gf_pair[5]", "ft"),
+];
+
+/// The mass LAMMPS assigns to a grain read from an `atom_style sphere` data
+/// file: density · (4π/3 · r · r · r), in that operation order
+/// (`AtomVecSphere::data_atom_post`, also in 2D).
+pub fn sphere_mass(density: f64, radius: f64) -> f64 {
+    density * (4.0 * std::f64::consts::PI / 3.0 * radius * radius * radius)
+}
+
+/// A density for which [`sphere_mass`] gives exactly `mass` (searched over
+/// neighbouring doubles; falls back to the nearest one).
+pub fn exact_density(mass: f64, radius: f64) -> f64 {
+    let v = 4.0 * std::f64::consts::PI / 3.0 * radius * radius * radius;
+    let rho0 = mass / v;
+    let mut best = rho0;
+    let mut best_err = (sphere_mass(rho0, radius) - mass).abs();
+    let mut lo = rho0;
+    let mut hi = rho0;
+    for _ in 0..8 {
+        lo = f64::from_bits(lo.to_bits() - 1);
+        hi = f64::from_bits(hi.to_bits() + 1);
+        for c in [lo, hi] {
+            let e = (sphere_mass(c, radius) - mass).abs();
+            if e < best_err {
+                best = c;
+                best_err = e;
+            }
+        }
+        if best_err == 0.0 {
+            break;
+        }
+    }
+    best
+}
+
+/// The data file (`atom_style sphere`) of the native initial state: ids in
+/// native index order, types 1 (free) and 2 + p (plate p), exact masses,
+/// velocities and spins.
+pub fn data_file(scene: &Scene, sys: &System, source: &str) -> String {
+    let g = &sys.grains;
+    let d = &scene.domain;
+    let mut s = String::new();
+    let _ = writeln!(s, "LAMMPS data file written by granflow from {source}\n");
+    let _ = writeln!(
+        s,
+        "{} atoms\n{} atom types\n",
+        g.len(),
+        1 + scene.plates.len()
+    );
+    let _ = writeln!(s, "{} {} xlo xhi", num(0.0), num(d.lx));
+    let _ = writeln!(s, "{} {} ylo yhi", num(d.ylo), num(d.yhi));
+    let _ = writeln!(s, "{} {} zlo zhi\n", num(-0.5), num(0.5));
+    let _ = writeln!(s, "Atoms # sphere\n");
+    for i in 0..g.len() {
+        let r = g.radius[i];
+        let _ = writeln!(
+            s,
+            "{} {} {} {} {} {} 0.0",
+            i + 1,
+            g.group[i].atom_type(),
+            num(2.0 * r),
+            num(exact_density(g.mass[i], r)),
+            num(g.x[i].x),
+            num(g.x[i].y)
+        );
+    }
+    let _ = writeln!(s, "\nVelocities\n");
+    for i in 0..g.len() {
+        let _ = writeln!(
+            s,
+            "{} {} {} 0.0 0.0 0.0 {}",
+            i + 1,
+            num(g.v[i].x),
+            num(g.v[i].y),
+            num(g.omega[i])
+        );
+    }
+    s
+}
+
+/// The six `gran/hooke/history` arguments (kt and γt explicit, dampflag 1)
+/// and `limit_damping` if set.
+pub fn hooke_args(p: &ContactParams) -> String {
+    let mut s = format!(
+        "{} {} {} {} {} 1",
+        num(p.kn),
+        num(p.kt),
+        num(p.gamma_n),
+        num(p.gamma_t),
+        num(p.mu)
+    );
+    if p.limit_damping {
+        s.push_str(" limit_damping");
+    }
+    s
+}
+
+/// Group name of plate `p`.
+pub fn plate_group(scene: &Scene, p: usize) -> String {
+    format!("plate_{}", sanitize(&scene.plates[p].name))
+}
+
+fn sanitize(name: &str) -> String {
+    name.chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect()
+}
+
+/// Commands shared by the LAMMPS and LIGGGHTS decks: plate integration and
+/// driving, δ variables. `integrate_free` and `interactions` are the
+/// engine-specific parts, inserted in LAMMPS' fix order (integrators,
+/// gravity, walls, plate forces, enforce2d).
+pub(crate) struct Common<'a> {
+    pub scene: &'a Scene,
+}
+
+impl Common<'_> {
+    /// Groups by type.
+    pub fn groups(&self, s: &mut String) {
+        let _ = writeln!(s, "group free type 1");
+        for p in 0..self.scene.plates.len() {
+            let _ = writeln!(s, "group {} type {}", plate_group(self.scene, p), 2 + p);
+        }
+    }
+
+    /// `neigh_modify exclude` of plate–plate pairs within one plate.
+    pub fn excludes(&self) -> String {
+        (0..self.scene.plates.len())
+            .map(|p| format!(" exclude type {} {}", 2 + p, 2 + p))
+            .collect()
+    }
+
+    /// Plate integrators: `fix move linear` for prescribed components (NULL
+    /// ones integrated as `fix nve`), else `fix nve` (plates never spin).
+    pub fn plate_integrators(&self, s: &mut String) {
+        for (p, plate) in self.scene.plates.iter().enumerate() {
+            let grp = plate_group(self.scene, p);
+            let vel = |c: usize| match plate.drive[c] {
+                Drive::Velocity(v) => Some(v),
+                _ => None,
+            };
+            if vel(0).is_some() || vel(1).is_some() {
+                let f = |c: usize| vel(c).map_or("NULL".to_string(), num);
+                let _ = writeln!(
+                    s,
+                    "fix {grp}_move {grp} move linear {} {} 0.0 units box",
+                    f(0),
+                    f(1)
+                );
+            } else {
+                let _ = writeln!(s, "fix {grp}_nve {grp} nve");
+            }
+        }
+    }
+
+    /// δ variable and per-grain plate forces (`fix aveforce` adds the value
+    /// to every grain: total/N), then `fix setforce` for held components.
+    pub fn plate_forces(&self, s: &mut String) {
+        let _ = writeln!(s, "variable delta equal {}", num(self.first_delta()));
+        for (p, plate) in self.scene.plates.iter().enumerate() {
+            let grp = plate_group(self.scene, p);
+            let n = plate.count;
+            let mut ave = Vec::new();
+            let mut set = Vec::new();
+            let mut any_ave = false;
+            let mut any_set = false;
+            for (c, axis) in ["x", "y"].iter().enumerate() {
+                match plate.drive[c] {
+                    Drive::Force { force, per_delta } => {
+                        let _ = writeln!(
+                            s,
+                            "variable {grp}_f{axis} equal ({}+{}*v_delta)/{n}",
+                            num(force),
+                            num(per_delta)
+                        );
+                        ave.push(format!("v_{grp}_f{axis}"));
+                        set.push("NULL".to_string());
+                        any_ave = true;
+                    }
+                    Drive::Fixed => {
+                        ave.push("NULL".into());
+                        set.push("0.0".into());
+                        any_set = true;
+                    }
+                    Drive::Velocity(_) => {
+                        ave.push("NULL".into());
+                        set.push("NULL".into());
+                    }
+                }
+            }
+            if any_ave {
+                let _ = writeln!(
+                    s,
+                    "fix {grp}_ave {grp} aveforce {} {} NULL",
+                    ave[0], ave[1]
+                );
+            }
+            if any_set {
+                let _ = writeln!(
+                    s,
+                    "fix {grp}_hold {grp} setforce {} {} NULL",
+                    set[0], set[1]
+                );
+            }
+        }
+    }
+
+    fn first_delta(&self) -> f64 {
+        self.scene.segments.first().map_or(0.0, |s| s.delta)
+    }
+
+    /// Gravity on free grains only (as the native engine).
+    pub fn gravity(&self, s: &mut String) {
+        if let Some(g) = self.scene.gravity {
+            let _ = writeln!(s, "fix gravity free gravity {} vector 0 -1 0", num(g));
+        }
+    }
+
+    /// Wall plane arguments `yplane lo hi` (NULL for a missing side).
+    pub fn wall_plane(&self) -> Option<String> {
+        let w = self.scene.walls?;
+        let f = |v: Option<f64>| v.map_or("NULL".to_string(), num);
+        Some(format!("yplane {} {}", f(w.ylo), f(w.yhi)))
+    }
+}
+
+/// How dumps are written by one engine.
+pub(crate) struct DumpStyle {
+    /// `dump_modify` precision arguments for the grain dump.
+    pub grain_format: String,
+    /// Contact dump definition after `dump ID all local N file` (columns), if any.
+    pub contact_columns: Option<String>,
+    /// `dump_modify` precision arguments for the contact dump.
+    pub contact_format: String,
+}
+
+/// The protocol: one `run` per native segment, dumps defined per segment
+/// with a variable cadence (`dump_modify every v_...`) so that frames fall
+/// on exactly the native steps (see [`super::output_plan`]).
+pub(crate) fn protocol(scene: &Scene, style: &DumpStyle, s: &mut String) {
+    let plan = output_plan(scene);
+    let mut created = false;
+    for (k, (seg, out)) in scene.segments.iter().zip(&plan).enumerate() {
+        let kind = match seg.kind {
+            SegmentKind::Settle => "settle",
+            SegmentKind::Record => "record",
+        };
+        let _ = writeln!(
+            s,
+            "\n# segment {k}: stage {}{}, {kind}, delta = {}, steps {}..{}",
+            seg.stage,
+            seg.stop.map_or(String::new(), |p| format!(" stop {p}")),
+            num(seg.delta),
+            out.start,
+            out.end
+        );
+        let _ = writeln!(s, "variable delta equal {}", num(seg.delta));
+        let _ = writeln!(s, "thermo {}", seg.thermo_every);
+        if out.dumps() {
+            let append = if created { " append yes" } else { "" };
+            let _ = writeln!(s, "variable gf_next{k} equal \"{}\"", next_dump_formula(out));
+            let first = if out.at_setup { "yes" } else { "no" };
+            let _ = writeln!(
+                s,
+                "dump gf_grains all custom 1 {GRAIN_DUMP} {GRAIN_DUMP_KEYWORDS}"
+            );
+            let _ = writeln!(
+                s,
+                "dump_modify gf_grains every v_gf_next{k} first {first} {}{append}",
+                style.grain_format
+            );
+            if let Some(cols) = &style.contact_columns {
+                let _ = writeln!(s, "dump gf_contacts all local 1 {CONTACT_DUMP} {cols}");
+                let _ = writeln!(
+                    s,
+                    "dump_modify gf_contacts every v_gf_next{k} first {first} {}{append}",
+                    style.contact_format
+                );
+            }
+            created = true;
+        }
+        let _ = writeln!(s, "run {}", seg.steps);
+        if out.dumps() {
+            let _ = writeln!(s, "undump gf_grains");
+            if style.contact_columns.is_some() {
+                let _ = writeln!(s, "undump gf_contacts");
+            }
+        }
+    }
+}
+
+/// The LAMMPS deck and data file of a scene.
+pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
+    let sys = System::new(scene)?;
+    let data = data_file(scene, &sys, source);
+    let c = Common { scene };
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "# LAMMPS (29 Sep 2021) deck written by granflow from {source}; do not edit:\n\
+         # regenerate with `granflow deck` / `cargo xtask decks`.\n\
+         # Same initial state, contact law, plates, walls, gravity, protocol and dump\n\
+         # cadence as the native engine (docs/reference.md)."
+    );
+    if scene.contact.model != ContactModel::LammpsHooke {
+        return Err(crate::Error::SceneInvalid {
+            file: scene.source.clone(),
+            field: "contact.model".into(),
+            message: "the LAMMPS deck needs the gran/hooke/history parameter set; \
+                      use `--engine liggghts` for model = \"liggghts-hooke\""
+                .into(),
+        });
+    }
+    let d = &scene.domain;
+    let _ = writeln!(s, "units lj\ndimension 2");
+    let _ = writeln!(
+        s,
+        "boundary p {} p",
+        if d.periodic_y { "p" } else { "f" }
+    );
+    let _ = writeln!(s, "atom_style sphere");
+    // no spatial sorting: local index = id − 1 = native index (summation order)
+    let _ = writeln!(s, "atom_modify map array sort 0 0.0");
+    let _ = writeln!(s, "comm_modify vel yes");
+    let _ = writeln!(s, "read_data {DATA_FILE}");
+    c.groups(&mut s);
+    let _ = writeln!(s, "\npair_style gran/hooke/history {}", hooke_args(&scene.contact));
+    let _ = writeln!(s, "pair_coeff * *");
+    let _ = writeln!(s, "neighbor {} bin", num(scene.skin));
+    let _ = writeln!(
+        s,
+        "neigh_modify delay 0 every 1 check yes{}",
+        c.excludes()
+    );
+    let _ = writeln!(s, "timestep {}", num(scene.dt));
+    let _ = writeln!(s, "\n# integrators");
+    let _ = writeln!(s, "fix gf_nve free nve/sphere disc");
+    c.plate_integrators(&mut s);
+    let _ = writeln!(s, "\n# post_force in native order: gravity, walls, plates");
+    c.gravity(&mut s);
+    if let (Some(w), Some(plane)) = (scene.walls, c.wall_plane()) {
+        let _ = writeln!(
+            s,
+            "fix gf_walls free wall/gran hooke/history {} {plane}",
+            hooke_args(&w.contact)
+        );
+    }
+    c.plate_forces(&mut s);
+    let _ = writeln!(s, "fix gf_2d all enforce2d");
+    let _ = writeln!(s, "\n# per-contact output (single(): see docs/reference.md)");
+    let _ = writeln!(
+        s,
+        "compute {PAIR_COMPUTE} all pair/local dist force p1 p2 p4 cutoff radius"
+    );
+    let _ = writeln!(
+        s,
+        "compute {PROP_COMPUTE} all property/local patom1 patom2 cutoff radius"
+    );
+    let _ = writeln!(s, "thermo_style custom step time ke atoms");
+    let _ = writeln!(s, "thermo_modify norm no");
+    let style = DumpStyle {
+        grain_format: "format float %.17g".into(),
+        contact_columns: scene.dump_contacts.then(|| {
+            CONTACT_ALIASES
+                .iter()
+                .map(|(l, _)| *l)
+                .collect::<Vec<_>>()
+                .join(" ")
+        }),
+        contact_format: "format float %.17g".into(),
+    };
+    protocol(scene, &style, &mut s);
+    Ok((s, data))
+}

@@ -1,0 +1,254 @@
+//! Reference decks: a [`Scene`] written as a LAMMPS or LIGGGHTS input deck
+//! plus a data file that start from exactly the native initial state, and a
+//! runner for the reference binaries.
+//!
+//! - [`lammps`]: `gran/hooke/history` decks (lammps.md semantics).
+//! - [`liggghts`]: LIGGGHTS 3.8 `gran model hooke tangential history` decks.
+//! - [`runner`]: runs `lmp` / `liggghts`, streams progress, surfaces `ERROR` lines.
+//!
+//! The output cadence is computed once here ([`output_plan`]) from the same
+//! rules as [`crate::run::run_scene`], so both engines write frames at the
+//! same global steps.
+
+pub mod lammps;
+pub mod liggghts;
+pub mod runner;
+
+use std::path::{Path, PathBuf};
+
+use crate::dump::writer::write_atomic;
+use crate::error::{Error, Result};
+use crate::scene::{Scene, SegmentKind};
+
+pub use runner::{run_deck, RunReport};
+
+/// Name of the input deck inside a deck directory.
+pub const DECK_FILE: &str = "in.deck";
+/// Name of the data file inside a deck directory.
+pub const DATA_FILE: &str = "data.grains";
+/// Per-grain dump written by a deck (same name as the native run).
+pub const GRAIN_DUMP: &str = "grains.dump";
+/// Per-contact dump written by a deck (same name as the native run).
+pub const CONTACT_DUMP: &str = "contacts.dump";
+
+/// A reference engine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Engine {
+    /// LAMMPS (`lmp`), `pair_style gran/hooke/history`.
+    Lammps,
+    /// LIGGGHTS 3.8 (`liggghts`), `pair_style gran model hooke tangential history`.
+    Liggghts,
+}
+
+impl Engine {
+    /// Binary name on PATH.
+    pub fn binary(self) -> &'static str {
+        match self {
+            Engine::Lammps => "lmp",
+            Engine::Liggghts => "liggghts",
+        }
+    }
+
+    /// Identifier used in file headers and messages.
+    pub fn name(self) -> &'static str {
+        match self {
+            Engine::Lammps => "lammps",
+            Engine::Liggghts => "liggghts",
+        }
+    }
+
+    /// Parse `lammps` / `liggghts`.
+    pub fn parse(s: &str) -> Option<Engine> {
+        match s {
+            "lammps" | "lmp" => Some(Engine::Lammps),
+            "liggghts" => Some(Engine::Liggghts),
+            _ => None,
+        }
+    }
+}
+
+/// When one protocol segment writes dump frames (global step numbers).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SegmentOutput {
+    /// Global step at the start of the segment (its setup call).
+    pub start: u64,
+    /// Global step at its end.
+    pub end: u64,
+    /// A frame is written at the setup call (step `start`).
+    pub at_setup: bool,
+    /// Frames at every multiple of this inside (start, end] (0: none).
+    pub every: u64,
+    /// The run's final frame is written at `end` (last segment, not on the cadence).
+    pub final_frame: bool,
+}
+
+impl SegmentOutput {
+    /// The segment writes any frame.
+    pub fn dumps(&self) -> bool {
+        self.at_setup || self.every > 0 || self.final_frame
+    }
+
+    /// Every step at which this segment writes a frame, in order.
+    pub fn steps(&self) -> Vec<u64> {
+        let mut v = Vec::new();
+        if self.at_setup {
+            v.push(self.start);
+        }
+        if self.every > 0 {
+            let mut s = (self.start / self.every + 1) * self.every;
+            while s <= self.end {
+                v.push(s);
+                s += self.every;
+            }
+        }
+        if self.final_frame {
+            v.push(self.end);
+        }
+        v
+    }
+}
+
+/// Dump schedule of a scene's protocol: the rules of [`crate::run::run_scene`]
+/// (frames only in record segments at multiples of `dump_every`, a frame at a
+/// segment's setup when that step is on the cadence and not yet written, and a
+/// final frame at the end of the run).
+pub fn output_plan(scene: &Scene) -> Vec<SegmentOutput> {
+    let mut last: Option<u64> = None;
+    let mut step = 0u64;
+    let n = scene.segments.len();
+    let mut out = Vec::with_capacity(n);
+    for (k, seg) in scene.segments.iter().enumerate() {
+        let recording = seg.kind == SegmentKind::Record && seg.dump_every > 0;
+        let every = if recording { seg.dump_every } else { 0 };
+        let at_setup = recording && step % every == 0 && last != Some(step);
+        if at_setup {
+            last = Some(step);
+        }
+        let end = step + seg.steps;
+        if recording {
+            let m = end / every * every;
+            if m > step {
+                last = Some(m);
+            }
+        }
+        let final_frame = k + 1 == n && last != Some(end);
+        if final_frame {
+            last = Some(end);
+        }
+        out.push(SegmentOutput {
+            start: step,
+            end,
+            at_setup,
+            every,
+            final_frame,
+        });
+        step = end;
+    }
+    out
+}
+
+/// Every global step at which the native run (and the decks) write a frame.
+pub fn dump_steps(scene: &Scene) -> Vec<u64> {
+    output_plan(scene).iter().flat_map(|s| s.steps()).collect()
+}
+
+/// A LAMMPS equal-style formula giving the next dump step after `step` for
+/// one segment (used with `dump_modify every v_name`): the next multiple of
+/// the cadence, capped at the final frame; past the end, a step beyond it.
+pub fn next_dump_formula(o: &SegmentOutput) -> String {
+    let end = o.end;
+    match (o.every, o.final_frame) {
+        (0, true) => format!("(step<{end})*{end}+(step>={end})*({end}+1)"),
+        (e, false) => format!("floor(step/{e})*{e}+{e}"),
+        (e, true) => {
+            format!("(step<{end})*min(floor(step/{e})*{e}+{e},{end})+(step>={end})*({end}+{e})")
+        }
+    }
+}
+
+/// Format a float so that it reads back bit-identically (Rust's shortest
+/// round-trip form; LAMMPS parses it with `atof`).
+pub fn num(x: f64) -> String {
+    format!("{x:?}")
+}
+
+/// Files written for one deck.
+#[derive(Debug, Clone)]
+pub struct DeckFiles {
+    /// Directory holding everything.
+    pub dir: PathBuf,
+    /// The input deck.
+    pub deck: PathBuf,
+    /// The data file.
+    pub data: PathBuf,
+    /// Engine.
+    pub engine: Engine,
+}
+
+/// Generate the deck text and data-file text of a scene for an engine.
+/// `source` is how the scene is named in the header (a relative path keeps
+/// committed decks machine-independent).
+pub fn generate(scene: &Scene, engine: Engine, source: &str) -> Result<(String, String)> {
+    if scene.segments.is_empty() {
+        return Err(Error::SceneInvalid {
+            file: scene.source.clone(),
+            field: "protocol".into(),
+            message: "a deck needs at least one protocol stage".into(),
+        });
+    }
+    match engine {
+        Engine::Lammps => lammps::generate(scene, source),
+        Engine::Liggghts => liggghts::generate(scene, source),
+    }
+}
+
+/// Write `in.deck` and `data.grains` for a scene into `dir` (created).
+pub fn write_deck(scene: &Scene, engine: Engine, dir: &Path, source: &str) -> Result<DeckFiles> {
+    let (deck, data) = generate(scene, engine, source)?;
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let deck_path = dir.join(DECK_FILE);
+    let data_path = dir.join(DATA_FILE);
+    write_atomic(&deck_path, deck.as_bytes())?;
+    write_atomic(&data_path, data.as_bytes())?;
+    Ok(DeckFiles {
+        dir: dir.to_path_buf(),
+        deck: deck_path,
+        data: data_path,
+        engine,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene(protocol: &str) -> Scene {
+        let text = format!(
+            "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[grains]\n[[grains.list]]\nx = 5.0\ny = 5.0\n{protocol}"
+        );
+        Scene::from_toml(&text, Path::new("t.toml")).expect("valid scene")
+    }
+
+    #[test]
+    fn plan_matches_native_rules_for_consecutive_records() {
+        // two holds of 100 steps, dump every 10: the second must not repeat step 100
+        let s = scene(
+            "[[protocol]]\nkind = \"hold\"\nduration = 0.01\ndump_every = 10\n\
+             [[protocol]]\nkind = \"hold\"\nduration = 0.01\ndump_every = 10\n",
+        );
+        let p = output_plan(&s);
+        assert!(p[0].at_setup && !p[1].at_setup);
+        let steps = dump_steps(&s);
+        assert_eq!(steps.len(), 21);
+        assert_eq!(steps[0], 0);
+        assert_eq!(*steps.last().unwrap(), 200);
+    }
+
+    #[test]
+    fn plan_adds_a_final_frame_after_a_settle() {
+        let s = scene("[[protocol]]\nkind = \"settle\"\nduration = 0.0105\n");
+        assert_eq!(dump_steps(&s), vec![105]);
+        let p = output_plan(&s);
+        assert_eq!(next_dump_formula(&p[0]), "(step<105)*105+(step>=105)*(105+1)");
+    }
+}
