@@ -1,4 +1,5 @@
-//! LAMMPS-format text dumps (readable by OVITO and by LAMMPS tools).
+//! LAMMPS-format text dumps (readable by OVITO and by LAMMPS tools), and a
+//! streaming reader for dumps of either engine ([`reader`]).
 //!
 //! - per-grain `dump custom`: `ITEM: ATOMS` with [`GRAIN_COLUMNS`];
 //! - per-contact `dump local`: `ITEM: ENTRIES` with [`CONTACT_COLUMNS`].
@@ -6,8 +7,10 @@
 //! Floats are written in Rust's shortest round-trip form, so a value read back
 //! is bit-identical to the one written (needed for 1e-10 trajectory checks).
 
+pub mod reader;
 pub mod writer;
 
+pub use reader::{DumpReader, Frame, FrameKind};
 pub use writer::{AtomicFile, DumpWriter};
 
 /// Columns of the per-grain dump (LAMMPS `dump custom` keyword names).

@@ -1,0 +1,357 @@
+//! Streaming reader of LAMMPS-format text dumps from either engine: per-grain
+//! `dump custom` (`ITEM: ATOMS`) and per-contact `dump local`
+//! (`ITEM: ENTRIES`). Columns are found by header name; LAMMPS compute
+//! columns (`c_gf_pair[2]`, …) are mapped to the native names by an alias
+//! table. One frame is in memory at a time, so multi-GB dumps read in
+//! bounded memory. Malformed or truncated input is an [`Error::Dump`] naming
+//! the file and line.
+
+use std::fs::File;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+
+/// Aliases of LAMMPS / LIGGGHTS column names to native names (see
+/// [`crate::reference::lammps::CONTACT_ALIASES`]).
+pub fn default_aliases() -> Vec<(String, String)> {
+    crate::reference::lammps::CONTACT_ALIASES
+        .iter()
+        .chain(crate::reference::liggghts::CONTACT_ALIASES)
+        .map(|(a, b)| (a.to_string(), b.to_string()))
+        .collect()
+}
+
+/// What a frame holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FrameKind {
+    /// Per-grain rows (`ITEM: ATOMS`).
+    Atoms,
+    /// Per-contact rows (`ITEM: ENTRIES`).
+    Entries,
+}
+
+/// One dump frame: a table of `rows × columns` numbers.
+#[derive(Debug, Clone)]
+pub struct Frame {
+    /// Time step.
+    pub step: u64,
+    /// Atoms or entries.
+    pub kind: FrameKind,
+    /// Box bounds (lo, hi) per axis.
+    pub bounds: [[f64; 2]; 3],
+    /// Column names (after aliasing).
+    pub columns: Vec<String>,
+    /// Row-major values.
+    pub values: Vec<f64>,
+    /// Number of rows.
+    pub rows: usize,
+}
+
+impl Frame {
+    /// Index of a column by (native) name.
+    pub fn col(&self, name: &str) -> Option<usize> {
+        self.columns.iter().position(|c| c == name)
+    }
+
+    /// Value at `row`, column index `col`.
+    #[inline]
+    pub fn get(&self, row: usize, col: usize) -> f64 {
+        self.values[row * self.columns.len() + col]
+    }
+
+    /// One row.
+    pub fn row(&self, row: usize) -> &[f64] {
+        let n = self.columns.len();
+        &self.values[row * n..(row + 1) * n]
+    }
+
+    /// All values of a named column, or `None` if absent.
+    pub fn column(&self, name: &str) -> Option<Vec<f64>> {
+        let c = self.col(name)?;
+        Some((0..self.rows).map(|r| self.get(r, c)).collect())
+    }
+}
+
+/// Streaming frame iterator over a dump file.
+#[derive(Debug)]
+pub struct DumpReader<R> {
+    input: R,
+    path: PathBuf,
+    line_no: u64,
+    line: String,
+    aliases: Vec<(String, String)>,
+    done: bool,
+}
+
+impl DumpReader<BufReader<File>> {
+    /// Open a dump file with the default aliases.
+    pub fn open(path: &Path) -> Result<Self> {
+        let f = File::open(path).map_err(|e| Error::io(path, e))?;
+        Ok(Self::new(BufReader::with_capacity(1 << 20, f), path))
+    }
+}
+
+impl<R: BufRead> DumpReader<R> {
+    /// Read from any buffered input; `path` names it in errors.
+    pub fn new(input: R, path: &Path) -> Self {
+        Self {
+            input,
+            path: path.to_path_buf(),
+            line_no: 0,
+            line: String::new(),
+            aliases: default_aliases(),
+            done: false,
+        }
+    }
+
+    /// Replace the alias table (header name → native name).
+    pub fn with_aliases(mut self, aliases: Vec<(String, String)>) -> Self {
+        self.aliases = aliases;
+        self
+    }
+
+    fn err(&self, message: impl Into<String>) -> Error {
+        Error::Dump {
+            file: self.path.clone(),
+            line: self.line_no,
+            message: message.into(),
+        }
+    }
+
+    /// Next line into `self.line` (trimmed of the newline); false at EOF.
+    fn next_line(&mut self) -> Result<bool> {
+        self.line.clear();
+        let n = self
+            .input
+            .read_line(&mut self.line)
+            .map_err(|e| Error::io(&self.path, e))?;
+        if n == 0 {
+            return Ok(false);
+        }
+        self.line_no += 1;
+        while self.line.ends_with('\n') || self.line.ends_with('\r') {
+            self.line.pop();
+        }
+        Ok(true)
+    }
+
+    fn expect_line(&mut self, what: &str) -> Result<()> {
+        if !self.next_line()? {
+            return Err(self.err(format!("truncated: end of file where {what} was expected")));
+        }
+        Ok(())
+    }
+
+    fn expect_item(&mut self, prefix: &str) -> Result<()> {
+        self.expect_line(prefix)?;
+        if !self.line.starts_with(prefix) {
+            return Err(self.err(format!(
+                "expected `{prefix}`, found `{}`",
+                shorten(&self.line)
+            )));
+        }
+        Ok(())
+    }
+
+    fn parse_count(&mut self, what: &str) -> Result<u64> {
+        self.expect_line(what)?;
+        self.line
+            .trim()
+            .parse::<u64>()
+            .map_err(|_| self.err(format!("{what}: not an integer: `{}`", shorten(&self.line))))
+    }
+
+    fn read_frame(&mut self) -> Result<Option<Frame>> {
+        // skip blank lines between frames
+        loop {
+            if !self.next_line()? {
+                return Ok(None);
+            }
+            if !self.line.trim().is_empty() {
+                break;
+            }
+        }
+        if !self.line.starts_with("ITEM: TIMESTEP") {
+            return Err(self.err(format!(
+                "expected `ITEM: TIMESTEP`, found `{}`",
+                shorten(&self.line)
+            )));
+        }
+        let step = self.parse_count("the time step")?;
+        self.expect_line("ITEM: NUMBER OF ATOMS/ENTRIES")?;
+        let kind = if self.line.starts_with("ITEM: NUMBER OF ATOMS") {
+            FrameKind::Atoms
+        } else if self.line.starts_with("ITEM: NUMBER OF ENTRIES") {
+            FrameKind::Entries
+        } else {
+            return Err(self.err(format!(
+                "expected `ITEM: NUMBER OF ATOMS` or `ENTRIES`, found `{}`",
+                shorten(&self.line)
+            )));
+        };
+        let rows = self.parse_count("the row count")? as usize;
+        self.expect_item("ITEM: BOX BOUNDS")?;
+        let mut bounds = [[0.0; 2]; 3];
+        for b in &mut bounds {
+            self.expect_line("a box-bounds line")?;
+            let mut it = self.line.split_ascii_whitespace();
+            for v in b.iter_mut() {
+                *v = match it.next().map(str::parse::<f64>) {
+                    Some(Ok(x)) => x,
+                    _ => {
+                        return Err(
+                            self.err(format!("bad box bounds `{}`", shorten(&self.line)))
+                        )
+                    }
+                };
+            }
+        }
+        let header = match kind {
+            FrameKind::Atoms => "ITEM: ATOMS",
+            FrameKind::Entries => "ITEM: ENTRIES",
+        };
+        self.expect_item(header)?;
+        let columns: Vec<String> = self.line[header.len()..]
+            .split_ascii_whitespace()
+            .map(|c| {
+                self.aliases
+                    .iter()
+                    .find(|(a, _)| a == c)
+                    .map_or_else(|| c.to_string(), |(_, n)| n.clone())
+            })
+            .collect();
+        if columns.is_empty() {
+            return Err(self.err("the column header names no columns"));
+        }
+        let ncol = columns.len();
+        let mut values = Vec::with_capacity(rows * ncol);
+        for r in 0..rows {
+            if !self.next_line()? {
+                return Err(self.err(format!(
+                    "truncated: frame at step {step} has {r} of {rows} rows"
+                )));
+            }
+            let before = values.len();
+            for tok in self.line.split_ascii_whitespace() {
+                match tok.parse::<f64>() {
+                    Ok(x) => values.push(x),
+                    Err(_) => {
+                        let c = values.len() - before;
+                        let name = columns.get(c).map_or("?", |s| s.as_str());
+                        return Err(self.err(format!(
+                            "not a number in column {} (`{name}`): `{}`",
+                            c + 1,
+                            shorten(tok)
+                        )));
+                    }
+                }
+            }
+            let got = values.len() - before;
+            if got != ncol {
+                return Err(self.err(format!(
+                    "row has {got} values, the header names {ncol} columns{}",
+                    if got < ncol && r + 1 == rows {
+                        " (truncated?)"
+                    } else {
+                        ""
+                    }
+                )));
+            }
+        }
+        Ok(Some(Frame {
+            step,
+            kind,
+            bounds,
+            columns,
+            values,
+            rows,
+        }))
+    }
+}
+
+fn shorten(s: &str) -> String {
+    if s.chars().count() > 60 {
+        let t: String = s.chars().take(60).collect();
+        format!("{t}…")
+    } else {
+        s.to_string()
+    }
+}
+
+impl<R: BufRead> Iterator for DumpReader<R> {
+    type Item = Result<Frame>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.done {
+            return None;
+        }
+        match self.read_frame() {
+            Ok(Some(f)) => Some(Ok(f)),
+            Ok(None) => {
+                self.done = true;
+                None
+            }
+            Err(e) => {
+                self.done = true;
+                Some(Err(e))
+            }
+        }
+    }
+}
+
+/// Read every frame of a small dump into memory.
+pub fn read_all(path: &Path) -> Result<Vec<Frame>> {
+    DumpReader::open(path)?.collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TWO_FRAMES: &str = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp ff pp\n0 10\n0 10\n-0.5 0.5\n\
+ITEM: ATOMS id type x y\n1 1 4.4 5\n2 1 5.6 5\n\
+ITEM: TIMESTEP\n10\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp ff pp\n0 10\n0 10\n-0.5 0.5\n\
+ITEM: ATOMS id type x y\n1 1 4.5 5\n2 1 5.5 5\n";
+
+    fn read(text: &str) -> Vec<Result<Frame>> {
+        DumpReader::new(text.as_bytes(), Path::new("t.dump")).collect()
+    }
+
+    #[test]
+    fn reads_frames_by_column_name() {
+        let frames: Vec<Frame> = read(TWO_FRAMES).into_iter().map(|f| f.unwrap()).collect();
+        assert_eq!(frames.len(), 2);
+        assert_eq!(frames[1].step, 10);
+        let x = frames[1].col("x").unwrap();
+        assert_eq!(frames[1].get(0, x), 4.5);
+        assert_eq!(frames[0].bounds[2], [-0.5, 0.5]);
+    }
+
+    #[test]
+    fn truncated_frame_names_line() {
+        let cut = &TWO_FRAMES[..TWO_FRAMES.len() - 8];
+        let r = read(cut);
+        let e = r.last().unwrap().as_ref().unwrap_err().to_string();
+        assert!(e.starts_with("t.dump:"), "{e}");
+        assert!(e.contains("truncated") || e.contains("values"), "{e}");
+    }
+
+    #[test]
+    fn corrupted_value_names_column() {
+        let bad = TWO_FRAMES.replace("5.5 5", "5.5 x5");
+        let e = read(&bad).pop().unwrap().unwrap_err().to_string();
+        assert!(e.contains("t.dump:20"), "{e}");
+        assert!(e.contains("`y`"), "{e}");
+    }
+
+    #[test]
+    fn lammps_compute_columns_are_aliased() {
+        let t = "ITEM: TIMESTEP\n5\nITEM: NUMBER OF ENTRIES\n1\nITEM: BOX BOUNDS pp ff pp\n0 1\n0 1\n0 1\n\
+ITEM: ENTRIES c_gf_ids[1] c_gf_ids[2] c_gf_pair[1] c_gf_pair[2] \n2 1 0.99 12.5\n";
+        let f = read(t).pop().unwrap().unwrap();
+        assert_eq!(f.kind, FrameKind::Entries);
+        assert_eq!(f.columns, ["id1", "id2", "dist", "fn"]);
+        assert_eq!(f.get(0, f.col("fn").unwrap()), 12.5);
+    }
+}
