@@ -1,0 +1,123 @@
+//! Plates, gravity and many grains against real LAMMPS: a 3-grain stack on a
+//! rough plate (deterministic, ≤ 1e-10), and two chaotic 200-grain scenes
+//! where the engines agree to ≤ 1e-8 until round-off differences are
+//! amplified; a native run perturbed by 1e-15 diverges from the unperturbed
+//! one on the same time scale, which shows that the divergence is round-off
+//! amplification and not a modelling difference.
+
+mod common;
+
+use common::*;
+use granflow::engine::System;
+use granflow::reference::dump_steps;
+use granflow::scene::Scene;
+
+/// Step at which a native run with every grain's x perturbed by `eps` (relative)
+/// first differs from the unperturbed run by more than `tol` (relative to
+/// the diameter / largest speed), checked at the scene's dump steps.
+fn perturbed_divergence(scene: &Scene, eps: f64, tol: f64) -> Option<u64> {
+    let mut a = System::new(scene).expect("system");
+    let mut b = a.clone();
+    // round-off-sized noise on every grain (alternating sign)
+    for (i, x) in b.grains.x.iter_mut().enumerate() {
+        let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+        x.x += s * eps * x.x.abs().max(1.0);
+    }
+    let steps = dump_steps(scene);
+    let mut k = 0;
+    for seg in &scene.segments {
+        a.setup(seg.delta);
+        b.setup(seg.delta);
+        for _ in 0..seg.steps {
+            a.step();
+            b.step();
+            while k < steps.len() && steps[k] < a.step {
+                k += 1;
+            }
+            if k < steps.len() && a.step == steps[k] {
+                k += 1;
+                let vmax = a.grains.v.iter().map(|v| v.norm()).fold(1e-300, f64::max);
+                let lx = scene.domain.lx;
+                let mut d: f64 = 0.0;
+                for i in 0..a.grains.len() {
+                    let mut dx = a.grains.x[i] - b.grains.x[i];
+                    dx.x -= lx * (dx.x / lx).round();
+                    d = d.max(dx.norm()).max((a.grains.v[i] - b.grains.v[i]).norm() / vmax);
+                }
+                if d > tol {
+                    return Some(a.step);
+                }
+            }
+        }
+    }
+    None
+}
+
+fn compare(rel: &str) -> Option<(Comparison, Scene)> {
+    if !require("lmp", rel) {
+        return None;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = scene(rel);
+    let sc = Scene::load(&path).expect("scene");
+    let (n, l) = (tmp.path().join("native"), tmp.path().join("lammps"));
+    run_native(&path, &n);
+    run_reference(&path, "lammps", &l);
+    let c = compare_grains(&n.join("grains.dump"), &l.join("grains.dump"), sc.domain.lx, true);
+    Some((c, sc))
+}
+
+#[test]
+fn stack_on_rough_plate_agrees_with_lammps() {
+    let Some((c, _)) = compare("verify/stack.toml") else { return };
+    let m = c.max;
+    eprintln!(
+        "stack: {} frames; max relative difference: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}",
+        c.frames.len(), m.pos, m.vel, m.spin, m.force
+    );
+    assert!(m.kinematic() <= 1e-10 && m.force <= 1e-10, "{m:?}");
+}
+
+fn chaotic(rel: &str) {
+    let Some((c, sc)) = compare(rel) else { return };
+    let tol = 1e-8;
+    let (m, div) = c.until_divergence(tol);
+    let dt = sc.dt;
+    let pert = perturbed_divergence(&sc, 1e-15, tol);
+    eprintln!(
+        "{rel}: {} frames; until divergence: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}; \
+         LAMMPS-vs-native divergence (> {tol:e}) at step {:?} (t = {:?}); native vs native perturbed by 1e-15 at step {:?} (t = {:?}); \
+         max over the run {:.2e}",
+        c.frames.len(), m.pos, m.vel, m.spin, m.force,
+        div, div.map(|s| s as f64 * dt), pert, pert.map(|s| s as f64 * dt), c.max.kinematic()
+    );
+    if std::env::var_os("GRANFLOW_TRACE").is_some() {
+        for f in &c.frames {
+            eprintln!("{rel} step {} pos {:.2e} vel {:.2e} spin {:.2e} force {:.2e}", f.step, f.pos, f.vel, f.spin, f.force);
+        }
+    }
+    assert!(m.kinematic() <= tol, "{m:?}");
+    // the first compared frame must agree: divergence needs amplification time
+    assert!(c.frames[0].kinematic() <= 1e-12, "{:?}", c.frames[0]);
+    match (div, pert) {
+        (None, _) => {}
+        (Some(d), Some(p)) => {
+            let ratio = d as f64 / p as f64;
+            assert!(
+                (0.2..=5.0).contains(&ratio),
+                "LAMMPS divergence at step {d} is not on the round-off time scale (perturbed native: {p})"
+            );
+        }
+        (Some(d), None) => panic!("LAMMPS diverges at step {d} but a 1e-15 perturbation never does"),
+    }
+}
+
+#[test]
+fn settling_200_agrees_with_lammps_until_roundoff_divergence() {
+    chaotic("verify/settle-200.toml");
+}
+
+#[test]
+fn sheared_200_agrees_with_lammps_until_roundoff_divergence() {
+    chaotic("verify/shear-200.toml");
+}
