@@ -6,7 +6,7 @@
 //! with LAMMPS to round-off.
 
 use crate::math::{ang_cross, cross, AngVector, Vector};
-use crate::scene::ContactParams;
+use crate::scene::{ContactParams, LiggghtsMaterial};
 
 /// Relative kinematics of a touching pair (i, j), or a grain and a wall.
 #[derive(Debug, Clone, Copy)]
@@ -23,6 +23,10 @@ pub struct Kinematics {
     pub wr: AngVector,
     /// Effective mass m_i m_j / (m_i + m_j) (m_i for a wall).
     pub meff: f64,
+    /// Radius of i (its lever arm).
+    pub radius_i: f64,
+    /// Radius of j (0 for a wall).
+    pub radius_j: f64,
 }
 
 /// Result of one contact evaluation.
@@ -30,8 +34,12 @@ pub struct Kinematics {
 pub struct ContactForce {
     /// Total force on i (−force on j).
     pub force: Vector,
-    /// n × fs, with n = del/r: torque on i is −r_i·this, on j −r_j·this.
+    /// n × fs, with n = del/r: torque on i is −lever_i·this, on j −lever_j·this.
     pub n_cross_fs: AngVector,
+    /// Lever arm of i (r_i in LAMMPS, r_i − δ/2 in LIGGGHTS).
+    pub lever_i: f64,
+    /// Lever arm of j.
+    pub lever_j: f64,
     /// Signed normal force r·ccel (> 0 repulsive), as `compute pair/local force`.
     pub normal: f64,
     /// Tangential force on i after the Coulomb cap.
@@ -105,8 +113,109 @@ pub fn hooke_history(
     ContactForce {
         force: del * ccel + fs,
         n_cross_fs: rinv * cross(&del, &fs),
+        lever_i: k.radius_i,
+        lever_j: k.radius_j,
         normal: ccel * r,
         tangential: fs,
+        sliding,
+    }
+}
+
+/// Geometry and velocities of a touching pair as LIGGGHTS needs them (its
+/// lever arms depend on the overlap, so spins enter separately).
+#[derive(Debug, Clone, Copy)]
+pub struct PairState {
+    /// Branch vector x_i − x_j.
+    pub del: Vector,
+    /// |del|².
+    pub rsq: f64,
+    /// Radii.
+    pub radius_i: f64,
+    /// Radii.
+    pub radius_j: f64,
+    /// v_i − v_j.
+    pub v_rel: Vector,
+    /// Spins.
+    pub omega_i: AngVector,
+    /// Spins.
+    pub omega_j: AngVector,
+    /// Masses.
+    pub mass_i: f64,
+    /// Masses.
+    pub mass_j: f64,
+}
+
+/// LIGGGHTS 3.8 `pair_style gran model hooke tangential history` for a
+/// touching pair, in the operation order of LIGGGHTS-PUBLIC 3.8.0
+/// (`surface_model_default.h`: kinematics with lever arms r − δ/2;
+/// `normal_model_hooke.h`: kn, kt, γn, γt from R*, m*, F = kn δ − γn vn;
+/// `tangential_model_history.h`: history projected with n, Coulomb cap on
+/// kt|shear| without damping, shear = −Ft/kt when sliding).
+#[inline]
+pub fn liggghts_hooke(
+    mat: &LiggghtsMaterial,
+    mu: f64,
+    limit_force: bool,
+    s: &PairState,
+    shear: &mut Vector,
+    dt: f64,
+    update: bool,
+) -> ContactForce {
+    let r = s.rsq.sqrt();
+    let rinv = 1.0 / r;
+    let en = s.del * rinv;
+    let radsum = s.radius_i + s.radius_j;
+    let reff = s.radius_i * s.radius_j / (s.radius_i + s.radius_j);
+    let meff = s.mass_i * s.mass_j / (s.mass_i + s.mass_j);
+    let c = mat.pair(reff, meff);
+
+    // kinematics (surface model)
+    let vn = s.v_rel.dot(&en);
+    let vt = s.v_rel - en * vn;
+    let deltan = radsum - r;
+    let cri = s.radius_i - 0.5 * deltan;
+    let crj = s.radius_j - 0.5 * deltan;
+    let wr = (cri * s.omega_i + crj * s.omega_j) * rinv;
+    let vtr = vt - ang_cross(wr, &s.del);
+
+    // normal force
+    let fn_damping = -c.gamma_n * vn;
+    let fn_contact = c.kn * (radsum - r);
+    let mut fnorm = fn_damping + fn_contact;
+    if limit_force && fnorm < 0.0 {
+        fnorm = 0.0;
+    }
+
+    // tangential force with history
+    if update {
+        *shear += vtr * dt;
+        let rsht = shear.dot(&en);
+        *shear -= en * rsht;
+    }
+    let shrmag = shear.norm();
+    let mut ft = -(*shear * c.kt);
+    let ft_shear = c.kt * shrmag;
+    let ft_friction = mu * fnorm.abs();
+    let mut sliding = false;
+    if ft_shear > ft_friction {
+        sliding = true;
+        if shrmag != 0.0 {
+            let ratio = ft_friction / ft_shear;
+            ft *= ratio;
+            *shear = -ft / c.kt;
+        } else {
+            ft = Vector::zeros();
+        }
+    } else {
+        ft -= vtr * c.gamma_t;
+    }
+    ContactForce {
+        force: en * fnorm + ft,
+        n_cross_fs: cross(&en, &ft),
+        lever_i: cri,
+        lever_j: crj,
+        normal: fnorm,
+        tangential: ft,
         sliding,
     }
 }
@@ -124,6 +233,8 @@ mod tests {
             v_rel,
             wr,
             meff: 0.5,
+            radius_i: 0.5,
+            radius_j: 0.5,
         }
     }
 

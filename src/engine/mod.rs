@@ -12,7 +12,8 @@ use rayon::prelude::*;
 
 use crate::math::{Vector, INERTIA_FACTOR};
 use crate::scene::{ContactParams, Drive, Plate, Scene, Walls};
-use contact::{hooke_history, ContactForce, Kinematics};
+use crate::scene::ContactModel;
+use contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
 use neighbor::Periodic;
 pub use state::{Grains, Group};
 
@@ -419,8 +420,23 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
         if slot.start == NOT_TOUCHING {
             slot.start = step;
         }
-        let r = rsq.sqrt();
         let (mi, mj) = (gr.mass[i], gr.mass[j]);
+        if let ContactModel::LiggghtsHooke(mat) = &p.model {
+            let s = PairState {
+                del,
+                rsq,
+                radius_i: gr.radius[i],
+                radius_j: gr.radius[j],
+                v_rel: gr.v[i] - gr.v[j],
+                omega_i: gr.omega[i],
+                omega_j: gr.omega[j],
+                mass_i: mi,
+                mass_j: mj,
+            };
+            slot.out = liggghts_hooke(mat, p.mu, p.limit_damping, &s, &mut slot.shear, dt, update);
+            return;
+        }
+        let r = rsq.sqrt();
         let k = Kinematics {
             del,
             rsq,
@@ -428,6 +444,8 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
             v_rel: gr.v[i] - gr.v[j],
             wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
             meff: mi * mj / (mi + mj),
+            radius_i: gr.radius[i],
+            radius_j: gr.radius[j],
         };
         slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
     };
@@ -453,8 +471,8 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
         let (i, j) = (i as usize, j as usize);
         g.f[i] += s.out.force;
         g.f[j] -= s.out.force;
-        g.torque[i] -= g.radius[i] * s.out.n_cross_fs;
-        g.torque[j] -= g.radius[j] * s.out.n_cross_fs;
+        g.torque[i] -= s.out.lever_i * s.out.n_cross_fs;
+        g.torque[j] -= s.out.lever_j * s.out.n_cross_fs;
     }
 }
 
@@ -496,6 +514,8 @@ fn wall_forces(
             v_rel: g.v[i],
             wr: r_i * g.omega[i] * (1.0 / r),
             meff: g.mass[i],
+            radius_i: r_i,
+            radius_j: 0.0,
         };
         let c = hooke_history(&w.contact, &k, &mut slot.shear, dt, update);
         slot.out = c;

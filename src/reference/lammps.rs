@@ -42,8 +42,13 @@ pub fn sphere_mass(density: f64, radius: f64) -> f64 {
 /// A density for which [`sphere_mass`] gives exactly `mass` (searched over
 /// neighbouring doubles; falls back to the nearest one).
 pub fn exact_density(mass: f64, radius: f64) -> f64 {
-    let v = 4.0 * std::f64::consts::PI / 3.0 * radius * radius * radius;
-    let rho0 = mass / v;
+    exact_density_for(mass, radius, sphere_mass)
+}
+
+/// A density for which `rule(density, radius)` gives exactly `mass`.
+pub fn exact_density_for(mass: f64, radius: f64, rule: fn(f64, f64) -> f64) -> f64 {
+    let rho0 = mass / rule(1.0, radius);
+    let sphere_mass = rule;
     let mut best = rho0;
     let mut best_err = (sphere_mass(rho0, radius) - mass).abs();
     let mut lo = rho0;
@@ -69,6 +74,16 @@ pub fn exact_density(mass: f64, radius: f64) -> f64 {
 /// native index order, types 1 (free) and 2 + p (plate p), exact masses,
 /// velocities and spins.
 pub fn data_file(scene: &Scene, sys: &System, source: &str) -> String {
+    data_file_with(scene, sys, source, exact_density)
+}
+
+/// [`data_file`] with an engine's density rule.
+pub(crate) fn data_file_with(
+    scene: &Scene,
+    sys: &System,
+    source: &str,
+    density: fn(f64, f64) -> f64,
+) -> String {
     let g = &sys.grains;
     let d = &scene.domain;
     let mut s = String::new();
@@ -91,7 +106,7 @@ pub fn data_file(scene: &Scene, sys: &System, source: &str) -> String {
             i + 1,
             g.group[i].atom_type(),
             num(2.0 * r),
-            num(exact_density(g.mass[i], r)),
+            num(density(g.mass[i], r)),
             num(g.x[i].x),
             num(g.x[i].y)
         );
@@ -260,6 +275,8 @@ impl Common<'_> {
 pub(crate) struct DumpStyle {
     /// `dump_modify` precision arguments for the grain dump.
     pub grain_format: String,
+    /// `dump custom` keywords of the grain dump.
+    pub grain_keywords: &'static str,
     /// Contact dump definition after `dump ID all local N file` (columns), if any.
     pub contact_columns: Option<String>,
     /// `dump_modify` precision arguments for the contact dump.
@@ -294,7 +311,8 @@ pub(crate) fn protocol(scene: &Scene, style: &DumpStyle, s: &mut String) {
             let first = if out.at_setup { "yes" } else { "no" };
             let _ = writeln!(
                 s,
-                "dump gf_grains all custom 1 {GRAIN_DUMP} {GRAIN_DUMP_KEYWORDS}"
+                "dump gf_grains all custom 1 {GRAIN_DUMP} {}",
+                style.grain_keywords
             );
             let _ = writeln!(
                 s,
@@ -391,6 +409,7 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     let _ = writeln!(s, "thermo_style custom step time ke atoms");
     let _ = writeln!(s, "thermo_modify norm no");
     let style = DumpStyle {
+        grain_keywords: GRAIN_DUMP_KEYWORDS,
         grain_format: "format float %.17g".into(),
         contact_columns: scene.dump_contacts.then(|| {
             CONTACT_ALIASES

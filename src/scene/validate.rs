@@ -395,6 +395,13 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
                 Some(c) => contact_params(&ctx, "walls.contact", c)?,
                 None => contact,
             };
+            if wc.model != ContactModel::LammpsHooke || contact.model != ContactModel::LammpsHooke {
+                return Err(ctx.err(
+                    "walls",
+                    "flat walls are implemented for the gran/hooke/history model only; with \
+                     model = \"liggghts-hooke\" use a rough plate instead",
+                ));
+            }
             for (name, v) in [("walls.ylo", w.ylo), ("walls.yhi", w.yhi)] {
                 if let Some(y) = v {
                     ctx.finite(name, y)?;
