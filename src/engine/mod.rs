@@ -6,6 +6,7 @@
 pub mod contact;
 pub mod init;
 pub mod neighbor;
+pub mod single;
 pub mod state;
 
 use rayon::prelude::*;

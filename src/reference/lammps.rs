@@ -70,6 +70,21 @@ pub fn exact_density_for(mass: f64, radius: f64, rule: fn(f64, f64) -> f64) -> f
     best
 }
 
+/// `set atom ID mass M` lines for grains whose mass no data-file density
+/// reproduces exactly under `rule` (the product density · volume can skip
+/// doubles); `set mass` assigns the per-atom mass directly.
+pub(crate) fn mass_fixes(sys: &System, rule: fn(f64, f64) -> f64) -> String {
+    let g = &sys.grains;
+    let mut s = String::new();
+    for i in 0..g.len() {
+        let (m, r) = (g.mass[i], g.radius[i]);
+        if rule(exact_density_for(m, r, rule), r) != m {
+            let _ = writeln!(s, "set atom {} mass {}", i + 1, num(m));
+        }
+    }
+    s
+}
+
 /// The data file (`atom_style sphere`) of the native initial state: ids in
 /// native index order, types 1 (free) and 2 + p (plate p), exact masses,
 /// velocities and spins.
@@ -373,6 +388,11 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     let _ = writeln!(s, "atom_modify map array sort 0 0.0");
     let _ = writeln!(s, "comm_modify vel yes");
     let _ = writeln!(s, "read_data {DATA_FILE}");
+    let fixes = mass_fixes(&sys, sphere_mass);
+    if !fixes.is_empty() {
+        let _ = writeln!(s, "# masses no data-file density gives exactly");
+        s.push_str(&fixes);
+    }
     c.groups(&mut s);
     let _ = writeln!(s, "\npair_style gran/hooke/history {}", hooke_args(&scene.contact));
     let _ = writeln!(s, "pair_coeff * *");
@@ -422,4 +442,20 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     };
     protocol(scene, &style, &mut s);
     Ok((s, data))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exact_density_reproduces_masses_or_needs_set() {
+        for (m, r) in [(1.0, 0.5), (1.2100000000000002, 0.55)] {
+            let rho = exact_density(m, r);
+            assert_eq!(sphere_mass(rho, r), m, "m = {m}, r = {r}");
+        }
+        // no density gives 0.81 for r = 0.45: such grains get `set atom ID mass`
+        let rho = exact_density(0.81, 0.45);
+        assert_ne!(sphere_mass(rho, 0.45), 0.81);
+    }
 }

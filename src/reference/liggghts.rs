@@ -66,6 +66,11 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     // LIGGGHTS granular pairs with history require newton pair off
     let _ = writeln!(s, "newton off");
     let _ = writeln!(s, "read_data {DATA_FILE}");
+    let fixes = super::lammps::mass_fixes(&sys, disc_mass);
+    if !fixes.is_empty() {
+        let _ = writeln!(s, "# masses no data-file density gives exactly");
+        s.push_str(&fixes);
+    }
     c.groups(&mut s);
     let per_type = |v: f64| vec![num(v); ntypes].join(" ");
     let per_pair = |v: f64| vec![num(v); ntypes * ntypes].join(" ");

@@ -189,6 +189,9 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Comparison {
         };
         for (&ra, &rb) in ia.iter().zip(&ib) {
             assert_eq!(x.get(ra, c(x, "id")), y.get(rb, c(y, "id")));
+            // the data file reproduces masses and radii bit for bit
+            assert_eq!(x.get(ra, c(x, "mass")), y.get(rb, c(y, "mass")), "mass at step {}", x.step);
+            assert_eq!(x.get(ra, c(x, "radius")), y.get(rb, c(y, "radius")), "radius");
             let mut dx = x.get(ra, c(x, "x")) - y.get(rb, c(y, "x"));
             dx -= lx * (dx / lx).round();
             let dy = x.get(ra, c(x, "y")) - y.get(rb, c(y, "y"));
@@ -212,4 +215,15 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Comparison {
         out.push(d);
     }
     Comparison { frames: out, max }
+}
+
+/// Run a scene given as text (written to `dir/scene.toml`) natively and in
+/// `engine`; returns the scene path.
+pub fn run_both_text(text: &str, engine: &str, dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).expect("mkdir");
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).expect("write scene");
+    run_native(&p, &dir.join("native"));
+    run_reference(&p, engine, &dir.join(engine));
+    p
 }

@@ -1,0 +1,293 @@
+//! Every LAMMPS detail the decks and the equivalence rely on, confirmed
+//! against the installed `lmp` with a tiny deck or scene (lammps.md asks for
+//! each to be kept as a test).
+
+mod common;
+
+use std::collections::HashMap;
+
+use common::*;
+use granflow::dump::reader::read_all;
+use granflow::engine::System;
+use granflow::reference::dump_steps;
+use granflow::scene::Scene;
+
+const OBLIQUE: &str = "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[grains]\ndiameter = 1.0\n\
+[[grains.list]]\nx = 4.4\ny = 5.0\nvx = 1.0\nvy = 0.2\nomega = 3.0\n\
+[[grains.list]]\nx = 5.6\ny = 5.3\nvx = -1.0\nomega = -1.0\ndiameter = 1.1\n";
+
+/// `compute pair/local` reports `single()`: stored history and end-of-step
+/// velocities. The native `System::single_contacts` reproduces it; the
+/// forces actually applied (half-step velocities) differ measurably.
+#[test]
+fn per_contact_output_is_single_with_end_of_step_velocities() {
+    if !require("lmp", "per-contact output") {
+        return;
+    }
+    for rel in ["verify/oblique.toml", "verify/stack.toml"] {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let path = scene(rel);
+        let sc = Scene::load(&path).expect("scene");
+        run_reference(&path, "lammps", tmp.path());
+        let frames = read_all(&tmp.path().join("contacts.dump")).expect("contacts");
+        // native, in process, at the dump steps
+        let steps = dump_steps(&sc);
+        let mut sys = System::new(&sc).expect("system");
+        let mut single = HashMap::new();
+        let mut applied = HashMap::new();
+        let mut record = |sys: &System| {
+            if steps.contains(&sys.step) {
+                single.insert(sys.step, sys.single_contacts());
+                let a: Vec<_> = sys
+                    .contacts
+                    .pairs
+                    .iter()
+                    .zip(&sys.contacts.slots)
+                    .filter(|(_, s)| s.touching())
+                    .map(|(&(i, j), s)| ((i + 1, j + 1), s.out.normal, s.out.tangential))
+                    .collect();
+                applied.insert(sys.step, a);
+            }
+        };
+        for seg in &sc.segments {
+            sys.setup(seg.delta);
+            record(&sys);
+            for _ in 0..seg.steps {
+                sys.step();
+                record(&sys);
+            }
+        }
+        let mut fmax: f64 = 0.0;
+        for f in &frames {
+            if let Some(c) = f.col("fn") {
+                fmax = (0..f.rows).map(|r| f.get(r, c).abs()).fold(fmax, f64::max);
+            }
+        }
+        let (mut d_single, mut d_applied, mut rows, mut swapped) = (0.0f64, 0.0f64, 0usize, 0usize);
+        for f in &frames {
+            let nat = &single[&f.step];
+            assert_eq!(nat.len(), f.rows, "{rel}: contact count at step {}", f.step);
+            let col = |n: &str| f.col(n).unwrap_or_else(|| panic!("column {n}"));
+            let (c1, c2, cd, cn, cx, cy, ct) =
+                (col("id1"), col("id2"), col("dist"), col("fn"), col("ftx"), col("fty"), col("ft"));
+            for r in 0..f.rows {
+                let (mut a, mut b) = (f.get(r, c1) as u32, f.get(r, c2) as u32);
+                let mut sign = 1.0;
+                if a > b {
+                    // row orientation follows local index order: flip to id1 < id2
+                    std::mem::swap(&mut a, &mut b);
+                    sign = -1.0;
+                    swapped += 1;
+                }
+                let n = nat.iter().find(|c| c.ids == (a, b)).expect("pair present natively");
+                d_single = d_single
+                    .max((n.dist - f.get(r, cd)).abs())
+                    .max((n.normal - f.get(r, cn)).abs() / fmax)
+                    .max((n.tangential.x - sign * f.get(r, cx)).abs() / fmax)
+                    .max((n.tangential.y - sign * f.get(r, cy)).abs() / fmax)
+                    .max((n.tangential_norm - f.get(r, ct)).abs() / fmax);
+                let ap = applied[&f.step].iter().find(|c| c.0 == (a, b)).expect("applied");
+                d_applied = d_applied
+                    .max((ap.1 - f.get(r, cn)).abs() / fmax)
+                    .max((ap.2.x - sign * f.get(r, cx)).abs() / fmax);
+                rows += 1;
+            }
+        }
+        eprintln!(
+            "{rel}: {rows} contact rows ({swapped} in j<i order); LAMMPS vs native single(): {d_single:.2e}; \
+             LAMMPS vs native applied forces: {d_applied:.2e} (relative to max |fn| = {fmax:.3e})"
+        );
+        assert!(rows > 0);
+        assert!(d_single <= 1e-10, "{rel}: single() emulation off by {d_single:e}");
+        assert!(d_applied > 1e-8, "{rel}: expected applied forces to differ from single()");
+    }
+}
+
+/// The setup at the start of every `run` recomputes forces with full-step
+/// velocities and no history increment: a protocol split into two segments
+/// is not the same trajectory as one segment, in LAMMPS and natively alike.
+#[test]
+fn setup_call_at_each_run_is_reproduced() {
+    if !require("lmp", "setup call") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    // split at step 970, inside the contact (≈ steps 945–1000)
+    let split = format!(
+        "{OBLIQUE}[[protocol]]\nkind = \"hold\"\nduration = 0.097\ndump_every = 10\n\
+         [[protocol]]\nkind = \"hold\"\nduration = 0.103\ndump_every = 10\n"
+    );
+    let one = format!("{OBLIQUE}[[protocol]]\nkind = \"hold\"\nduration = 0.2\ndump_every = 10\n");
+    let d_split = tmp.path().join("split");
+    let p = run_both_text(&split, "lammps", &d_split);
+    let lx = Scene::load(&p).expect("scene").domain.lx;
+    let c = compare_grains(
+        &d_split.join("native/grains.dump"),
+        &d_split.join("lammps/grains.dump"),
+        lx,
+        true,
+    );
+    let d_one = tmp.path().join("one");
+    let p1 = d_one.join("scene.toml");
+    std::fs::create_dir_all(&d_one).expect("mkdir");
+    std::fs::write(&p1, &one).expect("write");
+    run_native(&p1, &d_one.join("native"));
+    let effect = compare_grains(
+        &d_split.join("native/grains.dump"),
+        &d_one.join("native/grains.dump"),
+        lx,
+        false,
+    );
+    eprintln!(
+        "two runs: native vs LAMMPS {:.2e}; split vs unsplit (native) {:.2e}",
+        c.max.kinematic().max(c.max.force),
+        effect.max.kinematic()
+    );
+    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
+    assert!(effect.max.kinematic() > 1e-9, "the setup call should change the trajectory");
+}
+
+/// LAMMPS wraps positions into the box only when it rebuilds the neighbour
+/// list; the native engine wraps every step. With a large skin a grain
+/// crossing x = lx shows x > lx in the LAMMPS dump; compared modulo the box
+/// the two agree to round-off (the wrap subtraction is exact; later additions
+/// round at a different magnitude).
+#[test]
+fn positions_are_not_wrapped_between_reneighbourings() {
+    if !require("lmp", "wrapping") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[grains]\ndiameter = 1.0\n\
+[[grains.list]]\nx = 9.7\ny = 5.0\nvx = 1.0\n[neighbor]\nskin = 3.0\n\
+[[protocol]]\nkind = \"hold\"\nduration = 1.0\ndump_every = 100\n";
+    let p = run_both_text(text, "lammps", tmp.path());
+    let lx = Scene::load(&p).expect("scene").domain.lx;
+    let l = read_all(&tmp.path().join("lammps/grains.dump")).expect("dump");
+    let n = read_all(&tmp.path().join("native/grains.dump")).expect("dump");
+    let xl: Vec<f64> = l.iter().map(|f| f.get(0, f.col("x").expect("x"))).collect();
+    let xn: Vec<f64> = n.iter().map(|f| f.get(0, f.col("x").expect("x"))).collect();
+    assert!(xl.iter().any(|&x| x > lx), "LAMMPS x should leave the box: {xl:?}");
+    assert!(xn.iter().all(|&x| (0.0..lx).contains(&x)), "native wraps: {xn:?}");
+    let c = compare_grains(
+        &tmp.path().join("native/grains.dump"),
+        &tmp.path().join("lammps/grains.dump"),
+        lx,
+        false,
+    );
+    eprintln!("unwrapped LAMMPS x up to {:.4}; modulo-box difference {:.2e}", xl.iter().cloned().fold(0.0, f64::max), c.max.pos);
+    assert!(c.max.pos <= 1e-10, "{:?}", c.max);
+}
+
+/// A neighbour rebuild that swaps a pair's order negates its stored history
+/// in LAMMPS (the physical displacement is kept; the native engine stores
+/// every pair as i < j and never needs the flip). In the settling 200-grain
+/// scene the trajectories agree to ≤ 1e-10 over the first second of the
+/// run, which spans many neighbour rebuilds with contacts carried over; the
+/// number of pairs seen in both orientations is printed.
+#[test]
+fn history_survives_neighbour_rebuilds() {
+    if !require("lmp", "history on rebuild") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = scene("verify/settle-200.toml");
+    let sc = Scene::load(&path).expect("scene");
+    let (n, l) = (tmp.path().join("native"), tmp.path().join("lammps"));
+    run_native(&path, &n);
+    run_reference(&path, "lammps", &l);
+    let frames = read_all(&l.join("contacts.dump")).expect("contacts");
+    let mut seen: HashMap<(u32, u32), (bool, bool)> = HashMap::new();
+    for f in frames.iter().filter(|f| f.step <= 10_000) {
+        let (a, b) = (f.col("id1").expect("id1"), f.col("id2").expect("id2"));
+        for r in 0..f.rows {
+            let (i, j) = (f.get(r, a) as u32, f.get(r, b) as u32);
+            let e = seen.entry((i.min(j), i.max(j))).or_default();
+            if i < j {
+                e.0 = true;
+            } else {
+                e.1 = true;
+            }
+        }
+    }
+    let both = seen.values().filter(|(f, r)| *f && *r).count();
+    let c = compare_grains(&n.join("grains.dump"), &l.join("grains.dump"), sc.domain.lx, true);
+    let first_second: Diff = c.frames.iter().filter(|d| d.step <= 10_000).fold(Diff::default(), |m, d| Diff {
+        step: d.step,
+        pos: m.pos.max(d.pos),
+        vel: m.vel.max(d.vel),
+        spin: m.spin.max(d.spin),
+        force: m.force.max(d.force),
+    });
+    eprintln!(
+        "settle-200, steps ≤ 10000: {} touching pairs, {both} seen in both orientations; max difference {:.2e}",
+        seen.len(),
+        first_second.kinematic().max(first_second.force)
+    );
+    // `both` is reported, not asserted: in these scenes LAMMPS (newton on,
+    // no sorting) kept every pair's order; a swap would be harmless natively
+    // because history is keyed by (min id, max id).
+    assert!(first_second.kinematic() <= 1e-10 && first_second.force <= 1e-10, "{first_second:?}");
+}
+
+/// LAMMPS sorts atoms spatially by default, which reorders local indices
+/// (and so force summation and dump row order); the decks switch it off
+/// (`atom_modify sort 0 0.0`). Confirm that sorting is on by default.
+#[test]
+fn atom_sorting_is_switched_off_in_decks() {
+    if !require("lmp", "atom sorting") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let path = scene("verify/settle-200.toml");
+    let sc = Scene::load(&path).expect("scene");
+    let (deck, data) = granflow::reference::generate(&sc, granflow::reference::Engine::Lammps, "t").expect("deck");
+    assert!(deck.contains("atom_modify map array sort 0 0.0"));
+    let sorted = deck
+        .replace("atom_modify map array sort 0 0.0", "atom_modify map array sort 100 0.0")
+        .replace("run 20000", "run 400");
+    std::fs::write(tmp.path().join("in.deck"), sorted).expect("deck");
+    std::fs::write(tmp.path().join("data.grains"), data).expect("data");
+    granflow::reference::run_deck(granflow::reference::Engine::Lammps, tmp.path(), |_| {}).expect("lmp");
+    let frames = read_all(&tmp.path().join("grains.dump")).expect("dump");
+    let last = frames.last().expect("frame");
+    let id = last.col("id").expect("id");
+    let ids: Vec<f64> = (0..last.rows).map(|r| last.get(r, id)).collect();
+    assert!(ids.windows(2).any(|w| w[0] > w[1]), "with sorting on, rows leave id order");
+}
+
+/// Every committed LAMMPS deck is accepted by `lmp` (`-skiprun`: parse,
+/// read the data file, set up; no time steps).
+#[test]
+fn committed_lammps_decks_parse() {
+    if !require("lmp", "committed decks") {
+        return;
+    }
+    let dir = root().join("reference-inputs/lammps");
+    let mut decks = Vec::new();
+    let mut stack = vec![dir];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).expect("read_dir").flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.file_name().is_some_and(|n| n == "in.deck") {
+                decks.push(p);
+            }
+        }
+    }
+    assert!(decks.len() >= 8);
+    for deck in decks {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let src = deck.parent().expect("dir");
+        for f in ["in.deck", "data.grains"] {
+            std::fs::copy(src.join(f), tmp.path().join(f)).expect("copy");
+        }
+        let out = std::process::Command::new("lmp")
+            .current_dir(tmp.path())
+            .args(["-in", "in.deck", "-skiprun", "-log", "none", "-screen", "none"])
+            .output()
+            .expect("lmp");
+        assert!(out.status.success(), "{}: lmp failed", deck.display());
+    }
+}
