@@ -297,6 +297,11 @@ impl System {
                         Drive::Velocity(v) => {
                             g.v[i][c] = v;
                             g.x[i][c] = plate.origin[k][c] + v * elapsed;
+                            // the prescribed position can be many periods
+                            // away: wrap it fully (fmod is exact)
+                            if c == 0 {
+                                g.x[i][c] = g.x[i][c].rem_euclid(geo.lx);
+                            }
                         }
                         // fix nve
                         _ => {
@@ -546,6 +551,30 @@ fn plate_forces(g: &mut Grains, plates: &[PlateBody], delta: f64) {
                 }
                 Drive::Velocity(_) => {}
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression: a plate pulled at prescribed velocity travelled more than
+    /// one box length and stayed outside [0, lx) (wrap subtracted one period).
+    #[test]
+    fn prescribed_plate_stays_in_box_after_many_periods() {
+        let text = "dt = 1e-3\nallow_large_dt = true\n[box]\nlx = 2.0\nly = 10.0\n\
+            [[plates]]\nname = \"top\"\ny = 5.0\ndiameter = 1.0\n\
+            drive_x = { mode = \"velocity\", value = 5.0 }\ndrive_y = { mode = \"fixed\" }\n\
+            [[protocol]]\nkind = \"hold\"\nduration = 1.0\n";
+        let scene = Scene::from_toml(text, std::path::Path::new("t.toml")).expect("scene");
+        let mut sys = System::new(&scene).expect("system");
+        sys.setup(0.0);
+        for _ in 0..1000 {
+            sys.step();
+        }
+        for x in &sys.grains.x {
+            assert!((0.0..2.0).contains(&x.x), "x = {}", x.x);
         }
     }
 }
