@@ -42,7 +42,9 @@ fn perturbed_divergence(scene: &Scene, eps: f64, tol: f64) -> Option<u64> {
                 for i in 0..a.grains.len() {
                     let mut dx = a.grains.x[i] - b.grains.x[i];
                     dx.x -= lx * (dx.x / lx).round();
-                    d = d.max(dx.norm()).max((a.grains.v[i] - b.grains.v[i]).norm() / vmax);
+                    d = d
+                        .max(dx.norm())
+                        .max((a.grains.v[i] - b.grains.v[i]).norm() / vmax);
                 }
                 if d > tol {
                     return Some(a.step);
@@ -63,13 +65,20 @@ fn compare(rel: &str) -> Option<(Comparison, Scene)> {
     let (n, l) = (tmp.path().join("native"), tmp.path().join("lammps"));
     run_native(&path, &n);
     run_reference(&path, "lammps", &l);
-    let c = compare_grains(&n.join("grains.dump"), &l.join("grains.dump"), sc.domain.lx, true);
+    let c = compare_grains(
+        &n.join("grains.dump"),
+        &l.join("grains.dump"),
+        sc.domain.lx,
+        true,
+    );
     Some((c, sc))
 }
 
 #[test]
 fn stack_on_rough_plate_agrees_with_lammps() {
-    let Some((c, _)) = compare("verify/stack.toml") else { return };
+    let Some((c, _)) = compare("verify/stack.toml") else {
+        return;
+    };
     let m = c.max;
     eprintln!(
         "stack: {} frames; max relative difference: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}",
@@ -93,7 +102,10 @@ fn chaotic(rel: &str) {
     );
     if std::env::var_os("GRANFLOW_TRACE").is_some() {
         for f in &c.frames {
-            eprintln!("{rel} step {} pos {:.2e} vel {:.2e} spin {:.2e} force {:.2e}", f.step, f.pos, f.vel, f.spin, f.force);
+            eprintln!(
+                "{rel} step {} pos {:.2e} vel {:.2e} spin {:.2e} force {:.2e}",
+                f.step, f.pos, f.vel, f.spin, f.force
+            );
         }
     }
     assert!(m.kinematic() <= tol, "{m:?}");
@@ -108,7 +120,9 @@ fn chaotic(rel: &str) {
                 "LAMMPS divergence at step {d} is not on the round-off time scale (perturbed native: {p})"
             );
         }
-        (Some(d), None) => panic!("LAMMPS diverges at step {d} but a 1e-15 perturbation never does"),
+        (Some(d), None) => {
+            panic!("LAMMPS diverges at step {d} but a 1e-15 perturbation never does")
+        }
     }
 }
 

@@ -68,8 +68,15 @@ fn per_contact_output_is_single_with_end_of_step_velocities() {
             let nat = &single[&f.step];
             assert_eq!(nat.len(), f.rows, "{rel}: contact count at step {}", f.step);
             let col = |n: &str| f.col(n).unwrap_or_else(|| panic!("column {n}"));
-            let (c1, c2, cd, cn, cx, cy, ct) =
-                (col("id1"), col("id2"), col("dist"), col("fn"), col("ftx"), col("fty"), col("ft"));
+            let (c1, c2, cd, cn, cx, cy, ct) = (
+                col("id1"),
+                col("id2"),
+                col("dist"),
+                col("fn"),
+                col("ftx"),
+                col("fty"),
+                col("ft"),
+            );
             for r in 0..f.rows {
                 let (mut a, mut b) = (f.get(r, c1) as u32, f.get(r, c2) as u32);
                 let mut sign = 1.0;
@@ -79,14 +86,20 @@ fn per_contact_output_is_single_with_end_of_step_velocities() {
                     sign = -1.0;
                     swapped += 1;
                 }
-                let n = nat.iter().find(|c| c.ids == (a, b)).expect("pair present natively");
+                let n = nat
+                    .iter()
+                    .find(|c| c.ids == (a, b))
+                    .expect("pair present natively");
                 d_single = d_single
                     .max((n.dist - f.get(r, cd)).abs())
                     .max((n.normal - f.get(r, cn)).abs() / fmax)
                     .max((n.tangential.x - sign * f.get(r, cx)).abs() / fmax)
                     .max((n.tangential.y - sign * f.get(r, cy)).abs() / fmax)
                     .max((n.tangential_norm - f.get(r, ct)).abs() / fmax);
-                let ap = applied[&f.step].iter().find(|c| c.0 == (a, b)).expect("applied");
+                let ap = applied[&f.step]
+                    .iter()
+                    .find(|c| c.0 == (a, b))
+                    .expect("applied");
                 d_applied = d_applied
                     .max((ap.1 - f.get(r, cn)).abs() / fmax)
                     .max((ap.2.x - sign * f.get(r, cx)).abs() / fmax);
@@ -98,8 +111,14 @@ fn per_contact_output_is_single_with_end_of_step_velocities() {
              LAMMPS vs native applied forces: {d_applied:.2e} (relative to max |fn| = {fmax:.3e})"
         );
         assert!(rows > 0);
-        assert!(d_single <= 1e-10, "{rel}: single() emulation off by {d_single:e}");
-        assert!(d_applied > 1e-8, "{rel}: expected applied forces to differ from single()");
+        assert!(
+            d_single <= 1e-10,
+            "{rel}: single() emulation off by {d_single:e}"
+        );
+        assert!(
+            d_applied > 1e-8,
+            "{rel}: expected applied forces to differ from single()"
+        );
     }
 }
 
@@ -143,8 +162,15 @@ fn setup_call_at_each_run_is_reproduced() {
         c.max.kinematic().max(c.max.force),
         effect.max.kinematic()
     );
-    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
-    assert!(effect.max.kinematic() > 1e-9, "the setup call should change the trajectory");
+    assert!(
+        c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10,
+        "{:?}",
+        c.max
+    );
+    assert!(
+        effect.max.kinematic() > 1e-9,
+        "the setup call should change the trajectory"
+    );
 }
 
 /// LAMMPS wraps positions into the box only when it rebuilds the neighbour
@@ -167,15 +193,25 @@ fn positions_are_not_wrapped_between_reneighbourings() {
     let n = read_all(&tmp.path().join("native/grains.dump")).expect("dump");
     let xl: Vec<f64> = l.iter().map(|f| f.get(0, f.col("x").expect("x"))).collect();
     let xn: Vec<f64> = n.iter().map(|f| f.get(0, f.col("x").expect("x"))).collect();
-    assert!(xl.iter().any(|&x| x > lx), "LAMMPS x should leave the box: {xl:?}");
-    assert!(xn.iter().all(|&x| (0.0..lx).contains(&x)), "native wraps: {xn:?}");
+    assert!(
+        xl.iter().any(|&x| x > lx),
+        "LAMMPS x should leave the box: {xl:?}"
+    );
+    assert!(
+        xn.iter().all(|&x| (0.0..lx).contains(&x)),
+        "native wraps: {xn:?}"
+    );
     let c = compare_grains(
         &tmp.path().join("native/grains.dump"),
         &tmp.path().join("lammps/grains.dump"),
         lx,
         false,
     );
-    eprintln!("unwrapped LAMMPS x up to {:.4}; modulo-box difference {:.2e}", xl.iter().cloned().fold(0.0, f64::max), c.max.pos);
+    eprintln!(
+        "unwrapped LAMMPS x up to {:.4}; modulo-box difference {:.2e}",
+        xl.iter().cloned().fold(0.0, f64::max),
+        c.max.pos
+    );
     assert!(c.max.pos <= 1e-10, "{:?}", c.max);
 }
 
@@ -211,14 +247,23 @@ fn history_survives_neighbour_rebuilds() {
         }
     }
     let both = seen.values().filter(|(f, r)| *f && *r).count();
-    let c = compare_grains(&n.join("grains.dump"), &l.join("grains.dump"), sc.domain.lx, true);
-    let first_second: Diff = c.frames.iter().filter(|d| d.step <= 10_000).fold(Diff::default(), |m, d| Diff {
-        step: d.step,
-        pos: m.pos.max(d.pos),
-        vel: m.vel.max(d.vel),
-        spin: m.spin.max(d.spin),
-        force: m.force.max(d.force),
-    });
+    let c = compare_grains(
+        &n.join("grains.dump"),
+        &l.join("grains.dump"),
+        sc.domain.lx,
+        true,
+    );
+    let first_second: Diff =
+        c.frames
+            .iter()
+            .filter(|d| d.step <= 10_000)
+            .fold(Diff::default(), |m, d| Diff {
+                step: d.step,
+                pos: m.pos.max(d.pos),
+                vel: m.vel.max(d.vel),
+                spin: m.spin.max(d.spin),
+                force: m.force.max(d.force),
+            });
     eprintln!(
         "settle-200, steps ≤ 10000: {} touching pairs, {both} seen in both orientations; max difference {:.2e}",
         seen.len(),
@@ -227,7 +272,10 @@ fn history_survives_neighbour_rebuilds() {
     // `both` is reported, not asserted: in these scenes LAMMPS (newton on,
     // no sorting) kept every pair's order; a swap would be harmless natively
     // because history is keyed by (min id, max id).
-    assert!(first_second.kinematic() <= 1e-10 && first_second.force <= 1e-10, "{first_second:?}");
+    assert!(
+        first_second.kinematic() <= 1e-10 && first_second.force <= 1e-10,
+        "{first_second:?}"
+    );
 }
 
 /// LAMMPS sorts atoms spatially by default, which reorders local indices
@@ -241,19 +289,27 @@ fn atom_sorting_is_switched_off_in_decks() {
     let tmp = tempfile::tempdir().expect("tempdir");
     let path = scene("verify/settle-200.toml");
     let sc = Scene::load(&path).expect("scene");
-    let (deck, data) = granflow::reference::generate(&sc, granflow::reference::Engine::Lammps, "t").expect("deck");
+    let (deck, data) =
+        granflow::reference::generate(&sc, granflow::reference::Engine::Lammps, "t").expect("deck");
     assert!(deck.contains("atom_modify map array sort 0 0.0"));
     let sorted = deck
-        .replace("atom_modify map array sort 0 0.0", "atom_modify map array sort 100 0.0")
+        .replace(
+            "atom_modify map array sort 0 0.0",
+            "atom_modify map array sort 100 0.0",
+        )
         .replace("run 20000", "run 400");
     std::fs::write(tmp.path().join("in.deck"), sorted).expect("deck");
     std::fs::write(tmp.path().join("data.grains"), data).expect("data");
-    granflow::reference::run_deck(granflow::reference::Engine::Lammps, tmp.path(), |_| {}).expect("lmp");
+    granflow::reference::run_deck(granflow::reference::Engine::Lammps, tmp.path(), |_| {})
+        .expect("lmp");
     let frames = read_all(&tmp.path().join("grains.dump")).expect("dump");
     let last = frames.last().expect("frame");
     let id = last.col("id").expect("id");
     let ids: Vec<f64> = (0..last.rows).map(|r| last.get(r, id)).collect();
-    assert!(ids.windows(2).any(|w| w[0] > w[1]), "with sorting on, rows leave id order");
+    assert!(
+        ids.windows(2).any(|w| w[0] > w[1]),
+        "with sorting on, rows leave id order"
+    );
 }
 
 /// Every committed LAMMPS deck is accepted by `lmp` (`-skiprun`: parse,
@@ -285,7 +341,9 @@ fn committed_lammps_decks_parse() {
         }
         let out = std::process::Command::new("lmp")
             .current_dir(tmp.path())
-            .args(["-in", "in.deck", "-skiprun", "-log", "none", "-screen", "none"])
+            .args([
+                "-in", "in.deck", "-skiprun", "-log", "none", "-screen", "none",
+            ])
             .output()
             .expect("lmp");
         assert!(out.status.success(), "{}: lmp failed", deck.display());

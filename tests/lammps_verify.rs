@@ -19,7 +19,12 @@ fn agree(rel: &str, tol: f64) {
     let (n, l) = (tmp.path().join("native"), tmp.path().join("lammps"));
     run_native(&scene, &n);
     run_reference(&scene, "lammps", &l);
-    let c = compare_grains(&n.join("grains.dump"), &l.join("grains.dump"), sc.domain.lx, true);
+    let c = compare_grains(
+        &n.join("grains.dump"),
+        &l.join("grains.dump"),
+        sc.domain.lx,
+        true,
+    );
     let m = c.max;
     eprintln!(
         "{rel}: {} frames; max relative difference: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}",
@@ -29,8 +34,16 @@ fn agree(rel: &str, tol: f64) {
         m.spin,
         m.force
     );
-    assert!(m.kinematic() <= tol, "{rel}: kinematic difference {:.3e} > {tol:e}", m.kinematic());
-    assert!(m.force <= tol, "{rel}: force difference {:.3e} > {tol:e}", m.force);
+    assert!(
+        m.kinematic() <= tol,
+        "{rel}: kinematic difference {:.3e} > {tol:e}",
+        m.kinematic()
+    );
+    assert!(
+        m.force <= tol,
+        "{rel}: force difference {:.3e} > {tol:e}",
+        m.force
+    );
 }
 
 #[test]

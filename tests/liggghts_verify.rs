@@ -17,7 +17,12 @@ fn agree(rel: &str, tol: f64) {
     let (n, l) = (tmp.path().join("native"), tmp.path().join("liggghts"));
     run_native(&scene, &n);
     run_reference(&scene, "liggghts", &l);
-    let c = compare_grains(&n.join("grains.dump"), &l.join("grains.dump"), sc.domain.lx, true);
+    let c = compare_grains(
+        &n.join("grains.dump"),
+        &l.join("grains.dump"),
+        sc.domain.lx,
+        true,
+    );
     let m = c.max;
     eprintln!(
         "{rel}: {} frames; max relative difference: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}",

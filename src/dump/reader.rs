@@ -199,11 +199,7 @@ impl<R: BufRead> DumpReader<R> {
             for v in b.iter_mut() {
                 *v = match it.next().map(str::parse::<f64>) {
                     Some(Ok(x)) => x,
-                    _ => {
-                        return Err(
-                            self.err(format!("bad box bounds `{}`", shorten(&self.line)))
-                        )
-                    }
+                    _ => return Err(self.err(format!("bad box bounds `{}`", shorten(&self.line)))),
                 };
             }
         }

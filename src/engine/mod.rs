@@ -12,8 +12,8 @@ pub mod state;
 use rayon::prelude::*;
 
 use crate::math::{Vector, INERTIA_FACTOR};
-use crate::scene::{ContactParams, Drive, Plate, Scene, Walls};
 use crate::scene::ContactModel;
+use crate::scene::{ContactParams, Drive, Plate, Scene, Walls};
 use contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
 use neighbor::Periodic;
 pub use state::{Grains, Group};

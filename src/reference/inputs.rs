@@ -51,10 +51,7 @@ pub fn expected(root: &Path) -> Result<Vec<ExpectedFile>> {
             ContactModel::LammpsHooke => Engine::Lammps,
             ContactModel::LiggghtsHooke(_) => Engine::Liggghts,
         };
-        let stem = rel
-            .strip_prefix("scenes")
-            .unwrap_or(rel)
-            .with_extension("");
+        let stem = rel.strip_prefix("scenes").unwrap_or(rel).with_extension("");
         let dir = Path::new(INPUTS_DIR).join(engine.name()).join(stem);
         let (deck, data) = generate(&scene, engine, &rel_str)?;
         out.push(ExpectedFile {

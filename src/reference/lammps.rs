@@ -251,11 +251,7 @@ impl Common<'_> {
                 }
             }
             if any_ave {
-                let _ = writeln!(
-                    s,
-                    "fix {grp}_ave {grp} aveforce {} {} NULL",
-                    ave[0], ave[1]
-                );
+                let _ = writeln!(s, "fix {grp}_ave {grp} aveforce {} {} NULL", ave[0], ave[1]);
             }
             if any_set {
                 let _ = writeln!(
@@ -322,7 +318,11 @@ pub(crate) fn protocol(scene: &Scene, style: &DumpStyle, s: &mut String) {
         let _ = writeln!(s, "thermo {}", seg.thermo_every);
         if out.dumps() {
             let append = if created { " append yes" } else { "" };
-            let _ = writeln!(s, "variable gf_next{k} equal \"{}\"", next_dump_formula(out));
+            let _ = writeln!(
+                s,
+                "variable gf_next{k} equal \"{}\"",
+                next_dump_formula(out)
+            );
             let first = if out.at_setup { "yes" } else { "no" };
             let _ = writeln!(
                 s,
@@ -378,11 +378,7 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     }
     let d = &scene.domain;
     let _ = writeln!(s, "units lj\ndimension 2");
-    let _ = writeln!(
-        s,
-        "boundary p {} p",
-        if d.periodic_y { "p" } else { "f" }
-    );
+    let _ = writeln!(s, "boundary p {} p", if d.periodic_y { "p" } else { "f" });
     let _ = writeln!(s, "atom_style sphere");
     // no spatial sorting: local index = id − 1 = native index (summation order)
     let _ = writeln!(s, "atom_modify map array sort 0 0.0");
@@ -394,14 +390,14 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
         s.push_str(&fixes);
     }
     c.groups(&mut s);
-    let _ = writeln!(s, "\npair_style gran/hooke/history {}", hooke_args(&scene.contact));
-    let _ = writeln!(s, "pair_coeff * *");
-    let _ = writeln!(s, "neighbor {} bin", num(scene.skin));
     let _ = writeln!(
         s,
-        "neigh_modify delay 0 every 1 check yes{}",
-        c.excludes()
+        "\npair_style gran/hooke/history {}",
+        hooke_args(&scene.contact)
     );
+    let _ = writeln!(s, "pair_coeff * *");
+    let _ = writeln!(s, "neighbor {} bin", num(scene.skin));
+    let _ = writeln!(s, "neigh_modify delay 0 every 1 check yes{}", c.excludes());
     let _ = writeln!(s, "timestep {}", num(scene.dt));
     let _ = writeln!(s, "\n# integrators");
     let _ = writeln!(s, "fix gf_nve free nve/sphere disc");
@@ -417,7 +413,10 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     }
     c.plate_forces(&mut s);
     let _ = writeln!(s, "fix gf_2d all enforce2d");
-    let _ = writeln!(s, "\n# per-contact output (single(): see docs/reference.md)");
+    let _ = writeln!(
+        s,
+        "\n# per-contact output (single(): see docs/reference.md)"
+    );
     let _ = writeln!(
         s,
         "compute {PAIR_COMPUTE} all pair/local dist force p1 p2 p4 cutoff radius"

@@ -124,8 +124,8 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     let style = DumpStyle {
         grain_keywords: super::lammps::GRAIN_DUMP_KEYWORDS,
         // old dump_modify syntax: one format string for the whole line
-        grain_format: "format \"%d %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\""
-            .into(),
+        grain_format:
+            "format \"%d %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\"".into(),
         contact_columns: None,
         contact_format: String::new(),
     };

@@ -95,8 +95,8 @@ impl SegmentOutput {
         if self.at_setup {
             v.push(self.start);
         }
-        if self.every > 0 {
-            let mut s = (self.start / self.every + 1) * self.every;
+        if let Some(q) = self.start.checked_div(self.every) {
+            let mut s = (q + 1) * self.every;
             while s <= self.end {
                 v.push(s);
                 s += self.every;
@@ -250,6 +250,9 @@ mod tests {
         let s = scene("[[protocol]]\nkind = \"settle\"\nduration = 0.0105\n");
         assert_eq!(dump_steps(&s), vec![105]);
         let p = output_plan(&s);
-        assert_eq!(next_dump_formula(&p[0]), "(step<105)*105+(step>=105)*(105+1)");
+        assert_eq!(
+            next_dump_formula(&p[0]),
+            "(step<105)*105+(step>=105)*(105+1)"
+        );
     }
 }

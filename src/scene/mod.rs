@@ -67,10 +67,8 @@ impl LiggghtsMaterial {
         let y_eff = self.y_eff();
         let sqrtval = reff.sqrt();
         let v = self.characteristic_velocity;
-        let kn = 16. / 15.
-            * sqrtval
-            * y_eff
-            * (15. * meff * v * v / (16. * sqrtval * y_eff)).powf(0.2);
+        let kn =
+            16. / 15. * sqrtval * y_eff * (15. * meff * v * v / (16. * sqrtval * y_eff)).powf(0.2);
         let kt = if self.kt_to_kn { kn * 0.285714286 } else { kn };
         let log_e = self.restitution.ln();
         let pi = std::f64::consts::PI;

@@ -67,7 +67,9 @@ fn contact_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactPar
         Some(other) => {
             return Err(ctx.err(
                 format!("{prefix}.model"),
-                format!("unknown contact model {other:?}; use \"lammps-hooke\" or \"liggghts-hooke\""),
+                format!(
+                    "unknown contact model {other:?}; use \"lammps-hooke\" or \"liggghts-hooke\""
+                ),
             ))
         }
     }
@@ -76,7 +78,10 @@ fn contact_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactPar
         ("poisson_ratio", c.poisson_ratio.is_some()),
         ("restitution", c.restitution.is_some()),
         ("friction", c.friction.is_some()),
-        ("characteristic_velocity", c.characteristic_velocity.is_some()),
+        (
+            "characteristic_velocity",
+            c.characteristic_velocity.is_some(),
+        ),
         ("kt_to_kn", c.kt_to_kn.is_some()),
     ];
     if let Some((k, _)) = liggghts_only.iter().find(|(_, set)| *set) {
@@ -138,16 +143,30 @@ fn liggghts_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactPa
         ));
     }
     let need = |k: &str, v: Option<f64>| {
-        v.ok_or_else(|| ctx.err(format!("{prefix}.{k}"), "required by model = \"liggghts-hooke\""))
+        v.ok_or_else(|| {
+            ctx.err(
+                format!("{prefix}.{k}"),
+                "required by model = \"liggghts-hooke\"",
+            )
+        })
     };
-    let y = ctx.positive(&format!("{prefix}.youngs_modulus"), need("youngs_modulus", c.youngs_modulus)?)?;
+    let y = ctx.positive(
+        &format!("{prefix}.youngs_modulus"),
+        need("youngs_modulus", c.youngs_modulus)?,
+    )?;
     let nu = need("poisson_ratio", c.poisson_ratio)?;
     if !(0.0..0.5).contains(&nu) {
-        return Err(ctx.err(format!("{prefix}.poisson_ratio"), format!("must be in [0, 0.5), got {nu}")));
+        return Err(ctx.err(
+            format!("{prefix}.poisson_ratio"),
+            format!("must be in [0, 0.5), got {nu}"),
+        ));
     }
     let e = need("restitution", c.restitution)?;
     if !(e > 0.0 && e <= 1.0) {
-        return Err(ctx.err(format!("{prefix}.restitution"), format!("must be in (0, 1], got {e}")));
+        return Err(ctx.err(
+            format!("{prefix}.restitution"),
+            format!("must be in (0, 1], got {e}"),
+        ));
     }
     let v = ctx.positive(
         &format!("{prefix}.characteristic_velocity"),
@@ -155,7 +174,10 @@ fn liggghts_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactPa
     )?;
     let mu = match (c.friction, c.mu) {
         (Some(_), Some(_)) => {
-            return Err(ctx.err(format!("{prefix}.mu"), "give either friction or mu, not both"))
+            return Err(ctx.err(
+                format!("{prefix}.mu"),
+                "give either friction or mu, not both",
+            ))
         }
         (Some(f), None) | (None, Some(f)) => ctx.non_negative(&format!("{prefix}.friction"), f)?,
         (None, None) => 0.5,

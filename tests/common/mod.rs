@@ -26,7 +26,9 @@ pub fn require(binary: &str, test: &str) -> bool {
              `apt-get install -y lammps liggghts`"
         );
     }
-    eprintln!("skipping {test}: `{binary}` not on PATH (set {REQUIRE_VAR}=1 to make this a failure)");
+    eprintln!(
+        "skipping {test}: `{binary}` not on PATH (set {REQUIRE_VAR}=1 to make this a failure)"
+    );
     false
 }
 
@@ -175,7 +177,13 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Comparison {
     let fb = read_all(b).unwrap_or_else(|e| panic!("{e}"));
     let steps_a: Vec<u64> = fa.iter().map(|f| f.step).collect();
     let steps_b: Vec<u64> = fb.iter().map(|f| f.step).collect();
-    assert_eq!(steps_a, steps_b, "frames at different steps: {} vs {}", a.display(), b.display());
+    assert_eq!(
+        steps_a,
+        steps_b,
+        "frames at different steps: {} vs {}",
+        a.display(),
+        b.display()
+    );
     let s = scales(&fa);
     let mut out = Vec::new();
     let mut max = Diff::default();
@@ -190,8 +198,17 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Comparison {
         for (&ra, &rb) in ia.iter().zip(&ib) {
             assert_eq!(x.get(ra, c(x, "id")), y.get(rb, c(y, "id")));
             // the data file reproduces masses and radii bit for bit
-            assert_eq!(x.get(ra, c(x, "mass")), y.get(rb, c(y, "mass")), "mass at step {}", x.step);
-            assert_eq!(x.get(ra, c(x, "radius")), y.get(rb, c(y, "radius")), "radius");
+            assert_eq!(
+                x.get(ra, c(x, "mass")),
+                y.get(rb, c(y, "mass")),
+                "mass at step {}",
+                x.step
+            );
+            assert_eq!(
+                x.get(ra, c(x, "radius")),
+                y.get(rb, c(y, "radius")),
+                "radius"
+            );
             let mut dx = x.get(ra, c(x, "x")) - y.get(rb, c(y, "x"));
             dx -= lx * (dx / lx).round();
             let dy = x.get(ra, c(x, "y")) - y.get(rb, c(y, "y"));

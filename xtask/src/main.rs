@@ -14,7 +14,11 @@ fn main() -> Result<()> {
     match args.first().map(String::as_str) {
         Some("decks") => decks::run(&args[1..]),
         Some("bench-reader") => bench_reader::run(&decks::root(), &args[1..]),
-        Some(other) => bail!("unknown task `{other}`; tasks: decks [--check], bench-reader [DUMP] [--mb N]"),
-        None => bail!("usage: cargo xtask <task>; tasks: decks [--check], bench-reader [DUMP] [--mb N]"),
+        Some(other) => {
+            bail!("unknown task `{other}`; tasks: decks [--check], bench-reader [DUMP] [--mb N]")
+        }
+        None => {
+            bail!("usage: cargo xtask <task>; tasks: decks [--check], bench-reader [DUMP] [--mb N]")
+        }
     }
 }
