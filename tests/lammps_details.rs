@@ -349,3 +349,109 @@ fn committed_lammps_decks_parse() {
         assert!(out.status.success(), "{}: lmp failed", deck.display());
     }
 }
+
+/// `limit_damping` (clamp of the normal force at ≥ 0) exists in this LAMMPS
+/// version and matches the native clamp.
+#[test]
+fn limit_damping_matches() {
+    if !require("lmp", "limit_damping") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[grains]\ndiameter = 1.0\n\
+[[grains.list]]\nx = 4.4\ny = 5.0\nvx = 1.0\n[[grains.list]]\nx = 5.6\ny = 5.0\nvx = -1.0\n\
+[contact]\nmu = 0.0\ngamma_n = 400.0\nlimit_damping = true\n\
+[[protocol]]\nkind = \"hold\"\nduration = 0.2\ndump_every = 10\n";
+    let p = run_both_text(text, "lammps", tmp.path());
+    let deck = std::fs::read_to_string(tmp.path().join("lammps/in.deck")).expect("deck");
+    assert!(deck.contains(" limit_damping"));
+    let lx = Scene::load(&p).expect("scene").domain.lx;
+    let c = compare_grains(&tmp.path().join("native/grains.dump"), &tmp.path().join("lammps/grains.dump"), lx, true);
+    eprintln!("limit_damping head-on: max difference {:.2e}", c.max.kinematic().max(c.max.force));
+    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
+}
+
+/// Plate driving: `fix move linear V NULL 0.0 units box` (x prescribed in box
+/// units, y integrated as `fix nve` under `fix aveforce`), a held plate
+/// (`fix nve` + `fix setforce`), plate–plate exclusion, and a multi-segment
+/// protocol (settle, a two-stop ramp of δ through `variable delta`, a final
+/// settle) whose frames fall on the native steps, including the setup frames
+/// and the final frame.
+#[test]
+fn moving_plate_ramp_and_dump_schedule_match() {
+    if !require("lmp", "moving plate") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = "dt = 1e-4\nseed = 5\n[box]\nlx = 8.0\nly = 6.0\n\
+[grains]\ncount = 12\ndiameter = 1.0\nwidth = 0.2\nmass = 1.0\nregion_y = [1.05, 4.95]\nvelocity = 0.5\n\
+[[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\ndrive_x = { mode = \"force\", per_delta = -40.0 }\ndrive_y = { mode = \"fixed\" }\n\
+[[plates]]\nname = \"top\"\ny = 5.5\ndiameter = 1.0\ndrive_x = { mode = \"velocity\", value = 2.0 }\n\
+drive_y = { mode = \"force\", force = -40.0, per_delta = 10.0 }\n\
+[[protocol]]\nkind = \"settle\"\nduration = 0.0140\n\
+[[protocol]]\nkind = \"ramp\"\ndeltas = [0.1, 0.3]\nsettle = 0.0140\nrecord = 0.0210\ndump_every = 70\n\
+[[protocol]]\nkind = \"hold\"\nduration = 0.0140\ndelta = 0.3\ndump_every = 70\n\
+[[protocol]]\nkind = \"settle\"\nduration = 0.0051\ndelta = 0.2\n";
+    let p = run_both_text(text, "lammps", tmp.path());
+    let sc = Scene::load(&p).expect("scene");
+    let c = compare_grains(&tmp.path().join("native/grains.dump"), &tmp.path().join("lammps/grains.dump"), sc.domain.lx, true);
+    let steps: Vec<u64> = c.frames.iter().map(|f| f.step).collect();
+    assert_eq!(steps, dump_steps(&sc));
+    // setup frames of the record segments at 280 and 630, step 840 (end of a
+    // record segment and setup of the next) once, the final frame at 1031
+    assert_eq!(
+        steps,
+        [280, 350, 420, 490, 630, 700, 770, 840, 910, 980, 1031]
+    );
+    eprintln!("moving plate + ramp: frames at {steps:?}; max difference {:.2e}", c.max.kinematic().max(c.max.force));
+    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
+    // the top plate moved at exactly 2 d/τ in x (box units, not lattice units)
+    let frames = read_all(&tmp.path().join("lammps/grains.dump")).expect("dump");
+    let last = frames.last().expect("frame");
+    let (ty, vx) = (last.col("type").expect("type"), last.col("vx").expect("vx"));
+    for r in 0..last.rows {
+        if last.get(r, ty) == 3.0 {
+            assert_eq!(last.get(r, vx), 2.0);
+        }
+    }
+}
+
+/// A box periodic in y too (`boundary p p p`): a collision across the y
+/// boundary (minimum image in both directions).
+#[test]
+fn periodic_y_collision_matches() {
+    if !require("lmp", "periodic y") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = "dt = 1e-4\n[box]\nlx = 6.0\nly = 6.0\nperiodic_y = true\n[grains]\ndiameter = 1.0\n\
+[[grains.list]]\nx = 3.0\ny = 0.45\nvy = -1.0\nvx = 0.1\n[[grains.list]]\nx = 3.2\ny = 5.3\nvy = 1.0\nomega = 2.0\n\
+[[protocol]]\nkind = \"hold\"\nduration = 0.5\ndump_every = 50\n";
+    let p = run_both_text(text, "lammps", tmp.path());
+    let deck = std::fs::read_to_string(tmp.path().join("lammps/in.deck")).expect("deck");
+    assert!(deck.contains("boundary p p p"));
+    let sc = Scene::load(&p).expect("scene");
+    let frames = read_all(&tmp.path().join("lammps/contacts.dump")).expect("contacts");
+    assert!(frames.iter().any(|f| f.rows > 0), "the grains must touch across y");
+    // compare y modulo ly as well
+    let (n, l) = (
+        read_all(&tmp.path().join("native/grains.dump")).expect("native"),
+        read_all(&tmp.path().join("lammps/grains.dump")).expect("lammps"),
+    );
+    let ly = sc.domain.ly();
+    let mut d: f64 = 0.0;
+    for (a, b) in n.iter().zip(&l) {
+        for r in 0..a.rows {
+            for (name, period) in [("x", sc.domain.lx), ("y", ly), ("vx", 0.0), ("vy", 0.0), ("omegaz", 0.0)] {
+                let (ca, cb) = (a.col(name).expect("col"), b.col(name).expect("col"));
+                let mut e = a.get(r, ca) - b.get(r, cb);
+                if period > 0.0 {
+                    e -= period * (e / period).round();
+                }
+                d = d.max(e.abs());
+            }
+        }
+    }
+    eprintln!("periodic y: max difference {d:.2e}");
+    assert!(d <= 1e-10, "{d:e}");
+}
