@@ -337,7 +337,7 @@ ITEM: ATOMS id type x y\n1 1 4.5 5\n2 1 5.5 5\n";
     fn corrupted_value_names_column() {
         let bad = TWO_FRAMES.replace("5.5 5", "5.5 x5");
         let e = read(&bad).pop().unwrap().unwrap_err().to_string();
-        assert!(e.contains("t.dump:20"), "{e}");
+        assert!(e.contains("t.dump:22"), "{e}");
         assert!(e.contains("`y`"), "{e}");
     }
 
