@@ -45,3 +45,41 @@ fn liggghts_head_on_agrees() {
 fn liggghts_oblique_agrees() {
     agree("verify/liggghts/oblique.toml", 1e-10);
 }
+
+/// LIGGGHTS decks with gravity and plates: three disks falling onto a held
+/// rough plate while a second plate is pulled by `fix move` and loaded by
+/// `fix aveforce`. This scene also pins LIGGGHTS 3.8's history rule: a pair
+/// that separates keeps its tangential history until the next neighbour
+/// rebuild (grain 1 re-touches plate grain 6 at step 6217 with the shear of
+/// its contact at step 5982; a pair separated across the rebuild at step 5917
+/// starts afresh). Without that rule the runs differ by 1e-3 from step 6217.
+#[test]
+fn liggghts_plates_and_gravity_agree() {
+    if !require("liggghts", "liggghts plates") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = "dt = 1e-4\n[box]\nlx = 6.0\nly = 8.0\n[grains]\ndiameter = 1.0\n\
+[[grains.list]]\nx = 3.02\ny = 1.45\n[[grains.list]]\nx = 3.1\ny = 2.5\ndiameter = 0.9\n\
+[[grains.list]]\nx = 2.95\ny = 3.5\ndiameter = 1.1\nomega = 0.5\n[gravity]\ng = 1.0\n\
+[contact]\nmodel = \"liggghts-hooke\"\nyoungs_modulus = 5.0e6\npoisson_ratio = 0.3\nrestitution = 0.8\n\
+friction = 0.5\ncharacteristic_velocity = 1.0\n\
+[[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\ndrive_x = { mode = \"fixed\" }\ndrive_y = { mode = \"fixed\" }\n\
+[[plates]]\nname = \"top\"\ny = 7.0\ndiameter = 1.0\ndrive_x = { mode = \"velocity\", value = 1.0 }\n\
+drive_y = { mode = \"force\", force = -3.0 }\n\
+[[protocol]]\nkind = \"settle\"\nduration = 0.3\n[[protocol]]\nkind = \"hold\"\nduration = 1.2\ndump_every = 100\n";
+    let p = run_both_text(text, "liggghts", tmp.path());
+    let sc = granflow::scene::Scene::load(&p).expect("scene");
+    let c = compare_grains(
+        &tmp.path().join("native/grains.dump"),
+        &tmp.path().join("liggghts/grains.dump"),
+        sc.domain.lx,
+        true,
+    );
+    eprintln!(
+        "liggghts plates + gravity: {} frames; max difference {:.2e}",
+        c.frames.len(),
+        c.max.kinematic().max(c.max.force)
+    );
+    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
+}

@@ -65,7 +65,10 @@ pub struct Contacts {
 
 impl Contacts {
     /// Replace the pair list, carrying over the history of pairs present in both
-    /// (both lists are sorted: a linear merge).
+    /// that were touching at the last force evaluation (both lists are sorted:
+    /// a linear merge). In LAMMPS a separated pair's history is already zero;
+    /// LIGGGHTS 3.8 keeps a separated pair's shear until this point and only
+    /// carries touching pairs across a rebuild.
     fn rebuild(&mut self, new_pairs: Vec<(u32, u32)>) {
         let mut slots = Vec::with_capacity(new_pairs.len());
         let mut k = 0;
@@ -73,7 +76,7 @@ impl Contacts {
             while k < self.pairs.len() && self.pairs[k] < *p {
                 k += 1;
             }
-            if k < self.pairs.len() && self.pairs[k] == *p {
+            if k < self.pairs.len() && self.pairs[k] == *p && self.slots[k].touching() {
                 slots.push(self.slots[k]);
             } else {
                 slots.push(PairSlot::default());
@@ -418,8 +421,14 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
         let rsq = del.norm_squared();
         let radsum = gr.radius[i] + gr.radius[j];
         if rsq >= radsum * radsum {
-            // out of contact: the only reset of the history
-            slot.shear = Vector::zeros();
+            // out of contact: the only reset of the history in LAMMPS. LIGGGHTS
+            // 3.8 keeps it (its reset, `surfacesClose`, only runs inside
+            // contactDistanceFactor·radsum = radsum): the shear survives until
+            // the next neighbour rebuild (see `Contacts::rebuild`), and a pair
+            // touching again before that starts from it.
+            if p.model == ContactModel::LammpsHooke {
+                slot.shear = Vector::zeros();
+            }
             slot.start = NOT_TOUCHING;
             return;
         }
