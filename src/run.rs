@@ -153,7 +153,8 @@ fn unstable(scene: &Scene, sys: &System, i: usize, what: &str) -> Error {
 pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut sys = System::new(scene)?;
-    let mut dumps = DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?;
+    let mut dumps = DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?
+        .with_contact_values(scene.contact_values);
     let mut thermo = AtomicFile::create(&opts.out.join("thermo.txt"))?;
     let mut line = thermo_header(&sys);
     line.push('\n');

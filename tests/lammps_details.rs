@@ -366,9 +366,21 @@ fn limit_damping_matches() {
     let deck = std::fs::read_to_string(tmp.path().join("lammps/in.deck")).expect("deck");
     assert!(deck.contains(" limit_damping"));
     let lx = Scene::load(&p).expect("scene").domain.lx;
-    let c = compare_grains(&tmp.path().join("native/grains.dump"), &tmp.path().join("lammps/grains.dump"), lx, true);
-    eprintln!("limit_damping head-on: max difference {:.2e}", c.max.kinematic().max(c.max.force));
-    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
+    let c = compare_grains(
+        &tmp.path().join("native/grains.dump"),
+        &tmp.path().join("lammps/grains.dump"),
+        lx,
+        true,
+    );
+    eprintln!(
+        "limit_damping head-on: max difference {:.2e}",
+        c.max.kinematic().max(c.max.force)
+    );
+    assert!(
+        c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10,
+        "{:?}",
+        c.max
+    );
 }
 
 /// Plate driving: `fix move linear V NULL 0.0 units box` (x prescribed in box
@@ -394,7 +406,12 @@ drive_y = { mode = \"force\", force = -40.0, per_delta = 10.0 }\n\
 [[protocol]]\nkind = \"settle\"\nduration = 0.0051\ndelta = 0.2\n";
     let p = run_both_text(text, "lammps", tmp.path());
     let sc = Scene::load(&p).expect("scene");
-    let c = compare_grains(&tmp.path().join("native/grains.dump"), &tmp.path().join("lammps/grains.dump"), sc.domain.lx, true);
+    let c = compare_grains(
+        &tmp.path().join("native/grains.dump"),
+        &tmp.path().join("lammps/grains.dump"),
+        sc.domain.lx,
+        true,
+    );
     let steps: Vec<u64> = c.frames.iter().map(|f| f.step).collect();
     assert_eq!(steps, dump_steps(&sc));
     // setup frames of the record segments at 280 and 630, step 840 (end of a
@@ -403,8 +420,15 @@ drive_y = { mode = \"force\", force = -40.0, per_delta = 10.0 }\n\
         steps,
         [280, 350, 420, 490, 630, 700, 770, 840, 910, 980, 1031]
     );
-    eprintln!("moving plate + ramp: frames at {steps:?}; max difference {:.2e}", c.max.kinematic().max(c.max.force));
-    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
+    eprintln!(
+        "moving plate + ramp: frames at {steps:?}; max difference {:.2e}",
+        c.max.kinematic().max(c.max.force)
+    );
+    assert!(
+        c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10,
+        "{:?}",
+        c.max
+    );
     // the top plate moved at exactly 2 d/τ in x (box units, not lattice units)
     let frames = read_all(&tmp.path().join("lammps/grains.dump")).expect("dump");
     let last = frames.last().expect("frame");
@@ -432,7 +456,10 @@ fn periodic_y_collision_matches() {
     assert!(deck.contains("boundary p p p"));
     let sc = Scene::load(&p).expect("scene");
     let frames = read_all(&tmp.path().join("lammps/contacts.dump")).expect("contacts");
-    assert!(frames.iter().any(|f| f.rows > 0), "the grains must touch across y");
+    assert!(
+        frames.iter().any(|f| f.rows > 0),
+        "the grains must touch across y"
+    );
     // compare y modulo ly as well
     let (n, l) = (
         read_all(&tmp.path().join("native/grains.dump")).expect("native"),
@@ -442,7 +469,13 @@ fn periodic_y_collision_matches() {
     let mut d: f64 = 0.0;
     for (a, b) in n.iter().zip(&l) {
         for r in 0..a.rows {
-            for (name, period) in [("x", sc.domain.lx), ("y", ly), ("vx", 0.0), ("vy", 0.0), ("omegaz", 0.0)] {
+            for (name, period) in [
+                ("x", sc.domain.lx),
+                ("y", ly),
+                ("vx", 0.0),
+                ("vy", 0.0),
+                ("omegaz", 0.0),
+            ] {
                 let (ca, cb) = (a.col(name).expect("col"), b.col(name).expect("col"));
                 let mut e = a.get(r, ca) - b.get(r, cb);
                 if period > 0.0 {
@@ -454,4 +487,81 @@ fn periodic_y_collision_matches() {
     }
     eprintln!("periodic y: max difference {d:.2e}");
     assert!(d <= 1e-10, "{d:e}");
+}
+
+/// Max difference of two contact dumps (rows matched by pair, oriented
+/// id1 < id2, forces relative to the largest |fn|).
+fn compare_contacts(a: &std::path::Path, b: &std::path::Path) -> (f64, usize) {
+    let fa = read_all(a).expect("contacts a");
+    let fb = read_all(b).expect("contacts b");
+    assert_eq!(fa.len(), fb.len(), "frame counts");
+    let rows = |f: &granflow::dump::Frame| -> HashMap<(u32, u32), [f64; 5]> {
+        let col = |n: &str| f.col(n).unwrap_or_else(|| panic!("column {n}"));
+        let c = [
+            col("id1"),
+            col("id2"),
+            col("dist"),
+            col("fn"),
+            col("ftx"),
+            col("fty"),
+            col("ft"),
+        ];
+        (0..f.rows)
+            .map(|r| {
+                let (i, j) = (f.get(r, c[0]) as u32, f.get(r, c[1]) as u32);
+                let s = if i < j { 1.0 } else { -1.0 };
+                (
+                    (i.min(j), i.max(j)),
+                    [
+                        f.get(r, c[2]),
+                        f.get(r, c[3]),
+                        s * f.get(r, c[4]),
+                        s * f.get(r, c[5]),
+                        f.get(r, c[6]),
+                    ],
+                )
+            })
+            .collect()
+    };
+    let fmax = fa
+        .iter()
+        .flat_map(|f| rows(f).into_values().map(|v| v[1].abs()))
+        .fold(1e-300, f64::max);
+    let (mut d, mut n) = (0.0f64, 0);
+    for (x, y) in fa.iter().zip(&fb) {
+        assert_eq!(x.step, y.step);
+        let (rx, ry) = (rows(x), rows(y));
+        assert_eq!(rx.len(), ry.len(), "contacts at step {}", x.step);
+        for (k, v) in &rx {
+            let w = ry
+                .get(k)
+                .unwrap_or_else(|| panic!("pair {k:?} missing at step {}", x.step));
+            d = d.max((v[0] - w[0]).abs());
+            for m in 1..5 {
+                d = d.max((v[m] - w[m]).abs() / fmax);
+            }
+            n += 1;
+        }
+    }
+    (d, n)
+}
+
+/// `[output] contact_values = "single"` makes the native contact dump hold
+/// what LAMMPS writes (the same reader and the same numbers for either engine).
+#[test]
+fn native_contact_dump_can_hold_lammps_single_values() {
+    if !require("lmp", "contact_values = single") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = format!(
+        "{OBLIQUE}[output]\ncontact_values = \"single\"\n[[protocol]]\nkind = \"hold\"\nduration = 0.2\ndump_every = 1\n"
+    );
+    run_both_text(&text, "lammps", tmp.path());
+    let (d, n) = compare_contacts(
+        &tmp.path().join("native/contacts.dump"),
+        &tmp.path().join("lammps/contacts.dump"),
+    );
+    eprintln!("contact dumps, contact_values = single: {n} rows, max difference {d:.2e}");
+    assert!(n > 10 && d <= 1e-10, "{n} rows, {d:e}");
 }

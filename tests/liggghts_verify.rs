@@ -81,5 +81,9 @@ drive_y = { mode = \"force\", force = -3.0 }\n\
         c.frames.len(),
         c.max.kinematic().max(c.max.force)
     );
-    assert!(c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10, "{:?}", c.max);
+    assert!(
+        c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10,
+        "{:?}",
+        c.max
+    );
 }

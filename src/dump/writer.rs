@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use crate::engine::{Grains, System};
 use crate::error::{Error, Result};
-use crate::scene::Domain;
+use crate::scene::{ContactValues, Domain};
 
 use super::{CONTACT_COLUMNS, GRAIN_COLUMNS};
 
@@ -78,6 +78,7 @@ pub struct DumpWriter {
     grains: AtomicFile,
     contacts: Option<AtomicFile>,
     domain: Domain,
+    values: ContactValues,
     buf: String,
     /// Frames written.
     pub frames: u64,
@@ -96,10 +97,17 @@ impl DumpWriter {
                 None
             },
             domain,
+            values: ContactValues::Applied,
             buf: String::with_capacity(1 << 16),
             frames: 0,
             last_step: None,
         })
+    }
+
+    /// Choose the per-contact force values (default: applied).
+    pub fn with_contact_values(mut self, values: ContactValues) -> Self {
+        self.values = values;
+        self
     }
 
     /// Write the current state as one frame of each dump.
@@ -147,23 +155,40 @@ impl DumpWriter {
             let _ = writeln!(s, "ITEM: ENTRIES {}", CONTACT_COLUMNS.join(" "));
             let dt = sys.params.dt;
             let geo = &sys.params.geo;
+            let single = match self.values {
+                ContactValues::Single => sys.single_contacts(),
+                ContactValues::Applied => Vec::new(),
+            };
+            let mut k = 0;
             for (&(i, j), slot) in c.pairs.iter().zip(&c.slots) {
                 if !slot.touching() {
                     continue;
                 }
                 let (i, j) = (i as usize, j as usize);
-                let dist = geo.delta(&g.x[i], &g.x[j]).norm();
                 let o = &slot.out;
+                let (dist, normal, t, tn) = match single
+                    .get(k)
+                    .filter(|sc| sc.ids == (Grains::id(i), Grains::id(j)))
+                {
+                    Some(sc) => (sc.dist, sc.normal, sc.tangential, sc.tangential_norm),
+                    None => (
+                        geo.delta(&g.x[i], &g.x[j]).norm(),
+                        o.normal,
+                        o.tangential,
+                        o.tangential.norm(),
+                    ),
+                };
+                k += 1;
                 let _ = writeln!(
                     s,
                     "{} {} {:?} {:?} {:?} {:?} {:?} {:?} {}",
                     Grains::id(i),
                     Grains::id(j),
                     dist,
-                    o.normal,
-                    o.tangential.x,
-                    o.tangential.y,
-                    o.tangential.norm(),
+                    normal,
+                    t.x,
+                    t.y,
+                    tn,
                     (sys.step - slot.start) as f64 * dt,
                     o.sliding as u8,
                 );

@@ -249,6 +249,10 @@ pub struct OutputFile {
     pub contacts: Option<bool>,
     /// Write a final frame at the end of the run even if not on the cadence (default true).
     pub final_frame: Option<bool>,
+    /// Per-contact forces in the contact dump: "applied" (default: the forces
+    /// of the step, half-step velocities) or "single" (as LAMMPS `compute
+    /// pair/local` reports them: end-of-step velocities, stored history).
+    pub contact_values: Option<String>,
 }
 
 /// `[neighbor]`.

@@ -298,6 +298,18 @@ pub struct Segment {
     pub thermo_every: u64,
 }
 
+/// Per-contact force values written to the native contact dump.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ContactValues {
+    /// The forces applied in the step (half-step velocities, history after
+    /// this step's update).
+    Applied,
+    /// LAMMPS `compute pair/local` values (`single()`: end-of-step
+    /// velocities, stored history); `age` and `sliding` columns as applied.
+    Single,
+}
+
 /// A validated scene. Construct with [`Scene::load`] or [`Scene::from_toml`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Scene {
@@ -327,6 +339,8 @@ pub struct Scene {
     pub segments: Vec<Segment>,
     /// Write the per-contact dump.
     pub dump_contacts: bool,
+    /// Which per-contact force values the native contact dump holds.
+    pub contact_values: ContactValues,
     /// Neighbour skin.
     pub skin: f64,
 }

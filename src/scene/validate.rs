@@ -642,6 +642,24 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
         plates,
         segments,
         dump_contacts: raw.output.contacts.unwrap_or(true),
+        contact_values: match raw.output.contact_values.as_deref() {
+            None | Some("applied") => ContactValues::Applied,
+            Some("single") => {
+                if contact.model != ContactModel::LammpsHooke {
+                    return Err(ctx.err(
+                        "output.contact_values",
+                        "\"single\" reproduces LAMMPS gran/hooke/history output; it needs the lammps-hooke model",
+                    ));
+                }
+                ContactValues::Single
+            }
+            Some(other) => {
+                return Err(ctx.err(
+                    "output.contact_values",
+                    format!("unknown value {other:?}; use \"applied\" or \"single\""),
+                ))
+            }
+        },
         skin,
     };
     check_timestep(&ctx, &scene, raw.allow_large_dt)?;
