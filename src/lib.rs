@@ -15,12 +15,14 @@
 //! - [`run`]: executes a scene's protocol and writes a run directory.
 //! - [`measure`]: order parameter, stress split, strain rate, error bars.
 //! - [`theory`]: the continuum order-parameter theory.
+//! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, and their runners.
 
 pub mod dump;
 pub mod engine;
 pub mod error;
 pub mod math;
 pub mod measure;
+pub mod reference;
 pub mod rng;
 pub mod run;
 pub mod scene;

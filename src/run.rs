@@ -176,7 +176,8 @@ pub fn run_scene_with(
 ) -> Result<RunSummary> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut sys = System::new(scene)?;
-    let mut dumps = DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?;
+    let mut dumps = DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?
+        .with_contact_values(scene.contact_values);
     let mut thermo = AtomicFile::create(&opts.out.join("thermo.txt"))?;
     let mut line = thermo_header(&sys);
     line.push('\n');

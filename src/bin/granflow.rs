@@ -6,6 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use granflow::measure::pipeline::{settings_for, RunMeasure};
+use granflow::reference::{run_deck, write_deck, Engine};
 use granflow::run::{run_scene, run_scene_with, write_data_file, RunOptions};
 use granflow::scene::{derived, Scene};
 
@@ -51,6 +52,23 @@ enum Cmd {
     Theory {
         #[command(subcommand)]
         cmd: granflow::theory::cli::TheoryCommand,
+    },
+    /// Write a LAMMPS or LIGGGHTS input deck and data file reproducing the native run.
+    Deck {
+        /// Scene file (TOML).
+        scene: PathBuf,
+        /// Reference engine: lammps or liggghts.
+        #[arg(long, default_value = "lammps")]
+        engine: String,
+        /// Output directory (created): in.deck, data.grains; dumps when run.
+        #[arg(long)]
+        out: PathBuf,
+        /// Run the engine on the deck (in --out) and stream its output.
+        #[arg(long)]
+        run: bool,
+        /// With --run: do not echo the engine's output.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Write the initial state of a scene as a LAMMPS data file.
     Data {
@@ -148,6 +166,37 @@ fn main() -> Result<()> {
             );
         }
         Cmd::Theory { cmd } => granflow::theory::cli::run(cmd)?,
+        Cmd::Deck {
+            scene,
+            engine,
+            out,
+            run,
+            quiet,
+        } => {
+            let eng = Engine::parse(&engine).with_context(|| {
+                format!("unknown engine {engine:?}: use `--engine lammps` or `--engine liggghts`")
+            })?;
+            let sc = Scene::load(&scene)?;
+            let files = write_deck(&sc, eng, &out, &scene.display().to_string())?;
+            println!(
+                "wrote {} and {}",
+                files.deck.display(),
+                files.data.display()
+            );
+            if run {
+                let report = run_deck(eng, &out, |line| {
+                    if !quiet {
+                        eprintln!("{}: {line}", eng.binary());
+                    }
+                })?;
+                println!(
+                    "{} finished in {:.2} s; dumps in {}",
+                    eng.binary(),
+                    report.wall_s,
+                    out.display()
+                );
+            }
+        }
         Cmd::Data { scene, out } => {
             let sc = Scene::load(&scene)?;
             write_data_file(&sc, &out)?;

@@ -6,13 +6,15 @@
 pub mod contact;
 pub mod init;
 pub mod neighbor;
+pub mod single;
 pub mod state;
 
 use rayon::prelude::*;
 
 use crate::math::{Vector, INERTIA_FACTOR};
+use crate::scene::ContactModel;
 use crate::scene::{ContactParams, Drive, Plate, Scene, Walls};
-use contact::{hooke_history, ContactForce, Kinematics};
+use contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
 use neighbor::Periodic;
 pub use state::{Grains, Group};
 
@@ -63,7 +65,10 @@ pub struct Contacts {
 
 impl Contacts {
     /// Replace the pair list, carrying over the history of pairs present in both
-    /// (both lists are sorted: a linear merge).
+    /// that were touching at the last force evaluation (both lists are sorted:
+    /// a linear merge). In LAMMPS a separated pair's history is already zero;
+    /// LIGGGHTS 3.8 keeps a separated pair's shear until this point and only
+    /// carries touching pairs across a rebuild.
     fn rebuild(&mut self, new_pairs: Vec<(u32, u32)>) {
         let mut slots = Vec::with_capacity(new_pairs.len());
         let mut k = 0;
@@ -71,7 +76,7 @@ impl Contacts {
             while k < self.pairs.len() && self.pairs[k] < *p {
                 k += 1;
             }
-            if k < self.pairs.len() && self.pairs[k] == *p {
+            if k < self.pairs.len() && self.pairs[k] == *p && self.slots[k].touching() {
                 slots.push(self.slots[k]);
             } else {
                 slots.push(PairSlot::default());
@@ -295,6 +300,11 @@ impl System {
                         Drive::Velocity(v) => {
                             g.v[i][c] = v;
                             g.x[i][c] = plate.origin[k][c] + v * elapsed;
+                            // the prescribed position can be many periods
+                            // away: wrap it fully (fmod is exact)
+                            if c == 0 {
+                                g.x[i][c] = g.x[i][c].rem_euclid(geo.lx);
+                            }
                         }
                         // fix nve
                         _ => {
@@ -411,16 +421,37 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
         let rsq = del.norm_squared();
         let radsum = gr.radius[i] + gr.radius[j];
         if rsq >= radsum * radsum {
-            // out of contact: the only reset of the history
-            slot.shear = Vector::zeros();
+            // out of contact: the only reset of the history in LAMMPS. LIGGGHTS
+            // 3.8 keeps it (its reset, `surfacesClose`, only runs inside
+            // contactDistanceFactor·radsum = radsum): the shear survives until
+            // the next neighbour rebuild (see `Contacts::rebuild`), and a pair
+            // touching again before that starts from it.
+            if p.model == ContactModel::LammpsHooke {
+                slot.shear = Vector::zeros();
+            }
             slot.start = NOT_TOUCHING;
             return;
         }
         if slot.start == NOT_TOUCHING {
             slot.start = step;
         }
-        let r = rsq.sqrt();
         let (mi, mj) = (gr.mass[i], gr.mass[j]);
+        if let ContactModel::LiggghtsHooke(mat) = &p.model {
+            let s = PairState {
+                del,
+                rsq,
+                radius_i: gr.radius[i],
+                radius_j: gr.radius[j],
+                v_rel: gr.v[i] - gr.v[j],
+                omega_i: gr.omega[i],
+                omega_j: gr.omega[j],
+                mass_i: mi,
+                mass_j: mj,
+            };
+            slot.out = liggghts_hooke(mat, p.mu, p.limit_damping, &s, &mut slot.shear, dt, update);
+            return;
+        }
+        let r = rsq.sqrt();
         let k = Kinematics {
             del,
             rsq,
@@ -428,6 +459,8 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
             v_rel: gr.v[i] - gr.v[j],
             wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
             meff: mi * mj / (mi + mj),
+            radius_i: gr.radius[i],
+            radius_j: gr.radius[j],
         };
         slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
     };
@@ -453,8 +486,8 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
         let (i, j) = (i as usize, j as usize);
         g.f[i] += s.out.force;
         g.f[j] -= s.out.force;
-        g.torque[i] -= g.radius[i] * s.out.n_cross_fs;
-        g.torque[j] -= g.radius[j] * s.out.n_cross_fs;
+        g.torque[i] -= s.out.lever_i * s.out.n_cross_fs;
+        g.torque[j] -= s.out.lever_j * s.out.n_cross_fs;
     }
 }
 
@@ -496,6 +529,8 @@ fn wall_forces(
             v_rel: g.v[i],
             wr: r_i * g.omega[i] * (1.0 / r),
             meff: g.mass[i],
+            radius_i: r_i,
+            radius_j: 0.0,
         };
         let c = hooke_history(&w.contact, &k, &mut slot.shear, dt, update);
         slot.out = c;
@@ -525,6 +560,30 @@ fn plate_forces(g: &mut Grains, plates: &[PlateBody], delta: f64) {
                 }
                 Drive::Velocity(_) => {}
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Regression: a plate pulled at prescribed velocity travelled more than
+    /// one box length and stayed outside [0, lx) (wrap subtracted one period).
+    #[test]
+    fn prescribed_plate_stays_in_box_after_many_periods() {
+        let text = "dt = 1e-3\nallow_large_dt = true\n[box]\nlx = 2.0\nly = 10.0\n\
+            [[plates]]\nname = \"top\"\ny = 5.0\ndiameter = 1.0\n\
+            drive_x = { mode = \"velocity\", value = 5.0 }\ndrive_y = { mode = \"fixed\" }\n\
+            [[protocol]]\nkind = \"hold\"\nduration = 1.0\n";
+        let scene = Scene::from_toml(text, std::path::Path::new("t.toml")).expect("scene");
+        let mut sys = System::new(&scene).expect("system");
+        sys.setup(0.0);
+        for _ in 0..1000 {
+            sys.step();
+        }
+        for x in &sys.grains.x {
+            assert!((0.0..2.0).contains(&x.x), "x = {}", x.x);
         }
     }
 }

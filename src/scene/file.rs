@@ -123,6 +123,21 @@ pub struct GrainListFile {
 #[derive(Debug, Deserialize, Clone, Default)]
 #[serde(deny_unknown_fields)]
 pub struct ContactFile {
+    /// "lammps-hooke" (default: LAMMPS gran/hooke/history) or "liggghts-hooke"
+    /// (LIGGGHTS hooke/history from material properties).
+    pub model: Option<String>,
+    /// liggghts-hooke: Young's modulus.
+    pub youngs_modulus: Option<f64>,
+    /// liggghts-hooke: Poisson ratio.
+    pub poisson_ratio: Option<f64>,
+    /// liggghts-hooke: coefficient of restitution.
+    pub restitution: Option<f64>,
+    /// liggghts-hooke: friction coefficient (alias of `mu`).
+    pub friction: Option<f64>,
+    /// liggghts-hooke: characteristic velocity.
+    pub characteristic_velocity: Option<f64>,
+    /// liggghts-hooke: `ktToKnUser on` (kt = 2/7 kn); default false (kt = kn).
+    pub kt_to_kn: Option<bool>,
     /// Normal stiffness kn (mg/d); default 2e5.
     pub kn: Option<f64>,
     /// Tangential stiffness kt; default 2/7 kn.
@@ -250,6 +265,10 @@ pub struct OutputFile {
     pub contacts: Option<bool>,
     /// Write a final frame at the end of the run even if not on the cadence (default true).
     pub final_frame: Option<bool>,
+    /// Per-contact forces in the contact dump: "applied" (default: the forces
+    /// of the step, half-step velocities) or "single" (as LAMMPS `compute
+    /// pair/local` reports them: end-of-step velocities, stored history).
+    pub contact_values: Option<String>,
 }
 
 /// `[neighbor]`.
