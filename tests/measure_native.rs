@@ -110,3 +110,47 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
         "error does not grow with the interval"
     );
 }
+
+#[test]
+fn in_memory_and_dump_measurements_are_identical() {
+    // The same native run measured from memory (run --measure) and from its
+    // dumps (measure DIR): the dumps round-trip f64, so the numbers agree bit
+    // for bit. A short Couette ramp with bursts.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("short.toml");
+    let parent = std::fs::canonicalize("scenes/couette.toml").expect("path");
+    std::fs::write(
+        &scene,
+        format!(
+            "extends = {:?}\nname = \"short\"\n[[protocol]]\nkind = \"settle\"\nduration = 1.0\n\
+             [[protocol]]\nkind = \"ramp\"\ndeltas = [0.2, 0.4]\nsettle = 0.2\nrecord = 0.3\ndump_every = 200\nburst = [6, 10]\n",
+            parent.display().to_string()
+        ),
+    )
+    .expect("write");
+    let out = dir.path().join("run");
+    assert_cmd::Command::cargo_bin("granflow")
+        .expect("bin")
+        .args(["run", "--quiet", "--measure"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let memory: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("stops.json")).expect("read"))
+            .expect("json");
+    let from_dumps = out.join("from-dumps.json");
+    assert_cmd::Command::cargo_bin("granflow")
+        .expect("bin")
+        .arg("measure")
+        .arg(&out)
+        .arg("--out")
+        .arg(&from_dumps)
+        .assert()
+        .success();
+    let dumps: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&from_dumps).expect("read")).expect("json");
+    assert_eq!(memory.as_array().map(|a| a.len()), Some(2));
+    assert_eq!(memory, dumps);
+}

@@ -43,6 +43,18 @@ enum Cmd {
         #[arg(long)]
         measure: bool,
     },
+    /// Measure a run directory of either engine (grains.dump + contacts.dump)
+    /// stop by stop; writes stops.json.
+    Measure {
+        /// Run directory (native `run` output or a deck directory after `--run`).
+        dir: PathBuf,
+        /// Scene file (default: DIR/scene.toml, written by `run` and `deck`).
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// Output JSON (default: DIR/stops.json).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Validate a scene and print derived numbers (contact times, restitution, memory).
     Check {
         /// Scene file (TOML).
@@ -97,6 +109,11 @@ fn main() -> Result<()> {
             measure,
         } => {
             let sc = Scene::load(&scene)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            granflow::dump::writer::write_atomic(
+                &out.join("scene.toml"),
+                Scene::resolved_text(&scene)?.as_bytes(),
+            )?;
             let opts = RunOptions {
                 out: out.clone(),
                 max_steps: steps,
@@ -127,6 +144,17 @@ fn main() -> Result<()> {
                 if s.truncated { " (stopped early by --steps)" } else { "" }
             );
             println!("output in {}", out.display());
+        }
+        Cmd::Measure { dir, scene, out } => {
+            let path = scene.unwrap_or_else(|| dir.join("scene.toml"));
+            let sc = Scene::load(&path)
+                .with_context(|| format!("no scene for {}: pass --scene SCENE", dir.display()))?;
+            let rows = granflow::measure::files::measure_dir(&sc, &dir)?;
+            print!("{}", granflow::measure::pipeline::table(&rows));
+            let out = out.unwrap_or_else(|| dir.join("stops.json"));
+            let json = serde_json::to_vec_pretty(&rows)?;
+            granflow::dump::writer::write_atomic(&out, &json)?;
+            println!("wrote {}", out.display());
         }
         Cmd::Check { scene } => {
             let sc = Scene::load(&scene)?;
@@ -178,6 +206,10 @@ fn main() -> Result<()> {
             })?;
             let sc = Scene::load(&scene)?;
             let files = write_deck(&sc, eng, &out, &scene.display().to_string())?;
+            granflow::dump::writer::write_atomic(
+                &out.join("scene.toml"),
+                Scene::resolved_text(&scene)?.as_bytes(),
+            )?;
             println!(
                 "wrote {} and {}",
                 files.deck.display(),

@@ -2,6 +2,7 @@
 //! partition, strain rate and error bars, for frames from either engine.
 
 pub mod contacts;
+pub mod files;
 pub mod fit;
 pub mod frame;
 pub mod pipeline;

@@ -430,6 +430,22 @@ impl Segment {
 }
 
 impl Scene {
+    /// The scene file with its `extends` chain merged in and `name` filled
+    /// in: a self-contained TOML that loads to the same [`Scene`] (written
+    /// into run directories as `scene.toml`).
+    pub fn resolved_text(path: &Path) -> Result<String> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let scene = Scene::from_toml(&text, path)?;
+        let (mut value, _) = resolve(&text, path, 0)?;
+        if let Some(t) = value.as_table_mut() {
+            t.insert("name".into(), toml::Value::String(scene.name.clone()));
+        }
+        toml::to_string(&value).map_err(|e| Error::SceneParse {
+            file: path.to_path_buf(),
+            message: format!("cannot write the resolved scene: {e}"),
+        })
+    }
+
     /// Read and validate a scene file (resolving `extends`).
     pub fn load(path: &Path) -> Result<Scene> {
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
