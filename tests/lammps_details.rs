@@ -567,3 +567,33 @@ fn native_contact_dump_can_hold_lammps_single_values() {
     eprintln!("contact dumps, contact_values = single: {n} rows, max difference {d:.2e}");
     assert!(n > 10 && d <= 1e-10, "{n} rows, {d:e}");
 }
+
+/// Age-reconstruction bursts (`burst = [frames, spacing]`) are written by
+/// LAMMPS through `dump_modify every v_next` at exactly the native steps, and
+/// the trajectories agree there.
+#[test]
+fn burst_dump_schedule_matches_native() {
+    if !require("lmp", "burst dump schedule") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = std::fs::read_to_string(scene("verify/head-on.toml"))
+        .expect("scene")
+        .replace("dump_every = 10", "dump_every = 250\nburst = [4, 20]");
+    run_both_text(&text, "lammps", tmp.path());
+    let dir = tmp.path();
+    let steps = |p: &std::path::Path| -> Vec<u64> {
+        read_all(p).expect("dump").iter().map(|f| f.step).collect()
+    };
+    let native = steps(&dir.join("native/grains.dump"));
+    let lammps = steps(&dir.join("lammps/grains.dump"));
+    assert_eq!(native[..6], [0, 190, 210, 230, 250, 440]);
+    assert_eq!(native, lammps);
+    let c = compare_grains(
+        &dir.join("native/grains.dump"),
+        &dir.join("lammps/grains.dump"),
+        10.0,
+        true,
+    );
+    assert!(c.max.kinematic() <= 1e-10, "{:?}", c.max);
+}

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 
 use crate::dump::writer::write_atomic;
 use crate::error::{Error, Result};
-use crate::scene::{Scene, SegmentKind};
+use crate::scene::{on_schedule, Scene, SegmentKind};
 
 pub use runner::{run_deck, RunReport};
 
@@ -79,6 +79,8 @@ pub struct SegmentOutput {
     pub at_setup: bool,
     /// Frames at every multiple of this inside (start, end] (0: none).
     pub every: u64,
+    /// Age-reconstruction burst before each sample: (frames, spacing).
+    pub burst: Option<(u64, u64)>,
     /// The run's final frame is written at `end` (last segment, not on the cadence).
     pub final_frame: bool,
 }
@@ -95,12 +97,10 @@ impl SegmentOutput {
         if self.at_setup {
             v.push(self.start);
         }
-        if let Some(q) = self.start.checked_div(self.every) {
-            let mut s = (q + 1) * self.every;
-            while s <= self.end {
-                v.push(s);
-                s += self.every;
-            }
+        if self.every > 0 {
+            v.extend(
+                (self.start + 1..=self.end).filter(|&s| on_schedule(self.every, self.burst, s)),
+            );
         }
         if self.final_frame {
             v.push(self.end);
@@ -121,14 +121,19 @@ pub fn output_plan(scene: &Scene) -> Vec<SegmentOutput> {
     for (k, seg) in scene.segments.iter().enumerate() {
         let recording = seg.kind == SegmentKind::Record && seg.dump_every > 0;
         let every = if recording { seg.dump_every } else { 0 };
-        let at_setup = recording && step % every == 0 && last != Some(step);
+        let burst = if recording { seg.burst } else { None };
+        let at_setup = recording && on_schedule(every, burst, step) && last != Some(step);
         if at_setup {
             last = Some(step);
         }
         let end = step + seg.steps;
         if recording {
-            let m = end / every * every;
-            if m > step {
+            // the last scheduled step in (step, end]: at most one sample period back
+            if let Some(m) = (step + 1..=end)
+                .rev()
+                .take(every as usize + 1)
+                .find(|&s| on_schedule(every, burst, s))
+            {
                 last = Some(m);
             }
         }
@@ -141,6 +146,7 @@ pub fn output_plan(scene: &Scene) -> Vec<SegmentOutput> {
             end,
             at_setup,
             every,
+            burst,
             final_frame,
         });
         step = end;
@@ -157,12 +163,28 @@ pub fn dump_steps(scene: &Scene) -> Vec<u64> {
 /// one segment (used with `dump_modify every v_name`): the next multiple of
 /// the cadence, capped at the final frame; past the end, a step beyond it.
 pub fn next_dump_formula(o: &SegmentOutput) -> String {
+    // LAMMPS equal-style formulas have no two-argument min(): (a<b)*a+(a>=b)*b
+    let min = |a: &str, b: &str| format!("(({a})<({b}))*({a})+(({a})>=({b}))*({b})");
     let end = o.end;
+    let next = match (o.every, o.burst) {
+        (0, _) => String::new(),
+        (e, None) => format!("floor(step/{e})*{e}+{e}"),
+        // q = S − (step mod S) steps to the next sample; the next frame is the
+        // burst frame j = min(floor((q−1)/b), frames−1) spacings before it
+        (e, Some((f, b))) => {
+            let q = format!("({e}-(step%{e}))");
+            let j = min(&format!("floor(({q}-1)/{b})"), &(f - 1).to_string());
+            format!("step+{q}-({j})*{b}")
+        }
+    };
     match (o.every, o.final_frame) {
         (0, true) => format!("(step<{end})*{end}+(step>={end})*({end}+1)"),
-        (e, false) => format!("floor(step/{e})*{e}+{e}"),
+        (_, false) => next,
         (e, true) => {
-            format!("(step<{end})*min(floor(step/{e})*{e}+{e},{end})+(step>={end})*({end}+{e})")
+            format!(
+                "(step<{end})*({})+(step>={end})*({end}+{e})",
+                min(&next, &end.to_string())
+            )
         }
     }
 }

@@ -405,22 +405,29 @@ pub struct Scene {
     pub skin: f64,
 }
 
+/// Is a frame due at global step `step` on a schedule of samples every
+/// `every` steps, each preceded by an optional burst of (frames − 1) frames
+/// spaced `spacing` steps? (`every` = 0: never.)
+pub fn on_schedule(every: u64, burst: Option<(u64, u64)>, step: u64) -> bool {
+    if every == 0 {
+        return false;
+    }
+    let r = step % every;
+    match burst {
+        None => r == 0,
+        Some((frames, spacing)) => {
+            let back = (every - r) % every;
+            back % spacing == 0 && back / spacing < frames
+        }
+    }
+}
+
 impl Segment {
     /// Is a frame dumped at global step `step`? Samples at multiples of
     /// `dump_every`; with a burst also the `frames − 1` steps spaced
     /// `spacing` before each sample.
     pub fn dumps_at(&self, step: u64) -> bool {
-        if self.kind != SegmentKind::Record || self.dump_every == 0 {
-            return false;
-        }
-        let r = step % self.dump_every;
-        match self.burst {
-            None => r == 0,
-            Some((frames, spacing)) => {
-                let back = (self.dump_every - r) % self.dump_every;
-                back % spacing == 0 && back / spacing < frames
-            }
-        }
+        self.kind == SegmentKind::Record && on_schedule(self.dump_every, self.burst, step)
     }
 
     /// Is `step` a sample frame (not only a burst frame)?
