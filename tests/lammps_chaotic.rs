@@ -16,13 +16,27 @@ use granflow::scene::Scene;
 /// first differs from the unperturbed run by more than `tol` (relative to
 /// the diameter / largest speed), checked at the scene's dump steps.
 fn perturbed_divergence(scene: &Scene, eps: f64, tol: f64) -> Option<u64> {
+    divergence_after(scene, tol, |b| {
+        // round-off-sized noise on every grain (alternating sign)
+        for (i, x) in b.grains.x.iter_mut().enumerate() {
+            let s = if i % 2 == 0 { 1.0 } else { -1.0 };
+            x.x += s * eps * x.x.abs().max(1.0);
+        }
+    })
+}
+
+/// Like [`perturbed_divergence`] with one ulp added to grain 1's x only.
+fn one_ulp_divergence(scene: &Scene, tol: f64) -> Option<u64> {
+    divergence_after(scene, tol, |b| {
+        let x = &mut b.grains.x[0].x;
+        *x = f64::from_bits(x.to_bits() + 1);
+    })
+}
+
+fn divergence_after(scene: &Scene, tol: f64, perturb: impl Fn(&mut System)) -> Option<u64> {
     let mut a = System::new(scene).expect("system");
     let mut b = a.clone();
-    // round-off-sized noise on every grain (alternating sign)
-    for (i, x) in b.grains.x.iter_mut().enumerate() {
-        let s = if i % 2 == 0 { 1.0 } else { -1.0 };
-        x.x += s * eps * x.x.abs().max(1.0);
-    }
+    perturb(&mut b);
     let steps = dump_steps(scene);
     let mut k = 0;
     for seg in &scene.segments {
@@ -93,6 +107,11 @@ fn chaotic(rel: &str) {
     let (m, div) = c.until_divergence(tol);
     let dt = sc.dt;
     let pert = perturbed_divergence(&sc, 1e-15, tol);
+    let ulp = one_ulp_divergence(&sc, tol);
+    eprintln!(
+        "{rel}: native vs native with one ulp on grain 1: divergence (> {tol:e}) at step {ulp:?} (t = {:?})",
+        ulp.map(|s| s as f64 * sc.dt)
+    );
     eprintln!(
         "{rel}: {} frames; until divergence: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}; \
          LAMMPS-vs-native divergence (> {tol:e}) at step {:?} (t = {:?}); native vs native perturbed by 1e-15 at step {:?} (t = {:?}); \
