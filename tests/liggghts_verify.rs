@@ -87,3 +87,38 @@ drive_y = { mode = \"force\", force = -3.0 }\n\
         c.max
     );
 }
+
+/// `limitForce on` and `ktToKnUser on` (kt = 0.285714286 kn) on the oblique
+/// impact.
+#[test]
+fn liggghts_limit_force_and_kt_to_kn_agree() {
+    if !require("liggghts", "liggghts options") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let base = std::fs::read_to_string(scene("verify/liggghts/oblique.toml")).expect("scene");
+    let text = base.replace(
+        "characteristic_velocity = 1.0",
+        "characteristic_velocity = 1.0\nkt_to_kn = true\nlimit_damping = true",
+    );
+    assert_ne!(text, base);
+    let p = run_both_text(&text, "liggghts", tmp.path());
+    let deck = std::fs::read_to_string(tmp.path().join("liggghts/in.deck")).expect("deck");
+    assert!(deck.contains("limitForce on ktToKnUser on"));
+    let sc = granflow::scene::Scene::load(&p).expect("scene");
+    let c = compare_grains(
+        &tmp.path().join("native/grains.dump"),
+        &tmp.path().join("liggghts/grains.dump"),
+        sc.domain.lx,
+        true,
+    );
+    eprintln!(
+        "liggghts limitForce + ktToKnUser: max difference {:.2e}",
+        c.max.kinematic().max(c.max.force)
+    );
+    assert!(
+        c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10,
+        "{:?}",
+        c.max
+    );
+}
