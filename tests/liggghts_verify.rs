@@ -48,11 +48,13 @@ fn liggghts_oblique_agrees() {
 
 /// LIGGGHTS decks with gravity and plates: three disks falling onto a held
 /// rough plate while a second plate is pulled by `fix move` and loaded by
-/// `fix aveforce`. This scene also pins LIGGGHTS 3.8's history rule: a pair
+/// `fix aveforce` with a δ ramp (`variable delta` redefined per `run`). This scene also pins LIGGGHTS 3.8's history rule: a pair
 /// that separates keeps its tangential history until the next neighbour
-/// rebuild (grain 1 re-touches plate grain 6 at step 6217 with the shear of
-/// its contact at step 5982; a pair separated across the rebuild at step 5917
-/// starts afresh). Without that rule the runs differ by 1e-3 from step 6217.
+/// rebuild. The rule was found on this scene run as a single segment: grain 1
+/// re-touched plate grain 6 at step 6217 carrying the shear of their contact
+/// at step 5982 (no rebuild in between), while a pair separated across the
+/// rebuild at step 5917 started afresh; without the rule the runs differed by
+/// 1e-3 from step 6217.
 #[test]
 fn liggghts_plates_and_gravity_agree() {
     if !require("liggghts", "liggghts plates") {
@@ -66,8 +68,9 @@ fn liggghts_plates_and_gravity_agree() {
 friction = 0.5\ncharacteristic_velocity = 1.0\n\
 [[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\ndrive_x = { mode = \"fixed\" }\ndrive_y = { mode = \"fixed\" }\n\
 [[plates]]\nname = \"top\"\ny = 7.0\ndiameter = 1.0\ndrive_x = { mode = \"velocity\", value = 1.0 }\n\
-drive_y = { mode = \"force\", force = -3.0 }\n\
-[[protocol]]\nkind = \"settle\"\nduration = 0.3\n[[protocol]]\nkind = \"hold\"\nduration = 1.2\ndump_every = 100\n";
+drive_y = { mode = \"force\", force = -3.0, per_delta = -2.0 }\n\
+[[protocol]]\nkind = \"settle\"\nduration = 0.3\n[[protocol]]\nkind = \"hold\"\nduration = 0.6\ndump_every = 100\n\
+[[protocol]]\nkind = \"ramp\"\ndeltas = [0.5, 1.0]\nsettle = 0.1\nrecord = 0.2\ndump_every = 100\n";
     let p = run_both_text(text, "liggghts", tmp.path());
     let sc = granflow::scene::Scene::load(&p).expect("scene");
     let c = compare_grains(
