@@ -61,17 +61,11 @@ fn liggghts_plates_and_gravity_agree() {
         return;
     }
     let tmp = tempfile::tempdir().expect("tempdir");
-    let text = "dt = 1e-4\n[box]\nlx = 6.0\nly = 8.0\n[grains]\ndiameter = 1.0\n\
-[[grains.list]]\nx = 3.02\ny = 1.45\n[[grains.list]]\nx = 3.1\ny = 2.5\ndiameter = 0.9\n\
-[[grains.list]]\nx = 2.95\ny = 3.5\ndiameter = 1.1\nomega = 0.5\n[gravity]\ng = 1.0\n\
-[contact]\nmodel = \"liggghts-hooke\"\nyoungs_modulus = 5.0e6\npoisson_ratio = 0.3\nrestitution = 0.8\n\
-friction = 0.5\ncharacteristic_velocity = 1.0\n\
-[[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\ndrive_x = { mode = \"fixed\" }\ndrive_y = { mode = \"fixed\" }\n\
-[[plates]]\nname = \"top\"\ny = 7.0\ndiameter = 1.0\ndrive_x = { mode = \"velocity\", value = 1.0 }\n\
-drive_y = { mode = \"force\", force = -3.0, per_delta = -2.0 }\n\
-[[protocol]]\nkind = \"settle\"\nduration = 0.3\n[[protocol]]\nkind = \"hold\"\nduration = 0.6\ndump_every = 100\n\
-[[protocol]]\nkind = \"ramp\"\ndeltas = [0.5, 1.0]\nsettle = 0.1\nrecord = 0.2\ndump_every = 100\n";
-    let p = run_both_text(text, "liggghts", tmp.path());
+    let text = plates_scene(
+        "[[protocol]]\nkind = \"settle\"\nduration = 0.3\n[[protocol]]\nkind = \"hold\"\nduration = 0.6\ndump_every = 100\n\
+         [[protocol]]\nkind = \"ramp\"\ndeltas = [0.5, 1.0]\nsettle = 0.1\nrecord = 0.2\ndump_every = 100\n",
+    );
+    let p = run_both_text(&text, "liggghts", tmp.path());
     let sc = granflow::scene::Scene::load(&p).expect("scene");
     let c = compare_grains(
         &tmp.path().join("native/grains.dump"),
@@ -117,6 +111,66 @@ fn liggghts_limit_force_and_kt_to_kn_agree() {
     );
     eprintln!(
         "liggghts limitForce + ktToKnUser: max difference {:.2e}",
+        c.max.kinematic().max(c.max.force)
+    );
+    assert!(
+        c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10,
+        "{:?}",
+        c.max
+    );
+}
+
+/// Three disks, a held rough plate and a plate pulled by `fix move` and
+/// loaded by `fix aveforce` (−3 − 2δ in y), LIGGGHTS material; `protocol` appended.
+fn plates_scene(protocol: &str) -> String {
+    format!(
+        "dt = 1e-4\n[box]\nlx = 6.0\nly = 8.0\n[grains]\ndiameter = 1.0\n\
+[[grains.list]]\nx = 3.02\ny = 1.45\n[[grains.list]]\nx = 3.1\ny = 2.5\ndiameter = 0.9\n\
+[[grains.list]]\nx = 2.95\ny = 3.5\ndiameter = 1.1\nomega = 0.5\n[gravity]\ng = 1.0\n\
+[contact]\nmodel = \"liggghts-hooke\"\nyoungs_modulus = 5.0e6\npoisson_ratio = 0.3\nrestitution = 0.8\n\
+friction = 0.5\ncharacteristic_velocity = 1.0\n\
+[[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\ndrive_x = {{ mode = \"fixed\" }}\ndrive_y = {{ mode = \"fixed\" }}\n\
+[[plates]]\nname = \"top\"\ny = 7.0\ndiameter = 1.0\ndrive_x = {{ mode = \"velocity\", value = 1.0 }}\n\
+drive_y = {{ mode = \"force\", force = -3.0, per_delta = -2.0 }}\n\
+{protocol}"
+    )
+}
+
+/// LIGGGHTS 3.8 keeps the tangential history of a separated pair until the
+/// next neighbour rebuild: in this single-segment run grain 1 re-touches
+/// plate grain 6 at step 6217 with the shear of their contact at step 5982.
+/// The native engine reproduces it (without the rule: 1e-3 from step 6217).
+#[test]
+fn liggghts_separated_pair_keeps_history_until_rebuild() {
+    if !require("liggghts", "liggghts history rule") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = plates_scene("[[protocol]]\nkind = \"hold\"\nduration = 0.7\ndump_every = 10\n")
+        .replace("per_delta = -2.0", "per_delta = 0.0");
+    let p = run_both_text(&text, "liggghts", tmp.path());
+    // the re-touch happens: pair (1, 6) in contact at step 5990 and 6220, not in between
+    let contacts = granflow::dump::reader::read_all(&tmp.path().join("native/contacts.dump"))
+        .expect("contacts");
+    let touching = |step: u64| {
+        contacts.iter().find(|f| f.step == step).is_some_and(|f| {
+            let (a, b) = (f.col("id1").expect("id1"), f.col("id2").expect("id2"));
+            (0..f.rows).any(|r| f.get(r, a) == 1.0 && f.get(r, b) == 6.0)
+        })
+    };
+    assert!(
+        !touching(6100) && touching(6220),
+        "expected pair (1, 6) to re-touch"
+    );
+    let sc = granflow::scene::Scene::load(&p).expect("scene");
+    let c = compare_grains(
+        &tmp.path().join("native/grains.dump"),
+        &tmp.path().join("liggghts/grains.dump"),
+        sc.domain.lx,
+        true,
+    );
+    eprintln!(
+        "liggghts history rule: max difference {:.2e}",
         c.max.kinematic().max(c.max.force)
     );
     assert!(
