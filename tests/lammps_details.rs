@@ -565,3 +565,32 @@ fn native_contact_dump_can_hold_lammps_single_values() {
     eprintln!("contact dumps, contact_values = single: {n} rows, max difference {d:.2e}");
     assert!(n > 10 && d <= 1e-10, "{n} rows, {d:e}");
 }
+
+/// This LAMMPS version has no `dump_modify colname` (added in later
+/// versions), so contact-dump columns keep their compute names and the
+/// reader maps them (`lammps::CONTACT_ALIASES`).
+#[test]
+fn dump_modify_colname_is_unsupported() {
+    if !require("lmp", "colname") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let sc = Scene::load(&scene("verify/head-on.toml")).expect("scene");
+    let (deck, data) =
+        granflow::reference::generate(&sc, granflow::reference::Engine::Lammps, "t").expect("deck");
+    let line = deck
+        .lines()
+        .find(|l| l.starts_with("dump_modify gf_contacts"))
+        .expect("contact dump_modify")
+        .to_string();
+    let with_colname = deck.replace(&line, &format!("{line} colname 1 id1"));
+    std::fs::write(tmp.path().join("in.deck"), with_colname).expect("deck");
+    std::fs::write(tmp.path().join("data.grains"), data).expect("data");
+    let err =
+        granflow::reference::run_deck(granflow::reference::Engine::Lammps, tmp.path(), |_| {})
+            .expect_err("colname must be refused");
+    assert!(
+        err.to_string().contains("Illegal dump_modify command"),
+        "{err}"
+    );
+}
