@@ -17,6 +17,7 @@
 //! - [`theory`]: the continuum order-parameter theory.
 //! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, and their runners.
 
+pub mod compare;
 pub mod dump;
 pub mod engine;
 pub mod error;

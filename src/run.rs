@@ -21,6 +21,8 @@ pub struct RunOptions {
     pub max_steps: Option<u64>,
     /// Show a progress bar on stderr (when it is a terminal).
     pub progress: bool,
+    /// Write grains.dump / contacts.dump (false: frames go to the observer only).
+    pub write_dumps: bool,
 }
 
 /// One protocol segment as executed, for `protocol.json` (the measurement
@@ -176,8 +178,12 @@ pub fn run_scene_with(
 ) -> Result<RunSummary> {
     std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
     let mut sys = System::new(scene)?;
-    let mut dumps = DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?
-        .with_contact_values(scene.contact_values);
+    let mut dumps = if opts.write_dumps {
+        DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?
+            .with_contact_values(scene.contact_values)
+    } else {
+        DumpWriter::disabled(scene.domain)
+    };
     let mut thermo = AtomicFile::create(&opts.out.join("thermo.txt"))?;
     let mut line = thermo_header(&sys);
     line.push('\n');

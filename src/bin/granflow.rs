@@ -42,6 +42,9 @@ enum Cmd {
         /// Measure every recorded stop in memory and write stops.json.
         #[arg(long)]
         measure: bool,
+        /// Do not write dumps (with --measure: measure in memory only).
+        #[arg(long)]
+        no_dumps: bool,
     },
     /// Measure a run directory of either engine (grains.dump + contacts.dump)
     /// stop by stop; writes stops.json.
@@ -107,6 +110,7 @@ fn main() -> Result<()> {
             steps,
             quiet,
             measure,
+            no_dumps,
         } => {
             let sc = Scene::load(&scene)?;
             std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -118,6 +122,7 @@ fn main() -> Result<()> {
                 out: out.clone(),
                 max_steps: steps,
                 progress: !quiet,
+                write_dumps: !no_dumps,
             };
             let mut meas = RunMeasure::new(&sc, settings_for(&sc));
             let s = if measure {

@@ -75,7 +75,7 @@ fn box_bounds(s: &mut String, d: &Domain) {
 /// Writer of the per-grain and per-contact dumps of one run.
 #[derive(Debug)]
 pub struct DumpWriter {
-    grains: AtomicFile,
+    grains: Option<AtomicFile>,
     contacts: Option<AtomicFile>,
     domain: Domain,
     values: ContactValues,
@@ -90,7 +90,7 @@ impl DumpWriter {
     /// Open `grains.dump` (and `contacts.dump` if wanted) in `dir`.
     pub fn create(dir: &Path, domain: Domain, contacts: bool) -> Result<Self> {
         Ok(Self {
-            grains: AtomicFile::create(&dir.join("grains.dump"))?,
+            grains: Some(AtomicFile::create(&dir.join("grains.dump"))?),
             contacts: if contacts {
                 Some(AtomicFile::create(&dir.join("contacts.dump"))?)
             } else {
@@ -104,6 +104,20 @@ impl DumpWriter {
         })
     }
 
+    /// A writer that writes nothing but keeps the frame bookkeeping (runs
+    /// measured in memory only).
+    pub fn disabled(domain: Domain) -> Self {
+        Self {
+            grains: None,
+            contacts: None,
+            domain,
+            values: ContactValues::Applied,
+            buf: String::new(),
+            frames: 0,
+            last_step: None,
+        }
+    }
+
     /// Choose the per-contact force values (default: applied).
     pub fn with_contact_values(mut self, values: ContactValues) -> Self {
         self.values = values;
@@ -112,6 +126,11 @@ impl DumpWriter {
 
     /// Write the current state as one frame of each dump.
     pub fn frame(&mut self, sys: &System) -> Result<()> {
+        let Some(grains_file) = &mut self.grains else {
+            self.frames += 1;
+            self.last_step = Some(sys.step);
+            return Ok(());
+        };
         let s = &mut self.buf;
         s.clear();
         let g: &Grains = &sys.grains;
@@ -141,7 +160,7 @@ impl DumpWriter {
                 g.torque[i],
             );
         }
-        self.grains.write_all(s.as_bytes())?;
+        grains_file.write_all(s.as_bytes())?;
         if let Some(cf) = &mut self.contacts {
             s.clear();
             let c = &sys.contacts;
@@ -202,7 +221,9 @@ impl DumpWriter {
 
     /// Finish both files (rename into place).
     pub fn finish(self) -> Result<()> {
-        self.grains.finish()?;
+        if let Some(g) = self.grains {
+            g.finish()?;
+        }
         if let Some(c) = self.contacts {
             c.finish()?;
         }

@@ -21,6 +21,7 @@ fn synthesise(root: &Path, dir: &Path, mb: u64) -> Result<PathBuf> {
             out: run.clone(),
             max_steps: None,
             progress: false,
+            write_dumps: true,
         },
     )?;
     let frames = std::fs::read(run.join("grains.dump"))?;
