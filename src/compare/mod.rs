@@ -1,5 +1,8 @@
 //! Agreement between engines: trajectories (deterministic tier) and
 //! ensembles of measured means (statistical tier).
 
+pub mod analysis;
 pub mod ensemble;
+pub mod golden;
+pub mod suite;
 pub mod trajectory;

@@ -124,11 +124,20 @@ pub fn segment_of(scene: &Scene, step: u64) -> Option<usize> {
 
 /// Measure a run directory of either engine, stop by stop.
 pub fn measure_dir(scene: &Scene, dir: &Path) -> Result<Vec<StopRow>> {
+    Ok(measure_dir_fractions(scene, dir, &[])?.0)
+}
+
+/// [`measure_dir`], also on the first `fractions` of each stop's frames.
+pub fn measure_dir_fractions(
+    scene: &Scene,
+    dir: &Path,
+    fractions: &[f64],
+) -> Result<(Vec<StopRow>, Vec<Vec<StopRow>>)> {
     let gpath = dir.join("grains.dump");
     let cpath = dir.join("contacts.dump");
     let mut grains = DumpReader::open(&gpath)?;
     let mut contacts = DumpReader::open(&cpath)?;
-    let mut meas = RunMeasure::new(scene, settings_for(scene));
+    let mut meas = RunMeasure::new(scene, settings_for(scene)).with_fractions(fractions);
     loop {
         let (g, c) = (grains.next(), contacts.next());
         let (g, c) = match (g, c) {
@@ -157,5 +166,5 @@ pub fn measure_dir(scene: &Scene, dir: &Path) -> Result<Vec<StopRow>> {
             meas.push(seg, &snap);
         }
     }
-    Ok(meas.finish())
+    Ok(meas.finish_all())
 }

@@ -82,6 +82,8 @@ pub struct RunMeasure {
     segments: Vec<(usize, Segment)>,
     current: Option<(usize, StopAccumulator)>,
     rows: Vec<StopRow>,
+    fractions: Vec<f64>,
+    partial: Vec<Vec<StopRow>>,
 }
 
 impl RunMeasure {
@@ -98,7 +100,17 @@ impl RunMeasure {
                 .collect(),
             current: None,
             rows: Vec::new(),
+            fractions: Vec::new(),
+            partial: Vec::new(),
         }
+    }
+
+    /// Also measure every stop on the first `fractions` of its frames
+    /// (returned by [`RunMeasure::finish_all`]).
+    pub fn with_fractions(mut self, fractions: &[f64]) -> Self {
+        self.fractions = fractions.to_vec();
+        self.partial = vec![Vec::new(); fractions.len()];
+        self
     }
 
     /// Add a frame of segment `segment`.
@@ -124,21 +136,33 @@ impl RunMeasure {
 
     fn close(&mut self) {
         if let Some((segment, acc)) = self.current.take() {
+            let (_, seg) = self
+                .segments
+                .iter()
+                .find(|s| s.0 == segment)
+                .expect("known segment");
+            let row = |result| StopRow {
+                segment,
+                stage: seg.stage,
+                stop: seg.stop,
+                delta_set: seg.delta,
+                result,
+            };
             if let Some(result) = acc.finish() {
-                let (_, seg) = self
-                    .segments
-                    .iter()
-                    .find(|s| s.0 == segment)
-                    .expect("known segment");
-                self.rows.push(StopRow {
-                    segment,
-                    stage: seg.stage,
-                    stop: seg.stop,
-                    delta_set: seg.delta,
-                    result,
-                });
+                self.rows.push(row(result));
+            }
+            for (k, &f) in self.fractions.iter().enumerate() {
+                if let Some(result) = acc.finish_fraction(f) {
+                    self.partial[k].push(row(result));
+                }
             }
         }
+    }
+
+    /// All stops measured, and the stops measured on each fraction of their frames.
+    pub fn finish_all(mut self) -> (Vec<StopRow>, Vec<Vec<StopRow>>) {
+        self.close();
+        (self.rows, self.partial)
     }
 
     /// All stops measured.

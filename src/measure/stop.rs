@@ -241,7 +241,41 @@ impl StopAccumulator {
 
     /// The stop's means and errors; None without frames.
     pub fn finish(&self) -> Option<StopResult> {
-        let se = &self.series;
+        self.finish_fraction(1.0)
+    }
+
+    /// The stop measured on the first `fraction` of its frames (error and
+    /// bias against averaging time).
+    pub fn finish_fraction(&self, fraction: f64) -> Option<StopResult> {
+        let n = self.series.z.len();
+        let k = ((fraction.clamp(0.0, 1.0) * n as f64).ceil() as usize).min(n);
+        if k == 0 {
+            return None;
+        }
+        if k == n {
+            return self.finish_series(&self.series, &self.bins, &self.bin_y);
+        }
+        let s = &self.series;
+        let cut = |v: &Vec<f64>| v[..k.min(v.len())].to_vec();
+        let part = Series {
+            z: cut(&s.z),
+            z_solid: cut(&s.z_solid),
+            sigma: std::array::from_fn(|c| cut(&s.sigma[c])),
+            sigma_f: std::array::from_fn(|c| cut(&s.sigma_f[c])),
+            gamma_dot: cut(&s.gamma_dot),
+            nu: cut(&s.nu),
+            height: cut(&s.height),
+            grains: cut(&s.grains),
+        };
+        self.finish_series(&part, &self.bins[..k], &self.bin_y[..k])
+    }
+
+    fn finish_series(
+        &self,
+        se: &Series,
+        bins: &[Vec<BinSums>],
+        bin_y: &[Vec<f64>],
+    ) -> Option<StopResult> {
         if se.z.is_empty() {
             return None;
         }
@@ -271,7 +305,7 @@ impl StopAccumulator {
             .collect();
         let drift_rho = drift(&per_frame_rho, self.settings.rho_floor);
         let drift_gamma_dot = drift(&se.gamma_dot, 0.0);
-        let nb = self.bins[0].len();
+        let nb = bins[0].len();
         let profile = (0..nb)
             .map(|k| {
                 let zs: Vec<f64> = self.bins.iter().map(|b| b[k].z_solid).collect();
@@ -283,7 +317,7 @@ impl StopAccumulator {
                     .iter()
                     .map(|b| b[k].grain_area / b[k].area)
                     .collect();
-                let y = self.bin_y.iter().map(|v| v[k]).sum::<f64>() / self.bin_y.len() as f64;
+                let y = bin_y.iter().map(|v| v[k]).sum::<f64>() / bin_y.len() as f64;
                 ProfileBin {
                     y,
                     rho: ratio_of_means(&zs, &z),

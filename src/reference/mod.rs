@@ -33,7 +33,7 @@ pub const GRAIN_DUMP: &str = "grains.dump";
 pub const CONTACT_DUMP: &str = "contacts.dump";
 
 /// A reference engine.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 pub enum Engine {
     /// LAMMPS (`lmp`), `pair_style gran/hooke/history`.
     Lammps,

@@ -1,24 +1,35 @@
 //! `cargo xtask <task>`: project automation, one file per subcommand.
 //!
+//! - `validate [--quick | --full] [--scene NAME] [--out DIR]`: the main job
+//!   (both engines, one analysis, agreement checks, theory, report).
+//! - `golden [--check | --bless]`: compare a fresh quick run with the golden
+//!   results, or rewrite them.
+//! - `reference [--full]`: regenerate the LAMMPS reference data in golden/.
 //! - `decks [--check]`: regenerate `reference-inputs/` from `scenes/`
 //!   (with `--check`: fail if they are stale).
 //! - `bench-reader [DUMP] [--mb N]`: dump-reader throughput in MB/s.
 
 mod bench_reader;
 mod decks;
+mod golden;
+mod plots;
+mod report;
+mod validate;
 
 use anyhow::{bail, Result};
 
+const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N]";
+
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    let root = decks::root();
     match args.first().map(String::as_str) {
+        Some("validate") => validate::run(&root, &args[1..]),
+        Some("golden") => golden::run(&root, &args[1..]),
+        Some("reference") => golden::reference(&root, &args[1..]),
         Some("decks") => decks::run(&args[1..]),
-        Some("bench-reader") => bench_reader::run(&decks::root(), &args[1..]),
-        Some(other) => {
-            bail!("unknown task `{other}`; tasks: decks [--check], bench-reader [DUMP] [--mb N]")
-        }
-        None => {
-            bail!("usage: cargo xtask <task>; tasks: decks [--check], bench-reader [DUMP] [--mb N]")
-        }
+        Some("bench-reader") => bench_reader::run(&root, &args[1..]),
+        Some(other) => bail!("unknown task `{other}`; {USAGE}"),
+        None => bail!("usage: cargo xtask <task>; {USAGE}"),
     }
 }

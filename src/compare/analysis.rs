@@ -1,0 +1,370 @@
+//! From run records to checks, fits and theory: the statistical tier of the
+//! validation (engine against engine, each an ensemble over seeds) and the
+//! Letter's fits for each engine.
+
+use super::ensemble::{compare, ensemble, EnsembleEstimate, Verdict};
+use super::suite::RunRecord;
+use crate::measure::fit::{self, Fit, Point};
+use crate::measure::stats::Estimate;
+
+/// One check of the report (the keys of summary.json, README).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Check {
+    /// Scene.
+    pub scene: String,
+    /// "deterministic" or "statistical".
+    pub tier: String,
+    /// Quantity (with stop or bin).
+    pub quantity: String,
+    /// Native ensemble mean.
+    pub native_mean: f64,
+    /// Its error.
+    pub native_err: f64,
+    /// Reference engine.
+    pub reference_engine: String,
+    /// Reference ensemble mean.
+    pub reference_mean: f64,
+    /// Its error.
+    pub reference_err: f64,
+    /// z-score.
+    pub z: f64,
+    /// Relative difference (native − reference)/|reference|.
+    pub rel_diff: f64,
+    /// The tolerance applied, in words.
+    pub tolerance: String,
+    /// Pass.
+    pub pass: bool,
+    /// Native wall seconds (all runs of the scene).
+    pub native_wall_s: f64,
+    /// Reference wall seconds.
+    pub reference_wall_s: f64,
+}
+
+/// Read `v[a][b]...` as a number (NaN if absent or null).
+pub fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
+    let mut x = v;
+    for p in path {
+        match x.get(p) {
+            Some(y) => x = y,
+            None => return f64::NAN,
+        }
+    }
+    x.as_f64().unwrap_or(f64::NAN)
+}
+
+/// An estimate `{mean, err}` at `v[key]`.
+pub fn est(v: &serde_json::Value, key: &str) -> Estimate {
+    Estimate {
+        mean: num(v, &[key, "mean"]),
+        err: num(v, &[key, "err"]),
+    }
+}
+
+/// Absolute floors of the engine-vs-engine checks, measured (golden/README.md):
+/// the largest engine difference seen in jammed / stationary stops of the
+/// quick tier, where block errors are near zero, rounded up.
+pub fn abs_floor(quantity: &str) -> f64 {
+    match quantity {
+        "rho" => 0.01,
+        "delta" => 0.005,
+        "gamma_dot" => 0.01,
+        "q" => 0.01,
+        "nu" => 0.005,
+        "rho_profile" => 0.02,
+        "vx_profile" => 0.05,
+        _ => 0.0,
+    }
+}
+
+/// Quantities compared per stop.
+pub const STOP_QUANTITIES: [&str; 5] = ["rho", "delta", "gamma_dot", "q", "nu"];
+
+fn wall(records: &[&RunRecord]) -> f64 {
+    records.iter().map(|r| r.wall_s).sum()
+}
+
+/// Where a check comes from: scene, reference engine, wall seconds of the runs.
+struct Origin<'a> {
+    scene: &'a str,
+    reference: &'a str,
+    walls: (f64, f64),
+}
+
+fn push_check(
+    out: &mut Vec<Check>,
+    origin: &Origin,
+    quantity: String,
+    a: &EnsembleEstimate,
+    b: &EnsembleEstimate,
+    floor: f64,
+) -> Verdict {
+    let (scene, reference, walls) = (origin.scene, origin.reference, origin.walls);
+    let v = compare(a, b, floor);
+    out.push(Check {
+        scene: scene.into(),
+        tier: "statistical".into(),
+        quantity,
+        native_mean: a.mean,
+        native_err: a.err,
+        reference_engine: reference.into(),
+        reference_mean: b.mean,
+        reference_err: b.err,
+        z: v.z,
+        rel_diff: v.rel_diff,
+        tolerance: format!("z ≤ {} or |Δ| ≤ {}", super::ensemble::Z_TOL, floor),
+        pass: v.pass,
+        native_wall_s: walls.0,
+        reference_wall_s: walls.1,
+    });
+    v
+}
+
+/// Stops of a record by segment index.
+fn stop_of(r: &RunRecord, segment: u64) -> Option<&serde_json::Value> {
+    r.stops
+        .iter()
+        .find(|s| num(s, &["segment"]) as u64 == segment)
+}
+
+fn segments(records: &[&RunRecord]) -> Vec<u64> {
+    let mut v: Vec<u64> = records
+        .iter()
+        .flat_map(|r| r.stops.iter().map(|s| num(s, &["segment"]) as u64))
+        .collect();
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// Ensemble of one stop quantity over runs.
+pub fn stop_ensemble(records: &[&RunRecord], segment: u64, key: &str) -> Option<EnsembleEstimate> {
+    let runs: Vec<Estimate> = records
+        .iter()
+        .filter_map(|r| stop_of(r, segment))
+        .map(|s| est(s, key))
+        .collect();
+    ensemble(&runs)
+}
+
+/// The jump points of one ramp run: (δ1, δ2) from ρ crossing 1/2.
+pub fn run_jumps(r: &RunRecord) -> (Option<fit::Jump>, Option<fit::Jump>) {
+    let pts: Vec<(f64, f64)> = r
+        .stops
+        .iter()
+        .map(|s| (num(s, &["delta_set"]), num(s, &["rho", "mean"])))
+        .collect();
+    fit::jumps(&pts, 0.5)
+}
+
+/// Statistical checks of a ramp scene: every stop quantity and the jump points.
+pub fn ramp_checks(
+    scene: &str,
+    native: &[&RunRecord],
+    reference: &[&RunRecord],
+    engine: &str,
+) -> Vec<Check> {
+    let mut out = Vec::new();
+    let origin = Origin {
+        scene,
+        reference: engine,
+        walls: (wall(native), wall(reference)),
+    };
+    for seg in segments(native) {
+        let delta = native
+            .iter()
+            .find_map(|r| stop_of(r, seg))
+            .map(|s| num(s, &["delta_set"]))
+            .unwrap_or(f64::NAN);
+        for q in STOP_QUANTITIES {
+            if let (Some(a), Some(b)) = (
+                stop_ensemble(native, seg, q),
+                stop_ensemble(reference, seg, q),
+            ) {
+                push_check(
+                    &mut out,
+                    &origin,
+                    format!("{q} @ stop {seg} (δ = {delta:.2})"),
+                    &a,
+                    &b,
+                    abs_floor(q),
+                );
+            }
+        }
+    }
+    // transition points as distributions over seeds; floor: the ramp step
+    let step = native
+        .first()
+        .map(|r| {
+            let d: Vec<f64> = r.stops.iter().map(|s| num(s, &["delta_set"])).collect();
+            d.windows(2)
+                .map(|w| (w[1] - w[0]).abs())
+                .fold(0.0, f64::max)
+        })
+        .unwrap_or(0.0);
+    for (k, name) in [(0usize, "delta1 (up)"), (1, "delta2 (down)")] {
+        let pick = |rs: &[&RunRecord]| -> Vec<Estimate> {
+            rs.iter()
+                .filter_map(|r| {
+                    let j = run_jumps(r);
+                    if k == 0 {
+                        j.0
+                    } else {
+                        j.1
+                    }
+                })
+                .map(|j| j.delta)
+                .collect()
+        };
+        if let (Some(a), Some(b)) = (ensemble(&pick(native)), ensemble(&pick(reference))) {
+            push_check(&mut out, &origin, name.into(), &a, &b, step);
+        }
+    }
+    out
+}
+
+/// Statistical checks of a layer scene: ρ(y) and Vx(y) per bin of the profile.
+pub fn layer_checks(
+    scene: &str,
+    native: &[&RunRecord],
+    reference: &[&RunRecord],
+    engine: &str,
+) -> Vec<Check> {
+    let mut out = Vec::new();
+    let origin = Origin {
+        scene,
+        reference: engine,
+        walls: (wall(native), wall(reference)),
+    };
+    let seg = match segments(native).last() {
+        Some(&s) => s,
+        None => return out,
+    };
+    let nbins = native
+        .first()
+        .and_then(|r| stop_of(r, seg))
+        .and_then(|s| s.get("profile"))
+        .and_then(|p| p.as_array())
+        .map_or(0, |a| a.len());
+    for b in 0..nbins {
+        for (key, qname) in [("rho", "rho_profile"), ("vx", "vx_profile")] {
+            let runs = |rs: &[&RunRecord]| -> Vec<Estimate> {
+                rs.iter()
+                    .filter_map(|r| stop_of(r, seg))
+                    .filter_map(|s| s.get("profile").and_then(|p| p.get(b)))
+                    .map(|bin| est(bin, key))
+                    .collect()
+            };
+            let y = native
+                .first()
+                .and_then(|r| stop_of(r, seg))
+                .and_then(|s| s.get("profile").and_then(|p| p.get(b)))
+                .map_or(f64::NAN, |bin| num(bin, &["y"]));
+            if let (Some(a), Some(bb)) = (ensemble(&runs(native)), ensemble(&runs(reference))) {
+                push_check(
+                    &mut out,
+                    &origin,
+                    format!("{key}(y = {y:.1})"),
+                    &a,
+                    &bb,
+                    abs_floor(qname),
+                );
+            }
+        }
+    }
+    out
+}
+
+/// The Letter's fits for one engine's pooled stops.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LetterFits {
+    /// q(ρ) = (1−ρ)^a.
+    pub q: Option<Fit>,
+    /// q_x(ρ) = (1−ρ)^b.
+    pub q_x: Option<Fit>,
+    /// q_y(ρ) = (1−ρ^c)^b'.
+    pub q_y: Option<Fit>,
+    /// μ_f from −σ^f_yx = μ_f γ̇ at small γ̇, and the largest γ̇ used.
+    pub mu_f: Option<(Fit, f64)>,
+    /// ρ*, A, δ* of F from the fluid branch.
+    pub branch: Option<Fit>,
+    /// δ1 over runs.
+    pub delta1: Option<EnsembleEstimate>,
+    /// δ2 over runs.
+    pub delta2: Option<EnsembleEstimate>,
+}
+
+/// Fit the Letter's relations to all stops of the given ramp runs (the
+/// constitutive ratios on the ramp-down stops, as the Letter does; only
+/// flowing stops, ρ < 0.95, where the fluid stress is not zero over zero).
+pub fn letter_fits(records: &[&RunRecord]) -> LetterFits {
+    let mut q = Vec::new();
+    let mut qx = Vec::new();
+    let mut qy = Vec::new();
+    let mut visc = Vec::new();
+    let mut branch = Vec::new();
+    for r in records {
+        let deltas: Vec<f64> = r.stops.iter().map(|s| num(s, &["delta_set"])).collect();
+        let top = deltas.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let mut seen_top = false;
+        for (s, &d) in r.stops.iter().zip(&deltas) {
+            if d == top {
+                seen_top = true;
+            }
+            let rho = est(s, "rho");
+            if rho.mean.is_nan() || rho.mean >= 0.95 {
+                continue;
+            }
+            if seen_top {
+                q.push(Point {
+                    x: rho,
+                    y: est(s, "q"),
+                });
+                qx.push(Point {
+                    x: rho,
+                    y: est(s, "q_x"),
+                });
+                qy.push(Point {
+                    x: rho,
+                    y: est(s, "q_y"),
+                });
+            }
+            let sf = s.get("sigma_fluid").and_then(|v| v.get(3));
+            if let Some(sf) = sf {
+                let sfyx = Estimate {
+                    mean: -num(sf, &["mean"]),
+                    err: num(sf, &["err"]),
+                };
+                visc.push(Point {
+                    x: est(s, "gamma_dot"),
+                    y: sfyx,
+                });
+            }
+            branch.push(Point {
+                x: est(s, "delta"),
+                y: rho,
+            });
+        }
+    }
+    let jumps: Vec<_> = records.iter().map(|r| run_jumps(r)).collect();
+    LetterFits {
+        q: fit::fit_one_minus_rho_pow(&q),
+        q_x: fit::fit_one_minus_rho_pow(&qx),
+        q_y: fit::fit_qy(&qy),
+        mu_f: fit::fit_mu_f(&visc),
+        branch: fit::fit_fluid_branch(&branch, 0.95),
+        delta1: ensemble(
+            &jumps
+                .iter()
+                .filter_map(|j| j.0)
+                .map(|j| j.delta)
+                .collect::<Vec<_>>(),
+        ),
+        delta2: ensemble(
+            &jumps
+                .iter()
+                .filter_map(|j| j.1)
+                .map(|j| j.delta)
+                .collect::<Vec<_>>(),
+        ),
+    }
+}

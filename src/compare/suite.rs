@@ -1,0 +1,422 @@
+//! The validation set and the runs behind `cargo xtask validate`: each scene
+//! run natively (measured in memory) and in LAMMPS (deck, `lmp`, measured
+//! from its dumps), or with the LAMMPS side taken from the committed golden
+//! results when `lmp` is absent. Runs are resumable: a run directory with a
+//! complete `record.json` for the same scene text is not run again.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use crate::dump::writer::write_atomic;
+use crate::error::{Error, Result};
+use crate::measure::pipeline::{settings_for, RunMeasure, StopRow};
+use crate::reference::{run_deck, write_deck, Engine};
+use crate::run::{run_scene_with, RunOptions};
+use crate::scene::Scene;
+
+use super::trajectory::{compare_grains, Comparison, Diff};
+
+/// Size of the validation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Tier {
+    /// Minutes on 2 cores (scenes/letter/quick).
+    Quick,
+    /// The Letter's scale (scenes/letter).
+    Full,
+}
+
+impl Tier {
+    /// "quick" / "full".
+    pub fn name(self) -> &'static str {
+        match self {
+            Tier::Quick => "quick",
+            Tier::Full => "full",
+        }
+    }
+}
+
+/// A deterministic-tier scene.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DetScene {
+    /// Name (also the golden directory).
+    pub name: &'static str,
+    /// Scene path relative to the repository.
+    pub path: &'static str,
+    /// Reference engine.
+    pub engine: Engine,
+    /// Agreement tolerance (relative).
+    pub tol: f64,
+    /// Chaotic: agreement is required until divergence only.
+    pub chaotic: bool,
+}
+
+/// The deterministic tier (issue 3 tolerances: 1e-10 on the impact-level
+/// scenes, whose trajectories agree to round-off; 1e-8 until divergence on
+/// the 200-grain chaotic ones).
+pub fn deterministic_set() -> Vec<DetScene> {
+    let d = |name, path, engine, tol, chaotic| DetScene {
+        name,
+        path,
+        engine,
+        tol,
+        chaotic,
+    };
+    vec![
+        d(
+            "head-on",
+            "scenes/verify/head-on.toml",
+            Engine::Lammps,
+            1e-10,
+            false,
+        ),
+        d(
+            "oblique",
+            "scenes/verify/oblique.toml",
+            Engine::Lammps,
+            1e-10,
+            false,
+        ),
+        d(
+            "wall-bounce",
+            "scenes/verify/wall-bounce.toml",
+            Engine::Lammps,
+            1e-10,
+            false,
+        ),
+        d(
+            "rolling",
+            "scenes/verify/rolling.toml",
+            Engine::Lammps,
+            1e-10,
+            false,
+        ),
+        d(
+            "stack",
+            "scenes/verify/stack.toml",
+            Engine::Lammps,
+            1e-10,
+            false,
+        ),
+        d(
+            "settle-200",
+            "scenes/verify/settle-200.toml",
+            Engine::Lammps,
+            1e-8,
+            true,
+        ),
+        d(
+            "shear-200",
+            "scenes/verify/shear-200.toml",
+            Engine::Lammps,
+            1e-8,
+            true,
+        ),
+        d(
+            "liggghts-head-on",
+            "scenes/verify/liggghts/head-on.toml",
+            Engine::Liggghts,
+            1e-10,
+            false,
+        ),
+        d(
+            "liggghts-oblique",
+            "scenes/verify/liggghts/oblique.toml",
+            Engine::Liggghts,
+            1e-10,
+            false,
+        ),
+    ]
+}
+
+/// Result of one deterministic-tier comparison.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct DetResult {
+    /// Scene name.
+    pub scene: String,
+    /// Reference engine.
+    pub engine: String,
+    /// "live" or "golden".
+    pub source: String,
+    /// Max differences over the compared frames (until divergence if chaotic).
+    pub max: Diff,
+    /// Step of divergence (chaotic scenes).
+    pub divergence_step: Option<u64>,
+    /// Frames compared.
+    pub frames: usize,
+    /// Tolerance.
+    pub tol: f64,
+    /// Pass.
+    pub pass: bool,
+    /// Native wall seconds.
+    pub native_wall_s: f64,
+    /// Reference wall seconds (live only).
+    pub reference_wall_s: Option<f64>,
+}
+
+fn native_dumps(scene_path: &Path, out: &Path) -> Result<f64> {
+    let scene = Scene::load(scene_path)?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let t = Instant::now();
+    crate::run::run_scene(
+        &scene,
+        &RunOptions {
+            out: out.to_path_buf(),
+            max_steps: None,
+            progress: false,
+            write_dumps: true,
+        },
+    )?;
+    Ok(t.elapsed().as_secs_f64())
+}
+
+/// Golden copy of the reference grain dump of a deterministic scene.
+pub fn golden_det_dump(root: &Path, d: &DetScene) -> PathBuf {
+    root.join("golden/verify")
+        .join(d.name)
+        .join(format!("{}.grains.dump", d.engine.name()))
+}
+
+/// Run one deterministic-tier scene in both engines (or against its golden
+/// reference dump) and compare trajectories.
+pub fn run_deterministic(root: &Path, d: &DetScene, live: bool, work: &Path) -> Result<DetResult> {
+    let scene_path = root.join(d.path);
+    let scene = Scene::load(&scene_path)?;
+    let dir = work.join("det").join(d.name);
+    let native = dir.join("native");
+    let native_wall_s = native_dumps(&scene_path, &native)?;
+    let (reference, reference_wall_s, source) = if live {
+        let rdir = dir.join(d.engine.name());
+        write_deck(&scene, d.engine, &rdir, d.path)?;
+        let rep = run_deck(d.engine, &rdir, |_| {})?;
+        (rdir.join("grains.dump"), Some(rep.wall_s), "live")
+    } else {
+        (golden_det_dump(root, d), None, "golden")
+    };
+    let c: Comparison = compare_grains(
+        &native.join("grains.dump"),
+        &reference,
+        scene.domain.lx,
+        true,
+    )?;
+    let (max, divergence_step) = if d.chaotic {
+        c.until_divergence(d.tol)
+    } else {
+        (c.max, None)
+    };
+    Ok(DetResult {
+        scene: d.name.into(),
+        engine: d.engine.name().into(),
+        source: source.into(),
+        pass: max.kinematic() <= d.tol && max.force <= d.tol.max(1e-8),
+        max,
+        divergence_step,
+        frames: c.frames.len(),
+        tol: d.tol,
+        native_wall_s,
+        reference_wall_s,
+    })
+}
+
+/// A statistical-tier scene.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct StatScene {
+    /// Name (golden directory).
+    pub name: String,
+    /// Scene path relative to the repository.
+    pub path: String,
+    /// Seeds run per engine.
+    pub seeds: Vec<u64>,
+    /// A ramp (bifurcation) or a layer (profiles).
+    pub ramp: bool,
+}
+
+/// The statistical tier of a validation size (≥ 3 seeds per engine for the
+/// Couette ramp, as the issue asks; the thick layer with one seed in quick).
+pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
+    let s = |name: &str, path: &str, seeds: Vec<u64>, ramp| StatScene {
+        name: name.into(),
+        path: path.into(),
+        seeds,
+        ramp,
+    };
+    match tier {
+        Tier::Quick => vec![
+            s(
+                "couette-p20-quick",
+                "scenes/letter/quick/couette-p20.toml",
+                vec![1, 2, 3],
+                true,
+            ),
+            s(
+                "thick-a-quick",
+                "scenes/letter/quick/thick-a.toml",
+                vec![1],
+                false,
+            ),
+        ],
+        Tier::Full => vec![
+            s(
+                "couette-p20",
+                "scenes/letter/couette-p20.toml",
+                vec![1, 2, 3, 4, 5],
+                true,
+            ),
+            s(
+                "couette-p30",
+                "scenes/letter/couette-p30.toml",
+                vec![1, 2, 3, 4, 5],
+                true,
+            ),
+            s(
+                "couette-p40",
+                "scenes/letter/couette-p40.toml",
+                vec![1, 2, 3, 4, 5],
+                true,
+            ),
+            s("thick-a", "scenes/letter/thick-a.toml", vec![1, 2], false),
+            s("thick-b", "scenes/letter/thick-b.toml", vec![1, 2], false),
+        ],
+    }
+}
+
+/// Fractions of each stop's record window measured for error-vs-time.
+pub const FRACTIONS: [f64; 4] = [0.125, 0.25, 0.5, 1.0];
+
+/// One measured run.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RunRecord {
+    /// Scene name.
+    pub scene: String,
+    /// "native" or the reference engine.
+    pub engine: String,
+    /// Seed.
+    pub seed: u64,
+    /// Wall seconds of the run (integration + output).
+    pub wall_s: f64,
+    /// Stops measured on all their frames.
+    pub stops: Vec<serde_json::Value>,
+    /// Stops measured on each of [`FRACTIONS`] of their frames.
+    pub partial: Vec<Vec<serde_json::Value>>,
+}
+
+/// A seeded copy of a scene: `extends` the original with `seed = k`.
+pub fn seeded_scene(root: &Path, path: &str, seed: u64, dir: &Path) -> Result<PathBuf> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let orig = root.join(path);
+    let abs = std::fs::canonicalize(&orig).map_err(|e| Error::io(&orig, e))?;
+    let p = dir.join("seeded.toml");
+    write_atomic(
+        &p,
+        format!("extends = {:?}\nseed = {seed}\n", abs.display().to_string()).as_bytes(),
+    )?;
+    Ok(p)
+}
+
+fn to_values(rows: &[StopRow]) -> Vec<serde_json::Value> {
+    rows.iter()
+        .map(|r| serde_json::to_value(r).unwrap_or(serde_json::Value::Null))
+        .collect()
+}
+
+fn load_record(path: &Path) -> Option<RunRecord> {
+    let text = std::fs::read_to_string(path).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Run (or resume) one seed of a statistical scene in one engine
+/// ("native" or "lammps") and return its record. `work/<scene>/s<seed>/<engine>`.
+pub fn run_stat(
+    root: &Path,
+    s: &StatScene,
+    seed: u64,
+    engine: &str,
+    work: &Path,
+) -> Result<RunRecord> {
+    let dir = work.join(&s.name).join(format!("s{seed}"));
+    let scene_path = seeded_scene(root, &s.path, seed, &dir)?;
+    let scene = Scene::load(&scene_path)?;
+    let out = dir.join(engine);
+    let record_path = out.join("record.json");
+    if let Some(r) = load_record(&record_path) {
+        return Ok(r);
+    }
+    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    let t = Instant::now();
+    let (rows, partial) = match engine {
+        "native" => {
+            let mut meas = RunMeasure::new(&scene, settings_for(&scene)).with_fractions(&FRACTIONS);
+            run_scene_with(
+                &scene,
+                &RunOptions {
+                    out: out.clone(),
+                    max_steps: None,
+                    progress: false,
+                    write_dumps: false,
+                },
+                &mut meas,
+            )?;
+            meas.finish_all()
+        }
+        name => {
+            let eng = Engine::parse(name).ok_or_else(|| Error::SceneInvalid {
+                file: scene_path.clone(),
+                field: "engine".into(),
+                message: format!("unknown engine {name:?}"),
+            })?;
+            write_deck(&scene, eng, &out, &s.path)?;
+            run_deck(eng, &out, |_| {})?;
+            let (rows, partial) =
+                crate::measure::files::measure_dir_fractions(&scene, &out, &FRACTIONS)?;
+            // the dumps are large and fully summarised by the record
+            for f in ["grains.dump", "contacts.dump"] {
+                let _ = std::fs::remove_file(out.join(f));
+            }
+            (rows, partial)
+        }
+    };
+    let record = RunRecord {
+        scene: s.name.clone(),
+        engine: engine.into(),
+        seed,
+        wall_s: t.elapsed().as_secs_f64(),
+        stops: to_values(&rows),
+        partial: partial.iter().map(|p| to_values(p)).collect(),
+    };
+    let json = serde_json::to_vec_pretty(&record).map_err(|e| Error::SceneParse {
+        file: record_path.clone(),
+        message: e.to_string(),
+    })?;
+    write_atomic(&record_path, &json)?;
+    Ok(record)
+}
+
+/// Golden record of a statistical run: `golden/<tier>/<scene>/<engine>-s<seed>.json`.
+pub fn golden_record_path(
+    root: &Path,
+    tier: Tier,
+    scene: &str,
+    engine: &str,
+    seed: u64,
+) -> PathBuf {
+    root.join("golden")
+        .join(tier.name())
+        .join(scene)
+        .join(format!("{engine}-s{seed}.json"))
+}
+
+/// Read a golden record.
+pub fn load_golden(
+    root: &Path,
+    tier: Tier,
+    scene: &str,
+    engine: &str,
+    seed: u64,
+) -> Result<RunRecord> {
+    let p = golden_record_path(root, tier, scene, engine, seed);
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::SceneParse {
+        file: p.clone(),
+        message: format!("not a golden run record: {e}; regenerate with `cargo xtask reference`"),
+    })
+}

@@ -1,0 +1,455 @@
+//! PNG plots of the validation report (plotters, bitmap backend, with the
+//! DejaVu Sans font embedded so that a fresh machine needs no system fonts).
+
+use std::path::Path;
+
+use anyhow::{anyhow, Result};
+use granflow::compare::analysis::{est, num};
+use granflow::compare::suite::RunRecord;
+use plotters::prelude::*;
+
+use crate::validate::Outcome;
+
+/// The embedded font (DejaVu Sans, license in assets/DejaVuSans.LICENSE).
+pub const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+
+/// A data series: label, colour, points (x, y, yerr), drawn as points or a line.
+struct Series {
+    label: String,
+    color: RGBColor,
+    points: Vec<(f64, f64, f64)>,
+    line: bool,
+}
+
+fn chart(path: &Path, title: &str, xl: &str, yl: &str, series: &[Series], log: bool) -> Result<()> {
+    let pts: Vec<(f64, f64)> = series
+        .iter()
+        .flat_map(|s| s.points.iter().map(|p| (p.0, p.1)))
+        .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log || (p.0 > 0.0 && p.1 > 0.0)))
+        .collect();
+    if pts.is_empty() {
+        return Ok(());
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = pts.iter().fold(
+        (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ),
+        |(a, b, c, d), p| (a.min(p.0), b.max(p.0), c.min(p.1), d.max(p.1)),
+    );
+    if log {
+        let (lx0, lx1, ly0, ly1) = (x0.log10(), x1.log10(), y0.log10(), y1.log10());
+        x0 = lx0 - 0.1;
+        x1 = lx1 + 0.1;
+        y0 = ly0 - 0.2;
+        y1 = ly1 + 0.2;
+    } else {
+        let (dx, dy) = ((x1 - x0).max(1e-9) * 0.05, (y1 - y0).max(1e-9) * 0.08);
+        x0 -= dx;
+        x1 += dx;
+        y0 -= dy;
+        y1 += dy;
+    }
+    let tr = |v: f64| if log { v.log10() } else { v };
+    let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let mut c = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(45)
+        .y_label_area_size(60)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| anyhow!("{e}"))?;
+    c.configure_mesh()
+        .x_desc(if log {
+            format!("log10 {xl}")
+        } else {
+            xl.to_string()
+        })
+        .y_desc(if log {
+            format!("log10 {yl}")
+        } else {
+            yl.to_string()
+        })
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    for s in series {
+        let color = s.color;
+        let p: Vec<(f64, f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log || (p.0 > 0.0 && p.1 > 0.0)))
+            .collect();
+        if s.line {
+            c.draw_series(LineSeries::new(
+                p.iter().map(|q| (tr(q.0), tr(q.1))),
+                color.stroke_width(2),
+            ))
+            .map_err(|e| anyhow!("{e}"))?
+            .label(s.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+            });
+        } else {
+            if !log {
+                c.draw_series(
+                    p.iter()
+                        .filter(|q| q.2.is_finite() && q.2 > 0.0)
+                        .map(|q| PathElement::new(vec![(q.0, q.1 - q.2), (q.0, q.1 + q.2)], color)),
+                )
+                .map_err(|e| anyhow!("{e}"))?;
+            }
+            c.draw_series(
+                p.iter()
+                    .map(|q| Circle::new((tr(q.0), tr(q.1)), 4, color.filled())),
+            )
+            .map_err(|e| anyhow!("{e}"))?
+            .label(s.label.clone())
+            .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
+        }
+    }
+    c.configure_series_labels()
+        .border_style(BLACK)
+        .background_style(WHITE.mix(0.9))
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow!("{e}"))?;
+    Ok(())
+}
+
+const NATIVE: RGBColor = RGBColor(31, 119, 180);
+const LAMMPS: RGBColor = RGBColor(214, 39, 40);
+const THEORY: RGBColor = RGBColor(44, 160, 44);
+const LETTER: RGBColor = RGBColor(120, 120, 120);
+
+fn stops_xy(
+    recs: &[RunRecord],
+    x: impl Fn(&serde_json::Value) -> (f64, f64),
+    y: impl Fn(&serde_json::Value) -> (f64, f64),
+) -> Vec<(f64, f64, f64)> {
+    recs.iter()
+        .flat_map(|r| r.stops.iter())
+        .map(|s| {
+            let (xv, _) = x(s);
+            let (yv, ye) = y(s);
+            (xv, yv, ye)
+        })
+        .collect()
+}
+
+fn e_of(key: &'static str) -> impl Fn(&serde_json::Value) -> (f64, f64) {
+    move |s| {
+        let e = est(s, key);
+        (e.mean, e.err)
+    }
+}
+
+/// Error-vs-time rows: (fraction, block error, spread, engine difference, native wall s, LAMMPS wall s).
+pub type ErrorRow = (f64, f64, f64, f64, f64, f64);
+
+/// A layer to plot: (scene, native record, reference record, P_ext, V, Lx).
+pub type LayerPlot = (String, Option<RunRecord>, Option<RunRecord>, f64, f64, f64);
+
+/// Write every plot; returns the file names.
+pub fn write_all(
+    out: &Path,
+    o: &Outcome,
+    etime: &[ErrorRow],
+    layers: &[LayerPlot],
+) -> Result<Vec<String>> {
+    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
+        .map_err(|_| anyhow!("cannot load the embedded font"))?;
+    let mut files = Vec::new();
+    let mut save = |name: &str, f: &dyn Fn(&Path) -> Result<()>| -> Result<()> {
+        f(&out.join(name))?;
+        files.push(name.to_string());
+        Ok(())
+    };
+    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.ramp) {
+        let fits = o.fits.iter().find(|f| f.0 == sc.name);
+        let model = fits
+            .map(|f| crate::report::model_from(&f.1))
+            .unwrap_or_default();
+        let theory: Vec<(f64, f64, f64)> = (0..=200)
+            .map(|k| {
+                let d = 0.1 + 0.4 * k as f64 / 200.0;
+                let s = (-model.big_a * (d * d - model.delta_star * model.delta_star)).exp();
+                let rho = if s <= 1.0 {
+                    model.rho_star * (1.0 - (1.0 - s).sqrt())
+                } else {
+                    f64::NAN
+                };
+                (d, rho, 0.0)
+            })
+            .collect();
+        let rho_delta = vec![
+            Series {
+                label: "native".into(),
+                color: NATIVE,
+                points: stops_xy(native, |s| (num(s, &["delta_set"]), 0.0), e_of("rho")),
+                line: false,
+            },
+            Series {
+                label: "LAMMPS".into(),
+                color: LAMMPS,
+                points: stops_xy(
+                    reference,
+                    |s| (num(s, &["delta_set"]) + 0.004, 0.0),
+                    e_of("rho"),
+                ),
+                line: false,
+            },
+            Series {
+                label: "theory: fluid branch of the fitted F".into(),
+                color: THEORY,
+                points: theory,
+                line: true,
+            },
+        ];
+        save(&format!("{}-rho-delta.png", sc.name), &|p| {
+            chart(
+                p,
+                &format!("{}: ρ against δ (up and down ramps)", sc.name),
+                "δ (imposed)",
+                "ρ",
+                &rho_delta,
+                false,
+            )
+        })?;
+        let letter = |f: &dyn Fn(f64) -> f64| -> Vec<(f64, f64, f64)> {
+            (0..=100)
+                .map(|k| {
+                    let r = k as f64 / 100.0;
+                    (r, f(r), 0.0)
+                })
+                .collect()
+        };
+        let q = vec![
+            Series {
+                label: "q native".into(),
+                color: NATIVE,
+                points: stops_xy(native, e_of("rho"), e_of("q")),
+                line: false,
+            },
+            Series {
+                label: "q LAMMPS".into(),
+                color: LAMMPS,
+                points: stops_xy(reference, e_of("rho"), e_of("q")),
+                line: false,
+            },
+            Series {
+                label: "Letter (1−ρ)^2.5".into(),
+                color: LETTER,
+                points: letter(&|r| (1.0 - r).powf(2.5)),
+                line: true,
+            },
+        ];
+        save(&format!("{}-q-rho.png", sc.name), &|p| {
+            chart(p, "q = σ^f_yx / σ_yx against ρ", "ρ", "q", &q, false)
+        })?;
+        let qxy = vec![
+            Series {
+                label: "q_x native".into(),
+                color: NATIVE,
+                points: stops_xy(native, e_of("rho"), e_of("q_x")),
+                line: false,
+            },
+            Series {
+                label: "q_y native".into(),
+                color: THEORY,
+                points: stops_xy(native, e_of("rho"), e_of("q_y")),
+                line: false,
+            },
+            Series {
+                label: "q_x LAMMPS".into(),
+                color: LAMMPS,
+                points: stops_xy(reference, e_of("rho"), e_of("q_x")),
+                line: false,
+            },
+            Series {
+                label: "Letter (1−ρ)^1.9".into(),
+                color: LETTER,
+                points: letter(&|r| (1.0 - r).powf(1.9)),
+                line: true,
+            },
+        ];
+        save(&format!("{}-qxy-rho.png", sc.name), &|p| {
+            chart(p, "q_x, q_y against ρ", "ρ", "q", &qxy, false)
+        })?;
+        let sf = |recs: &[RunRecord], k: usize| -> Vec<(f64, f64, f64)> {
+            recs.iter()
+                .flat_map(|r| r.stops.iter())
+                .map(|s| {
+                    let key = if k == 0 { "sigma_fluid" } else { "sigma" };
+                    let e = s.get(key).and_then(|v| v.get(3));
+                    (
+                        num(s, &["gamma_dot", "mean"]),
+                        e.map_or(f64::NAN, |e| -num(e, &["mean"])),
+                        e.map_or(f64::NAN, |e| num(e, &["err"])),
+                    )
+                })
+                .collect()
+        };
+        let mu = fits
+            .and_then(|f| f.1.mu_f.as_ref().map(|m| m.0.params[0].mean))
+            .unwrap_or(12.0);
+        let visc = vec![
+            Series {
+                label: "−σ^f_yx native".into(),
+                color: NATIVE,
+                points: sf(native, 0),
+                line: false,
+            },
+            Series {
+                label: "−σ^f_yx LAMMPS".into(),
+                color: LAMMPS,
+                points: sf(reference, 0),
+                line: false,
+            },
+            Series {
+                label: "−σ_yx (full) native".into(),
+                color: LETTER,
+                points: sf(native, 1),
+                line: false,
+            },
+            Series {
+                label: format!("μ_f γ̇, μ_f = {mu:.1}"),
+                color: THEORY,
+                points: (0..=20)
+                    .map(|k| {
+                        let g = 0.1 * k as f64;
+                        (g, mu * g, 0.0)
+                    })
+                    .collect(),
+                line: true,
+            },
+        ];
+        save(&format!("{}-stress-rate.png", sc.name), &|p| {
+            chart(
+                p,
+                "fluid and full shear stress against strain rate",
+                "γ̇",
+                "−σ_yx",
+                &visc,
+                false,
+            )
+        })?;
+        let nu = vec![
+            Series {
+                label: "native".into(),
+                color: NATIVE,
+                points: stops_xy(native, e_of("rho"), e_of("nu")),
+                line: false,
+            },
+            Series {
+                label: "LAMMPS".into(),
+                color: LAMMPS,
+                points: stops_xy(reference, e_of("rho"), e_of("nu")),
+                line: false,
+            },
+        ];
+        save(&format!("{}-nu-rho.png", sc.name), &|p| {
+            chart(p, "area fraction ν against ρ", "ρ", "ν", &nu, false)
+        })?;
+    }
+    for (name, native, reference, p_ext, v, lx) in layers {
+        let prof = |r: &Option<RunRecord>, key: &'static str| -> Vec<(f64, f64, f64)> {
+            r.as_ref()
+                .and_then(|r| r.stops.last())
+                .and_then(|s| s.get("profile").and_then(|p| p.as_array()).cloned())
+                .unwrap_or_default()
+                .iter()
+                .map(|b| (num(b, &["y"]), est(b, key).mean, est(b, key).err))
+                .collect()
+        };
+        let theory = native.as_ref().and_then(|r| {
+            let d = crate::report::fitted_d(r, *p_ext, *v, *lx)?;
+            let y0 = prof(native, "rho").first().map(|p| p.0).unwrap_or(0.0);
+            crate::report::theory_profile(r, *p_ext, *v, *lx, d).map(|t| (d, y0, t))
+        });
+        for (key, label) in [("rho", "ρ"), ("vx", "Vx")] {
+            let mut series = vec![
+                Series {
+                    label: "native".into(),
+                    color: NATIVE,
+                    points: prof(native, key).iter().map(|p| (p.1, p.0, 0.0)).collect(),
+                    line: false,
+                },
+                Series {
+                    label: "LAMMPS".into(),
+                    color: LAMMPS,
+                    points: prof(reference, key)
+                        .iter()
+                        .map(|p| (p.1, p.0, 0.0))
+                        .collect(),
+                    line: false,
+                },
+            ];
+            if let Some((d, y0, t)) = &theory {
+                let off = y0 - 0.5 * (t.get(1).map_or(0.0, |p| p.0));
+                series.push(Series {
+                    label: format!("theory, D = {d:.2} fitted"),
+                    color: THEORY,
+                    points: t
+                        .iter()
+                        .map(|p| {
+                            (
+                                if key == "rho" { p.1 } else { p.2 },
+                                p.0 + off.min(*y0),
+                                0.0,
+                            )
+                        })
+                        .collect(),
+                    line: true,
+                });
+            }
+            save(&format!("{name}-{key}-y.png"), &|p| {
+                chart(
+                    p,
+                    &format!("{name}: {label}(y)"),
+                    label,
+                    "y",
+                    &series,
+                    false,
+                )
+            })?;
+        }
+    }
+    if !etime.is_empty() {
+        let s = vec![
+            Series {
+                label: "block error of one run (native)".into(),
+                color: NATIVE,
+                points: etime.iter().map(|r| (r.4, r.1, 0.0)).collect(),
+                line: true,
+            },
+            Series {
+                label: "seed-to-seed spread (native)".into(),
+                color: LETTER,
+                points: etime.iter().map(|r| (r.4, r.2, 0.0)).collect(),
+                line: true,
+            },
+            Series {
+                label: "|native − LAMMPS| of ensemble means".into(),
+                color: LAMMPS,
+                points: etime.iter().map(|r| (r.4, r.3, 0.0)).collect(),
+                line: true,
+            },
+        ];
+        save("error-vs-time.png", &|p| {
+            chart(
+                p,
+                "ρ at flowing stops: error against wall time",
+                "native wall seconds per run",
+                "error in ρ",
+                &s,
+                true,
+            )
+        })?;
+    }
+    Ok(files)
+}

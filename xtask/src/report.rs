@@ -1,0 +1,418 @@
+//! The validation report: `report.md`, `summary.json` and the PNG plots,
+//! written atomically into the output directory.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Result;
+use granflow::compare::analysis::{est, num, LetterFits};
+use granflow::compare::ensemble::ensemble;
+use granflow::compare::suite::{RunRecord, FRACTIONS};
+use granflow::dump::writer::write_atomic;
+use granflow::measure::fit::Fit;
+use granflow::measure::stats::Estimate;
+use granflow::theory::fit::{fit_d, Drive as TheoryDrive, FitOptions, ProfileData};
+use granflow::theory::homogeneous::thresholds;
+use granflow::theory::layer::{Layer, LayerParams};
+use granflow::theory::model::ModelParams;
+
+use crate::plots;
+use crate::validate::Outcome;
+
+fn pm(e: &Estimate) -> String {
+    if e.mean.is_finite() {
+        format!("{:.4} ± {:.4}", e.mean, e.err)
+    } else {
+        "–".into()
+    }
+}
+
+fn fit_param(f: &Option<Fit>, k: usize) -> String {
+    f.as_ref().map_or("–".into(), |f| pm(&f.params[k]))
+}
+
+/// The Letter's fitted F with ρ*, A, δ* replaced by a fit (if it converged).
+pub fn model_from(f: &LetterFits) -> ModelParams {
+    let mut m = ModelParams::default();
+    if let Some(b) = &f.branch {
+        if b.params.iter().all(|p| p.mean.is_finite())
+            && b.params[0].mean > 0.0
+            && b.params[1].mean > 0.0
+            && b.params[2].mean > 0.0
+        {
+            m.rho_star = b.params[0].mean;
+            m.big_a = b.params[1].mean;
+            m.delta_star = b.params[2].mean;
+        }
+    }
+    if let Some((mu, _)) = &f.mu_f {
+        if mu.params[0].mean > 0.0 {
+            m.mu_f = mu.params[0].mean;
+        }
+    }
+    m
+}
+
+/// D fitted to a layer run's profiles with the Letter's model.
+fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, f64)> {
+    let stop = r.stops.last()?;
+    let profile = stop.get("profile")?.as_array()?;
+    let height = num(stop, &["height", "mean"]);
+    let nu = num(stop, &["nu", "mean"]);
+    // bins measured from the bottom plate's centre line: theory y from 0
+    let y0 = profile.first().map(|b| num(b, &["y"]))? - 0.5 * height / profile.len() as f64;
+    let mut data = ProfileData::default();
+    for b in profile {
+        let (rho, vx) = (est(b, "rho"), est(b, "vx"));
+        if rho.mean.is_finite() && vx.mean.is_finite() {
+            data.y_rho.push(num(b, &["y"]) - y0);
+            data.rho.push(rho.mean);
+            data.y_vx.push(num(b, &["y"]) - y0);
+            data.vx.push(vx.mean);
+        }
+    }
+    let geom = LayerParams {
+        height,
+        // mass per area: unit-mass grains of mean diameter 1 at area fraction ν
+        nu_m: nu * 4.0 / std::f64::consts::PI,
+        lx,
+        ..LayerParams::default()
+    };
+    let layer = Layer::new(ModelParams::default(), geom, p_ext, 5.0).ok()?;
+    let f = fit_d(
+        &layer,
+        TheoryDrive::Velocity(v),
+        &data,
+        &FitOptions::default(),
+    )
+    .ok()?;
+    Some((f.d, f.sigma_gn, f.reduced_chi2))
+}
+
+/// Write report.md, summary.json and the plots.
+pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
+    let mut s = String::new();
+    let source = if o.live {
+        "LAMMPS run live (`lmp` on PATH)"
+    } else {
+        "LAMMPS NOT installed: the reference side comes from the committed golden results (golden/)"
+    };
+    let _ = writeln!(
+        s,
+        "# Validation report ({} tier)\n\nReference: {source}.\n",
+        o.tier.name()
+    );
+    let npass = o.checks.iter().filter(|c| c.pass).count();
+    let _ = writeln!(
+        s,
+        "{} checks, {} pass, {} fail; wall time {:.0} s on {} cores.\n",
+        o.checks.len(),
+        npass,
+        o.checks.len() - npass,
+        o.wall_s,
+        std::thread::available_parallelism().map_or(1, |n| n.get())
+    );
+
+    // deterministic tier
+    let _ = writeln!(s, "## Deterministic tier (trajectories, frame by frame)\n");
+    let _ = writeln!(s, "| scene | engine | source | frames | position | velocity | spin | force | divergence step | tolerance | pass |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    for d in &o.det {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {} | {:e} | {} |",
+            d.scene,
+            d.engine,
+            d.source,
+            d.frames,
+            d.max.pos,
+            d.max.vel,
+            d.max.spin,
+            d.max.force,
+            d.divergence_step.map_or("–".into(), |x| x.to_string()),
+            d.tol,
+            if d.pass { "yes" } else { "**NO**" }
+        );
+    }
+    let _ = writeln!(s, "\nRelative to the mean diameter (positions, modulo the periodic box), the largest speed, speed/radius and force of the run. Chaotic scenes (settle-200, shear-200) are compared until the first frame above the tolerance; tests/lammps_chaotic.rs shows that this divergence is round-off amplification.\n");
+
+    // Letter table and fits
+    let _ = writeln!(s, "## The Letter's numbers beside ours\n");
+    for (scene, nf, rf) in &o.fits {
+        let _ = writeln!(
+            s,
+            "### {scene}\n\n| quantity | Letter | native | LAMMPS |\n|---|---|---|---|"
+        );
+        let ens = |e: &Option<granflow::compare::ensemble::EnsembleEstimate>| {
+            e.map_or("–".into(), |e| {
+                format!("{:.3} ± {:.3} (n = {})", e.mean, e.err, e.n)
+            })
+        };
+        let _ = writeln!(
+            s,
+            "| δ1 (ramp up: solid yields) | ≈ 0.32 | {} | {} |",
+            ens(&nf.delta1),
+            ens(&rf.delta1)
+        );
+        let _ = writeln!(
+            s,
+            "| δ2 (ramp down: jams again) | ≈ 0.23 | {} | {} |",
+            ens(&nf.delta2),
+            ens(&rf.delta2)
+        );
+        let _ = writeln!(
+            s,
+            "| q = (1−ρ)^a: a | 2.5 | {} | {} |",
+            fit_param(&nf.q, 0),
+            fit_param(&rf.q, 0)
+        );
+        let _ = writeln!(
+            s,
+            "| q_x = (1−ρ)^b: b | 1.9 | {} | {} |",
+            fit_param(&nf.q_x, 0),
+            fit_param(&rf.q_x, 0)
+        );
+        let _ = writeln!(
+            s,
+            "| q_y = (1−ρ^c)^b': c | 1.2 | {} | {} |",
+            fit_param(&nf.q_y, 0),
+            fit_param(&rf.q_y, 0)
+        );
+        let _ = writeln!(
+            s,
+            "| q_y: b' | 1.9 | {} | {} |",
+            fit_param(&nf.q_y, 1),
+            fit_param(&rf.q_y, 1)
+        );
+        let mu = |f: &LetterFits| {
+            f.mu_f.as_ref().map_or("–".into(), |(f, g)| {
+                format!("{} (γ̇ ≤ {g:.2})", pm(&f.params[0]))
+            })
+        };
+        let _ = writeln!(
+            s,
+            "| μ_f (σ^f_yx = μ_f γ̇, small γ̇) | ≈ 12 | {} | {} |",
+            mu(nf),
+            mu(rf)
+        );
+        let _ = writeln!(
+            s,
+            "| ρ* | 0.6 | {} | {} |",
+            fit_param(&nf.branch, 0),
+            fit_param(&rf.branch, 0)
+        );
+        let _ = writeln!(
+            s,
+            "| A | 25 | {} | {} |",
+            fit_param(&nf.branch, 1),
+            fit_param(&rf.branch, 1)
+        );
+        let _ = writeln!(
+            s,
+            "| δ* | 0.26 | {} | {} |",
+            fit_param(&nf.branch, 2),
+            fit_param(&rf.branch, 2)
+        );
+        // theory thresholds with the fitted F
+        let th = |f: &LetterFits| match thresholds(&model_from(f)) {
+            Ok(t) => format!(
+                "solid unstable above {}; no fluid branch below {:.3}",
+                t.delta_solid_closed
+                    .map_or("–".into(), |x| format!("{x:.3}")),
+                t.delta_fluid_closed
+            ),
+            Err(e) => format!("({e})"),
+        };
+        let _ = writeln!(s, "| theory with the fitted F | solid unstable above 0.302; no fluid branch below 0.260 | {} | {} |\n", th(nf), th(rf));
+        let _ = writeln!(s, "The theory's thresholds bound the measured jumps: δ1 ≤ the solid-stability limit (finite systems yield early, fluctuations), δ2 ≥ δ* (the ramp's finite dwell jams the layer before the fluid branch ends). Fits: weighted least squares with effective variance, errors scaled by √(χ²/ν) when above 1 (src/measure/fit.rs).\n");
+    }
+
+    // statistical checks
+    let _ = writeln!(s, "## Statistical tier (ensembles over seeds)\n");
+    let _ = writeln!(s, "Each engine's value is the mean over its seeds; its error is sqrt(max(spread², block error²)/n) (src/compare/ensemble.rs). z = |a − b|/sqrt(σa² + σb²); a check passes with z ≤ 4 (family-wise false-alarm rate 0.6% over 100 checks) or a difference below the measured absolute floor (golden/README.md).\n");
+    let _ = writeln!(s, "| scene | quantity | native | LAMMPS | z | rel. diff | tolerance | pass |\n|---|---|---|---|---|---|---|---|");
+    for c in o.checks.iter().filter(|c| c.tier == "statistical") {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {:.4} ± {:.4} | {:.4} ± {:.4} | {:.2} | {:+.3} | {} | {} |",
+            c.scene,
+            c.quantity,
+            c.native_mean,
+            c.native_err,
+            c.reference_mean,
+            c.reference_err,
+            c.z,
+            c.rel_diff,
+            c.tolerance,
+            if c.pass { "yes" } else { "**NO**" }
+        );
+    }
+
+    // stationarity
+    let _ = writeln!(s, "\n## Stationarity\n\nStops flagged as still relaxing (drift of ρ or γ̇ between the halves of the record window, or a trend, above 3σ):\n");
+    for (sc, native, reference) in &o.stat {
+        for (engine, recs) in [("native", native), ("lammps", reference)] {
+            let total: usize = recs.iter().map(|r| r.stops.len()).sum();
+            let flagged: usize = recs
+                .iter()
+                .map(|r| {
+                    r.stops
+                        .iter()
+                        .filter(|st| st.get("stationary").and_then(|v| v.as_bool()) == Some(false))
+                        .count()
+                })
+                .sum();
+            let _ = writeln!(s, "- {} {}: {flagged} of {total} stops", sc.name, engine);
+        }
+    }
+
+    // error against run time
+    let _ = writeln!(s, "\n## Error against run time\n\nρ at the flowing stops (ρ < 0.9): the mean block error of one run, the run-to-run spread, and the engine difference of the ensemble means, measured on the first fraction of each stop's record window (bias = change of the mean against the full window). Wall seconds: the measured wall time of one run of the scene scaled by the fraction.\n");
+    let _ = writeln!(s, "| scene | fraction | averaging time per stop | block error (native) | spread (native) | bias (native) | |native − LAMMPS| | native wall s | LAMMPS wall s |\n|---|---|---|---|---|---|---|---|---|");
+    let mut etime = Vec::new();
+    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.ramp) {
+        let record_time = native.first().map(|r| {
+            let st = &r.stops[0];
+            num(st, &["frames"]) // frames, converted below
+        });
+        let _ = record_time;
+        for (k, &frac) in FRACTIONS.iter().enumerate() {
+            let mut be = Vec::new();
+            let mut sp = Vec::new();
+            let mut bias = Vec::new();
+            let mut diff = Vec::new();
+            let segs: Vec<u64> = native.first().map_or(Vec::new(), |r| {
+                r.stops
+                    .iter()
+                    .map(|s| num(s, &["segment"]) as u64)
+                    .collect()
+            });
+            for seg in segs {
+                let at = |recs: &[RunRecord], part: bool| -> Vec<Estimate> {
+                    recs.iter()
+                        .filter_map(|r| {
+                            let list = if part { r.partial.get(k)? } else { &r.stops };
+                            list.iter()
+                                .find(|s| num(s, &["segment"]) as u64 == seg)
+                                .map(|s| est(s, "rho"))
+                        })
+                        .collect()
+                };
+                let (np, nfull, rp) = (at(native, true), at(native, false), at(reference, true));
+                let (Some(a), Some(full), Some(b)) =
+                    (ensemble(&np), ensemble(&nfull), ensemble(&rp))
+                else {
+                    continue;
+                };
+                if full.mean >= 0.9 {
+                    continue;
+                }
+                be.push(a.block_err);
+                sp.push(a.spread);
+                bias.push((a.mean - full.mean).abs());
+                diff.push((a.mean - b.mean).abs());
+            }
+            let mean = |v: &[f64]| {
+                if v.is_empty() {
+                    f64::NAN
+                } else {
+                    v.iter().sum::<f64>() / v.len() as f64
+                }
+            };
+            let nw = mean(&native.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
+            let rw = mean(&reference.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
+            let _ = writeln!(
+                s,
+                "| {} | {frac} | {frac} × record | {:.4} | {:.4} | {:.4} | {:.4} | {:.0} | {:.0} |",
+                sc.name,
+                mean(&be),
+                mean(&sp),
+                mean(&bias),
+                mean(&diff),
+                nw,
+                rw
+            );
+            etime.push((frac, mean(&be), mean(&sp), mean(&diff), nw, rw));
+        }
+    }
+
+    // thick layer and D
+    let _ = writeln!(s, "\n## Thick layer: profiles and D\n");
+    let mut layer_plots = Vec::new();
+    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| !s.ramp) {
+        let scene = granflow::scene::Scene::load(&root.join(&sc.path))?;
+        let p_ext = scene.p_ext.unwrap_or(1.0);
+        let v = scene
+            .plates
+            .iter()
+            .find_map(|p| match p.drive[0] {
+                granflow::scene::Drive::Velocity(v) => Some(v),
+                _ => None,
+            })
+            .unwrap_or(0.0);
+        for (engine, recs) in [("native", native), ("lammps", reference)] {
+            if let Some(r) = recs.first() {
+                match layer_d_fit(r, p_ext, v, scene.domain.lx) {
+                    Some((d, e, chi)) => {
+                        let _ = writeln!(s, "- {} {engine}: D = {d:.3} ± {e:.3} (χ²/ν = {chi:.2}); Letter (case a): D = 5", sc.name);
+                    }
+                    None => {
+                        let _ = writeln!(s, "- {} {engine}: D fit did not converge", sc.name);
+                    }
+                }
+            }
+        }
+        layer_plots.push((
+            sc.name.clone(),
+            native.first().cloned(),
+            reference.first().cloned(),
+            p_ext,
+            v,
+            scene.domain.lx,
+        ));
+    }
+
+    // plots
+    let _ = writeln!(s, "\n## Plots\n");
+    let written = plots::write_all(out, o, &etime, &layer_plots)?;
+    for p in written {
+        let _ = writeln!(s, "![{p}]({p})");
+    }
+    write_atomic(&out.join("report.md"), s.as_bytes())?;
+    let summary = serde_json::to_vec_pretty(&o.checks)?;
+    write_atomic(&out.join("summary.json"), &summary)?;
+    Ok(())
+}
+
+/// Theory profile for a layer with D (for plots): (y, ρ, Vx).
+pub fn theory_profile(
+    r: &RunRecord,
+    p_ext: f64,
+    v: f64,
+    lx: f64,
+    d: f64,
+) -> Option<Vec<(f64, f64, f64)>> {
+    let stop = r.stops.last()?;
+    let height = num(stop, &["height", "mean"]);
+    let nu = num(stop, &["nu", "mean"]);
+    let geom = LayerParams {
+        height,
+        nu_m: nu * 4.0 / std::f64::consts::PI,
+        lx,
+        ..LayerParams::default()
+    };
+    let layer = Layer::new(ModelParams::default(), geom, p_ext, d).ok()?;
+    let sol = layer.solve_velocity(v).ok()?;
+    Some(
+        sol.y
+            .iter()
+            .zip(&sol.rho)
+            .zip(&sol.vx)
+            .map(|((y, r), v)| (*y, *r, *v))
+            .collect(),
+    )
+}
+
+/// D fitted to a layer record (for plots).
+pub fn fitted_d(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<f64> {
+    layer_d_fit(r, p_ext, v, lx).map(|x| x.0)
+}
