@@ -208,7 +208,8 @@ pub fn run_deterministic(root: &Path, d: &DetScene, live: bool, work: &Path) -> 
         scene: d.name.into(),
         engine: d.engine.name().into(),
         source: source.into(),
-        pass: max.kinematic() <= d.tol && max.force <= d.tol.max(1e-8),
+        // forces are reported; the tolerance is on the trajectory (issue 3)
+        pass: max.kinematic() <= d.tol,
         max,
         divergence_step,
         frames: c.frames.len(),
@@ -333,10 +334,10 @@ pub fn run_stat(
     engine: &str,
     work: &Path,
 ) -> Result<RunRecord> {
-    let dir = work.join(&s.name).join(format!("s{seed}"));
-    let scene_path = seeded_scene(root, &s.path, seed, &dir)?;
+    let out = work.join(&s.name).join(format!("s{seed}")).join(engine);
+    // one seeded copy per engine directory: jobs of one seed run concurrently
+    let scene_path = seeded_scene(root, &s.path, seed, &out)?;
     let scene = Scene::load(&scene_path)?;
-    let out = dir.join(engine);
     let record_path = out.join("record.json");
     if let Some(r) = load_record(&record_path) {
         return Ok(r);
