@@ -33,6 +33,24 @@ pub enum Error {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// A checkpoint cannot be used (missing, unreadable, another scene).
+    #[error("{file}: {message}")]
+    Checkpoint {
+        /// The checkpoint file.
+        file: PathBuf,
+        /// What is wrong and what to do.
+        message: String,
+    },
+    /// A run became numerically unstable and was stopped.
+    #[error("{file}: unstable at step {step}: {message}")]
+    Unstable {
+        /// The scene file.
+        file: PathBuf,
+        /// Step at which the instability was detected.
+        step: u64,
+        /// Which grains, what happened, the likely cause and what was kept.
+        message: String,
+    },
     /// A dump file is malformed or truncated.
     #[error("{file}:{line}: {message}")]
     Dump {

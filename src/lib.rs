@@ -13,14 +13,18 @@
 //! - [`engine`]: the native DEM (state, neighbour grid, contact law, integrator, plates).
 //! - [`dump`]: LAMMPS-format dump writer (and reader).
 //! - [`run`]: executes a scene's protocol and writes a run directory.
+//! - [`monitor`]: per-step instability detection of a native run.
+//! - [`checkpoint`]: checkpoints and restart of a native run.
 //! - [`measure`]: order parameter, stress split, strain rate, error bars.
 //! - [`theory`]: the continuum order-parameter theory.
 
+pub mod checkpoint;
 pub mod dump;
 pub mod engine;
 pub mod error;
 pub mod math;
 pub mod measure;
+pub mod monitor;
 pub mod rng;
 pub mod run;
 pub mod scene;

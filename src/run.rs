@@ -6,21 +6,41 @@ use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::checkpoint::{self, Checkpoint, DoneSegment};
 use crate::dump::writer::{write_atomic, AtomicFile};
 use crate::dump::DumpWriter;
-use crate::engine::{Group, System};
+use crate::engine::System;
 use crate::error::{Error, Result};
+use crate::monitor::Monitor;
 use crate::scene::{Scene, Segment, SegmentKind};
 
 /// Options of a native run.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct RunOptions {
-    /// Output directory (created).
+    /// Output directory (created; its parent must exist).
     pub out: PathBuf,
     /// Stop after this many protocol steps (a quick look); output stays complete.
     pub max_steps: Option<u64>,
     /// Show a progress bar on stderr (when it is a terminal).
     pub progress: bool,
+    /// Write `checkpoint.json` every this many steps (global steps that are
+    /// multiples of it).
+    pub checkpoint_every: Option<u64>,
+    /// Continue from the checkpoint in `out`.
+    pub resume: bool,
+    /// Test hook: abort the process (as a crash or SIGKILL would) right after
+    /// this step's outputs and checkpoint.
+    pub abort_at_step: Option<u64>,
+}
+
+impl RunOptions {
+    /// Defaults (no progress bar, no checkpoints) writing to `out`.
+    pub fn new(out: impl Into<PathBuf>) -> Self {
+        Self {
+            out: out.into(),
+            ..Self::default()
+        }
+    }
 }
 
 /// One protocol segment as executed, for `protocol.json` (the measurement
@@ -105,49 +125,13 @@ fn thermo_line(sys: &System, out: &mut String) {
     out.push('\n');
 }
 
-/// Check the state for blow-ups: non-finite values, grains outside a bounded y.
+/// Check the state for blow-ups (non-finite values, grains outside a
+/// bounded y, overlaps beyond [`crate::monitor::OVERLAP_LIMIT`]).
 pub fn check_state(sys: &System, scene: &Scene) -> Result<()> {
-    let g = &sys.grains;
-    let d = &scene.domain;
-    for i in 0..g.len() {
-        let finite = g.x[i].iter().all(|v| v.is_finite())
-            && g.v[i].iter().all(|v| v.is_finite())
-            && g.omega[i].is_finite();
-        if !finite {
-            return Err(unstable(
-                scene,
-                sys,
-                i,
-                "a non-finite position or velocity (NaN/Inf)",
-            ));
-        }
-        if !d.periodic_y && (g.x[i].y < d.ylo || g.x[i].y > d.yhi) {
-            return Err(unstable(
-                scene,
-                sys,
-                i,
-                &format!("the grain left the box through y (y = {:.6})", g.x[i].y),
-            ));
-        }
-    }
-    Ok(())
-}
-
-fn unstable(scene: &Scene, sys: &System, i: usize, what: &str) -> Error {
-    let kind = match sys.grains.group[i] {
-        Group::Free => "free grain".to_string(),
-        Group::Plate(p) => format!("grain of plate {:?}", scene.plates[p as usize].name),
-    };
-    Error::SceneInvalid {
-        file: scene.source.clone(),
-        field: "dt".into(),
-        message: format!(
-            "unstable at step {}: {kind} id {} has {what}; likely causes: dt too large for the \
-             contact stiffness (see `granflow check`), an initial overlap, or a plate force \
-             without a counter-force. The frames written so far are kept.",
-            sys.step,
-            i + 1
-        ),
+    let m = Monitor::new(scene, sys);
+    match m.scan(sys) {
+        None => Ok(()),
+        Some(p) => Err(m.error(sys, &p, "")),
     }
 }
 
@@ -168,19 +152,82 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     run_scene_with(scene, opts, &mut ())
 }
 
+/// Prepare the output directory: its parent must exist, the directory is
+/// created and must be writable. Nothing in it is touched.
+fn prepare_out(out: &Path) -> Result<()> {
+    let hint =
+        |message: String| Error::io(out, std::io::Error::new(std::io::ErrorKind::Other, message));
+    if out.exists() && !out.is_dir() {
+        return Err(hint(
+            "exists and is not a directory; hint: give --out a directory path".into(),
+        ));
+    }
+    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        if !parent.is_dir() {
+            return Err(hint(format!(
+                "the parent directory {} does not exist; hint: create it (mkdir -p) or fix the --out path",
+                parent.display()
+            )));
+        }
+    }
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    let probe = out.join(".granflow-write-probe.partial");
+    std::fs::write(&probe, b"").map_err(|e| {
+        hint(format!(
+            "cannot write in the output directory ({e}); hint: choose a writable --out"
+        ))
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// The open output files of a run.
+struct Outputs {
+    dumps: DumpWriter,
+    thermo: AtomicFile,
+}
+
 /// [`run_scene`] with an observer of the dumped frames.
 pub fn run_scene_with(
     scene: &Scene,
     opts: &RunOptions,
     observer: &mut dyn FrameObserver,
 ) -> Result<RunSummary> {
-    std::fs::create_dir_all(&opts.out).map_err(|e| Error::io(&opts.out, e))?;
+    prepare_out(&opts.out)?;
     let mut sys = System::new(scene)?;
-    let mut dumps = DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?;
-    let mut thermo = AtomicFile::create(&opts.out.join("thermo.txt"))?;
-    let mut line = thermo_header(&sys);
-    line.push('\n');
-    thermo.write_all(line.as_bytes())?;
+    let mut monitor = Monitor::new(scene, &sys);
+    let hash = checkpoint::scene_hash(scene);
+    let (mut progress, mut outs) = if opts.resume {
+        let cp = Checkpoint::load(&opts.out, scene)?;
+        sys.restore(&cp.engine)
+            .map_err(|message| Error::Checkpoint {
+                file: checkpoint::path_in(&opts.out),
+                message,
+            })?;
+        monitor.energy = cp.monitor_energy;
+        let outs = Outputs {
+            dumps: DumpWriter::resume(&opts.out, scene.domain, &cp.dumps)?,
+            thermo: AtomicFile::resume(&opts.out.join("thermo.txt"), cp.thermo_bytes)?,
+        };
+        (cp.progress, outs)
+    } else {
+        let mut outs = Outputs {
+            dumps: DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?,
+            thermo: AtomicFile::create(&opts.out.join("thermo.txt"))?,
+        };
+        let mut head = thermo_header(&sys);
+        head.push('\n');
+        outs.thermo.write_all(head.as_bytes())?;
+        let progress = checkpoint::Progress {
+            segment: 0,
+            steps_in_segment: 0,
+            segment_start: 0,
+            done: 0,
+            records: Vec::new(),
+        };
+        (progress, outs)
+    };
+    let mut line = String::new();
 
     let total = opts
         .max_steps
@@ -193,83 +240,190 @@ pub fn run_scene_with(
             )
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
         );
+        b.set_position(progress.done);
         b
     } else {
         indicatif::ProgressBar::hidden()
     };
 
-    let mut records = Vec::new();
     let started = Instant::now();
-    let mut done: u64 = 0;
+    let start_done = progress.done;
     let mut truncated = false;
+    // The state at the last full check that passed (thermo and dump steps).
+    let mut last_good: Option<Checkpoint> = None;
+    let snapshot = |sys: &System,
+                    progress: &checkpoint::Progress,
+                    outs: &Outputs,
+                    monitor: &Monitor|
+     -> Checkpoint {
+        Checkpoint {
+            format: checkpoint::FORMAT,
+            scene: scene.name.clone(),
+            scene_hash: hash.clone(),
+            progress: progress.clone(),
+            dumps: outs.dumps.offsets(),
+            thermo_bytes: outs.thermo.len(),
+            monitor_energy: monitor.energy,
+            engine: sys.state(),
+        }
+    };
     let result = (|| -> Result<()> {
-        for (seg_index, seg) in scene.segments.iter().enumerate() {
-            if done >= total {
+        while progress.segment < scene.segments.len() {
+            let seg_index = progress.segment;
+            let seg = &scene.segments[seg_index];
+            if progress.done >= total {
                 truncated = true;
                 break;
             }
-            sys.setup(seg.delta);
-            let start_step = sys.step;
             let recording = seg.kind == SegmentKind::Record && seg.dump_every > 0;
-            if recording && sys.step % seg.dump_every == 0 && dumps.last_step != Some(sys.step) {
-                dumps.frame(&sys)?;
-                observer.frame(&sys, seg_index);
-            }
-            if done == 0 {
-                line.clear();
-                thermo_line(&sys, &mut line);
-                thermo.write_all(line.as_bytes())?;
-            }
-            let n = seg.steps.min(total - done);
-            for _ in 0..n {
-                sys.step();
-                done += 1;
-                if recording && sys.step % seg.dump_every == 0 {
-                    check_state(&sys, scene)?;
-                    dumps.frame(&sys)?;
+            if progress.steps_in_segment == 0 {
+                // LAMMPS semantics: a setup force call at each segment start
+                // only (never when resuming inside a segment).
+                sys.setup(seg.delta);
+                progress.segment_start = sys.step;
+                if let Some(p) = monitor.scan(&sys) {
+                    return Err(monitor.error(&sys, &p, ""));
+                }
+                if recording
+                    && sys.step % seg.dump_every == 0
+                    && outs.dumps.last_step != Some(sys.step)
+                {
+                    outs.dumps.frame(&sys)?;
                     observer.frame(&sys, seg_index);
                 }
-                if sys.step % seg.thermo_every == 0 {
-                    check_state(&sys, scene)?;
+                if progress.done == 0 {
                     line.clear();
                     thermo_line(&sys, &mut line);
-                    thermo.write_all(line.as_bytes())?;
-                }
-                if done % 256 == 0 {
-                    bar.set_position(done);
+                    outs.thermo.write_all(line.as_bytes())?;
+                    outs.thermo.flush()?;
+                    if let Some(p) = monitor.energy_check(&sys) {
+                        return Err(monitor.error(&sys, &p, ""));
+                    }
                 }
             }
-            records.push(SegmentRecord {
-                segment: seg.clone(),
-                start_step,
-                end_step: sys.step,
-            });
-            if n < seg.steps {
+            let n = (seg.steps - progress.steps_in_segment).min(total - progress.done);
+            for _ in 0..n {
+                sys.step();
+                progress.done += 1;
+                progress.steps_in_segment += 1;
+                if let Some(p) = monitor.scan(&sys) {
+                    return Err(monitor.error(&sys, &p, ""));
+                }
+                let mut checked = false;
+                if recording && sys.step % seg.dump_every == 0 {
+                    outs.dumps.frame(&sys)?;
+                    observer.frame(&sys, seg_index);
+                    checked = true;
+                }
+                if sys.step % seg.thermo_every == 0 {
+                    line.clear();
+                    thermo_line(&sys, &mut line);
+                    outs.thermo.write_all(line.as_bytes())?;
+                    outs.thermo.flush()?;
+                    if let Some(p) = monitor.energy_check(&sys) {
+                        return Err(monitor.error(&sys, &p, ""));
+                    }
+                    checked = true;
+                }
+                if checked {
+                    last_good = Some(snapshot(&sys, &progress, &outs, &monitor));
+                }
+                if opts
+                    .checkpoint_every
+                    .is_some_and(|c| c > 0 && sys.step % c == 0)
+                {
+                    outs.dumps.sync()?;
+                    outs.thermo.sync()?;
+                    snapshot(&sys, &progress, &outs, &monitor)
+                        .save(&checkpoint::path_in(&opts.out))?;
+                }
+                if opts.abort_at_step == Some(sys.step) {
+                    std::process::abort();
+                }
+                if progress.done % 256 == 0 {
+                    bar.set_position(progress.done);
+                }
+            }
+            if progress.steps_in_segment < seg.steps {
+                progress.records.push(DoneSegment {
+                    segment: seg_index,
+                    start_step: progress.segment_start,
+                    end_step: sys.step,
+                });
                 truncated = true;
                 break;
             }
+            progress.records.push(DoneSegment {
+                segment: seg_index,
+                start_step: progress.segment_start,
+                end_step: sys.step,
+            });
+            progress.segment += 1;
+            progress.steps_in_segment = 0;
         }
-        check_state(&sys, scene)?;
-        if dumps.last_step != Some(sys.step) {
-            dumps.frame(&sys)?;
+        if let Some(p) = monitor.scan(&sys) {
+            return Err(monitor.error(&sys, &p, ""));
+        }
+        if outs.dumps.last_step != Some(sys.step) {
+            outs.dumps.frame(&sys)?;
         }
         if sys.step % scene.segments.last().map_or(1, |s| s.thermo_every) != 0 {
             line.clear();
             thermo_line(&sys, &mut line);
-            thermo.write_all(line.as_bytes())?;
+            outs.thermo.write_all(line.as_bytes())?;
         }
         Ok(())
     })();
     bar.finish_and_clear();
     let wall_s = started.elapsed().as_secs_f64();
     // Keep what was written, also on failure.
-    let frames = dumps.frames;
-    dumps.finish()?;
-    thermo.finish()?;
+    let frames = outs.dumps.frames;
+    let last_frame = outs.dumps.last_step;
+    outs.dumps.finish()?;
+    outs.thermo.finish()?;
+    let records: Vec<SegmentRecord> = progress
+        .records
+        .iter()
+        .map(|r| SegmentRecord {
+            segment: scene.segments[r.segment].clone(),
+            start_step: r.start_step,
+            end_step: r.end_step,
+        })
+        .collect();
     let protocol = serde_json::to_vec_pretty(&records).expect("serializable");
     write_atomic(&opts.out.join("protocol.json"), &protocol)?;
+    if let Err(Error::Unstable {
+        file,
+        step,
+        message,
+    }) = result
+    {
+        let mut kept = format!(
+            "Kept in {}: dumps with {frames} complete frames{} and thermo.txt up to the failure.",
+            opts.out.display(),
+            last_frame.map_or(String::new(), |s| format!(" (last at step {s})"))
+        );
+        if let Some(cp) = &last_good {
+            let path = opts.out.join(checkpoint::LAST_GOOD_FILE);
+            cp.save(&path)?;
+            let _ = write!(
+                kept,
+                " The last state that passed every check (step {}) is in {}.",
+                cp.engine.step,
+                path.display()
+            );
+        }
+        return Err(Error::Unstable {
+            file,
+            step,
+            message: format!("{message}{kept}"),
+        });
+    }
     result?;
+    // A finished run needs no checkpoint; --resume then says it completed.
+    let _ = std::fs::remove_file(checkpoint::path_in(&opts.out));
     let steps = sys.step;
+    let stepped = progress.done - start_done;
     let summary = RunSummary {
         scene: scene.name.clone(),
         engine: "granflow-native".into(),
@@ -277,8 +431,8 @@ pub fn run_scene_with(
         time: sys.time(),
         grains: sys.grains.len(),
         wall_s,
-        steps_per_s: steps as f64 / wall_s.max(1e-12),
-        particle_steps_per_s: (steps as f64 * sys.grains.len() as f64) / wall_s.max(1e-12),
+        steps_per_s: stepped as f64 / wall_s.max(1e-12),
+        particle_steps_per_s: (stepped as f64 * sys.grains.len() as f64) / wall_s.max(1e-12),
         threads: rayon::current_num_threads(),
         frames,
         rebuilds: sys.stats.rebuilds,

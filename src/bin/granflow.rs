@@ -41,6 +41,15 @@ enum Cmd {
         /// Measure every recorded stop in memory and write stops.json.
         #[arg(long)]
         measure: bool,
+        /// Write DIR/checkpoint.json every N steps (global steps that are multiples of N).
+        #[arg(long, value_name = "N")]
+        checkpoint_every: Option<u64>,
+        /// Continue the interrupted run in DIR from its checkpoint (byte-identical output).
+        #[arg(long)]
+        resume: bool,
+        /// Test hook: abort the process right after step N (simulates a crash).
+        #[arg(long, hide = true, value_name = "N")]
+        abort_at_step: Option<u64>,
     },
     /// Validate a scene and print derived numbers (contact times, restitution, memory).
     Check {
@@ -77,12 +86,30 @@ fn main() -> Result<()> {
             steps,
             quiet,
             measure,
+            checkpoint_every,
+            resume,
+            abort_at_step,
         } => {
             let sc = Scene::load(&scene)?;
+            if measure && resume {
+                anyhow::bail!(
+                    "--measure with --resume: the in-memory measurement would miss the frames \
+                     written before the checkpoint; measure a fresh run (drop --resume)"
+                );
+            }
+            if checkpoint_every == Some(0) {
+                anyhow::bail!("--checkpoint-every 0: give a positive number of steps");
+            }
+            for w in derived::timestep_warnings(&sc) {
+                eprintln!("warning: {w}");
+            }
             let opts = RunOptions {
                 out: out.clone(),
                 max_steps: steps,
                 progress: !quiet,
+                checkpoint_every,
+                resume,
+                abort_at_step,
             };
             let mut meas = RunMeasure::new(&sc, settings_for(&sc));
             let s = if measure {
@@ -126,21 +153,22 @@ fn main() -> Result<()> {
                 sc.total_steps()
             );
             println!(
-                "{:<24} {:>12} {:>14} {:>12} {:>14}",
-                "contact kind", "meff", "t_c", "e", "steps/contact"
+                "{:<24} {:>12} {:>14} {:>12} {:>14} {:>14}",
+                "contact kind", "meff", "t_c", "e", "steps/contact", "t_tangential"
             );
             for c in derived::contact_report(&sc) {
                 println!(
-                    "{:<24} {:>12.6} {:>14.6e} {:>12.6} {:>14.1}",
+                    "{:<24} {:>12.6} {:>14.6e} {:>12.6} {:>14.1} {:>14.6e}",
                     c.kind,
                     c.meff,
                     c.collision.contact_time,
                     c.collision.restitution,
-                    c.steps_per_contact
+                    c.steps_per_contact,
+                    c.tangential_time
                 );
-                if c.steps_per_contact < 50.0 && !c.collision.overdamped {
-                    println!("  warning: fewer than 50 steps per contact (dt > t_c/50); restitution error grows");
-                }
+            }
+            for w in derived::timestep_warnings(&sc) {
+                println!("warning: {w}");
             }
             println!(
                 "memory estimate: {:.1} MiB",

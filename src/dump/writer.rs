@@ -19,30 +19,95 @@ pub struct AtomicFile {
     path: PathBuf,
     tmp: PathBuf,
     w: BufWriter<File>,
+    written: u64,
+}
+
+fn partial_name(path: &Path) -> PathBuf {
+    let mut tmp = path.as_os_str().to_owned();
+    tmp.push(".partial");
+    PathBuf::from(tmp)
 }
 
 impl AtomicFile {
     /// Create the temporary file.
     pub fn create(path: &Path) -> Result<Self> {
-        let mut tmp = path.as_os_str().to_owned();
-        tmp.push(".partial");
-        let tmp = PathBuf::from(tmp);
+        let tmp = partial_name(path);
         let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
         Ok(Self {
             path: path.to_path_buf(),
             tmp,
             w: BufWriter::with_capacity(1 << 20, f),
+            written: 0,
+        })
+    }
+
+    /// Reopen the temporary file of an interrupted run, cut to its first
+    /// `len` bytes (the state of a checkpoint), and append from there.
+    pub fn resume(path: &Path, len: u64) -> Result<Self> {
+        let tmp = partial_name(path);
+        let f = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&tmp)
+            .map_err(|e| Error::io(&tmp, e))?;
+        let have = f.metadata().map_err(|e| Error::io(&tmp, e))?.len();
+        if have < len {
+            return Err(Error::io(
+                &tmp,
+                std::io::Error::new(
+                    std::io::ErrorKind::UnexpectedEof,
+                    format!(
+                        "holds {have} bytes, fewer than the {len} the checkpoint recorded;                          the run directory was changed after the checkpoint: start the run afresh"
+                    ),
+                ),
+            ));
+        }
+        f.set_len(len).map_err(|e| Error::io(&tmp, e))?;
+        let mut f = f;
+        use std::io::Seek;
+        f.seek(std::io::SeekFrom::End(0))
+            .map_err(|e| Error::io(&tmp, e))?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            tmp,
+            w: BufWriter::with_capacity(1 << 20, f),
+            written: len,
         })
     }
 
     /// Append bytes.
     pub fn write_all(&mut self, b: &[u8]) -> Result<()> {
+        self.written += b.len() as u64;
         self.w.write_all(b).map_err(|e| Error::io(&self.tmp, e))
+    }
+
+    /// Hand everything written so far to the OS (it survives a killed process).
+    pub fn flush(&mut self) -> Result<()> {
+        self.w.flush().map_err(|e| Error::io(&self.tmp, e))
+    }
+
+    /// Flush and sync to disk (it survives a crash of the machine).
+    pub fn sync(&mut self) -> Result<()> {
+        self.flush()?;
+        self.w
+            .get_ref()
+            .sync_data()
+            .map_err(|e| Error::io(&self.tmp, e))
+    }
+
+    /// Bytes written so far (the length of the file once flushed).
+    pub fn len(&self) -> u64 {
+        self.written
+    }
+
+    /// Nothing written yet.
+    pub fn is_empty(&self) -> bool {
+        self.written == 0
     }
 
     /// Flush, sync and rename into place.
     pub fn finish(self) -> Result<()> {
-        let AtomicFile { path, tmp, w } = self;
+        let AtomicFile { path, tmp, w, .. } = self;
         let f = w
             .into_inner()
             .map_err(|e| Error::io(&tmp, e.into_error()))?;
@@ -72,11 +137,34 @@ fn box_bounds(s: &mut String, d: &Domain) {
     let _ = writeln!(s, "{:?} {:?}", -0.5f64, 0.5f64);
 }
 
+/// Byte lengths of a run's dump files and the frame count at one moment
+/// (a checkpoint records them; a resumed run cuts the files back to them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct DumpOffsets {
+    /// Length of `grains.dump`.
+    pub grains: u64,
+    /// Length of `contacts.dump` (if written).
+    pub contacts: Option<u64>,
+    /// Length of `frames.idx`.
+    pub index: u64,
+    /// Frames written.
+    pub frames: u64,
+    /// Step of the last frame.
+    pub last_step: Option<u64>,
+}
+
 /// Writer of the per-grain and per-contact dumps of one run.
+///
+/// Every frame is handed to the OS whole (flushed) before its line is
+/// appended to `frames.idx` (`step grains_end contacts_end`, byte offsets
+/// where the frame ends). A killed run therefore leaves `*.partial` files
+/// whose frames up to the last index line are complete; anything after it
+/// (at most one frame cut by the kill) is discarded by `--resume`.
 #[derive(Debug)]
 pub struct DumpWriter {
     grains: AtomicFile,
     contacts: Option<AtomicFile>,
+    index: AtomicFile,
     domain: Domain,
     buf: String,
     /// Frames written.
@@ -85,9 +173,15 @@ pub struct DumpWriter {
     pub last_step: Option<u64>,
 }
 
+/// Header line of `frames.idx`.
+pub const INDEX_HEADER: &str = "# step grains_dump_end_byte contacts_dump_end_byte\n";
+
 impl DumpWriter {
     /// Open `grains.dump` (and `contacts.dump` if wanted) in `dir`.
     pub fn create(dir: &Path, domain: Domain, contacts: bool) -> Result<Self> {
+        let mut index = AtomicFile::create(&dir.join("frames.idx"))?;
+        index.write_all(INDEX_HEADER.as_bytes())?;
+        index.flush()?;
         Ok(Self {
             grains: AtomicFile::create(&dir.join("grains.dump"))?,
             contacts: if contacts {
@@ -95,11 +189,48 @@ impl DumpWriter {
             } else {
                 None
             },
+            index,
             domain,
             buf: String::with_capacity(1 << 16),
             frames: 0,
             last_step: None,
         })
+    }
+
+    /// Reopen the dumps of an interrupted run at the offsets of a checkpoint.
+    pub fn resume(dir: &Path, domain: Domain, at: &DumpOffsets) -> Result<Self> {
+        Ok(Self {
+            grains: AtomicFile::resume(&dir.join("grains.dump"), at.grains)?,
+            contacts: match at.contacts {
+                Some(len) => Some(AtomicFile::resume(&dir.join("contacts.dump"), len)?),
+                None => None,
+            },
+            index: AtomicFile::resume(&dir.join("frames.idx"), at.index)?,
+            domain,
+            buf: String::with_capacity(1 << 16),
+            frames: at.frames,
+            last_step: at.last_step,
+        })
+    }
+
+    /// Current offsets (everything is flushed after each frame).
+    pub fn offsets(&self) -> DumpOffsets {
+        DumpOffsets {
+            grains: self.grains.len(),
+            contacts: self.contacts.as_ref().map(|c| c.len()),
+            index: self.index.len(),
+            frames: self.frames,
+            last_step: self.last_step,
+        }
+    }
+
+    /// Sync all files to disk (before a checkpoint names their lengths).
+    pub fn sync(&mut self) -> Result<()> {
+        self.grains.sync()?;
+        if let Some(c) = &mut self.contacts {
+            c.sync()?;
+        }
+        self.index.sync()
     }
 
     /// Write the current state as one frame of each dump.
@@ -170,17 +301,32 @@ impl DumpWriter {
             }
             cf.write_all(s.as_bytes())?;
         }
+        // the frame is whole in the OS before the index names it
+        self.grains.flush()?;
+        if let Some(cf) = &mut self.contacts {
+            cf.flush()?;
+        }
+        s.clear();
+        let _ = writeln!(
+            s,
+            "{} {} {}",
+            sys.step,
+            self.grains.len(),
+            self.contacts.as_ref().map_or(0, |c| c.len())
+        );
+        self.index.write_all(s.as_bytes())?;
+        self.index.flush()?;
         self.frames += 1;
         self.last_step = Some(sys.step);
         Ok(())
     }
 
-    /// Finish both files (rename into place).
+    /// Finish all files (rename into place).
     pub fn finish(self) -> Result<()> {
         self.grains.finish()?;
         if let Some(c) = self.contacts {
             c.finish()?;
         }
-        Ok(())
+        self.index.finish()
     }
 }

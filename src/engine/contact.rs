@@ -38,6 +38,9 @@ pub struct ContactForce {
     pub tangential: Vector,
     /// The Coulomb cap was hit (the contact is sliding).
     pub sliding: bool,
+    /// Overlap r_i + r_j − r (R − distance for a wall), read by the run's
+    /// per-step instability scan.
+    pub overlap: f64,
 }
 
 /// Evaluate the Hookean contact with shear history for a touching pair.
@@ -81,6 +84,7 @@ pub fn hooke_history(
             normal: ccel * r,
             tangential: Vector::zeros(),
             sliding: true,
+            overlap: k.radsum - r,
         };
     }
 
@@ -121,6 +125,7 @@ pub fn hooke_history(
         normal: ccel * r,
         tangential: fs,
         sliding,
+        overlap: k.radsum - r,
     }
 }
 

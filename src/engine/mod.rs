@@ -3,6 +3,7 @@
 //! (initial_integrate → neighbour rebuild if due → forces: pair, gravity,
 //! walls, plates → final_integrate). The engine does no I/O.
 
+pub mod checkpoint;
 pub mod contact;
 pub mod init;
 pub mod neighbor;

@@ -373,6 +373,12 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
         let diameter = ctx.positive(&format!("{f}.diameter"), p.diameter)?;
         let spacing = ctx.positive(&format!("{f}.spacing"), p.spacing.unwrap_or(diameter))?;
         let n = lx / spacing;
+        if n > MAX_GRAINS as f64 {
+            return Err(ctx.err(
+                format!("{f}.spacing"),
+                format!("lx / spacing = {n:e} plate grains exceed the limit of {MAX_GRAINS}; enlarge the spacing"),
+            ));
+        }
         if (n - n.round()).abs() > 1e-9 * n.max(1.0) || n.round() < 1.0 {
             return Err(ctx.err(
                 format!("{f}.spacing"),
@@ -554,13 +560,20 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
         p_ext,
         skin,
     };
+    check_combinations(&ctx, &scene)?;
     check_timestep(&ctx, &scene, raw.allow_large_dt)?;
     Ok(scene)
 }
 
-/// Refuse a time step above t_c/10 of the fastest contact (issue 8).
+/// Refuse a time step above t/10 of the fastest contact time scale (issue 8):
+/// the damped normal contact time t_c (or the undamped half-period π/ω0 for
+/// an overdamped contact) and the tangential half-period π/sqrt(kt/m_t);
+/// and a damping rate × dt above 1.
 fn check_timestep(ctx: &Ctx, scene: &Scene, allow: bool) -> Result<()> {
     let report = crate::scene::derived::contact_report(scene);
+    if allow {
+        return Ok(());
+    }
     if let Some(fastest) = report
         .iter()
         .filter(|c| !c.collision.overdamped)
@@ -571,7 +584,7 @@ fn check_timestep(ctx: &Ctx, scene: &Scene, allow: bool) -> Result<()> {
         })
     {
         let t_c = fastest.collision.contact_time;
-        if scene.dt > t_c / 10.0 && !allow {
+        if scene.dt > t_c / 10.0 {
             return Err(ctx.err(
                 "dt",
                 format!(
@@ -586,6 +599,187 @@ fn check_timestep(ctx: &Ctx, scene: &Scene, allow: bool) -> Result<()> {
                     t_c / 50.0
                 ),
             ));
+        }
+    }
+    for c in &report {
+        if c.collision.overdamped && scene.dt > c.normal_time / 10.0 {
+            return Err(ctx.err(
+                "dt",
+                format!(
+                    "dt = {} is above π/sqrt(kn/meff)/10 = {:.4e} for the overdamped {} contacts \
+                     (undamped half-period {:.4e}); lower dt to ≤ {:.4e} (or kn), or set \
+                     allow_large_dt = true only if you know why",
+                    scene.dt,
+                    c.normal_time / 10.0,
+                    c.kind,
+                    c.normal_time,
+                    c.normal_time / 50.0
+                ),
+            ));
+        }
+        if scene.dt > c.tangential_time / 10.0 {
+            return Err(ctx.err(
+                "dt",
+                format!(
+                    "dt = {} is above t_t/10 for the tangential spring of {} contacts: \
+                     t_t = π/sqrt(kt/m_t) = {:.4e} with kt = {:.4e} and contact-point mass \
+                     m_t = {:.4e} (faster than the normal contact when kt > kn/3); lower dt to \
+                     ≤ {:.4e} or lower contact.kt, or set allow_large_dt = true only if you know why",
+                    scene.dt,
+                    c.kind,
+                    c.tangential_time,
+                    if c.kind == "grain–wall" {
+                        scene.walls.map_or(scene.contact.kt, |w| w.contact.kt)
+                    } else {
+                        scene.contact.kt
+                    },
+                    c.tangential_mass,
+                    c.tangential_time / 50.0
+                ),
+            ));
+        }
+        if c.damping_rate * scene.dt > 1.0 {
+            return Err(ctx.err(
+                "dt",
+                format!(
+                    "damping rate {:.4e} (max of gamma_n and gamma_t·meff/m_t) × dt = {:.3} exceeds 1 \
+                     for {} contacts: explicit velocity damping over-corrects within one step and \
+                     becomes unstable near 2; lower dt to ≤ {:.4e} or lower gamma_n / gamma_t",
+                    c.damping_rate,
+                    c.damping_rate * scene.dt,
+                    c.kind,
+                    0.1 / c.damping_rate
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Largest number of grains (flowing + plate) a scene may declare: ≈ 20 GiB
+/// of engine state, the size of the project's machines.
+pub const MAX_GRAINS: usize = 50_000_000;
+
+/// Refuse combinations that are undefined or cannot run (issue 8).
+fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
+    let n = scene
+        .plates
+        .iter()
+        .fold(scene.grain_count(), |a, p| a.saturating_add(p.count));
+    if n > MAX_GRAINS {
+        return Err(ctx.err(
+            "grains.count",
+            format!(
+                "{n} grains (flowing + plate) exceed the limit of {MAX_GRAINS} (≈ {:.0} GiB of state); \
+                 lower grains.count / packing or enlarge plate spacing",
+                crate::scene::derived::memory_estimate_for(n) as f64 / (1u64 << 30) as f64
+            ),
+        ));
+    }
+    // Minimum image: a pair must see only one image of its partner.
+    let (_, rmax_free) = scene.radius_range();
+    let rmax = scene.plates.iter().map(|p| p.radius).fold(
+        if scene.grain_count() > 0 {
+            rmax_free
+        } else {
+            0.0
+        },
+        f64::max,
+    );
+    let reach = 2.0 * rmax + scene.skin;
+    if rmax > 0.0 && scene.domain.lx <= 2.0 * reach {
+        return Err(ctx.err(
+            "box.lx",
+            format!(
+                "lx = {} must exceed 2·(2 r_max + skin) = {} (r_max = {rmax}, skin = {}) so that a \
+                 grain meets only one periodic image of another (minimum image); enlarge box.lx \
+                 (with plates: a whole multiple of their spacing) or lower neighbor.skin",
+                scene.domain.lx,
+                2.0 * reach,
+                scene.skin
+            ),
+        ));
+    }
+    if scene.domain.periodic_y && rmax > 0.0 && scene.domain.ly() <= 2.0 * reach {
+        return Err(ctx.err(
+            "box.ly",
+            format!(
+                "ly = {} must exceed 2·(2 r_max + skin) = {} with periodic_y (minimum image); \
+                 enlarge box.ly",
+                scene.domain.ly(),
+                2.0 * reach
+            ),
+        ));
+    }
+    if let Some(g) = scene.gravity.filter(|&g| g > 0.0) {
+        if scene.domain.periodic_y && scene.grain_count() > 0 {
+            return Err(ctx.err(
+                "gravity",
+                format!(
+                    "gravity g = {g} in a box periodic in y: nothing supports the grains, which \
+                     accelerate without bound; remove [gravity] or box.periodic_y"
+                ),
+            ));
+        }
+        let floor_wall = scene.walls.is_some_and(|w| w.ylo.is_some());
+        let lowest_grain = match &scene.grains {
+            GrainSet::Generated { region_y, .. } => region_y[0],
+            GrainSet::Listed(l) => l.iter().map(|e| e.x[1]).fold(f64::INFINITY, f64::min),
+        };
+        let floor_plate = scene.plates.iter().any(|p| p.y < lowest_grain);
+        if !scene.domain.periodic_y && scene.grain_count() > 0 && !floor_wall && !floor_plate {
+            return Err(ctx.err(
+                "gravity",
+                "gravity pulls the grains out of the bottom of the box: there is no [walls] ylo \
+                 and no plate below them; add walls.ylo or a bottom plate, or remove [gravity]",
+            ));
+        }
+    }
+    // Listed grains: no initial overlap beyond the run's instability limit.
+    if let GrainSet::Listed(list) = &scene.grains {
+        if list.len() <= 20_000 {
+            let geo = crate::engine::neighbor::Periodic::new(&scene.domain);
+            let lim = crate::monitor::OVERLAP_LIMIT;
+            let pos: Vec<crate::math::Vector> = list
+                .iter()
+                .map(|e| crate::math::vector(e.x[0], e.x[1]))
+                .collect();
+            for i in 0..list.len() {
+                for j in i + 1..list.len() {
+                    let (ri, rj) = (list[i].radius, list[j].radius);
+                    let d = geo.delta(&pos[i], &pos[j]).norm();
+                    let overlap = ri + rj - d;
+                    if overlap > lim * ri.min(rj) {
+                        return Err(ctx.err(
+                            format!("grains.list[{j}]"),
+                            format!(
+                                "overlaps grains.list[{i}] by {overlap:.4} = {:.2} of the smaller radius \
+                                 (centres {d:.4} apart); more than {lim} r is refused (a run stops \
+                                 there as unstable); move the grains apart",
+                                overlap / ri.min(rj)
+                            ),
+                        ));
+                    }
+                }
+                for p in &scene.plates {
+                    let dy = (pos[i].y - p.y).abs();
+                    // nearest plate grain along x (centres at (k + 1/2) spacing)
+                    let u = (pos[i].x / p.spacing - 0.5).rem_euclid(1.0);
+                    let dx = u.min(1.0 - u) * p.spacing;
+                    let d = (dx * dx + dy * dy).sqrt();
+                    let overlap = list[i].radius + p.radius - d;
+                    if overlap > lim * list[i].radius.min(p.radius) {
+                        return Err(ctx.err(
+                            format!("grains.list[{i}]"),
+                            format!(
+                                "overlaps plate {:?} by {overlap:.4} (more than {lim} of the smaller \
+                                 radius); move the grain or the plate",
+                                p.name
+                            ),
+                        ));
+                    }
+                }
+            }
         }
     }
     Ok(())

@@ -1,0 +1,324 @@
+//! Instability detection of a native run (docs/stability.md).
+//!
+//! [`Monitor::scan`] runs after every step: one pass over the grains (sum of
+//! position, velocity and spin components must be finite; y inside a
+//! bounded box) and one over the contact slots (overlap below
+//! [`OVERLAP_LIMIT`] of the smaller radius), branch-free, with an exact
+//! second pass only when the first one flags something. At thermo outputs
+//! [`Monitor::energy_check`] compares the total mechanical energy with the
+//! previous output when nothing does work on the system.
+
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+use crate::engine::{Group, System, NOT_TOUCHING};
+use crate::error::Error;
+use crate::scene::{Drive, Scene};
+
+/// Largest accepted overlap as a fraction of the smaller radius of a pair
+/// (of the grain radius at a wall). A linear contact pressed to half a
+/// radius stores ½ kn (r/2)², i.e. it was hit at v ≈ (r/2) sqrt(kn/meff)
+/// (≈ 316 d/τ for unit grains at kn = 2e5); a discrete-element model whose
+/// grains sink that far into each other no longer describes rigid grains,
+/// and the branch vector of the pair has turned by a large angle within one
+/// contact. Physical overlaps of the Letter's scenes are ≤ 1e-2 r.
+pub const OVERLAP_LIMIT: f64 = 0.5;
+
+/// Largest accepted growth factor of the total mechanical energy (kinetic +
+/// elastic in contacts) between two thermo outputs when nothing drives the
+/// system. With dt ≤ t_c/10 velocity Verlet's energy error over a contact is
+/// a few per cent; an instability grows geometrically and passes a factor 2
+/// within a few steps once it starts.
+pub const ENERGY_GROWTH_LIMIT: f64 = 2.0;
+
+/// Energies below this (m d²/τ²) are treated as zero by the growth test:
+/// round-off of a system at rest must not trip it.
+pub const ENERGY_FLOOR: f64 = 1e-12;
+
+/// What the scan found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Problem {
+    /// Grains (indices) with a non-finite position, velocity or spin.
+    NonFinite(Vec<usize>),
+    /// Grains (index, y) outside the bounded y range.
+    LeftBox(Vec<(usize, f64)>),
+    /// Pairs (i, j, overlap / smaller radius) beyond [`OVERLAP_LIMIT`].
+    Overlap(Vec<(usize, usize, f64)>),
+    /// Grains (index, overlap / radius) pressed into a wall beyond the limit.
+    WallOverlap(Vec<(usize, f64)>),
+    /// Energy grew without driving.
+    EnergyGrowth {
+        /// At the previous thermo output.
+        before: f64,
+        /// Now.
+        now: f64,
+    },
+}
+
+/// Per-run instability monitor.
+#[derive(Debug, Clone)]
+pub struct Monitor {
+    bounded: Option<(f64, f64)>,
+    overlap_filter: f64,
+    undriven: bool,
+    /// Energy at the previous thermo output (None before the first one).
+    pub energy: Option<f64>,
+    source: PathBuf,
+    plate_names: Vec<String>,
+    wall_k: Option<(f64, f64)>,
+    pair_k: (f64, f64),
+}
+
+/// Nothing in the scene does work on the grains: no gravity, every plate
+/// component fixed, free without applied force, or at rest.
+pub fn undriven(scene: &Scene) -> bool {
+    let gravity = scene.gravity.is_some_and(|g| g != 0.0);
+    let plates_work = scene.plates.iter().any(|p| {
+        p.drive.iter().any(|d| match *d {
+            Drive::Fixed => false,
+            Drive::Velocity(v) => v != 0.0,
+            Drive::Force { force, per_delta } => force != 0.0 || per_delta != 0.0,
+        })
+    });
+    !gravity && !plates_work
+}
+
+impl Monitor {
+    /// Monitor for `sys` built from `scene`.
+    pub fn new(scene: &Scene, sys: &System) -> Monitor {
+        let d = &scene.domain;
+        let rmin = sys
+            .grains
+            .radius
+            .iter()
+            .copied()
+            .fold(f64::INFINITY, f64::min);
+        Monitor {
+            bounded: (!d.periodic_y).then_some((d.ylo, d.yhi)),
+            overlap_filter: OVERLAP_LIMIT * rmin,
+            undriven: undriven(scene),
+            energy: None,
+            source: scene.source.clone(),
+            plate_names: scene.plates.iter().map(|p| p.name.clone()).collect(),
+            wall_k: scene.walls.map(|w| (w.contact.kn, w.contact.kt)),
+            pair_k: (scene.contact.kn, scene.contact.kt),
+        }
+    }
+
+    /// Whether the energy-growth test applies.
+    pub fn undriven(&self) -> bool {
+        self.undriven
+    }
+
+    /// The per-step scan. Cheap: one branch-free pass over grains and slots.
+    #[inline]
+    pub fn scan(&self, sys: &System) -> Option<Problem> {
+        let g = &sys.grains;
+        let mut bad = false;
+        let (lo, hi) = self.bounded.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        for i in 0..g.len() {
+            let s = g.x[i].x + g.x[i].y + g.v[i].x + g.v[i].y + g.omega[i];
+            let y = g.x[i].y;
+            bad |= !s.is_finite() | !(y >= lo && y <= hi);
+        }
+        let lim = self.overlap_filter;
+        for s in &sys.contacts.slots {
+            bad |= (s.start != NOT_TOUCHING) & (s.out.overlap > lim);
+        }
+        for s in &sys.walls.slots {
+            bad |= (s.start != NOT_TOUCHING) & (s.out.overlap > lim);
+        }
+        if bad {
+            self.diagnose(sys)
+        } else {
+            None
+        }
+    }
+
+    /// Exact pass: which grains or pairs, in the order of severity.
+    fn diagnose(&self, sys: &System) -> Option<Problem> {
+        let g = &sys.grains;
+        let nonfinite: Vec<usize> = (0..g.len())
+            .filter(|&i| {
+                !(g.x[i].iter().all(|v| v.is_finite())
+                    && g.v[i].iter().all(|v| v.is_finite())
+                    && g.omega[i].is_finite())
+            })
+            .collect();
+        if !nonfinite.is_empty() {
+            return Some(Problem::NonFinite(nonfinite));
+        }
+        if let Some((lo, hi)) = self.bounded {
+            let out: Vec<(usize, f64)> = (0..g.len())
+                .filter(|&i| !(g.x[i].y >= lo && g.x[i].y <= hi))
+                .map(|i| (i, g.x[i].y))
+                .collect();
+            if !out.is_empty() {
+                return Some(Problem::LeftBox(out));
+            }
+        }
+        let mut pairs: Vec<(usize, usize, f64)> = sys
+            .contacts
+            .pairs
+            .iter()
+            .zip(&sys.contacts.slots)
+            .filter(|(_, s)| s.touching())
+            .filter_map(|(&(i, j), s)| {
+                let (i, j) = (i as usize, j as usize);
+                let frac = s.out.overlap / g.radius[i].min(g.radius[j]);
+                (frac > OVERLAP_LIMIT).then_some((i, j, frac))
+            })
+            .collect();
+        if !pairs.is_empty() {
+            pairs.sort_by(|a, b| b.2.total_cmp(&a.2));
+            return Some(Problem::Overlap(pairs));
+        }
+        let mut walls: Vec<(usize, f64)> = sys
+            .walls
+            .slots
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.touching())
+            .filter_map(|(i, s)| {
+                let frac = s.out.overlap / g.radius[i];
+                (frac > OVERLAP_LIMIT).then_some((i, frac))
+            })
+            .collect();
+        if !walls.is_empty() {
+            walls.sort_by(|a, b| b.1.total_cmp(&a.1));
+            return Some(Problem::WallOverlap(walls));
+        }
+        None
+    }
+
+    /// Total mechanical energy: kinetic + ½ kn δ² + ½ kt |shear|² of every
+    /// touching pair and wall contact.
+    pub fn energy_of(&self, sys: &System) -> f64 {
+        let elastic = |slots: &[crate::engine::PairSlot], (kn, kt): (f64, f64)| -> f64 {
+            slots
+                .iter()
+                .filter(|s| s.touching())
+                .map(|s| {
+                    0.5 * kn * s.out.overlap * s.out.overlap + 0.5 * kt * s.shear.norm_squared()
+                })
+                .sum()
+        };
+        let mut e = sys.kinetic_energy() + elastic(&sys.contacts.slots, self.pair_k);
+        if let Some(k) = self.wall_k {
+            e += elastic(&sys.walls.slots, k);
+        }
+        e
+    }
+
+    /// At a thermo output: without driving, the energy must not grow by more
+    /// than [`ENERGY_GROWTH_LIMIT`] since the previous output.
+    pub fn energy_check(&mut self, sys: &System) -> Option<Problem> {
+        if !self.undriven {
+            return None;
+        }
+        let now = self.energy_of(sys);
+        let before = self.energy.replace(now);
+        match before {
+            Some(b) if now > ENERGY_GROWTH_LIMIT * b.max(ENERGY_FLOOR) || !now.is_finite() => {
+                Some(Problem::EnergyGrowth { before: b, now })
+            }
+            _ => None,
+        }
+    }
+
+    fn describe(&self, sys: &System, i: usize) -> String {
+        match sys.grains.group[i] {
+            Group::Free => format!("grain {}", i + 1),
+            Group::Plate(p) => format!(
+                "grain {} (plate {:?})",
+                i + 1,
+                self.plate_names.get(p as usize).map_or("?", |s| s.as_str())
+            ),
+        }
+    }
+
+    /// The error for a problem: which grains, which step, the likely cause
+    /// and what was kept (`kept`, written by the caller).
+    pub fn error(&self, sys: &System, p: &Problem, kept: &str) -> Error {
+        const SHOW: usize = 8;
+        let mut m = String::new();
+        let list = |m: &mut String, items: Vec<String>| {
+            let n = items.len();
+            let _ = write!(
+                m,
+                "{}",
+                items.into_iter().take(SHOW).collect::<Vec<_>>().join(", ")
+            );
+            if n > SHOW {
+                let _ = write!(m, " and {} more", n - SHOW);
+            }
+        };
+        let cause = match p {
+            Problem::NonFinite(ids) => {
+                m.push_str("non-finite position or velocity (NaN/Inf) of ");
+                list(&mut m, ids.iter().map(|&i| self.describe(sys, i)).collect());
+                "dt too large for the contact stiffness or damping (see `granflow check`: \
+                 dt should be ≤ t_c/50), or an initial velocity so large that grains pass \
+                 through each other within a step"
+            }
+            Problem::LeftBox(v) => {
+                m.push_str("left the box through a non-periodic side: ");
+                list(
+                    &mut m,
+                    v.iter()
+                        .map(|&(i, y)| format!("{} at y = {y:.6}", self.describe(sys, i)))
+                        .collect(),
+                );
+                "nothing holds the grains in y (no wall or plate on that side, gravity \
+                 without a floor), a velocity large enough to jump a plate within a step, \
+                 or a plate pushed away by its applied force"
+            }
+            Problem::Overlap(v) => {
+                let _ = write!(m, "overlap beyond {OVERLAP_LIMIT} of the smaller radius: ");
+                list(
+                    &mut m,
+                    v.iter()
+                        .map(|&(i, j, f)| {
+                            format!(
+                                "{} – {} at {f:.3} r",
+                                self.describe(sys, i),
+                                self.describe(sys, j)
+                            )
+                        })
+                        .collect(),
+                );
+                "an impact too fast for kn (peak overlap ≈ v sqrt(meff/kn)), a plate \
+                 pressure too high for kn (overlap ≈ P d/kn), initial overlaps, or dt too \
+                 large"
+            }
+            Problem::WallOverlap(v) => {
+                let _ = write!(
+                    m,
+                    "pressed into a wall beyond {OVERLAP_LIMIT} of its radius: "
+                );
+                list(
+                    &mut m,
+                    v.iter()
+                        .map(|&(i, f)| format!("{} at {f:.3} r", self.describe(sys, i)))
+                        .collect(),
+                );
+                "an impact too fast for the wall kn, or dt too large"
+            }
+            Problem::EnergyGrowth { before, now } => {
+                let _ = write!(
+                    m,
+                    "total energy grew from {before:.6e} to {now:.6e} (more than ×{ENERGY_GROWTH_LIMIT}) \
+                     between thermo outputs although nothing drives the system"
+                );
+                "dt too large for the stiffest contact (normal or tangential, see `granflow \
+                 check`), or damping too strong for dt (γ dt must stay well below 1)"
+            }
+        };
+        let _ = write!(m, "; likely cause: {cause}. {kept}");
+        Error::Unstable {
+            file: self.source.clone(),
+            step: sys.step,
+            message: m,
+        }
+    }
+}
