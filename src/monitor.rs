@@ -1,17 +1,18 @@
 //! Instability detection of a native run (docs/stability.md).
 //!
-//! [`Monitor::scan`] runs after every step: one pass over the grains (sum of
-//! position, velocity and spin components must be finite; y inside a
-//! bounded box) and one over the contact slots (overlap below
-//! [`OVERLAP_LIMIT`] of the smaller radius), branch-free, with an exact
-//! second pass only when the first one flags something. At thermo outputs
+//! [`Monitor::scan`] runs after every step: one branch-free pass over the
+//! grains (sum of position, velocity and spin components must be finite; y
+//! inside a bounded box) and a look at the deepest overlap ratio that the
+//! engine's serial force gather computes anyway
+//! ([`crate::engine::Stats::max_overlap_ratio`], limit [`OVERLAP_LIMIT`]);
+//! an exact second pass names the grains only when something is flagged. At thermo outputs
 //! [`Monitor::energy_check`] compares the total mechanical energy with the
 //! previous output when nothing does work on the system.
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use crate::engine::{Group, System, NOT_TOUCHING};
+use crate::engine::{Group, System};
 use crate::error::Error;
 use crate::scene::{Drive, Scene};
 
@@ -59,7 +60,6 @@ pub enum Problem {
 #[derive(Debug, Clone)]
 pub struct Monitor {
     bounded: Option<(f64, f64)>,
-    overlap_filter: f64,
     undriven: bool,
     /// Energy at the previous thermo output (None before the first one).
     pub energy: Option<f64>,
@@ -85,17 +85,10 @@ pub fn undriven(scene: &Scene) -> bool {
 
 impl Monitor {
     /// Monitor for `sys` built from `scene`.
-    pub fn new(scene: &Scene, sys: &System) -> Monitor {
+    pub fn new(scene: &Scene) -> Monitor {
         let d = &scene.domain;
-        let rmin = sys
-            .grains
-            .radius
-            .iter()
-            .copied()
-            .fold(f64::INFINITY, f64::min);
         Monitor {
             bounded: (!d.periodic_y).then_some((d.ylo, d.yhi)),
-            overlap_filter: OVERLAP_LIMIT * rmin,
             undriven: undriven(scene),
             energy: None,
             source: scene.source.clone(),
@@ -110,28 +103,39 @@ impl Monitor {
         self.undriven
     }
 
-    /// The per-step scan. Cheap: one branch-free pass over grains and slots.
+    /// The per-step scan. Cheap: one branch-free pass over the positions
+    /// (finite; y inside a bounded box) and the deepest overlap ratio that
+    /// the engine's force gather computes anyway. A NaN velocity or spin
+    /// reaches the positions (and the overlaps) in the next step, so it is
+    /// caught within one step; [`Monitor::full_scan`] checks velocities and
+    /// spins too and runs at every dump and thermo output.
     #[inline]
     pub fn scan(&self, sys: &System) -> Option<Problem> {
-        let g = &sys.grains;
-        let mut bad = false;
         let (lo, hi) = self.bounded.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-        for i in 0..g.len() {
-            let s = g.x[i].x + g.x[i].y + g.v[i].x + g.v[i].y + g.omega[i];
-            let y = g.x[i].y;
-            bad |= !s.is_finite() | !(y >= lo && y <= hi);
-        }
-        let lim = self.overlap_filter;
-        for s in &sys.contacts.slots {
-            bad |= (s.start != NOT_TOUCHING) & (s.out.overlap > lim);
-        }
-        for s in &sys.walls.slots {
-            bad |= (s.start != NOT_TOUCHING) & (s.out.overlap > lim);
-        }
-        if bad {
+        let bad_grain = sys.grains.x.iter().fold(false, |bad, x| {
+            bad | !(x.x + x.y).is_finite() | !(x.y >= lo && x.y <= hi)
+        });
+        // NaN fails the comparison too
+        let r = sys.stats.max_overlap_ratio;
+        let deep = r.is_nan() || r > OVERLAP_LIMIT;
+        if bad_grain || deep {
             self.diagnose(sys)
         } else {
             None
+        }
+    }
+
+    /// [`Monitor::scan`] plus velocities and spins of every grain.
+    pub fn full_scan(&self, sys: &System) -> Option<Problem> {
+        let g = &sys.grains;
+        let bad =
+            g.v.iter()
+                .zip(&g.omega)
+                .any(|(v, w)| !(v.x + v.y + w).is_finite());
+        if bad {
+            self.diagnose(sys)
+        } else {
+            self.scan(sys)
         }
     }
 

@@ -128,8 +128,8 @@ fn thermo_line(sys: &System, out: &mut String) {
 /// Check the state for blow-ups (non-finite values, grains outside a
 /// bounded y, overlaps beyond [`crate::monitor::OVERLAP_LIMIT`]).
 pub fn check_state(sys: &System, scene: &Scene) -> Result<()> {
-    let m = Monitor::new(scene, sys);
-    match m.scan(sys) {
+    let m = Monitor::new(scene);
+    match m.full_scan(sys) {
         None => Ok(()),
         Some(p) => Err(m.error(sys, &p, "")),
     }
@@ -155,8 +155,7 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
 /// Prepare the output directory: its parent must exist, the directory is
 /// created and must be writable. Nothing in it is touched.
 fn prepare_out(out: &Path) -> Result<()> {
-    let hint =
-        |message: String| Error::io(out, std::io::Error::new(std::io::ErrorKind::Other, message));
+    let hint = |message: String| Error::io(out, std::io::Error::other(message));
     if out.exists() && !out.is_dir() {
         return Err(hint(
             "exists and is not a directory; hint: give --out a directory path".into(),
@@ -195,7 +194,7 @@ pub fn run_scene_with(
 ) -> Result<RunSummary> {
     prepare_out(&opts.out)?;
     let mut sys = System::new(scene)?;
-    let mut monitor = Monitor::new(scene, &sys);
+    let mut monitor = Monitor::new(scene);
     let hash = checkpoint::scene_hash(scene);
     let (mut progress, mut outs) = if opts.resume {
         let cp = Checkpoint::load(&opts.out, scene)?;
@@ -310,6 +309,13 @@ pub fn run_scene_with(
                     return Err(monitor.error(&sys, &p, ""));
                 }
                 let mut checked = false;
+                let output_step = (recording && sys.step % seg.dump_every == 0)
+                    || sys.step % seg.thermo_every == 0;
+                if output_step {
+                    if let Some(p) = monitor.full_scan(&sys) {
+                        return Err(monitor.error(&sys, &p, ""));
+                    }
+                }
                 if recording && sys.step % seg.dump_every == 0 {
                     outs.dumps.frame(&sys)?;
                     observer.frame(&sys, seg_index);
@@ -361,7 +367,7 @@ pub fn run_scene_with(
             progress.segment += 1;
             progress.steps_in_segment = 0;
         }
-        if let Some(p) = monitor.scan(&sys) {
+        if let Some(p) = monitor.full_scan(&sys) {
             return Err(monitor.error(&sys, &p, ""));
         }
         if outs.dumps.last_step != Some(sys.step) {

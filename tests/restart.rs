@@ -79,7 +79,10 @@ fn assert_identical(a: &Path, b: &Path) {
         let x = std::fs::read(a.join(f)).unwrap_or_else(|e| panic!("{f} in {}: {e}", a.display()));
         let y = std::fs::read(b.join(f)).unwrap_or_else(|e| panic!("{f} in {}: {e}", b.display()));
         assert!(!x.is_empty(), "{f} empty");
-        assert!(x == y, "{f} differs between the uninterrupted and the resumed run");
+        assert!(
+            x == y,
+            "{f} differs between the uninterrupted and the resumed run"
+        );
     }
 }
 

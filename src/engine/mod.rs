@@ -138,6 +138,10 @@ pub struct Params {
 pub struct Stats {
     /// Neighbour-list builds.
     pub rebuilds: u64,
+    /// Largest overlap / smaller radius over the touching pairs and wall
+    /// contacts of the last force evaluation (NaN if any was NaN); read by
+    /// the run's instability monitor.
+    pub max_overlap_ratio: f64,
 }
 
 /// Everything the engine integrates.
@@ -340,7 +344,8 @@ impl System {
         let g = &mut self.grains;
         g.f.iter_mut().for_each(|f| *f = Vector::zeros());
         g.torque.iter_mut().for_each(|t| *t = 0.0);
-        pair_forces(g, &mut self.contacts, &self.params, self.step, update);
+        self.stats.max_overlap_ratio =
+            pair_forces(g, &mut self.contacts, &self.params, self.step, update);
         if let Some(gmag) = self.params.gravity {
             for i in 0..g.len() {
                 if g.group[i] == Group::Free {
@@ -349,7 +354,8 @@ impl System {
             }
         }
         if let Some(w) = &self.params.walls {
-            wall_forces(g, &mut self.walls, w, self.params.dt, self.step, update);
+            let deepest = wall_forces(g, &mut self.walls, w, self.params.dt, self.step, update);
+            self.stats.max_overlap_ratio = max_nan(self.stats.max_overlap_ratio, deepest);
         }
         plate_forces(g, &self.plates, self.delta);
     }
@@ -401,7 +407,28 @@ impl System {
     }
 }
 
-fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u64, update: bool) {
+/// Maximum that propagates NaN (an instability must not hide behind `f64::max`).
+#[inline]
+fn max_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b > a || b.is_nan() {
+        if a.is_nan() {
+            a
+        } else {
+            b
+        }
+    } else {
+        a
+    }
+}
+
+/// Pair forces; returns the largest overlap / smaller radius of the touching pairs.
+fn pair_forces(
+    g: &mut Grains,
+    contacts: &mut Contacts,
+    params: &Params,
+    step: u64,
+    update: bool,
+) -> f64 {
     let p = params.contact;
     let dt = params.dt;
     let geo = params.geo;
@@ -447,6 +474,7 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
             .for_each(|(pr, s)| eval(pr, s));
     }
     // deterministic gather in pair order
+    let mut deepest = 0.0;
     for (&(i, j), s) in contacts.pairs.iter().zip(&contacts.slots) {
         if !s.touching() {
             continue;
@@ -456,7 +484,9 @@ fn pair_forces(g: &mut Grains, contacts: &mut Contacts, params: &Params, step: u
         g.f[j] -= s.out.force;
         g.torque[i] -= g.radius[i] * s.out.n_cross_fs;
         g.torque[j] -= g.radius[j] * s.out.n_cross_fs;
+        deepest = max_nan(deepest, s.out.overlap / g.radius[i].min(g.radius[j]));
     }
+    deepest
 }
 
 fn wall_forces(
@@ -466,7 +496,8 @@ fn wall_forces(
     dt: f64,
     step: u64,
     update: bool,
-) {
+) -> f64 {
+    let mut deepest = 0.0;
     let lo = w.ylo.unwrap_or(f64::NEG_INFINITY);
     let hi = w.yhi.unwrap_or(f64::INFINITY);
     for i in 0..g.len() {
@@ -502,7 +533,9 @@ fn wall_forces(
         slot.out = c;
         g.f[i] += c.force;
         g.torque[i] -= r_i * c.n_cross_fs;
+        deepest = max_nan(deepest, c.overlap / r_i);
     }
+    deepest
 }
 
 /// LAMMPS `fix aveforce` / `fix setforce` on each plate: every grain gets the
