@@ -691,7 +691,7 @@ fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
         return Err(ctx.err(
             "box.lx",
             format!(
-                "lx = {} must exceed 2·(2 r_max + skin) = {} (r_max = {rmax}, skin = {}) so that a \
+                "lx = {} must exceed 2·(2 r_max + skin) = {:.4} (r_max = {rmax}, skin = {}) so that a \
                  grain meets only one periodic image of another (minimum image); enlarge box.lx \
                  (with plates: a whole multiple of their spacing) or lower neighbor.skin",
                 scene.domain.lx,
@@ -704,7 +704,7 @@ fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
         return Err(ctx.err(
             "box.ly",
             format!(
-                "ly = {} must exceed 2·(2 r_max + skin) = {} with periodic_y (minimum image); \
+                "ly = {} must exceed 2·(2 r_max + skin) = {:.4} with periodic_y (minimum image); \
                  enlarge box.ly",
                 scene.domain.ly(),
                 2.0 * reach
