@@ -103,8 +103,12 @@ pub fn build_pairs(grains: &Grains, geo: &Periodic, skin: f64, out: &mut Vec<(u3
     } else {
         (ymin, (ymax - ymin).max(reach))
     };
-    let nx = ((geo.lx / reach).floor() as usize).max(1);
-    let ny = ((height / reach).floor() as usize).max(1);
+    // Cells at least `reach` wide; never more than ≈ 2 per grain, so that a
+    // grain far away (or grains tiny against the box) cannot ask for an
+    // absurd grid. Bigger cells give the same sorted pair list.
+    let cap = 2 * n + 64;
+    let nx = ((geo.lx / reach).floor() as usize).clamp(1, cap);
+    let ny = ((height / reach).floor() as usize).clamp(1, (cap / nx).max(1));
     let cx = geo.lx / nx as f64;
     let cy = height / ny as f64;
     let cell_of = |x: &Vector| -> (usize, usize) {

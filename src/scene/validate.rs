@@ -127,6 +127,12 @@ fn drive(ctx: &Ctx, field: &str, d: &DriveFile, p_ext: Option<f64>, lx: f64) -> 
     })
 }
 
+/// Largest number of stops of one ramp (each is two LAMMPS `run`s).
+pub const MAX_RAMP_STOPS: usize = 100_000;
+
+/// Largest total number of protocol steps.
+pub const MAX_TOTAL_STEPS: u64 = 1_000_000_000_000_000;
+
 fn ramp_deltas(ctx: &Ctx, field: &str, s: &StageFile) -> Result<Vec<f64>> {
     if let Some(list) = &s.deltas {
         if s.from.is_some() || s.to.is_some() || s.step.is_some() || s.back_to.is_some() {
@@ -158,6 +164,19 @@ fn ramp_deltas(ctx: &Ctx, field: &str, s: &StageFile) -> Result<Vec<f64>> {
         return Err(ctx.err(
             format!("{field}.step"),
             format!("|to − from| = {span} is not a multiple of step = {step}"),
+        ));
+    }
+    let m_back = match s.back_to {
+        Some(back) => (to - back).abs() / step,
+        None => 0.0,
+    };
+    if n + m_back > MAX_RAMP_STOPS as f64 {
+        return Err(ctx.err(
+            format!("{field}.step"),
+            format!(
+                "step = {step} makes {:.3e} ramp stops, more than {MAX_RAMP_STOPS}; use a larger step",
+                n + m_back + 1.0
+            ),
         ));
     }
     let n = n.round() as i64;
@@ -538,6 +557,13 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
 
     let skin = ctx.positive("neighbor.skin", raw.neighbor.skin.unwrap_or(0.3 * mean_d))?;
     let segments = segments(&ctx, &raw.protocol, dt)?;
+    let total_steps = segments.iter().fold(0u64, |a, s| a.saturating_add(s.steps));
+    if total_steps > MAX_TOTAL_STEPS {
+        return Err(ctx.err(
+            "protocol",
+            format!("{total_steps} steps in total exceed {MAX_TOTAL_STEPS}; shorten the stages or raise dt"),
+        ));
+    }
     let name = raw.name.clone().unwrap_or_else(|| {
         path.file_stem()
             .map(|s| s.to_string_lossy().into_owned())
