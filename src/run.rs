@@ -248,7 +248,7 @@ pub fn run_scene_with(
     let started = Instant::now();
     let start_done = progress.done;
     let mut truncated = false;
-    // The state at the last full check that passed (thermo and dump steps).
+    // The state at the last thermo output that passed every check.
     let mut last_good: Option<Checkpoint> = None;
     let snapshot = |sys: &System,
                     progress: &checkpoint::Progress,
@@ -308,7 +308,7 @@ pub fn run_scene_with(
                 if let Some(p) = monitor.scan(&sys) {
                     return Err(monitor.error(&sys, &p, ""));
                 }
-                let mut checked = false;
+                let mut thermo_step = false;
                 let output_step = (recording && sys.step % seg.dump_every == 0)
                     || sys.step % seg.thermo_every == 0;
                 if output_step {
@@ -319,7 +319,6 @@ pub fn run_scene_with(
                 if recording && sys.step % seg.dump_every == 0 {
                     outs.dumps.frame(&sys)?;
                     observer.frame(&sys, seg_index);
-                    checked = true;
                 }
                 if sys.step % seg.thermo_every == 0 {
                     line.clear();
@@ -329,9 +328,9 @@ pub fn run_scene_with(
                     if let Some(p) = monitor.energy_check(&sys) {
                         return Err(monitor.error(&sys, &p, ""));
                     }
-                    checked = true;
+                    thermo_step = true;
                 }
-                if checked {
+                if thermo_step {
                     last_good = Some(snapshot(&sys, &progress, &outs, &monitor));
                 }
                 if opts
