@@ -98,7 +98,7 @@ enum Mutation {
 
 fn mutation() -> impl Strategy<Value = Mutation> {
     prop_oneof![
-        4 => (any::<usize>(), 0..INTERESTING.len()).prop_map(|(a, b)| Mutation::Number(a, b)),
+        8 => (any::<usize>(), 0..INTERESTING.len()).prop_map(|(a, b)| Mutation::Number(a, b)),
         1 => (any::<usize>(), any::<u8>()).prop_map(|(a, b)| Mutation::Byte(a, b)),
         1 => (any::<usize>(), 1usize..40).prop_map(|(a, b)| Mutation::Delete(a, b)),
         1 => (any::<usize>(), any::<usize>()).prop_map(|(a, b)| Mutation::Insert(a, b)),
@@ -171,12 +171,12 @@ fn apply(text: &str, m: &Mutation) -> String {
     String::from_utf8_lossy(&bytes).into_owned()
 }
 
-/// 400 cases per property from a fixed seed (CI is reproducible); set
+/// 2000 cases per property from a fixed seed (CI is reproducible); set
 /// `FUZZ_CASES` and `FUZZ_SEED` for a longer or different campaign.
 fn config() -> ProptestConfig {
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
     ProptestConfig {
-        cases: env("FUZZ_CASES").unwrap_or(400) as u32,
+        cases: env("FUZZ_CASES").unwrap_or(2000) as u32,
         rng_seed: proptest::test_runner::RngSeed::Fixed(env("FUZZ_SEED").unwrap_or(8)),
         failure_persistence: None,
         ..ProptestConfig::default()
