@@ -210,6 +210,10 @@ pub fn run_scene_with(
         };
         (cp.progress, outs)
     } else {
+        // a fresh run: a checkpoint left by an earlier run here is stale
+        for stale in [checkpoint::CHECKPOINT_FILE, checkpoint::LAST_GOOD_FILE] {
+            let _ = std::fs::remove_file(opts.out.join(stale));
+        }
         let mut outs = Outputs {
             dumps: DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?,
             thermo: AtomicFile::create(&opts.out.join("thermo.txt"))?,
@@ -270,6 +274,17 @@ pub fn run_scene_with(
         while progress.segment < scene.segments.len() {
             let seg_index = progress.segment;
             let seg = &scene.segments[seg_index];
+            if progress.steps_in_segment > 0 && progress.steps_in_segment >= seg.steps {
+                // resumed from a checkpoint at the end of this segment
+                progress.records.push(DoneSegment {
+                    segment: seg_index,
+                    start_step: progress.segment_start,
+                    end_step: sys.step,
+                });
+                progress.segment += 1;
+                progress.steps_in_segment = 0;
+                continue;
+            }
             if progress.done >= total {
                 truncated = true;
                 break;

@@ -131,6 +131,32 @@ fn resume_after_abort_mid_segment_and_at_segment_end_is_byte_identical() {
 }
 
 #[test]
+fn resume_with_steps_limit_at_a_segment_end_is_byte_identical() {
+    // --steps 800 ends exactly at the end of the second segment, where the
+    // checkpoint is taken
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = write_scene(dir.path(), "small.toml", SMALL);
+    let reference = dir.path().join("reference");
+    run(&scene, &reference, &["--steps", "800"]).success();
+    let out = dir.path().join("aborted");
+    run(
+        &scene,
+        &out,
+        &[
+            "--steps",
+            "800",
+            "--checkpoint-every",
+            "400",
+            "--abort-at-step",
+            "800",
+        ],
+    )
+    .failure();
+    run(&scene, &out, &["--steps", "800", "--resume"]).success();
+    assert_identical(&reference, &out);
+}
+
+#[test]
 fn resume_refuses_another_scene_a_missing_checkpoint_and_a_finished_run() {
     let dir = tempfile::tempdir().expect("tempdir");
     let scene = write_scene(dir.path(), "small.toml", SMALL);
