@@ -152,8 +152,9 @@ pub fn run_scene(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     run_scene_with(scene, opts, &mut ())
 }
 
-/// Prepare the output directory: its parent must exist, the directory is
-/// created and must be writable. Nothing in it is touched.
+/// Prepare the output directory: created with its missing parents (the
+/// README's `--out out/couette` relies on it), refused with a hint when it
+/// names a file or cannot be created or written. Nothing in it is touched.
 fn prepare_out(out: &Path) -> Result<()> {
     let hint = |message: String| Error::io(out, std::io::Error::other(message));
     if out.exists() && !out.is_dir() {
@@ -161,15 +162,12 @@ fn prepare_out(out: &Path) -> Result<()> {
             "exists and is not a directory; hint: give --out a directory path".into(),
         ));
     }
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        if !parent.is_dir() {
-            return Err(hint(format!(
-                "the parent directory {} does not exist; hint: create it (mkdir -p) or fix the --out path",
-                parent.display()
-            )));
-        }
-    }
-    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
+    std::fs::create_dir_all(out).map_err(|e| {
+        hint(format!(
+            "cannot create the output directory ({e}); hint: check the --out path: a parent \
+             may be a file or not writable"
+        ))
+    })?;
     let probe = out.join(".granflow-write-probe.partial");
     std::fs::write(&probe, b"").map_err(|e| {
         hint(format!(

@@ -168,15 +168,25 @@ fn run_warns_about_dt_above_t_c_over_50() {
 #[test]
 fn bad_output_paths_are_clear_errors_and_lose_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    // missing parent
+    // missing parents are created (the README's `--out out/couette`)
     granflow()
-        .args(["run", "--quiet", HEAD_ON, "--out"])
+        .args(["run", "--quiet", HEAD_ON, "--steps", "5", "--out"])
         .arg(dir.path().join("missing/parent/out"))
         .assert()
+        .success();
+    // a parent that is a file cannot be created
+    let blocker = dir.path().join("blocker");
+    std::fs::write(&blocker, b"keep").expect("write");
+    granflow()
+        .args(["run", "--quiet", HEAD_ON, "--out"])
+        .arg(blocker.join("out"))
+        .assert()
         .failure()
-        .stderr(predicate::str::contains("does not exist"))
+        .stderr(predicate::str::contains(
+            "cannot create the output directory",
+        ))
         .stderr(predicate::str::contains("hint"));
-    assert!(!dir.path().join("missing").exists());
+    assert_eq!(std::fs::read(&blocker).expect("file"), b"keep");
     // --out is a file
     let file = dir.path().join("a-file");
     std::fs::write(&file, b"keep me").expect("write");
