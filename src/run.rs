@@ -510,3 +510,113 @@ pub fn write_data_file(scene: &Scene, path: &Path) -> Result<()> {
     }
     write_atomic(path, s.as_bytes())
 }
+
+/// What [`salvage`] kept of a killed run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Salvage {
+    /// Complete frames kept in the dumps.
+    pub frames: u64,
+    /// Step of the last kept frame.
+    pub last_frame_step: Option<u64>,
+    /// Bytes cut from the end of `grains.dump` (a frame torn by the kill).
+    pub grains_bytes_cut: u64,
+    /// Bytes cut from the end of `thermo.txt` (a torn line).
+    pub thermo_bytes_cut: u64,
+}
+
+/// Keep what a killed run (no checkpoint) wrote: cut `grains.dump.partial`
+/// and `contacts.dump.partial` to the last frame named in
+/// `frames.idx.partial`, `thermo.txt.partial` to its last whole line, rename
+/// them into place and write `salvage.json`. Refused when the directory
+/// holds a checkpoint (resume it instead) or no interrupted run.
+pub fn salvage(dir: &Path) -> Result<Salvage> {
+    let cp = checkpoint::path_in(dir);
+    let refuse = |file: PathBuf, message: &str| Error::Checkpoint {
+        file,
+        message: message.into(),
+    };
+    if cp.exists() {
+        return Err(refuse(
+            cp,
+            "the run has a checkpoint: continue it with `granflow run SCENE --out DIR --resume` \
+             (or delete checkpoint.json to salvage the frames instead)",
+        ));
+    }
+    let part = |name: &str| dir.join(format!("{name}.partial"));
+    let idx_path = part("frames.idx");
+    let index = std::fs::read_to_string(&idx_path).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => refuse(
+            idx_path.clone(),
+            "no interrupted run here (no frames.idx.partial): nothing to salvage",
+        ),
+        _ => Error::io(&idx_path, e),
+    })?;
+    // the index itself may end in a torn line: keep whole, parsable lines
+    let mut rows: Vec<(u64, u64, u64)> = Vec::new();
+    let mut index_keep = 0usize;
+    for line in index.split_inclusive('\n') {
+        if !line.ends_with('\n') {
+            break;
+        }
+        if !line.starts_with('#') {
+            let v: Vec<u64> = line
+                .split_whitespace()
+                .filter_map(|t| t.parse().ok())
+                .collect();
+            if v.len() != 3 {
+                break;
+            }
+            rows.push((v[0], v[1], v[2]));
+        }
+        index_keep += line.len();
+    }
+    let (last_step, g_end, c_end) = match rows.last() {
+        Some(&(s, g, c)) => (Some(s), g, c),
+        None => (None, 0, 0),
+    };
+    let cut = |name: &str, len: u64| -> Result<u64> {
+        let p = part(name);
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&p)
+            .map_err(|e| Error::io(&p, e))?;
+        let have = f.metadata().map_err(|e| Error::io(&p, e))?.len();
+        if have < len {
+            return Err(refuse(
+                p,
+                "is shorter than its frame index says; the directory was changed after the run",
+            ));
+        }
+        f.set_len(len).map_err(|e| Error::io(&p, e))?;
+        f.sync_all().map_err(|e| Error::io(&p, e))?;
+        Ok(have - len)
+    };
+    let grains_bytes_cut = cut("grains.dump", g_end)?;
+    if part("contacts.dump").exists() {
+        cut("contacts.dump", c_end)?;
+    }
+    cut("frames.idx", index_keep as u64)?;
+    let thermo = part("thermo.txt");
+    let mut thermo_bytes_cut = 0;
+    if thermo.exists() {
+        let t = std::fs::read(&thermo).map_err(|e| Error::io(&thermo, e))?;
+        let keep = t.iter().rposition(|&b| b == b'\n').map_or(0, |k| k + 1);
+        thermo_bytes_cut = cut("thermo.txt", keep as u64)?;
+    }
+    for name in ["grains.dump", "contacts.dump", "frames.idx", "thermo.txt"] {
+        let p = part(name);
+        if p.exists() {
+            std::fs::rename(&p, dir.join(name)).map_err(|e| Error::io(&p, e))?;
+        }
+    }
+    let report = Salvage {
+        frames: rows.len() as u64,
+        last_frame_step: last_step,
+        grains_bytes_cut,
+        thermo_bytes_cut,
+    };
+    let mut json = serde_json::to_vec_pretty(&report).expect("serializable");
+    json.push(b'\n');
+    write_atomic(&dir.join("salvage.json"), &json)?;
+    Ok(report)
+}

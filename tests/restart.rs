@@ -280,6 +280,48 @@ fn sigkilled_run_leaves_complete_indexed_frames_and_resumes_identically() {
     assert_eq!(goff as u64, last[1]);
     assert_eq!(coff as u64, last[2]);
 
+    // salvage (a copy without its checkpoint): complete frames under the
+    // final names, a torn frame after the index cut away
+    let copy = dir.path().join("salvaged");
+    std::fs::create_dir(&copy).expect("mkdir");
+    for e in std::fs::read_dir(&out).expect("dir") {
+        let p = e.expect("entry").path();
+        std::fs::copy(&p, copy.join(p.file_name().expect("name"))).expect("copy");
+    }
+    granflow()
+        .arg("salvage")
+        .arg(&copy)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("--resume"));
+    std::fs::remove_file(copy.join("checkpoint.json")).expect("rm");
+    let mut torn = std::fs::read(copy.join("grains.dump.partial")).expect("read");
+    torn.truncate(last[1] as usize);
+    torn.extend_from_slice(b"ITEM: TIMESTEP\n999999\nITEM: NUMBER OF ATOMS\n92\n1 1 0.5");
+    std::fs::write(copy.join("grains.dump.partial"), &torn).expect("write");
+    granflow()
+        .arg("salvage")
+        .arg(&copy)
+        .assert()
+        .success()
+        .stdout(predicate::str::contains(format!(
+            "kept {} complete frames",
+            rows.len()
+        )));
+    let kept = std::fs::read(copy.join("grains.dump")).expect("salvaged dump");
+    assert_eq!(whole_frames(&kept, "ITEM: ATOMS"), (rows.len(), kept.len()));
+    let kept = std::fs::read(copy.join("contacts.dump")).expect("salvaged dump");
+    assert_eq!(
+        whole_frames(&kept, "ITEM: ENTRIES"),
+        (rows.len(), kept.len())
+    );
+    let thermo = std::fs::read_to_string(copy.join("thermo.txt")).expect("thermo");
+    assert!(thermo.ends_with('\n'));
+    for e in std::fs::read_dir(&copy).expect("dir") {
+        let name = e.expect("entry").file_name();
+        assert!(!name.to_string_lossy().ends_with(".partial"), "{name:?}");
+    }
+
     run(&scene, &out, &["--resume", "--checkpoint-every", "2000"]).success();
     let reference = dir.path().join("reference");
     run(&scene, &reference, &[]).success();

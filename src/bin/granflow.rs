@@ -51,6 +51,12 @@ enum Cmd {
         #[arg(long, hide = true, value_name = "N")]
         abort_at_step: Option<u64>,
     },
+    /// Keep the complete frames of a killed run without checkpoint (cut to the
+    /// frame index, rename into place).
+    Salvage {
+        /// Run directory of the killed run.
+        dir: PathBuf,
+    },
     /// Validate a scene and print derived numbers (contact times, restitution, memory).
     Check {
         /// Scene file (TOML).
@@ -173,6 +179,18 @@ fn main() -> Result<()> {
             println!(
                 "memory estimate: {:.1} MiB",
                 derived::memory_estimate(&sc) as f64 / (1u64 << 20) as f64
+            );
+        }
+        Cmd::Salvage { dir } => {
+            let s = granflow::run::salvage(&dir)?;
+            println!(
+                "{}: kept {} complete frames{}; cut {} bytes of a torn frame, {} of a torn thermo line",
+                dir.display(),
+                s.frames,
+                s.last_frame_step
+                    .map_or(String::new(), |st| format!(" (last at step {st})")),
+                s.grains_bytes_cut,
+                s.thermo_bytes_cut
             );
         }
         Cmd::Theory { cmd } => granflow::theory::cli::run(cmd)?,
