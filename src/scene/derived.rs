@@ -25,6 +25,8 @@ pub struct ContactKind {
     pub tangential_time: f64,
     /// Largest damping rate on a relative velocity: max(γn, γt meff/m_t).
     pub damping_rate: f64,
+    /// Tangential stiffness kt of this kind's contact law.
+    pub kt: f64,
 }
 
 impl ContactKind {
@@ -74,6 +76,7 @@ pub fn contact_report(scene: &Scene) -> Vec<ContactKind> {
             tangential_mass: m_t,
             tangential_time,
             damping_rate,
+            kt: p.kt,
         });
     };
     if n > 0 {

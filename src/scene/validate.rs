@@ -654,11 +654,7 @@ fn check_timestep(ctx: &Ctx, scene: &Scene, allow: bool) -> Result<()> {
                     scene.dt,
                     c.kind,
                     c.tangential_time,
-                    if c.kind == "grain–wall" {
-                        scene.walls.map_or(scene.contact.kt, |w| w.contact.kt)
-                    } else {
-                        scene.contact.kt
-                    },
+                    c.kt,
                     c.tangential_mass,
                     c.tangential_time / 50.0
                 ),
