@@ -13,16 +13,20 @@
 //! - [`engine`]: the native DEM (state, neighbour grid, contact law, integrator, plates).
 //! - [`dump`]: LAMMPS-format dump writer (and reader).
 //! - [`run`]: executes a scene's protocol and writes a run directory.
+//! - [`monitor`]: per-step instability detection of a native run.
+//! - [`checkpoint`]: checkpoints and restart of a native run.
 //! - [`measure`]: order parameter, stress split, strain rate, error bars.
 //! - [`theory`]: the continuum order-parameter theory.
 //! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, and their runners.
 
+pub mod checkpoint;
 pub mod compare;
 pub mod dump;
 pub mod engine;
 pub mod error;
 pub mod math;
 pub mod measure;
+pub mod monitor;
 pub mod reference;
 pub mod rng;
 pub mod run;

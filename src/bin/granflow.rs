@@ -45,6 +45,15 @@ enum Cmd {
         /// Do not write dumps (with --measure: measure in memory only).
         #[arg(long)]
         no_dumps: bool,
+        /// Write DIR/checkpoint.json every N steps (global steps that are multiples of N).
+        #[arg(long, value_name = "N")]
+        checkpoint_every: Option<u64>,
+        /// Continue the interrupted run in DIR from its checkpoint (byte-identical output).
+        #[arg(long)]
+        resume: bool,
+        /// Test hook: abort the process right after step N (simulates a crash).
+        #[arg(long, hide = true, value_name = "N")]
+        abort_at_step: Option<u64>,
     },
     /// Measure a run directory of either engine (grains.dump + contacts.dump)
     /// stop by stop; writes stops.json.
@@ -57,6 +66,12 @@ enum Cmd {
         /// Output JSON (default: DIR/stops.json).
         #[arg(long)]
         out: Option<PathBuf>,
+    },
+    /// Keep the complete frames of a killed run without checkpoint (cut to the
+    /// frame index, rename into place).
+    Salvage {
+        /// Run directory of the killed run.
+        dir: PathBuf,
     },
     /// Validate a scene and print derived numbers (contact times, restitution, memory).
     Check {
@@ -111,18 +126,31 @@ fn main() -> Result<()> {
             quiet,
             measure,
             no_dumps,
+            checkpoint_every,
+            resume,
+            abort_at_step,
         } => {
             let sc = Scene::load(&scene)?;
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            granflow::dump::writer::write_atomic(
-                &out.join("scene.toml"),
-                Scene::resolved_text(&scene)?.as_bytes(),
-            )?;
+            if measure && resume {
+                anyhow::bail!(
+                    "--measure with --resume: the in-memory measurement would miss the frames \
+                     written before the checkpoint; measure a fresh run (drop --resume)"
+                );
+            }
+            if checkpoint_every == Some(0) {
+                anyhow::bail!("--checkpoint-every 0: give a positive number of steps");
+            }
+            for w in derived::timestep_warnings(&sc) {
+                eprintln!("warning: {w}");
+            }
             let opts = RunOptions {
                 out: out.clone(),
                 max_steps: steps,
                 progress: !quiet,
-                write_dumps: !no_dumps,
+                no_dumps,
+                checkpoint_every,
+                resume,
+                abort_at_step,
             };
             let mut meas = RunMeasure::new(&sc, settings_for(&sc));
             let s = if measure {
@@ -130,6 +158,11 @@ fn main() -> Result<()> {
             } else {
                 run_scene(&sc, &opts)?
             };
+            // a self-contained copy of the scene, for `granflow measure DIR`
+            granflow::dump::writer::write_atomic(
+                &out.join("scene.toml"),
+                Scene::resolved_text(&scene)?.as_bytes(),
+            )?;
             if measure {
                 let rows = meas.finish();
                 print!("{}", granflow::measure::pipeline::table(&rows));
@@ -177,25 +210,38 @@ fn main() -> Result<()> {
                 sc.total_steps()
             );
             println!(
-                "{:<24} {:>12} {:>14} {:>12} {:>14}",
-                "contact kind", "meff", "t_c", "e", "steps/contact"
+                "{:<24} {:>12} {:>14} {:>12} {:>14} {:>14}",
+                "contact kind", "meff", "t_c", "e", "steps/contact", "t_tangential"
             );
             for c in derived::contact_report(&sc) {
                 println!(
-                    "{:<24} {:>12.6} {:>14.6e} {:>12.6} {:>14.1}",
+                    "{:<24} {:>12.6} {:>14.6e} {:>12.6} {:>14.1} {:>14.6e}",
                     c.kind,
                     c.meff,
                     c.collision.contact_time,
                     c.collision.restitution,
-                    c.steps_per_contact
+                    c.steps_per_contact,
+                    c.tangential_time
                 );
-                if c.steps_per_contact < 50.0 && !c.collision.overdamped {
-                    println!("  warning: fewer than 50 steps per contact (dt > t_c/50); restitution error grows");
-                }
+            }
+            for w in derived::timestep_warnings(&sc) {
+                println!("warning: {w}");
             }
             println!(
                 "memory estimate: {:.1} MiB",
                 derived::memory_estimate(&sc) as f64 / (1u64 << 20) as f64
+            );
+        }
+        Cmd::Salvage { dir } => {
+            let s = granflow::run::salvage(&dir)?;
+            println!(
+                "{}: kept {} complete frames{}; cut {} bytes of a torn frame, {} of a torn thermo line",
+                dir.display(),
+                s.frames,
+                s.last_frame_step
+                    .map_or(String::new(), |st| format!(" (last at step {st})")),
+                s.grains_bytes_cut,
+                s.thermo_bytes_cut
             );
         }
         Cmd::Theory { cmd } => granflow::theory::cli::run(cmd)?,

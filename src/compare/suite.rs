@@ -158,15 +158,7 @@ fn native_dumps(scene_path: &Path, out: &Path) -> Result<f64> {
     let scene = Scene::load(scene_path)?;
     std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let t = Instant::now();
-    crate::run::run_scene(
-        &scene,
-        &RunOptions {
-            out: out.to_path_buf(),
-            max_steps: None,
-            progress: false,
-            write_dumps: true,
-        },
-    )?;
+    crate::run::run_scene(&scene, &RunOptions::new(out))?;
     Ok(t.elapsed().as_secs_f64())
 }
 
@@ -350,10 +342,8 @@ pub fn run_stat(
             run_scene_with(
                 &scene,
                 &RunOptions {
-                    out: out.clone(),
-                    max_steps: None,
-                    progress: false,
-                    write_dumps: false,
+                    no_dumps: true,
+                    ..RunOptions::new(&out)
                 },
                 &mut meas,
             )?;

@@ -46,6 +46,9 @@ pub struct ContactForce {
     pub tangential: Vector,
     /// The Coulomb cap was hit (the contact is sliding).
     pub sliding: bool,
+    /// Overlap r_i + r_j − r (R − distance for a wall), read by the run's
+    /// per-step instability scan.
+    pub overlap: f64,
 }
 
 /// Evaluate the Hookean contact with shear history for a touching pair.
@@ -91,6 +94,7 @@ pub fn hooke_history(
             normal: ccel * r,
             tangential: Vector::zeros(),
             sliding: true,
+            overlap: k.radsum - r,
         };
     }
 
@@ -133,6 +137,7 @@ pub fn hooke_history(
         normal: ccel * r,
         tangential: fs,
         sliding,
+        overlap: k.radsum - r,
     }
 }
 
@@ -232,6 +237,7 @@ pub fn liggghts_hooke(
         normal: fnorm,
         tangential: ft,
         sliding,
+        overlap: deltan,
     }
 }
 

@@ -15,15 +15,7 @@ use granflow::scene::Scene;
 fn synthesise(root: &Path, dir: &Path, mb: u64) -> Result<PathBuf> {
     let scene = Scene::load(&root.join("scenes/verify/settle-200.toml"))?;
     let run = dir.join("run");
-    run_scene(
-        &scene,
-        &RunOptions {
-            out: run.clone(),
-            max_steps: None,
-            progress: false,
-            write_dumps: true,
-        },
-    )?;
+    run_scene(&scene, &RunOptions::new(&run))?;
     let frames = std::fs::read(run.join("grains.dump"))?;
     let big = dir.join("big.dump");
     let mut f = std::io::BufWriter::new(std::fs::File::create(&big)?);
