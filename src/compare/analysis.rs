@@ -60,18 +60,49 @@ pub fn est(v: &serde_json::Value, key: &str) -> Estimate {
     }
 }
 
+/// An estimate with the drift of a still-relaxing stop as a systematic
+/// error: err² + (d/2)², d the difference of the two half-window means
+/// (the change of the mean with averaging time, issue 7). `drift` names the
+/// stop's drift record (`drift_rho`, `drift_gamma_dot`) or a per-bin field.
+pub fn est_with_drift(v: &serde_json::Value, key: &str, drift: Option<&str>) -> Estimate {
+    let e = est(v, key);
+    let d = match drift {
+        Some(name) if name.starts_with("drift_") => {
+            (num(v, &[name, "first", "mean"]) - num(v, &[name, "second", "mean"])).abs()
+        }
+        Some(name) => num(v, &[name]),
+        None => 0.0,
+    };
+    if d.is_finite() && d > 0.0 {
+        Estimate {
+            mean: e.mean,
+            err: (e.err * e.err + 0.25 * d * d).sqrt(),
+        }
+    } else {
+        e
+    }
+}
+
+/// The drift record that bounds the bias of a stop quantity, if any.
+pub fn drift_of(quantity: &str) -> Option<&'static str> {
+    match quantity {
+        "rho" => Some("drift_rho"),
+        "gamma_dot" => Some("drift_gamma_dot"),
+        _ => None,
+    }
+}
+
 /// Absolute floors of the engine-vs-engine checks, measured (golden/README.md):
-/// the largest engine difference seen in jammed / stationary stops of the
-/// quick tier, where block errors are near zero, rounded up.
+/// three times the largest engine difference seen in the first quick
+/// validation among checks where both errors were below 0.002 (jammed or
+/// stationary stops, where block errors vanish but two packings still
+/// differ), rounded up; ν from its jammed-stop difference (0.0025) × 2.
 pub fn abs_floor(quantity: &str) -> f64 {
     match quantity {
-        "rho" => 0.01,
-        "delta" => 0.005,
-        "gamma_dot" => 0.01,
-        "q" => 0.01,
+        "rho" | "rho_profile" => 0.005,
+        "delta" | "gamma_dot" | "q" => 0.001,
         "nu" => 0.005,
-        "rho_profile" => 0.02,
-        "vx_profile" => 0.05,
+        "vx_profile" => 0.01,
         _ => 0.0,
     }
 }
@@ -141,7 +172,7 @@ pub fn stop_ensemble(records: &[&RunRecord], segment: u64, key: &str) -> Option<
     let runs: Vec<Estimate> = records
         .iter()
         .filter_map(|r| stop_of(r, segment))
-        .map(|s| est(s, key))
+        .map(|s| est_with_drift(s, key, drift_of(key)))
         .collect();
     ensemble(&runs)
 }
@@ -251,7 +282,7 @@ pub fn layer_checks(
                 rs.iter()
                     .filter_map(|r| stop_of(r, seg))
                     .filter_map(|s| s.get("profile").and_then(|p| p.get(b)))
-                    .map(|bin| est(bin, key))
+                    .map(|bin| est_with_drift(bin, key, Some(if key == "rho" { "rho_drift" } else { "vx_drift" })))
                     .collect()
             };
             let y = native

@@ -82,6 +82,10 @@ pub struct ProfileBin {
     pub nu: Estimate,
     /// Contacts per frame.
     pub z: f64,
+    /// |ρ(first half) − ρ(second half)| of the record window (drift).
+    pub rho_drift: f64,
+    /// |Vx(first half) − Vx(second half)|.
+    pub vx_drift: f64,
 }
 
 /// The measured means of one stop.
@@ -318,7 +322,17 @@ impl StopAccumulator {
                     .map(|b| b[k].grain_area / b[k].area)
                     .collect();
                 let y = bin_y.iter().map(|v| v[k]).sum::<f64>() / bin_y.len() as f64;
+                let h = zs.len() / 2;
+                let halves = |a: &[f64], b: &[f64]| {
+                    if h == 0 {
+                        0.0
+                    } else {
+                        (ratio_of_means(&a[..h], &b[..h]).mean - ratio_of_means(&a[h..], &b[h..]).mean).abs()
+                    }
+                };
                 ProfileBin {
+                    rho_drift: halves(&zs, &z),
+                    vx_drift: halves(&px, &m),
                     y,
                     rho: ratio_of_means(&zs, &z),
                     vx: ratio_of_means(&px, &m),

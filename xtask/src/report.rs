@@ -228,7 +228,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
 
     // statistical checks
     let _ = writeln!(s, "## Statistical tier (ensembles over seeds)\n");
-    let _ = writeln!(s, "Each engine's value is the mean over its seeds; its error is sqrt(max(spread², block error²)/n) (src/compare/ensemble.rs). z = |a − b|/sqrt(σa² + σb²); a check passes with z ≤ 4 (family-wise false-alarm rate 0.6% over 100 checks) or a difference below the measured absolute floor (golden/README.md).\n");
+    let _ = writeln!(s, "Each engine's value is the mean over its seeds; its error is sqrt(max(spread², block error²)/n) (src/compare/ensemble.rs), where a run's error of ρ, γ̇ and the profile bins also carries its drift (half the difference of the half-window means, in quadrature) so that a still-relaxing stop is not compared on its block error alone. z = |a − b|/sqrt(σa² + σb²); a check passes with z ≤ 4 (family-wise false-alarm rate 0.6% over 100 checks) or a difference below the measured absolute floor (golden/README.md).\n");
     let _ = writeln!(s, "| scene | quantity | native | LAMMPS | z | rel. diff | tolerance | pass |\n|---|---|---|---|---|---|---|---|");
     for c in o.checks.iter().filter(|c| c.tier == "statistical") {
         let _ = writeln!(
