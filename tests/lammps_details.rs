@@ -626,3 +626,78 @@ fn dump_modify_colname_is_unsupported() {
         "{err}"
     );
 }
+
+/// The measured stress (kinetic + contact parts from the dumps) equals
+/// LAMMPS' own `compute pressure` tensor to round-off: at the setup call of a
+/// `run` the forces and the per-contact output of `single()` are computed
+/// with the same (full-step) velocities and the same stored history, so the
+/// dumped contact forces are the forces LAMMPS' virial summed.
+#[test]
+fn measured_stress_matches_lammps_compute_pressure() {
+    if !require("lmp", "pressure cross-check") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    // the Couette cell compressed for 1 τ and sheared for 0.5 τ: a dense, flowing packing
+    let base = std::fs::read_to_string(scene("couette.toml")).expect("scene");
+    let text = base[..base.find("[[protocol]]").expect("protocol")].to_string()
+        + "[[protocol]]\nkind = \"settle\"\nduration = 1.0\n\n\
+           [[protocol]]\nkind = \"settle\"\nduration = 0.5\ndelta = 0.4\n\n\
+           [[protocol]]\nkind = \"hold\"\nduration = 0.0001\ndelta = 0.4\ndump_every = 1\n";
+    let path = tmp.path().join("scene.toml");
+    std::fs::write(&path, &text).expect("write");
+    let sc = Scene::load(&path).expect("scene");
+    let (deck, data) =
+        granflow::reference::generate(&sc, granflow::reference::Engine::Lammps, "t").expect("deck");
+    let deck = deck.replace(
+        "thermo_style custom step time ke atoms",
+        "thermo_style custom step pxx pyy pxy\nthermo_modify format float %.17g",
+    );
+    std::fs::write(tmp.path().join("in.deck"), deck).expect("deck");
+    std::fs::write(tmp.path().join("data.grains"), data).expect("data");
+    granflow::reference::run_deck(granflow::reference::Engine::Lammps, tmp.path(), |_| {})
+        .expect("lmp");
+    // LAMMPS' pressure tensor at the setup of the recorded run (step 15000):
+    // the log prints step 15000 twice, at the end of the previous run (forces
+    // with half-step velocities) and at this run's setup; the second is the one
+    let log = std::fs::read_to_string(tmp.path().join("log.lammps")).expect("log");
+    let row: Vec<f64> = log
+        .lines()
+        .map(|l| l.split_whitespace().collect::<Vec<_>>())
+        .filter(|w| w.len() == 4 && w[0] == "15000")
+        .last()
+        .map(|w| w[1..].iter().map(|v| v.parse().expect("number")).collect())
+        .expect("thermo line at step 15000");
+    let grains = read_all(&tmp.path().join("grains.dump")).expect("grains");
+    let contacts = read_all(&tmp.path().join("contacts.dump")).expect("contacts");
+    let (g, c) = grains
+        .iter()
+        .zip(&contacts)
+        .find(|(g, _)| g.step == 15000)
+        .expect("frame at step 15000");
+    assert!(
+        c.rows > 100,
+        "too few contacts ({}) for a meaningful check",
+        c.rows
+    );
+    let snap = granflow::measure::files::snapshot(
+        g,
+        c,
+        false,
+        (
+            &tmp.path().join("grains.dump"),
+            &tmp.path().join("contacts.dump"),
+        ),
+    )
+    .expect("snapshot");
+    let p = granflow::measure::frame::box_pressure(&snap);
+    let ours = [p[0][0], p[1][1], p[0][1]];
+    eprintln!(
+        "LAMMPS pxx pyy pxy = {row:?}; measured = {ours:?}; {} contacts",
+        c.rows
+    );
+    let scale = row.iter().map(|v| v.abs()).fold(0.0, f64::max);
+    for (a, b) in ours.iter().zip(&row) {
+        assert!((a - b).abs() <= 1e-12 * scale, "{a} vs {b}");
+    }
+}

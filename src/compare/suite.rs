@@ -225,7 +225,9 @@ pub struct StatScene {
 }
 
 /// The statistical tier of a validation size (≥ 3 seeds per engine for the
-/// Couette ramp, as the issue asks; the thick layer with one seed in quick).
+/// Couette ramp, as the issue asks; two for the thick layer in quick: with
+/// one seed per engine the first validation could not tell chaos from an
+/// engine difference in ρ(y), golden/README.md).
 pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
     let s = |name: &str, path: &str, seeds: Vec<u64>, ramp| StatScene {
         name: name.into(),
@@ -244,7 +246,7 @@ pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
             s(
                 "thick-a-quick",
                 "scenes/letter/quick/thick-a.toml",
-                vec![1],
+                vec![1, 2],
                 false,
             ),
         ],

@@ -242,6 +242,39 @@ pub fn bin_frame(
     bins
 }
 
+/// The stress of the whole box in LAMMPS' `compute pressure` convention:
+/// (Σ_all grains m v ⊗ v + Σ_contacts d ⊗ F) / (Lx·Ly), full velocities
+/// (no mean flow removed), plate grains included; xy = Σ m vx vy + Σ dx Fy.
+/// For the cross-check against LAMMPS' own pressure tensor.
+pub fn box_pressure(frame: &Snapshot) -> Tensor {
+    let mut t = [[0.0; 2]; 2];
+    for g in &frame.grains {
+        for (a, row) in t.iter_mut().enumerate() {
+            for (b, v) in row.iter_mut().enumerate() {
+                *v += g.mass * g.v[a] * g.v[b];
+            }
+        }
+    }
+    for c in &frame.contacts {
+        let (g1, g2) = (frame.grain(c.id1), frame.grain(c.id2));
+        let d = frame.geom.delta(g1.x, g2.x);
+        let r = (d[0] * d[0] + d[1] * d[1]).sqrt();
+        let f = [c.normal * d[0] / r + c.ft[0], c.normal * d[1] / r + c.ft[1]];
+        for (a, row) in t.iter_mut().enumerate() {
+            for (b, v) in row.iter_mut().enumerate() {
+                *v += d[a] * f[b];
+            }
+        }
+    }
+    let area = frame.geom.lx * (frame.geom.yhi - frame.geom.ylo);
+    for row in t.iter_mut() {
+        for v in row.iter_mut() {
+            *v /= area;
+        }
+    }
+    t
+}
+
 /// Sum of all bins (the whole region).
 pub fn total(bins: &[BinSums]) -> BinSums {
     let mut t = BinSums::default();
