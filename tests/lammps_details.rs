@@ -664,8 +664,7 @@ fn measured_stress_matches_lammps_compute_pressure() {
     let row: Vec<f64> = log
         .lines()
         .map(|l| l.split_whitespace().collect::<Vec<_>>())
-        .filter(|w| w.len() == 4 && w[0] == "15000")
-        .last()
+        .rfind(|w| w.len() == 4 && w[0] == "15000")
         .map(|w| w[1..].iter().map(|v| v.parse().expect("number")).collect())
         .expect("thermo line at step 15000");
     let grains = read_all(&tmp.path().join("grains.dump")).expect("grains");
