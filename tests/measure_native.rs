@@ -154,3 +154,51 @@ fn in_memory_and_dump_measurements_are_identical() {
     assert_eq!(memory.as_array().map(|a| a.len()), Some(2));
     assert_eq!(memory, dumps);
 }
+
+#[test]
+fn coulomb_test_on_single_values_reproduces_exact_sliding_flags() {
+    // LAMMPS dumps per-contact forces from single() and no sliding flag; the
+    // native engine can dump the same single() values with its exact flag.
+    // The OP measured with the inferred flags (pipeline::SLIDE_TOL) must match
+    // the one with exact flags; with a vanishing tolerance it is biased high.
+    use granflow::measure::pipeline::SLIDE_TOL;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let base = std::fs::read_to_string("scenes/couette.toml").expect("scene");
+    let text = base[..base.find("[[protocol]]").expect("protocol")].to_string()
+        + "[output]\ncontact_values = \"single\"\n\n[[protocol]]\nkind = \"settle\"\nduration = 2.0\n\n\
+           [[protocol]]\nkind = \"settle\"\nduration = 2.0\ndelta = 0.4\n\n\
+           [[protocol]]\nkind = \"hold\"\nduration = 1.0\ndelta = 0.4\ndump_every = 100\n";
+    let path = dir.path().join("single.toml");
+    std::fs::write(&path, text).expect("write");
+    let sc = Scene::load(&path).expect("scene");
+    let out = dir.path().join("run");
+    granflow::run::run_scene(&sc, &granflow::run::RunOptions::new(&out)).expect("run");
+    let grains = granflow::dump::reader::read_all(&out.join("grains.dump")).expect("grains");
+    let contacts = granflow::dump::reader::read_all(&out.join("contacts.dump")).expect("contacts");
+    let base_settings = settings_for(&sc);
+    let measure = |tol: f64, exact: bool| {
+        let mut settings = base_settings;
+        settings.classifier.slide_tol = tol;
+        let mut acc = StopAccumulator::new(settings);
+        for (g, c) in grains.iter().zip(&contacts) {
+            let mut s =
+                granflow::measure::files::snapshot(g, c, false, (&out, &out)).expect("snapshot");
+            if !exact {
+                for row in &mut s.contacts {
+                    row.sliding = None;
+                }
+            }
+            acc.push(&s);
+        }
+        acc.finish().expect("frames").rho.mean
+    };
+    let exact = measure(SLIDE_TOL, true);
+    let inferred = measure(SLIDE_TOL, false);
+    let naive = measure(1e-9, false);
+    println!("ρ with exact flags {exact:.4}, inferred (tol {SLIDE_TOL}) {inferred:.4}, inferred (tol 1e-9) {naive:.4}");
+    assert!((inferred - exact).abs() <= 0.01, "{inferred} vs {exact}");
+    assert!(
+        naive - exact > 0.02,
+        "the naive test should be biased high: {naive} vs {exact}"
+    );
+}

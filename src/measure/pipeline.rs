@@ -10,6 +10,17 @@ use super::contacts::Classifier;
 use super::snapshot::Snapshot;
 use super::stop::{Region, StopAccumulator, StopResult, StopSettings};
 
+/// Relative tolerance of the Coulomb-cap test |Ft| ≥ μ|Fn|(1 − tol) when a
+/// dump has no sliding flag (LAMMPS). LAMMPS' per-contact output comes from
+/// `single()` (end-of-step velocities in the tangential damping), so a
+/// contact capped in the step shows |Ft|/μ|Fn| slightly below 1: measured on
+/// a flowing Couette cell (native run with `contact_values = "single"`, whose
+/// dump also carries the exact flag; 16,476 contacts), a tolerance of 1e-9
+/// missed 76% of the sliding contacts (ρ biased high), 0.018 balances missed
+/// and false sliding contacts (205 vs 203, 2.5% misclassified).
+/// tests/measure_native.rs checks the ρ this gives against the exact flags.
+pub const SLIDE_TOL: f64 = 0.018;
+
 /// Measurement settings for a scene: t_c of a pair of mean grains
 /// (meff = m/2), μ of the scene, P_ext from the top plate's applied y force
 /// (−F_y / Lx), the region between the plates, bins about one diameter high,
@@ -47,7 +58,7 @@ pub fn settings_for(scene: &Scene) -> StopSettings {
         classifier: Classifier {
             t_c,
             mu: scene.contact.mu,
-            slide_tol: 1e-9,
+            slide_tol: SLIDE_TOL,
         },
         dt: scene.dt,
         p_ext,
