@@ -9,11 +9,13 @@ use granflow::measure::snapshot::Snapshot;
 use granflow::measure::stop::StopAccumulator;
 use granflow::scene::Scene;
 
-/// Strip what LAMMPS cannot dump: exact ages and sliding flags.
-fn as_lammps(mut s: Snapshot) -> Snapshot {
+/// Strip the exact contact ages (what a dump cannot give): the ages are then
+/// reconstructed from consecutive frames. The sliding flags are kept, so that
+/// this measures the age reconstruction alone (the Coulomb test without
+/// flags has its own test below).
+fn without_ages(mut s: Snapshot) -> Snapshot {
     for c in &mut s.contacts {
         c.age = None;
-        c.sliding = None;
     }
     s
 }
@@ -48,7 +50,7 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
             if sys.step % every == 0 {
                 let snap = Snapshot::from_system(&sys);
                 exact[k].push(&snap);
-                rec[k].push(&as_lammps(snap));
+                rec[k].push(&without_ages(snap));
             }
         }
     }
@@ -67,7 +69,7 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
         if burst_steps(sys.step) {
             let snap = Snapshot::from_system(&sys);
             burst_exact.push(&snap);
-            burst_rec.push(&as_lammps(snap));
+            burst_rec.push(&without_ages(snap));
         }
     }
     let (be, br) = (

@@ -113,6 +113,16 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     );
 
+    let (nw, rw): (f64, f64) = o.stat.iter().fold((0.0, 0.0), |(a, b), (_, n, r)| {
+        (
+            a + n.iter().map(|x| x.wall_s).sum::<f64>(),
+            b + r.iter().map(|x| x.wall_s).sum::<f64>(),
+        )
+    });
+    let _ = writeln!(
+        s,
+        "Compute behind the statistical tier (all runs, including runs resumed from earlier invocations): native {nw:.0} s, LAMMPS {rw:.0} s.\n"
+    );
     // deterministic tier
     let _ = writeln!(s, "## Deterministic tier (trajectories, frame by frame)\n");
     let _ = writeln!(s, "| scene | engine | source | frames | position | velocity | spin | force | divergence step | tolerance | pass |\n|---|---|---|---|---|---|---|---|---|---|---|");
