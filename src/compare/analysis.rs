@@ -282,7 +282,17 @@ pub fn layer_checks(
                 rs.iter()
                     .filter_map(|r| stop_of(r, seg))
                     .filter_map(|s| s.get("profile").and_then(|p| p.get(b)))
-                    .map(|bin| est_with_drift(bin, key, Some(if key == "rho" { "rho_drift" } else { "vx_drift" })))
+                    .map(|bin| {
+                        est_with_drift(
+                            bin,
+                            key,
+                            Some(if key == "rho" {
+                                "rho_drift"
+                            } else {
+                                "vx_drift"
+                            }),
+                        )
+                    })
                     .collect()
             };
             let y = native

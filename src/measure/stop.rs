@@ -327,7 +327,9 @@ impl StopAccumulator {
                     if h == 0 {
                         0.0
                     } else {
-                        (ratio_of_means(&a[..h], &b[..h]).mean - ratio_of_means(&a[h..], &b[h..]).mean).abs()
+                        (ratio_of_means(&a[..h], &b[..h]).mean
+                            - ratio_of_means(&a[h..], &b[h..]).mean)
+                            .abs()
                     }
                 };
                 ProfileBin {
