@@ -8,7 +8,10 @@
 //! - `decks [--check]`: regenerate `reference-inputs/` from `scenes/`
 //!   (with `--check`: fail if they are stale).
 //! - `bench-reader [DUMP] [--mb N]`: dump-reader throughput in MB/s.
+//! - `bench [--prepare] [--out DIR]`: native engine against LAMMPS (serial and
+//!   2 MPI ranks) on the bench scenes: speed, peak memory, ratios.
 
+mod bench;
 mod bench_reader;
 mod decks;
 mod golden;
@@ -18,7 +21,7 @@ mod validate;
 
 use anyhow::{bail, Result};
 
-const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N]";
+const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--out DIR]";
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -28,6 +31,7 @@ fn main() -> Result<()> {
         Some("golden") => golden::run(&root, &args[1..]),
         Some("reference") => golden::reference(&root, &args[1..]),
         Some("decks") => decks::run(&args[1..]),
+        Some("bench") => bench::run(&root, &args[1..]),
         Some("bench-reader") => bench_reader::run(&root, &args[1..]),
         Some(other) => bail!("unknown task `{other}`; {USAGE}"),
         None => bail!("usage: cargo xtask <task>; {USAGE}"),
