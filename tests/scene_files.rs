@@ -121,3 +121,33 @@ fn bursts_dump_before_each_sample() {
         .to_string();
     assert!(msg.contains("burst"), "{msg}");
 }
+
+#[test]
+fn grains_from_a_data_file_match_the_scene_that_wrote_it() {
+    // `granflow data` of a generated scene, read back through `grains.data`:
+    // the same free grains (positions, radii, velocities, spins, masses).
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = Scene::load(Path::new("scenes/verify/shear-200.toml")).expect("scene");
+    let data = dir.path().join("state.data");
+    granflow::run::write_data_file(&src, &data).expect("data file");
+    let text = Scene::resolved_text(Path::new("scenes/verify/shear-200.toml")).expect("resolved");
+    let mut v: toml::Value = toml::from_str(&text).expect("toml");
+    let g = v["grains"].as_table_mut().expect("grains");
+    for k in ["count", "packing", "placement", "region_y", "velocity"] {
+        g.remove(k);
+    }
+    g.insert("data".into(), toml::Value::String("state.data".into()));
+    let path = dir.path().join("from-data.toml");
+    std::fs::write(&path, toml::to_string(&v).expect("toml")).expect("write");
+    let a = granflow::engine::System::new(&src).expect("system");
+    let b =
+        granflow::engine::System::new(&Scene::load(&path).expect("data scene")).expect("system");
+    assert_eq!(a.grains.x, b.grains.x);
+    assert_eq!(a.grains.v, b.grains.v);
+    assert_eq!(a.grains.omega, b.grains.omega);
+    assert_eq!(a.grains.radius, b.grains.radius);
+    assert_eq!(a.grains.mass, b.grains.mass);
+    // the resolved text names the data file absolutely (loads from anywhere)
+    let resolved = Scene::resolved_text(&path).expect("resolved");
+    assert!(resolved.contains(&*data.to_string_lossy()), "{resolved}");
+}

@@ -96,6 +96,10 @@ pub struct GrainsFile {
     /// Explicitly listed grains (used instead of generation).
     #[serde(default)]
     pub list: Vec<GrainListFile>,
+    /// Listed grains read from a LAMMPS data file (`atom_style sphere`, as
+    /// `granflow data` writes it): its type-1 atoms in id order, relative to
+    /// the scene file. Large states (a settled packing) load with little memory.
+    pub data: Option<String>,
 }
 
 /// One explicitly placed grain.

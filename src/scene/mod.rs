@@ -446,6 +446,20 @@ impl Scene {
         let (mut value, _) = resolve(&text, path, 0)?;
         if let Some(t) = value.as_table_mut() {
             t.insert("name".into(), toml::Value::String(scene.name.clone()));
+            // a data file named relative to this scene: absolute, so that the
+            // resolved text loads from anywhere (a run directory)
+            let dir = path.parent().unwrap_or(Path::new("."));
+            if let Some(toml::Value::String(d)) = t
+                .get_mut("grains")
+                .and_then(|g| g.as_table_mut())
+                .and_then(|g| g.get_mut("data"))
+            {
+                let abs = dir.join(&*d);
+                *d = std::path::absolute(&abs)
+                    .unwrap_or(abs)
+                    .to_string_lossy()
+                    .into_owned();
+            }
         }
         toml::to_string(&value).map_err(|e| Error::SceneParse {
             file: path.to_path_buf(),

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use super::file::{ContactFile, DriveFile, SceneFile, StageFile};
+use super::file::{ContactFile, DriveFile, GrainListFile, SceneFile, StageFile};
 use super::*;
 
 struct Ctx<'a> {
@@ -416,6 +416,75 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
 }
 
 /// Validate a parsed scene file. `path` is used in error messages.
+/// The type-1 atoms of a LAMMPS data file (`atom_style sphere`: `Atoms`
+/// lines `id type diameter density x y z`, `Velocities` lines
+/// `id vx vy vz wx wy wz`) in id order, as listed grains (mass from the
+/// scene's density, as for [[grains.list]]).
+pub fn read_data_grains(file: &Path) -> std::result::Result<Vec<GrainListFile>, String> {
+    let text = std::fs::read_to_string(file).map_err(|e| e.to_string())?;
+    let mut atoms: Vec<(u64, GrainListFile)> = Vec::new();
+    let mut vel: std::collections::HashMap<u64, [f64; 3]> = std::collections::HashMap::new();
+    let mut section = "";
+    for (n, line) in text.lines().enumerate().skip(1) {
+        let t = line.split('#').next().unwrap_or("").trim();
+        if t.is_empty() {
+            continue;
+        }
+        if t.chars().next().is_some_and(|c| c.is_ascii_alphabetic()) {
+            section = if t.starts_with("Atoms") {
+                "atoms"
+            } else if t.starts_with("Velocities") {
+                "velocities"
+            } else {
+                "other"
+            };
+            continue;
+        }
+        let v: Vec<&str> = t.split_whitespace().collect();
+        let num = |k: usize| -> std::result::Result<f64, String> {
+            v.get(k)
+                .and_then(|s| s.parse::<f64>().ok())
+                .ok_or_else(|| format!("line {}: column {} is not a number", n + 1, k + 1))
+        };
+        match section {
+            "atoms" => {
+                let id = num(0)? as u64;
+                if num(1)? != 1.0 {
+                    continue;
+                }
+                atoms.push((
+                    id,
+                    GrainListFile {
+                        x: num(4)?,
+                        y: num(5)?,
+                        diameter: Some(num(2)?),
+                        vx: 0.0,
+                        vy: 0.0,
+                        omega: 0.0,
+                    },
+                ));
+            }
+            "velocities" => {
+                vel.insert(num(0)? as u64, [num(1)?, num(2)?, num(6)?]);
+            }
+            _ => {}
+        }
+    }
+    if atoms.is_empty() {
+        return Err("no type-1 atoms in an `Atoms` section".into());
+    }
+    atoms.sort_by_key(|a| a.0);
+    Ok(atoms
+        .into_iter()
+        .map(|(id, mut g)| {
+            if let Some(&[vx, vy, w]) = vel.get(&id) {
+                (g.vx, g.vy, g.omega) = (vx, vy, w);
+            }
+            g
+        })
+        .collect())
+}
+
 pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
     let ctx = Ctx { file: path };
     let dt = ctx.positive("dt", raw.dt)?;
@@ -601,15 +670,32 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
 
     let grains = match g {
         None => GrainSet::Listed(Vec::new()),
-        Some(g) if !g.list.is_empty() => {
+        Some(g) if !g.list.is_empty() || g.data.is_some() => {
             if g.count.is_some() || g.packing.is_some() {
                 return Err(ctx.err(
                     "grains.list",
-                    "give either `count`/`packing` (generated) or [[grains.list]] entries, not both",
+                    "give either `count`/`packing` (generated) or [[grains.list]] entries / \
+                     `grains.data`, not both",
                 ));
             }
-            let mut list = Vec::with_capacity(g.list.len());
-            for (i, e) in g.list.iter().enumerate() {
+            let from_data;
+            let entries = match &g.data {
+                Some(_) if !g.list.is_empty() => {
+                    return Err(ctx.err(
+                        "grains.data",
+                        "give either [[grains.list]] entries or `grains.data`, not both",
+                    ))
+                }
+                Some(d) => {
+                    let file = path.parent().unwrap_or(Path::new(".")).join(d);
+                    from_data = read_data_grains(&file)
+                        .map_err(|m| ctx.err("grains.data", format!("{}: {m}", file.display())))?;
+                    &from_data
+                }
+                None => &g.list,
+            };
+            let mut list = Vec::with_capacity(entries.len());
+            for (i, e) in entries.iter().enumerate() {
                 let f = format!("grains.list[{i}]");
                 let d = ctx.positive(&format!("{f}.diameter"), e.diameter.unwrap_or(mean_d))?;
                 let x = ctx.finite(&format!("{f}.x"), e.x)?;

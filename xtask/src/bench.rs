@@ -7,7 +7,8 @@
 //!   then the flowing stop at δ = 0.4);
 //! - `thick-5k`: the 5,100-grain thick layer after its 20 τ settle
 //!   (scenes/bench/thick-settle.toml, settled once natively; the final state is
-//!   written as a listed-grains scene, target/bench/scenes/thick-5k.toml, which
+//!   written as a data file read by a scene (`grains.data`,
+//!   target/bench/scenes/thick-5k.{toml,data}), which
 //!   both engines start from; `--prepare` redoes it);
 //! - `thick-20k`: that settled state tiled 4 times along x (20,000 free grains,
 //!   Lx = 200).
@@ -55,9 +56,62 @@ fn settle(scene: &Scene) -> System {
     sys
 }
 
-/// A listed-grains scene holding the free grains of `sys` (tiled `tile` times
-/// along x), plates at their final heights, and a single hold of `steps`.
-fn listed_scene(prep: &Path, sys: &System, tile: usize, steps: u64, name: &str) -> Result<String> {
+/// A LAMMPS data file (`atom_style sphere`) of the free grains of `sys`,
+/// tiled `tile` times along x (read back through `grains.data`).
+fn data_file(sys: &System, tile: usize, lx0: f64) -> String {
+    use std::fmt::Write as _;
+    let g = &sys.grains;
+    let num = granflow::reference::num;
+    let free: Vec<usize> = (0..g.len())
+        .filter(|&i| g.group[i] == granflow::engine::Group::Free)
+        .collect();
+    let mut s = String::from("LAMMPS data file written by cargo xtask bench (settled state)\n\n");
+    let _ = writeln!(s, "{} atoms\n1 atom types\n", free.len() * tile);
+    let _ = writeln!(s, "0.0 {} xlo xhi\n", num(lx0 * tile as f64));
+    s.push_str("Atoms # sphere\n\n");
+    let mut id = 0;
+    for k in 0..tile {
+        for &i in &free {
+            id += 1;
+            let r = g.radius[i];
+            let rho = granflow::reference::lammps::exact_density(g.mass[i], r);
+            let _ = writeln!(
+                s,
+                "{id} 1 {} {} {} {} 0.0",
+                num(2.0 * r),
+                num(rho),
+                num(g.x[i].x + k as f64 * lx0),
+                num(g.x[i].y)
+            );
+        }
+    }
+    s.push_str("\nVelocities\n\n");
+    id = 0;
+    for _ in 0..tile {
+        for &i in &free {
+            id += 1;
+            let _ = writeln!(
+                s,
+                "{id} {} {} 0.0 0.0 0.0 {}",
+                num(g.v[i].x),
+                num(g.v[i].y),
+                num(g.omega[i])
+            );
+        }
+    }
+    s
+}
+
+/// A scene whose grains are `data` (the free grains of `sys`, tiled `tile`
+/// times along x), plates at their final heights, and a single hold of `steps`.
+fn listed_scene(
+    prep: &Path,
+    sys: &System,
+    tile: usize,
+    steps: u64,
+    name: &str,
+    data: &str,
+) -> Result<String> {
     let resolved = Scene::resolved_text(prep)?;
     let mut v: toml::Value = toml::from_str(&resolved)?;
     let scene = Scene::load(prep)?;
@@ -70,22 +124,6 @@ fn listed_scene(prep: &Path, sys: &System, tile: usize, steps: u64, name: &str) 
         .context("[box]")?;
     bx.insert("lx".into(), toml::Value::Float(lx0 * tile as f64));
     let g = &sys.grains;
-    let mut list = Vec::new();
-    for k in 0..tile {
-        for i in 0..g.len() {
-            if g.group[i] != granflow::engine::Group::Free {
-                continue;
-            }
-            let mut e = toml::map::Map::new();
-            e.insert("x".into(), toml::Value::Float(g.x[i].x + k as f64 * lx0));
-            e.insert("y".into(), toml::Value::Float(g.x[i].y));
-            e.insert("diameter".into(), toml::Value::Float(2.0 * g.radius[i]));
-            e.insert("vx".into(), toml::Value::Float(g.v[i].x));
-            e.insert("vy".into(), toml::Value::Float(g.v[i].y));
-            e.insert("omega".into(), toml::Value::Float(g.omega[i]));
-            list.push(toml::Value::Table(e));
-        }
-    }
     let gr = t
         .get_mut("grains")
         .and_then(|b| b.as_table_mut())
@@ -93,7 +131,7 @@ fn listed_scene(prep: &Path, sys: &System, tile: usize, steps: u64, name: &str) 
     for key in ["count", "packing", "placement", "region_y", "velocity"] {
         gr.remove(key);
     }
-    gr.insert("list".into(), toml::Value::Array(list));
+    gr.insert("data".into(), toml::Value::String(data.into()));
     let plates = t
         .get_mut("plates")
         .and_then(|p| p.as_array_mut())
@@ -145,8 +183,10 @@ fn prepare(root: &Path, dir: &Path) -> Result<()> {
         ("thick-5k.toml", 1, THICK_BENCH_STEPS),
         ("thick-20k.toml", 4, THICK_20K_STEPS),
     ] {
-        let name = format!("bench-{}", file.trim_end_matches(".toml"));
-        let text = listed_scene(&prep, &sys, tile, steps, &name)?;
+        let stem = file.trim_end_matches(".toml");
+        let data = format!("{stem}.data");
+        std::fs::write(dir.join(&data), data_file(&sys, tile, scene.domain.lx))?;
+        let text = listed_scene(&prep, &sys, tile, steps, &format!("bench-{stem}"), &data)?;
         std::fs::write(dir.join(file), text)?;
     }
     Ok(())
