@@ -57,7 +57,7 @@ pub struct ContactForce {
 /// v_tr·dt and projected onto the tangent plane only when `update` is true
 /// (LAMMPS skips both in the setup call that starts every `run`), and
 /// rescaled by the Coulomb cap in either case.
-#[inline]
+#[inline(always)]
 pub fn hooke_history(
     p: &ContactParams,
     k: &Kinematics,

@@ -169,6 +169,41 @@ pub struct System {
     /// Counters.
     pub stats: Stats,
     x_at_build: Vec<Vector>,
+    /// Per-grain integration constants (dt/2 / m and dt/2 / (κ r² m)),
+    /// computed once with the same expressions the integrator used per step.
+    consts: Integration,
+    /// Largest squared displacement since the last build, measured by the
+    /// position update of the current step (the rebuild test).
+    moved_sq: f64,
+}
+
+/// Per-grain constants of the velocity-Verlet half kicks.
+#[derive(Debug, Clone, Default)]
+struct Integration {
+    /// Free grains are `0..n_free` (plates follow).
+    n_free: usize,
+    /// dtf / m.
+    dtfm: Vec<f64>,
+    /// dtf / κ / (r r m).
+    dtirotate: Vec<f64>,
+}
+
+impl Integration {
+    fn new(g: &Grains, dt: f64) -> Self {
+        let dtf = 0.5 * dt;
+        let dtfrotate = dtf / INERTIA_FACTOR;
+        let n_free = g.group.iter().take_while(|gr| **gr == Group::Free).count();
+        Self {
+            n_free,
+            dtfm: g.mass.iter().map(|m| dtf / m).collect(),
+            dtirotate: g
+                .radius
+                .iter()
+                .zip(&g.mass)
+                .map(|(r, m)| dtfrotate / (r * r * m))
+                .collect(),
+        }
+    }
 }
 
 impl System {
@@ -218,7 +253,13 @@ impl System {
             delta: 0.0,
             stats: Stats::default(),
             x_at_build: Vec::new(),
+            consts: Integration::default(),
+            moved_sq: 0.0,
         };
+        sys.consts = Integration::new(&sys.grains, sys.params.dt);
+        debug_assert!(sys.grains.group[sys.consts.n_free..]
+            .iter()
+            .all(|g| *g != Group::Free));
         // prescribed velocities hold from the start
         for plate in &sys.plates {
             for c in 0..2 {
@@ -258,14 +299,11 @@ impl System {
         self.final_integrate();
     }
 
+    /// Any grain moved more than skin/2 since the last build (the largest
+    /// squared displacement comes from the position update of this step).
     fn needs_rebuild(&self) -> bool {
         let lim = 0.25 * self.params.skin * self.params.skin;
-        let geo = &self.params.geo;
-        self.grains
-            .x
-            .iter()
-            .zip(&self.x_at_build)
-            .any(|(x, x0)| geo.delta(x, x0).norm_squared() > lim)
+        self.moved_sq > lim
     }
 
     fn rebuild_neighbors(&mut self) {
@@ -274,31 +312,41 @@ impl System {
         self.contacts.rebuild(pairs);
         self.x_at_build.clear();
         self.x_at_build.extend_from_slice(&self.grains.x);
+        self.moved_sq = 0.0;
         self.stats.rebuilds += 1;
     }
 
     fn initial_integrate(&mut self) {
         let dt = self.params.dt;
-        let dtf = 0.5 * dt;
-        let dtfrotate = dtf / INERTIA_FACTOR;
         let g = &mut self.grains;
         let geo = self.params.geo;
-        for i in 0..g.len() {
-            if g.group[i] != Group::Free {
-                continue;
-            }
+        let c = &self.consts;
+        let x0 = &self.x_at_build;
+        // the rebuild test's displacement (min image from the build
+        // position), fused into the position update
+        let mut moved: f64 = 0.0;
+        let nf = c.n_free;
+        for ((((x, v), f), (w, t)), (&dtfm, &dtirotate)) in g.x[..nf]
+            .iter_mut()
+            .zip(&mut g.v[..nf])
+            .zip(&g.f[..nf])
+            .zip(g.omega[..nf].iter_mut().zip(&g.torque[..nf]))
+            .zip(c.dtfm[..nf].iter().zip(&c.dtirotate[..nf]))
+        {
             // fix nve/sphere disc
-            let dtfm = dtf / g.mass[i];
-            g.v[i] += g.f[i] * dtfm;
-            g.x[i] += g.v[i] * dt;
-            let dtirotate = dtfrotate / (g.radius[i] * g.radius[i] * g.mass[i]);
-            g.omega[i] += dtirotate * g.torque[i];
-            geo.wrap(&mut g.x[i]);
+            *v += f * dtfm;
+            *x += *v * dt;
+            *w += dtirotate * t;
+            geo.wrap(x);
+        }
+        for (x, b) in g.x[..nf].iter().zip(&x0[..nf]) {
+            let d = geo.delta(x, b).norm_squared();
+            moved = if d > moved { d } else { moved };
         }
         for plate in &self.plates {
             let elapsed = (self.step - plate.origin_step) as f64 * dt;
             for (k, i) in plate.range.clone().enumerate() {
-                let dtfm = dtf / g.mass[i];
+                let dtfm = c.dtfm[i];
                 for c in 0..2 {
                     match plate.spec.drive[c] {
                         // fix move linear: x = x_origin + V·(t − t_origin)
@@ -319,26 +367,29 @@ impl System {
                     }
                 }
                 geo.wrap(&mut g.x[i]);
+                let d = geo.delta(&g.x[i], &x0[i]).norm_squared();
+                moved = if d > moved { d } else { moved };
             }
         }
+        self.moved_sq = moved;
     }
 
     fn final_integrate(&mut self) {
-        let dtf = 0.5 * self.params.dt;
-        let dtfrotate = dtf / INERTIA_FACTOR;
         let g = &mut self.grains;
-        for i in 0..g.len() {
-            if g.group[i] != Group::Free {
-                continue;
-            }
-            let dtfm = dtf / g.mass[i];
-            g.v[i] += g.f[i] * dtfm;
-            let dtirotate = dtfrotate / (g.radius[i] * g.radius[i] * g.mass[i]);
-            g.omega[i] += dtirotate * g.torque[i];
+        let c = &self.consts;
+        let nf = c.n_free;
+        for (((v, f), (w, t)), (&dtfm, &dtirotate)) in g.v[..nf]
+            .iter_mut()
+            .zip(&g.f[..nf])
+            .zip(g.omega[..nf].iter_mut().zip(&g.torque[..nf]))
+            .zip(c.dtfm[..nf].iter().zip(&c.dtirotate[..nf]))
+        {
+            *v += f * dtfm;
+            *w += dtirotate * t;
         }
         for plate in &self.plates {
             for i in plate.range.clone() {
-                let dtfm = dtf / g.mass[i];
+                let dtfm = c.dtfm[i];
                 for c in 0..2 {
                     if !matches!(plate.spec.drive[c], Drive::Velocity(_)) {
                         g.v[i][c] += dtfm * g.f[i][c];
@@ -357,10 +408,9 @@ impl System {
         self.stats.max_overlap_ratio =
             pair_forces(g, &mut self.contacts, &self.params, self.step, update);
         if let Some(gmag) = self.params.gravity {
-            for i in 0..g.len() {
-                if g.group[i] == Group::Free {
-                    g.f[i].y += g.mass[i] * -gmag;
-                }
+            let nf = self.consts.n_free;
+            for (f, m) in g.f[..nf].iter_mut().zip(&g.mass[..nf]) {
+                f.y += m * -gmag;
             }
         }
         if let Some(w) = &self.params.walls {
@@ -442,6 +492,10 @@ fn pair_forces(
     let p = params.contact;
     let dt = params.dt;
     let geo = params.geo;
+    // forces and torques are gathered into these (moved out of `g` so that the
+    // evaluation can borrow the rest of the grains)
+    let mut f = std::mem::take(&mut g.f);
+    let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
     let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot| {
         let (i, j) = (i as usize, j as usize);
@@ -454,11 +508,15 @@ fn pair_forces(
             // contactDistanceFactor·radsum = radsum): the shear survives until
             // the next neighbour rebuild (see `Contacts::rebuild`), and a pair
             // touching again before that starts from it.
-            if p.model == ContactModel::LammpsHooke {
+            // (stores only when something changes: most candidate pairs are
+            // apart and already reset)
+            if p.model == ContactModel::LammpsHooke && slot.shear != Vector::zeros() {
                 slot.shear = Vector::zeros();
             }
-            slot.start = NOT_TOUCHING;
-            return;
+            if slot.start != NOT_TOUCHING {
+                slot.start = NOT_TOUCHING;
+            }
+            return false;
         }
         if slot.start == NOT_TOUCHING {
             slot.start = step;
@@ -477,7 +535,7 @@ fn pair_forces(
                 mass_j: mj,
             };
             slot.out = liggghts_hooke(mat, p.mu, p.limit_damping, &s, &mut slot.shear, dt, update);
-            return;
+            return true;
         }
         let r = rsq.sqrt();
         let k = Kinematics {
@@ -491,34 +549,47 @@ fn pair_forces(
             radius_j: gr.radius[j],
         };
         slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
+        true
     };
-    if contacts.pairs.len() >= PARALLEL_PAIRS {
+    let mut deepest = 0.0;
+    if contacts.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1 {
         contacts
             .pairs
             .par_iter()
             .zip(contacts.slots.par_iter_mut())
             .with_min_len(1024)
-            .for_each(|(pr, s)| eval(pr, s));
-    } else {
-        contacts
-            .pairs
-            .iter()
-            .zip(contacts.slots.iter_mut())
-            .for_each(|(pr, s)| eval(pr, s));
-    }
-    // deterministic gather in pair order
-    let mut deepest = 0.0;
-    for (&(i, j), s) in contacts.pairs.iter().zip(&contacts.slots) {
-        if !s.touching() {
-            continue;
+            .for_each(|(pr, s)| {
+                eval(pr, s);
+            });
+        // deterministic gather in pair order
+        for (&(i, j), s) in contacts.pairs.iter().zip(&contacts.slots) {
+            if !s.touching() {
+                continue;
+            }
+            let (i, j) = (i as usize, j as usize);
+            f[i] += s.out.force;
+            f[j] -= s.out.force;
+            torque[i] -= s.out.lever_i * s.out.n_cross_fs;
+            torque[j] -= s.out.lever_j * s.out.n_cross_fs;
+            deepest = max_nan(deepest, s.out.overlap / gr.radius[i].min(gr.radius[j]));
         }
-        let (i, j) = (i as usize, j as usize);
-        g.f[i] += s.out.force;
-        g.f[j] -= s.out.force;
-        g.torque[i] -= s.out.lever_i * s.out.n_cross_fs;
-        g.torque[j] -= s.out.lever_j * s.out.n_cross_fs;
-        deepest = max_nan(deepest, s.out.overlap / g.radius[i].min(g.radius[j]));
+    } else {
+        // serial: evaluate and gather in one pass, in pair order (the same
+        // sums in the same order as the two-pass path)
+        for (pr, s) in contacts.pairs.iter().zip(contacts.slots.iter_mut()) {
+            if !eval(pr, s) {
+                continue;
+            }
+            let (i, j) = (pr.0 as usize, pr.1 as usize);
+            f[i] += s.out.force;
+            f[j] -= s.out.force;
+            torque[i] -= s.out.lever_i * s.out.n_cross_fs;
+            torque[j] -= s.out.lever_j * s.out.n_cross_fs;
+            deepest = max_nan(deepest, s.out.overlap / gr.radius[i].min(gr.radius[j]));
+        }
     }
+    g.f = f;
+    g.torque = torque;
     deepest
 }
 
