@@ -62,6 +62,17 @@ pub struct Contacts {
     pub pairs: Vec<(u32, u32)>,
     /// One slot per pair.
     pub slots: Vec<PairSlot>,
+    /// Grain-major index of the pair list for the parallel gather: the
+    /// pairs with first grain i are `pairs[first[i]..first[i + 1]]`; the
+    /// pairs with second grain j are `second[second_start[j]..second_start[j + 1]]`
+    /// (pair indices, increasing). Rebuilt with the list ([`Contacts::reindex`]).
+    first: Vec<u32>,
+    second_start: Vec<u32>,
+    second: Vec<u32>,
+    /// Per pair: the slot holds history or contact state (touching, or a
+    /// kept shear); false means it is in its reset state and an apart pair
+    /// needs no work. After a force evaluation it equals `touching()`.
+    active: Vec<bool>,
 }
 
 impl Contacts {
@@ -85,6 +96,48 @@ impl Contacts {
         }
         self.pairs = new_pairs;
         self.slots = slots;
+    }
+
+    /// Rebuild the grain-major index of the pair list for `n` grains
+    /// (a counting sort: no allocation once the buffers have grown).
+    pub fn reindex(&mut self, n: usize) {
+        self.active.clear();
+        self.active.extend(
+            self.slots
+                .iter()
+                .map(|s| s.touching() || s.shear != Vector::zeros()),
+        );
+        self.first.clear();
+        self.first.resize(n + 1, 0);
+        self.second_start.clear();
+        self.second_start.resize(n + 1, 0);
+        for &(i, j) in &self.pairs {
+            self.first[i as usize + 1] += 1;
+            self.second_start[j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            self.first[k + 1] += self.first[k];
+            self.second_start[k + 1] += self.second_start[k];
+        }
+        self.second.clear();
+        self.second.resize(self.pairs.len(), 0);
+        // fill in pair order: each grain's entries come out increasing
+        let mut fill = std::mem::take(&mut self.first);
+        fill.copy_from_slice(&self.second_start);
+        for (k, &(_, j)) in self.pairs.iter().enumerate() {
+            let at = &mut fill[j as usize];
+            self.second[*at as usize] = k as u32;
+            *at += 1;
+        }
+        // recompute `first` in the buffer that served as `fill`
+        fill.iter_mut().for_each(|v| *v = 0);
+        for &(i, _) in &self.pairs {
+            fill[i as usize + 1] += 1;
+        }
+        for k in 0..n {
+            fill[k + 1] += fill[k];
+        }
+        self.first = fill;
     }
 
     /// Number of touching pairs.
@@ -310,6 +363,7 @@ impl System {
         let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
         neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
         self.contacts.rebuild(pairs);
+        self.contacts.reindex(self.grains.len());
         self.x_at_build.clear();
         self.x_at_build.extend_from_slice(&self.grains.x);
         self.moved_sq = 0.0;
@@ -497,27 +551,29 @@ fn pair_forces(
     let mut f = std::mem::take(&mut g.f);
     let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
-    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot| {
+    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot, active: &mut bool| {
         let (i, j) = (i as usize, j as usize);
         let del = geo.delta(&gr.x[i], &gr.x[j]);
         let rsq = del.norm_squared();
         let radsum = gr.radius[i] + gr.radius[j];
         if rsq >= radsum * radsum {
+            if !*active {
+                // apart and already reset: the slot is not even read
+                return false;
+            }
+            *active = false;
             // out of contact: the only reset of the history in LAMMPS. LIGGGHTS
             // 3.8 keeps it (its reset, `surfacesClose`, only runs inside
             // contactDistanceFactor·radsum = radsum): the shear survives until
             // the next neighbour rebuild (see `Contacts::rebuild`), and a pair
             // touching again before that starts from it.
-            // (stores only when something changes: most candidate pairs are
-            // apart and already reset)
-            if p.model == ContactModel::LammpsHooke && slot.shear != Vector::zeros() {
+            if p.model == ContactModel::LammpsHooke {
                 slot.shear = Vector::zeros();
             }
-            if slot.start != NOT_TOUCHING {
-                slot.start = NOT_TOUCHING;
-            }
+            slot.start = NOT_TOUCHING;
             return false;
         }
+        *active = true;
         if slot.start == NOT_TOUCHING {
             slot.start = step;
         }
@@ -553,31 +609,55 @@ fn pair_forces(
     };
     let mut deepest = 0.0;
     if contacts.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1 {
-        contacts
+        deepest = contacts
             .pairs
             .par_iter()
             .zip(contacts.slots.par_iter_mut())
+            .zip(contacts.active.par_iter_mut())
             .with_min_len(1024)
-            .for_each(|(pr, s)| {
-                eval(pr, s);
+            .map(|((pr, s), a)| {
+                if eval(pr, s, a) {
+                    let (i, j) = (pr.0 as usize, pr.1 as usize);
+                    s.out.overlap / gr.radius[i].min(gr.radius[j])
+                } else {
+                    0.0
+                }
+            })
+            .reduce(|| 0.0, max_nan);
+        // Deterministic gather, parallel over grains: grain i adds its pairs
+        // in pair order (first those (k, i), k < i, then those (i, j)), the
+        // order of the serial gather, so every sum is the same to the bit.
+        let c: &Contacts = contacts;
+        f.par_iter_mut()
+            .zip(torque.par_iter_mut())
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, (fi, ti))| {
+                for &k in &c.second[c.second_start[i] as usize..c.second_start[i + 1] as usize] {
+                    if c.active[k as usize] {
+                        let s = &c.slots[k as usize];
+                        *fi -= s.out.force;
+                        *ti -= s.out.lever_j * s.out.n_cross_fs;
+                    }
+                }
+                let range = c.first[i] as usize..c.first[i + 1] as usize;
+                for (s, &a) in c.slots[range.clone()].iter().zip(&c.active[range]) {
+                    if a {
+                        *fi += s.out.force;
+                        *ti -= s.out.lever_i * s.out.n_cross_fs;
+                    }
+                }
             });
-        // deterministic gather in pair order
-        for (&(i, j), s) in contacts.pairs.iter().zip(&contacts.slots) {
-            if !s.touching() {
-                continue;
-            }
-            let (i, j) = (i as usize, j as usize);
-            f[i] += s.out.force;
-            f[j] -= s.out.force;
-            torque[i] -= s.out.lever_i * s.out.n_cross_fs;
-            torque[j] -= s.out.lever_j * s.out.n_cross_fs;
-            deepest = max_nan(deepest, s.out.overlap / gr.radius[i].min(gr.radius[j]));
-        }
     } else {
         // serial: evaluate and gather in one pass, in pair order (the same
         // sums in the same order as the two-pass path)
-        for (pr, s) in contacts.pairs.iter().zip(contacts.slots.iter_mut()) {
-            if !eval(pr, s) {
+        for ((pr, s), a) in contacts
+            .pairs
+            .iter()
+            .zip(contacts.slots.iter_mut())
+            .zip(contacts.active.iter_mut())
+        {
+            if !eval(pr, s, a) {
                 continue;
             }
             let (i, j) = (pr.0 as usize, pr.1 as usize);
