@@ -551,6 +551,41 @@ fn pair_forces(
     let mut f = std::mem::take(&mut g.f);
     let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
+    // the contact law of a touching pair (out of line: the loops below stay
+    // small for the apart pairs, the majority)
+    let touch = |i: usize, j: usize, del: Vector, rsq: f64, radsum: f64, slot: &mut PairSlot| {
+        if slot.start == NOT_TOUCHING {
+            slot.start = step;
+        }
+        let (mi, mj) = (gr.mass[i], gr.mass[j]);
+        if let ContactModel::LiggghtsHooke(mat) = &p.model {
+            let s = PairState {
+                del,
+                rsq,
+                radius_i: gr.radius[i],
+                radius_j: gr.radius[j],
+                v_rel: gr.v[i] - gr.v[j],
+                omega_i: gr.omega[i],
+                omega_j: gr.omega[j],
+                mass_i: mi,
+                mass_j: mj,
+            };
+            slot.out = liggghts_hooke(mat, p.mu, p.limit_damping, &s, &mut slot.shear, dt, update);
+            return;
+        }
+        let r = rsq.sqrt();
+        let k = Kinematics {
+            del,
+            rsq,
+            radsum,
+            v_rel: gr.v[i] - gr.v[j],
+            wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
+            meff: mi * mj / (mi + mj),
+            radius_i: gr.radius[i],
+            radius_j: gr.radius[j],
+        };
+        slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
+    };
     let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot, active: &mut bool| {
         let (i, j) = (i as usize, j as usize);
         let del = geo.delta(&gr.x[i], &gr.x[j]);
@@ -574,37 +609,7 @@ fn pair_forces(
             return false;
         }
         *active = true;
-        if slot.start == NOT_TOUCHING {
-            slot.start = step;
-        }
-        let (mi, mj) = (gr.mass[i], gr.mass[j]);
-        if let ContactModel::LiggghtsHooke(mat) = &p.model {
-            let s = PairState {
-                del,
-                rsq,
-                radius_i: gr.radius[i],
-                radius_j: gr.radius[j],
-                v_rel: gr.v[i] - gr.v[j],
-                omega_i: gr.omega[i],
-                omega_j: gr.omega[j],
-                mass_i: mi,
-                mass_j: mj,
-            };
-            slot.out = liggghts_hooke(mat, p.mu, p.limit_damping, &s, &mut slot.shear, dt, update);
-            return true;
-        }
-        let r = rsq.sqrt();
-        let k = Kinematics {
-            del,
-            rsq,
-            radsum,
-            v_rel: gr.v[i] - gr.v[j],
-            wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
-            meff: mi * mj / (mi + mj),
-            radius_i: gr.radius[i],
-            radius_j: gr.radius[j],
-        };
-        slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
+        touch(i, j, del, rsq, radsum, slot);
         true
     };
     let mut deepest = 0.0;

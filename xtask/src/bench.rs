@@ -176,7 +176,9 @@ fn prepare(root: &Path, dir: &Path) -> Result<()> {
         scene.total_steps()
     );
     let t = Instant::now();
-    let sys = settle(&scene);
+    // one thread: the fused serial path (the state is the same for any count)
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let sys = pool.install(|| settle(&scene));
     eprintln!("bench: settled in {:.1} s", t.elapsed().as_secs_f64());
     std::fs::create_dir_all(dir)?;
     for (file, tile, steps) in [
