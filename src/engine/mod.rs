@@ -98,8 +98,9 @@ impl Contacts {
         self.slots = slots;
     }
 
-    /// Rebuild the grain-major index of the pair list for `n` grains
-    /// (a counting sort: no allocation once the buffers have grown).
+    /// Rebuild the grain-major index of the pair list for `n` grains (a
+    /// counting sort) and the active flags from the slots. Called after every
+    /// change of the pair list (rebuild, checkpoint restore).
     pub fn reindex(&mut self, n: usize) {
         self.active.clear();
         self.active.extend(
@@ -119,25 +120,15 @@ impl Contacts {
             self.first[k + 1] += self.first[k];
             self.second_start[k + 1] += self.second_start[k];
         }
+        // fill in pair order: each grain's entries come out increasing
         self.second.clear();
         self.second.resize(self.pairs.len(), 0);
-        // fill in pair order: each grain's entries come out increasing
-        let mut fill = std::mem::take(&mut self.first);
-        fill.copy_from_slice(&self.second_start);
+        let mut fill = self.second_start.clone();
         for (k, &(_, j)) in self.pairs.iter().enumerate() {
             let at = &mut fill[j as usize];
             self.second[*at as usize] = k as u32;
             *at += 1;
         }
-        // recompute `first` in the buffer that served as `fill`
-        fill.iter_mut().for_each(|v| *v = 0);
-        for &(i, _) in &self.pairs {
-            fill[i as usize + 1] += 1;
-        }
-        for k in 0..n {
-            fill[k + 1] += fill[k];
-        }
-        self.first = fill;
     }
 
     /// Number of touching pairs.
@@ -757,6 +748,41 @@ fn plate_forces(g: &mut Grains, plates: &[PlateBody], delta: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grain_major_index_lists_every_pair_of_a_grain_in_pair_order() {
+        let mut rng = crate::rng::SplitMix64::new(7);
+        let n = 40;
+        let mut pairs = Vec::new();
+        for i in 0..n as u32 {
+            for j in i + 1..n as u32 {
+                if rng.range(0.0, 1.0) < 0.2 {
+                    pairs.push((i, j));
+                }
+            }
+        }
+        let mut c = Contacts {
+            slots: vec![PairSlot::default(); pairs.len()],
+            pairs,
+            ..Contacts::default()
+        };
+        c.slots[3].start = 5;
+        c.reindex(n);
+        assert!(c.active[3] && c.active.iter().filter(|a| **a).count() == 1);
+        for g in 0..n {
+            let as_second: Vec<u32> =
+                c.second[c.second_start[g] as usize..c.second_start[g + 1] as usize].to_vec();
+            let expect: Vec<u32> = (0..c.pairs.len() as u32)
+                .filter(|&k| c.pairs[k as usize].1 as usize == g)
+                .collect();
+            assert_eq!(as_second, expect);
+            let as_first: Vec<usize> = (c.first[g] as usize..c.first[g + 1] as usize).collect();
+            let expect: Vec<usize> = (0..c.pairs.len())
+                .filter(|&k| c.pairs[k].0 as usize == g)
+                .collect();
+            assert_eq!(as_first, expect);
+        }
+    }
 
     /// Regression: a plate pulled at prescribed velocity travelled more than
     /// one box length and stayed outside [0, lx) (wrap subtracted one period).
