@@ -299,7 +299,7 @@ fn best(mut f: impl FnMut() -> Result<Measured>) -> Result<Measured> {
     let mut best: Option<Measured> = None;
     for _ in 0..REPEAT {
         let m = f()?;
-        if best.as_ref().map_or(true, |b| m.loop_s < b.loop_s) {
+        if best.as_ref().is_none_or(|b| m.loop_s < b.loop_s) {
             best = Some(m);
         }
     }
