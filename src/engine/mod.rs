@@ -73,6 +73,8 @@ pub struct Contacts {
     /// kept shear); false means it is in its reset state and an apart pair
     /// needs no work. After a force evaluation it equals `touching()`.
     active: Vec<bool>,
+    /// Per pair: (r_i + r_j)², the contact test's threshold.
+    cut_sq: Vec<f64>,
 }
 
 impl Contacts {
@@ -101,7 +103,13 @@ impl Contacts {
     /// Rebuild the grain-major index of the pair list for `n` grains (a
     /// counting sort) and the active flags from the slots. Called after every
     /// change of the pair list (rebuild, checkpoint restore).
-    pub fn reindex(&mut self, n: usize) {
+    pub fn reindex(&mut self, radius: &[f64]) {
+        let n = radius.len();
+        self.cut_sq.clear();
+        self.cut_sq.extend(self.pairs.iter().map(|&(i, j)| {
+            let radsum = radius[i as usize] + radius[j as usize];
+            radsum * radsum
+        }));
         self.active.clear();
         self.active.extend(
             self.slots
@@ -354,7 +362,7 @@ impl System {
         let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
         neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
         self.contacts.rebuild(pairs);
-        self.contacts.reindex(self.grains.len());
+        self.contacts.reindex(&self.grains.radius);
         self.x_at_build.clear();
         self.x_at_build.extend_from_slice(&self.grains.x);
         self.moved_sq = 0.0;
@@ -577,12 +585,11 @@ fn pair_forces(
         };
         slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
     };
-    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot, active: &mut bool| {
+    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot, active: &mut bool, cut_sq: f64| {
         let (i, j) = (i as usize, j as usize);
         let del = geo.delta(&gr.x[i], &gr.x[j]);
         let rsq = del.norm_squared();
-        let radsum = gr.radius[i] + gr.radius[j];
-        if rsq >= radsum * radsum {
+        if rsq >= cut_sq {
             if !*active {
                 // apart and already reset: the slot is not even read
                 return false;
@@ -600,7 +607,7 @@ fn pair_forces(
             return false;
         }
         *active = true;
-        touch(i, j, del, rsq, radsum, slot);
+        touch(i, j, del, rsq, gr.radius[i] + gr.radius[j], slot);
         true
     };
     let mut deepest = 0.0;
@@ -610,9 +617,10 @@ fn pair_forces(
             .par_iter()
             .zip(contacts.slots.par_iter_mut())
             .zip(contacts.active.par_iter_mut())
+            .zip(contacts.cut_sq.par_iter())
             .with_min_len(1024)
-            .map(|((pr, s), a)| {
-                if eval(pr, s, a) {
+            .map(|(((pr, s), a), &cut)| {
+                if eval(pr, s, a, cut) {
                     let (i, j) = (pr.0 as usize, pr.1 as usize);
                     s.out.overlap / gr.radius[i].min(gr.radius[j])
                 } else {
@@ -647,13 +655,14 @@ fn pair_forces(
     } else {
         // serial: evaluate and gather in one pass, in pair order (the same
         // sums in the same order as the two-pass path)
-        for ((pr, s), a) in contacts
+        for (((pr, s), a), cut) in contacts
             .pairs
             .iter()
             .zip(contacts.slots.iter_mut())
             .zip(contacts.active.iter_mut())
+            .zip(&contacts.cut_sq)
         {
-            if !eval(pr, s, a) {
+            if !eval(pr, s, a, *cut) {
                 continue;
             }
             let (i, j) = (pr.0 as usize, pr.1 as usize);
@@ -767,7 +776,7 @@ mod tests {
             ..Contacts::default()
         };
         c.slots[3].start = 5;
-        c.reindex(n);
+        c.reindex(&vec![0.5; n]);
         assert!(c.active[3] && c.active.iter().filter(|a| **a).count() == 1);
         for g in 0..n {
             let as_second: Vec<u32> =
