@@ -62,6 +62,19 @@ pub struct Contacts {
     pub pairs: Vec<(u32, u32)>,
     /// One slot per pair.
     pub slots: Vec<PairSlot>,
+    /// Grain-major index of the pair list for the parallel gather: the
+    /// pairs with first grain i are `pairs[first[i]..first[i + 1]]`; the
+    /// pairs with second grain j are `second[second_start[j]..second_start[j + 1]]`
+    /// (pair indices, increasing). Rebuilt with the list ([`Contacts::reindex`]).
+    first: Vec<u32>,
+    second_start: Vec<u32>,
+    second: Vec<u32>,
+    /// Per pair: the slot holds history or contact state (touching, or a
+    /// kept shear); false means it is in its reset state and an apart pair
+    /// needs no work. After a force evaluation it equals `touching()`.
+    active: Vec<bool>,
+    /// Per pair: (r_i + r_j)², the contact test's threshold.
+    cut_sq: Vec<f64>,
 }
 
 impl Contacts {
@@ -85,6 +98,45 @@ impl Contacts {
         }
         self.pairs = new_pairs;
         self.slots = slots;
+    }
+
+    /// Rebuild the grain-major index of the pair list for `n` grains (a
+    /// counting sort) and the active flags from the slots. Called after every
+    /// change of the pair list (rebuild, checkpoint restore).
+    pub fn reindex(&mut self, radius: &[f64]) {
+        let n = radius.len();
+        self.cut_sq.clear();
+        self.cut_sq.extend(self.pairs.iter().map(|&(i, j)| {
+            let radsum = radius[i as usize] + radius[j as usize];
+            radsum * radsum
+        }));
+        self.active.clear();
+        self.active.extend(
+            self.slots
+                .iter()
+                .map(|s| s.touching() || s.shear != Vector::zeros()),
+        );
+        self.first.clear();
+        self.first.resize(n + 1, 0);
+        self.second_start.clear();
+        self.second_start.resize(n + 1, 0);
+        for &(i, j) in &self.pairs {
+            self.first[i as usize + 1] += 1;
+            self.second_start[j as usize + 1] += 1;
+        }
+        for k in 0..n {
+            self.first[k + 1] += self.first[k];
+            self.second_start[k + 1] += self.second_start[k];
+        }
+        // fill in pair order: each grain's entries come out increasing
+        self.second.clear();
+        self.second.resize(self.pairs.len(), 0);
+        let mut fill = self.second_start.clone();
+        for (k, &(_, j)) in self.pairs.iter().enumerate() {
+            let at = &mut fill[j as usize];
+            self.second[*at as usize] = k as u32;
+            *at += 1;
+        }
     }
 
     /// Number of touching pairs.
@@ -169,6 +221,41 @@ pub struct System {
     /// Counters.
     pub stats: Stats,
     x_at_build: Vec<Vector>,
+    /// Per-grain integration constants (dt/2 / m and dt/2 / (κ r² m)),
+    /// computed once with the same expressions the integrator used per step.
+    consts: Integration,
+    /// Largest squared displacement since the last build, measured by the
+    /// position update of the current step (the rebuild test).
+    moved_sq: f64,
+}
+
+/// Per-grain constants of the velocity-Verlet half kicks.
+#[derive(Debug, Clone, Default)]
+struct Integration {
+    /// Free grains are `0..n_free` (plates follow).
+    n_free: usize,
+    /// dtf / m.
+    dtfm: Vec<f64>,
+    /// dtf / κ / (r r m).
+    dtirotate: Vec<f64>,
+}
+
+impl Integration {
+    fn new(g: &Grains, dt: f64) -> Self {
+        let dtf = 0.5 * dt;
+        let dtfrotate = dtf / INERTIA_FACTOR;
+        let n_free = g.group.iter().take_while(|gr| **gr == Group::Free).count();
+        Self {
+            n_free,
+            dtfm: g.mass.iter().map(|m| dtf / m).collect(),
+            dtirotate: g
+                .radius
+                .iter()
+                .zip(&g.mass)
+                .map(|(r, m)| dtfrotate / (r * r * m))
+                .collect(),
+        }
+    }
 }
 
 impl System {
@@ -218,7 +305,13 @@ impl System {
             delta: 0.0,
             stats: Stats::default(),
             x_at_build: Vec::new(),
+            consts: Integration::default(),
+            moved_sq: 0.0,
         };
+        sys.consts = Integration::new(&sys.grains, sys.params.dt);
+        debug_assert!(sys.grains.group[sys.consts.n_free..]
+            .iter()
+            .all(|g| *g != Group::Free));
         // prescribed velocities hold from the start
         for plate in &sys.plates {
             for c in 0..2 {
@@ -258,47 +351,55 @@ impl System {
         self.final_integrate();
     }
 
+    /// Any grain moved more than skin/2 since the last build (the largest
+    /// squared displacement comes from the position update of this step).
     fn needs_rebuild(&self) -> bool {
         let lim = 0.25 * self.params.skin * self.params.skin;
-        let geo = &self.params.geo;
-        self.grains
-            .x
-            .iter()
-            .zip(&self.x_at_build)
-            .any(|(x, x0)| geo.delta(x, x0).norm_squared() > lim)
+        self.moved_sq > lim
     }
 
     fn rebuild_neighbors(&mut self) {
         let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
         neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
         self.contacts.rebuild(pairs);
+        self.contacts.reindex(&self.grains.radius);
         self.x_at_build.clear();
         self.x_at_build.extend_from_slice(&self.grains.x);
+        self.moved_sq = 0.0;
         self.stats.rebuilds += 1;
     }
 
     fn initial_integrate(&mut self) {
         let dt = self.params.dt;
-        let dtf = 0.5 * dt;
-        let dtfrotate = dtf / INERTIA_FACTOR;
         let g = &mut self.grains;
         let geo = self.params.geo;
-        for i in 0..g.len() {
-            if g.group[i] != Group::Free {
-                continue;
-            }
+        let c = &self.consts;
+        let x0 = &self.x_at_build;
+        // the rebuild test's displacement (min image from the build
+        // position), fused into the position update
+        let mut moved: f64 = 0.0;
+        let nf = c.n_free;
+        for ((((x, v), f), (w, t)), (&dtfm, &dtirotate)) in g.x[..nf]
+            .iter_mut()
+            .zip(&mut g.v[..nf])
+            .zip(&g.f[..nf])
+            .zip(g.omega[..nf].iter_mut().zip(&g.torque[..nf]))
+            .zip(c.dtfm[..nf].iter().zip(&c.dtirotate[..nf]))
+        {
             // fix nve/sphere disc
-            let dtfm = dtf / g.mass[i];
-            g.v[i] += g.f[i] * dtfm;
-            g.x[i] += g.v[i] * dt;
-            let dtirotate = dtfrotate / (g.radius[i] * g.radius[i] * g.mass[i]);
-            g.omega[i] += dtirotate * g.torque[i];
-            geo.wrap(&mut g.x[i]);
+            *v += f * dtfm;
+            *x += *v * dt;
+            *w += dtirotate * t;
+            geo.wrap(x);
+        }
+        for (x, b) in g.x[..nf].iter().zip(&x0[..nf]) {
+            let d = geo.delta(x, b).norm_squared();
+            moved = if d > moved { d } else { moved };
         }
         for plate in &self.plates {
             let elapsed = (self.step - plate.origin_step) as f64 * dt;
             for (k, i) in plate.range.clone().enumerate() {
-                let dtfm = dtf / g.mass[i];
+                let dtfm = c.dtfm[i];
                 for c in 0..2 {
                     match plate.spec.drive[c] {
                         // fix move linear: x = x_origin + V·(t − t_origin)
@@ -319,26 +420,29 @@ impl System {
                     }
                 }
                 geo.wrap(&mut g.x[i]);
+                let d = geo.delta(&g.x[i], &x0[i]).norm_squared();
+                moved = if d > moved { d } else { moved };
             }
         }
+        self.moved_sq = moved;
     }
 
     fn final_integrate(&mut self) {
-        let dtf = 0.5 * self.params.dt;
-        let dtfrotate = dtf / INERTIA_FACTOR;
         let g = &mut self.grains;
-        for i in 0..g.len() {
-            if g.group[i] != Group::Free {
-                continue;
-            }
-            let dtfm = dtf / g.mass[i];
-            g.v[i] += g.f[i] * dtfm;
-            let dtirotate = dtfrotate / (g.radius[i] * g.radius[i] * g.mass[i]);
-            g.omega[i] += dtirotate * g.torque[i];
+        let c = &self.consts;
+        let nf = c.n_free;
+        for (((v, f), (w, t)), (&dtfm, &dtirotate)) in g.v[..nf]
+            .iter_mut()
+            .zip(&g.f[..nf])
+            .zip(g.omega[..nf].iter_mut().zip(&g.torque[..nf]))
+            .zip(c.dtfm[..nf].iter().zip(&c.dtirotate[..nf]))
+        {
+            *v += f * dtfm;
+            *w += dtirotate * t;
         }
         for plate in &self.plates {
             for i in plate.range.clone() {
-                let dtfm = dtf / g.mass[i];
+                let dtfm = c.dtfm[i];
                 for c in 0..2 {
                     if !matches!(plate.spec.drive[c], Drive::Velocity(_)) {
                         g.v[i][c] += dtfm * g.f[i][c];
@@ -357,10 +461,9 @@ impl System {
         self.stats.max_overlap_ratio =
             pair_forces(g, &mut self.contacts, &self.params, self.step, update);
         if let Some(gmag) = self.params.gravity {
-            for i in 0..g.len() {
-                if g.group[i] == Group::Free {
-                    g.f[i].y += g.mass[i] * -gmag;
-                }
+            let nf = self.consts.n_free;
+            for (f, m) in g.f[..nf].iter_mut().zip(&g.mass[..nf]) {
+                f.y += m * -gmag;
             }
         }
         if let Some(w) = &self.params.walls {
@@ -442,24 +545,14 @@ fn pair_forces(
     let p = params.contact;
     let dt = params.dt;
     let geo = params.geo;
+    // forces and torques are gathered into these (moved out of `g` so that the
+    // evaluation can borrow the rest of the grains)
+    let mut f = std::mem::take(&mut g.f);
+    let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
-    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot| {
-        let (i, j) = (i as usize, j as usize);
-        let del = geo.delta(&gr.x[i], &gr.x[j]);
-        let rsq = del.norm_squared();
-        let radsum = gr.radius[i] + gr.radius[j];
-        if rsq >= radsum * radsum {
-            // out of contact: the only reset of the history in LAMMPS. LIGGGHTS
-            // 3.8 keeps it (its reset, `surfacesClose`, only runs inside
-            // contactDistanceFactor·radsum = radsum): the shear survives until
-            // the next neighbour rebuild (see `Contacts::rebuild`), and a pair
-            // touching again before that starts from it.
-            if p.model == ContactModel::LammpsHooke {
-                slot.shear = Vector::zeros();
-            }
-            slot.start = NOT_TOUCHING;
-            return;
-        }
+    // the contact law of a touching pair (out of line: the loops below stay
+    // small for the apart pairs, the majority)
+    let touch = |i: usize, j: usize, del: Vector, rsq: f64, radsum: f64, slot: &mut PairSlot| {
         if slot.start == NOT_TOUCHING {
             slot.start = step;
         }
@@ -492,33 +585,96 @@ fn pair_forces(
         };
         slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
     };
-    if contacts.pairs.len() >= PARALLEL_PAIRS {
-        contacts
+    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot, active: &mut bool, cut_sq: f64| {
+        let (i, j) = (i as usize, j as usize);
+        let del = geo.delta(&gr.x[i], &gr.x[j]);
+        let rsq = del.norm_squared();
+        if rsq >= cut_sq {
+            if !*active {
+                // apart and already reset: the slot is not even read
+                return false;
+            }
+            *active = false;
+            // out of contact: the only reset of the history in LAMMPS. LIGGGHTS
+            // 3.8 keeps it (its reset, `surfacesClose`, only runs inside
+            // contactDistanceFactor·radsum = radsum): the shear survives until
+            // the next neighbour rebuild (see `Contacts::rebuild`), and a pair
+            // touching again before that starts from it.
+            if p.model == ContactModel::LammpsHooke {
+                slot.shear = Vector::zeros();
+            }
+            slot.start = NOT_TOUCHING;
+            return false;
+        }
+        *active = true;
+        touch(i, j, del, rsq, gr.radius[i] + gr.radius[j], slot);
+        true
+    };
+    let mut deepest = 0.0;
+    if contacts.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1 {
+        deepest = contacts
             .pairs
             .par_iter()
             .zip(contacts.slots.par_iter_mut())
+            .zip(contacts.active.par_iter_mut())
+            .zip(contacts.cut_sq.par_iter())
             .with_min_len(1024)
-            .for_each(|(pr, s)| eval(pr, s));
+            .map(|(((pr, s), a), &cut)| {
+                if eval(pr, s, a, cut) {
+                    let (i, j) = (pr.0 as usize, pr.1 as usize);
+                    s.out.overlap / gr.radius[i].min(gr.radius[j])
+                } else {
+                    0.0
+                }
+            })
+            .reduce(|| 0.0, max_nan);
+        // Deterministic gather, parallel over grains: grain i adds its pairs
+        // in pair order (first those (k, i), k < i, then those (i, j)), the
+        // order of the serial gather, so every sum is the same to the bit.
+        let c: &Contacts = contacts;
+        f.par_iter_mut()
+            .zip(torque.par_iter_mut())
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(i, (fi, ti))| {
+                for &k in &c.second[c.second_start[i] as usize..c.second_start[i + 1] as usize] {
+                    if c.active[k as usize] {
+                        let s = &c.slots[k as usize];
+                        *fi -= s.out.force;
+                        *ti -= s.out.lever_j * s.out.n_cross_fs;
+                    }
+                }
+                let range = c.first[i] as usize..c.first[i + 1] as usize;
+                for (s, &a) in c.slots[range.clone()].iter().zip(&c.active[range]) {
+                    if a {
+                        *fi += s.out.force;
+                        *ti -= s.out.lever_i * s.out.n_cross_fs;
+                    }
+                }
+            });
     } else {
-        contacts
+        // serial: evaluate and gather in one pass, in pair order (the same
+        // sums in the same order as the two-pass path)
+        for (((pr, s), a), cut) in contacts
             .pairs
             .iter()
             .zip(contacts.slots.iter_mut())
-            .for_each(|(pr, s)| eval(pr, s));
-    }
-    // deterministic gather in pair order
-    let mut deepest = 0.0;
-    for (&(i, j), s) in contacts.pairs.iter().zip(&contacts.slots) {
-        if !s.touching() {
-            continue;
+            .zip(contacts.active.iter_mut())
+            .zip(&contacts.cut_sq)
+        {
+            if !eval(pr, s, a, *cut) {
+                continue;
+            }
+            let (i, j) = (pr.0 as usize, pr.1 as usize);
+            f[i] += s.out.force;
+            f[j] -= s.out.force;
+            torque[i] -= s.out.lever_i * s.out.n_cross_fs;
+            torque[j] -= s.out.lever_j * s.out.n_cross_fs;
+            deepest = max_nan(deepest, s.out.overlap / gr.radius[i].min(gr.radius[j]));
         }
-        let (i, j) = (i as usize, j as usize);
-        g.f[i] += s.out.force;
-        g.f[j] -= s.out.force;
-        g.torque[i] -= s.out.lever_i * s.out.n_cross_fs;
-        g.torque[j] -= s.out.lever_j * s.out.n_cross_fs;
-        deepest = max_nan(deepest, s.out.overlap / g.radius[i].min(g.radius[j]));
     }
+    g.f = f;
+    g.torque = torque;
     deepest
 }
 
@@ -601,6 +757,41 @@ fn plate_forces(g: &mut Grains, plates: &[PlateBody], delta: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn grain_major_index_lists_every_pair_of_a_grain_in_pair_order() {
+        let mut rng = crate::rng::SplitMix64::new(7);
+        let n = 40;
+        let mut pairs = Vec::new();
+        for i in 0..n as u32 {
+            for j in i + 1..n as u32 {
+                if rng.range(0.0, 1.0) < 0.2 {
+                    pairs.push((i, j));
+                }
+            }
+        }
+        let mut c = Contacts {
+            slots: vec![PairSlot::default(); pairs.len()],
+            pairs,
+            ..Contacts::default()
+        };
+        c.slots[3].start = 5;
+        c.reindex(&vec![0.5; n]);
+        assert!(c.active[3] && c.active.iter().filter(|a| **a).count() == 1);
+        for g in 0..n {
+            let as_second: Vec<u32> =
+                c.second[c.second_start[g] as usize..c.second_start[g + 1] as usize].to_vec();
+            let expect: Vec<u32> = (0..c.pairs.len() as u32)
+                .filter(|&k| c.pairs[k as usize].1 as usize == g)
+                .collect();
+            assert_eq!(as_second, expect);
+            let as_first: Vec<usize> = (c.first[g] as usize..c.first[g + 1] as usize).collect();
+            let expect: Vec<usize> = (0..c.pairs.len())
+                .filter(|&k| c.pairs[k].0 as usize == g)
+                .collect();
+            assert_eq!(as_first, expect);
+        }
+    }
 
     /// Regression: a plate pulled at prescribed velocity travelled more than
     /// one box length and stayed outside [0, lx) (wrap subtracted one period).
