@@ -121,6 +121,16 @@ struct Origin<'a> {
     walls: (f64, f64),
 }
 
+impl<'a> Origin<'a> {
+    fn new(scene: &'a str, reference: &'a str, native: &[&RunRecord], refs: &[&RunRecord]) -> Self {
+        Origin {
+            scene,
+            reference,
+            walls: (wall(native), wall(refs)),
+        }
+    }
+}
+
 fn push_check(
     out: &mut Vec<Check>,
     origin: &Origin,
@@ -195,11 +205,7 @@ pub fn ramp_checks(
     engine: &str,
 ) -> Vec<Check> {
     let mut out = Vec::new();
-    let origin = Origin {
-        scene,
-        reference: engine,
-        walls: (wall(native), wall(reference)),
-    };
+    let origin = Origin::new(scene, engine, native, reference);
     for seg in segments(native) {
         let delta = native
             .iter()
@@ -261,11 +267,7 @@ pub fn layer_checks(
     engine: &str,
 ) -> Vec<Check> {
     let mut out = Vec::new();
-    let origin = Origin {
-        scene,
-        reference: engine,
-        walls: (wall(native), wall(reference)),
-    };
+    let origin = Origin::new(scene, engine, native, reference);
     let seg = match segments(native).last() {
         Some(&s) => s,
         None => return out,

@@ -53,6 +53,18 @@ pub fn model_from(f: &LetterFits) -> ModelParams {
     m
 }
 
+/// The theory's layer for a measured one: its height, and the mass per area
+/// of unit-mass grains of mean diameter 1 at the measured area fraction ν.
+fn layer_of(height: f64, nu: f64, p_ext: f64, lx: f64, d: f64) -> Option<Layer> {
+    let geom = LayerParams {
+        height,
+        nu_m: nu * 4.0 / std::f64::consts::PI,
+        lx,
+        ..LayerParams::default()
+    };
+    Layer::new(ModelParams::default(), geom, p_ext, d).ok()
+}
+
 /// D fitted to a layer run's profiles with the Letter's model.
 fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, f64)> {
     let stop = r.stops.last()?;
@@ -71,14 +83,7 @@ fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, 
             data.vx.push(vx.mean);
         }
     }
-    let geom = LayerParams {
-        height,
-        // mass per area: unit-mass grains of mean diameter 1 at area fraction ν
-        nu_m: nu * 4.0 / std::f64::consts::PI,
-        lx,
-        ..LayerParams::default()
-    };
-    let layer = Layer::new(ModelParams::default(), geom, p_ext, 5.0).ok()?;
+    let layer = layer_of(height, nu, p_ext, lx, 5.0)?;
     let f = fit_d(
         &layer,
         TheoryDrive::Velocity(v),
@@ -169,59 +174,24 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
             ens(&nf.delta2),
             ens(&rf.delta2)
         );
-        let _ = writeln!(
-            s,
-            "| q = (1−ρ)^a: a | 2.5 | {} | {} |",
-            fit_param(&nf.q, 0),
-            fit_param(&rf.q, 0)
-        );
-        let _ = writeln!(
-            s,
-            "| q_x = (1−ρ)^b: b | 1.9 | {} | {} |",
-            fit_param(&nf.q_x, 0),
-            fit_param(&rf.q_x, 0)
-        );
-        let _ = writeln!(
-            s,
-            "| q_y = (1−ρ^c)^b': c | 1.2 | {} | {} |",
-            fit_param(&nf.q_y, 0),
-            fit_param(&rf.q_y, 0)
-        );
-        let _ = writeln!(
-            s,
-            "| q_y: b' | 1.9 | {} | {} |",
-            fit_param(&nf.q_y, 1),
-            fit_param(&rf.q_y, 1)
-        );
-        let mu = |f: &LetterFits| {
-            f.mu_f.as_ref().map_or("–".into(), |(f, g)| {
-                format!("{} (γ̇ ≤ {g:.2})", pm(&f.params[0]))
-            })
-        };
-        let _ = writeln!(
-            s,
-            "| μ_f (σ^f_yx = μ_f γ̇, small γ̇) | ≈ 12 | {} | {} |",
-            mu(nf),
-            mu(rf)
-        );
-        let _ = writeln!(
-            s,
-            "| ρ* | 0.6 | {} | {} |",
-            fit_param(&nf.branch, 0),
-            fit_param(&rf.branch, 0)
-        );
-        let _ = writeln!(
-            s,
-            "| A | 25 | {} | {} |",
-            fit_param(&nf.branch, 1),
-            fit_param(&rf.branch, 1)
-        );
-        let _ = writeln!(
-            s,
-            "| δ* | 0.26 | {} | {} |",
-            fit_param(&nf.branch, 2),
-            fit_param(&rf.branch, 2)
-        );
+        type Cell = fn(&LetterFits) -> String;
+        let rows: [(&str, &str, Cell); 8] = [
+            ("q = (1−ρ)^a: a", "2.5", |f| fit_param(&f.q, 0)),
+            ("q_x = (1−ρ)^b: b", "1.9", |f| fit_param(&f.q_x, 0)),
+            ("q_y = (1−ρ^c)^b': c", "1.2", |f| fit_param(&f.q_y, 0)),
+            ("q_y: b'", "1.9", |f| fit_param(&f.q_y, 1)),
+            ("μ_f (σ^f_yx = μ_f γ̇, small γ̇)", "≈ 12", |f| {
+                f.mu_f.as_ref().map_or("–".into(), |(m, g)| {
+                    format!("{} (γ̇ ≤ {g:.2})", pm(&m.params[0]))
+                })
+            }),
+            ("ρ*", "0.6", |f| fit_param(&f.branch, 0)),
+            ("A", "25", |f| fit_param(&f.branch, 1)),
+            ("δ*", "0.26", |f| fit_param(&f.branch, 2)),
+        ];
+        for (label, letter, cell) in rows {
+            let _ = writeln!(s, "| {label} | {letter} | {} | {} |", cell(nf), cell(rf));
+        }
         // theory thresholds with the fitted F
         let th = |f: &LetterFits| match thresholds(&model_from(f)) {
             Ok(t) => format!(
@@ -402,15 +372,13 @@ pub fn theory_profile(
     d: f64,
 ) -> Option<Vec<(f64, f64, f64)>> {
     let stop = r.stops.last()?;
-    let height = num(stop, &["height", "mean"]);
-    let nu = num(stop, &["nu", "mean"]);
-    let geom = LayerParams {
-        height,
-        nu_m: nu * 4.0 / std::f64::consts::PI,
+    let layer = layer_of(
+        num(stop, &["height", "mean"]),
+        num(stop, &["nu", "mean"]),
+        p_ext,
         lx,
-        ..LayerParams::default()
-    };
-    let layer = Layer::new(ModelParams::default(), geom, p_ext, d).ok()?;
+        d,
+    )?;
     let sol = layer.solve_velocity(v).ok()?;
     Some(
         sol.y
