@@ -2,6 +2,7 @@
 //! ensembles of measured means (statistical tier).
 
 pub mod analysis;
+pub mod convergence;
 pub mod ensemble;
 pub mod golden;
 pub mod suite;

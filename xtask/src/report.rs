@@ -150,6 +150,32 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     }
     let _ = writeln!(s, "\nRelative to the mean diameter (positions, modulo the periodic box), the largest speed, speed/radius and force of the run. Chaotic scenes (settle-200, shear-200) are compared until the first frame above the tolerance; tests/lammps_chaotic.rs shows that this divergence is round-off amplification.\n");
 
+    // error against time step (the integrator alone)
+    let _ = writeln!(s, "## Error against time step (deterministic scenes, native)\n\nFinal state at dt against a run at dt = {:e} (src/compare/convergence.rs): max position and velocity error over grains, and the fitted order. Contacts begin and end between steps and the Hooke force and Coulomb cap have kinks, so the scheme is first order overall (docs/stability.md).\n", granflow::compare::convergence::DT_REF);
+    let _ = writeln!(s, "| scene | dt = 1e-4 | 5e-5 | 2.5e-5 | 1.25e-5 | order (x) | order (v) |\n|---|---|---|---|---|---|---|");
+    for name in ["head-on", "oblique", "wall-bounce", "rolling"] {
+        let scene = root.join(format!("scenes/verify/{name}.toml"));
+        match granflow::compare::convergence::dt_sweep(&scene, &out.join("runs/dt").join(name)) {
+            Ok(rows) => {
+                let cells: Vec<String> = rows
+                    .iter()
+                    .map(|r| format!("{:.1e} / {:.1e}", r.err_x, r.err_v))
+                    .collect();
+                let _ = writeln!(
+                    s,
+                    "| {name} | {} | {:.2} | {:.2} |",
+                    cells.join(" | "),
+                    granflow::compare::convergence::fitted_order(&rows, false),
+                    granflow::compare::convergence::fitted_order(&rows, true)
+                );
+            }
+            Err(e) => {
+                let _ = writeln!(s, "| {name} | ({e}) | | | | | |");
+            }
+        }
+    }
+    let _ = writeln!(s);
+
     // Letter table and fits
     let _ = writeln!(s, "## The Letter's numbers beside ours\n");
     for (scene, nf, rf) in &o.fits {
