@@ -228,7 +228,7 @@ pub fn write_all(
                 })
                 .collect()
         };
-        let q = vec![
+        let mut q = vec![
             Series {
                 label: "q native".into(),
                 color: NATIVE,
@@ -248,6 +248,14 @@ pub fn write_all(
                 line: true,
             },
         ];
+        if let Some(a) = fits.and_then(|f| f.1.q.as_ref()).map(|f| f.params[0].mean) {
+            q.push(Series {
+                label: format!("fit to native: (1−ρ)^{a:.2}"),
+                color: NATIVE,
+                points: letter(&|r| (1.0 - r).powf(a)),
+                line: true,
+            });
+        }
         save(&format!("{}-q-rho.png", sc.name), &|p| {
             chart(p, "q = σ^f_yx / σ_yx against ρ", "ρ", "q", &q, false)
         })?;
