@@ -614,6 +614,14 @@ pub fn salvage(dir: &Path) -> Result<Salvage> {
             std::fs::rename(&p, dir.join(name)).map_err(|e| Error::io(&p, e))?;
         }
     }
+    // a checkpoint that the kill interrupted while it was being written is
+    // incomplete by construction (it would have been renamed into place)
+    for name in [checkpoint::CHECKPOINT_FILE, checkpoint::LAST_GOOD_FILE] {
+        let p = part(name);
+        if p.exists() {
+            std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
+        }
+    }
     let report = Salvage {
         frames: rows.len() as u64,
         last_frame_step: last_step,
