@@ -14,7 +14,7 @@
 //! and carry no kinetic stress.
 
 use super::contacts::Classifier;
-use super::snapshot::Snapshot;
+use super::snapshot::{ContactRow, Snapshot};
 
 /// A symmetric-or-not 2×2 tensor t[a][b].
 pub type Tensor = [[f64; 2]; 2];
@@ -161,6 +161,17 @@ fn fraction(a: f64, b: f64, lo: f64, hi: f64) -> f64 {
     ((e.min(hi) - s.max(lo)).max(0.0)) / (e - s)
 }
 
+/// Branch vector d = x(id1) − x(id2) (minimum image) and the total contact
+/// force on id1, F = fn d/|d| + ft, of one contact row.
+fn branch_and_force(frame: &Snapshot, c: &ContactRow) -> ([f64; 2], [f64; 2]) {
+    let d = frame.geom.delta(frame.grain(c.id1).x, frame.grain(c.id2).x);
+    let r = (d[0] * d[0] + d[1] * d[1]).sqrt();
+    (
+        d,
+        [c.normal * d[0] / r + c.ft[0], c.normal * d[1] / r + c.ft[1]],
+    )
+}
+
 /// Per-bin sums of one frame. `ages[k]` is the age of `frame.contacts[k]`.
 pub fn bin_frame(
     frame: &Snapshot,
@@ -196,11 +207,8 @@ pub fn bin_frame(
         }
     }
     for (c, &age) in frame.contacts.iter().zip(ages) {
-        let g1 = frame.grain(c.id1);
         let g2 = frame.grain(c.id2);
-        let d = frame.geom.delta(g1.x, g2.x);
-        let r = (d[0] * d[0] + d[1] * d[1]).sqrt();
-        let f = [c.normal * d[0] / r + c.ft[0], c.normal * d[1] / r + c.ft[1]];
+        let (d, f) = branch_and_force(frame, c);
         let solid = cls.solid(c, age);
         // branch segment from x2 to x2 + d (unwrapped in y when periodic)
         let ya = g2.x[1];
@@ -256,10 +264,7 @@ pub fn box_pressure(frame: &Snapshot) -> Tensor {
         }
     }
     for c in &frame.contacts {
-        let (g1, g2) = (frame.grain(c.id1), frame.grain(c.id2));
-        let d = frame.geom.delta(g1.x, g2.x);
-        let r = (d[0] * d[0] + d[1] * d[1]).sqrt();
-        let f = [c.normal * d[0] / r + c.ft[0], c.normal * d[1] / r + c.ft[1]];
+        let (d, f) = branch_and_force(frame, c);
         for (a, row) in t.iter_mut().enumerate() {
             for (b, v) in row.iter_mut().enumerate() {
                 *v += d[a] * f[b];
