@@ -75,17 +75,8 @@ fn compare(rel: &str) -> Option<(Comparison, Scene)> {
     }
     let tmp = tempfile::tempdir().expect("tempdir");
     let path = scene(rel);
-    let sc = Scene::load(&path).expect("scene");
-    let (n, l) = (tmp.path().join("native"), tmp.path().join("lammps"));
-    run_native(&path, &n);
-    run_reference(&path, "lammps", &l);
-    let c = compare_grains(
-        &n.join("grains.dump"),
-        &l.join("grains.dump"),
-        sc.domain.lx,
-        true,
-    );
-    Some((c, sc))
+    let c = run_both(&path, "lammps", tmp.path());
+    Some((c, Scene::load(&path).expect("scene")))
 }
 
 #[test]

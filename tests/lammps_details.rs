@@ -140,12 +140,7 @@ fn setup_call_at_each_run_is_reproduced() {
     let d_split = tmp.path().join("split");
     let p = run_both_text(&split, "lammps", &d_split);
     let lx = Scene::load(&p).expect("scene").domain.lx;
-    let c = compare_grains(
-        &d_split.join("native/grains.dump"),
-        &d_split.join("lammps/grains.dump"),
-        lx,
-        true,
-    );
+    let c = compare_dir(&d_split, "lammps", lx);
     let d_one = tmp.path().join("one");
     let p1 = d_one.join("scene.toml");
     std::fs::create_dir_all(&d_one).expect("mkdir");
@@ -368,12 +363,7 @@ fn limit_damping_matches() {
     let deck = std::fs::read_to_string(tmp.path().join("lammps/in.deck")).expect("deck");
     assert!(deck.contains(" limit_damping"));
     let lx = Scene::load(&p).expect("scene").domain.lx;
-    let c = compare_grains(
-        &tmp.path().join("native/grains.dump"),
-        &tmp.path().join("lammps/grains.dump"),
-        lx,
-        true,
-    );
+    let c = compare_dir(tmp.path(), "lammps", lx);
     eprintln!(
         "limit_damping head-on: max difference {:.2e}",
         c.max.kinematic().max(c.max.force)
@@ -408,12 +398,7 @@ drive_y = { mode = \"force\", force = -40.0, per_delta = 10.0 }\n\
 [[protocol]]\nkind = \"settle\"\nduration = 0.0051\ndelta = 0.2\n";
     let p = run_both_text(text, "lammps", tmp.path());
     let sc = Scene::load(&p).expect("scene");
-    let c = compare_grains(
-        &tmp.path().join("native/grains.dump"),
-        &tmp.path().join("lammps/grains.dump"),
-        sc.domain.lx,
-        true,
-    );
+    let c = compare_dir(tmp.path(), "lammps", sc.domain.lx);
     let steps: Vec<u64> = c.frames.iter().map(|f| f.step).collect();
     assert_eq!(steps, dump_steps(&sc));
     // setup frames of the record segments at 280 and 630, step 840 (end of a
@@ -589,12 +574,7 @@ fn burst_dump_schedule_matches_native() {
     let lammps = steps(&dir.join("lammps/grains.dump"));
     assert_eq!(native[..6], [0, 190, 210, 230, 250, 440]);
     assert_eq!(native, lammps);
-    let c = compare_grains(
-        &dir.join("native/grains.dump"),
-        &dir.join("lammps/grains.dump"),
-        10.0,
-        true,
-    );
+    let c = compare_dir(dir, "lammps", 10.0);
     assert!(c.max.kinematic() <= 1e-10, "{:?}", c.max);
 }
 

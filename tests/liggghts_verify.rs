@@ -7,33 +7,7 @@ mod common;
 use common::*;
 
 fn agree(rel: &str, tol: f64) {
-    let test = format!("liggghts agreement on {rel}");
-    if !require("liggghts", &test) {
-        return;
-    }
-    let tmp = tempfile::tempdir().expect("tempdir");
-    let scene = scene(rel);
-    let sc = granflow::scene::Scene::load(&scene).expect("scene");
-    let (n, l) = (tmp.path().join("native"), tmp.path().join("liggghts"));
-    run_native(&scene, &n);
-    run_reference(&scene, "liggghts", &l);
-    let c = compare_grains(
-        &n.join("grains.dump"),
-        &l.join("grains.dump"),
-        sc.domain.lx,
-        true,
-    );
-    let m = c.max;
-    eprintln!(
-        "{rel}: {} frames; max relative difference: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}",
-        c.frames.len(),
-        m.pos,
-        m.vel,
-        m.spin,
-        m.force
-    );
-    assert!(m.kinematic() <= tol, "{rel}: {m:?}");
-    assert!(m.force <= tol, "{rel}: {m:?}");
+    assert_agreement(rel, "liggghts", tol);
 }
 
 #[test]
@@ -67,12 +41,7 @@ fn liggghts_plates_and_gravity_agree() {
     );
     let p = run_both_text(&text, "liggghts", tmp.path());
     let sc = granflow::scene::Scene::load(&p).expect("scene");
-    let c = compare_grains(
-        &tmp.path().join("native/grains.dump"),
-        &tmp.path().join("liggghts/grains.dump"),
-        sc.domain.lx,
-        true,
-    );
+    let c = compare_dir(tmp.path(), "liggghts", sc.domain.lx);
     eprintln!(
         "liggghts plates + gravity: {} frames; max difference {:.2e}",
         c.frames.len(),
@@ -103,12 +72,7 @@ fn liggghts_limit_force_and_kt_to_kn_agree() {
     let deck = std::fs::read_to_string(tmp.path().join("liggghts/in.deck")).expect("deck");
     assert!(deck.contains("limitForce on ktToKnUser on"));
     let sc = granflow::scene::Scene::load(&p).expect("scene");
-    let c = compare_grains(
-        &tmp.path().join("native/grains.dump"),
-        &tmp.path().join("liggghts/grains.dump"),
-        sc.domain.lx,
-        true,
-    );
+    let c = compare_dir(tmp.path(), "liggghts", sc.domain.lx);
     eprintln!(
         "liggghts limitForce + ktToKnUser: max difference {:.2e}",
         c.max.kinematic().max(c.max.force)
@@ -163,12 +127,7 @@ fn liggghts_separated_pair_keeps_history_until_rebuild() {
         "expected pair (1, 6) to re-touch"
     );
     let sc = granflow::scene::Scene::load(&p).expect("scene");
-    let c = compare_grains(
-        &tmp.path().join("native/grains.dump"),
-        &tmp.path().join("liggghts/grains.dump"),
-        sc.domain.lx,
-        true,
-    );
+    let c = compare_dir(tmp.path(), "liggghts", sc.domain.lx);
     eprintln!(
         "liggghts history rule: max difference {:.2e}",
         c.max.kinematic().max(c.max.force)

@@ -79,6 +79,59 @@ pub fn run_reference(scene: &Path, engine: &str, out: &Path) {
 #[allow(unused_imports)]
 pub use granflow::compare::trajectory::{Comparison, Diff};
 
+/// Compare the grain dumps of `dir/native` and `dir/<engine>` frame by frame
+/// (forces included), x periodic with length `lx`.
+pub fn compare_dir(dir: &Path, engine: &str, lx: f64) -> Comparison {
+    compare_grains(
+        &dir.join("native/grains.dump"),
+        &dir.join(engine).join("grains.dump"),
+        lx,
+        true,
+    )
+}
+
+/// Run `scene` natively and in `engine` into `dir/native` and `dir/<engine>`
+/// and compare their grain dumps.
+pub fn run_both(scene: &Path, engine: &str, dir: &Path) -> Comparison {
+    let sc = granflow::scene::Scene::load(scene).expect("scene");
+    run_native(scene, &dir.join("native"));
+    run_reference(scene, engine, &dir.join(engine));
+    compare_dir(dir, engine, sc.domain.lx)
+}
+
+/// The deterministic-tier assertion: scene `rel` (under scenes/) agrees
+/// with `engine` to `tol` in positions, velocities, spins and forces over
+/// every dump frame (skipped or failed by [`require`] without the binary).
+pub fn assert_agreement(rel: &str, engine: &str, tol: f64) {
+    let binary = granflow::reference::Engine::parse(engine)
+        .expect("engine name")
+        .binary();
+    if !require(binary, &format!("{engine} agreement on {rel}")) {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let c = run_both(&scene(rel), engine, tmp.path());
+    let m = c.max;
+    eprintln!(
+        "{rel}: {} frames; max relative difference: position {:.2e}, velocity {:.2e}, spin {:.2e}, force {:.2e}",
+        c.frames.len(),
+        m.pos,
+        m.vel,
+        m.spin,
+        m.force
+    );
+    assert!(
+        m.kinematic() <= tol,
+        "{rel}: kinematic difference {:.3e} > {tol:e}: {m:?}",
+        m.kinematic()
+    );
+    assert!(
+        m.force <= tol,
+        "{rel}: force difference {:.3e} > {tol:e}: {m:?}",
+        m.force
+    );
+}
+
 /// Compare two grain dumps (panics with the reason on a mismatch).
 pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Comparison {
     granflow::compare::trajectory::compare_grains(a, b, lx, forces)
