@@ -57,6 +57,8 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
                 tier: Tier::Quick,
                 scene: None,
                 out: root.join("target/validate"),
+                seeds: None,
+                jobs: 2,
             };
             let outcome = validate(root, &o, live)?;
             let engines: &[&str] = if live {
@@ -134,6 +136,8 @@ pub fn reference(root: &Path, args: &[String]) -> Result<()> {
         tier,
         scene: None,
         out: root.join("target/validate"),
+        seeds: None,
+        jobs: 2,
     };
     let outcome = validate(root, &o, true)?;
     let n = save_records(root, &outcome, &["lammps", "native"])?;

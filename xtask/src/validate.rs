@@ -1,4 +1,4 @@
-//! `cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR]`: the
+//! `cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR] [--seeds N] [--jobs N]`: the
 //! project's main job. Runs the validation set natively and in LAMMPS (live
 //! when `lmp` is on PATH, else the committed golden LAMMPS results, said in
 //! the first line and in the report), measures both with one pipeline,
@@ -25,6 +25,20 @@ pub struct Opts {
     pub scene: Option<String>,
     /// Output directory.
     pub out: PathBuf,
+    /// At most this many seeds per scene (the first ones of its list).
+    pub seeds: Option<usize>,
+    /// Parallel runs.
+    pub jobs: usize,
+}
+
+const USAGE: &str = "usage: cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR] [--seeds N] [--jobs N]";
+
+fn positive(it: Option<&String>, flag: &str) -> Result<usize> {
+    let v = it.with_context(|| format!("{flag} needs a number; {USAGE}"))?;
+    match v.parse::<usize>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => bail!("{flag} {v:?}: expected a positive integer; {USAGE}"),
+    }
 }
 
 fn parse(root: &Path, args: &[String]) -> Result<Opts> {
@@ -32,6 +46,8 @@ fn parse(root: &Path, args: &[String]) -> Result<Opts> {
         tier: Tier::Quick,
         scene: None,
         out: root.join("target/validate"),
+        seeds: None,
+        jobs: 2,
     };
     let mut it = args.iter();
     while let Some(a) = it.next() {
@@ -40,7 +56,9 @@ fn parse(root: &Path, args: &[String]) -> Result<Opts> {
             "--full" => o.tier = Tier::Full,
             "--scene" => o.scene = Some(it.next().context("--scene needs a name")?.clone()),
             "--out" => o.out = PathBuf::from(it.next().context("--out needs a directory")?),
-            other => bail!("unknown option {other}; usage: cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR]"),
+            "--seeds" => o.seeds = Some(positive(it.next(), "--seeds")?),
+            "--jobs" => o.jobs = positive(it.next(), "--jobs")?,
+            other => bail!("unknown option {other}; {USAGE}"),
         }
     }
     Ok(o)
@@ -132,6 +150,12 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
     let scenes: Vec<StatScene> = suite::statistical_set(o.tier)
         .into_iter()
         .filter(|s| keep(&s.name))
+        .map(|mut s| {
+            if let Some(n) = o.seeds {
+                s.seeds.truncate(n);
+            }
+            s
+        })
         .collect();
     let mut jobs: Vec<Job<RunRecord>> = Vec::new();
     for s in &scenes {
@@ -152,7 +176,7 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
     }
     // longest first: the queue pops from the end
     jobs.reverse();
-    let results = run_jobs(jobs, 2);
+    let results = run_jobs(jobs, o.jobs);
     let mut records: Vec<RunRecord> = Vec::new();
     for (name, r) in results {
         records.push(r.with_context(|| format!("run {name}"))?);
