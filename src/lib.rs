@@ -27,6 +27,7 @@ pub mod error;
 pub mod math;
 pub mod measure;
 pub mod monitor;
+pub mod plot;
 pub mod reference;
 pub mod rng;
 pub mod run;

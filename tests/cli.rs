@@ -261,4 +261,29 @@ fn theory_layer_case_a_and_bifurcation_write_results() {
         .assert()
         .success();
     assert!(dir.path().join("branches.csv").exists());
+    // the plots are complete PNGs (signature, IHDR of 800 × 560), no
+    // temporary file is left behind
+    for name in ["bifurcation.png", "layer_rho.png", "layer_vx.png"] {
+        let bytes = std::fs::read(dir.path().join(name)).expect(name);
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{name} is not a PNG");
+        assert_eq!(
+            u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]),
+            800
+        );
+        assert_eq!(
+            u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]),
+            560
+        );
+        assert_eq!(
+            &bytes[bytes.len() - 8..bytes.len() - 4],
+            b"IEND",
+            "{name} truncated"
+        );
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path())
+        .expect("dir")
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("partial"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
 }

@@ -115,14 +115,19 @@ fn wall(records: &[&RunRecord]) -> f64 {
 }
 
 /// Where a check comes from: scene, reference engine, wall seconds of the runs.
-struct Origin<'a> {
+pub(crate) struct Origin<'a> {
     scene: &'a str,
     reference: &'a str,
     walls: (f64, f64),
 }
 
 impl<'a> Origin<'a> {
-    fn new(scene: &'a str, reference: &'a str, native: &[&RunRecord], refs: &[&RunRecord]) -> Self {
+    pub(crate) fn new(
+        scene: &'a str,
+        reference: &'a str,
+        native: &[&RunRecord],
+        refs: &[&RunRecord],
+    ) -> Self {
         Origin {
             scene,
             reference,
@@ -131,7 +136,7 @@ impl<'a> Origin<'a> {
     }
 }
 
-fn push_check(
+pub(crate) fn push_check(
     out: &mut Vec<Check>,
     origin: &Origin,
     quantity: String,
@@ -161,7 +166,7 @@ fn push_check(
 }
 
 /// Stops of a record by segment index.
-fn stop_of(r: &RunRecord, segment: u64) -> Option<&serde_json::Value> {
+pub(crate) fn stop_of(r: &RunRecord, segment: u64) -> Option<&serde_json::Value> {
     r.stops
         .iter()
         .find(|s| num(s, &["segment"]) as u64 == segment)
@@ -197,15 +202,13 @@ pub fn run_jumps(r: &RunRecord) -> (Option<fit::Jump>, Option<fit::Jump>) {
     fit::jumps(&pts, 0.5)
 }
 
-/// Statistical checks of a ramp scene: every stop quantity and the jump points.
-pub fn ramp_checks(
-    scene: &str,
+/// Statistical checks of every stop quantity of a ramp or relaxation scene.
+fn stop_checks(
+    out: &mut Vec<Check>,
+    origin: &Origin,
     native: &[&RunRecord],
     reference: &[&RunRecord],
-    engine: &str,
-) -> Vec<Check> {
-    let mut out = Vec::new();
-    let origin = Origin::new(scene, engine, native, reference);
+) {
     for seg in segments(native) {
         let delta = native
             .iter()
@@ -218,8 +221,8 @@ pub fn ramp_checks(
                 stop_ensemble(reference, seg, q),
             ) {
                 push_check(
-                    &mut out,
-                    &origin,
+                    out,
+                    origin,
                     format!("{q} @ stop {seg} (δ = {delta:.2})"),
                     &a,
                     &b,
@@ -228,6 +231,18 @@ pub fn ramp_checks(
             }
         }
     }
+}
+
+/// Statistical checks of a ramp scene: every stop quantity and the jump points.
+pub fn ramp_checks(
+    scene: &str,
+    native: &[&RunRecord],
+    reference: &[&RunRecord],
+    engine: &str,
+) -> Vec<Check> {
+    let mut out = Vec::new();
+    let origin = Origin::new(scene, engine, native, reference);
+    stop_checks(&mut out, &origin, native, reference);
     // transition points as distributions over seeds; floor: the ramp step
     let step = native
         .first()
@@ -410,4 +425,35 @@ pub fn letter_fits(records: &[&RunRecord]) -> LetterFits {
                 .collect::<Vec<_>>(),
         ),
     }
+}
+
+/// Statistical checks of an OP-relaxation scene: every stop quantity and
+/// the relaxation time of each step in δ (ensembles over seeds).
+pub fn relax_checks(
+    scene: &str,
+    native: &[&RunRecord],
+    reference: &[&RunRecord],
+    engine: &str,
+) -> Vec<Check> {
+    let mut out = Vec::new();
+    let origin = Origin::new(scene, engine, native, reference);
+    stop_checks(&mut out, &origin, native, reference);
+    let a = super::relax::relax_steps(native);
+    let b = super::relax::relax_steps(reference);
+    for (sa, sb) in a.iter().zip(&b) {
+        if let (Some(ta), Some(tb)) = (&sa.tau, &sb.tau) {
+            push_check(
+                &mut out,
+                &origin,
+                format!(
+                    "OP relaxation time @ stop {} (δ {:.2} → {:.2})",
+                    sa.segment, sa.delta_from, sa.delta_to
+                ),
+                ta,
+                tb,
+                super::relax::TAU_FLOOR,
+            );
+        }
+    }
+    out
 }

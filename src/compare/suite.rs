@@ -220,8 +220,20 @@ pub struct StatScene {
     pub path: String,
     /// Seeds run per engine.
     pub seeds: Vec<u64>,
-    /// A ramp (bifurcation) or a layer (profiles).
-    pub ramp: bool,
+    /// What the scene measures.
+    pub kind: StatKind,
+}
+
+/// The kind of a statistical scene: what is checked and fitted.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum StatKind {
+    /// A Couette ramp: stops, jump points, the Letter's fits.
+    Ramp,
+    /// A thick layer: ρ(y), Vx(y) profiles.
+    Layer,
+    /// OP relaxation after steps in δ: stops and relaxation times.
+    Relax,
 }
 
 /// The statistical tier of a validation size (≥ 3 seeds per engine for the
@@ -229,11 +241,12 @@ pub struct StatScene {
 /// one seed per engine the first validation could not tell chaos from an
 /// engine difference in ρ(y), golden/README.md).
 pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
-    let s = |name: &str, path: &str, seeds: Vec<u64>, ramp| StatScene {
+    use StatKind::{Layer, Ramp, Relax};
+    let s = |name: &str, path: &str, seeds: Vec<u64>, kind| StatScene {
         name: name.into(),
         path: path.into(),
         seeds,
-        ramp,
+        kind,
     };
     match tier {
         Tier::Quick => vec![
@@ -241,13 +254,37 @@ pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
                 "couette-p20-quick",
                 "scenes/letter/quick/couette-p20.toml",
                 vec![1, 2, 3],
-                true,
+                Ramp,
+            ),
+            s(
+                "couette-p30-quick",
+                "scenes/letter/quick/couette-p30.toml",
+                vec![1, 2, 3],
+                Ramp,
+            ),
+            s(
+                "couette-p40-quick",
+                "scenes/letter/quick/couette-p40.toml",
+                vec![1, 2, 3],
+                Ramp,
+            ),
+            s(
+                "relax-p20-quick",
+                "scenes/letter/quick/relax-p20.toml",
+                vec![1, 2, 3],
+                Relax,
             ),
             s(
                 "thick-a-quick",
                 "scenes/letter/quick/thick-a.toml",
                 vec![1, 2],
-                false,
+                Layer,
+            ),
+            s(
+                "thick-b-quick",
+                "scenes/letter/quick/thick-b.toml",
+                vec![1, 2],
+                Layer,
             ),
         ],
         Tier::Full => vec![
@@ -255,22 +292,28 @@ pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
                 "couette-p20",
                 "scenes/letter/couette-p20.toml",
                 vec![1, 2, 3, 4, 5],
-                true,
+                Ramp,
             ),
             s(
                 "couette-p30",
                 "scenes/letter/couette-p30.toml",
                 vec![1, 2, 3, 4, 5],
-                true,
+                Ramp,
             ),
             s(
                 "couette-p40",
                 "scenes/letter/couette-p40.toml",
                 vec![1, 2, 3, 4, 5],
-                true,
+                Ramp,
             ),
-            s("thick-a", "scenes/letter/thick-a.toml", vec![1, 2], false),
-            s("thick-b", "scenes/letter/thick-b.toml", vec![1, 2], false),
+            s("thick-a", "scenes/letter/thick-a.toml", vec![1, 2], Layer),
+            s("thick-b", "scenes/letter/thick-b.toml", vec![1, 2], Layer),
+            s(
+                "relax-p20",
+                "scenes/letter/relax-p20.toml",
+                vec![1, 2, 3],
+                Relax,
+            ),
         ],
     }
 }

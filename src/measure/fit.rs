@@ -201,6 +201,38 @@ pub fn fit_fluid_branch(points: &[Point], solid: f64) -> Option<Fit> {
     )
 }
 
+/// Relaxation of ρ after a step in δ: ρ(t) = ρ∞ + (ρ0 − ρ∞) e^{−t/τ},
+/// fitted for (ρ∞, ρ0, τ) to the windows of a stop's ρ(t). Starting values
+/// from the data: ρ0 the first window, ρ∞ the mean of the last quarter, τ the
+/// first time |ρ − ρ∞| falls below 1/e of its initial value. None when the
+/// step changed ρ by less than `min_change` (τ is then undetermined) or the
+/// fit does not converge to a positive τ within the window.
+pub fn fit_relaxation(points: &[Point], min_change: f64) -> Option<Fit> {
+    if points.len() < 8 {
+        return None;
+    }
+    let n = points.len();
+    let tail = &points[3 * n / 4..];
+    let r_inf = tail.iter().map(|p| p.y.mean).sum::<f64>() / tail.len() as f64;
+    let r0 = points[0].y.mean;
+    if (r0 - r_inf).abs() < min_change {
+        return None;
+    }
+    let t_end = points[n - 1].x.mean;
+    let tau0 = points
+        .iter()
+        .find(|p| (p.y.mean - r_inf).abs() < (r0 - r_inf).abs() / std::f64::consts::E)
+        .map_or(0.3 * t_end, |p| p.x.mean.max(1e-3 * t_end));
+    let fit = levenberg_marquardt(
+        vec!["rho_inf", "rho_0", "tau"],
+        points,
+        &[r_inf, r0, tau0],
+        |t, p| p[0] + (p[1] - p[0]) * (-t / p[2].max(1e-9)).exp(),
+    )?;
+    let tau = fit.params[2];
+    (tau.mean > 0.0 && tau.mean < t_end && tau.err.is_finite()).then_some(fit)
+}
+
 /// A jump of a ramp: the last stop on one branch and the first on the other.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Jump {
@@ -248,6 +280,45 @@ mod tests {
             mean: v + e * 3f64.sqrt() * (2.0 * rng.uniform() - 1.0),
             err: e,
         }
+    }
+
+    #[test]
+    fn relaxation_time_is_recovered_within_its_error() {
+        // ρ(t) = 0.35 + (0.15 − 0.35) e^{−t/1.7} sampled as 40 windows of 10 τ
+        let mut rng = SplitMix64::new(21);
+        let mut pulls = Vec::new();
+        for _ in 0..100 {
+            let pts: Vec<Point> = (0..40)
+                .map(|k| {
+                    let t = 0.125 + 0.25 * k as f64;
+                    Point {
+                        x: Estimate { mean: t, err: 0.0 },
+                        y: noisy(&mut rng, 0.35 - 0.2 * (-t / 1.7).exp(), 0.02),
+                    }
+                })
+                .collect();
+            let f = fit_relaxation(&pts, 0.01).expect("fit");
+            pulls.push((f.params[2].mean - 1.7) / f.params[2].err);
+        }
+        let m = pulls.iter().sum::<f64>() / pulls.len() as f64;
+        let sd = (pulls.iter().map(|p| (p - m).powi(2)).sum::<f64>() / pulls.len() as f64).sqrt();
+        // 100 fits: the mean pull is within 3/sqrt(100) of 0 and the spread near 1
+        assert!(m.abs() < 0.3, "mean pull {m}");
+        assert!((0.75..1.3).contains(&sd), "pull sd {sd}");
+        // no change, no τ
+        let flat: Vec<Point> = (0..40)
+            .map(|k| Point {
+                x: Estimate {
+                    mean: k as f64,
+                    err: 0.0,
+                },
+                y: Estimate {
+                    mean: 0.3,
+                    err: 0.01,
+                },
+            })
+            .collect();
+        assert!(fit_relaxation(&flat, 0.01).is_none());
     }
 
     #[test]

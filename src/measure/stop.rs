@@ -49,6 +49,25 @@ struct Series {
     nu: Vec<f64>,
     height: Vec<f64>,
     grains: Vec<f64>,
+    /// Step of each sample.
+    step: Vec<u64>,
+}
+
+/// Windows of a stop's ρ(t) (relaxation after a step in δ).
+pub const RHO_WINDOWS: usize = 40;
+
+/// ρ over one window of consecutive samples: ratio of the window's summed
+/// solid and total contacts, with its error from the frame-to-frame scatter
+/// (frames within a window are correlated, so the error is a weight for the
+/// fit, not a calibrated bar; the relaxation fit scales its errors by χ²).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct RhoWindow {
+    /// Mid time of the window since the stop's first frame.
+    pub t: f64,
+    /// ρ in the window.
+    pub rho: f64,
+    /// Error of ρ in the window.
+    pub err: f64,
 }
 
 /// Tensor components in the order xx, yy, xy, yx (σ_ab = Σ d_a F_b / A).
@@ -64,6 +83,7 @@ pub struct StopAccumulator {
     settings: StopSettings,
     ages: AgeTracker,
     warmup_until: Option<u64>,
+    first_step: Option<u64>,
     series: Series,
     bins: Vec<Vec<BinSums>>,
     bin_y: Vec<Vec<f64>>,
@@ -123,6 +143,8 @@ pub struct StopResult {
     pub stationary: bool,
     /// y-profile.
     pub profile: Vec<ProfileBin>,
+    /// ρ(t) in up to [`RHO_WINDOWS`] windows of equal sample count.
+    pub rho_t: Vec<RhoWindow>,
 }
 
 fn region_of(frame: &Snapshot, region: Region) -> (f64, f64) {
@@ -167,6 +189,7 @@ impl StopAccumulator {
             settings,
             ages: AgeTracker::default(),
             warmup_until: None,
+            first_step: None,
             series: Series::default(),
             bins: Vec::new(),
             bin_y: Vec::new(),
@@ -178,6 +201,7 @@ impl StopAccumulator {
     pub fn push(&mut self, frame: &Snapshot) {
         let s = self.settings;
         let ages = self.ages.ages(frame, s.dt);
+        self.first_step.get_or_insert(frame.step);
         let exact = frame.contacts.iter().all(|c| c.age.is_some());
         let until = *self
             .warmup_until
@@ -227,6 +251,7 @@ impl StopAccumulator {
         }
         se.height.push(y1 - y0);
         se.grains.push(t.grains);
+        se.step.push(frame.step);
         self.bin_y.push(
             (0..layout.nbins())
                 .map(|k| {
@@ -270,8 +295,27 @@ impl StopAccumulator {
             nu: cut(&s.nu),
             height: cut(&s.height),
             grains: cut(&s.grains),
+            step: s.step[..k.min(s.step.len())].to_vec(),
         };
         self.finish_series(&part, &self.bins[..k], &self.bin_y[..k])
+    }
+
+    fn rho_windows(&self, se: &Series) -> Vec<RhoWindow> {
+        let n = se.z.len();
+        let w = RHO_WINDOWS.min(n / 4);
+        let t0 = self.first_step.unwrap_or(0);
+        (0..w)
+            .filter_map(|k| {
+                let (a, b) = (k * n / w, (k + 1) * n / w);
+                let r = ratio_of_means(&se.z_solid[a..b], &se.z[a..b]);
+                let mid = 0.5 * (se.step[a] + se.step[b - 1]) as f64;
+                r.mean.is_finite().then(|| RhoWindow {
+                    t: (mid - t0 as f64) * self.settings.dt,
+                    rho: r.mean,
+                    err: r.err,
+                })
+            })
+            .collect()
     }
 
     fn finish_series(
@@ -312,15 +356,11 @@ impl StopAccumulator {
         let nb = bins[0].len();
         let profile = (0..nb)
             .map(|k| {
-                let zs: Vec<f64> = self.bins.iter().map(|b| b[k].z_solid).collect();
-                let z: Vec<f64> = self.bins.iter().map(|b| b[k].z).collect();
-                let px: Vec<f64> = self.bins.iter().map(|b| b[k].momentum[0]).collect();
-                let m: Vec<f64> = self.bins.iter().map(|b| b[k].mass).collect();
-                let nu: Vec<f64> = self
-                    .bins
-                    .iter()
-                    .map(|b| b[k].grain_area / b[k].area)
-                    .collect();
+                let zs: Vec<f64> = bins.iter().map(|b| b[k].z_solid).collect();
+                let z: Vec<f64> = bins.iter().map(|b| b[k].z).collect();
+                let px: Vec<f64> = bins.iter().map(|b| b[k].momentum[0]).collect();
+                let m: Vec<f64> = bins.iter().map(|b| b[k].mass).collect();
+                let nu: Vec<f64> = bins.iter().map(|b| b[k].grain_area / b[k].area).collect();
                 let y = bin_y.iter().map(|v| v[k]).sum::<f64>() / bin_y.len() as f64;
                 let h = zs.len() / 2;
                 let halves = |a: &[f64], b: &[f64]| {
@@ -360,6 +400,7 @@ impl StopAccumulator {
             drift_rho,
             drift_gamma_dot,
             profile,
+            rho_t: self.rho_windows(se),
         })
     }
 }

@@ -4,10 +4,11 @@
 //!
 //! - `granflow theory bifurcation [--params FILE] --out DIR` writes `bifurcation.json`
 //!   (thresholds closed/numeric, ramp jump points, sensitivity table), `branches.csv`,
-//!   `hysteresis.csv`, `sensitivity.csv`.
+//!   `hysteresis.csv`, `sensitivity.csv` and the plot `bifurcation.png`.
 //! - `granflow theory layer --p-ext 50 (--v 5 | --tau T | --force F) --d 5 [--params FILE] [--n N] --out DIR`
 //!   writes `layer.json` (all stable solutions, τ, V, eigenvalues, thresholds τ_c) and
-//!   `layer_profile.csv`; with `--branch` also `layer_branch.csv` (fluid branch traced in V).
+//!   `layer_profile.csv` with the plots `layer_rho.png`, `layer_vx.png`; with `--branch` also
+//!   `layer_branch.csv` (fluid branch traced in V).
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -18,6 +19,7 @@ use serde::Serialize;
 use super::homogeneous::{self, Stability};
 use super::layer::{Layer, LayerSolution};
 use super::params::TheoryParams;
+use crate::plot;
 
 /// The `theory` subcommands.
 #[derive(clap::Subcommand, Debug)]
@@ -184,6 +186,94 @@ fn profile_csv(layer: &Layer, sols: &[&LayerSolution]) -> String {
     s
 }
 
+fn line(label: &str, color: plot::RGBColor, points: Vec<(f64, f64, f64)>) -> plot::Series {
+    plot::Series {
+        label: label.into(),
+        color,
+        points,
+        line: true,
+    }
+}
+
+/// `bifurcation.png`: the stable solid state, the fluid branch ρ−, the
+/// unstable middle branch ρ+, and the ramp's hysteresis loop.
+fn bifurcation_plot(
+    path: &Path,
+    br: &[homogeneous::BranchPoint],
+    ramp: &[homogeneous::RampSample],
+    th: &homogeneous::Thresholds,
+) -> anyhow::Result<()> {
+    plot::register_font()?;
+    let solid: Vec<_> = br
+        .iter()
+        .filter(|b| b.solid != Stability::Unstable)
+        .map(|b| (b.delta, 1.0, 0.0))
+        .collect();
+    let minus: Vec<_> = br
+        .iter()
+        .filter_map(|b| b.rho_minus.map(|r| (b.delta, r, 0.0)))
+        .collect();
+    let plus: Vec<_> = br
+        .iter()
+        .filter_map(|b| b.rho_plus.filter(|&r| r <= 1.0).map(|r| (b.delta, r, 0.0)))
+        .collect();
+    let up: Vec<_> = ramp
+        .iter()
+        .filter(|s| s.up)
+        .map(|s| (s.delta, s.rho, 0.0))
+        .collect();
+    let down: Vec<_> = ramp
+        .iter()
+        .filter(|s| !s.up)
+        .map(|s| (s.delta, s.rho, 0.0))
+        .collect();
+    let title = format!(
+        "OP bifurcation: no fluid branch below {:.3}, solid unstable above {}",
+        th.delta_fluid_closed,
+        th.delta_solid_closed
+            .map_or("never".into(), |d| format!("{d:.3}"))
+    );
+    plot::chart(
+        path,
+        &title,
+        "δ = −σ_yx/σ_yy",
+        "ρ",
+        &[
+            line("solid ρ = 1 (stable)", plot::NATIVE, solid),
+            line("fluid branch ρ− (stable)", plot::THEORY, minus),
+            line("middle branch ρ+ (unstable)", plot::LETTER, plus),
+            line("ramp up", plot::LAMMPS, up),
+            line("ramp down", plot::OTHER, down),
+        ],
+        false,
+    )
+}
+
+/// `layer_rho.png` and `layer_vx.png`: ρ(y) and Vx(y) of every reported solution.
+fn layer_plots(out: &Path, sols: &[&LayerSolution]) -> anyhow::Result<()> {
+    plot::register_font()?;
+    let colors = [plot::THEORY, plot::NATIVE, plot::LAMMPS, plot::OTHER];
+    for (name, title, label, pick) in [
+        ("layer_rho.png", "steady OP profile", "ρ", 0usize),
+        ("layer_vx.png", "steady velocity profile", "Vx", 1),
+    ] {
+        let series: Vec<plot::Series> = sols
+            .iter()
+            .enumerate()
+            .map(|(k, s)| {
+                let v = if pick == 0 { &s.rho } else { &s.vx };
+                line(
+                    &format!("solution {k} ({:?})", s.branch),
+                    colors[k % colors.len()],
+                    s.y.iter().zip(v).map(|(&y, &x)| (y, x, 0.0)).collect(),
+                )
+            })
+            .collect();
+        plot::chart(&out.join(name), title, "y", label, &series, false)?;
+    }
+    Ok(())
+}
+
 /// Run a `theory` subcommand.
 pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
     match cmd {
@@ -258,7 +348,7 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
             let report = BifurcationReport {
                 params: &p,
                 op_equation: "d rho/dt = D lap rho + F(rho, delta)",
-                thresholds: th,
+                thresholds: th.clone(),
                 ramp: RampSummary {
                     delta_up: ramp.delta_up,
                     delta_down: ramp.delta_down,
@@ -269,6 +359,7 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
                 sensitivity,
             };
             write_json(&out.join("bifurcation.json"), &report)?;
+            bifurcation_plot(&out.join("bifurcation.png"), &br, &ramp.samples, &th)?;
             Ok(())
         }
         TheoryCommand::Layer {
@@ -354,6 +445,7 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
                 solutions: owned.iter().map(|(s, note)| summary(s, note)).collect(),
             };
             write_json(&out.join("layer.json"), &report)?;
+            layer_plots(&out, &refs)?;
             Ok(())
         }
     }

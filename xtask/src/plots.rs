@@ -3,128 +3,12 @@
 
 use std::path::Path;
 
-use anyhow::{anyhow, Result};
+use anyhow::Result;
 use granflow::compare::analysis::{est, num};
-use granflow::compare::suite::RunRecord;
-use plotters::prelude::*;
+use granflow::compare::suite::{RunRecord, StatKind};
+use granflow::plot::{chart, register_font, Series, LAMMPS, LETTER, NATIVE, THEORY};
 
 use crate::validate::Outcome;
-
-/// The embedded font (DejaVu Sans, license in assets/DejaVuSans.LICENSE).
-pub const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
-
-/// A data series: label, colour, points (x, y, yerr), drawn as points or a line.
-struct Series {
-    label: String,
-    color: RGBColor,
-    points: Vec<(f64, f64, f64)>,
-    line: bool,
-}
-
-fn chart(path: &Path, title: &str, xl: &str, yl: &str, series: &[Series], log: bool) -> Result<()> {
-    let pts: Vec<(f64, f64)> = series
-        .iter()
-        .flat_map(|s| s.points.iter().map(|p| (p.0, p.1)))
-        .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log || (p.0 > 0.0 && p.1 > 0.0)))
-        .collect();
-    if pts.is_empty() {
-        return Ok(());
-    }
-    let (mut x0, mut x1, mut y0, mut y1) = pts.iter().fold(
-        (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        ),
-        |(a, b, c, d), p| (a.min(p.0), b.max(p.0), c.min(p.1), d.max(p.1)),
-    );
-    if log {
-        let (lx0, lx1, ly0, ly1) = (x0.log10(), x1.log10(), y0.log10(), y1.log10());
-        x0 = lx0 - 0.1;
-        x1 = lx1 + 0.1;
-        y0 = ly0 - 0.2;
-        y1 = ly1 + 0.2;
-    } else {
-        let (dx, dy) = ((x1 - x0).max(1e-9) * 0.05, (y1 - y0).max(1e-9) * 0.08);
-        x0 -= dx;
-        x1 += dx;
-        y0 -= dy;
-        y1 += dy;
-    }
-    let tr = |v: f64| if log { v.log10() } else { v };
-    let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let mut c = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(45)
-        .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| anyhow!("{e}"))?;
-    c.configure_mesh()
-        .x_desc(if log {
-            format!("log10 {xl}")
-        } else {
-            xl.to_string()
-        })
-        .y_desc(if log {
-            format!("log10 {yl}")
-        } else {
-            yl.to_string()
-        })
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    for s in series {
-        let color = s.color;
-        let p: Vec<(f64, f64, f64)> = s
-            .points
-            .iter()
-            .copied()
-            .filter(|p| p.0.is_finite() && p.1.is_finite() && (!log || (p.0 > 0.0 && p.1 > 0.0)))
-            .collect();
-        if s.line {
-            c.draw_series(LineSeries::new(
-                p.iter().map(|q| (tr(q.0), tr(q.1))),
-                color.stroke_width(2),
-            ))
-            .map_err(|e| anyhow!("{e}"))?
-            .label(s.label.clone())
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-            });
-        } else {
-            if !log {
-                c.draw_series(
-                    p.iter()
-                        .filter(|q| q.2.is_finite() && q.2 > 0.0)
-                        .map(|q| PathElement::new(vec![(q.0, q.1 - q.2), (q.0, q.1 + q.2)], color)),
-                )
-                .map_err(|e| anyhow!("{e}"))?;
-            }
-            c.draw_series(
-                p.iter()
-                    .map(|q| Circle::new((tr(q.0), tr(q.1)), 4, color.filled())),
-            )
-            .map_err(|e| anyhow!("{e}"))?
-            .label(s.label.clone())
-            .legend(move |(x, y)| Circle::new((x + 10, y), 4, color.filled()));
-        }
-    }
-    c.configure_series_labels()
-        .border_style(BLACK)
-        .background_style(WHITE.mix(0.9))
-        .label_font(("sans-serif", 14))
-        .draw()
-        .map_err(|e| anyhow!("{e}"))?;
-    root.present().map_err(|e| anyhow!("{e}"))?;
-    Ok(())
-}
-
-const NATIVE: RGBColor = RGBColor(31, 119, 180);
-const LAMMPS: RGBColor = RGBColor(214, 39, 40);
-const THEORY: RGBColor = RGBColor(44, 160, 44);
-const LETTER: RGBColor = RGBColor(120, 120, 120);
 
 fn stops_xy(
     recs: &[RunRecord],
@@ -161,15 +45,14 @@ pub fn write_all(
     etime: &[ErrorRow],
     layers: &[LayerPlot],
 ) -> Result<Vec<String>> {
-    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
-        .map_err(|_| anyhow!("cannot load the embedded font"))?;
+    register_font()?;
     let mut files = Vec::new();
     let mut save = |name: &str, f: &dyn Fn(&Path) -> Result<()>| -> Result<()> {
         f(&out.join(name))?;
         files.push(name.to_string());
         Ok(())
     };
-    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.ramp) {
+    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Ramp) {
         let fits = o.fits.iter().find(|f| f.0 == sc.name);
         let model = fits
             .map(|f| crate::report::model_from(&f.1))

@@ -7,7 +7,7 @@ use std::path::Path;
 use anyhow::Result;
 use granflow::compare::analysis::{est, num, LetterFits};
 use granflow::compare::ensemble::ensemble;
-use granflow::compare::suite::{RunRecord, FRACTIONS};
+use granflow::compare::suite::{RunRecord, StatKind, FRACTIONS};
 use granflow::dump::writer::write_atomic;
 use granflow::measure::fit::Fit;
 use granflow::measure::stats::Estimate;
@@ -275,7 +275,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     let _ = writeln!(s, "\n## Error against run time\n\nρ at the flowing stops (ρ < 0.9): the mean block error of one run, the run-to-run spread, and the engine difference of the ensemble means, measured on the first fraction of each stop's record window (bias = change of the mean against the full window). Wall seconds: the measured wall time of one run of the scene scaled by the fraction.\n");
     let _ = writeln!(s, "| scene | fraction | averaging time per stop | block error (native) | spread (native) | bias (native) | |native − LAMMPS| | native wall s | LAMMPS wall s |\n|---|---|---|---|---|---|---|---|---|");
     let mut etime = Vec::new();
-    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.ramp) {
+    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Ramp) {
         let record_time = native.first().map(|r| {
             let st = &r.stops[0];
             num(st, &["frames"]) // frames, converted below
@@ -344,7 +344,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     // thick layer and D
     let _ = writeln!(s, "\n## Thick layer: profiles and D\n");
     let mut layer_plots = Vec::new();
-    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| !s.ramp) {
+    for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Layer) {
         let scene = granflow::scene::Scene::load(&root.join(&sc.path))?;
         let p_ext = scene.p_ext.unwrap_or(1.0);
         let v = scene

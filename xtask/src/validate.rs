@@ -12,10 +12,8 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use granflow::compare::analysis::{self, Check, LetterFits};
-use granflow::compare::suite::{self, DetResult, RunRecord, StatScene, Tier};
+use granflow::compare::suite::{self, DetResult, RunRecord, StatKind, StatScene, Tier};
 use granflow::reference::{runner::available, Engine};
-
-use crate::plots;
 
 /// Options of a validation.
 pub struct Opts {
@@ -210,15 +208,17 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
         };
         let nr: Vec<&RunRecord> = native.iter().collect();
         let rr: Vec<&RunRecord> = reference.iter().collect();
-        if s.ramp {
-            checks.extend(analysis::ramp_checks(&s.name, &nr, &rr, "lammps"));
-            fits.push((
-                s.name.clone(),
-                analysis::letter_fits(&nr),
-                analysis::letter_fits(&rr),
-            ));
-        } else {
-            checks.extend(analysis::layer_checks(&s.name, &nr, &rr, "lammps"));
+        match s.kind {
+            StatKind::Ramp => {
+                checks.extend(analysis::ramp_checks(&s.name, &nr, &rr, "lammps"));
+                fits.push((
+                    s.name.clone(),
+                    analysis::letter_fits(&nr),
+                    analysis::letter_fits(&rr),
+                ));
+            }
+            StatKind::Layer => checks.extend(analysis::layer_checks(&s.name, &nr, &rr, "lammps")),
+            StatKind::Relax => checks.extend(analysis::relax_checks(&s.name, &nr, &rr, "lammps")),
         }
         stat.push((s.clone(), native, reference));
     }
@@ -277,7 +277,6 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         o.out.join("report.md").display(),
         outcome.wall_s
     );
-    let _ = plots::FONT; // plots are written by the report
     if !failed.is_empty() {
         for c in failed.iter().take(20) {
             println!(

@@ -1,0 +1,102 @@
+//! The OP relaxation runs (issue 4/5): after each step in δ, ρ(t) is fitted
+//! as ρ∞ + (ρ0 − ρ∞) e^{−t/τ} (measure::fit::fit_relaxation) for every run,
+//! and the relaxation times of a step are pooled over seeds; the pooled τ
+//! is compared between engines and with the theory's linear relaxation time
+//! 1/|∂F/∂ρ| on the branch the step ends on.
+
+use super::analysis::{est, num};
+use super::ensemble::{ensemble, EnsembleEstimate};
+use super::suite::RunRecord;
+use crate::measure::fit::{fit_relaxation, Fit, Point};
+use crate::measure::stats::Estimate;
+
+/// Smallest change of ρ across a step for which τ is fitted (below it the
+/// decay is lost in the window noise and τ is undetermined).
+pub const MIN_CHANGE: f64 = 0.02;
+
+/// Absolute floor of the engine check on τ: the ρ(t) windows are 0.25 τ
+/// wide, so relaxation times closer than one window cannot be told apart.
+pub const TAU_FLOOR: f64 = 0.25;
+
+/// One step of a relaxation run, over the runs of one engine.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RelaxStep {
+    /// Segment of the stop after the step.
+    pub segment: u64,
+    /// δ before the step.
+    pub delta_from: f64,
+    /// δ after the step.
+    pub delta_to: f64,
+    /// ρ of the stop before the step (ensemble).
+    pub rho_before: Option<EnsembleEstimate>,
+    /// ρ of the stop after the step (ensemble).
+    pub rho_after: Option<EnsembleEstimate>,
+    /// The fit of each run (None: no measurable change or no convergence).
+    pub fits: Vec<Option<Fit>>,
+    /// τ pooled over the runs with a fit.
+    pub tau: Option<EnsembleEstimate>,
+}
+
+/// The ρ(t) windows of a stop as fit points.
+pub fn rho_t_points(stop: &serde_json::Value) -> Vec<Point> {
+    stop.get("rho_t")
+        .and_then(|v| v.as_array())
+        .map(|a| {
+            a.iter()
+                .map(|w| Point {
+                    x: Estimate {
+                        mean: num(w, &["t"]),
+                        err: 0.0,
+                    },
+                    y: Estimate {
+                        mean: num(w, &["rho"]),
+                        err: num(w, &["err"]),
+                    },
+                })
+                .filter(|p| p.x.mean.is_finite() && p.y.mean.is_finite())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Every step of the runs (stops after the first), with fits per run.
+pub fn relax_steps(records: &[&RunRecord]) -> Vec<RelaxStep> {
+    let Some(first) = records.first() else {
+        return Vec::new();
+    };
+    (1..first.stops.len())
+        .map(|k| {
+            let prev = &first.stops[k - 1];
+            let cur = &first.stops[k];
+            let segment = num(cur, &["segment"]) as u64;
+            let pick = |j: usize| -> Vec<&serde_json::Value> {
+                records.iter().filter_map(|r| r.stops.get(j)).collect()
+            };
+            let ens =
+                |j: usize| ensemble(&pick(j).iter().map(|s| est(s, "rho")).collect::<Vec<_>>());
+            let fits: Vec<Option<Fit>> = pick(k)
+                .iter()
+                .map(|s| fit_relaxation(&rho_t_points(s), MIN_CHANGE))
+                .collect();
+            let taus: Vec<Estimate> = fits.iter().flatten().map(|f| f.params[2]).collect();
+            RelaxStep {
+                segment,
+                delta_from: num(prev, &["delta_set"]),
+                delta_to: num(cur, &["delta_set"]),
+                rho_before: ens(k - 1),
+                rho_after: ens(k),
+                fits,
+                tau: ensemble(&taus),
+            }
+        })
+        .collect()
+}
+
+/// All fitted τ of the runs pooled (the headline relaxation time).
+pub fn pooled_tau(steps: &[RelaxStep]) -> Option<EnsembleEstimate> {
+    let taus: Vec<Estimate> = steps
+        .iter()
+        .flat_map(|s| s.fits.iter().flatten().map(|f| f.params[2]))
+        .collect();
+    ensemble(&taus)
+}
