@@ -10,9 +10,11 @@ use super::suite::RunRecord;
 use crate::measure::fit::{fit_relaxation, Fit, Point};
 use crate::measure::stats::Estimate;
 
-/// Smallest change of ρ across a step for which τ is fitted (below it the
-/// decay is lost in the window noise and τ is undetermined).
-pub const MIN_CHANGE: f64 = 0.02;
+/// Smallest change of ρ across a step for which τ is fitted: twice the
+/// mean error of one ρ(t) window measured on the quick relaxation runs
+/// (0.02–0.03 on fluid stops, seed 1 of both engines); below it the decay
+/// is lost in the window noise and τ is undetermined.
+pub const MIN_CHANGE: f64 = 0.06;
 
 /// Absolute floor of the engine check on τ: the ρ(t) windows are 0.25 τ
 /// wide, so relaxation times closer than one window cannot be told apart.

@@ -177,6 +177,35 @@ pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
     best
 }
 
+/// Shear-thinning fluid stress (beyond the Letter, issue 6):
+/// −σ^f_yx = μ∞ γ̇ + (μ0 − μ∞) γ̇ / (1 + γ̇/γ̇_c), the law of
+/// `theory::model::ShearThinning` with n = 1 (the Cross law: three
+/// parameters for a few tens of noisy stops, n is not fitted), fitted for
+/// (μ0, μ∞, γ̇_c) to all flowing stops. Starting values: μ0 from the
+/// low-γ̇ linear fit, μ∞ from the largest-γ̇ point, γ̇_c the median γ̇.
+pub fn fit_shear_thinning(points: &[Point]) -> Option<Fit> {
+    let mut pts: Vec<Point> = points.iter().copied().filter(|p| p.x.mean > 0.0).collect();
+    if pts.len() < 5 {
+        return None;
+    }
+    pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
+    let mu0 = fit_mu_f(&pts).map_or(10.0, |(f, _)| f.params[0].mean);
+    let last = pts[pts.len() - 1];
+    let mu_inf = (last.y.mean / last.x.mean).clamp(0.0, mu0);
+    let gc = pts[pts.len() / 2].x.mean;
+    let fit = levenberg_marquardt(
+        vec!["mu_0", "mu_inf", "gdot_c"],
+        &pts,
+        &[mu0, 0.5 * mu_inf, gc],
+        |g, p| p[1] * g + (p[0] - p[1]) * g / (1.0 + g / p[2].abs().max(1e-12)),
+    )?;
+    let ok = fit.params[0].mean > 0.0
+        && fit.params[1].mean >= 0.0
+        && fit.params[1].mean < fit.params[0].mean
+        && fit.params[2].mean > 0.0;
+    ok.then_some(fit)
+}
+
 /// The fluid branch of the Letter's F: ρ−(δ) = ρ*(1 − sqrt(1 − e^{−A(δ²−δ*²)}))
 /// for δ > δ*, fitted for (ρ*, A, δ*) to fluid-branch stops (ρ < `solid`).
 pub fn fit_fluid_branch(points: &[Point], solid: f64) -> Option<Fit> {
@@ -279,6 +308,49 @@ mod tests {
         Estimate {
             mean: v + e * 3f64.sqrt() * (2.0 * rng.uniform() - 1.0),
             err: e,
+        }
+    }
+
+    #[test]
+    fn shear_thinning_law_is_recovered() {
+        // μ0 = 12, μ∞ = 3, γ̇_c = 0.8 on γ̇ ∈ (0.05, 3), 2% noise
+        let mut rng = SplitMix64::new(5);
+        let law = |g: f64| 3.0 * g + 9.0 * g / (1.0 + g / 0.8);
+        let pts: Vec<Point> = (1..=40)
+            .map(|k| {
+                let g = 0.075 * k as f64;
+                Point {
+                    x: Estimate { mean: g, err: 0.0 },
+                    y: noisy(&mut rng, law(g), 0.02 * law(g)),
+                }
+            })
+            .collect();
+        let f = fit_shear_thinning(&pts).expect("fit");
+        for (k, truth) in [12.0, 3.0, 0.8].iter().enumerate() {
+            let p = f.params[k];
+            assert!(
+                (p.mean - truth).abs() < 4.0 * p.err,
+                "{}: {} ± {} vs {truth}",
+                f.names[k],
+                p.mean,
+                p.err
+            );
+        }
+        // a Newtonian fluid gives μ∞ ≈ μ0 or no fit, never a spurious thinning
+        let newton: Vec<Point> = (1..=40)
+            .map(|k| {
+                let g = 0.075 * k as f64;
+                Point {
+                    x: Estimate { mean: g, err: 0.0 },
+                    y: noisy(&mut rng, 12.0 * g, 0.02 * 12.0 * g),
+                }
+            })
+            .collect();
+        if let Some(f) = fit_shear_thinning(&newton) {
+            let (m0, mi) = (f.params[0], f.params[1]);
+            let thin = m0.mean - mi.mean;
+            let err = (m0.err.powi(2) + mi.err.powi(2)).sqrt();
+            assert!(thin < 4.0 * err || f.params[2].mean > 3.0, "spurious thinning {f:?}");
         }
     }
 

@@ -17,6 +17,7 @@ mod decks;
 mod golden;
 mod plots;
 mod report;
+mod sections;
 mod validate;
 
 use anyhow::{bail, Result};

@@ -56,17 +56,35 @@ pub fn model_from(f: &LetterFits) -> ModelParams {
 /// The theory's layer for a measured one: its height, and the mass per area
 /// of unit-mass grains of mean diameter 1 at the measured area fraction ν.
 fn layer_of(height: f64, nu: f64, p_ext: f64, lx: f64, d: f64) -> Option<Layer> {
+    layer_with(ModelParams::default(), height, nu, p_ext, lx, d)
+}
+
+/// [`layer_of`] with a given model.
+fn layer_with(
+    model: ModelParams,
+    height: f64,
+    nu: f64,
+    p_ext: f64,
+    lx: f64,
+    d: f64,
+) -> Option<Layer> {
     let geom = LayerParams {
         height,
         nu_m: nu * 4.0 / std::f64::consts::PI,
         lx,
         ..LayerParams::default()
     };
-    Layer::new(ModelParams::default(), geom, p_ext, d).ok()
+    Layer::new(model, geom, p_ext, d).ok()
 }
 
 /// D fitted to a layer run's profiles with the Letter's model.
 fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, f64)> {
+    layer_d_fit_with(ModelParams::default(), r, p_ext, v, lx)
+}
+
+/// A layer run's measured profiles in the theory's frame (y from the
+/// bottom plate's centre line), with the layer height and area fraction.
+pub fn layer_data(r: &RunRecord) -> Option<(ProfileData, f64, f64)> {
     let stop = r.stops.last()?;
     let profile = stop.get("profile")?.as_array()?;
     let height = num(stop, &["height", "mean"]);
@@ -83,7 +101,19 @@ fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, 
             data.vx.push(vx.mean);
         }
     }
-    let layer = layer_of(height, nu, p_ext, lx, 5.0)?;
+    Some((data, height, nu))
+}
+
+/// D fitted to a layer run's profiles with a given model: (D, its error, χ²/ν).
+pub fn layer_d_fit_with(
+    model: ModelParams,
+    r: &RunRecord,
+    p_ext: f64,
+    v: f64,
+    lx: f64,
+) -> Option<(f64, f64, f64)> {
+    let (data, height, nu) = layer_data(r)?;
+    let layer = layer_with(model, height, nu, p_ext, lx, 5.0)?;
     let f = fit_d(
         &layer,
         TheoryDrive::Velocity(v),
@@ -92,6 +122,33 @@ fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, 
     )
     .ok()?;
     Some((f.d, f.sigma_gn, f.reduced_chi2))
+}
+
+/// RMS residuals (ρ, Vx) of the model at diffusion D against a layer run.
+pub fn layer_rms(
+    model: ModelParams,
+    r: &RunRecord,
+    p_ext: f64,
+    v: f64,
+    lx: f64,
+    d: f64,
+) -> Option<(f64, f64)> {
+    let (data, height, nu) = layer_data(r)?;
+    let layer = layer_with(model, height, nu, p_ext, lx, d)?;
+    let sol = layer.solve_velocity(v).ok()?;
+    let rms = |ys: &[f64], vs: &[f64], model: &[f64]| {
+        let n = ys.len().max(1) as f64;
+        (ys.iter()
+            .zip(vs)
+            .map(|(&y, &m)| (granflow::theory::numeric::interp_linear(&sol.y, model, y) - m).powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt()
+    };
+    Some((
+        rms(&data.y_rho, &data.rho, &sol.rho),
+        rms(&data.y_vx, &data.vx, &sol.vx),
+    ))
 }
 
 /// Write report.md, summary.json and the plots.
@@ -377,9 +434,15 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
         ));
     }
 
+    let mut extra_plots = Vec::new();
+    s.push_str(&crate::sections::relaxation(out, o, &mut extra_plots)?);
+    s.push_str(&crate::sections::collapse(root, out, o, &mut extra_plots)?);
+    s.push_str(&crate::sections::shear_thinning(root, out, o, &mut extra_plots)?);
+
     // plots
     let _ = writeln!(s, "\n## Plots\n");
-    let written = plots::write_all(out, o, &etime, &layer_plots)?;
+    let mut written = plots::write_all(out, o, &etime, &layer_plots)?;
+    written.extend(extra_plots);
     for p in written {
         let _ = writeln!(s, "![{p}]({p})");
     }

@@ -1,0 +1,362 @@
+//! Report sections beyond the per-scene checks: the OP relaxation after
+//! steps in δ (with the theory's linear relaxation time), the collapse of
+//! the ramps across P_ext, and the shear-thinning μ_f(γ̇) fitted to the
+//! Couette stops and tried on the thick layers. Each returns its markdown
+//! and writes its plots into the output directory.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Result;
+use granflow::compare::analysis::{est, num};
+use granflow::compare::ensemble::EnsembleEstimate;
+use granflow::compare::relax::{pooled_tau, relax_steps, rho_t_points, RelaxStep, MIN_CHANGE};
+use granflow::compare::suite::{RunRecord, StatKind, StatScene};
+use granflow::measure::fit::{self, Fit, Point};
+use granflow::measure::stats::Estimate;
+use granflow::plot::{chart, Series, LAMMPS, LETTER, NATIVE, OTHER, THEORY};
+use granflow::scene::{Drive, Scene};
+use granflow::theory::homogeneous::relaxation_rates;
+use granflow::theory::model::{ModelParams, ShearThinning};
+
+use crate::report::{layer_d_fit_with, layer_rms};
+use crate::validate::Outcome;
+
+fn ens(e: &Option<EnsembleEstimate>) -> String {
+    e.as_ref().map_or("–".into(), |e| {
+        format!("{:.3} ± {:.3} (n = {})", e.mean, e.err, e.n)
+    })
+}
+
+fn fits_count(s: &RelaxStep) -> String {
+    format!("{}/{}", s.fits.iter().flatten().count(), s.fits.len())
+}
+
+/// Theory relaxation time 1/λ at δ on the branch the measured state ends on
+/// (solid when ρ after the step ≥ 0.95, else the fluid branch ρ−).
+fn theory_tau(m: &ModelParams, delta: f64, rho_after: Option<f64>) -> String {
+    let r = relaxation_rates(m, delta);
+    let solid = rho_after.is_some_and(|x| x >= 0.95);
+    let lam = if solid {
+        r.solid
+    } else {
+        r.fluid.map(|f| f.1)
+    };
+    match lam {
+        Some(l) if l > 0.0 => format!("{:.2} ({})", 1.0 / l, if solid { "solid" } else { "fluid" }),
+        _ => format!(
+            "– (no stable {} state at δ = {delta:.2})",
+            if solid { "solid" } else { "fluid" }
+        ),
+    }
+}
+
+fn fitted_curve(f: &Fit, t_end: f64) -> Vec<(f64, f64, f64)> {
+    let p: Vec<f64> = f.params.iter().map(|e| e.mean).collect();
+    (0..=100)
+        .map(|k| {
+            let t = t_end * k as f64 / 100.0;
+            (t, p[0] + (p[1] - p[0]) * (-t / p[2]).exp(), 0.0)
+        })
+        .collect()
+}
+
+/// OP relaxation: a table per relaxation scene and the ρ(t) plot of the
+/// step with the largest change, both engines with their fits.
+pub fn relaxation(out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<String> {
+    let mut s = String::new();
+    let scenes: Vec<_> = o.stat.iter().filter(|(sc, _, _)| sc.kind == StatKind::Relax).collect();
+    if scenes.is_empty() {
+        return Ok(s);
+    }
+    let _ = writeln!(s, "\n## OP relaxation after a step in δ\n");
+    let _ = writeln!(s, "Each stop after a step is recorded from the step on; ρ(t) in {} windows per stop is fitted as ρ∞ + (ρ0 − ρ∞) e^(−t/τ) (src/measure/fit.rs) for every seed with a change |ρ0 − ρ∞| ≥ {MIN_CHANGE} (twice the window error); τ is pooled over seeds (mean ± error with the seed spread). Theory: 1/λ, λ = |∂F/∂ρ| at δ on the branch the state ends on, with the Letter's F (ρ* = 0.6, A = 25, δ* = 0.26). The Letter finds τ = O(1).\n", granflow::measure::stop::RHO_WINDOWS);
+    let letter = ModelParams::default();
+    for (sc, native, reference) in scenes {
+        let nr: Vec<&RunRecord> = native.iter().collect();
+        let rr: Vec<&RunRecord> = reference.iter().collect();
+        let (a, b) = (relax_steps(&nr), relax_steps(&rr));
+        let _ = writeln!(s, "### {}\n\n| stop | δ before → after | ρ after native | ρ after LAMMPS | τ native (fits/seeds) | τ LAMMPS (fits/seeds) | theory 1/λ |\n|---|---|---|---|---|---|---|", sc.name);
+        for (sa, sb) in a.iter().zip(&b) {
+            let _ = writeln!(
+                s,
+                "| {} | {:.2} → {:.2} | {} | {} | {} ({}) | {} ({}) | {} |",
+                sa.segment,
+                sa.delta_from,
+                sa.delta_to,
+                ens(&sa.rho_after),
+                ens(&sb.rho_after),
+                ens(&sa.tau),
+                fits_count(sa),
+                ens(&sb.tau),
+                fits_count(sb),
+                theory_tau(&letter, sa.delta_to, sa.rho_after.map(|e| e.mean))
+            );
+        }
+        let _ = writeln!(
+            s,
+            "\nPooled over every step and seed: τ native {}, LAMMPS {}.\n",
+            ens(&pooled_tau(&a)),
+            ens(&pooled_tau(&b))
+        );
+        // the step with the largest mean change that both engines fitted
+        let best = a
+            .iter()
+            .zip(&b)
+            .enumerate()
+            .filter(|(_, (x, y))| x.tau.is_some() && y.tau.is_some())
+            .max_by(|(_, (x, _)), (_, (y, _))| {
+                let ch = |s: &RelaxStep| match (s.rho_before, s.rho_after) {
+                    (Some(p), Some(q)) => (p.mean - q.mean).abs(),
+                    _ => 0.0,
+                };
+                ch(x).total_cmp(&ch(y))
+            });
+        if let Some((k, (sa, _))) = best {
+            let mut series = Vec::new();
+            for (label, recs, color, fitc) in [
+                ("native", &nr, NATIVE, THEORY),
+                ("LAMMPS", &rr, LAMMPS, OTHER),
+            ] {
+                if let Some(stop) = recs.first().and_then(|r| r.stops.get(k + 1)) {
+                    let pts = rho_t_points(stop);
+                    let t_end = pts.last().map_or(1.0, |p| p.x.mean);
+                    series.push(Series {
+                        label: format!("{label} seed {}", recs[0].seed),
+                        color,
+                        points: pts.iter().map(|p| (p.x.mean, p.y.mean, p.y.err)).collect(),
+                        line: false,
+                    });
+                    if let Some(f) = fit::fit_relaxation(&pts, MIN_CHANGE) {
+                        series.push(Series {
+                            label: format!("{label} fit τ = {:.2} ± {:.2}", f.params[2].mean, f.params[2].err),
+                            color: fitc,
+                            points: fitted_curve(&f, t_end),
+                            line: true,
+                        });
+                    }
+                }
+            }
+            let name = format!("{}-rho-t.png", sc.name);
+            chart(
+                &out.join(&name),
+                &format!("ρ(t) after δ {:.2} → {:.2}", sa.delta_from, sa.delta_to),
+                "t since the step",
+                "ρ",
+                &series,
+                false,
+            )?;
+            plots.push(name);
+        }
+    }
+    Ok(s)
+}
+
+fn p_ext_of(root: &Path, sc: &StatScene) -> Option<f64> {
+    Scene::load(&root.join(&sc.path)).ok()?.p_ext
+}
+
+fn chi2_consistency(v: &[(f64, EnsembleEstimate)]) -> Option<(f64, usize)> {
+    if v.len() < 2 {
+        return None;
+    }
+    let w: Vec<f64> = v.iter().map(|(_, e)| 1.0 / e.err.max(1e-6).powi(2)).collect();
+    let m = v.iter().zip(&w).map(|((_, e), w)| e.mean * w).sum::<f64>() / w.iter().sum::<f64>();
+    let chi2 = v.iter().zip(&w).map(|((_, e), w)| (e.mean - m).powi(2) * w).sum::<f64>();
+    Some((chi2, v.len() - 1))
+}
+
+/// Collapse across P_ext: the jump points of every ramp scene against its
+/// pressure, their χ² against one common value, and ρ(δ) of all pressures
+/// in one plot.
+pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<String> {
+    let mut s = String::new();
+    let ramps: Vec<_> = o
+        .stat
+        .iter()
+        .filter(|(sc, _, _)| sc.kind == StatKind::Ramp)
+        .filter_map(|x| p_ext_of(root, &x.0).map(|p| (p, x)))
+        .collect();
+    if ramps.len() < 2 {
+        return Ok(s);
+    }
+    let _ = writeln!(s, "\n## Collapse across P_ext\n\nThe Letter's bifurcation diagrams ρ(δ) collapse for P_ext = 20, 30, 40 (δ is stress over pressure). The jump points per pressure (ensembles over seeds) and χ² of the hypothesis that they are one value (weighted mean; χ²/dof ≲ 1 + 2√(2/dof) is consistent at ~2σ):\n\n| engine | P_ext | δ1 (up) | δ2 (down) |\n|---|---|---|---|");
+    let mut summary = Vec::new();
+    for (engine, pick) in [("native", 0usize), ("LAMMPS", 1)] {
+        let mut d1 = Vec::new();
+        let mut d2 = Vec::new();
+        for &(p, (sc, _, _)) in &ramps {
+            let f = o.fits.iter().find(|f| f.0 == sc.name);
+            let lf = f.map(|f| if pick == 0 { &f.1 } else { &f.2 });
+            let (a, b) = (lf.and_then(|l| l.delta1), lf.and_then(|l| l.delta2));
+            let _ = writeln!(s, "| {engine} | {p:.0} | {} | {} |", ens(&a), ens(&b));
+            if let Some(a) = a {
+                d1.push((p, a));
+            }
+            if let Some(b) = b {
+                d2.push((p, b));
+            }
+        }
+        for (name, v) in [("δ1", &d1), ("δ2", &d2)] {
+            if let Some((chi2, dof)) = chi2_consistency(v) {
+                summary.push(format!("{engine} {name}: χ² = {chi2:.2} for {dof} dof"));
+            }
+        }
+    }
+    let _ = writeln!(s, "\n{}.\n", summary.join("; "));
+    let colors = [NATIVE, LAMMPS, THEORY, OTHER, LETTER];
+    let mut series = Vec::new();
+    for (k, &(p, (_, native, reference))) in ramps.iter().enumerate() {
+        for (engine, recs) in [("native", native), ("LAMMPS", reference)] {
+            series.push(Series {
+                label: format!("P_ext = {p:.0} {engine}"),
+                color: colors[(2 * k + usize::from(engine == "LAMMPS")) % colors.len()],
+                points: recs
+                    .iter()
+                    .flat_map(|r| r.stops.iter())
+                    .map(|st| {
+                        let e = est(st, "rho");
+                        (num(st, &["delta", "mean"]), e.mean, e.err)
+                    })
+                    .collect(),
+                line: false,
+            });
+        }
+    }
+    let name = "rho-delta-all-pressures.png".to_string();
+    chart(
+        &out.join(&name),
+        "ρ against measured δ, all pressures and both engines",
+        "δ = −σ_yx/P_ext",
+        "ρ",
+        &series,
+        false,
+    )?;
+    plots.push(name);
+    Ok(s)
+}
+
+/// Flowing stops of all ramp runs of one engine as (γ̇, −σ^f_yx) points.
+fn viscosity_points(o: &Outcome, engine: usize) -> Vec<Point> {
+    o.stat
+        .iter()
+        .filter(|(sc, _, _)| sc.kind == StatKind::Ramp)
+        .flat_map(|(_, n, r)| if engine == 0 { n.iter() } else { r.iter() })
+        .flat_map(|r| r.stops.iter())
+        .filter(|st| num(st, &["rho", "mean"]) < 0.95)
+        .filter_map(|st| {
+            let sf = st.get("sigma_fluid")?.get(3)?;
+            Some(Point {
+                x: est(st, "gamma_dot"),
+                y: Estimate {
+                    mean: -num(sf, &["mean"]),
+                    err: num(sf, &["err"]),
+                },
+            })
+        })
+        .filter(|p| p.x.mean.is_finite() && p.y.mean.is_finite())
+        .collect()
+}
+
+fn plate_velocity(sc: &Scene) -> f64 {
+    sc.plates
+        .iter()
+        .find_map(|p| match p.drive[0] {
+            Drive::Velocity(v) => Some(v),
+            _ => None,
+        })
+        .unwrap_or(0.0)
+}
+
+/// μ_f(γ̇) fitted to the Couette stops (Newtonian and shear-thinning) and
+/// the thick-layer profiles of each engine fitted (D free) with each law.
+pub fn shear_thinning(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<String> {
+    let mut s = String::new();
+    let pts = viscosity_points(o, 0);
+    let newton = fit::fit_mu_f(&pts);
+    let thin = fit::fit_shear_thinning(&pts);
+    let _ = writeln!(s, "\n## Beyond the Letter: shear-thinning μ_f(γ̇)\n");
+    let _ = writeln!(s, "Fitted to the flowing stops (ρ < 0.95) of every native Couette ramp ({} points): Newtonian μ_f (low-γ̇ points) {}; Cross law −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇_c): {}.\n",
+        pts.len(),
+        newton.as_ref().map_or("no fit".into(), |(f, g)| format!("{:.2} ± {:.2} (γ̇ ≤ {g:.2})", f.params[0].mean, f.params[0].err)),
+        thin.as_ref().map_or("no fit".into(), |f| format!("μ0 = {:.2} ± {:.2}, μ∞ = {:.2} ± {:.2}, γ̇_c = {:.3} ± {:.3} (χ²/ν = {:.2})", f.params[0].mean, f.params[0].err, f.params[1].mean, f.params[1].err, f.params[2].mean, f.params[2].err, f.chi2_red)));
+    let mut models: Vec<(String, ModelParams)> = vec![("Letter μ_f = 12".into(), ModelParams::default())];
+    if let Some((f, _)) = &newton {
+        models.push((
+            format!("Newtonian μ_f = {:.2}", f.params[0].mean),
+            ModelParams {
+                mu_f: f.params[0].mean,
+                ..ModelParams::default()
+            },
+        ));
+    }
+    if let Some(f) = &thin {
+        models.push((
+            "Cross law (fitted)".into(),
+            ModelParams {
+                mu_f: f.params[0].mean,
+                shear_thinning: Some(ShearThinning {
+                    gdot_c: f.params[2].mean,
+                    n: 1.0,
+                    mu_inf: f.params[1].mean,
+                }),
+                ..ModelParams::default()
+            },
+        ));
+    }
+    let _ = writeln!(s, "Thick layers fitted with each law (the Letter's F and q otherwise; D free): RMS residual of ρ(y) and Vx(y) at the best D. A law improves a case when both residuals drop.\n\n| scene | engine | μ_f law | D | RMS ρ | RMS Vx |\n|---|---|---|---|---|---|");
+    for (sc, native, reference) in o.stat.iter().filter(|(sc, _, _)| sc.kind == StatKind::Layer) {
+        let Ok(scene) = Scene::load(&root.join(&sc.path)) else {
+            continue;
+        };
+        let (p_ext, v, lx) = (scene.p_ext.unwrap_or(1.0), plate_velocity(&scene), scene.domain.lx);
+        for (engine, recs) in [("native", native), ("LAMMPS", reference)] {
+            let Some(r) = recs.first() else { continue };
+            for (label, m) in &models {
+                match layer_d_fit_with(m.clone(), r, p_ext, v, lx) {
+                    Some((d, e, _)) => {
+                        let (rr, rv) = layer_rms(m.clone(), r, p_ext, v, lx, d).unwrap_or((f64::NAN, f64::NAN));
+                        let _ = writeln!(s, "| {} | {engine} | {label} | {d:.2} ± {e:.2} | {rr:.4} | {rv:.3} |", sc.name);
+                    }
+                    None => {
+                        let _ = writeln!(s, "| {} | {engine} | {label} | no fit | – | – |", sc.name);
+                    }
+                }
+            }
+        }
+    }
+    let mut series = vec![Series {
+        label: "−σ^f_yx native stops".into(),
+        color: NATIVE,
+        points: pts.iter().map(|p| (p.x.mean, p.y.mean, p.y.err)).collect(),
+        line: false,
+    }];
+    let gmax = pts.iter().map(|p| p.x.mean).fold(0.0, f64::max).max(0.1);
+    let curve = |m: &ModelParams| -> Vec<(f64, f64, f64)> {
+        (0..=100)
+            .map(|k| {
+                let g = gmax * k as f64 / 100.0;
+                (g, m.fluid_stress(g).0, 0.0)
+            })
+            .collect()
+    };
+    for ((label, m), color) in models.iter().zip([LETTER, THEORY, LAMMPS]) {
+        series.push(Series {
+            label: label.clone(),
+            color,
+            points: curve(m),
+            line: true,
+        });
+    }
+    let name = "mu-f-shear-thinning.png".to_string();
+    chart(
+        &out.join(&name),
+        "fluid shear stress against strain rate: μ_f laws",
+        "γ̇",
+        "−σ^f_yx",
+        &series,
+        false,
+    )?;
+    plots.push(name);
+    Ok(s)
+}
