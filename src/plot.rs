@@ -63,6 +63,7 @@ pub fn chart(
         y1 += dy;
     }
     let tr = |v: f64| if log { v.log10() } else { v };
+    register_font()?;
     // drawn under a temporary name and renamed: never a half-written PNG
     let tmp = path.with_extension("partial.png");
     draw(&tmp, title, xl, yl, series, log, (x0, x1, y0, y1), &tr)?;
@@ -151,11 +152,18 @@ fn draw(
     Ok(())
 }
 
-/// Register the embedded font under "sans-serif" (once per process is enough;
-/// repeated calls are harmless).
+/// Register the embedded font under "sans-serif" (done once per process;
+/// [`chart`] calls it, so callers need not).
 pub fn register_font() -> Result<()> {
-    plotters::style::register_font("sans-serif", FontStyle::Normal, FONT)
-        .map_err(|_| anyhow!("cannot load the embedded font"))
+    static DONE: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let ok = *DONE.get_or_init(|| {
+        plotters::style::register_font("sans-serif", FontStyle::Normal, FONT).is_ok()
+    });
+    if ok {
+        Ok(())
+    } else {
+        Err(anyhow!("cannot load the embedded font"))
+    }
 }
 
 /// Colour of the native engine's series.

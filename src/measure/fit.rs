@@ -350,7 +350,10 @@ mod tests {
             let (m0, mi) = (f.params[0], f.params[1]);
             let thin = m0.mean - mi.mean;
             let err = (m0.err.powi(2) + mi.err.powi(2)).sqrt();
-            assert!(thin < 4.0 * err || f.params[2].mean > 3.0, "spurious thinning {f:?}");
+            assert!(
+                thin < 4.0 * err || f.params[2].mean > 3.0,
+                "spurious thinning {f:?}"
+            );
         }
     }
 

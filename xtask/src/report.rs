@@ -140,7 +140,9 @@ pub fn layer_rms(
         let n = ys.len().max(1) as f64;
         (ys.iter()
             .zip(vs)
-            .map(|(&y, &m)| (granflow::theory::numeric::interp_linear(&sol.y, model, y) - m).powi(2))
+            .map(|(&y, &m)| {
+                (granflow::theory::numeric::interp_linear(&sol.y, model, y) - m).powi(2)
+            })
             .sum::<f64>()
             / n)
             .sqrt()
@@ -437,7 +439,12 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     let mut extra_plots = Vec::new();
     s.push_str(&crate::sections::relaxation(out, o, &mut extra_plots)?);
     s.push_str(&crate::sections::collapse(root, out, o, &mut extra_plots)?);
-    s.push_str(&crate::sections::shear_thinning(root, out, o, &mut extra_plots)?);
+    s.push_str(&crate::sections::shear_thinning(
+        root,
+        out,
+        o,
+        &mut extra_plots,
+    )?);
 
     // plots
     let _ = writeln!(s, "\n## Plots\n");

@@ -32,23 +32,15 @@ fn fits_count(s: &RelaxStep) -> String {
     format!("{}/{}", s.fits.iter().flatten().count(), s.fits.len())
 }
 
-/// Theory relaxation time 1/λ at δ on the branch the measured state ends on
-/// (solid when ρ after the step ≥ 0.95, else the fluid branch ρ−).
-fn theory_tau(m: &ModelParams, delta: f64, rho_after: Option<f64>) -> String {
+/// Theory relaxation times 1/λ at δ on both stable states where they exist
+/// (a step can end jammed in some seeds and flowing in others).
+fn theory_tau(m: &ModelParams, delta: f64) -> String {
     let r = relaxation_rates(m, delta);
-    let solid = rho_after.is_some_and(|x| x >= 0.95);
-    let lam = if solid {
-        r.solid
-    } else {
-        r.fluid.map(|f| f.1)
+    let t = |l: Option<f64>| {
+        l.filter(|&l| l > 0.0)
+            .map_or("none".to_string(), |l| format!("{:.2}", 1.0 / l))
     };
-    match lam {
-        Some(l) if l > 0.0 => format!("{:.2} ({})", 1.0 / l, if solid { "solid" } else { "fluid" }),
-        _ => format!(
-            "– (no stable {} state at δ = {delta:.2})",
-            if solid { "solid" } else { "fluid" }
-        ),
-    }
+    format!("fluid {}, solid {}", t(r.fluid.map(|f| f.1)), t(r.solid))
 }
 
 fn fitted_curve(f: &Fit, t_end: f64) -> Vec<(f64, f64, f64)> {
@@ -65,12 +57,16 @@ fn fitted_curve(f: &Fit, t_end: f64) -> Vec<(f64, f64, f64)> {
 /// step with the largest change, both engines with their fits.
 pub fn relaxation(out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<String> {
     let mut s = String::new();
-    let scenes: Vec<_> = o.stat.iter().filter(|(sc, _, _)| sc.kind == StatKind::Relax).collect();
+    let scenes: Vec<_> = o
+        .stat
+        .iter()
+        .filter(|(sc, _, _)| sc.kind == StatKind::Relax)
+        .collect();
     if scenes.is_empty() {
         return Ok(s);
     }
     let _ = writeln!(s, "\n## OP relaxation after a step in δ\n");
-    let _ = writeln!(s, "Each stop after a step is recorded from the step on; ρ(t) in {} windows per stop is fitted as ρ∞ + (ρ0 − ρ∞) e^(−t/τ) (src/measure/fit.rs) for every seed with a change |ρ0 − ρ∞| ≥ {MIN_CHANGE} (twice the window error); τ is pooled over seeds (mean ± error with the seed spread). Theory: 1/λ, λ = |∂F/∂ρ| at δ on the branch the state ends on, with the Letter's F (ρ* = 0.6, A = 25, δ* = 0.26). The Letter finds τ = O(1).\n", granflow::measure::stop::RHO_WINDOWS);
+    let _ = writeln!(s, "Each stop after a step is recorded from the step on; ρ(t) in {} windows per stop is fitted as ρ∞ + (ρ0 − ρ∞) e^(−t/τ) (src/measure/fit.rs) for every seed with a change |ρ0 − ρ∞| ≥ {MIN_CHANGE} (twice the window error); τ is pooled over seeds (mean ± error with the seed spread). Theory: 1/λ, λ = |∂F/∂ρ| at δ on the branch the state ends on, with the Letter's F (ρ* = 0.6, A = 25, δ* = 0.26), on the fluid branch ρ− and on the solid state where each is stable (\"none\": not a stable state at that δ). The Letter finds τ = O(1).\n", granflow::measure::stop::RHO_WINDOWS);
     let letter = ModelParams::default();
     for (sc, native, reference) in scenes {
         let nr: Vec<&RunRecord> = native.iter().collect();
@@ -90,7 +86,7 @@ pub fn relaxation(out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<St
                 fits_count(sa),
                 ens(&sb.tau),
                 fits_count(sb),
-                theory_tau(&letter, sa.delta_to, sa.rho_after.map(|e| e.mean))
+                theory_tau(&letter, sa.delta_to)
             );
         }
         let _ = writeln!(
@@ -129,7 +125,10 @@ pub fn relaxation(out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<St
                     });
                     if let Some(f) = fit::fit_relaxation(&pts, MIN_CHANGE) {
                         series.push(Series {
-                            label: format!("{label} fit τ = {:.2} ± {:.2}", f.params[2].mean, f.params[2].err),
+                            label: format!(
+                                "{label} fit τ = {:.2} ± {:.2}",
+                                f.params[2].mean, f.params[2].err
+                            ),
                             color: fitc,
                             points: fitted_curve(&f, t_end),
                             line: true,
@@ -160,9 +159,16 @@ fn chi2_consistency(v: &[(f64, EnsembleEstimate)]) -> Option<(f64, usize)> {
     if v.len() < 2 {
         return None;
     }
-    let w: Vec<f64> = v.iter().map(|(_, e)| 1.0 / e.err.max(1e-6).powi(2)).collect();
+    let w: Vec<f64> = v
+        .iter()
+        .map(|(_, e)| 1.0 / e.err.max(1e-6).powi(2))
+        .collect();
     let m = v.iter().zip(&w).map(|((_, e), w)| e.mean * w).sum::<f64>() / w.iter().sum::<f64>();
-    let chi2 = v.iter().zip(&w).map(|((_, e), w)| (e.mean - m).powi(2) * w).sum::<f64>();
+    let chi2 = v
+        .iter()
+        .zip(&w)
+        .map(|((_, e), w)| (e.mean - m).powi(2) * w)
+        .sum::<f64>();
     Some((chi2, v.len() - 1))
 }
 
@@ -270,9 +276,17 @@ fn plate_velocity(sc: &Scene) -> f64 {
 
 /// μ_f(γ̇) fitted to the Couette stops (Newtonian and shear-thinning) and
 /// the thick-layer profiles of each engine fitted (D free) with each law.
-pub fn shear_thinning(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<String> {
+pub fn shear_thinning(
+    root: &Path,
+    out: &Path,
+    o: &Outcome,
+    plots: &mut Vec<String>,
+) -> Result<String> {
     let mut s = String::new();
     let pts = viscosity_points(o, 0);
+    if pts.is_empty() {
+        return Ok(s);
+    }
     let newton = fit::fit_mu_f(&pts);
     let thin = fit::fit_shear_thinning(&pts);
     let _ = writeln!(s, "\n## Beyond the Letter: shear-thinning μ_f(γ̇)\n");
@@ -280,7 +294,8 @@ pub fn shear_thinning(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<Stri
         pts.len(),
         newton.as_ref().map_or("no fit".into(), |(f, g)| format!("{:.2} ± {:.2} (γ̇ ≤ {g:.2})", f.params[0].mean, f.params[0].err)),
         thin.as_ref().map_or("no fit".into(), |f| format!("μ0 = {:.2} ± {:.2}, μ∞ = {:.2} ± {:.2}, γ̇_c = {:.3} ± {:.3} (χ²/ν = {:.2})", f.params[0].mean, f.params[0].err, f.params[1].mean, f.params[1].err, f.params[2].mean, f.params[2].err, f.chi2_red)));
-    let mut models: Vec<(String, ModelParams)> = vec![("Letter μ_f = 12".into(), ModelParams::default())];
+    let mut models: Vec<(String, ModelParams)> =
+        vec![("Letter μ_f = 12".into(), ModelParams::default())];
     if let Some((f, _)) = &newton {
         models.push((
             format!("Newtonian μ_f = {:.2}", f.params[0].mean),
@@ -305,21 +320,35 @@ pub fn shear_thinning(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<Stri
         ));
     }
     let _ = writeln!(s, "Thick layers fitted with each law (the Letter's F and q otherwise; D free): RMS residual of ρ(y) and Vx(y) at the best D. A law improves a case when both residuals drop.\n\n| scene | engine | μ_f law | D | RMS ρ | RMS Vx |\n|---|---|---|---|---|---|");
-    for (sc, native, reference) in o.stat.iter().filter(|(sc, _, _)| sc.kind == StatKind::Layer) {
+    for (sc, native, reference) in o
+        .stat
+        .iter()
+        .filter(|(sc, _, _)| sc.kind == StatKind::Layer)
+    {
         let Ok(scene) = Scene::load(&root.join(&sc.path)) else {
             continue;
         };
-        let (p_ext, v, lx) = (scene.p_ext.unwrap_or(1.0), plate_velocity(&scene), scene.domain.lx);
+        let (p_ext, v, lx) = (
+            scene.p_ext.unwrap_or(1.0),
+            plate_velocity(&scene),
+            scene.domain.lx,
+        );
         for (engine, recs) in [("native", native), ("LAMMPS", reference)] {
             let Some(r) = recs.first() else { continue };
             for (label, m) in &models {
                 match layer_d_fit_with(m.clone(), r, p_ext, v, lx) {
                     Some((d, e, _)) => {
-                        let (rr, rv) = layer_rms(m.clone(), r, p_ext, v, lx, d).unwrap_or((f64::NAN, f64::NAN));
-                        let _ = writeln!(s, "| {} | {engine} | {label} | {d:.2} ± {e:.2} | {rr:.4} | {rv:.3} |", sc.name);
+                        let (rr, rv) = layer_rms(m.clone(), r, p_ext, v, lx, d)
+                            .unwrap_or((f64::NAN, f64::NAN));
+                        let _ = writeln!(
+                            s,
+                            "| {} | {engine} | {label} | {d:.2} ± {e:.2} | {rr:.4} | {rv:.3} |",
+                            sc.name
+                        );
                     }
                     None => {
-                        let _ = writeln!(s, "| {} | {engine} | {label} | no fit | – | – |", sc.name);
+                        let _ =
+                            writeln!(s, "| {} | {engine} | {label} | no fit | – | – |", sc.name);
                     }
                 }
             }
