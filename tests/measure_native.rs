@@ -155,6 +155,56 @@ fn in_memory_and_dump_measurements_are_identical() {
         serde_json::from_str(&std::fs::read_to_string(&from_dumps).expect("read")).expect("json");
     assert_eq!(memory.as_array().map(|a| a.len()), Some(2));
     assert_eq!(memory, dumps);
+    // the CSV tables beside the JSON summary: identical between the two
+    // paths, with the documented headers, one row per stop / bin / window,
+    // and the stop means equal to the JSON's
+    use granflow::measure::pipeline::{PROFILES_CSV_HEADER, RHO_T_CSV_HEADER, STOPS_CSV_HEADER};
+    for (a, b, header) in [
+        ("stops.csv", "from-dumps.csv", STOPS_CSV_HEADER),
+        (
+            "stops-profiles.csv",
+            "from-dumps-profiles.csv",
+            PROFILES_CSV_HEADER,
+        ),
+        ("stops-rho-t.csv", "from-dumps-rho-t.csv", RHO_T_CSV_HEADER),
+    ] {
+        let ta = std::fs::read_to_string(out.join(a)).expect(a);
+        let tb = std::fs::read_to_string(out.join(b)).expect(b);
+        assert_eq!(ta, tb, "{a} differs from {b}");
+        assert_eq!(ta.lines().next(), Some(header));
+    }
+    let stops = std::fs::read_to_string(out.join("stops.csv")).expect("csv");
+    let cols: Vec<&str> = STOPS_CSV_HEADER.split(',').collect();
+    let rows: Vec<Vec<&str>> = stops
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 2);
+    for (row, stop) in rows.iter().zip(memory.as_array().expect("array")) {
+        assert_eq!(row.len(), cols.len());
+        let col = |name: &str| -> f64 {
+            let k = cols.iter().position(|c| *c == name).expect(name);
+            row[k].parse().expect("number")
+        };
+        assert_eq!(col("rho"), stop["rho"]["mean"].as_f64().expect("rho"));
+        assert_eq!(
+            col("gamma_dot_err"),
+            stop["gamma_dot"]["err"].as_f64().expect("err")
+        );
+        assert_eq!(
+            col("sigma_f_yx"),
+            stop["sigma_fluid"][3]["mean"].as_f64().expect("sf")
+        );
+    }
+    let nbins: usize = memory
+        .as_array()
+        .expect("array")
+        .iter()
+        .map(|s| s["profile"].as_array().map_or(0, |a| a.len()))
+        .sum();
+    let profiles = std::fs::read_to_string(out.join("stops-profiles.csv")).expect("csv");
+    assert_eq!(profiles.lines().count(), nbins + 1);
 }
 
 #[test]

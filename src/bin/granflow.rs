@@ -166,8 +166,7 @@ fn main() -> Result<()> {
             if measure {
                 let rows = meas.finish();
                 print!("{}", granflow::measure::pipeline::table(&rows));
-                let json = serde_json::to_vec_pretty(&rows)?;
-                granflow::dump::writer::write_atomic(&out.join("stops.json"), &json)?;
+                granflow::measure::pipeline::write_outputs(&rows, &out.join("stops.json"))?;
             }
             println!(
                 "{}: {} steps ({:.4} τ) of {} grains in {:.2} s: {:.0} steps/s, {:.3e} particle-steps/s, {} threads{}",
@@ -190,9 +189,9 @@ fn main() -> Result<()> {
             let rows = granflow::measure::files::measure_dir(&sc, &dir)?;
             print!("{}", granflow::measure::pipeline::table(&rows));
             let out = out.unwrap_or_else(|| dir.join("stops.json"));
-            let json = serde_json::to_vec_pretty(&rows)?;
-            granflow::dump::writer::write_atomic(&out, &json)?;
-            println!("wrote {}", out.display());
+            for p in granflow::measure::pipeline::write_outputs(&rows, &out)? {
+                println!("wrote {}", p.display());
+            }
         }
         Cmd::Check { scene } => {
             let sc = Scene::load(&scene)?;

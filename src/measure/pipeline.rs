@@ -215,3 +215,128 @@ pub fn table(rows: &[StopRow]) -> String {
     }
     s
 }
+
+/// The columns of `stops.csv`, one row per recorded stop (docs/measurement.md).
+pub const STOPS_CSV_HEADER: &str = "segment,stage,stop,delta_set,frames,delta,delta_err,rho,rho_err,z,z_err,sigma_xx,sigma_xx_err,sigma_yy,sigma_yy_err,sigma_xy,sigma_xy_err,sigma_yx,sigma_yx_err,sigma_f_xx,sigma_f_xx_err,sigma_f_yy,sigma_f_yy_err,sigma_f_xy,sigma_f_xy_err,sigma_f_yx,sigma_f_yx_err,q,q_err,q_x,q_x_err,q_y,q_y_err,gamma_dot,gamma_dot_err,nu,nu_err,height,height_err,drift_rho_z,drift_gamma_dot_z,stationary";
+
+/// The columns of the profiles table, one row per stop and y-bin.
+pub const PROFILES_CSV_HEADER: &str =
+    "segment,bin,y,rho,rho_err,vx,vx_err,nu,nu_err,z,rho_drift,vx_drift";
+
+/// The columns of the ρ(t) table, one row per stop and window.
+pub const RHO_T_CSV_HEADER: &str = "segment,window,t,rho,rho_err";
+
+fn opt_stop(s: Option<usize>) -> String {
+    s.map_or(String::new(), |k| k.to_string())
+}
+
+/// `stops.csv`: every stop's means and errors (NaN written as `NaN`).
+pub fn stops_csv(rows: &[StopRow]) -> String {
+    let mut s = String::from(STOPS_CSV_HEADER);
+    s.push('\n');
+    for r in rows {
+        let x = &r.result;
+        let mut f: Vec<String> = vec![
+            r.segment.to_string(),
+            r.stage.to_string(),
+            opt_stop(r.stop),
+            format!("{:e}", r.delta_set),
+            x.frames.to_string(),
+        ];
+        let mut est = |e: &super::stats::Estimate| {
+            f.push(format!("{:e}", e.mean));
+            f.push(format!("{:e}", e.err));
+        };
+        est(&x.delta);
+        est(&x.rho);
+        est(&x.z);
+        for e in x.sigma.iter().chain(&x.sigma_fluid) {
+            est(e);
+        }
+        for e in [&x.q, &x.q_x, &x.q_y, &x.gamma_dot, &x.nu, &x.height] {
+            est(e);
+        }
+        f.push(format!(
+            "{:e}",
+            x.drift_rho.z_halves.max(x.drift_rho.z_trend)
+        ));
+        f.push(format!(
+            "{:e}",
+            x.drift_gamma_dot.z_halves.max(x.drift_gamma_dot.z_trend)
+        ));
+        f.push(x.stationary.to_string());
+        s.push_str(&f.join(","));
+        s.push('\n');
+    }
+    s
+}
+
+/// The profiles table: every stop's y-bins.
+pub fn profiles_csv(rows: &[StopRow]) -> String {
+    let mut s = String::from(PROFILES_CSV_HEADER);
+    s.push('\n');
+    for r in rows {
+        for (k, b) in r.result.profile.iter().enumerate() {
+            s.push_str(&format!(
+                "{},{k},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
+                r.segment,
+                b.y,
+                b.rho.mean,
+                b.rho.err,
+                b.vx.mean,
+                b.vx.err,
+                b.nu.mean,
+                b.nu.err,
+                b.z,
+                b.rho_drift,
+                b.vx_drift
+            ));
+        }
+    }
+    s
+}
+
+/// The ρ(t) table: every stop's windows.
+pub fn rho_t_csv(rows: &[StopRow]) -> String {
+    let mut s = String::from(RHO_T_CSV_HEADER);
+    s.push('\n');
+    for r in rows {
+        for (k, w) in r.result.rho_t.iter().enumerate() {
+            s.push_str(&format!(
+                "{},{k},{:e},{:e},{:e}\n",
+                r.segment, w.t, w.rho, w.err
+            ));
+        }
+    }
+    s
+}
+
+/// Write the measurement of a run: the JSON summary at `json` and beside it
+/// `<stem>.csv` (stops), `<stem>-profiles.csv` and `<stem>-rho-t.csv`, each
+/// atomically. Returns the paths written.
+pub fn write_outputs(
+    rows: &[StopRow],
+    json: &std::path::Path,
+) -> crate::Result<Vec<std::path::PathBuf>> {
+    use crate::dump::writer::write_atomic;
+    let text = serde_json::to_vec_pretty(rows).map_err(|e| crate::Error::SceneParse {
+        file: json.to_path_buf(),
+        message: format!("cannot serialise the measurement: {e}"),
+    })?;
+    write_atomic(json, &text)?;
+    let stem = json
+        .file_stem()
+        .map_or("stops".into(), |s| s.to_string_lossy().into_owned());
+    let dir = json.parent().unwrap_or(std::path::Path::new("."));
+    let mut out = vec![json.to_path_buf()];
+    for (suffix, body) in [
+        ("", stops_csv(rows)),
+        ("-profiles", profiles_csv(rows)),
+        ("-rho-t", rho_t_csv(rows)),
+    ] {
+        let p = dir.join(format!("{stem}{suffix}.csv"));
+        write_atomic(&p, body.as_bytes())?;
+        out.push(p);
+    }
+    Ok(out)
+}
