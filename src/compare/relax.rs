@@ -102,3 +102,63 @@ pub fn pooled_tau(steps: &[RelaxStep]) -> Option<EnsembleEstimate> {
         .collect();
     ensemble(&taus)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// A record whose stops relax exponentially from the previous stop's ρ
+    /// to their own with time constant `tau`, with deterministic ±0.01 noise.
+    fn record(seed: u64, levels: &[(f64, f64)], tau: f64) -> RunRecord {
+        let mut prev = levels[0].1;
+        let stops = levels
+            .iter()
+            .enumerate()
+            .map(|(k, &(delta, rho))| {
+                let windows: Vec<serde_json::Value> = (0..40)
+                    .map(|w| {
+                        let t = 0.125 + 0.25 * w as f64;
+                        let noise = if (w + seed as usize) % 2 == 0 { 0.01 } else { -0.01 };
+                        json!({"t": t, "rho": rho + (prev - rho) * (-t / tau).exp() + noise, "err": 0.01})
+                    })
+                    .collect();
+                prev = rho;
+                json!({"segment": k + 2, "delta_set": delta, "rho": {"mean": rho, "err": 0.01}, "rho_t": windows})
+            })
+            .collect();
+        RunRecord {
+            scene: "synthetic".into(),
+            engine: "native".into(),
+            seed,
+            wall_s: 1.0,
+            stops,
+            partial: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn steps_recover_the_relaxation_time_and_skip_unchanged_stops() {
+        // 0.28 → 0.32 (ρ 0.5 → 0.3), 0.32 → 0.28 (back to 0.5), a step with no change
+        let levels = [(0.28, 0.5), (0.32, 0.3), (0.28, 0.5), (0.28, 0.5)];
+        let runs: Vec<RunRecord> = (1..=3).map(|s| record(s, &levels, 1.5)).collect();
+        let refs: Vec<&RunRecord> = runs.iter().collect();
+        let steps = relax_steps(&refs);
+        assert_eq!(steps.len(), 3);
+        assert_eq!((steps[0].delta_from, steps[0].delta_to), (0.28, 0.32));
+        assert_eq!(steps[0].segment, 3);
+        for s in &steps[..2] {
+            let tau = s.tau.expect("fitted");
+            assert_eq!(tau.n, 3);
+            // noise of ±0.01 on a change of 0.2: τ within 5% and within 4 errors
+            assert!((tau.mean - 1.5).abs() < 0.075, "τ = {tau:?}");
+            assert!((tau.mean - 1.5).abs() < 4.0 * tau.err, "τ = {tau:?}");
+        }
+        // the last step changes nothing: no fit, no τ
+        assert!(steps[2].tau.is_none());
+        assert!(steps[2].fits.iter().all(|f| f.is_none()));
+        let pooled = pooled_tau(&steps).expect("pooled");
+        assert_eq!(pooled.n, 6);
+        assert!((pooled.mean - 1.5).abs() < 0.075);
+    }
+}
