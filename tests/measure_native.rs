@@ -254,3 +254,45 @@ fn coulomb_test_on_single_values_reproduces_exact_sliding_flags() {
         "the naive test should be biased high: {naive} vs {exact}"
     );
 }
+
+#[test]
+fn plate_velocities_are_measured_per_stop() {
+    // The thick layer's top plate moves at a prescribed V = 5 and its bottom
+    // plate is fixed: the stop's plate velocities are exactly 5 and 0 with
+    // zero spread; a short hold of a small cell keeps it fast.
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = dir.path().join("plates.toml");
+    let parent = std::fs::canonicalize("scenes/verify/shear-200.toml").expect("path");
+    std::fs::write(
+        &scene,
+        format!(
+            "extends = {:?}\nname = \"plates\"\n\
+             [[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\nspacing = 1.0\n\
+             drive_x = {{ mode = \"fixed\" }}\ndrive_y = {{ mode = \"fixed\" }}\n\
+             [[plates]]\nname = \"top\"\ny = 15.5\ndiameter = 1.0\nspacing = 1.0\n\
+             drive_x = {{ mode = \"velocity\", value = 5.0 }}\ndrive_y = {{ mode = \"force\", force = -400.0 }}\n\
+             [[protocol]]\nkind = \"hold\"\nduration = 0.2\ndump_every = 100\n",
+            parent.display().to_string()
+        ),
+    )
+    .expect("write");
+    let sc = Scene::load(&scene).expect("scene");
+    let rows = granflow::measure::files::measure_dir(&sc, &{
+        let out = dir.path().join("run");
+        assert_cmd::Command::cargo_bin("granflow")
+            .expect("bin")
+            .args(["run", "--quiet"])
+            .arg(&scene)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .success();
+        out
+    })
+    .expect("measure");
+    let r = &rows.last().expect("a stop").result;
+    assert_eq!(r.plate_vx[0].mean, 0.0);
+    assert_eq!(r.plate_vx[1].mean, 5.0);
+    assert_eq!(r.plate_vx[1].err, 0.0);
+    assert!(r.height.mean > 10.0 && r.height.mean < 15.5, "height {:?}", r.height);
+}

@@ -217,7 +217,7 @@ pub fn table(rows: &[StopRow]) -> String {
 }
 
 /// The columns of `stops.csv`, one row per recorded stop (docs/measurement.md).
-pub const STOPS_CSV_HEADER: &str = "segment,stage,stop,delta_set,frames,delta,delta_err,rho,rho_err,z,z_err,sigma_xx,sigma_xx_err,sigma_yy,sigma_yy_err,sigma_xy,sigma_xy_err,sigma_yx,sigma_yx_err,sigma_f_xx,sigma_f_xx_err,sigma_f_yy,sigma_f_yy_err,sigma_f_xy,sigma_f_xy_err,sigma_f_yx,sigma_f_yx_err,q,q_err,q_x,q_x_err,q_y,q_y_err,gamma_dot,gamma_dot_err,nu,nu_err,height,height_err,drift_rho_z,drift_gamma_dot_z,stationary";
+pub const STOPS_CSV_HEADER: &str = "segment,stage,stop,delta_set,frames,delta,delta_err,rho,rho_err,z,z_err,sigma_xx,sigma_xx_err,sigma_yy,sigma_yy_err,sigma_xy,sigma_xy_err,sigma_yx,sigma_yx_err,sigma_f_xx,sigma_f_xx_err,sigma_f_yy,sigma_f_yy_err,sigma_f_xy,sigma_f_xy_err,sigma_f_yx,sigma_f_yx_err,q,q_err,q_x,q_x_err,q_y,q_y_err,gamma_dot,gamma_dot_err,nu,nu_err,height,height_err,plate_vx_bottom,plate_vx_bottom_err,plate_vx_top,plate_vx_top_err,drift_rho_z,drift_gamma_dot_z,stationary";
 
 /// The columns of the profiles table, one row per stop and y-bin.
 pub const PROFILES_CSV_HEADER: &str =
@@ -253,7 +253,16 @@ pub fn stops_csv(rows: &[StopRow]) -> String {
         for e in x.sigma.iter().chain(&x.sigma_fluid) {
             est(e);
         }
-        for e in [&x.q, &x.q_x, &x.q_y, &x.gamma_dot, &x.nu, &x.height] {
+        for e in [
+            &x.q,
+            &x.q_x,
+            &x.q_y,
+            &x.gamma_dot,
+            &x.nu,
+            &x.height,
+            &x.plate_vx[0],
+            &x.plate_vx[1],
+        ] {
             est(e);
         }
         f.push(format!(

@@ -48,6 +48,8 @@ struct Series {
     gamma_dot: Vec<f64>,
     nu: Vec<f64>,
     height: Vec<f64>,
+    /// Mean x-velocity of the lowest and the highest plate.
+    plate_vx: [Vec<f64>; 2],
     grains: Vec<f64>,
     /// Step of each sample.
     step: Vec<u64>,
@@ -135,6 +137,9 @@ pub struct StopResult {
     pub nu: Estimate,
     /// Region height.
     pub height: Estimate,
+    /// Mean x-velocity of the bottom and the top plate (NaN with fewer than
+    /// two plates).
+    pub plate_vx: [Estimate; 2],
     /// Stationarity of the per-frame ρ.
     pub drift_rho: Drift,
     /// Stationarity of γ̇.
@@ -147,38 +152,40 @@ pub struct StopResult {
     pub rho_t: Vec<RhoWindow>,
 }
 
-fn region_of(frame: &Snapshot, region: Region) -> (f64, f64) {
-    match region {
-        Region::Fixed(a, b) => (a, b),
-        Region::Plates => {
-            let mut kinds: Vec<u32> = frame
+/// Each plate's (mean y, mean x-velocity), lowest first (plates are atom
+/// types ≥ 2).
+fn plates_of(frame: &Snapshot) -> Vec<(f64, f64)> {
+    let mut kinds: Vec<u32> = frame
+        .grains
+        .iter()
+        .map(|g| g.kind)
+        .filter(|&k| k >= 2)
+        .collect();
+    kinds.sort_unstable();
+    kinds.dedup();
+    let mut v: Vec<(f64, f64)> = kinds
+        .iter()
+        .map(|&kind| {
+            let (sy, sv, n) = frame
                 .grains
                 .iter()
-                .map(|g| g.kind)
-                .filter(|&k| k >= 2)
-                .collect();
-            kinds.sort_unstable();
-            kinds.dedup();
-            let mean_y = |kind: u32| {
-                let (s, n) = frame
-                    .grains
-                    .iter()
-                    .filter(|g| g.kind == kind)
-                    .fold((0.0, 0.0), |(s, n), g| (s + g.x[1], n + 1.0));
-                s / n
-            };
-            let ys: Vec<f64> = kinds.iter().map(|&k| mean_y(k)).collect();
-            if ys.len() >= 2 {
-                (
-                    ys.iter().copied().fold(f64::INFINITY, f64::min),
-                    ys.iter().copied().fold(f64::NEG_INFINITY, f64::max),
-                )
-            } else if ys.len() == 1 {
-                (ys[0], frame.geom.yhi)
-            } else {
-                (frame.geom.ylo, frame.geom.yhi)
-            }
-        }
+                .filter(|g| g.kind == kind)
+                .fold((0.0, 0.0, 0.0), |(sy, sv, n), g| (sy + g.x[1], sv + g.v[0], n + 1.0));
+            (sy / n, sv / n)
+        })
+        .collect();
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    v
+}
+
+fn region_of(frame: &Snapshot, region: Region, plates: &[(f64, f64)]) -> (f64, f64) {
+    match region {
+        Region::Fixed(a, b) => (a, b),
+        Region::Plates => match plates {
+            [] => (frame.geom.ylo, frame.geom.yhi),
+            [one] => (one.0, frame.geom.yhi),
+            [first, .., last] => (first.0, last.0),
+        },
     }
 }
 
@@ -216,7 +223,8 @@ impl StopAccumulator {
         {
             return;
         }
-        let (y0, y1) = region_of(frame, s.region);
+        let plates = plates_of(frame);
+        let (y0, y1) = region_of(frame, s.region, &plates);
         let layout = Layout {
             y0,
             y1,
@@ -250,6 +258,10 @@ impl StopAccumulator {
             se.nu.push(bulk.grain_area / bulk.area);
         }
         se.height.push(y1 - y0);
+        if let [first, .., last] = plates.as_slice() {
+            se.plate_vx[0].push(first.1);
+            se.plate_vx[1].push(last.1);
+        }
         se.grains.push(t.grains);
         se.step.push(frame.step);
         self.bin_y.push(
@@ -294,6 +306,7 @@ impl StopAccumulator {
             gamma_dot: cut(&s.gamma_dot),
             nu: cut(&s.nu),
             height: cut(&s.height),
+            plate_vx: std::array::from_fn(|k| cut(&s.plate_vx[k])),
             grains: cut(&s.grains),
             step: s.step[..k.min(s.step.len())].to_vec(),
         };
@@ -396,6 +409,7 @@ impl StopAccumulator {
             gamma_dot: est(&se.gamma_dot),
             nu: est(&se.nu),
             height: est(&se.height),
+            plate_vx: std::array::from_fn(|k| est(&se.plate_vx[k])),
             stationary: !drift_rho.relaxing && !drift_gamma_dot.relaxing,
             drift_rho,
             drift_gamma_dot,
