@@ -294,5 +294,9 @@ fn plate_velocities_are_measured_per_stop() {
     assert_eq!(r.plate_vx[0].mean, 0.0);
     assert_eq!(r.plate_vx[1].mean, 5.0);
     assert_eq!(r.plate_vx[1].err, 0.0);
-    assert!(r.height.mean > 10.0 && r.height.mean < 15.5, "height {:?}", r.height);
+    assert!(
+        r.height.mean > 10.0 && r.height.mean < 15.5,
+        "height {:?}",
+        r.height
+    );
 }

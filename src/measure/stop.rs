@@ -170,7 +170,9 @@ fn plates_of(frame: &Snapshot) -> Vec<(f64, f64)> {
                 .grains
                 .iter()
                 .filter(|g| g.kind == kind)
-                .fold((0.0, 0.0, 0.0), |(sy, sv, n), g| (sy + g.x[1], sv + g.v[0], n + 1.0));
+                .fold((0.0, 0.0, 0.0), |(sy, sv, n), g| {
+                    (sy + g.x[1], sv + g.v[0], n + 1.0)
+                });
             (sy / n, sv / n)
         })
         .collect();

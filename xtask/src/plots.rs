@@ -32,8 +32,23 @@ fn e_of(key: &'static str) -> impl Fn(&serde_json::Value) -> (f64, f64) {
     }
 }
 
-/// Error-vs-time rows: (fraction, block error, spread, engine difference, native wall s, LAMMPS wall s).
-pub type ErrorRow = (f64, f64, f64, f64, f64, f64);
+/// Error-vs-time row of ρ at the flowing stops of one ramp scene.
+pub struct ErrorRow {
+    /// Scene.
+    pub scene: String,
+    /// Mean block error of one native run.
+    pub block_native: f64,
+    /// Mean block error of one LAMMPS run.
+    pub block_lammps: f64,
+    /// Native seed-to-seed spread.
+    pub spread: f64,
+    /// |native − LAMMPS| of the ensemble means.
+    pub diff: f64,
+    /// Native wall seconds per run at this fraction.
+    pub native_s: f64,
+    /// LAMMPS wall seconds per run at this fraction.
+    pub lammps_s: f64,
+}
 
 /// A layer to plot: (scene, native record, reference record, P_ext, V, Lx).
 pub type LayerPlot = (String, Option<RunRecord>, Option<RunRecord>, f64, f64, f64);
@@ -310,32 +325,43 @@ pub fn write_all(
             })?;
         }
     }
-    if !etime.is_empty() {
+    let mut scenes: Vec<&str> = etime.iter().map(|r| r.scene.as_str()).collect();
+    scenes.dedup();
+    for scene in scenes {
+        let rows: Vec<&ErrorRow> = etime.iter().filter(|r| r.scene == scene).collect();
+        let line = |label: &str, color, f: &dyn Fn(&ErrorRow) -> (f64, f64)| Series {
+            label: label.into(),
+            color,
+            points: rows
+                .iter()
+                .map(|r| {
+                    let (x, y) = f(r);
+                    (x, y, 0.0)
+                })
+                .collect(),
+            line: true,
+        };
         let s = vec![
-            Series {
-                label: "block error of one run (native)".into(),
-                color: NATIVE,
-                points: etime.iter().map(|r| (r.4, r.1, 0.0)).collect(),
-                line: true,
-            },
-            Series {
-                label: "seed-to-seed spread (native)".into(),
-                color: LETTER,
-                points: etime.iter().map(|r| (r.4, r.2, 0.0)).collect(),
-                line: true,
-            },
-            Series {
-                label: "|native − LAMMPS| of ensemble means".into(),
-                color: LAMMPS,
-                points: etime.iter().map(|r| (r.4, r.3, 0.0)).collect(),
-                line: true,
-            },
+            line("block error of one run (native)", NATIVE, &|r| {
+                (r.native_s, r.block_native)
+            }),
+            line(
+                "block error of one run (LAMMPS, its wall s)",
+                THEORY,
+                &|r| (r.lammps_s, r.block_lammps),
+            ),
+            line("seed-to-seed spread (native)", LETTER, &|r| {
+                (r.native_s, r.spread)
+            }),
+            line("|native − LAMMPS| of ensemble means", LAMMPS, &|r| {
+                (r.native_s, r.diff)
+            }),
         ];
-        save("error-vs-time.png", &|p| {
+        save(&format!("{scene}-error-vs-time.png"), &|p| {
             chart(
                 p,
                 "ρ at flowing stops: error against wall time",
-                "native wall seconds per run",
+                "wall seconds per run",
                 "error in ρ",
                 &s,
                 true,

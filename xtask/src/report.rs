@@ -331,72 +331,97 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     }
 
     // error against run time
-    let _ = writeln!(s, "\n## Error against run time\n\nρ at the flowing stops (ρ < 0.9): the mean block error of one run, the run-to-run spread, and the engine difference of the ensemble means, measured on the first fraction of each stop's record window (bias = change of the mean against the full window). Wall seconds: the measured wall time of one run of the scene scaled by the fraction.\n");
-    let _ = writeln!(s, "| scene | fraction | averaging time per stop | block error (native) | spread (native) | bias (native) | |native − LAMMPS| | native wall s | LAMMPS wall s |\n|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "\n## Error against run time\n\nHeadline quantities at the flowing stops (ρ < 0.9 over the full window), measured on the first fraction of each stop's record window: the mean block error of one run (native, LAMMPS), the run-to-run spread of native seeds, the bias (change of the native ensemble mean against the full window) and the engine difference of the ensemble means. Averaging time: the record window of a stop × the fraction. Wall seconds: the measured wall time of one run of the scene × the fraction (the settle phases scale with it).\n");
+    let _ = writeln!(s, "| scene | quantity | fraction | averaging time per stop (τ) | block error native | block error LAMMPS | spread native | bias native | engine difference | native wall s | LAMMPS wall s |\n|---|---|---|---|---|---|---|---|---|---|---|");
     let mut etime = Vec::new();
     for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Ramp) {
-        let record_time = native.first().map(|r| {
-            let st = &r.stops[0];
-            num(st, &["frames"]) // frames, converted below
+        let scene = granflow::scene::Scene::load(&root.join(&sc.path)).ok();
+        let record_tau = scene.as_ref().and_then(|scn| {
+            scn.segments
+                .iter()
+                .find(|g| g.kind == granflow::scene::SegmentKind::Record)
+                .map(|g| g.steps as f64 * scn.dt)
         });
-        let _ = record_time;
-        for (k, &frac) in FRACTIONS.iter().enumerate() {
-            let mut be = Vec::new();
-            let mut sp = Vec::new();
-            let mut bias = Vec::new();
-            let mut diff = Vec::new();
-            let segs: Vec<u64> = native.first().map_or(Vec::new(), |r| {
-                r.stops
-                    .iter()
-                    .map(|s| num(s, &["segment"]) as u64)
-                    .collect()
-            });
-            for seg in segs {
-                let at = |recs: &[RunRecord], part: bool| -> Vec<Estimate> {
-                    recs.iter()
-                        .filter_map(|r| {
-                            let list = if part { r.partial.get(k)? } else { &r.stops };
-                            list.iter()
-                                .find(|s| num(s, &["segment"]) as u64 == seg)
-                                .map(|s| est(s, "rho"))
-                        })
-                        .collect()
-                };
-                let (np, nfull, rp) = (at(native, true), at(native, false), at(reference, true));
-                let (Some(a), Some(full), Some(b)) =
-                    (ensemble(&np), ensemble(&nfull), ensemble(&rp))
-                else {
-                    continue;
-                };
-                if full.mean >= 0.9 {
-                    continue;
+        let segs: Vec<u64> = native.first().map_or(Vec::new(), |r| {
+            r.stops
+                .iter()
+                .map(|s| num(s, &["segment"]) as u64)
+                .collect()
+        });
+        for q in ["rho", "delta", "gamma_dot", "q"] {
+            for (k, &frac) in FRACTIONS.iter().enumerate() {
+                let mut be = Vec::new();
+                let mut be_ref = Vec::new();
+                let mut sp = Vec::new();
+                let mut bias = Vec::new();
+                let mut diff = Vec::new();
+                for &seg in &segs {
+                    let at = |recs: &[RunRecord], part: bool, key: &str| -> Vec<Estimate> {
+                        recs.iter()
+                            .filter_map(|r| {
+                                let list = if part { r.partial.get(k)? } else { &r.stops };
+                                list.iter()
+                                    .find(|s| num(s, &["segment"]) as u64 == seg)
+                                    .map(|s| est(s, key))
+                            })
+                            .collect()
+                    };
+                    let Some(flow) = ensemble(&at(native, false, "rho")) else {
+                        continue;
+                    };
+                    if flow.mean >= 0.9 {
+                        continue;
+                    }
+                    let (np, nfull, rp) = (
+                        at(native, true, q),
+                        at(native, false, q),
+                        at(reference, true, q),
+                    );
+                    let (Some(a), Some(full), Some(b)) =
+                        (ensemble(&np), ensemble(&nfull), ensemble(&rp))
+                    else {
+                        continue;
+                    };
+                    be.push(a.block_err);
+                    be_ref.push(b.block_err);
+                    sp.push(a.spread);
+                    bias.push((a.mean - full.mean).abs());
+                    diff.push((a.mean - b.mean).abs());
                 }
-                be.push(a.block_err);
-                sp.push(a.spread);
-                bias.push((a.mean - full.mean).abs());
-                diff.push((a.mean - b.mean).abs());
+                let mean = |v: &[f64]| {
+                    if v.is_empty() {
+                        f64::NAN
+                    } else {
+                        v.iter().sum::<f64>() / v.len() as f64
+                    }
+                };
+                let nw = mean(&native.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
+                let rw = mean(&reference.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
+                let _ = writeln!(
+                    s,
+                    "| {} | {q} | {frac} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.0} | {:.0} |",
+                    sc.name,
+                    record_tau.map_or("–".into(), |t| format!("{:.2}", t * frac)),
+                    mean(&be),
+                    mean(&be_ref),
+                    mean(&sp),
+                    mean(&bias),
+                    mean(&diff),
+                    nw,
+                    rw
+                );
+                if q == "rho" {
+                    etime.push(plots::ErrorRow {
+                        scene: sc.name.clone(),
+                        block_native: mean(&be),
+                        block_lammps: mean(&be_ref),
+                        spread: mean(&sp),
+                        diff: mean(&diff),
+                        native_s: nw,
+                        lammps_s: rw,
+                    });
+                }
             }
-            let mean = |v: &[f64]| {
-                if v.is_empty() {
-                    f64::NAN
-                } else {
-                    v.iter().sum::<f64>() / v.len() as f64
-                }
-            };
-            let nw = mean(&native.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
-            let rw = mean(&reference.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
-            let _ = writeln!(
-                s,
-                "| {} | {frac} | {frac} × record | {:.4} | {:.4} | {:.4} | {:.4} | {:.0} | {:.0} |",
-                sc.name,
-                mean(&be),
-                mean(&sp),
-                mean(&bias),
-                mean(&diff),
-                nw,
-                rw
-            );
-            etime.push((frac, mean(&be), mean(&sp), mean(&diff), nw, rw));
         }
     }
 
