@@ -345,6 +345,22 @@ pub struct RunRecord {
     pub partial: Vec<Vec<serde_json::Value>>,
 }
 
+impl RunRecord {
+    /// Drop the per-bin profiles and ρ(t) windows from the partial-window
+    /// stops: the error-against-time analysis uses only their stop means,
+    /// and the profiles made golden records three times larger.
+    pub fn compact_partial(&mut self) {
+        for part in &mut self.partial {
+            for stop in part.iter_mut() {
+                if let Some(m) = stop.as_object_mut() {
+                    m.remove("profile");
+                    m.remove("rho_t");
+                }
+            }
+        }
+    }
+}
+
 /// A seeded copy of a scene: `extends` the original with `seed = k`.
 pub fn seeded_scene(root: &Path, path: &str, seed: u64, dir: &Path) -> Result<PathBuf> {
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
@@ -418,7 +434,7 @@ pub fn run_stat(
             (rows, partial)
         }
     };
-    let record = RunRecord {
+    let mut record = RunRecord {
         scene: s.name.clone(),
         engine: engine.into(),
         seed,
@@ -426,6 +442,7 @@ pub fn run_stat(
         stops: to_values(&rows),
         partial: partial.iter().map(|p| to_values(p)).collect(),
     };
+    record.compact_partial();
     let json = serde_json::to_vec_pretty(&record).map_err(|e| Error::SceneParse {
         file: record_path.clone(),
         message: e.to_string(),

@@ -31,6 +31,9 @@ fn save_records(root: &Path, o: &Outcome, engines: &[&str]) -> Result<usize> {
             if let Some(d) = p.parent() {
                 std::fs::create_dir_all(d)?;
             }
+            let mut r = r.clone();
+            r.compact_partial();
+            let r = &r;
             let mut json = serde_json::to_vec_pretty(r)?;
             json.push(b'\n');
             if let Ok(old) = std::fs::read_to_string(&p) {
