@@ -69,6 +69,21 @@ pub enum Error {
         /// Command that installs it.
         install: String,
     },
+    /// A reference engine run stopped with an instability error (lost atoms)
+    /// or finished with output that the native monitor would have stopped
+    /// on (non-finite values, grains outside the box, deep overlaps, energy
+    /// growth without driving): `reference::check`.
+    #[error("`{binary}` run in {dir}: unstable at step {step}: {message}")]
+    ReferenceUnstable {
+        /// Binary name.
+        binary: String,
+        /// Deck directory it ran in.
+        dir: PathBuf,
+        /// Step of the first problem found (see the message for lost atoms).
+        step: u64,
+        /// Which grains, what was found where, the likely cause.
+        message: String,
+    },
     /// A reference engine run failed.
     #[error("`{binary}` failed in {dir} ({status}): {error_line}{}", if context.is_empty() { String::new() } else { format!("\n{context}") })]
     EngineFailed {

@@ -56,6 +56,48 @@ pub enum Problem {
     },
 }
 
+/// The kind of a [`Problem`], without its data (shared with the reference
+/// runs' output check, `reference::check`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ProblemKind {
+    /// Non-finite position, velocity or spin.
+    NonFinite,
+    /// Outside the bounded y range.
+    LeftBox,
+    /// Pair overlap beyond [`OVERLAP_LIMIT`].
+    Overlap,
+    /// Wall overlap beyond [`OVERLAP_LIMIT`].
+    WallOverlap,
+    /// Energy growth without driving.
+    EnergyGrowth,
+}
+
+impl Problem {
+    /// The likely cause of a kind of problem, as the error messages give it.
+    pub fn cause_of(kind: ProblemKind) -> &'static str {
+        match kind {
+            ProblemKind::NonFinite => CAUSE_NON_FINITE,
+            ProblemKind::LeftBox => CAUSE_LEFT_BOX,
+            ProblemKind::Overlap => CAUSE_OVERLAP,
+            ProblemKind::WallOverlap => CAUSE_WALL_OVERLAP,
+            ProblemKind::EnergyGrowth => CAUSE_ENERGY,
+        }
+    }
+}
+
+const CAUSE_NON_FINITE: &str =
+    "dt too large for the contact stiffness or damping (see `granflow check`: \
+     dt should be ≤ t_c/50), or an initial velocity so large that grains pass through each \
+     other within a step";
+const CAUSE_LEFT_BOX: &str =
+    "nothing holds the grains in y (no wall or plate on that side, gravity \
+     without a floor), a velocity large enough to jump a plate within a step, or a plate \
+     pushed away by its applied force";
+const CAUSE_OVERLAP: &str = "an impact too fast for kn (peak overlap ≈ v sqrt(meff/kn)), a plate \
+     pressure too high for kn (overlap ≈ P d/kn), initial overlaps, or dt too large";
+const CAUSE_WALL_OVERLAP: &str = "an impact too fast for the wall kn, or dt too large";
+const CAUSE_ENERGY: &str = "dt too large for the stiffest contact (normal or tangential, see \
+     `granflow check`), or damping too strong for dt (γ dt must stay well below 1)";
 /// Per-run instability monitor.
 #[derive(Debug, Clone)]
 pub struct Monitor {
@@ -261,9 +303,7 @@ impl Monitor {
             Problem::NonFinite(ids) => {
                 m.push_str("non-finite position or velocity (NaN/Inf) of ");
                 list(&mut m, ids.iter().map(|&i| self.describe(sys, i)).collect());
-                "dt too large for the contact stiffness or damping (see `granflow check`: \
-                 dt should be ≤ t_c/50), or an initial velocity so large that grains pass \
-                 through each other within a step"
+                Problem::cause_of(ProblemKind::NonFinite)
             }
             Problem::LeftBox(v) => {
                 m.push_str("left the box through a non-periodic side: ");
@@ -273,9 +313,7 @@ impl Monitor {
                         .map(|&(i, y)| format!("{} at y = {y:.6}", self.describe(sys, i)))
                         .collect(),
                 );
-                "nothing holds the grains in y (no wall or plate on that side, gravity \
-                 without a floor), a velocity large enough to jump a plate within a step, \
-                 or a plate pushed away by its applied force"
+                Problem::cause_of(ProblemKind::LeftBox)
             }
             Problem::Overlap(v) => {
                 let _ = write!(m, "overlap beyond {OVERLAP_LIMIT} of the smaller radius: ");
@@ -291,9 +329,7 @@ impl Monitor {
                         })
                         .collect(),
                 );
-                "an impact too fast for kn (peak overlap ≈ v sqrt(meff/kn)), a plate \
-                 pressure too high for kn (overlap ≈ P d/kn), initial overlaps, or dt too \
-                 large"
+                Problem::cause_of(ProblemKind::Overlap)
             }
             Problem::WallOverlap(v) => {
                 let _ = write!(
@@ -306,7 +342,7 @@ impl Monitor {
                         .map(|&(i, f)| format!("{} at {f:.3} r", self.describe(sys, i)))
                         .collect(),
                 );
-                "an impact too fast for the wall kn, or dt too large"
+                Problem::cause_of(ProblemKind::WallOverlap)
             }
             Problem::EnergyGrowth { before, now } => {
                 let _ = write!(
@@ -314,8 +350,7 @@ impl Monitor {
                     "total energy grew from {before:.6e} to {now:.6e} (more than ×{ENERGY_GROWTH_LIMIT}) \
                      between thermo outputs although nothing drives the system"
                 );
-                "dt too large for the stiffest contact (normal or tangential, see `granflow \
-                 check`), or damping too strong for dt (γ dt must stay well below 1)"
+                Problem::cause_of(ProblemKind::EnergyGrowth)
             }
         };
         let _ = write!(m, "; likely cause: {cause}. {kept}");

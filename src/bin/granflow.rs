@@ -267,11 +267,14 @@ fn main() -> Result<()> {
                 files.data.display()
             );
             if run {
-                let report = run_deck(eng, &out, |line| {
+                let run = run_deck(eng, &out, |line| {
                     if !quiet {
                         eprintln!("{}: {line}", eng.binary());
                     }
-                })?;
+                });
+                // lost atoms, or NaN / deep overlaps / energy growth in what
+                // the run wrote (LAMMPS does not stop on NaN by itself)
+                let report = granflow::reference::check::check_run(&sc, eng, &out, run)?;
                 println!(
                     "{} finished in {:.2} s; dumps in {}",
                     eng.binary(),

@@ -34,6 +34,8 @@ pub enum FrameKind {
 /// One dump frame: a table of `rows × columns` numbers.
 #[derive(Debug, Clone)]
 pub struct Frame {
+    /// 1-based line of its `ITEM: TIMESTEP` in the file.
+    pub line: u64,
     /// Time step.
     pub step: u64,
     /// Atoms or entries.
@@ -178,6 +180,7 @@ impl<R: BufRead> DumpReader<R> {
                 shorten(&self.line)
             )));
         }
+        let line = self.line_no;
         let step = self.parse_count("the time step")?;
         self.expect_line("ITEM: NUMBER OF ATOMS/ENTRIES")?;
         let kind = if self.line.starts_with("ITEM: NUMBER OF ATOMS") {
@@ -256,6 +259,7 @@ impl<R: BufRead> DumpReader<R> {
             }
         }
         Ok(Some(Frame {
+            line,
             step,
             kind,
             bounds,

@@ -10,6 +10,7 @@
 //! rules as [`crate::run::run_scene`], so both engines write frames at the
 //! same global steps.
 
+pub mod check;
 pub mod inputs;
 pub mod lammps;
 pub mod liggghts;

@@ -1,0 +1,551 @@
+//! The output of a reference run checked the way the native monitor checks a
+//! native run (docs/stability.md). LAMMPS does not stop on NaN: a NaN force
+//! makes NaN velocities and positions, the neighbour check never triggers
+//! (NaN comparisons are false) and the run completes with `-nan` in the
+//! thermo output and the dumps (`tests/lammps_extreme.rs` confirms it). It
+//! stops only on lost atoms (`thermo_modify lost error`, the default our
+//! decks keep), at the first thermo output after the loss. So after every
+//! run the harness reads what the run wrote:
+//!
+//! - the thermo block of the log: every value finite;
+//! - every grain frame: every value finite, every grain of the scene present
+//!   (LAMMPS drops atoms that leave a non-periodic side), y inside a bounded
+//!   box;
+//! - every contact frame: every value finite, overlap at most
+//!   [`OVERLAP_LIMIT`] of the smaller radius;
+//! - between consecutive grain frames, when nothing drives the system, the
+//!   total energy (kinetic + ½ kn δ² + ½ |ft|²/kt per contact, + ½ kn δ² per
+//!   wall contact) grows by at most [`ENERGY_GROWTH_LIMIT`].
+//!
+//! The native monitor looks at every step; these checks see the steps the
+//! run wrote (dump frames, thermo outputs). A problem that comes and goes
+//! between two outputs (a deep overlap that peaks inside a settle segment,
+//! which writes no frames) is not seen here.
+
+use std::path::Path;
+
+use crate::dump::reader::{DumpReader, Frame};
+use crate::error::{Error, Result};
+use crate::math::INERTIA_FACTOR;
+use crate::monitor::{
+    undriven, Problem, ProblemKind, ENERGY_FLOOR, ENERGY_GROWTH_LIMIT, OVERLAP_LIMIT,
+};
+use crate::scene::Scene;
+
+use super::{Engine, CONTACT_DUMP, GRAIN_DUMP};
+
+/// How many grains or pairs a message lists (as the native monitor).
+const SHOW: usize = 8;
+
+/// The first problem found in a reference run's output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Finding {
+    /// Step of the output that shows it.
+    pub step: u64,
+    /// Grain ids involved (1-based, as in the dumps), most severe first.
+    pub grains: Vec<u32>,
+    /// What was found and in which file.
+    pub what: String,
+    /// Kind (for the likely cause); `None` for an engine error of another kind.
+    pub kind: Option<ProblemKind>,
+}
+
+impl Finding {
+    /// The error reported for this finding.
+    pub fn into_error(self, engine: Engine, dir: &Path) -> Error {
+        let cause = self.kind.map_or(
+            "see the engine's ERROR line and docs/stability.md",
+            Problem::cause_of,
+        );
+        Error::ReferenceUnstable {
+            binary: engine.binary().into(),
+            dir: dir.to_path_buf(),
+            step: self.step,
+            message: format!(
+                "{}; likely cause: {cause}. Check the scene natively with `granflow run` \
+                 (its monitor stops at the first bad step) and `granflow check`.",
+                self.what
+            ),
+        }
+    }
+}
+
+/// One thermo output of the log.
+#[derive(Debug, Clone)]
+pub struct ThermoRow {
+    /// Step.
+    pub step: u64,
+    /// 1-based line in the log.
+    pub line: usize,
+    /// Column names (`Step Time KinEng Atoms`).
+    pub names: Vec<String>,
+    /// Values (NaN/Inf as printed: `nan`, `-nan`, `inf`).
+    pub values: Vec<f64>,
+}
+
+/// The thermo outputs of a LAMMPS/LIGGGHTS log: the lines under a `Step …`
+/// header with as many numbers as the header has names.
+pub fn thermo_rows(log: &str) -> Vec<ThermoRow> {
+    let mut names: Vec<String> = Vec::new();
+    let mut rows = Vec::new();
+    for (k, line) in log.lines().enumerate() {
+        let toks: Vec<&str> = line.split_ascii_whitespace().collect();
+        if toks.first() == Some(&"Step") {
+            names = toks.iter().map(|s| s.to_string()).collect();
+            continue;
+        }
+        if names.is_empty() || toks.len() != names.len() {
+            continue;
+        }
+        let values: Option<Vec<f64>> = toks.iter().map(|t| t.parse::<f64>().ok()).collect();
+        let Some(values) = values else { continue };
+        let step = values[0];
+        if step.is_finite() && step >= 0.0 && step.fract() == 0.0 {
+            rows.push(ThermoRow {
+                step: step as u64,
+                line: k + 1,
+                names: names.clone(),
+                values,
+            });
+        }
+    }
+    rows
+}
+
+/// Log file of a deck directory.
+pub fn log_path(engine: Engine, dir: &Path) -> std::path::PathBuf {
+    dir.join(format!("log.{}", engine.name()))
+}
+
+fn list(ids: &[u32]) -> String {
+    let mut s = ids
+        .iter()
+        .take(SHOW)
+        .map(|i| format!("grain {i}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    if ids.len() > SHOW {
+        s.push_str(&format!(" and {} more", ids.len() - SHOW));
+    }
+    s
+}
+
+fn col(f: &Frame, name: &str, file: &Path, line: u64) -> Result<usize> {
+    f.col(name).ok_or_else(|| Error::Dump {
+        file: file.to_path_buf(),
+        line,
+        message: format!(
+            "frame at step {} has no column `{name}`; the check needs the deck's column set \
+             (regenerate the deck with `granflow deck`)",
+            f.step
+        ),
+    })
+}
+
+/// Per-grain data of one frame, indexed by id − 1.
+struct Grains {
+    present: Vec<bool>,
+    y: Vec<f64>,
+    radius: Vec<f64>,
+    kinetic: f64,
+}
+
+/// Checks of one grain frame; returns the grains data for the contact check.
+fn grain_frame(
+    scene: &Scene,
+    f: &Frame,
+    file: &Path,
+    line: u64,
+) -> Result<(Grains, Option<Finding>)> {
+    let n = scene.total_grains();
+    let name = file.display();
+    let (id, y, vx, vy, w, r, m) = (
+        col(f, "id", file, line)?,
+        col(f, "y", file, line)?,
+        col(f, "vx", file, line)?,
+        col(f, "vy", file, line)?,
+        col(f, "omegaz", file, line)?,
+        col(f, "radius", file, line)?,
+        col(f, "mass", file, line)?,
+    );
+    let mut g = Grains {
+        present: vec![false; n],
+        y: vec![f64::NAN; n],
+        radius: vec![f64::NAN; n],
+        kinetic: 0.0,
+    };
+    let mut nonfinite = Vec::new();
+    for k in 0..f.rows {
+        let row = f.row(k);
+        let gid = row[id];
+        if !(gid >= 1.0 && gid <= n as f64 && gid.fract() == 0.0) {
+            return Err(Error::Dump {
+                file: file.to_path_buf(),
+                line,
+                message: format!(
+                    "frame at step {}: atom id {gid} outside 1..{n} (a dump from another scene?)",
+                    f.step
+                ),
+            });
+        }
+        let i = gid as usize - 1;
+        if row.iter().any(|v| !v.is_finite()) {
+            nonfinite.push(gid as u32);
+        }
+        g.present[i] = true;
+        g.y[i] = row[y];
+        g.radius[i] = row[r];
+        g.kinetic += 0.5 * row[m] * (row[vx] * row[vx] + row[vy] * row[vy])
+            + 0.5 * INERTIA_FACTOR * row[m] * row[r] * row[r] * row[w] * row[w];
+    }
+    if !nonfinite.is_empty() {
+        let what = format!(
+            "non-finite values (NaN/Inf) in the frame at step {} of {name} (line {line}): {}",
+            f.step,
+            list(&nonfinite)
+        );
+        return Ok((
+            g,
+            Some(Finding {
+                step: f.step,
+                grains: nonfinite,
+                what,
+                kind: Some(ProblemKind::NonFinite),
+            }),
+        ));
+    }
+    let missing: Vec<u32> = (0..n)
+        .filter(|&i| !g.present[i])
+        .map(|i| i as u32 + 1)
+        .collect();
+    if !missing.is_empty() {
+        let what = format!(
+            "the frame at step {} of {name} (line {line}) holds {} of {n} grains; lost by the \
+             engine: {}",
+            f.step,
+            f.rows,
+            list(&missing)
+        );
+        return Ok((
+            g,
+            Some(Finding {
+                step: f.step,
+                grains: missing,
+                what,
+                kind: Some(ProblemKind::LeftBox),
+            }),
+        ));
+    }
+    let d = &scene.domain;
+    if !d.periodic_y {
+        let out: Vec<u32> = (0..n)
+            .filter(|&i| !(g.y[i] >= d.ylo && g.y[i] <= d.yhi))
+            .map(|i| i as u32 + 1)
+            .collect();
+        if !out.is_empty() {
+            let what = format!(
+                "left the box through a non-periodic side in the frame at step {} of {name} \
+                 (line {line}): {}",
+                f.step,
+                out.iter()
+                    .take(SHOW)
+                    .map(|&i| format!("grain {i} at y = {:.6}", g.y[i as usize - 1]))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            return Ok((
+                g,
+                Some(Finding {
+                    step: f.step,
+                    grains: out,
+                    what,
+                    kind: Some(ProblemKind::LeftBox),
+                }),
+            ));
+        }
+    }
+    Ok((g, None))
+}
+
+/// Checks of one contact frame; returns the elastic energy of its contacts.
+fn contact_frame(
+    scene: &Scene,
+    g: &Grains,
+    f: &Frame,
+    file: &Path,
+    line: u64,
+) -> Result<(f64, Option<Finding>)> {
+    let name = file.display();
+    let n = g.present.len();
+    let (i1, i2, dist) = (
+        col(f, "id1", file, line)?,
+        col(f, "id2", file, line)?,
+        col(f, "dist", file, line)?,
+    );
+    let (fx, fy) = (f.col("ftx"), f.col("fty"));
+    let (kn, kt) = (scene.contact.kn, scene.contact.kt);
+    let mut elastic = 0.0;
+    let mut nonfinite = Vec::new();
+    let mut deep: Vec<(u32, u32, f64)> = Vec::new();
+    for k in 0..f.rows {
+        let row = f.row(k);
+        let (a, b) = (row[i1], row[i2]);
+        let valid = |x: f64| x >= 1.0 && x <= n as f64 && x.fract() == 0.0;
+        if !valid(a) || !valid(b) {
+            return Err(Error::Dump {
+                file: file.to_path_buf(),
+                line,
+                message: format!(
+                    "contact frame at step {} names grain ids {a}, {b} outside 1..{n} (a dump \
+                     from another scene?)",
+                    f.step
+                ),
+            });
+        }
+        let (a, b) = (a as u32, b as u32);
+        if row.iter().any(|v| !v.is_finite()) {
+            nonfinite.push(a);
+            nonfinite.push(b);
+            continue;
+        }
+        let (ra, rb) = (g.radius[a as usize - 1], g.radius[b as usize - 1]);
+        let overlap = ra + rb - row[dist];
+        let frac = overlap / ra.min(rb);
+        if frac > OVERLAP_LIMIT {
+            deep.push((a, b, frac));
+        }
+        if overlap > 0.0 {
+            elastic += 0.5 * kn * overlap * overlap;
+        }
+        if let (Some(x), Some(y)) = (fx, fy) {
+            if kt > 0.0 {
+                // ½ kt |shear|² with |ft| = kt |shear| (exact without
+                // tangential damping and sliding; an estimate otherwise)
+                elastic += 0.5 * (row[x] * row[x] + row[y] * row[y]) / kt;
+            }
+        }
+    }
+    if !nonfinite.is_empty() {
+        nonfinite.dedup();
+        let what = format!(
+            "non-finite values (NaN/Inf) in the contact frame at step {} of {name} (line {line}): \
+             {}",
+            f.step,
+            list(&nonfinite)
+        );
+        return Ok((
+            elastic,
+            Some(Finding {
+                step: f.step,
+                grains: nonfinite,
+                what,
+                kind: Some(ProblemKind::NonFinite),
+            }),
+        ));
+    }
+    if !deep.is_empty() {
+        deep.sort_by(|x, y| y.2.total_cmp(&x.2));
+        let what = format!(
+            "overlap beyond {OVERLAP_LIMIT} of the smaller radius in the contact frame at step {} \
+             of {name} (line {line}): {}",
+            f.step,
+            deep.iter()
+                .take(SHOW)
+                .map(|(a, b, r)| format!("grain {a} – grain {b} at {r:.3} r"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        let grains = deep.iter().flat_map(|&(a, b, _)| [a, b]).collect();
+        return Ok((
+            elastic,
+            Some(Finding {
+                step: f.step,
+                grains,
+                what,
+                kind: Some(ProblemKind::Overlap),
+            }),
+        ));
+    }
+    Ok((elastic, None))
+}
+
+/// Elastic energy of the grains pressed into the flat walls.
+fn wall_energy(scene: &Scene, g: &Grains) -> f64 {
+    let Some(w) = scene.walls else { return 0.0 };
+    let mut e = 0.0;
+    for i in 0..g.y.len() {
+        let (y, r) = (g.y[i], g.radius[i]);
+        for d in [w.ylo.map(|lo| r - (y - lo)), w.yhi.map(|hi| r - (hi - y))]
+            .into_iter()
+            .flatten()
+        {
+            if d > 0.0 {
+                e += 0.5 * w.contact.kn * d * d;
+            }
+        }
+    }
+    e
+}
+
+/// Check what a reference run wrote in `dir` (log, grain and contact
+/// dumps). `Ok(None)`: nothing the native monitor would have stopped on, at
+/// the steps the run wrote. Malformed dumps are an [`Error::Dump`].
+pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>> {
+    let mut found: Vec<Finding> = Vec::new();
+    let log = log_path(engine, dir);
+    if let Ok(text) = std::fs::read_to_string(&log) {
+        for r in thermo_rows(&text) {
+            if let Some(k) = r.values.iter().position(|v| !v.is_finite()) {
+                found.push(Finding {
+                    step: r.step,
+                    grains: Vec::new(),
+                    what: format!(
+                        "thermo output at step {} ({}, line {}): {} = {}",
+                        r.step,
+                        log.display(),
+                        r.line,
+                        r.names[k],
+                        r.values[k]
+                    ),
+                    kind: Some(ProblemKind::NonFinite),
+                });
+                break;
+            }
+        }
+    }
+    let gpath = dir.join(GRAIN_DUMP);
+    let cpath = dir.join(CONTACT_DUMP);
+    if gpath.exists() {
+        let grains = DumpReader::open(&gpath)?;
+        let mut contacts = if cpath.exists() {
+            Some(DumpReader::open(&cpath)?)
+        } else {
+            None
+        };
+        let check_energy = undriven(scene);
+        let mut energy: Option<(u64, f64)> = None;
+        for gf in grains {
+            let gf = gf?;
+            let (g, bad) = grain_frame(scene, &gf, &gpath, gf.line)?;
+            if let Some(b) = bad {
+                found.push(b);
+                break;
+            }
+            let mut elastic = wall_energy(scene, &g);
+            if let Some(c) = contacts.as_mut() {
+                match c.next() {
+                    Some(cf) => {
+                        let cf = cf?;
+                        if cf.step == gf.step {
+                            let (e, bad) = contact_frame(scene, &g, &cf, &cpath, cf.line)?;
+                            elastic += e;
+                            if let Some(b) = bad {
+                                found.push(b);
+                                break;
+                            }
+                        }
+                    }
+                    None => contacts = None,
+                }
+            }
+            let now = g.kinetic + elastic;
+            if check_energy {
+                if let Some((s0, before)) = energy {
+                    if now > ENERGY_GROWTH_LIMIT * before.max(ENERGY_FLOOR) {
+                        found.push(Finding {
+                            step: gf.step,
+                            grains: Vec::new(),
+                            what: format!(
+                                "total energy grew from {before:.6e} (step {s0}) to {now:.6e} \
+                                 (step {}, {}) (more than ×{ENERGY_GROWTH_LIMIT}) between dump \
+                                 frames although nothing drives the system",
+                                gf.step,
+                                gpath.display()
+                            ),
+                            kind: Some(ProblemKind::EnergyGrowth),
+                        });
+                        break;
+                    }
+                }
+                energy = Some((gf.step, now));
+            }
+        }
+    }
+    // the earliest; at equal steps a dump finding (it names grains)
+    Ok(found
+        .into_iter()
+        .min_by_key(|f| (f.step, f.grains.is_empty())))
+}
+
+/// The error for a failed or finished reference run: `run` is what
+/// [`super::run_deck`] returned. A run that stopped with LAMMPS' `Lost atoms`
+/// error, or finished with output [`scan`] flags, becomes an
+/// [`Error::ReferenceUnstable`] naming the step, the grains and a likely
+/// cause; any other failure is returned unchanged.
+pub fn check_run<T>(scene: &Scene, engine: Engine, dir: &Path, run: Result<T>) -> Result<T> {
+    match run {
+        Ok(v) => match scan(scene, engine, dir)? {
+            None => Ok(v),
+            Some(f) => Err(f.into_error(engine, dir)),
+        },
+        Err(Error::EngineFailed {
+            binary,
+            dir: d,
+            status,
+            error_line,
+            context,
+        }) => {
+            if !error_line.contains("Lost atoms") {
+                return Err(Error::EngineFailed {
+                    binary,
+                    dir: d,
+                    status,
+                    error_line,
+                    context,
+                });
+            }
+            // NaN before the loss, or a frame that already lacks the grains
+            if let Some(mut f) = scan(scene, engine, dir)? {
+                f.what = format!("{}; then the engine stopped: {error_line}", f.what);
+                return Err(f.into_error(engine, dir));
+            }
+            let log = log_path(engine, dir);
+            let last = std::fs::read_to_string(&log)
+                .map(|t| thermo_rows(&t))
+                .unwrap_or_default()
+                .last()
+                .map(|r| r.step);
+            let step = last.unwrap_or(0);
+            let what = format!(
+                "{error_line}: grains left the box after the last complete thermo output \
+                 (step {step}, {}) and were dropped by the engine, which stopped at the next \
+                 thermo output; no dump frame was written in between to name them",
+                log.display()
+            );
+            Err(Finding {
+                step,
+                grains: Vec::new(),
+                what,
+                kind: Some(ProblemKind::LeftBox),
+            }
+            .into_error(engine, dir))
+        }
+        Err(e) => Err(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn thermo_rows_read_nan_as_printed() {
+        let log = "Step Time KinEng Atoms \n       0            0            0        2 \n\
+                   10 0.001 -nan 2\nLoop time of 0.0001 on 1 procs for 50 steps with 2 atoms\n";
+        let r = thermo_rows(log);
+        assert_eq!(r.len(), 2);
+        assert_eq!(r[1].step, 10);
+        assert_eq!(r[1].line, 3);
+        assert!(r[1].values[2].is_nan());
+    }
+}
