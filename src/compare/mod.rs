@@ -5,5 +5,6 @@ pub mod analysis;
 pub mod convergence;
 pub mod ensemble;
 pub mod golden;
+pub mod outcome;
 pub mod suite;
 pub mod trajectory;
