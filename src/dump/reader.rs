@@ -82,6 +82,7 @@ pub struct DumpReader<R> {
     path: PathBuf,
     line_no: u64,
     line: String,
+    bytes: Vec<u8>,
     aliases: Vec<(String, String)>,
     done: bool,
 }
@@ -102,6 +103,7 @@ impl<R: BufRead> DumpReader<R> {
             path: path.to_path_buf(),
             line_no: 0,
             line: String::new(),
+            bytes: Vec::new(),
             aliases: default_aliases(),
             done: false,
         }
@@ -122,18 +124,44 @@ impl<R: BufRead> DumpReader<R> {
     }
 
     /// Next line into `self.line` (trimmed of the newline); false at EOF.
+    /// Both engines end every line with a newline: a last line without one
+    /// was cut while being written (its last number may be cut short and
+    /// still parse), so it is an error unless it is blank. Bytes that are
+    /// not UTF-8 are an error naming the line (not an I/O error).
     fn next_line(&mut self) -> Result<bool> {
         self.line.clear();
+        self.bytes.clear();
         let n = self
             .input
-            .read_line(&mut self.line)
+            .read_until(b'\n', &mut self.bytes)
             .map_err(|e| Error::io(&self.path, e))?;
         if n == 0 {
             return Ok(false);
         }
         self.line_no += 1;
+        let terminated = self.bytes.last() == Some(&b'\n');
+        match std::str::from_utf8(&self.bytes) {
+            Ok(t) => self.line.push_str(t),
+            Err(e) => {
+                return Err(self.err(format!(
+                    "not UTF-8 text at byte {} of the line (a binary or corrupted file?)",
+                    e.valid_up_to() + 1
+                )))
+            }
+        }
         while self.line.ends_with('\n') || self.line.ends_with('\r') {
             self.line.pop();
+        }
+        if !terminated {
+            if self.line.trim().is_empty() {
+                return Ok(false);
+            }
+            return Err(self.err(format!(
+                "truncated: the last line `{}` has no newline (the file was cut while being \
+                 written; `granflow salvage` cuts a killed run's dumps to their last complete \
+                 frame)",
+                shorten(&self.line)
+            )));
         }
         Ok(true)
     }
@@ -224,7 +252,9 @@ impl<R: BufRead> DumpReader<R> {
             return Err(self.err("the column header names no columns"));
         }
         let ncol = columns.len();
-        let mut values = Vec::with_capacity(rows * ncol);
+        // the count comes from the file: reserve for at most 2^16 rows up
+        // front (a corrupted count must not allocate, or overflow, here)
+        let mut values = Vec::with_capacity(rows.min(1 << 16) * ncol);
         for r in 0..rows {
             if !self.next_line()? {
                 return Err(self.err(format!(
