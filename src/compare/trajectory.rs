@@ -79,7 +79,7 @@ impl Comparison {
 fn col(f: &Frame, name: &str, path: &Path) -> Result<usize> {
     f.col(name).ok_or_else(|| Error::Dump {
         file: path.to_path_buf(),
-        line: 0,
+        line: f.line,
         message: format!("no column `{name}` in the frame at step {}", f.step),
     })
 }

@@ -15,7 +15,7 @@ use super::snapshot::{BoxGeom, ContactRow, GrainRow, Snapshot};
 fn column(frame: &Frame, name: &str, file: &Path) -> Result<usize> {
     frame.col(name).ok_or_else(|| Error::Dump {
         file: file.to_path_buf(),
-        line: 0,
+        line: frame.line,
         message: format!(
             "frame at step {} has no column `{name}` (columns: {}); the measurement needs the \
              native column set (docs/reference.md)",
@@ -57,7 +57,7 @@ pub fn snapshot(
     if rows.iter().enumerate().any(|(k, g)| g.id as usize != k + 1) {
         return Err(Error::Dump {
             file: files.0.to_path_buf(),
-            line: 0,
+            line: grains.line,
             message: format!(
                 "frame at step {}: atom ids are not 1..{} (a dump from another scene?)",
                 grains.step, grains.rows
@@ -74,7 +74,7 @@ pub fn snapshot(
         if a == 0 || b == 0 || a > n || b > n {
             return Err(Error::Dump {
                 file: files.1.to_path_buf(),
-                line: 0,
+                line: contacts.line,
                 message: format!(
                     "contact frame at step {} names grain ids {a}, {b} outside 1..{n} (a dump from another scene?)",
                     contacts.step
@@ -154,7 +154,7 @@ pub fn measure_dir_fractions(
         if g.step != c.step {
             return Err(Error::Dump {
                 file: cpath.clone(),
-                line: 0,
+                line: c.line,
                 message: format!(
                     "frame steps differ: grains {} vs contacts {}",
                     g.step, c.step
