@@ -15,7 +15,9 @@
 //!   [`OVERLAP_LIMIT`] of the smaller radius;
 //! - between consecutive grain frames, when nothing drives the system, the
 //!   total energy (kinetic + ½ kn δ² + ½ |ft|²/kt per contact, + ½ kn δ² per
-//!   wall contact) grows by at most [`ENERGY_GROWTH_LIMIT`].
+//!   wall contact) grows by at most [`ENERGY_GROWTH_LIMIT`]; only with a
+//!   contact dump and the `gran/hooke/history` parameter set (LAMMPS decks:
+//!   LIGGGHTS decks write no contact dump and take kn from the material).
 //!
 //! The native monitor looks at every step; these checks see the steps the
 //! run wrote (dump frames, thermo outputs). A problem that comes and goes
@@ -30,7 +32,7 @@ use crate::math::INERTIA_FACTOR;
 use crate::monitor::{
     undriven, Problem, ProblemKind, ENERGY_FLOOR, ENERGY_GROWTH_LIMIT, OVERLAP_LIMIT,
 };
-use crate::scene::Scene;
+use crate::scene::{ContactModel, Scene};
 
 use super::{Engine, CONTACT_DUMP, GRAIN_DUMP};
 
@@ -422,7 +424,13 @@ pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>
         } else {
             None
         };
-        let check_energy = undriven(scene);
+        // the elastic energy needs the contact frames and the scene's kn
+        // being the engine's (gran/hooke/history); kinetic energy alone
+        // drops in every collision and comes back, which a growth test
+        // would flag
+        let check_energy = undriven(scene)
+            && contacts.is_some()
+            && scene.contact.model == ContactModel::LammpsHooke;
         let mut energy: Option<(u64, f64)> = None;
         for gf in grains {
             let gf = gf?;
