@@ -180,7 +180,8 @@ pub fn run_deterministic(root: &Path, d: &DetScene, live: bool, work: &Path) -> 
     let (reference, reference_wall_s, source) = if live {
         let rdir = dir.join(d.engine.name());
         write_deck(&scene, d.engine, &rdir, d.path)?;
-        let rep = run_deck(d.engine, &rdir, |_| {})?;
+        let run = run_deck(d.engine, &rdir, |_| {});
+        let rep = crate::reference::check::check_run(&scene, d.engine, &rdir, run)?;
         (rdir.join("grains.dump"), Some(rep.wall_s), "live")
     } else {
         (golden_det_dump(root, d), None, "golden")
@@ -358,7 +359,10 @@ pub fn run_stat(
                 message: format!("unknown engine {name:?}"),
             })?;
             write_deck(&scene, eng, &out, &s.path)?;
-            run_deck(eng, &out, |_| {})?;
+            // lost atoms / NaN / deep overlaps in the output stop the tier
+            // here, with step and grains, instead of as NaN means later
+            let run = run_deck(eng, &out, |_| {});
+            crate::reference::check::check_run(&scene, eng, &out, run)?;
             let (rows, partial) =
                 crate::measure::files::measure_dir_fractions(&scene, &out, &FRACTIONS)?;
             // the dumps are large and fully summarised by the record
