@@ -82,7 +82,6 @@ pub struct DumpReader<R> {
     path: PathBuf,
     line_no: u64,
     line: String,
-    bytes: Vec<u8>,
     aliases: Vec<(String, String)>,
     done: bool,
 }
@@ -103,7 +102,6 @@ impl<R: BufRead> DumpReader<R> {
             path: path.to_path_buf(),
             line_no: 0,
             line: String::new(),
-            bytes: Vec::new(),
             aliases: default_aliases(),
             done: false,
         }
@@ -129,23 +127,25 @@ impl<R: BufRead> DumpReader<R> {
     /// still parse), so it is an error unless it is blank. Bytes that are
     /// not UTF-8 are an error naming the line (not an I/O error).
     fn next_line(&mut self) -> Result<bool> {
-        self.line.clear();
-        self.bytes.clear();
+        // the line's buffer is reused: read bytes into it, validate in place
+        let mut buf = std::mem::take(&mut self.line).into_bytes();
+        buf.clear();
         let n = self
             .input
-            .read_until(b'\n', &mut self.bytes)
+            .read_until(b'\n', &mut buf)
             .map_err(|e| Error::io(&self.path, e))?;
         if n == 0 {
+            self.line = String::from_utf8(buf).unwrap_or_default();
             return Ok(false);
         }
         self.line_no += 1;
-        let terminated = self.bytes.last() == Some(&b'\n');
-        match std::str::from_utf8(&self.bytes) {
-            Ok(t) => self.line.push_str(t),
+        let terminated = buf.last() == Some(&b'\n');
+        match String::from_utf8(buf) {
+            Ok(t) => self.line = t,
             Err(e) => {
                 return Err(self.err(format!(
                     "not UTF-8 text at byte {} of the line (a binary or corrupted file?)",
-                    e.valid_up_to() + 1
+                    e.utf8_error().valid_up_to() + 1
                 )))
             }
         }
