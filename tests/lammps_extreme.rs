@@ -384,6 +384,30 @@ fn deck_run_reports_a_blow_up_as_an_error() {
     assert!(err.contains("unstable at step 2"), "{err}");
     assert!(err.contains("grain 1 – grain 2 at 1.000 r"), "{err}");
     assert!(err.contains("likely cause"), "{err}");
+    // lost atoms: LAMMPS' own ERROR line, with the step and the grain
+    let p = write_scene(
+        tmp.path(),
+        "leave",
+        "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[[grains.list]]\nx = 5.0\ny = 5.0\nvy = 200.0\n\
+         [[protocol]]\nkind = \"hold\"\nduration = 0.1\nthermo_every = 1000\n",
+    );
+    let o = granflow()
+        .arg("deck")
+        .arg(&p)
+        .args(["--run", "--quiet", "--out"])
+        .arg(tmp.path().join("leave"))
+        .output()
+        .expect("deck");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    for needle in [
+        "unstable at step 1000",
+        "lost by the engine: grain 1",
+        "ERROR: Lost atoms: original 1 current 0",
+        "likely cause: nothing holds the grains in y",
+    ] {
+        assert!(err.contains(needle), "{needle:?} not in {err}");
+    }
 }
 
 // --- the suite --------------------------------------------------------------

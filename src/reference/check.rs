@@ -546,6 +546,90 @@ pub fn check_run<T>(scene: &Scene, engine: Engine, dir: &Path, run: Result<T>) -
 mod tests {
     use super::*;
 
+    fn pair_scene(dir: &Path) -> Scene {
+        let text = "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[[grains.list]]\nx = 4.5\ny = 5.0\n\
+                    [[grains.list]]\nx = 5.6\ny = 5.0\n[[protocol]]\nkind = \"hold\"\n\
+                    duration = 0.01\ndump_every = 10\n";
+        Scene::from_toml(text, &dir.join("pair.toml")).expect("scene")
+    }
+
+    fn frame(step: u64, kind: &str, cols: &str, rows: &[&str]) -> String {
+        format!(
+            "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF {kind}\n{}\nITEM: BOX BOUNDS pp ff pp\n\
+             0 10\n0 10\n-0.5 0.5\nITEM: {kind} {cols}\n{}",
+            rows.len(),
+            rows.iter().map(|r| format!("{r}\n")).collect::<String>()
+        )
+    }
+
+    const G: &str = "id type x y vx vy omegaz radius mass fx fy tqz";
+    const C: &str = "id1 id2 dist fn ftx fty ft";
+
+    /// Scan synthetic dumps (no engine needed): lost grain, deep overlap, NaN.
+    #[test]
+    fn scan_names_step_grains_and_line() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let sc = pair_scene(tmp.path());
+        let g1 = "1 1 4.5 5 0 0 0 0.5 0.785 0 0 0";
+        let g2 = "2 1 5.6 5 0 0 0 0.5 0.785 0 0 0";
+        let write = |g: String, c: String| {
+            std::fs::write(tmp.path().join(GRAIN_DUMP), g).expect("write");
+            std::fs::write(tmp.path().join(CONTACT_DUMP), c).expect("write");
+        };
+        let no_contacts = frame(0, "ENTRIES", C, &[]) + &frame(10, "ENTRIES", C, &[]);
+        // clean
+        write(
+            frame(0, "ATOMS", G, &[g1, g2]) + &frame(10, "ATOMS", G, &[g1, g2]),
+            no_contacts.clone(),
+        );
+        assert_eq!(scan(&sc, Engine::Lammps, tmp.path()).expect("read"), None);
+        // grain 2 missing at step 10 (line 12 of the file)
+        write(
+            frame(0, "ATOMS", G, &[g1, g2]) + &frame(10, "ATOMS", G, &[g1]),
+            no_contacts.clone(),
+        );
+        let f = scan(&sc, Engine::Lammps, tmp.path())
+            .expect("read")
+            .expect("found");
+        assert_eq!((f.step, f.grains.clone()), (10, vec![2]));
+        assert!(
+            f.what.contains("line 12") && f.what.contains("1 of 2"),
+            "{}",
+            f.what
+        );
+        // overlap 0.6 r at step 10
+        write(
+            frame(0, "ATOMS", G, &[g1, g2]) + &frame(10, "ATOMS", G, &[g1, g2]),
+            frame(0, "ENTRIES", C, &[]) + &frame(10, "ENTRIES", C, &["1 2 0.7 1 0 0 0"]),
+        );
+        let f = scan(&sc, Engine::Lammps, tmp.path())
+            .expect("read")
+            .expect("found");
+        assert_eq!((f.step, f.kind), (10, Some(ProblemKind::Overlap)));
+        assert!(
+            f.what.contains("grain 1 – grain 2 at 0.600 r"),
+            "{}",
+            f.what
+        );
+        // NaN velocity at step 0
+        write(
+            frame(0, "ATOMS", G, &[g1, "2 1 5.6 5 -nan 0 0 0.5 0.785 0 0 0"]),
+            frame(0, "ENTRIES", C, &[]),
+        );
+        let f = scan(&sc, Engine::Lammps, tmp.path())
+            .expect("read")
+            .expect("found");
+        assert_eq!(
+            (f.step, f.grains.clone(), f.kind),
+            (0, vec![2], Some(ProblemKind::NonFinite))
+        );
+        let e = f.into_error(Engine::Lammps, tmp.path()).to_string();
+        assert!(
+            e.contains("unstable at step 0") && e.contains("likely cause"),
+            "{e}"
+        );
+    }
+
     #[test]
     fn thermo_rows_read_nan_as_printed() {
         let log = "Step Time KinEng Atoms \n       0            0            0        2 \n\
