@@ -140,6 +140,50 @@ fn snapshot_ok(grains: &[Frame], contacts: &[Frame], lines: usize) -> Result<(),
     Ok(())
 }
 
+/// The reference-run check (`reference::check::scan`) on the same files,
+/// as written in a deck directory, for the three-grain scene of the dumps:
+/// no panic; an error names one of the two files and a line.
+fn scan_ok(grains: &[u8], contacts: &[u8]) -> Result<(), String> {
+    // one directory and scene for all cases (cases run one after another)
+    static DIR: std::sync::OnceLock<(tempfile::TempDir, granflow::scene::Scene)> =
+        std::sync::OnceLock::new();
+    let (tmp, sc) = DIR.get_or_init(|| {
+        // in memory where there is a tmpfs: two file writes per case on
+        // a disk cost ≈ 5 ms (measured), on /dev/shm microseconds
+        let shm = Path::new("/dev/shm");
+        let tmp = if shm.is_dir() {
+            tempfile::tempdir_in(shm).or_else(|_| tempfile::tempdir())
+        } else {
+            tempfile::tempdir()
+        }
+        .expect("tempdir");
+        let text = "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n\
+                    [[grains.list]]\nx = 2.5\ny = 5.0\n[[grains.list]]\nx = 5.0\ny = 5.0\n\
+                    [[grains.list]]\nx = 7.5\ny = 5.0\n[[protocol]]\nkind = \"hold\"\n\
+                    duration = 0.02\ndump_every = 100\n";
+        let sc =
+            granflow::scene::Scene::from_toml(text, &tmp.path().join("s.toml")).expect("scene");
+        (tmp, sc)
+    });
+    let (gp, cp) = (
+        tmp.path().join("grains.dump"),
+        tmp.path().join("contacts.dump"),
+    );
+    std::fs::write(&gp, grains).map_err(|e| e.to_string())?;
+    std::fs::write(&cp, contacts).map_err(|e| e.to_string())?;
+    let r = catch_unwind(AssertUnwindSafe(|| {
+        granflow::reference::check::scan(sc, granflow::reference::Engine::Lammps, tmp.path())
+    }))
+    .map_err(|_| "check::scan panicked".to_string())?;
+    match r {
+        Ok(_) => Ok(()),
+        Err(e) => {
+            let lines = line_count(grains).max(line_count(contacts));
+            check_error_in(&e, lines, &gp).or_else(|_| check_error_in(&e, lines, &cp))
+        }
+    }
+}
+
 /// Values that break numbers and counts.
 const INTERESTING: &[&str] = &[
     "nan",
@@ -270,7 +314,7 @@ fn apply(text: &str, m: &Mutation) -> Vec<u8> {
     s.into_bytes()
 }
 
-/// 3000 cases per property from a fixed seed (≈ 0.3 s); `FUZZ_CASES` and
+/// 3000 cases per property from a fixed seed (0.25 s in all); `FUZZ_CASES` and
 /// `FUZZ_SEED` for campaigns.
 fn config() -> ProptestConfig {
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<u64>().ok());
@@ -322,6 +366,8 @@ proptest! {
         prop_assert!(cf.is_ok(), "{}", cf.as_ref().unwrap_err());
         let lines = line_count(&gb).max(line_count(&cb));
         let s = snapshot_ok(&gf.unwrap_or_default(), &cf.unwrap_or_default(), lines);
+        prop_assert!(s.is_ok(), "{}", s.unwrap_err());
+        let s = scan_ok(&gb, &cb);
         prop_assert!(s.is_ok(), "{}", s.unwrap_err());
     }
 }
