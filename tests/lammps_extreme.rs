@@ -529,6 +529,56 @@ fn single_grain_and_empty_layer_on_both_engines() {
     };
     let settle_end = 30000;
     assert!(step.is_some_and(|s| s < settle_end), "{step:?}");
+    // Same physics: the LAMMPS deck with a contact dump every step around
+    // the native stop reaches the limit at the same step, same pair
+    // (measured 0.50008 r at step 12458, grain 1 – grain 2).
+    let dir = p.dir.path().join("lammps");
+    let deck = std::fs::read_to_string(dir.join("in.deck")).expect("deck");
+    let window = format!(
+        "run 12440\ndump w all local 1 window.dump c_gf_ids[1] c_gf_ids[2] c_gf_pair[1]\n\
+         dump_modify w format float %.17g\nrun 30\nundump w\nrun {}\n",
+        settle_end - 12470
+    );
+    let edited = deck.replacen(&format!("run {settle_end}\n"), &window, 1);
+    assert_ne!(edited, deck, "the settle's run command");
+    std::fs::write(dir.join("in.deck"), edited).expect("deck");
+    run_deck(Engine::Lammps, &dir, |_| {}).expect("lmp");
+    let radius: Vec<f64> = {
+        let f = read_all(&dir.join("grains.dump")).expect("grains");
+        let f = f.last().expect("a frame").clone();
+        let (id, r) = (f.col("id").expect("id"), f.col("radius").expect("radius"));
+        let mut v = vec![0.0; f.rows + 1];
+        for k in 0..f.rows {
+            v[f.get(k, id) as usize] = f.get(k, r);
+        }
+        v
+    };
+    let ratio = |f: &Frame| -> (f64, (u32, u32)) {
+        let (a, b, d) = (
+            f.col("id1").expect("id1"),
+            f.col("id2").expect("id2"),
+            f.col("dist").expect("dist"),
+        );
+        (0..f.rows)
+            .map(|k| {
+                let (i, j) = (f.get(k, a) as usize, f.get(k, b) as usize);
+                let ov = (radius[i] + radius[j] - f.get(k, d)) / radius[i].min(radius[j]);
+                (ov, (i.min(j) as u32, i.max(j) as u32))
+            })
+            .fold((0.0, (0, 0)), |m, x| if x.0 > m.0 { x } else { m })
+    };
+    let frames = read_all(&dir.join("window.dump")).expect("window");
+    let first = frames
+        .iter()
+        .find(|f| ratio(f).0 > granflow::monitor::OVERLAP_LIMIT)
+        .expect("LAMMPS passes the limit");
+    println!(
+        "    LAMMPS, contacts every step: {:.5} r at step {} (pair {:?})",
+        ratio(first).0,
+        first.step,
+        ratio(first).1
+    );
+    assert_eq!((Some(first.step), ratio(first).1), (*step, (1, 2)));
 }
 
 #[test]
