@@ -5,6 +5,7 @@ pub mod analysis;
 pub mod convergence;
 pub mod ensemble;
 pub mod golden;
+pub mod outcome;
 pub mod relax;
 pub mod suite;
 pub mod trajectory;

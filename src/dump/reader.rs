@@ -34,6 +34,8 @@ pub enum FrameKind {
 /// One dump frame: a table of `rows × columns` numbers.
 #[derive(Debug, Clone)]
 pub struct Frame {
+    /// 1-based line of its `ITEM: TIMESTEP` in the file.
+    pub line: u64,
     /// Time step.
     pub step: u64,
     /// Atoms or entries.
@@ -120,18 +122,46 @@ impl<R: BufRead> DumpReader<R> {
     }
 
     /// Next line into `self.line` (trimmed of the newline); false at EOF.
+    /// Both engines end every line with a newline: a last line without one
+    /// was cut while being written (its last number may be cut short and
+    /// still parse), so it is an error unless it is blank. Bytes that are
+    /// not UTF-8 are an error naming the line (not an I/O error).
     fn next_line(&mut self) -> Result<bool> {
-        self.line.clear();
+        // the line's buffer is reused: read bytes into it, validate in place
+        let mut buf = std::mem::take(&mut self.line).into_bytes();
+        buf.clear();
         let n = self
             .input
-            .read_line(&mut self.line)
+            .read_until(b'\n', &mut buf)
             .map_err(|e| Error::io(&self.path, e))?;
         if n == 0 {
+            self.line = String::from_utf8(buf).unwrap_or_default();
             return Ok(false);
         }
         self.line_no += 1;
+        let terminated = buf.last() == Some(&b'\n');
+        match String::from_utf8(buf) {
+            Ok(t) => self.line = t,
+            Err(e) => {
+                return Err(self.err(format!(
+                    "not UTF-8 text at byte {} of the line (a binary or corrupted file?)",
+                    e.utf8_error().valid_up_to() + 1
+                )))
+            }
+        }
         while self.line.ends_with('\n') || self.line.ends_with('\r') {
             self.line.pop();
+        }
+        if !terminated {
+            if self.line.trim().is_empty() {
+                return Ok(false);
+            }
+            return Err(self.err(format!(
+                "truncated: the last line `{}` has no newline (the file was cut while being \
+                 written; `granflow salvage` cuts a killed run's dumps to their last complete \
+                 frame)",
+                shorten(&self.line)
+            )));
         }
         Ok(true)
     }
@@ -178,6 +208,7 @@ impl<R: BufRead> DumpReader<R> {
                 shorten(&self.line)
             )));
         }
+        let line = self.line_no;
         let step = self.parse_count("the time step")?;
         self.expect_line("ITEM: NUMBER OF ATOMS/ENTRIES")?;
         let kind = if self.line.starts_with("ITEM: NUMBER OF ATOMS") {
@@ -221,7 +252,9 @@ impl<R: BufRead> DumpReader<R> {
             return Err(self.err("the column header names no columns"));
         }
         let ncol = columns.len();
-        let mut values = Vec::with_capacity(rows * ncol);
+        // the count comes from the file: reserve for at most 2^16 rows up
+        // front (a corrupted count must not allocate, or overflow, here)
+        let mut values = Vec::with_capacity(rows.min(1 << 16) * ncol);
         for r in 0..rows {
             if !self.next_line()? {
                 return Err(self.err(format!(
@@ -256,6 +289,7 @@ impl<R: BufRead> DumpReader<R> {
             }
         }
         Ok(Some(Frame {
+            line,
             step,
             kind,
             bounds,
