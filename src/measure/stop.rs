@@ -324,7 +324,7 @@ impl StopAccumulator {
                 let (a, b) = (k * n / w, (k + 1) * n / w);
                 let r = ratio_of_means(&se.z_solid[a..b], &se.z[a..b]);
                 let mid = 0.5 * (se.step[a] + se.step[b - 1]) as f64;
-                r.mean.is_finite().then(|| RhoWindow {
+                r.mean.is_finite().then_some(RhoWindow {
                     t: (mid - t0 as f64) * self.settings.dt,
                     rho: r.mean,
                     err: r.err,
