@@ -176,3 +176,15 @@ pub const THEORY: RGBColor = RGBColor(44, 160, 44);
 pub const LETTER: RGBColor = RGBColor(120, 120, 120);
 /// A fourth colour.
 pub const OTHER: RGBColor = RGBColor(148, 103, 189);
+
+/// A palette of distinguishable colours for many series.
+pub const PALETTE: [RGBColor; 8] = [
+    NATIVE,
+    LAMMPS,
+    THEORY,
+    OTHER,
+    LETTER,
+    RGBColor(255, 127, 14),
+    RGBColor(23, 190, 207),
+    RGBColor(188, 189, 34),
+];

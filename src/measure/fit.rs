@@ -159,11 +159,24 @@ pub fn fit_qy(points: &[Point]) -> Option<Fit> {
     })
 }
 
+/// Points whose strain rate is significantly positive (γ̇ > 2σ_γ̇): a stop
+/// whose γ̇ is indistinguishable from zero (a jammed or creeping layer)
+/// carries no viscosity information, and its tiny errors would dominate a
+/// weighted fit (on the quick Couette ramps such a stop, γ̇ = 3e-4 with
+/// −σ^f_yx = −0.02, drove the fitted μ_f negative).
+fn flowing(points: &[Point]) -> Vec<Point> {
+    points
+        .iter()
+        .copied()
+        .filter(|p| p.x.mean > 0.0 && p.x.mean > 2.0 * p.x.err.max(0.0))
+        .collect()
+}
+
 /// μ_f from −σ^f_yx = μ_f γ̇ through the origin on the low-γ̇ points:
 /// points sorted by γ̇, the longest prefix (≥ 3 points) whose linear fit has
 /// χ²/ν ≤ 2 is "low". Returns the fit and the largest γ̇ used.
 pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
-    let mut pts: Vec<Point> = points.iter().copied().filter(|p| p.x.mean > 0.0).collect();
+    let mut pts = flowing(points);
     pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
     let mut best = None;
     for k in 3..=pts.len() {
@@ -177,32 +190,32 @@ pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
     best
 }
 
-/// Shear-thinning fluid stress (beyond the Letter, issue 6):
-/// −σ^f_yx = μ∞ γ̇ + (μ0 − μ∞) γ̇ / (1 + γ̇/γ̇_c), the law of
+/// Rate-dependent fluid stress (beyond the Letter, issue 6):
+/// −σ^f_yx = μ∞ γ̇ + (μ0 − μ∞) γ̇ / (1 + γ̇/γ̇_c) — shear-thinning for
+/// μ∞ < μ0, shear-thickening for μ∞ > μ0 (the fit decides) — the law of
 /// `theory::model::ShearThinning` with n = 1 (the Cross law: three
 /// parameters for a few tens of noisy stops, n is not fitted), fitted for
 /// (μ0, μ∞, γ̇_c) to all flowing stops. Starting values: μ0 from the
 /// low-γ̇ linear fit, μ∞ from the largest-γ̇ point, γ̇_c the median γ̇.
 pub fn fit_shear_thinning(points: &[Point]) -> Option<Fit> {
-    let mut pts: Vec<Point> = points.iter().copied().filter(|p| p.x.mean > 0.0).collect();
+    let mut pts = flowing(points);
     if pts.len() < 5 {
         return None;
     }
     pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
-    let mu0 = fit_mu_f(&pts).map_or(10.0, |(f, _)| f.params[0].mean);
+    let mu0 = fit_mu_f(&pts)
+        .map_or(10.0, |(f, _)| f.params[0].mean)
+        .max(1e-6);
     let last = pts[pts.len() - 1];
-    let mu_inf = (last.y.mean / last.x.mean).clamp(0.0, mu0);
+    let mu_inf = (last.y.mean / last.x.mean).max(0.0);
     let gc = pts[pts.len() / 2].x.mean;
     let fit = levenberg_marquardt(
         vec!["mu_0", "mu_inf", "gdot_c"],
         &pts,
-        &[mu0, 0.5 * mu_inf, gc],
+        &[mu0, mu_inf, gc],
         |g, p| p[1] * g + (p[0] - p[1]) * g / (1.0 + g / p[2].abs().max(1e-12)),
     )?;
-    let ok = fit.params[0].mean > 0.0
-        && fit.params[1].mean >= 0.0
-        && fit.params[1].mean < fit.params[0].mean
-        && fit.params[2].mean > 0.0;
+    let ok = fit.params[0].mean > 0.0 && fit.params[1].mean >= 0.0 && fit.params[2].mean > 0.0;
     ok.then_some(fit)
 }
 

@@ -47,7 +47,8 @@ pub struct ShearThinning {
     pub gdot_c: f64,
     /// Exponent n (> 0; the fluid stress μγ̇ is monotone for n ≤ 1 or μ_∞ large enough).
     pub n: f64,
-    /// High-rate viscosity μ_∞ (≥ 0, < μ_f).
+    /// High-rate viscosity μ_∞ (≥ 0; below μ_f the law thins, above it
+    /// thickens, as the Couette stops measure: σ^f_yx grows faster than γ̇).
     pub mu_inf: f64,
 }
 
@@ -175,8 +176,8 @@ impl ModelParams {
             check(
                 "shear_thinning.mu_inf",
                 st.mu_inf,
-                st.mu_inf >= 0.0 && st.mu_inf < self.mu_f,
-                "must lie in [0, mu_f)",
+                st.mu_inf >= 0.0,
+                "must be ≥ 0 (below mu_f the law thins, above it thickens)",
             )?;
         }
         Ok(())
@@ -409,5 +410,19 @@ mod tests {
             ModelParams::default().strain_rate(24.0).unwrap(),
             (2.0, 1.0 / 12.0)
         );
+        // thickening (μ∞ > μ0, the Couette stops' trend): monotone, inverted
+        // to round-off, between the two viscosities at every rate
+        m.shear_thinning = Some(ShearThinning {
+            gdot_c: 0.3,
+            n: 1.0,
+            mu_inf: 30.0,
+        });
+        m.validate().unwrap();
+        for &g in &[1e-6, 0.1, 1.0, 10.0, 1e4] {
+            let (s, ds) = m.fluid_stress(g);
+            assert!(ds > 0.0 && s > 12.0 * g && s < 30.0 * g, "{g}: {s} {ds}");
+            let (g2, _) = m.strain_rate(s).unwrap();
+            assert!((g2 - g).abs() < 1e-10 * g.max(1e-6), "{g} {g2}");
+        }
     }
 }

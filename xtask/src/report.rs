@@ -288,7 +288,41 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
             Err(e) => format!("({e})"),
         };
         let _ = writeln!(s, "| theory with the fitted F | solid unstable above 0.302; no fluid branch below 0.260 | {} | {} |\n", th(nf), th(rf));
-        let _ = writeln!(s, "The theory's thresholds bound the measured jumps: δ1 ≤ the solid-stability limit (finite systems yield early, fluctuations), δ2 ≥ δ* (the ramp's finite dwell jams the layer before the fluid branch ends). Fits: weighted least squares with effective variance, errors scaled by √(χ²/ν) when above 1 (src/measure/fit.rs).\n");
+        // does the fitted theory bracket the measured jumps? (a quasi-static
+        // ramp yields at or below the solid-stability limit and jams at or
+        // above δ*; computed, not assumed)
+        let bracket = |f: &LetterFits| -> String {
+            let Ok(t) = thresholds(&model_from(f)) else {
+                return "no thresholds".into();
+            };
+            let up = match (f.delta1, t.delta_solid_closed) {
+                (Some(d1), Some(ds)) => format!(
+                    "δ1 = {:.3} {} solid limit {ds:.3}",
+                    d1.mean,
+                    if d1.mean <= ds + 2.0 * d1.err {
+                        "≤"
+                    } else {
+                        "> (above, beyond 2σ)"
+                    }
+                ),
+                _ => "δ1 or the solid limit undefined".into(),
+            };
+            let down = match f.delta2 {
+                Some(d2) => format!(
+                    "δ2 = {:.3} {} δ* {:.3}",
+                    d2.mean,
+                    if d2.mean + 2.0 * d2.err >= t.delta_fluid_closed {
+                        "≥"
+                    } else {
+                        "< (below, beyond 2σ)"
+                    },
+                    t.delta_fluid_closed
+                ),
+                None => "δ2 undefined".into(),
+            };
+            format!("{up}; {down}")
+        };
+        let _ = writeln!(s, "Jumps against the fitted theory (a quasi-static ramp yields at or below the solid-stability limit and jams at or above δ*): native {}; LAMMPS {}. Fits: weighted least squares with effective variance, errors scaled by √(χ²/ν) when above 1 (src/measure/fit.rs).\n", bracket(nf), bracket(rf));
     }
 
     // statistical checks

@@ -209,8 +209,58 @@ pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -
             }
         }
     }
-    let _ = writeln!(s, "\n{}.\n", summary.join("; "));
-    let colors = [NATIVE, LAMMPS, THEORY, OTHER, LETTER];
+    let _ = writeln!(
+        s,
+        "\n{}. The jump points are known only to a ramp step, so equal values give χ² = 0.\n",
+        summary.join("; ")
+    );
+    // the flowing stops at equal δ across pressures (ρ < 0.95 in every
+    // pressure's ensemble): χ² of one common ρ per δ, summed over δ
+    for (engine, pick) in [("native", 0usize), ("LAMMPS", 1)] {
+        let mut by_delta: std::collections::BTreeMap<i64, Vec<(f64, EnsembleEstimate)>> =
+            Default::default();
+        for &(p, (_, native, reference)) in &ramps {
+            let recs: Vec<&RunRecord> = if pick == 0 {
+                native.iter().collect()
+            } else {
+                reference.iter().collect()
+            };
+            let Some(first) = recs.first() else { continue };
+            let deltas: Vec<f64> = first
+                .stops
+                .iter()
+                .map(|st| num(st, &["delta_set"]))
+                .collect();
+            let top = deltas
+                .iter()
+                .enumerate()
+                .max_by(|a, b| a.1.total_cmp(b.1))
+                .map_or(0, |(k, _)| k);
+            for (k, st) in first.stops.iter().enumerate() {
+                let seg = num(st, &["segment"]) as u64;
+                let d = deltas[k];
+                if let Some(e) = granflow::compare::analysis::stop_ensemble(&recs, seg, "rho") {
+                    if e.mean < 0.95 {
+                        // key: δ to 1e-3 and the ramp direction (up to the top stop, then down)
+                        let key = (d * 1000.0).round() as i64 * 2 + i64::from(k > top);
+                        by_delta.entry(key).or_default().push((p, e));
+                    }
+                }
+            }
+        }
+        let (mut chi2, mut dof, mut n) = (0.0, 0, 0);
+        for v in by_delta.values() {
+            if let Some((c, d)) = chi2_consistency(v) {
+                chi2 += c;
+                dof += d;
+                n += 1;
+            }
+        }
+        if dof > 0 {
+            let _ = writeln!(s, "Fluid branch, {engine}: ρ at equal δ and direction across pressures, χ² = {chi2:.1} for {dof} dof over {n} stops (errors with the seed spread and drift).\n");
+        }
+    }
+    let colors = granflow::plot::PALETTE;
     let mut series = Vec::new();
     for (k, &(p, (_, native, reference))) in ramps.iter().enumerate() {
         for (engine, recs) in [("native", native), ("LAMMPS", reference)] {
@@ -289,11 +339,22 @@ pub fn shear_thinning(
     }
     let newton = fit::fit_mu_f(&pts);
     let thin = fit::fit_shear_thinning(&pts);
-    let _ = writeln!(s, "\n## Beyond the Letter: shear-thinning μ_f(γ̇)\n");
+    let _ = writeln!(s, "\n## Beyond the Letter: rate-dependent μ_f(γ̇)\n");
     let _ = writeln!(s, "Fitted to the flowing stops (ρ < 0.95) of every native Couette ramp ({} points): Newtonian μ_f (low-γ̇ points) {}; Cross law −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇_c): {}.\n",
         pts.len(),
         newton.as_ref().map_or("no fit".into(), |(f, g)| format!("{:.2} ± {:.2} (γ̇ ≤ {g:.2})", f.params[0].mean, f.params[0].err)),
-        thin.as_ref().map_or("no fit".into(), |f| format!("μ0 = {:.2} ± {:.2}, μ∞ = {:.2} ± {:.2}, γ̇_c = {:.3} ± {:.3} (χ²/ν = {:.2})", f.params[0].mean, f.params[0].err, f.params[1].mean, f.params[1].err, f.params[2].mean, f.params[2].err, f.chi2_red)));
+        thin.as_ref().map_or("no fit".into(), |f| {
+            let (m0, mi) = (f.params[0], f.params[1]);
+            let z = (mi.mean - m0.mean) / (m0.err.powi(2) + mi.err.powi(2)).sqrt();
+            let trend = if z > 2.0 {
+                "shear-thickening (μ∞ > μ0 beyond 2σ)"
+            } else if z < -2.0 {
+                "shear-thinning (μ∞ < μ0 beyond 2σ)"
+            } else {
+                "no significant rate dependence (|μ∞ − μ0| within 2σ)"
+            };
+            format!("μ0 = {:.2} ± {:.2}, μ∞ = {:.2} ± {:.2}, γ̇_c = {:.3} ± {:.3} (χ²/ν = {:.2}): {trend}", m0.mean, m0.err, mi.mean, mi.err, f.params[2].mean, f.params[2].err, f.chi2_red)
+        }));
     let mut models: Vec<(String, ModelParams)> =
         vec![("Letter μ_f = 12".into(), ModelParams::default())];
     if let Some((f, _)) = &newton {
