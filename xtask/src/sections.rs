@@ -66,7 +66,7 @@ pub fn relaxation(out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<St
         return Ok(s);
     }
     let _ = writeln!(s, "\n## OP relaxation after a step in δ\n");
-    let _ = writeln!(s, "Each stop after a step is recorded from the step on; ρ(t) in {} windows per stop is fitted as ρ∞ + (ρ0 − ρ∞) e^(−t/τ) (src/measure/fit.rs) for every seed with a change |ρ0 − ρ∞| ≥ {MIN_CHANGE} (twice the window error); τ is pooled over seeds (mean ± error with the seed spread). Theory: 1/λ, λ = |∂F/∂ρ| at δ on the branch the state ends on, with the Letter's F (ρ* = 0.6, A = 25, δ* = 0.26), on the fluid branch ρ− and on the solid state where each is stable (\"none\": not a stable state at that δ). The Letter finds τ = O(1).\n", granflow::measure::stop::RHO_WINDOWS);
+    let _ = writeln!(s, "Each stop after a step is recorded from the step on; ρ(t) in {} windows per stop is fitted as ρ∞ + (ρ0 − ρ∞) e^(−t/τ) (src/measure/fit.rs) for every seed with a change |ρ0 − ρ∞| ≥ {MIN_CHANGE} (twice the window error); τ is pooled over seeds (mean ± error with the seed spread). Theory: 1/λ, λ = |∂F/∂ρ| at the δ after the step, with the Letter's F (ρ* = 0.6, A = 25, δ* = 0.26), on the fluid branch ρ− and on the solid state where each is stable (\"none\": not a stable state at that δ). The Letter finds τ = O(1).\n", granflow::measure::stop::RHO_WINDOWS);
     let letter = ModelParams::default();
     for (sc, native, reference) in scenes {
         let nr: Vec<&RunRecord> = native.iter().collect();
