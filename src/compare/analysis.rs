@@ -192,14 +192,22 @@ pub fn stop_ensemble(records: &[&RunRecord], segment: u64, key: &str) -> Option<
     ensemble(&runs)
 }
 
-/// The jump points of one ramp run: (δ1, δ2) from ρ crossing 1/2.
+/// ρ at or above which a stop counts as jammed for the jump points. Not 1/2:
+/// the fluid branch ends near ρ* (0.6 in the Letter, 0.75–0.88 fitted), so a
+/// last flowing stop can sit above 1/2 — the full-tier ramp at P_ext = 20
+/// flowed at ρ = 0.58 (δ = 0.28, down) and jammed at 0.26 (ρ = 1.00), and a
+/// 1/2 threshold put δ2 at 0.29 instead of 0.27. Jammed stops measure
+/// ρ ≥ 0.99; partly jammed quick-tier stops 0.9–0.95.
+pub const JAMMED_RHO: f64 = 0.9;
+
+/// The jump points of one ramp run: (δ1, δ2) from ρ crossing [`JAMMED_RHO`].
 pub fn run_jumps(r: &RunRecord) -> (Option<fit::Jump>, Option<fit::Jump>) {
     let pts: Vec<(f64, f64)> = r
         .stops
         .iter()
         .map(|s| (num(s, &["delta_set"]), num(s, &["rho", "mean"])))
         .collect();
-    fit::jumps(&pts, 0.5)
+    fit::jumps(&pts, JAMMED_RHO)
 }
 
 /// Statistical checks of every stop quantity of a ramp or relaxation scene.
