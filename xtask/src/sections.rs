@@ -136,19 +136,33 @@ pub fn relaxation(out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<St
                     }
                 }
             }
-            let name = format!("{}-rho-t.png", sc.name);
-            chart(
-                &out.join(&name),
+            save(
+                out,
+                format!("{}-rho-t.png", sc.name),
                 &format!("ρ(t) after δ {:.2} → {:.2}", sa.delta_from, sa.delta_to),
                 "t since the step",
                 "ρ",
                 &series,
-                false,
+                plots,
             )?;
-            plots.push(name);
         }
     }
     Ok(s)
+}
+
+/// Draw a linear chart into `out/name` and list it for the report.
+fn save(
+    out: &Path,
+    name: String,
+    title: &str,
+    xl: &str,
+    yl: &str,
+    series: &[Series],
+    plots: &mut Vec<String>,
+) -> Result<()> {
+    chart(&out.join(&name), title, xl, yl, series, false)?;
+    plots.push(name);
+    Ok(())
 }
 
 fn p_ext_of(root: &Path, sc: &StatScene) -> Option<f64> {
@@ -279,16 +293,15 @@ pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -
             });
         }
     }
-    let name = "rho-delta-all-pressures.png".to_string();
-    chart(
-        &out.join(&name),
+    save(
+        out,
+        "rho-delta-all-pressures.png".to_string(),
         "ρ against measured δ, all pressures and both engines",
         "δ = −σ_yx/P_ext",
         "ρ",
         &series,
-        false,
+        plots,
     )?;
-    plots.push(name);
     Ok(s)
 }
 
@@ -438,15 +451,14 @@ pub fn shear_thinning(
             line: true,
         });
     }
-    let name = "mu-f-shear-thinning.png".to_string();
-    chart(
-        &out.join(&name),
+    save(
+        out,
+        "mu-f-shear-thinning.png".to_string(),
         "fluid shear stress against strain rate: μ_f laws",
         "γ̇",
         "−σ^f_yx",
         &series,
-        false,
+        plots,
     )?;
-    plots.push(name);
     Ok(s)
 }
