@@ -293,6 +293,31 @@ pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -
             });
         }
     }
+    // the theory's stable branches with the Letter's F: fluid ρ−(δ) and the solid state
+    let m = ModelParams::default();
+    let theory: Vec<(f64, f64, f64)> = (0..=200)
+        .filter_map(|k| {
+            let d = 0.1 + 0.36 * k as f64 / 200.0;
+            m.roots(d).minus.map(|r| (d, r, 0.0))
+        })
+        .collect();
+    let solid: Vec<(f64, f64, f64)> = (0..=200)
+        .map(|k| 0.1 + 0.36 * k as f64 / 200.0)
+        .filter(|&d| m.df_drho(1.0, d) < 0.0)
+        .map(|d| (d, 1.0, 0.0))
+        .collect();
+    series.push(Series {
+        label: "theory ρ− (Letter's F)".into(),
+        color: THEORY,
+        points: theory,
+        line: true,
+    });
+    series.push(Series {
+        label: "theory solid, stable".into(),
+        color: LETTER,
+        points: solid,
+        line: true,
+    });
     save(
         out,
         "rho-delta-all-pressures.png".to_string(),
