@@ -62,11 +62,10 @@ pub fn chart(
         y0 -= dy;
         y1 += dy;
     }
-    let tr = |v: f64| if log { v.log10() } else { v };
     register_font()?;
     // drawn under a temporary name and renamed: never a half-written PNG
     let tmp = path.with_extension("partial.png");
-    draw(&tmp, title, xl, yl, series, log, (x0, x1, y0, y1), &tr)?;
+    draw(&tmp, title, xl, yl, series, log, (x0, x1, y0, y1))?;
     std::fs::rename(&tmp, path)
         .map_err(|e| anyhow!("renaming {} to {}: {e}", tmp.display(), path.display()))
 }
@@ -82,8 +81,8 @@ fn draw(
     series: &[Series],
     log: bool,
     (x0, x1, y0, y1): Bounds,
-    tr: &dyn Fn(f64) -> f64,
 ) -> Result<()> {
+    let tr = |v: f64| if log { v.log10() } else { v };
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let mut c = ChartBuilder::on(&root)

@@ -143,46 +143,9 @@ fn assert_class(name: &str, p: &Pair, class: OutcomeClass) {
     }
 }
 
-/// The stability suite's sheared cell (120 grains between plates 10.5 d
-/// apart, P_ext given), shortened: settle and hold durations in τ.
+/// The stability suite's sheared cell, shortened: settle and hold durations in τ.
 fn cell(dt: f64, settle: f64, hold: f64, p_ext: f64, grains: &str, contact: &str) -> String {
-    let every = ((settle + hold) / dt / 30.0).round();
-    format!(
-        r#"dt = {dt:e}
-seed = 3
-p_ext = {p_ext:?}
-[box]
-lx = 16.0
-ly = 12.0
-[grains]
-count = 120
-velocity = 0.5
-{grains}
-[contact]
-{contact}
-[[plates]]
-name = "bottom"
-y = 0.5
-diameter = 1.0
-drive_x = {{ mode = "force", shear = -1.0 }}
-drive_y = {{ mode = "fixed" }}
-[[plates]]
-name = "top"
-y = 11.0
-diameter = 1.0
-drive_x = {{ mode = "force", shear = 1.0 }}
-drive_y = {{ mode = "force", pressure = -1.0 }}
-[[protocol]]
-kind = "settle"
-duration = {settle:?}
-[[protocol]]
-kind = "hold"
-delta = 0.3
-duration = {hold:?}
-dump_every = {every}
-thermo_every = {every}
-"#
-    )
+    sheared_cell(dt, settle, hold, p_ext, 30.0, grains, contact)
 }
 
 fn short_cell(contact: &str) -> String {

@@ -10,6 +10,8 @@ use granflow::run::{run_scene_with, RunOptions, RunSummary};
 use granflow::scene::Scene;
 use granflow::Error;
 
+mod common;
+
 /// A scene from text; `extends` paths are resolved against the repository.
 fn scene(text: &str) -> granflow::Result<Scene> {
     Scene::from_toml(text, Path::new("stability-test.toml"))
@@ -47,44 +49,7 @@ thermo_every = 100
 /// 0.4 τ and sheared at δ = 0.3 for 0.2 τ, with `contact`/`grains` keys
 /// spliced in.
 fn cell(dt: f64, grains: &str, contact: &str) -> String {
-    let steps = (0.6 / dt).round();
-    format!(
-        r#"dt = {dt:e}
-seed = 3
-p_ext = 20.0
-[box]
-lx = 16.0
-ly = 12.0
-[grains]
-count = 120
-velocity = 0.5
-{grains}
-[contact]
-{contact}
-[[plates]]
-name = "bottom"
-y = 0.5
-diameter = 1.0
-drive_x = {{ mode = "force", shear = -1.0 }}
-drive_y = {{ mode = "fixed" }}
-[[plates]]
-name = "top"
-y = 11.0
-diameter = 1.0
-drive_x = {{ mode = "force", shear = 1.0 }}
-drive_y = {{ mode = "force", pressure = -1.0 }}
-[[protocol]]
-kind = "settle"
-duration = 0.4
-[[protocol]]
-kind = "hold"
-delta = 0.3
-duration = 0.2
-dump_every = {every}
-thermo_every = {every}
-"#,
-        every = (steps / 60.0).round()
-    )
+    common::sheared_cell(dt, 0.4, 0.2, 20.0, 60.0, grains, contact)
 }
 
 struct Outcome {
@@ -151,39 +116,8 @@ impl Outcome {
 /// (`sparse`: one or two grains).
 fn assert_finite_with(name: &str, rows: &[StopRow], sparse: bool) {
     println!("  {name}: {} stops finite", rows.len());
-    for r in rows {
-        let x = &r.result;
-        let mut core = vec![
-            ("z", x.z.mean),
-            ("delta", x.delta.mean),
-            ("nu", x.nu.mean),
-            ("height", x.height.mean),
-        ];
-        if !sparse {
-            core.push(("gamma_dot", x.gamma_dot.mean));
-        }
-        for k in 0..4 {
-            core.push(("sigma", x.sigma[k].mean));
-            core.push(("sigma_fluid", x.sigma_fluid[k].mean));
-        }
-        for (what, v) in core {
-            assert!(
-                v.is_finite(),
-                "{name}: {what} = {v} in segment {}",
-                r.segment
-            );
-        }
-        for (what, v, denom) in [
-            ("rho", x.rho.mean, x.z.mean),
-            ("q", x.q.mean, x.sigma[3].mean),
-            ("q_x", x.q_x.mean, x.sigma[0].mean),
-            ("q_y", x.q_y.mean, x.sigma[1].mean),
-        ] {
-            assert!(
-                v.is_finite() || denom == 0.0,
-                "{name}: {what} = {v} with a non-zero denominator {denom}"
-            );
-        }
+    if let Some(problem) = granflow::compare::outcome::non_finite_in(rows, sparse) {
+        panic!("{name}: {problem}");
     }
 }
 

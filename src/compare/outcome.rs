@@ -111,7 +111,11 @@ pub fn grains_named(message: &str) -> Vec<u32> {
 /// γ̇ may be NaN when the scene has at most two flowing grains (fewer than two
 /// profile bins hold grains). Everything else must be finite.
 pub fn non_finite_measurement(scene: &Scene, rows: &[StopRow]) -> Option<String> {
-    let sparse = scene.grain_count() <= 2;
+    non_finite_in(rows, scene.grain_count() <= 2)
+}
+
+/// [`non_finite_measurement`] with γ̇ allowed to be NaN when `sparse`.
+pub fn non_finite_in(rows: &[StopRow], sparse: bool) -> Option<String> {
     for r in rows {
         let x = &r.result;
         let mut core = vec![

@@ -148,3 +148,56 @@ pub fn run_both_text(text: &str, engine: &str, dir: &Path) -> PathBuf {
     run_reference(&p, engine, &dir.join(engine));
     p
 }
+
+/// The stiff/extreme suite's sheared cell (tests/stability.rs and
+/// tests/lammps_extreme.rs): 120 grains between two plates 10.5 d apart
+/// under `p_ext`, settled `settle` τ and sheared at δ = 0.3 for `hold` τ,
+/// with `frames` dumps and thermo lines over the run and `grains` /
+/// `contact` keys spliced in.
+pub fn sheared_cell(
+    dt: f64,
+    settle: f64,
+    hold: f64,
+    p_ext: f64,
+    frames: f64,
+    grains: &str,
+    contact: &str,
+) -> String {
+    let every = ((settle + hold) / dt / frames).round();
+    format!(
+        r#"dt = {dt:e}
+seed = 3
+p_ext = {p_ext:?}
+[box]
+lx = 16.0
+ly = 12.0
+[grains]
+count = 120
+velocity = 0.5
+{grains}
+[contact]
+{contact}
+[[plates]]
+name = "bottom"
+y = 0.5
+diameter = 1.0
+drive_x = {{ mode = "force", shear = -1.0 }}
+drive_y = {{ mode = "fixed" }}
+[[plates]]
+name = "top"
+y = 11.0
+diameter = 1.0
+drive_x = {{ mode = "force", shear = 1.0 }}
+drive_y = {{ mode = "force", pressure = -1.0 }}
+[[protocol]]
+kind = "settle"
+duration = {settle:?}
+[[protocol]]
+kind = "hold"
+delta = 0.3
+duration = {hold:?}
+dump_every = {every}
+thermo_every = {every}
+"#
+    )
+}

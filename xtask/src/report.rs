@@ -465,14 +465,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Layer) {
         let scene = granflow::scene::Scene::load(&root.join(&sc.path))?;
         let p_ext = scene.p_ext.unwrap_or(1.0);
-        let v = scene
-            .plates
-            .iter()
-            .find_map(|p| match p.drive[0] {
-                granflow::scene::Drive::Velocity(v) => Some(v),
-                _ => None,
-            })
-            .unwrap_or(0.0);
+        let v = crate::sections::plate_velocity(&scene);
         for (engine, recs) in [("native", native), ("lammps", reference)] {
             if let Some(r) = recs.first() {
                 match layer_d_fit(r, p_ext, v, scene.domain.lx) {

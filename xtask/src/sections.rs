@@ -352,7 +352,8 @@ fn viscosity_points(o: &Outcome, engine: usize) -> Vec<Point> {
         .collect()
 }
 
-fn plate_velocity(sc: &Scene) -> f64 {
+/// The prescribed x-velocity of a scene's velocity-driven plate (0 if none).
+pub fn plate_velocity(sc: &Scene) -> f64 {
     sc.plates
         .iter()
         .find_map(|p| match p.drive[0] {
