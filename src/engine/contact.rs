@@ -105,7 +105,9 @@ pub fn hooke_history(
     if update {
         *shear += vtr * dt;
     }
-    let shrmag = shear.norm();
+    // LAMMPS' shrmag = |shear| (before the projection) only enters as
+    // `shrmag != 0`, which holds exactly when |shear|² != 0: no square root
+    let shear_sq = shear.norm_squared();
     if update {
         let rsht = shear.dot(&del) * rsqinv;
         *shear -= del * rsht;
@@ -114,12 +116,12 @@ pub fn hooke_history(
     // tangential force: spring + damping, then the Coulomb cap
     let damp_t = k.meff * p.gamma_t;
     let mut fs = -(*shear * p.kt + vtr * damp_t);
-    let fs_mag = fs.norm();
     let fn_max = p.mu * (ccel * r).abs();
     let mut sliding = false;
-    if fs_mag > fn_max {
+    if caps(fs.norm_squared(), fn_max) {
         sliding = true;
-        if shrmag != 0.0 {
+        let fs_mag = fs.norm();
+        if shear_sq != 0.0 {
             let ratio = fn_max / fs_mag;
             let slip = vtr * damp_t / p.kt;
             *shear = (*shear + slip) * ratio - slip;
@@ -139,6 +141,22 @@ pub fn hooke_history(
         sliding,
         overlap: k.radsum - r,
     }
+}
+
+/// `sqrt(a) > b` for b ≥ 0, as LAMMPS decides the Coulomb cap (`fs > fn`
+/// with fs = sqrt(a) correctly rounded), without the square root in the
+/// common case. With u = 2⁻⁵³: the test value fl(fl(b·b)·(1 − 8u)) is at
+/// most b²(1 − 6u), so a below it gives sqrt(a) < b(1 − 3u) exactly, which
+/// is more than half an ulp of b below b: rounded, it cannot exceed b.
+/// b ≥ 1e-150 keeps b·b a normal number (the relative error bound fails for
+/// subnormals). Otherwise, and for NaN, the square root decides.
+#[inline(always)]
+pub fn caps(a: f64, b: f64) -> bool {
+    const BELOW: f64 = 1.0 - 1.0 / (1u64 << 50) as f64;
+    if b >= 1e-150 && a < b * b * BELOW {
+        return false;
+    }
+    a.sqrt() > b
 }
 
 /// Geometry and velocities of a touching pair as LIGGGHTS needs them (its
@@ -257,6 +275,41 @@ mod tests {
             radius_i: 0.5,
             radius_j: 0.5,
         }
+    }
+
+    /// `caps` is `sqrt(a) > b` exactly: at the boundary (a within a few
+    /// ulps of b², where the shortcut must defer to the square root), over
+    /// magnitudes from subnormal to huge, and for NaN and infinities.
+    #[test]
+    fn caps_is_the_square_root_comparison() {
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let mut checked = 0;
+        let ulps = |x: f64, k: i64| f64::from_bits((x.to_bits() as i64 + k).max(0) as u64);
+        for _ in 0..20_000 {
+            let e = rng.range(-320.0, 300.0);
+            let b = rng.range(1.0, 10.0) * 10f64.powf(e);
+            let bb = b * b;
+            for k in -8..=8 {
+                for a in [ulps(bb, k), ulps(b, k) * ulps(b, -k)] {
+                    assert_eq!(caps(a, b), a.sqrt() > b, "a = {a:e}, b = {b:e}");
+                    checked += 1;
+                }
+            }
+            let a = rng.range(0.0, 2.0) * bb;
+            assert_eq!(caps(a, b), a.sqrt() > b, "a = {a:e}, b = {b:e}");
+        }
+        for (a, b) in [
+            (f64::NAN, 1.0),
+            (1.0, f64::NAN),
+            (f64::INFINITY, 1.0),
+            (1.0, f64::INFINITY),
+            (0.0, 0.0),
+            (1e-320, 0.0),
+            (f64::MAX, 1e200),
+        ] {
+            assert_eq!(caps(a, b), a.sqrt() > b, "a = {a:e}, b = {b:e}");
+        }
+        assert!(checked > 600_000);
     }
 
     #[test]

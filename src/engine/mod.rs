@@ -23,6 +23,9 @@ pub use state::{Grains, Group};
 /// result is identical either way.
 pub const PARALLEL_PAIRS: usize = 2048;
 
+/// Pairs per parallel task of the force pass.
+const PAIR_CHUNK: usize = 1024;
+
 /// Marker of "not in contact" in [`PairSlot::start`].
 pub const NOT_TOUCHING: u64 = u64::MAX;
 
@@ -73,8 +76,25 @@ pub struct Contacts {
     /// kept shear); false means it is in its reset state and an apart pair
     /// needs no work. After a force evaluation it equals `touching()`.
     active: Vec<bool>,
-    /// Per pair: (r_i + r_j)², the contact test's threshold.
-    cut_sq: Vec<f64>,
+    /// Per pair: the constants of the contact test and law.
+    consts: Vec<PairConst>,
+    /// Scratch of the serial force pass: the touching pairs of this step.
+    hits: Vec<Hit>,
+}
+
+/// Constants of a candidate pair, computed at each rebuild with the
+/// expressions the contact law used per step (so the same bits).
+#[derive(Debug, Clone, Copy)]
+pub struct PairConst {
+    /// (r_i + r_j)², the contact test's threshold.
+    pub cut_sq: f64,
+    /// r_i + r_j.
+    pub radsum: f64,
+    /// m_i m_j / (m_i + m_j).
+    pub meff: f64,
+    /// 1 / min(r_i, r_j): the monitor's overlap ratio (a trigger for its
+    /// exact pass, so a product rather than the division).
+    pub inv_rmin: f64,
 }
 
 impl Contacts {
@@ -103,12 +123,19 @@ impl Contacts {
     /// Rebuild the grain-major index of the pair list for `n` grains (a
     /// counting sort) and the active flags from the slots. Called after every
     /// change of the pair list (rebuild, checkpoint restore).
-    pub fn reindex(&mut self, radius: &[f64]) {
+    pub fn reindex(&mut self, radius: &[f64], mass: &[f64]) {
         let n = radius.len();
-        self.cut_sq.clear();
-        self.cut_sq.extend(self.pairs.iter().map(|&(i, j)| {
-            let radsum = radius[i as usize] + radius[j as usize];
-            radsum * radsum
+        self.consts.clear();
+        self.consts.extend(self.pairs.iter().map(|&(i, j)| {
+            let (i, j) = (i as usize, j as usize);
+            let radsum = radius[i] + radius[j];
+            let (mi, mj) = (mass[i], mass[j]);
+            PairConst {
+                cut_sq: radsum * radsum,
+                radsum,
+                meff: mi * mj / (mi + mj),
+                inv_rmin: 1.0 / radius[i].min(radius[j]),
+            }
         }));
         self.active.clear();
         self.active.extend(
@@ -362,7 +389,7 @@ impl System {
         let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
         neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
         self.contacts.rebuild(pairs);
-        self.contacts.reindex(&self.grains.radius);
+        self.contacts.reindex(&self.grains.radius, &self.grains.mass);
         self.x_at_build.clear();
         self.x_at_build.extend_from_slice(&self.grains.x);
         self.moved_sq = 0.0;
@@ -534,7 +561,22 @@ fn max_nan(a: f64, b: f64) -> f64 {
     }
 }
 
+/// A candidate pair found touching by the distance pass of
+/// [`pair_forces`]: its index and branch vector.
+#[derive(Debug, Clone, Copy, Default)]
+struct Hit {
+    k: u32,
+    rsq: f64,
+    del: Vector,
+}
+
 /// Pair forces; returns the largest overlap / smaller radius of the touching pairs.
+///
+/// Two passes over the candidates: a tight distance pass that resets the
+/// pairs that came apart and lists the touching ones, then the contact law
+/// over that list only (most candidates are apart, and the law's square roots
+/// and divisions pipeline better in a loop of their own). Each slot sees the
+/// same operations as in a single pass, so the result is the same to the bit.
 fn pair_forces(
     g: &mut Grains,
     contacts: &mut Contacts,
@@ -542,96 +584,155 @@ fn pair_forces(
     step: u64,
     update: bool,
 ) -> f64 {
-    let p = params.contact;
-    let dt = params.dt;
+    match params.contact.model {
+        ContactModel::LammpsHooke => {
+            let p = params.contact;
+            let dt = params.dt;
+            pair_forces_with(g, contacts, params, false, |gr, k, i, j, h, slot| {
+                let r = h.rsq.sqrt();
+                let kin = Kinematics {
+                    del: h.del,
+                    rsq: h.rsq,
+                    radsum: k.radsum,
+                    v_rel: gr.v[i] - gr.v[j],
+                    wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
+                    meff: k.meff,
+                    radius_i: gr.radius[i],
+                    radius_j: gr.radius[j],
+                };
+                slot.out = hooke_history(&p, &kin, &mut slot.shear, dt, update);
+                if slot.start == NOT_TOUCHING {
+                    slot.start = step;
+                }
+            })
+        }
+        ContactModel::LiggghtsHooke(mat) => {
+            let (mu, limit, dt) = (params.contact.mu, params.contact.limit_damping, params.dt);
+            pair_forces_with(g, contacts, params, true, |gr, _, i, j, h, slot| {
+                let s = PairState {
+                    del: h.del,
+                    rsq: h.rsq,
+                    radius_i: gr.radius[i],
+                    radius_j: gr.radius[j],
+                    v_rel: gr.v[i] - gr.v[j],
+                    omega_i: gr.omega[i],
+                    omega_j: gr.omega[j],
+                    mass_i: gr.mass[i],
+                    mass_j: gr.mass[j],
+                };
+                slot.out = liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update);
+                if slot.start == NOT_TOUCHING {
+                    slot.start = step;
+                }
+            })
+        }
+    }
+}
+
+/// The distance pass over `pairs[range]`: resets the slots of pairs that came
+/// apart (the only reset of the history in LAMMPS; LIGGGHTS 3.8, `keep_shear`,
+/// keeps the shear of a separated pair until the next rebuild, see
+/// [`Contacts::rebuild`]) and writes the touching ones to the start of
+/// `hits`; returns their number.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn distance_pass(
+    x: &[Vector],
+    geo: &Periodic,
+    pairs: &[(u32, u32)],
+    consts: &[PairConst],
+    slots: &mut [PairSlot],
+    active: &mut [bool],
+    offset: usize,
+    keep_shear: bool,
+    hits: &mut [Hit],
+) -> usize {
+    // branch-free on the contact test (touching or not is data-dependent
+    // and mispredicts): every candidate is written at the end of `hits`,
+    // which only advances for a touching one (so `hits` holds one more
+    // than `pairs`)
+    assert!(hits.len() > pairs.len());
+    let mut n = 0;
+    for (k, ((&(i, j), c), a)) in pairs.iter().zip(consts).zip(active.iter_mut()).enumerate() {
+        let del = geo.delta(&x[i as usize], &x[j as usize]);
+        let rsq = del.norm_squared();
+        // NaN counts as touching, so that the law propagates it to the monitor
+        let touching = !(rsq >= c.cut_sq);
+        if !touching && *a {
+            // came apart this step (rare)
+            let slot = &mut slots[k];
+            if !keep_shear {
+                slot.shear = Vector::zeros();
+            }
+            slot.start = NOT_TOUCHING;
+        }
+        *a = touching;
+        hits[n] = Hit {
+            k: (k + offset) as u32,
+            rsq,
+            del,
+        };
+        n += touching as usize;
+    }
+    n
+}
+
+/// [`pair_forces`] for one contact law `law(grains, pair constants, i, j,
+/// hit, slot)`, which evaluates a touching pair into its slot.
+fn pair_forces_with<L>(
+    g: &mut Grains,
+    contacts: &mut Contacts,
+    params: &Params,
+    keep_shear: bool,
+    law: L,
+) -> f64
+where
+    L: Fn(&Grains, &PairConst, usize, usize, &Hit, &mut PairSlot) + Sync,
+{
     let geo = params.geo;
     // forces and torques are gathered into these (moved out of `g` so that the
     // evaluation can borrow the rest of the grains)
     let mut f = std::mem::take(&mut g.f);
     let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
-    // the contact law of a touching pair (out of line: the loops below stay
-    // small for the apart pairs, the majority)
-    let touch = |i: usize, j: usize, del: Vector, rsq: f64, radsum: f64, slot: &mut PairSlot| {
-        if slot.start == NOT_TOUCHING {
-            slot.start = step;
-        }
-        let (mi, mj) = (gr.mass[i], gr.mass[j]);
-        if let ContactModel::LiggghtsHooke(mat) = &p.model {
-            let s = PairState {
-                del,
-                rsq,
-                radius_i: gr.radius[i],
-                radius_j: gr.radius[j],
-                v_rel: gr.v[i] - gr.v[j],
-                omega_i: gr.omega[i],
-                omega_j: gr.omega[j],
-                mass_i: mi,
-                mass_j: mj,
-            };
-            slot.out = liggghts_hooke(mat, p.mu, p.limit_damping, &s, &mut slot.shear, dt, update);
-            return;
-        }
-        let r = rsq.sqrt();
-        let k = Kinematics {
-            del,
-            rsq,
-            radsum,
-            v_rel: gr.v[i] - gr.v[j],
-            wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
-            meff: mi * mj / (mi + mj),
-            radius_i: gr.radius[i],
-            radius_j: gr.radius[j],
-        };
-        slot.out = hooke_history(&p, &k, &mut slot.shear, dt, update);
-    };
-    let eval = |&(i, j): &(u32, u32), slot: &mut PairSlot, active: &mut bool, cut_sq: f64| {
-        let (i, j) = (i as usize, j as usize);
-        let del = geo.delta(&gr.x[i], &gr.x[j]);
-        let rsq = del.norm_squared();
-        if rsq >= cut_sq {
-            if !*active {
-                // apart and already reset: the slot is not even read
-                return false;
-            }
-            *active = false;
-            // out of contact: the only reset of the history in LAMMPS. LIGGGHTS
-            // 3.8 keeps it (its reset, `surfacesClose`, only runs inside
-            // contactDistanceFactor·radsum = radsum): the shear survives until
-            // the next neighbour rebuild (see `Contacts::rebuild`), and a pair
-            // touching again before that starts from it.
-            if p.model == ContactModel::LammpsHooke {
-                slot.shear = Vector::zeros();
-            }
-            slot.start = NOT_TOUCHING;
-            return false;
-        }
-        *active = true;
-        touch(i, j, del, rsq, gr.radius[i] + gr.radius[j], slot);
-        true
-    };
     let mut deepest = 0.0;
-    if contacts.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1 {
-        deepest = contacts
+    let c = contacts;
+    if c.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1 {
+        // both passes in parallel over chunks of pairs (each chunk's hits
+        // are its own), then a deterministic gather parallel over grains
+        let per = PAIR_CHUNK + 1;
+        let need = c.pairs.len().div_ceil(PAIR_CHUNK) * per;
+        if c.hits.len() < need {
+            c.hits.resize(need, Hit::default());
+        }
+        deepest = c
             .pairs
-            .par_iter()
-            .zip(contacts.slots.par_iter_mut())
-            .zip(contacts.active.par_iter_mut())
-            .zip(contacts.cut_sq.par_iter())
-            .with_min_len(1024)
-            .map(|(((pr, s), a), &cut)| {
-                if eval(pr, s, a, cut) {
-                    let (i, j) = (pr.0 as usize, pr.1 as usize);
-                    s.out.overlap / gr.radius[i].min(gr.radius[j])
-                } else {
-                    0.0
+            .par_chunks(PAIR_CHUNK)
+            .zip(c.consts.par_chunks(PAIR_CHUNK))
+            .zip(c.slots.par_chunks_mut(PAIR_CHUNK))
+            .zip(c.active.par_chunks_mut(PAIR_CHUNK))
+            .zip(c.hits.par_chunks_mut(per))
+            .enumerate()
+            .map(|(n, ((((pairs, consts), slots), active), hits))| {
+                let off = n * PAIR_CHUNK;
+                let nh = distance_pass(
+                    &gr.x, &geo, pairs, consts, slots, active, off, keep_shear, hits,
+                );
+                let mut deepest = 0.0;
+                for h in &hits[..nh] {
+                    let k = h.k as usize - off;
+                    let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
+                    let slot = &mut slots[k];
+                    law(gr, &consts[k], i, j, h, slot);
+                    deepest = max_nan(deepest, slot.out.overlap * consts[k].inv_rmin);
                 }
+                deepest
             })
             .reduce(|| 0.0, max_nan);
         // Deterministic gather, parallel over grains: grain i adds its pairs
         // in pair order (first those (k, i), k < i, then those (i, j)), the
         // order of the serial gather, so every sum is the same to the bit.
-        let c: &Contacts = contacts;
+        let c: &Contacts = c;
         f.par_iter_mut()
             .zip(torque.par_iter_mut())
             .enumerate()
@@ -653,24 +754,33 @@ fn pair_forces(
                 }
             });
     } else {
-        // serial: evaluate and gather in one pass, in pair order (the same
-        // sums in the same order as the two-pass path)
-        for (((pr, s), a), cut) in contacts
-            .pairs
-            .iter()
-            .zip(contacts.slots.iter_mut())
-            .zip(contacts.active.iter_mut())
-            .zip(&contacts.cut_sq)
-        {
-            if !eval(pr, s, a, *cut) {
-                continue;
-            }
-            let (i, j) = (pr.0 as usize, pr.1 as usize);
+        // serial: the contact law and the gather in one pass over the hits,
+        // in pair order (the same sums in the same order as the parallel
+        // gather)
+        if c.hits.len() <= c.pairs.len() {
+            c.hits.resize(c.pairs.len() + 1, Hit::default());
+        }
+        let nh = distance_pass(
+            &gr.x,
+            &geo,
+            &c.pairs,
+            &c.consts,
+            &mut c.slots,
+            &mut c.active,
+            0,
+            keep_shear,
+            &mut c.hits,
+        );
+        for h in &c.hits[..nh] {
+            let k = h.k as usize;
+            let (i, j) = (c.pairs[k].0 as usize, c.pairs[k].1 as usize);
+            let s = &mut c.slots[k];
+            law(gr, &c.consts[k], i, j, h, s);
             f[i] += s.out.force;
             f[j] -= s.out.force;
             torque[i] -= s.out.lever_i * s.out.n_cross_fs;
             torque[j] -= s.out.lever_j * s.out.n_cross_fs;
-            deepest = max_nan(deepest, s.out.overlap / gr.radius[i].min(gr.radius[j]));
+            deepest = max_nan(deepest, s.out.overlap * c.consts[k].inv_rmin);
         }
     }
     g.f = f;
@@ -776,7 +886,7 @@ mod tests {
             ..Contacts::default()
         };
         c.slots[3].start = 5;
-        c.reindex(&vec![0.5; n]);
+        c.reindex(&vec![0.5; n], &vec![1.0; n]);
         assert!(c.active[3] && c.active.iter().filter(|a| **a).count() == 1);
         for g in 0..n {
             let as_second: Vec<u32> =
