@@ -186,7 +186,8 @@ impl System {
         g.torque = s.torque.clone();
         self.contacts.pairs = s.pairs.clone();
         self.contacts.slots = s.slots.iter().map(slot).collect();
-        self.contacts.reindex(&self.grains.radius, &self.grains.mass);
+        self.contacts
+            .reindex(&self.grains.radius, &self.grains.mass);
         self.walls.slots = s.wall_slots.iter().map(slot).collect();
         for ((p, o), &st) in self
             .plates

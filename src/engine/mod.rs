@@ -78,8 +78,10 @@ pub struct Contacts {
     active: Vec<bool>,
     /// Per pair: the constants of the contact test and law.
     consts: Vec<PairConst>,
-    /// Scratch of the serial force pass: the touching pairs of this step.
+    /// Scratch of the force pass: the touching pairs of this step, and
+    /// those that came apart (per parallel chunk: `PAIR_CHUNK + 1` each).
     hits: Vec<Hit>,
+    gone: Vec<u32>,
 }
 
 /// Constants of a candidate pair, computed at each rebuild with the
@@ -389,7 +391,8 @@ impl System {
         let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
         neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
         self.contacts.rebuild(pairs);
-        self.contacts.reindex(&self.grains.radius, &self.grains.mass);
+        self.contacts
+            .reindex(&self.grains.radius, &self.grains.mass);
         self.x_at_build.clear();
         self.x_at_build.extend_from_slice(&self.grains.x);
         self.moved_sq = 0.0;
@@ -634,7 +637,7 @@ fn pair_forces(
 /// keeps the shear of a separated pair until the next rebuild, see
 /// [`Contacts::rebuild`]) and writes the touching ones to the start of
 /// `hits`; returns their number.
-#[inline(always)]
+#[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn distance_pass(
     x: &[Vector],
@@ -646,33 +649,36 @@ fn distance_pass(
     offset: usize,
     keep_shear: bool,
     hits: &mut [Hit],
+    gone: &mut [u32],
 ) -> usize {
     // branch-free on the contact test (touching or not is data-dependent
     // and mispredicts): every candidate is written at the end of `hits`,
-    // which only advances for a touching one (so `hits` holds one more
-    // than `pairs`)
-    assert!(hits.len() > pairs.len());
-    let mut n = 0;
+    // which only advances for a touching one, and the same for the pairs
+    // that came apart (`hits` and `gone` hold one more than `pairs`)
+    assert!(hits.len() > pairs.len() && gone.len() > pairs.len());
+    let (mut n, mut m) = (0, 0);
     for (k, ((&(i, j), c), a)) in pairs.iter().zip(consts).zip(active.iter_mut()).enumerate() {
         let del = geo.delta(&x[i as usize], &x[j as usize]);
         let rsq = del.norm_squared();
         // NaN counts as touching, so that the law propagates it to the monitor
-        let touching = !(rsq >= c.cut_sq);
-        if !touching && *a {
-            // came apart this step (rare)
-            let slot = &mut slots[k];
-            if !keep_shear {
-                slot.shear = Vector::zeros();
-            }
-            slot.start = NOT_TOUCHING;
-        }
-        *a = touching;
+        let touching = 1 - (rsq >= c.cut_sq) as usize;
+        let was = *a as usize;
+        *a = touching != 0;
         hits[n] = Hit {
             k: (k + offset) as u32,
             rsq,
             del,
         };
-        n += touching as usize;
+        n += touching;
+        gone[m] = k as u32;
+        m += was & (1 - touching);
+    }
+    for &k in &gone[..m] {
+        let slot = &mut slots[k as usize];
+        if !keep_shear {
+            slot.shear = Vector::zeros();
+        }
+        slot.start = NOT_TOUCHING;
     }
     n
 }
@@ -704,6 +710,7 @@ where
         let need = c.pairs.len().div_ceil(PAIR_CHUNK) * per;
         if c.hits.len() < need {
             c.hits.resize(need, Hit::default());
+            c.gone.resize(need, 0);
         }
         deepest = c
             .pairs
@@ -712,11 +719,12 @@ where
             .zip(c.slots.par_chunks_mut(PAIR_CHUNK))
             .zip(c.active.par_chunks_mut(PAIR_CHUNK))
             .zip(c.hits.par_chunks_mut(per))
+            .zip(c.gone.par_chunks_mut(per))
             .enumerate()
-            .map(|(n, ((((pairs, consts), slots), active), hits))| {
+            .map(|(n, (((((pairs, consts), slots), active), hits), gone))| {
                 let off = n * PAIR_CHUNK;
                 let nh = distance_pass(
-                    &gr.x, &geo, pairs, consts, slots, active, off, keep_shear, hits,
+                    &gr.x, &geo, pairs, consts, slots, active, off, keep_shear, hits, gone,
                 );
                 let mut deepest = 0.0;
                 for h in &hits[..nh] {
@@ -759,6 +767,7 @@ where
         // gather)
         if c.hits.len() <= c.pairs.len() {
             c.hits.resize(c.pairs.len() + 1, Hit::default());
+            c.gone.resize(c.pairs.len() + 1, 0);
         }
         let nh = distance_pass(
             &gr.x,
@@ -770,6 +779,7 @@ where
             0,
             keep_shear,
             &mut c.hits,
+            &mut c.gone,
         );
         for h in &c.hits[..nh] {
             let k = h.k as usize;
