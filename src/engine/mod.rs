@@ -26,6 +26,9 @@ pub const PARALLEL_PAIRS: usize = 2048;
 /// Pairs per parallel task of the force pass.
 const PAIR_CHUNK: usize = 1024;
 
+/// Grains per parallel task of the integration.
+const GRAIN_CHUNK: usize = 1024;
+
 /// Marker of "not in contact" in [`PairSlot::start`].
 pub const NOT_TOUCHING: u64 = u64::MAX;
 
@@ -380,6 +383,13 @@ impl System {
         self.final_integrate();
     }
 
+    /// Whether this step runs the parallel paths (more than one rayon
+    /// thread and enough pairs to pay for the fork-joins). Both paths give
+    /// the same bits.
+    fn parallel(&self) -> bool {
+        self.contacts.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1
+    }
+
     /// Any grain moved more than skin/2 since the last build (the largest
     /// squared displacement comes from the position update of this step).
     fn needs_rebuild(&self) -> bool {
@@ -401,31 +411,71 @@ impl System {
 
     fn initial_integrate(&mut self) {
         let dt = self.params.dt;
+        let par = self.parallel();
         let g = &mut self.grains;
         let geo = self.params.geo;
         let c = &self.consts;
         let x0 = &self.x_at_build;
         // the rebuild test's displacement (min image from the build
         // position), fused into the position update
-        let mut moved: f64 = 0.0;
         let nf = c.n_free;
-        for ((((x, v), f), (w, t)), (&dtfm, &dtirotate)) in g.x[..nf]
-            .iter_mut()
-            .zip(&mut g.v[..nf])
-            .zip(&g.f[..nf])
-            .zip(g.omega[..nf].iter_mut().zip(&g.torque[..nf]))
-            .zip(c.dtfm[..nf].iter().zip(&c.dtirotate[..nf]))
-        {
-            // fix nve/sphere disc
-            *v += f * dtfm;
-            *x += *v * dt;
-            *w += dtirotate * t;
-            geo.wrap(x);
-        }
-        for (x, b) in g.x[..nf].iter().zip(&x0[..nf]) {
-            let d = geo.delta(x, b).norm_squared();
-            moved = if d > moved { d } else { moved };
-        }
+        // fix nve/sphere disc on a range of free grains; returns the largest
+        // squared displacement since the build (a max that ignores NaN, the
+        // same in any order)
+        let free = |x: &mut [Vector],
+                    v: &mut [Vector],
+                    f: &[Vector],
+                    w: &mut [f64],
+                    t: &[f64],
+                    dtfm: &[f64],
+                    dtir: &[f64],
+                    x0: &[Vector]| {
+            for ((((x, v), f), (w, t)), (&dtfm, &dtirotate)) in x
+                .iter_mut()
+                .zip(v.iter_mut())
+                .zip(f)
+                .zip(w.iter_mut().zip(t))
+                .zip(dtfm.iter().zip(dtir))
+            {
+                *v += f * dtfm;
+                *x += *v * dt;
+                *w += dtirotate * t;
+                geo.wrap(x);
+            }
+            let mut moved: f64 = 0.0;
+            for (x, b) in x.iter().zip(x0) {
+                let d = geo.delta(x, b).norm_squared();
+                moved = if d > moved { d } else { moved };
+            }
+            moved
+        };
+        let keep_larger = |a: f64, d: f64| if d > a { d } else { a };
+        let mut moved = if par {
+            g.x[..nf]
+                .par_chunks_mut(GRAIN_CHUNK)
+                .zip(g.v[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .zip(g.f[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .zip(g.torque[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(c.dtfm[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(c.dtirotate[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(x0[..nf].par_chunks(GRAIN_CHUNK))
+                .map(|(((((((x, v), f), w), t), dtfm), dtir), x0)| {
+                    free(x, v, f, w, t, dtfm, dtir, x0)
+                })
+                .reduce(|| 0.0, keep_larger)
+        } else {
+            free(
+                &mut g.x[..nf],
+                &mut g.v[..nf],
+                &g.f[..nf],
+                &mut g.omega[..nf],
+                &g.torque[..nf],
+                &c.dtfm[..nf],
+                &c.dtirotate[..nf],
+                &x0[..nf],
+            )
+        };
         for plate in &self.plates {
             let elapsed = (self.step - plate.origin_step) as f64 * dt;
             for (k, i) in plate.range.clone().enumerate() {
@@ -458,17 +508,39 @@ impl System {
     }
 
     fn final_integrate(&mut self) {
+        let par = self.parallel();
         let g = &mut self.grains;
         let c = &self.consts;
         let nf = c.n_free;
-        for (((v, f), (w, t)), (&dtfm, &dtirotate)) in g.v[..nf]
-            .iter_mut()
-            .zip(&g.f[..nf])
-            .zip(g.omega[..nf].iter_mut().zip(&g.torque[..nf]))
-            .zip(c.dtfm[..nf].iter().zip(&c.dtirotate[..nf]))
-        {
-            *v += f * dtfm;
-            *w += dtirotate * t;
+        let free = |v: &mut [Vector], f: &[Vector], w: &mut [f64], t: &[f64], dtfm: &[f64], dtir: &[f64]| {
+            for (((v, f), (w, t)), (&dtfm, &dtirotate)) in v
+                .iter_mut()
+                .zip(f)
+                .zip(w.iter_mut().zip(t))
+                .zip(dtfm.iter().zip(dtir))
+            {
+                *v += f * dtfm;
+                *w += dtirotate * t;
+            }
+        };
+        if par {
+            g.v[..nf]
+                .par_chunks_mut(GRAIN_CHUNK)
+                .zip(g.f[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .zip(g.torque[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(c.dtfm[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(c.dtirotate[..nf].par_chunks(GRAIN_CHUNK))
+                .for_each(|(((((v, f), w), t), dtfm), dtir)| free(v, f, w, t, dtfm, dtir));
+        } else {
+            free(
+                &mut g.v[..nf],
+                &g.f[..nf],
+                &mut g.omega[..nf],
+                &g.torque[..nf],
+                &c.dtfm[..nf],
+                &c.dtirotate[..nf],
+            );
         }
         for plate in &self.plates {
             for i in plate.range.clone() {
@@ -485,13 +557,17 @@ impl System {
     /// Zero and recompute all forces and torques. `update` = false is the
     /// LAMMPS setup call (no history increment).
     fn compute_forces(&mut self, update: bool) {
+        let par = self.parallel();
         let g = &mut self.grains;
-        g.f.iter_mut().for_each(|f| *f = Vector::zeros());
-        g.torque.iter_mut().for_each(|t| *t = 0.0);
+        let nf = self.consts.n_free;
+        // zeroing and gravity: fused into the parallel gather, else here
+        if !par {
+            g.f.iter_mut().for_each(|f| *f = Vector::zeros());
+            g.torque.iter_mut().for_each(|t| *t = 0.0);
+        }
         self.stats.max_overlap_ratio =
-            pair_forces(g, &mut self.contacts, &self.params, self.step, update);
-        if let Some(gmag) = self.params.gravity {
-            let nf = self.consts.n_free;
+            pair_forces(g, &mut self.contacts, &self.params, self.step, update, par, nf);
+        if let (Some(gmag), false) = (self.params.gravity, par) {
             for (f, m) in g.f[..nf].iter_mut().zip(&g.mass[..nf]) {
                 f.y += m * -gmag;
             }
@@ -586,12 +662,14 @@ fn pair_forces(
     params: &Params,
     step: u64,
     update: bool,
+    par: bool,
+    n_free: usize,
 ) -> f64 {
     match params.contact.model {
         ContactModel::LammpsHooke => {
             let p = params.contact;
             let dt = params.dt;
-            pair_forces_with(g, contacts, params, false, |gr, k, i, j, h, slot| {
+            pair_forces_with(g, contacts, params, (par, n_free, false), |gr, k, i, j, h, slot| {
                 let r = h.rsq.sqrt();
                 let kin = Kinematics {
                     del: h.del,
@@ -611,7 +689,7 @@ fn pair_forces(
         }
         ContactModel::LiggghtsHooke(mat) => {
             let (mu, limit, dt) = (params.contact.mu, params.contact.limit_damping, params.dt);
-            pair_forces_with(g, contacts, params, true, |gr, _, i, j, h, slot| {
+            pair_forces_with(g, contacts, params, (par, n_free, true), |gr, _, i, j, h, slot| {
                 let s = PairState {
                     del: h.del,
                     rsq: h.rsq,
@@ -684,12 +762,16 @@ fn distance_pass(
 }
 
 /// [`pair_forces`] for one contact law `law(grains, pair constants, i, j,
-/// hit, slot)`, which evaluates a touching pair into its slot.
+/// hit, slot)`, which evaluates a touching pair into its slot. `mode` =
+/// (parallel, number of free grains, keep shear of separated pairs). In
+/// parallel the gather writes each grain's force from zero and adds gravity
+/// to free grains (the serial path's order: pair sums, then gravity);
+/// serially the caller zeroes before and adds gravity after.
 fn pair_forces_with<L>(
     g: &mut Grains,
     contacts: &mut Contacts,
     params: &Params,
-    keep_shear: bool,
+    mode: (bool, usize, bool),
     law: L,
 ) -> f64
 where
@@ -703,7 +785,8 @@ where
     let gr: &Grains = g;
     let mut deepest = 0.0;
     let c = contacts;
-    if c.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1 {
+    let (par, n_free, keep_shear) = mode;
+    if par {
         // both passes in parallel over chunks of pairs (each chunk's hits
         // are its own), then a deterministic gather parallel over grains
         let per = PAIR_CHUNK + 1;
@@ -741,25 +824,33 @@ where
         // in pair order (first those (k, i), k < i, then those (i, j)), the
         // order of the serial gather, so every sum is the same to the bit.
         let c: &Contacts = c;
+        let gravity = params.gravity;
         f.par_iter_mut()
             .zip(torque.par_iter_mut())
             .enumerate()
             .with_min_len(256)
-            .for_each(|(i, (fi, ti))| {
+            .for_each(|(i, (fo, to))| {
+                let mut fi = Vector::zeros();
+                let mut ti = 0.0;
                 for &k in &c.second[c.second_start[i] as usize..c.second_start[i + 1] as usize] {
                     if c.active[k as usize] {
                         let s = &c.slots[k as usize];
-                        *fi -= s.out.force;
-                        *ti -= s.out.lever_j * s.out.n_cross_fs;
+                        fi -= s.out.force;
+                        ti -= s.out.lever_j * s.out.n_cross_fs;
                     }
                 }
                 let range = c.first[i] as usize..c.first[i + 1] as usize;
                 for (s, &a) in c.slots[range.clone()].iter().zip(&c.active[range]) {
                     if a {
-                        *fi += s.out.force;
-                        *ti -= s.out.lever_i * s.out.n_cross_fs;
+                        fi += s.out.force;
+                        ti -= s.out.lever_i * s.out.n_cross_fs;
                     }
                 }
+                if let (Some(gmag), true) = (gravity, i < n_free) {
+                    fi.y += gr.mass[i] * -gmag;
+                }
+                *fo = fi;
+                *to = ti;
             });
     } else {
         // serial: the contact law and the gather in one pass over the hits,
