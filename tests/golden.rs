@@ -43,3 +43,43 @@ fn lammps_quick_couette_reproduces_its_golden_record() {
     }
     check("lammps");
 }
+
+/// A finished run is reused only for the same resolved scene: editing the
+/// scene file reruns it (the cache once kept a record of the old protocol).
+#[test]
+fn a_run_record_is_reused_only_for_the_same_scene() {
+    use granflow::compare::suite::{StatKind, StatScene};
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let base = root.join("scenes/couette.toml");
+    let scene_text = |record: f64| {
+        format!(
+            "extends = {:?}\nname = \"cache\"\n\n[[protocol]]\nkind = \"settle\"\nduration = 0.05\ndelta = 0.0\n\n[[protocol]]\nkind = \"ramp\"\nfrom = 0.1\nto = 0.1\nstep = 0.1\nsettle = 0.0\nrecord = {record}\ndump_every = 100\n",
+            base.display().to_string()
+        )
+    };
+    std::fs::write(dir.path().join("cache.toml"), scene_text(0.1)).expect("write scene");
+    let s = StatScene {
+        name: "cache".into(),
+        path: "cache.toml".into(),
+        seeds: vec![1],
+        kind: StatKind::Ramp,
+    };
+    let work = dir.path().join("runs");
+    let first = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("first run");
+    let again = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("cached run");
+    assert_eq!(
+        first.wall_s, again.wall_s,
+        "the same scene reuses its record"
+    );
+    std::fs::write(dir.path().join("cache.toml"), scene_text(0.2)).expect("edit scene");
+    let edited = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("edited run");
+    assert_ne!(first.wall_s, edited.wall_s, "an edited scene reruns");
+    let frames = |r: &suite::RunRecord| r.stops[0]["frames"].as_f64();
+    assert!(
+        frames(&edited) > frames(&first),
+        "{:?} vs {:?}",
+        frames(&edited),
+        frames(&first)
+    );
+}

@@ -400,9 +400,17 @@ pub fn run_stat(
     let scene_path = seeded_scene(root, &s.path, seed, &out)?;
     let scene = Scene::load(&scene_path)?;
     let record_path = out.join("record.json");
-    if let Some(r) = load_record(&record_path) {
-        return Ok(r);
+    // a finished run is reused only for the same scene (the hash of the
+    // resolved scene with its seed): editing a scene file reruns it
+    let hash_path = out.join("scene.hash");
+    let hash = crate::checkpoint::scene_hash(&scene);
+    let same_scene = std::fs::read_to_string(&hash_path).is_ok_and(|h| h.trim() == hash);
+    if same_scene {
+        if let Some(r) = load_record(&record_path) {
+            return Ok(r);
+        }
     }
+    let _ = std::fs::remove_file(&record_path);
     std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
     let t = Instant::now();
     let (rows, partial) = match engine {
@@ -452,6 +460,7 @@ pub fn run_stat(
         message: e.to_string(),
     })?;
     write_atomic(&record_path, &json)?;
+    write_atomic(&hash_path, format!("{hash}\n").as_bytes())?;
     Ok(record)
 }
 

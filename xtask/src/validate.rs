@@ -156,6 +156,13 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
         })
         .collect();
     let mut jobs: Vec<Job<RunRecord>> = Vec::new();
+    // Each native run gets its share of the cores in its own rayon pool:
+    // runs sharing the global pool (and the cores with LAMMPS) made the
+    // engine's fork-joins wait on descheduled workers, 2.5–4× slower than
+    // one thread (thick-a-quick: 151 s at "2 threads" beside another run).
+    // The output is the same for any thread count.
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = (cores / o.jobs.max(1)).max(1);
     for s in &scenes {
         for &seed in &s.seeds {
             let engines: &[&str] = if live {
@@ -167,7 +174,13 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
                 let (root, s, work) = (root.to_path_buf(), s.clone(), work.clone());
                 jobs.push((
                     format!("{} seed {seed} {e}", s.name),
-                    Box::new(move || Ok(suite::run_stat(&root, &s, seed, e, &work)?)),
+                    Box::new(move || {
+                        let pool = rayon::ThreadPoolBuilder::new()
+                            .num_threads(threads)
+                            .build()
+                            .context("rayon pool of a run")?;
+                        Ok(pool.install(|| suite::run_stat(&root, &s, seed, e, &work))?)
+                    }),
                 ));
             }
         }
