@@ -160,17 +160,29 @@ fn run_threads(scene: &Path, threads: usize, out: &Path) {
 #[test]
 fn output_is_byte_identical_for_one_and_two_threads() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let scene = dir.path().join("sheared.toml");
-    std::fs::write(&scene, SHEARED_1000).expect("write");
-    let (a, b) = (dir.path().join("t1"), dir.path().join("t2"));
-    run_threads(&scene, 1, &a);
-    run_threads(&scene, 2, &b);
-    for f in ["grains.dump", "contacts.dump", "thermo.txt"] {
-        let x = std::fs::read(a.join(f)).expect("read");
-        let y = std::fs::read(b.join(f)).expect("read");
-        assert!(!x.is_empty());
-        assert!(x == y, "{f} differs between 1 and 2 threads");
+    // also with gravity: the parallel gather adds it (the serial path after
+    // the pair sums)
+    let with_gravity = SHEARED_1000.replacen("[[plates]]", "[gravity]\ng = 0.5\n\n[[plates]]", 1);
+    for (name, text) in [
+        ("sheared", SHEARED_1000),
+        ("gravity", with_gravity.as_str()),
+    ] {
+        let scene = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&scene, text).expect("write");
+        let (a, b) = (
+            dir.path().join(format!("{name}-t1")),
+            dir.path().join(format!("{name}-t2")),
+        );
+        run_threads(&scene, 1, &a);
+        run_threads(&scene, 2, &b);
+        for f in ["grains.dump", "contacts.dump", "thermo.txt"] {
+            let x = std::fs::read(a.join(f)).expect("read");
+            let y = std::fs::read(b.join(f)).expect("read");
+            assert!(!x.is_empty());
+            assert!(x == y, "{name}: {f} differs between 1 and 2 threads");
+        }
     }
+    let a = dir.path().join("sheared-t1");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).expect("summary"))
             .expect("json");
