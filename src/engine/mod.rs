@@ -512,7 +512,12 @@ impl System {
         let g = &mut self.grains;
         let c = &self.consts;
         let nf = c.n_free;
-        let free = |v: &mut [Vector], f: &[Vector], w: &mut [f64], t: &[f64], dtfm: &[f64], dtir: &[f64]| {
+        let free = |v: &mut [Vector],
+                    f: &[Vector],
+                    w: &mut [f64],
+                    t: &[f64],
+                    dtfm: &[f64],
+                    dtir: &[f64]| {
             for (((v, f), (w, t)), (&dtfm, &dtirotate)) in v
                 .iter_mut()
                 .zip(f)
@@ -565,8 +570,15 @@ impl System {
             g.f.iter_mut().for_each(|f| *f = Vector::zeros());
             g.torque.iter_mut().for_each(|t| *t = 0.0);
         }
-        self.stats.max_overlap_ratio =
-            pair_forces(g, &mut self.contacts, &self.params, self.step, update, par, nf);
+        self.stats.max_overlap_ratio = pair_forces(
+            g,
+            &mut self.contacts,
+            &self.params,
+            self.step,
+            update,
+            par,
+            nf,
+        );
         if let (Some(gmag), false) = (self.params.gravity, par) {
             for (f, m) in g.f[..nf].iter_mut().zip(&g.mass[..nf]) {
                 f.y += m * -gmag;
@@ -669,43 +681,55 @@ fn pair_forces(
         ContactModel::LammpsHooke => {
             let p = params.contact;
             let dt = params.dt;
-            pair_forces_with(g, contacts, params, (par, n_free, false), |gr, k, i, j, h, slot| {
-                let r = h.rsq.sqrt();
-                let kin = Kinematics {
-                    del: h.del,
-                    rsq: h.rsq,
-                    radsum: k.radsum,
-                    v_rel: gr.v[i] - gr.v[j],
-                    wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
-                    meff: k.meff,
-                    radius_i: gr.radius[i],
-                    radius_j: gr.radius[j],
-                };
-                slot.out = hooke_history(&p, &kin, &mut slot.shear, dt, update);
-                if slot.start == NOT_TOUCHING {
-                    slot.start = step;
-                }
-            })
+            pair_forces_with(
+                g,
+                contacts,
+                params,
+                (par, n_free, false),
+                |gr, k, i, j, h, slot| {
+                    let r = h.rsq.sqrt();
+                    let kin = Kinematics {
+                        del: h.del,
+                        rsq: h.rsq,
+                        radsum: k.radsum,
+                        v_rel: gr.v[i] - gr.v[j],
+                        wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
+                        meff: k.meff,
+                        radius_i: gr.radius[i],
+                        radius_j: gr.radius[j],
+                    };
+                    slot.out = hooke_history(&p, &kin, &mut slot.shear, dt, update);
+                    if slot.start == NOT_TOUCHING {
+                        slot.start = step;
+                    }
+                },
+            )
         }
         ContactModel::LiggghtsHooke(mat) => {
             let (mu, limit, dt) = (params.contact.mu, params.contact.limit_damping, params.dt);
-            pair_forces_with(g, contacts, params, (par, n_free, true), |gr, _, i, j, h, slot| {
-                let s = PairState {
-                    del: h.del,
-                    rsq: h.rsq,
-                    radius_i: gr.radius[i],
-                    radius_j: gr.radius[j],
-                    v_rel: gr.v[i] - gr.v[j],
-                    omega_i: gr.omega[i],
-                    omega_j: gr.omega[j],
-                    mass_i: gr.mass[i],
-                    mass_j: gr.mass[j],
-                };
-                slot.out = liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update);
-                if slot.start == NOT_TOUCHING {
-                    slot.start = step;
-                }
-            })
+            pair_forces_with(
+                g,
+                contacts,
+                params,
+                (par, n_free, true),
+                |gr, _, i, j, h, slot| {
+                    let s = PairState {
+                        del: h.del,
+                        rsq: h.rsq,
+                        radius_i: gr.radius[i],
+                        radius_j: gr.radius[j],
+                        v_rel: gr.v[i] - gr.v[j],
+                        omega_i: gr.omega[i],
+                        omega_j: gr.omega[j],
+                        mass_i: gr.mass[i],
+                        mass_j: gr.mass[j],
+                    };
+                    slot.out = liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update);
+                    if slot.start == NOT_TOUCHING {
+                        slot.start = step;
+                    }
+                },
+            )
         }
     }
 }
