@@ -379,8 +379,8 @@ impl System {
         if self.needs_rebuild() {
             self.rebuild_neighbors();
         }
-        self.compute_forces(true);
-        self.final_integrate();
+        let kicked = self.compute_forces_kick(true, true);
+        self.final_integrate(!kicked);
     }
 
     /// Whether this step runs the parallel paths (more than one rayon
@@ -507,7 +507,9 @@ impl System {
         self.moved_sq = moved;
     }
 
-    fn final_integrate(&mut self) {
+    /// The final half kick; of the free grains only if `free_grains` (else
+    /// it was fused into the force gather).
+    fn final_integrate(&mut self, free_grains: bool) {
         let par = self.parallel();
         let g = &mut self.grains;
         let c = &self.consts;
@@ -528,7 +530,9 @@ impl System {
                 *w += dtirotate * t;
             }
         };
-        if par {
+        if !free_grains {
+            // fused into the gather
+        } else if par {
             g.v[..nf]
                 .par_chunks_mut(GRAIN_CHUNK)
                 .zip(g.f[..nf].par_chunks(GRAIN_CHUNK))
@@ -562,7 +566,15 @@ impl System {
     /// Zero and recompute all forces and torques. `update` = false is the
     /// LAMMPS setup call (no history increment).
     fn compute_forces(&mut self, update: bool) {
+        self.compute_forces_kick(update, false);
+    }
+
+    /// [`System::compute_forces`]; with `kick`, on the parallel path and
+    /// without walls (whose forces come after the gather), the free grains'
+    /// final half kick is fused into the gather. Returns whether it was.
+    fn compute_forces_kick(&mut self, update: bool, kick: bool) -> bool {
         let par = self.parallel();
+        let fused = kick && par && self.params.walls.is_none();
         let g = &mut self.grains;
         let nf = self.consts.n_free;
         // zeroing and gravity: fused into the parallel gather, else here
@@ -570,15 +582,14 @@ impl System {
             g.f.iter_mut().for_each(|f| *f = Vector::zeros());
             g.torque.iter_mut().for_each(|t| *t = 0.0);
         }
-        self.stats.max_overlap_ratio = pair_forces(
-            g,
-            &mut self.contacts,
-            &self.params,
-            self.step,
-            update,
+        let c = &self.consts;
+        let pass = ForcePass {
             par,
-            nf,
-        );
+            n_free: nf,
+            kick: fused.then_some((&c.dtfm[..], &c.dtirotate[..])),
+        };
+        self.stats.max_overlap_ratio =
+            pair_forces(g, &mut self.contacts, &self.params, self.step, update, pass);
         if let (Some(gmag), false) = (self.params.gravity, par) {
             for (f, m) in g.f[..nf].iter_mut().zip(&g.mass[..nf]) {
                 f.y += m * -gmag;
@@ -589,6 +600,7 @@ impl System {
             self.stats.max_overlap_ratio = max_nan(self.stats.max_overlap_ratio, deepest);
         }
         plate_forces(g, &self.plates, self.delta);
+        fused
     }
 
     /// Translational + rotational kinetic energy of all grains (plates translate only).
@@ -652,6 +664,16 @@ fn max_nan(a: f64, b: f64) -> f64 {
     }
 }
 
+/// How [`pair_forces`] runs: in parallel or not, the free-grain count, and
+/// the integration constants (dt/2/m, dt/2/(κ r² m)) if the free grains'
+/// final half kick is fused into the parallel gather.
+#[derive(Debug, Clone, Copy)]
+struct ForcePass<'a> {
+    par: bool,
+    n_free: usize,
+    kick: Option<(&'a [f64], &'a [f64])>,
+}
+
 /// A candidate pair found touching by the distance pass of
 /// [`pair_forces`]: its index and branch vector.
 #[derive(Debug, Clone, Copy, Default)]
@@ -674,8 +696,7 @@ fn pair_forces(
     params: &Params,
     step: u64,
     update: bool,
-    par: bool,
-    n_free: usize,
+    pass: ForcePass,
 ) -> f64 {
     match params.contact.model {
         ContactModel::LammpsHooke => {
@@ -685,7 +706,8 @@ fn pair_forces(
                 g,
                 contacts,
                 params,
-                (par, n_free, false),
+                pass,
+                false,
                 |gr, k, i, j, h, slot| {
                     let r = h.rsq.sqrt();
                     let kin = Kinematics {
@@ -711,7 +733,8 @@ fn pair_forces(
                 g,
                 contacts,
                 params,
-                (par, n_free, true),
+                pass,
+                true,
                 |gr, _, i, j, h, slot| {
                     let s = PairState {
                         del: h.del,
@@ -786,16 +809,17 @@ fn distance_pass(
 }
 
 /// [`pair_forces`] for one contact law `law(grains, pair constants, i, j,
-/// hit, slot)`, which evaluates a touching pair into its slot. `mode` =
-/// (parallel, number of free grains, keep shear of separated pairs). In
-/// parallel the gather writes each grain's force from zero and adds gravity
-/// to free grains (the serial path's order: pair sums, then gravity);
-/// serially the caller zeroes before and adds gravity after.
+/// hit, slot)`, which evaluates a touching pair into its slot (`keep_shear`:
+/// a separated pair keeps its shear, LIGGGHTS). In parallel the gather
+/// writes each grain's force from zero and adds gravity to free grains (the
+/// serial path's order: pair sums, then gravity), then the final half kick
+/// if `pass.kick`; serially the caller zeroes before and adds gravity after.
 fn pair_forces_with<L>(
     g: &mut Grains,
     contacts: &mut Contacts,
     params: &Params,
-    mode: (bool, usize, bool),
+    pass: ForcePass,
+    keep_shear: bool,
     law: L,
 ) -> f64
 where
@@ -809,7 +833,7 @@ where
     let gr: &Grains = g;
     let mut deepest = 0.0;
     let c = contacts;
-    let (par, n_free, keep_shear) = mode;
+    let ForcePass { par, n_free, kick } = pass;
     if par {
         // both passes in parallel over chunks of pairs (each chunk's hits
         // are its own), then a deterministic gather parallel over grains
@@ -849,11 +873,15 @@ where
         // order of the serial gather, so every sum is the same to the bit.
         let c: &Contacts = c;
         let gravity = params.gravity;
+        // after the law pass, velocities and spins are free to change: the
+        // final half kick of free grains fuses into the gather when asked
+        let (v, omega, mass) = (&mut g.v, &mut g.omega, &g.mass);
         f.par_iter_mut()
             .zip(torque.par_iter_mut())
+            .zip(v.par_iter_mut().zip(omega.par_iter_mut()))
             .enumerate()
             .with_min_len(256)
-            .for_each(|(i, (fo, to))| {
+            .for_each(|(i, ((fo, to), (vi, wi)))| {
                 let mut fi = Vector::zeros();
                 let mut ti = 0.0;
                 for &k in &c.second[c.second_start[i] as usize..c.second_start[i + 1] as usize] {
@@ -870,8 +898,14 @@ where
                         ti -= s.out.lever_i * s.out.n_cross_fs;
                     }
                 }
-                if let (Some(gmag), true) = (gravity, i < n_free) {
-                    fi.y += gr.mass[i] * -gmag;
+                if i < n_free {
+                    if let Some(gmag) = gravity {
+                        fi.y += mass[i] * -gmag;
+                    }
+                    if let Some((dtfm, dtirotate)) = kick {
+                        *vi += fi * dtfm[i];
+                        *wi += dtirotate[i] * ti;
+                    }
                 }
                 *fo = fi;
                 *to = ti;
