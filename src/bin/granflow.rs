@@ -112,12 +112,20 @@ enum Cmd {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
+    let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(n) = cli.threads {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-            .context("setting up the rayon thread pool")?;
+        pool = pool.num_threads(n);
     }
+    let pool = pool.build().context("setting up the rayon thread pool")?;
+    // The whole command runs on a worker of the pool: the engine's parallel
+    // loops (up to four per step) then fork inside the pool, where the other
+    // workers steal them, instead of being injected from outside with the
+    // caller asleep on a latch until each ends (system time of 2 threads on
+    // the settled 5k layer: 0.25–0.29 s that way, 0.07–0.19 s this way).
+    pool.install(|| command(cli))
+}
+
+fn command(cli: Cli) -> Result<()> {
     match cli.cmd {
         Cmd::Run {
             scene,
