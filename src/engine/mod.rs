@@ -702,57 +702,43 @@ fn pair_forces(
         ContactModel::LammpsHooke => {
             let p = params.contact;
             let dt = params.dt;
-            pair_forces_with(
-                g,
-                contacts,
-                params,
-                pass,
-                false,
-                |gr, k, i, j, h, slot| {
-                    let r = h.rsq.sqrt();
-                    let kin = Kinematics {
-                        del: h.del,
-                        rsq: h.rsq,
-                        radsum: k.radsum,
-                        v_rel: gr.v[i] - gr.v[j],
-                        wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
-                        meff: k.meff,
-                        radius_i: gr.radius[i],
-                        radius_j: gr.radius[j],
-                    };
-                    slot.out = hooke_history(&p, &kin, &mut slot.shear, dt, update);
-                    if slot.start == NOT_TOUCHING {
-                        slot.start = step;
-                    }
-                },
-            )
+            pair_forces_with(g, contacts, params, pass, false, |gr, k, i, j, h, slot| {
+                let r = h.rsq.sqrt();
+                let kin = Kinematics {
+                    del: h.del,
+                    rsq: h.rsq,
+                    radsum: k.radsum,
+                    v_rel: gr.v[i] - gr.v[j],
+                    wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
+                    meff: k.meff,
+                    radius_i: gr.radius[i],
+                    radius_j: gr.radius[j],
+                };
+                slot.out = hooke_history(&p, &kin, &mut slot.shear, dt, update);
+                if slot.start == NOT_TOUCHING {
+                    slot.start = step;
+                }
+            })
         }
         ContactModel::LiggghtsHooke(mat) => {
             let (mu, limit, dt) = (params.contact.mu, params.contact.limit_damping, params.dt);
-            pair_forces_with(
-                g,
-                contacts,
-                params,
-                pass,
-                true,
-                |gr, _, i, j, h, slot| {
-                    let s = PairState {
-                        del: h.del,
-                        rsq: h.rsq,
-                        radius_i: gr.radius[i],
-                        radius_j: gr.radius[j],
-                        v_rel: gr.v[i] - gr.v[j],
-                        omega_i: gr.omega[i],
-                        omega_j: gr.omega[j],
-                        mass_i: gr.mass[i],
-                        mass_j: gr.mass[j],
-                    };
-                    slot.out = liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update);
-                    if slot.start == NOT_TOUCHING {
-                        slot.start = step;
-                    }
-                },
-            )
+            pair_forces_with(g, contacts, params, pass, true, |gr, _, i, j, h, slot| {
+                let s = PairState {
+                    del: h.del,
+                    rsq: h.rsq,
+                    radius_i: gr.radius[i],
+                    radius_j: gr.radius[j],
+                    v_rel: gr.v[i] - gr.v[j],
+                    omega_i: gr.omega[i],
+                    omega_j: gr.omega[j],
+                    mass_i: gr.mass[i],
+                    mass_j: gr.mass[j],
+                };
+                slot.out = liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update);
+                if slot.start == NOT_TOUCHING {
+                    slot.start = step;
+                }
+            })
         }
     }
 }
