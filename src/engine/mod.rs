@@ -272,7 +272,61 @@ struct Integration {
     dtirotate: Vec<f64>,
 }
 
+/// The half kick of one free grain (fix nve/sphere disc): v += dt/2 f/m,
+/// ω += dt/2 τ/(κ r² m).
+#[inline(always)]
+fn half_kick(v: &mut Vector, w: &mut f64, f: &Vector, t: f64, dtfm: f64, dtirotate: f64) {
+    *v += f * dtfm;
+    *w += dtirotate * t;
+}
+
+/// [`half_kick`] over a range of grains.
+fn half_kick_range(
+    v: &mut [Vector],
+    w: &mut [f64],
+    f: &[Vector],
+    t: &[f64],
+    dtfm: &[f64],
+    dtir: &[f64],
+) {
+    for (((v, w), (f, t)), (&dtfm, &dtirotate)) in v
+        .iter_mut()
+        .zip(w.iter_mut())
+        .zip(f.iter().zip(t))
+        .zip(dtfm.iter().zip(dtir))
+    {
+        half_kick(v, w, f, *t, dtfm, dtirotate);
+    }
+}
+
 impl Integration {
+    /// The half kick of every free grain, in parallel over grain chunks or
+    /// not (the same bits: each grain is independent).
+    fn kick_free(&self, g: &mut Grains, par: bool) {
+        let nf = self.n_free;
+        if par {
+            g.v[..nf]
+                .par_chunks_mut(GRAIN_CHUNK)
+                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .zip(g.f[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(g.torque[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(self.dtfm[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(self.dtirotate[..nf].par_chunks(GRAIN_CHUNK))
+                .for_each(|(((((v, w), f), t), dtfm), dtir)| {
+                    half_kick_range(v, w, f, t, dtfm, dtir)
+                });
+        } else {
+            half_kick_range(
+                &mut g.v[..nf],
+                &mut g.omega[..nf],
+                &g.f[..nf],
+                &g.torque[..nf],
+                &self.dtfm[..nf],
+                &self.dtirotate[..nf],
+            );
+        }
+    }
+
     fn new(g: &Grains, dt: f64) -> Self {
         let dtf = 0.5 * dt;
         let dtfrotate = dtf / INERTIA_FACTOR;
@@ -416,34 +470,17 @@ impl System {
         let geo = self.params.geo;
         let c = &self.consts;
         let x0 = &self.x_at_build;
-        // the rebuild test's displacement (min image from the build
-        // position), fused into the position update
         let nf = c.n_free;
-        // fix nve/sphere disc on a range of free grains; returns the largest
-        // squared displacement since the build (a max that ignores NaN, the
-        // same in any order)
-        let free = |x: &mut [Vector],
-                    v: &mut [Vector],
-                    f: &[Vector],
-                    w: &mut [f64],
-                    t: &[f64],
-                    dtfm: &[f64],
-                    dtir: &[f64],
-                    x0: &[Vector]| {
-            for ((((x, v), f), (w, t)), (&dtfm, &dtirotate)) in x
-                .iter_mut()
-                .zip(v.iter_mut())
-                .zip(f)
-                .zip(w.iter_mut().zip(t))
-                .zip(dtfm.iter().zip(dtir))
-            {
-                *v += f * dtfm;
-                *x += *v * dt;
-                *w += dtirotate * t;
-                geo.wrap(x);
-            }
+        // fix nve/sphere disc: the half kick, then the drift fused with the
+        // rebuild test's displacement (min image from the build position);
+        // the largest squared displacement is a max that ignores NaN, the
+        // same in any order
+        c.kick_free(g, par);
+        let drift = |x: &mut [Vector], v: &[Vector], x0: &[Vector]| {
             let mut moved: f64 = 0.0;
-            for (x, b) in x.iter().zip(x0) {
+            for ((x, v), b) in x.iter_mut().zip(v).zip(x0) {
+                *x += *v * dt;
+                geo.wrap(x);
                 let d = geo.delta(x, b).norm_squared();
                 moved = if d > moved { d } else { moved };
             }
@@ -453,28 +490,12 @@ impl System {
         let mut moved = if par {
             g.x[..nf]
                 .par_chunks_mut(GRAIN_CHUNK)
-                .zip(g.v[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .zip(g.f[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .zip(g.torque[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(c.dtfm[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(c.dtirotate[..nf].par_chunks(GRAIN_CHUNK))
+                .zip(g.v[..nf].par_chunks(GRAIN_CHUNK))
                 .zip(x0[..nf].par_chunks(GRAIN_CHUNK))
-                .map(|(((((((x, v), f), w), t), dtfm), dtir), x0)| {
-                    free(x, v, f, w, t, dtfm, dtir, x0)
-                })
+                .map(|((x, v), x0)| drift(x, v, x0))
                 .reduce(|| 0.0, keep_larger)
         } else {
-            free(
-                &mut g.x[..nf],
-                &mut g.v[..nf],
-                &g.f[..nf],
-                &mut g.omega[..nf],
-                &g.torque[..nf],
-                &c.dtfm[..nf],
-                &c.dtirotate[..nf],
-                &x0[..nf],
-            )
+            drift(&mut g.x[..nf], &g.v[..nf], &x0[..nf])
         };
         for plate in &self.plates {
             let elapsed = (self.step - plate.origin_step) as f64 * dt;
@@ -513,43 +534,8 @@ impl System {
         let par = self.parallel();
         let g = &mut self.grains;
         let c = &self.consts;
-        let nf = c.n_free;
-        let free = |v: &mut [Vector],
-                    f: &[Vector],
-                    w: &mut [f64],
-                    t: &[f64],
-                    dtfm: &[f64],
-                    dtir: &[f64]| {
-            for (((v, f), (w, t)), (&dtfm, &dtirotate)) in v
-                .iter_mut()
-                .zip(f)
-                .zip(w.iter_mut().zip(t))
-                .zip(dtfm.iter().zip(dtir))
-            {
-                *v += f * dtfm;
-                *w += dtirotate * t;
-            }
-        };
-        if !free_grains {
-            // fused into the gather
-        } else if par {
-            g.v[..nf]
-                .par_chunks_mut(GRAIN_CHUNK)
-                .zip(g.f[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .zip(g.torque[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(c.dtfm[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(c.dtirotate[..nf].par_chunks(GRAIN_CHUNK))
-                .for_each(|(((((v, f), w), t), dtfm), dtir)| free(v, f, w, t, dtfm, dtir));
-        } else {
-            free(
-                &mut g.v[..nf],
-                &g.f[..nf],
-                &mut g.omega[..nf],
-                &g.torque[..nf],
-                &c.dtfm[..nf],
-                &c.dtirotate[..nf],
-            );
+        if free_grains {
+            c.kick_free(g, par);
         }
         for plate in &self.plates {
             for i in plate.range.clone() {
@@ -746,8 +732,8 @@ fn pair_forces(
 /// The distance pass over `pairs[range]`: resets the slots of pairs that came
 /// apart (the only reset of the history in LAMMPS; LIGGGHTS 3.8, `keep_shear`,
 /// keeps the shear of a separated pair until the next rebuild, see
-/// [`Contacts::rebuild`]) and writes the touching ones to the start of
-/// `hits`; returns their number.
+/// [`Contacts::rebuild`]) and writes the touching ones (indices into
+/// `pairs`) to the start of `hits`; returns their number.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
 fn distance_pass(
@@ -757,7 +743,6 @@ fn distance_pass(
     consts: &[PairConst],
     slots: &mut [PairSlot],
     active: &mut [bool],
-    offset: usize,
     keep_shear: bool,
     hits: &mut [Hit],
     gone: &mut [u32],
@@ -776,7 +761,7 @@ fn distance_pass(
         let was = *a as usize;
         *a = touching != 0;
         hits[n] = Hit {
-            k: (k + offset) as u32,
+            k: k as u32,
             rsq,
             del,
         };
@@ -822,7 +807,7 @@ where
     let ForcePass { par, n_free, kick } = pass;
     if par {
         // both passes in parallel over chunks of pairs (each chunk's hits
-        // are its own), then a deterministic gather parallel over grains
+        // are its own, indexed within the chunk), then a deterministic gather parallel over grains
         let per = PAIR_CHUNK + 1;
         let need = c.pairs.len().div_ceil(PAIR_CHUNK) * per;
         if c.hits.len() < need {
@@ -837,15 +822,13 @@ where
             .zip(c.active.par_chunks_mut(PAIR_CHUNK))
             .zip(c.hits.par_chunks_mut(per))
             .zip(c.gone.par_chunks_mut(per))
-            .enumerate()
-            .map(|(n, (((((pairs, consts), slots), active), hits), gone))| {
-                let off = n * PAIR_CHUNK;
+            .map(|(((((pairs, consts), slots), active), hits), gone)| {
                 let nh = distance_pass(
-                    &gr.x, &geo, pairs, consts, slots, active, off, keep_shear, hits, gone,
+                    &gr.x, &geo, pairs, consts, slots, active, keep_shear, hits, gone,
                 );
                 let mut deepest = 0.0;
                 for h in &hits[..nh] {
-                    let k = h.k as usize - off;
+                    let k = h.k as usize;
                     let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
                     let slot = &mut slots[k];
                     law(gr, &consts[k], i, j, h, slot);
@@ -889,8 +872,7 @@ where
                         fi.y += mass[i] * -gmag;
                     }
                     if let Some((dtfm, dtirotate)) = kick {
-                        *vi += fi * dtfm[i];
-                        *wi += dtirotate[i] * ti;
+                        half_kick(vi, wi, &fi, ti, dtfm[i], dtirotate[i]);
                     }
                 }
                 *fo = fi;
@@ -911,7 +893,6 @@ where
             &c.consts,
             &mut c.slots,
             &mut c.active,
-            0,
             keep_shear,
             &mut c.hits,
             &mut c.gone,
