@@ -999,49 +999,59 @@ fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
             ));
         }
     }
-    // Listed grains: no initial overlap beyond the run's instability limit.
+    // Listed grains: no initial overlap beyond the run's instability limit
+    // (pairs from the engine's cell list with zero skin: O(n)).
     if let GrainSet::Listed(list) = &scene.grains {
-        if list.len() <= 20_000 {
-            let geo = crate::engine::neighbor::Periodic::new(&scene.domain);
-            let lim = crate::monitor::OVERLAP_LIMIT;
-            let pos: Vec<crate::math::Vector> = list
-                .iter()
-                .map(|e| crate::math::vector(e.x[0], e.x[1]))
-                .collect();
-            for i in 0..list.len() {
-                for j in i + 1..list.len() {
-                    let (ri, rj) = (list[i].radius, list[j].radius);
-                    let d = geo.delta(&pos[i], &pos[j]).norm();
-                    let overlap = ri + rj - d;
-                    if overlap > lim * ri.min(rj) {
-                        return Err(ctx.err(
-                            format!("grains.list[{j}]"),
-                            format!(
-                                "overlaps grains.list[{i}] by {overlap:.4} = {:.2} of the smaller radius \
-                                 (centres {d:.4} apart); more than {lim} r is refused (a run stops \
-                                 there as unstable); move the grains apart",
-                                overlap / ri.min(rj)
-                            ),
-                        ));
-                    }
-                }
-                for p in &scene.plates {
-                    let dy = (pos[i].y - p.y).abs();
-                    // nearest plate grain along x (centres at (k + 1/2) spacing)
-                    let u = (pos[i].x / p.spacing - 0.5).rem_euclid(1.0);
-                    let dx = u.min(1.0 - u) * p.spacing;
-                    let d = (dx * dx + dy * dy).sqrt();
-                    let overlap = list[i].radius + p.radius - d;
-                    if overlap > lim * list[i].radius.min(p.radius) {
-                        return Err(ctx.err(
-                            format!("grains.list[{i}]"),
-                            format!(
-                                "overlaps plate {:?} by {overlap:.4} (more than {lim} of the smaller \
-                                 radius); move the grain or the plate",
-                                p.name
-                            ),
-                        ));
-                    }
+        let geo = crate::engine::neighbor::Periodic::new(&scene.domain);
+        let lim = crate::monitor::OVERLAP_LIMIT;
+        let mut grains = crate::engine::Grains::default();
+        for e in list {
+            let x = crate::math::vector(e.x[0], e.x[1]);
+            grains.push(
+                crate::engine::Group::Free,
+                x,
+                crate::math::Vector::zeros(),
+                0.0,
+                e.radius,
+                1.0,
+            );
+        }
+        let mut pairs = Vec::new();
+        crate::engine::neighbor::build_pairs(&grains, &geo, 0.0, &mut pairs);
+        for (i, j) in pairs {
+            let (i, j) = (i as usize, j as usize);
+            let (ri, rj) = (list[i].radius, list[j].radius);
+            let d = geo.delta(&grains.x[i], &grains.x[j]).norm();
+            let overlap = ri + rj - d;
+            if overlap > lim * ri.min(rj) {
+                return Err(ctx.err(
+                    format!("grains.list[{j}]"),
+                    format!(
+                        "overlaps grains.list[{i}] by {overlap:.4} = {:.2} of the smaller radius \
+                         (centres {d:.4} apart); more than {lim} r is refused (a run stops \
+                         there as unstable); move the grains apart",
+                        overlap / ri.min(rj)
+                    ),
+                ));
+            }
+        }
+        for (i, (e, pos)) in list.iter().zip(&grains.x).enumerate() {
+            for p in &scene.plates {
+                let dy = (pos.y - p.y).abs();
+                // nearest plate grain along x (centres at (k + 1/2) spacing)
+                let u = (pos.x / p.spacing - 0.5).rem_euclid(1.0);
+                let dx = u.min(1.0 - u) * p.spacing;
+                let d = (dx * dx + dy * dy).sqrt();
+                let overlap = e.radius + p.radius - d;
+                if overlap > lim * e.radius.min(p.radius) {
+                    return Err(ctx.err(
+                        format!("grains.list[{i}]"),
+                        format!(
+                            "overlaps plate {:?} by {overlap:.4} (more than {lim} of the smaller \
+                             radius); move the grain or the plate",
+                            p.name
+                        ),
+                    ));
                 }
             }
         }
