@@ -205,13 +205,11 @@ impl Monitor {
         }
         let mut pairs: Vec<(usize, usize, f64)> = sys
             .contacts
-            .pairs
-            .iter()
-            .zip(&sys.contacts.slots)
-            .filter(|(_, s)| s.touching())
-            .filter_map(|(&(i, j), s)| {
+            .touching_forces()
+            .filter_map(|(k, o)| {
+                let (i, j) = sys.contacts.pairs[k];
                 let (i, j) = (i as usize, j as usize);
-                let frac = s.out.overlap / g.radius[i].min(g.radius[j]);
+                let frac = o.overlap / g.radius[i].min(g.radius[j]);
                 (frac > OVERLAP_LIMIT).then_some((i, j, frac))
             })
             .collect();
@@ -240,18 +238,22 @@ impl Monitor {
     /// Total mechanical energy: kinetic + ½ kn δ² + ½ kt |shear|² of every
     /// touching pair and wall contact.
     pub fn energy_of(&self, sys: &System) -> f64 {
-        let elastic = |slots: &[crate::engine::PairSlot], (kn, kt): (f64, f64)| -> f64 {
-            slots
+        let elastic = |(kn, kt): (f64, f64), overlap: f64, shear: &crate::math::Vector| {
+            0.5 * kn * overlap * overlap + 0.5 * kt * shear.norm_squared()
+        };
+        let c = &sys.contacts;
+        let mut e = sys.kinetic_energy()
+            + c.touching_forces()
+                .map(|(k, o)| elastic(self.pair_k, o.overlap, &c.slots[k].shear))
+                .sum::<f64>();
+        if let Some(kw) = self.wall_k {
+            e += sys
+                .walls
+                .slots
                 .iter()
                 .filter(|s| s.touching())
-                .map(|s| {
-                    0.5 * kn * s.out.overlap * s.out.overlap + 0.5 * kt * s.shear.norm_squared()
-                })
-                .sum()
-        };
-        let mut e = sys.kinetic_energy() + elastic(&sys.contacts.slots, self.pair_k);
-        if let Some(k) = self.wall_k {
-            e += elastic(&sys.walls.slots, k);
+                .map(|s| elastic(kw, s.out.overlap, &s.hist.shear))
+                .sum::<f64>();
         }
         e
     }

@@ -317,12 +317,10 @@ impl DumpWriter {
                 ContactValues::Applied => Vec::new(),
             };
             let mut k = 0;
-            for (&(i, j), slot) in c.pairs.iter().zip(&c.slots) {
-                if !slot.touching() {
-                    continue;
-                }
+            for (pk, o) in c.touching_forces() {
+                let (i, j) = c.pairs[pk];
+                let slot = &c.slots[pk];
                 let (i, j) = (i as usize, j as usize);
-                let o = &slot.out;
                 let (dist, normal, t, tn) = match single
                     .get(k)
                     .filter(|sc| sc.ids == (Grains::id(i), Grains::id(j)))

@@ -13,7 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::contact::ContactForce;
-use super::{PairSlot, System};
+use super::{PairSlot, System, WallSlot};
 use crate::math::Vector;
 
 /// One pair or wall slot.
@@ -88,25 +88,27 @@ fn unvecs(v: &[[f64; 2]]) -> Vec<Vector> {
     v.iter().map(|a| Vector::new(a[0], a[1])).collect()
 }
 
-fn slot_state(s: &PairSlot) -> SlotState {
+fn slot_state(s: &PairSlot, out: &ContactForce) -> SlotState {
     SlotState {
         shear: arr(&s.shear),
         start: s.start,
-        force: arr(&s.out.force),
-        n_cross_fs: s.out.n_cross_fs,
-        normal: s.out.normal,
-        tangential: arr(&s.out.tangential),
-        sliding: s.out.sliding,
-        overlap: s.out.overlap,
-        lever: [s.out.lever_i, s.out.lever_j],
+        force: arr(&out.force),
+        n_cross_fs: out.n_cross_fs,
+        normal: out.normal,
+        tangential: arr(&out.tangential),
+        sliding: out.sliding,
+        overlap: out.overlap,
+        lever: [out.lever_i, out.lever_j],
     }
 }
 
-fn slot(s: &SlotState) -> PairSlot {
-    PairSlot {
-        shear: Vector::new(s.shear[0], s.shear[1]),
-        start: s.start,
-        out: ContactForce {
+fn slot(s: &SlotState) -> (PairSlot, ContactForce) {
+    (
+        PairSlot {
+            shear: Vector::new(s.shear[0], s.shear[1]),
+            start: s.start,
+        },
+        ContactForce {
             force: Vector::new(s.force[0], s.force[1]),
             n_cross_fs: s.n_cross_fs,
             normal: s.normal,
@@ -116,7 +118,7 @@ fn slot(s: &SlotState) -> PairSlot {
             lever_i: s.lever[0],
             lever_j: s.lever[1],
         },
-    }
+    )
 }
 
 impl System {
@@ -135,8 +137,25 @@ impl System {
             omega: g.omega.clone(),
             torque: g.torque.clone(),
             pairs: self.contacts.pairs.clone(),
-            slots: self.contacts.slots.iter().map(slot_state).collect(),
-            wall_slots: self.walls.slots.iter().map(slot_state).collect(),
+            slots: {
+                // apart pairs store zero forces
+                let mut outs = vec![ContactForce::default(); self.contacts.slots.len()];
+                for (k, o) in self.contacts.touching_forces() {
+                    outs[k] = *o;
+                }
+                self.contacts
+                    .slots
+                    .iter()
+                    .zip(&outs)
+                    .map(|(s, o)| slot_state(s, o))
+                    .collect()
+            },
+            wall_slots: self
+                .walls
+                .slots
+                .iter()
+                .map(|w| slot_state(&w.hist, &w.out))
+                .collect(),
             plate_origins: self.plates.iter().map(|p| vecs(&p.origin)).collect(),
             plate_origin_steps: self.plates.iter().map(|p| p.origin_step).collect(),
             x_at_build: vecs(&self.x_at_build),
@@ -185,10 +204,25 @@ impl System {
         g.omega = s.omega.clone();
         g.torque = s.torque.clone();
         self.contacts.pairs = s.pairs.clone();
-        self.contacts.slots = s.slots.iter().map(slot).collect();
+        let (slots, outs): (Vec<PairSlot>, Vec<ContactForce>) = s.slots.iter().map(slot).unzip();
+        self.contacts.slots = slots;
+        self.contacts.restore_touching(
+            outs.into_iter()
+                .zip(&self.contacts.slots)
+                .filter(|(_, s)| s.touching())
+                .map(|(o, _)| o)
+                .collect(),
+        );
         self.contacts
             .reindex(&self.grains.radius, &self.grains.mass);
-        self.walls.slots = s.wall_slots.iter().map(slot).collect();
+        self.walls.slots = s
+            .wall_slots
+            .iter()
+            .map(|w| {
+                let (hist, out) = slot(w);
+                WallSlot { hist, out }
+            })
+            .collect();
         for ((p, o), &st) in self
             .plates
             .iter_mut()

@@ -32,15 +32,14 @@ const GRAIN_CHUNK: usize = 1024;
 /// Marker of "not in contact" in [`PairSlot::start`].
 pub const NOT_TOUCHING: u64 = u64::MAX;
 
-/// History and per-step output of one candidate pair.
+/// History of one candidate pair (its forces of the last evaluation are in
+/// the touching list, [`Contacts::touching_forces`]).
 #[derive(Debug, Clone, Copy)]
 pub struct PairSlot {
     /// Accumulated tangential displacement (LAMMPS `shear[3]`), in i−j orientation.
     pub shear: Vector,
     /// Step at which the contact formed, or [`NOT_TOUCHING`].
     pub start: u64,
-    /// Forces of the last evaluation (meaningful while touching).
-    pub out: ContactForce,
 }
 
 impl Default for PairSlot {
@@ -48,7 +47,6 @@ impl Default for PairSlot {
         Self {
             shear: Vector::zeros(),
             start: NOT_TOUCHING,
-            out: ContactForce::default(),
         }
     }
 }
@@ -60,6 +58,30 @@ impl PairSlot {
     }
 }
 
+/// History and last output of a grain's wall contact.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct WallSlot {
+    /// History, as for a pair.
+    pub hist: PairSlot,
+    /// Forces of the last evaluation (meaningful while touching).
+    pub out: ContactForce,
+}
+
+impl WallSlot {
+    /// Currently overlapping.
+    pub fn touching(&self) -> bool {
+        self.hist.touching()
+    }
+}
+
+/// The touching pairs of one chunk of the pair list at the last force
+/// evaluation, in pair order: their pair indices and forces.
+#[derive(Debug, Clone, Default)]
+struct Touching {
+    k: Vec<u32>,
+    out: Vec<ContactForce>,
+}
+
 /// Candidate pairs (i < j) with their contact history, keyed by grain ids:
 /// history survives neighbour rebuilds.
 #[derive(Debug, Clone, Default)]
@@ -68,31 +90,35 @@ pub struct Contacts {
     pub pairs: Vec<(u32, u32)>,
     /// One slot per pair.
     pub slots: Vec<PairSlot>,
-    /// Grain-major index of the pair list for the parallel gather: the
-    /// pairs with first grain i are `pairs[first[i]..first[i + 1]]`; the
-    /// pairs with second grain j are `second[second_start[j]..second_start[j + 1]]`
-    /// (pair indices, increasing). Rebuilt with the list ([`Contacts::reindex`]).
-    first: Vec<u32>,
-    second_start: Vec<u32>,
-    second: Vec<u32>,
     /// Per pair: the slot holds history or contact state (touching, or a
     /// kept shear); false means it is in its reset state and an apart pair
     /// needs no work. After a force evaluation it equals `touching()`.
     active: Vec<bool>,
-    /// Per pair: the constants of the contact test and law.
+    /// Per pair: (r_i + r_j)², the contact test's threshold (apart from the
+    /// other constants: it is all the distance pass reads).
+    cut_sq: Vec<f64>,
+    /// Per pair: the constants of the contact law.
     consts: Vec<PairConst>,
-    /// Scratch of the force pass: the touching pairs of this step, and
+    /// The pairs with first grain i are `pairs[first[i]..first[i + 1]]`
+    /// (splits the grains of the parallel gather).
+    first: Vec<u32>,
+    /// Per chunk of [`PAIR_CHUNK`] pairs: the largest second grain (the
+    /// parallel gather skips chunks that cannot reach its grains).
+    chunk_max_j: Vec<u32>,
+    /// Scratch of the distance pass: the touching pairs of this step, and
     /// those that came apart (per parallel chunk: `PAIR_CHUNK + 1` each).
     hits: Vec<Hit>,
     gone: Vec<u32>,
+    /// The touching pairs and their forces of the last evaluation, per
+    /// chunk (`touch[..n_touch]`; one chunk serially).
+    touch: Vec<Touching>,
+    n_touch: usize,
 }
 
 /// Constants of a candidate pair, computed at each rebuild with the
 /// expressions the contact law used per step (so the same bits).
 #[derive(Debug, Clone, Copy)]
 pub struct PairConst {
-    /// (r_i + r_j)², the contact test's threshold.
-    pub cut_sq: f64,
     /// r_i + r_j.
     pub radsum: f64,
     /// m_i m_j / (m_i + m_j).
@@ -105,43 +131,65 @@ pub struct PairConst {
 impl Contacts {
     /// Replace the pair list, carrying over the history of pairs present in both
     /// that were touching at the last force evaluation (both lists are sorted:
-    /// a linear merge). In LAMMPS a separated pair's history is already zero;
-    /// LIGGGHTS 3.8 keeps a separated pair's shear until this point and only
-    /// carries touching pairs across a rebuild.
+    /// a linear merge), and their last forces. In LAMMPS a separated pair's
+    /// history is already zero; LIGGGHTS 3.8 keeps a separated pair's shear
+    /// until this point and only carries touching pairs across a rebuild.
     fn rebuild(&mut self, new_pairs: Vec<(u32, u32)>) {
         let mut slots = Vec::with_capacity(new_pairs.len());
+        let mut moved = Touching::default();
+        let mut old = self.touching_forces().peekable();
         let mut k = 0;
-        for p in &new_pairs {
+        for (nk, p) in new_pairs.iter().enumerate() {
             while k < self.pairs.len() && self.pairs[k] < *p {
                 k += 1;
             }
+            while old.peek().is_some_and(|&(ok, _)| ok < k) {
+                old.next();
+            }
             if k < self.pairs.len() && self.pairs[k] == *p && self.slots[k].touching() {
                 slots.push(self.slots[k]);
+                if let Some((_, o)) = old.next_if(|&(ok, _)| ok == k) {
+                    moved.k.push(nk as u32);
+                    moved.out.push(*o);
+                }
             } else {
                 slots.push(PairSlot::default());
             }
         }
+        drop(old);
         self.pairs = new_pairs;
         self.slots = slots;
+        self.set_touching(moved);
     }
 
-    /// Rebuild the grain-major index of the pair list for `n` grains (a
-    /// counting sort) and the active flags from the slots. Called after every
-    /// change of the pair list (rebuild, checkpoint restore).
+    /// Make `t` the touching list (one chunk).
+    fn set_touching(&mut self, t: Touching) {
+        if self.touch.is_empty() {
+            self.touch.push(t);
+        } else {
+            self.touch[0] = t;
+        }
+        self.n_touch = 1;
+    }
+
+    /// Rebuild the per-pair constants, the grain-major offsets of the pair
+    /// list for `n` grains and the active flags from the slots. Called after
+    /// every change of the pair list (rebuild, checkpoint restore).
     pub fn reindex(&mut self, radius: &[f64], mass: &[f64]) {
         let n = radius.len();
+        self.cut_sq.clear();
         self.consts.clear();
-        self.consts.extend(self.pairs.iter().map(|&(i, j)| {
+        for &(i, j) in &self.pairs {
             let (i, j) = (i as usize, j as usize);
             let radsum = radius[i] + radius[j];
             let (mi, mj) = (mass[i], mass[j]);
-            PairConst {
-                cut_sq: radsum * radsum,
+            self.cut_sq.push(radsum * radsum);
+            self.consts.push(PairConst {
                 radsum,
                 meff: mi * mj / (mi + mj),
                 inv_rmin: 1.0 / radius[i].min(radius[j]),
-            }
-        }));
+            });
+        }
         self.active.clear();
         self.active.extend(
             self.slots
@@ -150,30 +198,41 @@ impl Contacts {
         );
         self.first.clear();
         self.first.resize(n + 1, 0);
-        self.second_start.clear();
-        self.second_start.resize(n + 1, 0);
-        for &(i, j) in &self.pairs {
+        for &(i, _) in &self.pairs {
             self.first[i as usize + 1] += 1;
-            self.second_start[j as usize + 1] += 1;
         }
         for k in 0..n {
             self.first[k + 1] += self.first[k];
-            self.second_start[k + 1] += self.second_start[k];
         }
-        // fill in pair order: each grain's entries come out increasing
-        self.second.clear();
-        self.second.resize(self.pairs.len(), 0);
-        let mut fill = self.second_start.clone();
-        for (k, &(_, j)) in self.pairs.iter().enumerate() {
-            let at = &mut fill[j as usize];
-            self.second[*at as usize] = k as u32;
-            *at += 1;
-        }
+        self.chunk_max_j.clear();
+        self.chunk_max_j.extend(
+            self.pairs
+                .chunks(PAIR_CHUNK)
+                .map(|c| c.iter().map(|p| p.1).max().unwrap_or(0)),
+        );
     }
 
     /// Number of touching pairs.
     pub fn touching(&self) -> usize {
-        self.slots.iter().filter(|s| s.touching()).count()
+        self.touch[..self.n_touch].iter().map(|t| t.k.len()).sum()
+    }
+
+    /// The touching pairs of the last force evaluation in pair order: the
+    /// index into `pairs` / `slots` and the forces.
+    pub fn touching_forces(&self) -> impl Iterator<Item = (usize, &ContactForce)> + '_ {
+        self.touch[..self.n_touch]
+            .iter()
+            .flat_map(|t| t.k.iter().map(|&k| k as usize).zip(&t.out))
+    }
+
+    /// Replace the forces of the touching pairs (checkpoint restore): one
+    /// entry per slot that is touching, in pair order.
+    pub(crate) fn restore_touching(&mut self, outs: Vec<ContactForce>) {
+        let k: Vec<u32> = (0..self.slots.len() as u32)
+            .filter(|&k| self.slots[k as usize].touching())
+            .collect();
+        debug_assert_eq!(k.len(), outs.len());
+        self.set_touching(Touching { k, out: outs });
     }
 }
 
@@ -181,7 +240,7 @@ impl Contacts {
 #[derive(Debug, Clone, Default)]
 pub struct WallContacts {
     /// Per-grain slot.
-    pub slots: Vec<PairSlot>,
+    pub slots: Vec<WallSlot>,
 }
 
 /// Run-time state of one plate.
@@ -371,7 +430,7 @@ impl System {
         let mut sys = System {
             walls: WallContacts {
                 slots: if scene.walls.is_some() {
-                    vec![PairSlot::default(); n]
+                    vec![WallSlot::default(); n]
                 } else {
                     Vec::new()
                 },
@@ -700,10 +759,10 @@ fn pair_forces(
                     radius_i: gr.radius[i],
                     radius_j: gr.radius[j],
                 };
-                slot.out = hooke_history(&p, &kin, &mut slot.shear, dt, update);
                 if slot.start == NOT_TOUCHING {
                     slot.start = step;
                 }
+                hooke_history(&p, &kin, &mut slot.shear, dt, update)
             })
         }
         ContactModel::LiggghtsHooke(mat) => {
@@ -720,10 +779,10 @@ fn pair_forces(
                     mass_i: gr.mass[i],
                     mass_j: gr.mass[j],
                 };
-                slot.out = liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update);
                 if slot.start == NOT_TOUCHING {
                     slot.start = step;
                 }
+                liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update)
             })
         }
     }
@@ -740,7 +799,7 @@ fn distance_pass(
     x: &[Vector],
     geo: &Periodic,
     pairs: &[(u32, u32)],
-    consts: &[PairConst],
+    cut_sq: &[f64],
     slots: &mut [PairSlot],
     active: &mut [bool],
     keep_shear: bool,
@@ -753,11 +812,11 @@ fn distance_pass(
     // that came apart (`hits` and `gone` hold one more than `pairs`)
     assert!(hits.len() > pairs.len() && gone.len() > pairs.len());
     let (mut n, mut m) = (0, 0);
-    for (k, ((&(i, j), c), a)) in pairs.iter().zip(consts).zip(active.iter_mut()).enumerate() {
+    for (k, ((&(i, j), &cut), a)) in pairs.iter().zip(cut_sq).zip(active.iter_mut()).enumerate() {
         let del = geo.delta(&x[i as usize], &x[j as usize]);
         let rsq = del.norm_squared();
         // NaN counts as touching, so that the law propagates it to the monitor
-        let touching = 1 - (rsq >= c.cut_sq) as usize;
+        let touching = 1 - (rsq >= cut) as usize;
         let was = *a as usize;
         *a = touching != 0;
         hits[n] = Hit {
@@ -779,12 +838,43 @@ fn distance_pass(
     n
 }
 
+/// The contact law over the hits of one chunk of pairs (`base`: the index
+/// of its first pair), written to `touch` in pair order; returns the
+/// largest overlap / smaller radius.
+#[allow(clippy::too_many_arguments)]
+fn law_pass<L>(
+    gr: &Grains,
+    base: usize,
+    pairs: &[(u32, u32)],
+    consts: &[PairConst],
+    slots: &mut [PairSlot],
+    hits: &[Hit],
+    touch: &mut Touching,
+    law: &L,
+) -> f64
+where
+    L: Fn(&Grains, &PairConst, usize, usize, &Hit, &mut PairSlot) -> ContactForce,
+{
+    touch.k.clear();
+    touch.out.clear();
+    let mut deepest = 0.0;
+    for h in hits {
+        let k = h.k as usize;
+        let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
+        let out = law(gr, &consts[k], i, j, h, &mut slots[k]);
+        deepest = max_nan(deepest, out.overlap * consts[k].inv_rmin);
+        touch.k.push((base + k) as u32);
+        touch.out.push(out);
+    }
+    deepest
+}
+
 /// [`pair_forces`] for one contact law `law(grains, pair constants, i, j,
-/// hit, slot)`, which evaluates a touching pair into its slot (`keep_shear`:
-/// a separated pair keeps its shear, LIGGGHTS). In parallel the gather
-/// writes each grain's force from zero and adds gravity to free grains (the
-/// serial path's order: pair sums, then gravity), then the final half kick
-/// if `pass.kick`; serially the caller zeroes before and adds gravity after.
+/// hit, slot) -> forces` of a touching pair (`keep_shear`: a separated pair
+/// keeps its shear, LIGGGHTS). In parallel the gather writes each grain's
+/// force from zero and adds gravity to free grains (the serial path's order:
+/// pair sums, then gravity), then the final half kick if `pass.kick`;
+/// serially the caller zeroes before and adds gravity after.
 fn pair_forces_with<L>(
     g: &mut Grains,
     contacts: &mut Contacts,
@@ -794,7 +884,7 @@ fn pair_forces_with<L>(
     law: L,
 ) -> f64
 where
-    L: Fn(&Grains, &PairConst, usize, usize, &Hit, &mut PairSlot) + Sync,
+    L: Fn(&Grains, &PairConst, usize, usize, &Hit, &mut PairSlot) -> ContactForce + Sync,
 {
     let geo = params.geo;
     // forces and torques are gathered into these (moved out of `g` so that the
@@ -802,116 +892,166 @@ where
     let mut f = std::mem::take(&mut g.f);
     let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
-    let mut deepest = 0.0;
     let c = contacts;
     let ForcePass { par, n_free, kick } = pass;
+    let deepest;
     if par {
         // both passes in parallel over chunks of pairs (each chunk's hits
-        // are its own, indexed within the chunk), then a deterministic gather parallel over grains
+        // and touching list are its own), then a deterministic gather
+        // parallel over grains
         let per = PAIR_CHUNK + 1;
-        let need = c.pairs.len().div_ceil(PAIR_CHUNK) * per;
-        if c.hits.len() < need {
-            c.hits.resize(need, Hit::default());
-            c.gone.resize(need, 0);
+        let chunks = c.pairs.len().div_ceil(PAIR_CHUNK);
+        if c.hits.len() < chunks * per {
+            c.hits.resize(chunks * per, Hit::default());
+            c.gone.resize(chunks * per, 0);
         }
+        if c.touch.len() < chunks {
+            c.touch.resize_with(chunks, Touching::default);
+        }
+        c.n_touch = chunks;
         deepest = c
             .pairs
             .par_chunks(PAIR_CHUNK)
+            .zip(c.cut_sq.par_chunks(PAIR_CHUNK))
             .zip(c.consts.par_chunks(PAIR_CHUNK))
             .zip(c.slots.par_chunks_mut(PAIR_CHUNK))
             .zip(c.active.par_chunks_mut(PAIR_CHUNK))
             .zip(c.hits.par_chunks_mut(per))
             .zip(c.gone.par_chunks_mut(per))
-            .map(|(((((pairs, consts), slots), active), hits), gone)| {
-                let nh = distance_pass(
-                    &gr.x, &geo, pairs, consts, slots, active, keep_shear, hits, gone,
-                );
-                let mut deepest = 0.0;
-                for h in &hits[..nh] {
-                    let k = h.k as usize;
-                    let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
-                    let slot = &mut slots[k];
-                    law(gr, &consts[k], i, j, h, slot);
-                    deepest = max_nan(deepest, slot.out.overlap * consts[k].inv_rmin);
-                }
-                deepest
-            })
-            .reduce(|| 0.0, max_nan);
-        // Deterministic gather, parallel over grains: grain i adds its pairs
-        // in pair order (first those (k, i), k < i, then those (i, j)), the
-        // order of the serial gather, so every sum is the same to the bit.
-        let c: &Contacts = c;
-        let gravity = params.gravity;
-        // after the law pass, velocities and spins are free to change: the
-        // final half kick of free grains fuses into the gather when asked
-        let (v, omega, mass) = (&mut g.v, &mut g.omega, &g.mass);
-        f.par_iter_mut()
-            .zip(torque.par_iter_mut())
-            .zip(v.par_iter_mut().zip(omega.par_iter_mut()))
+            .zip(c.touch.par_iter_mut())
             .enumerate()
-            .with_min_len(256)
-            .for_each(|(i, ((fo, to), (vi, wi)))| {
-                let mut fi = Vector::zeros();
-                let mut ti = 0.0;
-                for &k in &c.second[c.second_start[i] as usize..c.second_start[i + 1] as usize] {
-                    if c.active[k as usize] {
-                        let s = &c.slots[k as usize];
-                        fi -= s.out.force;
-                        ti -= s.out.lever_j * s.out.n_cross_fs;
-                    }
-                }
-                let range = c.first[i] as usize..c.first[i + 1] as usize;
-                for (s, &a) in c.slots[range.clone()].iter().zip(&c.active[range]) {
-                    if a {
-                        fi += s.out.force;
-                        ti -= s.out.lever_i * s.out.n_cross_fs;
-                    }
-                }
-                if i < n_free {
-                    if let Some(gmag) = gravity {
-                        fi.y += mass[i] * -gmag;
-                    }
-                    if let Some((dtfm, dtirotate)) = kick {
-                        half_kick(vi, wi, &fi, ti, dtfm[i], dtirotate[i]);
-                    }
-                }
-                *fo = fi;
-                *to = ti;
-            });
+            .map(
+                |(ci, (((((((pairs, cut_sq), consts), slots), active), hits), gone), touch))| {
+                    let nh = distance_pass(
+                        &gr.x, &geo, pairs, cut_sq, slots, active, keep_shear, hits, gone,
+                    );
+                    let base = ci * PAIR_CHUNK;
+                    law_pass(gr, base, pairs, consts, slots, &hits[..nh], touch, &law)
+                },
+            )
+            .reduce(|| 0.0, max_nan);
+        gather_parallel(g, c, &mut f, &mut torque, params.gravity, n_free, kick);
     } else {
-        // serial: the contact law and the gather in one pass over the hits,
-        // in pair order (the same sums in the same order as the parallel
-        // gather)
+        // serial: one chunk; the gather follows the law pass, in pair order
+        // (the same sums in the same order as the parallel gather)
         if c.hits.len() <= c.pairs.len() {
             c.hits.resize(c.pairs.len() + 1, Hit::default());
             c.gone.resize(c.pairs.len() + 1, 0);
         }
+        if c.touch.is_empty() {
+            c.touch.push(Touching::default());
+        }
+        c.n_touch = 1;
         let nh = distance_pass(
             &gr.x,
             &geo,
             &c.pairs,
-            &c.consts,
+            &c.cut_sq,
             &mut c.slots,
             &mut c.active,
             keep_shear,
             &mut c.hits,
             &mut c.gone,
         );
-        for h in &c.hits[..nh] {
-            let k = h.k as usize;
-            let (i, j) = (c.pairs[k].0 as usize, c.pairs[k].1 as usize);
-            let s = &mut c.slots[k];
-            law(gr, &c.consts[k], i, j, h, s);
-            f[i] += s.out.force;
-            f[j] -= s.out.force;
-            torque[i] -= s.out.lever_i * s.out.n_cross_fs;
-            torque[j] -= s.out.lever_j * s.out.n_cross_fs;
-            deepest = max_nan(deepest, s.out.overlap * c.consts[k].inv_rmin);
+        let touch = &mut c.touch[0];
+        deepest = law_pass(
+            gr,
+            0,
+            &c.pairs,
+            &c.consts,
+            &mut c.slots,
+            &c.hits[..nh],
+            touch,
+            &law,
+        );
+        for (&k, o) in touch.k.iter().zip(&touch.out) {
+            let (i, j) = c.pairs[k as usize];
+            let (i, j) = (i as usize, j as usize);
+            f[i] += o.force;
+            f[j] -= o.force;
+            torque[i] -= o.lever_i * o.n_cross_fs;
+            torque[j] -= o.lever_j * o.n_cross_fs;
         }
     }
     g.f = f;
     g.torque = torque;
     deepest
+}
+
+/// The deterministic gather, parallel over parts of the grains (one per
+/// thread, split to balance their pairs): a part walks the touching pairs
+/// in pair order and adds those of its grains, so every grain sums its
+/// pairs in the order of the serial gather, to the bit. Each force starts
+/// from zero; free grains then get gravity and, with `kick`, their final
+/// half kick.
+fn gather_parallel(
+    g: &mut Grains,
+    c: &Contacts,
+    f: &mut [Vector],
+    torque: &mut [f64],
+    gravity: Option<f64>,
+    n_free: usize,
+    kick: Option<(&[f64], &[f64])>,
+) {
+    let n = f.len();
+    let parts = rayon::current_num_threads().clamp(1, n.max(1));
+    let np = c.pairs.len();
+    // part t: grains [bounds[t], bounds[t + 1]), about np / parts pairs each
+    let mut bounds = Vec::with_capacity(parts + 1);
+    bounds.push(0);
+    for t in 1..parts {
+        let want = (np * t / parts) as u32;
+        let at = c.first.partition_point(|&s| s < want).min(n);
+        bounds.push(at.max(*bounds.last().unwrap_or(&0)));
+    }
+    bounds.push(n);
+    let (v, omega, mass) = (&mut g.v, &mut g.omega, &g.mass);
+    let mut work = Vec::with_capacity(parts);
+    let (mut fr, mut tr, mut vr, mut wr) = (f, torque, &mut v[..], &mut omega[..]);
+    for t in 0..parts {
+        let len = bounds[t + 1] - bounds[t];
+        let (fa, fb) = fr.split_at_mut(len);
+        let (ta, tb) = tr.split_at_mut(len);
+        let (va, vb) = vr.split_at_mut(len);
+        let (wa, wb) = wr.split_at_mut(len);
+        work.push((bounds[t], fa, ta, va, wa));
+        (fr, tr, vr, wr) = (fb, tb, vb, wb);
+    }
+    work.into_par_iter().with_max_len(1).for_each(|(a, f, t, v, w)| {
+        let b = a + f.len();
+        f.iter_mut().for_each(|f| *f = Vector::zeros());
+        t.iter_mut().for_each(|t| *t = 0.0);
+        // chunks holding a pair with i < b, of which some j may be ≥ a
+        let last = (c.first[b] as usize).div_ceil(PAIR_CHUNK);
+        for (ci, touch) in c.touch[..last.min(c.n_touch)].iter().enumerate() {
+            if (c.chunk_max_j[ci] as usize) < a {
+                continue;
+            }
+            for (&k, o) in touch.k.iter().zip(&touch.out) {
+                let (i, j) = c.pairs[k as usize];
+                let (i, j) = (i as usize, j as usize);
+                if (a..b).contains(&i) {
+                    f[i - a] += o.force;
+                    t[i - a] -= o.lever_i * o.n_cross_fs;
+                }
+                if (a..b).contains(&j) {
+                    f[j - a] -= o.force;
+                    t[j - a] -= o.lever_j * o.n_cross_fs;
+                }
+            }
+        }
+        for (l, ((fi, ti), (vi, wi))) in f.iter_mut().zip(t.iter()).zip(v.iter_mut().zip(w.iter_mut())).enumerate() {
+            let i = a + l;
+            if i < n_free {
+                if let Some(gmag) = gravity {
+                    fi.y += mass[i] * -gmag;
+                }
+                if let Some((dtfm, dtirotate)) = kick {
+                    half_kick(vi, wi, fi, *ti, dtfm[i], dtirotate[i]);
+                }
+            }
+        }
+    });
 }
 
 fn wall_forces(
@@ -937,12 +1077,11 @@ fn wall_forces(
         let r_i = g.radius[i];
         let slot = &mut walls.slots[i];
         if rsq > r_i * r_i {
-            slot.shear = Vector::zeros();
-            slot.start = NOT_TOUCHING;
+            slot.hist = PairSlot::default();
             continue;
         }
-        if slot.start == NOT_TOUCHING {
-            slot.start = step;
+        if slot.hist.start == NOT_TOUCHING {
+            slot.hist.start = step;
         }
         let del = Vector::new(0.0, dy);
         let r = rsq.sqrt();
@@ -956,7 +1095,7 @@ fn wall_forces(
             radius_i: r_i,
             radius_j: 0.0,
         };
-        let c = hooke_history(&w.contact, &k, &mut slot.shear, dt, update);
+        let c = hooke_history(&w.contact, &k, &mut slot.hist.shear, dt, update);
         slot.out = c;
         g.f[i] += c.force;
         g.torque[i] -= r_i * c.n_cross_fs;

@@ -95,19 +95,19 @@ impl Snapshot {
             })
             .collect();
         let dt = sys.params.dt;
-        let contacts = sys
-            .contacts
-            .pairs
-            .iter()
-            .zip(&sys.contacts.slots)
-            .filter(|(_, s)| s.touching())
-            .map(|(&(i, j), s)| ContactRow {
-                id1: Grains::id(i as usize),
-                id2: Grains::id(j as usize),
-                normal: s.out.normal,
-                ft: [s.out.tangential.x, s.out.tangential.y],
-                age: Some((sys.step - s.start) as f64 * dt),
-                sliding: Some(s.out.sliding),
+        let c = &sys.contacts;
+        let contacts = c
+            .touching_forces()
+            .map(|(k, o)| {
+                let (i, j) = c.pairs[k];
+                ContactRow {
+                    id1: Grains::id(i as usize),
+                    id2: Grains::id(j as usize),
+                    normal: o.normal,
+                    ft: [o.tangential.x, o.tangential.y],
+                    age: Some((sys.step - c.slots[k].start) as f64 * dt),
+                    sliding: Some(o.sliding),
+                }
             })
             .collect();
         Snapshot {
