@@ -38,13 +38,13 @@ fn per_contact_output_is_single_with_end_of_step_velocities() {
         let mut record = |sys: &System| {
             if steps.contains(&sys.step) {
                 single.insert(sys.step, sys.single_contacts());
-                let a: Vec<_> = sys
-                    .contacts
-                    .pairs
-                    .iter()
-                    .zip(&sys.contacts.slots)
-                    .filter(|(_, s)| s.touching())
-                    .map(|(&(i, j), s)| ((i + 1, j + 1), s.out.normal, s.out.tangential))
+                let c = &sys.contacts;
+                let a: Vec<_> = c
+                    .touching_forces()
+                    .map(|(k, o)| {
+                        let (i, j) = c.pairs[k];
+                        ((i + 1, j + 1), o.normal, o.tangential)
+                    })
                     .collect();
                 applied.insert(sys.step, a);
             }

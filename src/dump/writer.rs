@@ -280,12 +280,12 @@ impl DumpWriter {
         );
         box_bounds(s, &self.domain);
         let _ = writeln!(s, "ITEM: ATOMS {}", GRAIN_COLUMNS.join(" "));
+        let (mut fb, mut ib) = (ryu::Buffer::new(), itoa::Buffer::new());
         for i in 0..g.len() {
-            let _ = writeln!(
-                s,
-                "{} {} {:?} {:?} {:?} {:?} {:?} {:?} {:?} {:?} {:?} {:?}",
-                Grains::id(i),
-                g.group[i].atom_type(),
+            s.push_str(ib.format(Grains::id(i)));
+            s.push(' ');
+            s.push_str(ib.format(g.group[i].atom_type()));
+            for v in [
                 g.x[i].x,
                 g.x[i].y,
                 g.v[i].x,
@@ -296,7 +296,11 @@ impl DumpWriter {
                 g.f[i].x,
                 g.f[i].y,
                 g.torque[i],
-            );
+            ] {
+                s.push(' ');
+                s.push_str(fb.format(v));
+            }
+            s.push('\n');
         }
         grains_file.write_all(s.as_bytes())?;
         if let Some(cf) = &mut self.contacts {
@@ -316,8 +320,7 @@ impl DumpWriter {
                 ContactValues::Single => sys.single_contacts(),
                 ContactValues::Applied => Vec::new(),
             };
-            let mut k = 0;
-            for (pk, o) in c.touching_forces() {
+            for (k, (pk, o)) in c.touching_forces().enumerate() {
                 let (i, j) = c.pairs[pk];
                 let slot = &c.slots[pk];
                 let (i, j) = (i as usize, j as usize);
@@ -333,20 +336,21 @@ impl DumpWriter {
                         o.tangential.norm(),
                     ),
                 };
-                k += 1;
-                let _ = writeln!(
-                    s,
-                    "{} {} {:?} {:?} {:?} {:?} {:?} {:?} {}",
-                    Grains::id(i),
-                    Grains::id(j),
+                s.push_str(ib.format(Grains::id(i)));
+                s.push(' ');
+                s.push_str(ib.format(Grains::id(j)));
+                for v in [
                     dist,
                     normal,
                     t.x,
                     t.y,
                     tn,
                     (sys.step - slot.start) as f64 * dt,
-                    o.sliding as u8,
-                );
+                ] {
+                    s.push(' ');
+                    s.push_str(fb.format(v));
+                }
+                s.push_str(if o.sliding { " 1\n" } else { " 0\n" });
             }
             cf.write_all(s.as_bytes())?;
         }

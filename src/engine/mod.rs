@@ -318,6 +318,8 @@ pub struct System {
     /// Largest squared displacement since the last build, measured by the
     /// position update of the current step (the rebuild test).
     moved_sq: f64,
+    /// Forces and torques are zero (the initial integrate spent them).
+    zeroed: bool,
 }
 
 /// Per-grain constants of the velocity-Verlet half kicks.
@@ -339,53 +341,7 @@ fn half_kick(v: &mut Vector, w: &mut f64, f: &Vector, t: f64, dtfm: f64, dtirota
     *w += dtirotate * t;
 }
 
-/// [`half_kick`] over a range of grains.
-fn half_kick_range(
-    v: &mut [Vector],
-    w: &mut [f64],
-    f: &[Vector],
-    t: &[f64],
-    dtfm: &[f64],
-    dtir: &[f64],
-) {
-    for (((v, w), (f, t)), (&dtfm, &dtirotate)) in v
-        .iter_mut()
-        .zip(w.iter_mut())
-        .zip(f.iter().zip(t))
-        .zip(dtfm.iter().zip(dtir))
-    {
-        half_kick(v, w, f, *t, dtfm, dtirotate);
-    }
-}
-
 impl Integration {
-    /// The half kick of every free grain, in parallel over grain chunks or
-    /// not (the same bits: each grain is independent).
-    fn kick_free(&self, g: &mut Grains, par: bool) {
-        let nf = self.n_free;
-        if par {
-            g.v[..nf]
-                .par_chunks_mut(GRAIN_CHUNK)
-                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .zip(g.f[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(g.torque[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(self.dtfm[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(self.dtirotate[..nf].par_chunks(GRAIN_CHUNK))
-                .for_each(|(((((v, w), f), t), dtfm), dtir)| {
-                    half_kick_range(v, w, f, t, dtfm, dtir)
-                });
-        } else {
-            half_kick_range(
-                &mut g.v[..nf],
-                &mut g.omega[..nf],
-                &g.f[..nf],
-                &g.torque[..nf],
-                &self.dtfm[..nf],
-                &self.dtirotate[..nf],
-            );
-        }
-    }
-
     fn new(g: &Grains, dt: f64) -> Self {
         let dtf = 0.5 * dt;
         let dtfrotate = dtf / INERTIA_FACTOR;
@@ -452,6 +408,7 @@ impl System {
             x_at_build: Vec::new(),
             consts: Integration::default(),
             moved_sq: 0.0,
+            zeroed: false,
         };
         sys.consts = Integration::new(&sys.grains, sys.params.dt);
         debug_assert!(sys.grains.group[sys.consts.n_free..]
@@ -492,8 +449,8 @@ impl System {
         if self.needs_rebuild() {
             self.rebuild_neighbors();
         }
-        let kicked = self.compute_forces_kick(true, true);
-        self.final_integrate(!kicked);
+        self.compute_forces_kick(true, true);
+        self.final_integrate();
     }
 
     /// Whether this step runs the parallel paths (more than one rayon
@@ -530,17 +487,35 @@ impl System {
         let c = &self.consts;
         let x0 = &self.x_at_build;
         let nf = c.n_free;
-        // fix nve/sphere disc: the half kick, then the drift fused with the
-        // rebuild test's displacement (min image from the build position);
-        // the largest squared displacement is a max that ignores NaN, the
-        // same in any order
-        c.kick_free(g, par);
-        let drift = |x: &mut [Vector], v: &[Vector], x0: &[Vector]| {
+        // fix nve/sphere disc, one pass per free grain: the half kick, then
+        // its force and torque are spent and zeroed for the coming
+        // evaluation, then the drift fused with the rebuild test's
+        // displacement (min image from the build position); the largest
+        // squared displacement is a max that ignores NaN, the same in any
+        // order
+        let (dtfm, dtir) = (&c.dtfm[..nf], &c.dtirotate[..nf]);
+        let integrate = |lo: usize,
+                         x: &mut [Vector],
+                         v: &mut [Vector],
+                         w: &mut [f64],
+                         f: &mut [Vector],
+                         t: &mut [f64]| {
+            let hi = lo + x.len();
+            let (dtfm, dtir, x0) = (&dtfm[lo..hi], &dtir[lo..hi], &x0[lo..hi]);
             let mut moved: f64 = 0.0;
-            for ((x, v), b) in x.iter_mut().zip(v).zip(x0) {
+            for ((((x, v), w), (f, t)), ((&dtfm, &dtir), x0)) in x
+                .iter_mut()
+                .zip(v.iter_mut())
+                .zip(w.iter_mut())
+                .zip(f.iter_mut().zip(t.iter_mut()))
+                .zip(dtfm.iter().zip(dtir).zip(x0))
+            {
+                half_kick(v, w, f, *t, dtfm, dtir);
+                *f = Vector::zeros();
+                *t = 0.0;
                 *x += *v * dt;
                 geo.wrap(x);
-                let d = geo.delta(x, b).norm_squared();
+                let d = geo.delta(x, x0).norm_squared();
                 moved = if d > moved { d } else { moved };
             }
             moved
@@ -549,12 +524,22 @@ impl System {
         let mut moved = if par {
             g.x[..nf]
                 .par_chunks_mut(GRAIN_CHUNK)
-                .zip(g.v[..nf].par_chunks(GRAIN_CHUNK))
-                .zip(x0[..nf].par_chunks(GRAIN_CHUNK))
-                .map(|((x, v), x0)| drift(x, v, x0))
+                .zip(g.v[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .zip(g.f[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .zip(g.torque[..nf].par_chunks_mut(GRAIN_CHUNK))
+                .enumerate()
+                .map(|(ci, ((((x, v), w), f), t))| integrate(ci * GRAIN_CHUNK, x, v, w, f, t))
                 .reduce(|| 0.0, keep_larger)
         } else {
-            drift(&mut g.x[..nf], &g.v[..nf], &x0[..nf])
+            integrate(
+                0,
+                &mut g.x[..nf],
+                &mut g.v[..nf],
+                &mut g.omega[..nf],
+                &mut g.f[..nf],
+                &mut g.torque[..nf],
+            )
         };
         for plate in &self.plates {
             let elapsed = (self.step - plate.origin_step) as f64 * dt;
@@ -582,20 +567,19 @@ impl System {
                 geo.wrap(&mut g.x[i]);
                 let d = geo.delta(&g.x[i], &x0[i]).norm_squared();
                 moved = if d > moved { d } else { moved };
+                g.f[i] = Vector::zeros();
+                g.torque[i] = 0.0;
             }
         }
         self.moved_sq = moved;
+        self.zeroed = true;
     }
 
-    /// The final half kick; of the free grains only if `free_grains` (else
-    /// it was fused into the force gather).
-    fn final_integrate(&mut self, free_grains: bool) {
-        let par = self.parallel();
+    /// The final half kick of the plates (the free grains' is fused into
+    /// the force evaluation).
+    fn final_integrate(&mut self) {
         let g = &mut self.grains;
         let c = &self.consts;
-        if free_grains {
-            c.kick_free(g, par);
-        }
         for plate in &self.plates {
             for i in plate.range.clone() {
                 let dtfm = c.dtfm[i];
@@ -614,38 +598,43 @@ impl System {
         self.compute_forces_kick(update, false);
     }
 
-    /// [`System::compute_forces`]; with `kick`, on the parallel path and
-    /// without walls (whose forces come after the gather), the free grains'
-    /// final half kick is fused into the gather. Returns whether it was.
-    fn compute_forces_kick(&mut self, update: bool, kick: bool) -> bool {
+    /// [`System::compute_forces`]; with `kick`, the free grains' final half
+    /// kick follows each one's forces (pairs, gravity, wall) in the same
+    /// per-grain pass.
+    fn compute_forces_kick(&mut self, update: bool, kick: bool) {
         let par = self.parallel();
-        let fused = kick && par && self.params.walls.is_none();
         let g = &mut self.grains;
-        let nf = self.consts.n_free;
-        // zeroing and gravity: fused into the parallel gather, else here
-        if !par {
+        // the parallel gather writes every force from zero; serially the
+        // pair sums start from zero (set by the initial integrate in a step)
+        if !par && !self.zeroed {
             g.f.iter_mut().for_each(|f| *f = Vector::zeros());
             g.torque.iter_mut().for_each(|t| *t = 0.0);
         }
+        self.zeroed = false;
         let c = &self.consts;
         let pass = ForcePass {
             par,
-            n_free: nf,
-            kick: fused.then_some((&c.dtfm[..], &c.dtirotate[..])),
+            finish: Finish {
+                n_free: c.n_free,
+                gravity: self.params.gravity,
+                walls: self
+                    .params
+                    .walls
+                    .as_ref()
+                    .map(|w| (w, self.params.dt, self.step, update)),
+                kick: kick.then_some((&c.dtfm[..], &c.dtirotate[..])),
+            },
         };
-        self.stats.max_overlap_ratio =
-            pair_forces(g, &mut self.contacts, &self.params, self.step, update, pass);
-        if let (Some(gmag), false) = (self.params.gravity, par) {
-            for (f, m) in g.f[..nf].iter_mut().zip(&g.mass[..nf]) {
-                f.y += m * -gmag;
-            }
-        }
-        if let Some(w) = &self.params.walls {
-            let deepest = wall_forces(g, &mut self.walls, w, self.params.dt, self.step, update);
-            self.stats.max_overlap_ratio = max_nan(self.stats.max_overlap_ratio, deepest);
-        }
+        self.stats.max_overlap_ratio = pair_forces(
+            g,
+            &mut self.contacts,
+            &mut self.walls.slots,
+            &self.params,
+            self.step,
+            update,
+            pass,
+        );
         plate_forces(g, &self.plates, self.delta);
-        fused
     }
 
     /// Translational + rotational kinetic energy of all grains (plates translate only).
@@ -709,14 +698,78 @@ fn max_nan(a: f64, b: f64) -> f64 {
     }
 }
 
-/// How [`pair_forces`] runs: in parallel or not, the free-grain count, and
-/// the integration constants (dt/2/m, dt/2/(κ r² m)) if the free grains'
-/// final half kick is fused into the parallel gather.
+/// How [`pair_forces`] runs: in parallel or not, and what follows each free
+/// grain's pair sum in the same per-grain pass.
 #[derive(Debug, Clone, Copy)]
 struct ForcePass<'a> {
     par: bool,
+    finish: Finish<'a>,
+}
+
+/// The per-grain end of a force evaluation for free grains `0..n_free`, in
+/// the LAMMPS order of the fixes: gravity, then the wall (`fix wall/gran`,
+/// with dt, step and the history update flag), then the final half kick
+/// with dt/2/m and dt/2/(κ r² m) if asked.
+#[derive(Debug, Clone, Copy)]
+struct Finish<'a> {
     n_free: usize,
+    gravity: Option<f64>,
+    walls: Option<(&'a Walls, f64, u64, bool)>,
     kick: Option<(&'a [f64], &'a [f64])>,
+}
+
+impl Finish<'_> {
+    /// Grains `lo..lo + f.len()` (clipped to the free grains): their forces,
+    /// torques, velocities, spins and wall slots; returns the deepest wall
+    /// overlap / radius.
+    #[allow(clippy::too_many_arguments)]
+    fn apply(
+        &self,
+        lo: usize,
+        gr: &GrainsStatic,
+        f: &mut [Vector],
+        t: &mut [f64],
+        v: &mut [Vector],
+        w: &mut [f64],
+        wall_slots: &mut [WallSlot],
+    ) -> f64 {
+        let hi = (lo + f.len()).min(self.n_free).max(lo);
+        let mut deepest = 0.0;
+        for l in 0..hi - lo {
+            let i = lo + l;
+            let (fi, ti, vi, wi) = (&mut f[l], &mut t[l], &mut v[l], &mut w[l]);
+            if let Some(gmag) = self.gravity {
+                fi.y += gr.mass[i] * -gmag;
+            }
+            if let Some((walls, dt, step, update)) = self.walls {
+                let d = wall_force(
+                    walls,
+                    dt,
+                    step,
+                    update,
+                    gr,
+                    i,
+                    *vi,
+                    *wi,
+                    &mut wall_slots[l],
+                    fi,
+                    ti,
+                );
+                deepest = max_nan(deepest, d);
+            }
+            if let Some((dtfm, dtirotate)) = self.kick {
+                half_kick(vi, wi, fi, *ti, dtfm[i], dtirotate[i]);
+            }
+        }
+        deepest
+    }
+}
+
+/// The per-grain data the finish reads: positions, radii, masses.
+struct GrainsStatic<'a> {
+    x: &'a [Vector],
+    radius: &'a [f64],
+    mass: &'a [f64],
 }
 
 /// A candidate pair found touching by the distance pass of
@@ -738,6 +791,7 @@ struct Hit {
 fn pair_forces(
     g: &mut Grains,
     contacts: &mut Contacts,
+    wall_slots: &mut [WallSlot],
     params: &Params,
     step: u64,
     update: bool,
@@ -747,43 +801,59 @@ fn pair_forces(
         ContactModel::LammpsHooke => {
             let p = params.contact;
             let dt = params.dt;
-            pair_forces_with(g, contacts, params, pass, false, |gr, k, i, j, h, slot| {
-                let r = h.rsq.sqrt();
-                let kin = Kinematics {
-                    del: h.del,
-                    rsq: h.rsq,
-                    radsum: k.radsum,
-                    v_rel: gr.v[i] - gr.v[j],
-                    wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
-                    meff: k.meff,
-                    radius_i: gr.radius[i],
-                    radius_j: gr.radius[j],
-                };
-                if slot.start == NOT_TOUCHING {
-                    slot.start = step;
-                }
-                hooke_history(&p, &kin, &mut slot.shear, dt, update)
-            })
+            pair_forces_with(
+                g,
+                contacts,
+                wall_slots,
+                params,
+                pass,
+                false,
+                |gr, k, i, j, h, slot| {
+                    let r = h.rsq.sqrt();
+                    let kin = Kinematics {
+                        del: h.del,
+                        rsq: h.rsq,
+                        radsum: k.radsum,
+                        v_rel: gr.v[i] - gr.v[j],
+                        wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
+                        meff: k.meff,
+                        radius_i: gr.radius[i],
+                        radius_j: gr.radius[j],
+                    };
+                    if slot.start == NOT_TOUCHING {
+                        slot.start = step;
+                    }
+                    hooke_history(&p, &kin, &mut slot.shear, dt, update)
+                },
+            )
         }
         ContactModel::LiggghtsHooke(mat) => {
             let (mu, limit, dt) = (params.contact.mu, params.contact.limit_damping, params.dt);
-            pair_forces_with(g, contacts, params, pass, true, |gr, _, i, j, h, slot| {
-                let s = PairState {
-                    del: h.del,
-                    rsq: h.rsq,
-                    radius_i: gr.radius[i],
-                    radius_j: gr.radius[j],
-                    v_rel: gr.v[i] - gr.v[j],
-                    omega_i: gr.omega[i],
-                    omega_j: gr.omega[j],
-                    mass_i: gr.mass[i],
-                    mass_j: gr.mass[j],
-                };
-                if slot.start == NOT_TOUCHING {
-                    slot.start = step;
-                }
-                liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update)
-            })
+            pair_forces_with(
+                g,
+                contacts,
+                wall_slots,
+                params,
+                pass,
+                true,
+                |gr, _, i, j, h, slot| {
+                    let s = PairState {
+                        del: h.del,
+                        rsq: h.rsq,
+                        radius_i: gr.radius[i],
+                        radius_j: gr.radius[j],
+                        v_rel: gr.v[i] - gr.v[j],
+                        omega_i: gr.omega[i],
+                        omega_j: gr.omega[j],
+                        mass_i: gr.mass[i],
+                        mass_j: gr.mass[j],
+                    };
+                    if slot.start == NOT_TOUCHING {
+                        slot.start = step;
+                    }
+                    liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update)
+                },
+            )
         }
     }
 }
@@ -878,6 +948,7 @@ where
 fn pair_forces_with<L>(
     g: &mut Grains,
     contacts: &mut Contacts,
+    wall_slots: &mut [WallSlot],
     params: &Params,
     pass: ForcePass,
     keep_shear: bool,
@@ -893,8 +964,8 @@ where
     let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
     let c = contacts;
-    let ForcePass { par, n_free, kick } = pass;
-    let deepest;
+    let ForcePass { par, finish } = pass;
+    let mut deepest;
     if par {
         // both passes in parallel over chunks of pairs (each chunk's hits
         // and touching list are its own), then a deterministic gather
@@ -930,7 +1001,11 @@ where
                 },
             )
             .reduce(|| 0.0, max_nan);
-        gather_parallel(g, c, &mut f, &mut torque, params.gravity, n_free, kick);
+        let walls = max_nan(
+            0.0,
+            gather_parallel(g, c, wall_slots, &mut f, &mut torque, finish),
+        );
+        deepest = max_nan(deepest, walls);
     } else {
         // serial: one chunk; the gather follows the law pass, in pair order
         // (the same sums in the same order as the parallel gather)
@@ -972,6 +1047,21 @@ where
             torque[i] -= o.lever_i * o.n_cross_fs;
             torque[j] -= o.lever_j * o.n_cross_fs;
         }
+        let st = GrainsStatic {
+            x: &g.x,
+            radius: &g.radius,
+            mass: &g.mass,
+        };
+        let walls = finish.apply(
+            0,
+            &st,
+            &mut f,
+            &mut torque,
+            &mut g.v,
+            &mut g.omega,
+            wall_slots,
+        );
+        deepest = max_nan(deepest, walls);
     }
     g.f = f;
     g.torque = torque;
@@ -982,17 +1072,16 @@ where
 /// thread, split to balance their pairs): a part walks the touching pairs
 /// in pair order and adds those of its grains, so every grain sums its
 /// pairs in the order of the serial gather, to the bit. Each force starts
-/// from zero; free grains then get gravity and, with `kick`, their final
-/// half kick.
+/// from zero; then the free grains' [`Finish`]. Returns the deepest wall
+/// overlap / radius.
 fn gather_parallel(
     g: &mut Grains,
     c: &Contacts,
+    wall_slots: &mut [WallSlot],
     f: &mut [Vector],
     torque: &mut [f64],
-    gravity: Option<f64>,
-    n_free: usize,
-    kick: Option<(&[f64], &[f64])>,
-) {
+    finish: Finish,
+) -> f64 {
     let n = f.len();
     let parts = rayon::current_num_threads().clamp(1, n.max(1));
     let np = c.pairs.len();
@@ -1005,103 +1094,106 @@ fn gather_parallel(
         bounds.push(at.max(*bounds.last().unwrap_or(&0)));
     }
     bounds.push(n);
-    let (v, omega, mass) = (&mut g.v, &mut g.omega, &g.mass);
+    let st = GrainsStatic {
+        x: &g.x,
+        radius: &g.radius,
+        mass: &g.mass,
+    };
+    let (v, omega) = (&mut g.v, &mut g.omega);
     let mut work = Vec::with_capacity(parts);
     let (mut fr, mut tr, mut vr, mut wr) = (f, torque, &mut v[..], &mut omega[..]);
+    let mut sr = wall_slots;
     for t in 0..parts {
         let len = bounds[t + 1] - bounds[t];
         let (fa, fb) = fr.split_at_mut(len);
         let (ta, tb) = tr.split_at_mut(len);
         let (va, vb) = vr.split_at_mut(len);
         let (wa, wb) = wr.split_at_mut(len);
-        work.push((bounds[t], fa, ta, va, wa));
-        (fr, tr, vr, wr) = (fb, tb, vb, wb);
+        // wall slots exist only with walls (one per grain)
+        let (sa, sb) = sr.split_at_mut(len.min(sr.len()));
+        work.push((bounds[t], fa, ta, va, wa, sa));
+        (fr, tr, vr, wr, sr) = (fb, tb, vb, wb, sb);
     }
-    work.into_par_iter().with_max_len(1).for_each(|(a, f, t, v, w)| {
-        let b = a + f.len();
-        f.iter_mut().for_each(|f| *f = Vector::zeros());
-        t.iter_mut().for_each(|t| *t = 0.0);
-        // chunks holding a pair with i < b, of which some j may be ≥ a
-        let last = (c.first[b] as usize).div_ceil(PAIR_CHUNK);
-        for (ci, touch) in c.touch[..last.min(c.n_touch)].iter().enumerate() {
-            if (c.chunk_max_j[ci] as usize) < a {
-                continue;
-            }
-            for (&k, o) in touch.k.iter().zip(&touch.out) {
-                let (i, j) = c.pairs[k as usize];
-                let (i, j) = (i as usize, j as usize);
-                if (a..b).contains(&i) {
-                    f[i - a] += o.force;
-                    t[i - a] -= o.lever_i * o.n_cross_fs;
+    work.into_par_iter()
+        .with_max_len(1)
+        .map(|(a, f, t, v, w, slots)| {
+            let b = a + f.len();
+            f.iter_mut().for_each(|f| *f = Vector::zeros());
+            t.iter_mut().for_each(|t| *t = 0.0);
+            // chunks holding a pair with i < b, of which some j may be ≥ a
+            let last = (c.first[b] as usize).div_ceil(PAIR_CHUNK);
+            for (ci, touch) in c.touch[..last.min(c.n_touch)].iter().enumerate() {
+                if (c.chunk_max_j[ci] as usize) < a {
+                    continue;
                 }
-                if (a..b).contains(&j) {
-                    f[j - a] -= o.force;
-                    t[j - a] -= o.lever_j * o.n_cross_fs;
-                }
-            }
-        }
-        for (l, ((fi, ti), (vi, wi))) in f.iter_mut().zip(t.iter()).zip(v.iter_mut().zip(w.iter_mut())).enumerate() {
-            let i = a + l;
-            if i < n_free {
-                if let Some(gmag) = gravity {
-                    fi.y += mass[i] * -gmag;
-                }
-                if let Some((dtfm, dtirotate)) = kick {
-                    half_kick(vi, wi, fi, *ti, dtfm[i], dtirotate[i]);
+                for (&k, o) in touch.k.iter().zip(&touch.out) {
+                    let (i, j) = c.pairs[k as usize];
+                    let (i, j) = (i as usize, j as usize);
+                    if (a..b).contains(&i) {
+                        f[i - a] += o.force;
+                        t[i - a] -= o.lever_i * o.n_cross_fs;
+                    }
+                    if (a..b).contains(&j) {
+                        f[j - a] -= o.force;
+                        t[j - a] -= o.lever_j * o.n_cross_fs;
+                    }
                 }
             }
-        }
-    });
+            finish.apply(a, &st, f, t, v, w, slots)
+        })
+        .reduce(|| 0.0, max_nan)
 }
 
-fn wall_forces(
-    g: &mut Grains,
-    walls: &mut WallContacts,
+/// The wall force on free grain i (`fix wall/gran hooke/history`, only the
+/// nearer plane acts) added to its force and torque, from its velocity and
+/// spin `v`, `w`; returns its overlap / radius (0 when not touching).
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn wall_force(
     w: &Walls,
     dt: f64,
     step: u64,
     update: bool,
+    gr: &GrainsStatic,
+    i: usize,
+    v: Vector,
+    omega: f64,
+    slot: &mut WallSlot,
+    f: &mut Vector,
+    torque: &mut f64,
 ) -> f64 {
-    let mut deepest = 0.0;
     let lo = w.ylo.unwrap_or(f64::NEG_INFINITY);
     let hi = w.yhi.unwrap_or(f64::INFINITY);
-    for i in 0..g.len() {
-        if g.group[i] != Group::Free {
-            continue;
-        }
-        let y = g.x[i].y;
-        let d1 = y - lo;
-        let d2 = hi - y;
-        let dy = if d1 < d2 { d1 } else { -d2 };
-        let rsq = dy * dy;
-        let r_i = g.radius[i];
-        let slot = &mut walls.slots[i];
-        if rsq > r_i * r_i {
-            slot.hist = PairSlot::default();
-            continue;
-        }
-        if slot.hist.start == NOT_TOUCHING {
-            slot.hist.start = step;
-        }
-        let del = Vector::new(0.0, dy);
-        let r = rsq.sqrt();
-        let k = Kinematics {
-            del,
-            rsq,
-            radsum: r_i,
-            v_rel: g.v[i],
-            wr: r_i * g.omega[i] * (1.0 / r),
-            meff: g.mass[i],
-            radius_i: r_i,
-            radius_j: 0.0,
-        };
-        let c = hooke_history(&w.contact, &k, &mut slot.hist.shear, dt, update);
-        slot.out = c;
-        g.f[i] += c.force;
-        g.torque[i] -= r_i * c.n_cross_fs;
-        deepest = max_nan(deepest, c.overlap / r_i);
+    let y = gr.x[i].y;
+    let d1 = y - lo;
+    let d2 = hi - y;
+    let dy = if d1 < d2 { d1 } else { -d2 };
+    let rsq = dy * dy;
+    let r_i = gr.radius[i];
+    if rsq > r_i * r_i {
+        slot.hist = PairSlot::default();
+        return 0.0;
     }
-    deepest
+    if slot.hist.start == NOT_TOUCHING {
+        slot.hist.start = step;
+    }
+    let del = Vector::new(0.0, dy);
+    let r = rsq.sqrt();
+    let k = Kinematics {
+        del,
+        rsq,
+        radsum: r_i,
+        v_rel: v,
+        wr: r_i * omega * (1.0 / r),
+        meff: gr.mass[i],
+        radius_i: r_i,
+        radius_j: 0.0,
+    };
+    let c = hooke_history(&w.contact, &k, &mut slot.hist.shear, dt, update);
+    slot.out = c;
+    *f += c.force;
+    *torque -= r_i * c.n_cross_fs;
+    c.overlap / r_i
 }
 
 /// LAMMPS `fix aveforce` / `fix setforce` on each plate: every grain gets the
@@ -1134,9 +1226,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn grain_major_index_lists_every_pair_of_a_grain_in_pair_order() {
+    fn pair_offsets_and_chunk_bounds_match_the_pair_list() {
         let mut rng = crate::rng::SplitMix64::new(7);
-        let n = 40;
+        let n = 200;
         let mut pairs = Vec::new();
         for i in 0..n as u32 {
             for j in i + 1..n as u32 {
@@ -1145,6 +1237,7 @@ mod tests {
                 }
             }
         }
+        assert!(pairs.len() > 2 * PAIR_CHUNK, "several chunks");
         let mut c = Contacts {
             slots: vec![PairSlot::default(); pairs.len()],
             pairs,
@@ -1154,18 +1247,42 @@ mod tests {
         c.reindex(&vec![0.5; n], &vec![1.0; n]);
         assert!(c.active[3] && c.active.iter().filter(|a| **a).count() == 1);
         for g in 0..n {
-            let as_second: Vec<u32> =
-                c.second[c.second_start[g] as usize..c.second_start[g + 1] as usize].to_vec();
-            let expect: Vec<u32> = (0..c.pairs.len() as u32)
-                .filter(|&k| c.pairs[k as usize].1 as usize == g)
-                .collect();
-            assert_eq!(as_second, expect);
             let as_first: Vec<usize> = (c.first[g] as usize..c.first[g + 1] as usize).collect();
             let expect: Vec<usize> = (0..c.pairs.len())
                 .filter(|&k| c.pairs[k].0 as usize == g)
                 .collect();
             assert_eq!(as_first, expect);
         }
+        for (ci, chunk) in c.pairs.chunks(PAIR_CHUNK).enumerate() {
+            assert_eq!(c.chunk_max_j[ci], chunk.iter().map(|p| p.1).max().unwrap());
+        }
+    }
+
+    /// A rebuild keeps the history and last forces of the touching pairs
+    /// under their new indices, in pair order.
+    #[test]
+    fn rebuild_carries_touching_pairs_and_their_forces() {
+        let mut c = Contacts {
+            pairs: vec![(0, 1), (0, 2), (1, 3), (2, 3)],
+            slots: vec![PairSlot::default(); 4],
+            ..Contacts::default()
+        };
+        for k in [1usize, 3] {
+            c.slots[k].start = 7;
+            c.slots[k].shear = Vector::new(k as f64, 0.0);
+        }
+        let force = |k: usize| ContactForce {
+            normal: 10.0 + k as f64,
+            ..ContactForce::default()
+        };
+        c.restore_touching(vec![force(1), force(3)]);
+        c.rebuild(vec![(0, 2), (1, 2), (2, 3), (3, 4)]);
+        let t: Vec<(usize, f64)> = c.touching_forces().map(|(k, o)| (k, o.normal)).collect();
+        assert_eq!(t, vec![(0, 11.0), (2, 13.0)]);
+        assert_eq!(c.slots[0].shear, Vector::new(1.0, 0.0));
+        assert_eq!(c.slots[2].shear, Vector::new(3.0, 0.0));
+        assert!(!c.slots[1].touching() && !c.slots[3].touching());
+        assert_eq!(c.touching(), 2);
     }
 
     /// Regression: a plate pulled at prescribed velocity travelled more than
