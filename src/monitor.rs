@@ -145,18 +145,17 @@ impl Monitor {
         self.undriven
     }
 
-    /// The per-step scan. Cheap: one branch-free pass over the positions
-    /// (finite; y inside a bounded box) and the deepest overlap ratio that
-    /// the engine's force gather computes anyway. A NaN velocity or spin
+    /// The per-step scan. Free: the engine tests every position as its
+    /// integrator writes it (finite; y inside a bounded box,
+    /// [`crate::engine::Stats::escaped`]) and its force gather computes the
+    /// deepest overlap ratio anyway. A NaN velocity or spin
     /// reaches the positions (and the overlaps) in the next step, so it is
     /// caught within one step; [`Monitor::full_scan`] checks velocities and
     /// spins too and runs at every dump and thermo output.
     #[inline]
     pub fn scan(&self, sys: &System) -> Option<Problem> {
-        let (lo, hi) = self.bounded.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-        let bad_grain = sys.grains.x.iter().fold(false, |bad, x| {
-            bad | !(x.x + x.y).is_finite() | !(x.y >= lo && x.y <= hi)
-        });
+        // the engine tests every position as it updates it (Stats::escaped)
+        let bad_grain = sys.stats.escaped;
         // NaN fails the comparison too
         let r = sys.stats.max_overlap_ratio;
         let deep = r.is_nan() || r > OVERLAP_LIMIT;
@@ -170,10 +169,14 @@ impl Monitor {
     /// [`Monitor::scan`] plus velocities and spins of every grain.
     pub fn full_scan(&self, sys: &System) -> Option<Problem> {
         let g = &sys.grains;
+        let (lo, hi) = self.bounded.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         let bad =
             g.v.iter()
                 .zip(&g.omega)
-                .any(|(v, w)| !(v.x + v.y + w).is_finite());
+                .any(|(v, w)| !(v.x + v.y + w).is_finite())
+                || g.x
+                    .iter()
+                    .any(|x| !((x.x + x.y).is_finite() && x.y >= lo && x.y <= hi));
         if bad {
             self.diagnose(sys)
         } else {

@@ -279,6 +279,8 @@ pub struct Params {
     pub geo: Periodic,
     /// Verlet skin.
     pub skin: f64,
+    /// The y range grains must stay in (boxes not periodic in y).
+    pub bounds_y: Option<(f64, f64)>,
 }
 
 /// Counters.
@@ -290,6 +292,9 @@ pub struct Stats {
     /// contacts of the last force evaluation (NaN if any was NaN); read by
     /// the run's instability monitor.
     pub max_overlap_ratio: f64,
+    /// After the last position update some grain's position was not finite
+    /// or, in a box bounded in y, outside [ylo, yhi] (read by the monitor).
+    pub escaped: bool,
 }
 
 /// Everything the engine integrates.
@@ -401,6 +406,8 @@ impl System {
                 gravity: scene.gravity,
                 geo: Periodic::new(&scene.domain),
                 skin: scene.skin,
+                bounds_y: (!scene.domain.periodic_y)
+                    .then_some((scene.domain.ylo, scene.domain.yhi)),
             },
             step: 0,
             delta: 0.0,
@@ -494,6 +501,13 @@ impl System {
         // squared displacement is a max that ignores NaN, the same in any
         // order
         let (dtfm, dtir) = (&c.dtfm[..nf], &c.dtirotate[..nf]);
+        let (ylo, yhi) = self
+            .params
+            .bounds_y
+            .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        // the monitor's per-step test, fused: a position that is not finite
+        // or outside a bounded box
+        let escaped = |x: &Vector| !(x.x + x.y).is_finite() | !(x.y >= ylo && x.y <= yhi);
         let integrate = |lo: usize,
                          x: &mut [Vector],
                          v: &mut [Vector],
@@ -503,6 +517,7 @@ impl System {
             let hi = lo + x.len();
             let (dtfm, dtir, x0) = (&dtfm[lo..hi], &dtir[lo..hi], &x0[lo..hi]);
             let mut moved: f64 = 0.0;
+            let mut bad = false;
             for ((((x, v), w), (f, t)), ((&dtfm, &dtir), x0)) in x
                 .iter_mut()
                 .zip(v.iter_mut())
@@ -517,11 +532,13 @@ impl System {
                 geo.wrap(x);
                 let d = geo.delta(x, x0).norm_squared();
                 moved = if d > moved { d } else { moved };
+                bad |= escaped(x);
             }
-            moved
+            (moved, bad)
         };
-        let keep_larger = |a: f64, d: f64| if d > a { d } else { a };
-        let mut moved = if par {
+        let keep_larger =
+            |a: (f64, bool), d: (f64, bool)| (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1);
+        let (mut moved, mut bad) = if par {
             g.x[..nf]
                 .par_chunks_mut(GRAIN_CHUNK)
                 .zip(g.v[..nf].par_chunks_mut(GRAIN_CHUNK))
@@ -530,7 +547,7 @@ impl System {
                 .zip(g.torque[..nf].par_chunks_mut(GRAIN_CHUNK))
                 .enumerate()
                 .map(|(ci, ((((x, v), w), f), t))| integrate(ci * GRAIN_CHUNK, x, v, w, f, t))
-                .reduce(|| 0.0, keep_larger)
+                .reduce(|| (0.0, false), keep_larger)
         } else {
             integrate(
                 0,
@@ -567,11 +584,13 @@ impl System {
                 geo.wrap(&mut g.x[i]);
                 let d = geo.delta(&g.x[i], &x0[i]).norm_squared();
                 moved = if d > moved { d } else { moved };
+                bad |= escaped(&g.x[i]);
                 g.f[i] = Vector::zeros();
                 g.torque[i] = 0.0;
             }
         }
         self.moved_sq = moved;
+        self.stats.escaped = bad;
         self.zeroed = true;
     }
 
