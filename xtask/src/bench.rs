@@ -40,9 +40,11 @@ struct Case {
 /// The bench protocol appended to a prepared state: one hold.
 const THICK_BENCH_STEPS: u64 = 4000;
 const THICK_20K_STEPS: u64 = 1000;
-/// Each measurement is repeated this often; the fastest counts (the cores
-/// may be shared).
-const REPEAT: usize = 2;
+/// Each measurement is repeated this often, the configurations of a case
+/// interleaved (native 1T, 2T, LAMMPS serial, MPI, then again), so that a
+/// slow phase of the host hits all of them; the fastest counts. On this
+/// kind of host (2 shared vCPUs) single runs vary by ±20% within minutes.
+const REPEAT: usize = 5;
 
 /// Run the prep scene natively to its end and return the final system.
 fn settle(scene: &Scene) -> System {
@@ -204,6 +206,7 @@ fn read_kb(path: &Path) -> Result<u64> {
 }
 
 /// One measurement.
+#[derive(Debug, Clone)]
 struct Measured {
     loop_s: f64,
     process_s: f64,
@@ -294,16 +297,21 @@ fn lammps(scene_path: &Path, out: &Path, ranks: usize) -> Result<Measured> {
     })
 }
 
-/// The fastest of [`REPEAT`] measurements (its own peak RSS).
-fn best(mut f: impl FnMut() -> Result<Measured>) -> Result<Measured> {
-    let mut best: Option<Measured> = None;
-    for _ in 0..REPEAT {
-        let m = f()?;
-        if best.as_ref().is_none_or(|b| m.loop_s < b.loop_s) {
-            best = Some(m);
-        }
-    }
-    best.context("no measurement")
+/// The fastest of several measurements (its own peak RSS) and the median
+/// loop time.
+fn best_and_median(ms: &[Measured]) -> Result<(Measured, f64)> {
+    let best = ms
+        .iter()
+        .min_by(|a, b| a.loop_s.total_cmp(&b.loop_s))
+        .context("no measurement")?;
+    let mut t: Vec<f64> = ms.iter().map(|m| m.loop_s).collect();
+    t.sort_by(f64::total_cmp);
+    let median = if t.len() % 2 == 1 {
+        t[t.len() / 2]
+    } else {
+        0.5 * (t[t.len() / 2 - 1] + t[t.len() / 2])
+    };
+    Ok((best.clone(), median))
 }
 
 /// 1-minute load average (other work on the cores skews the numbers).
@@ -360,41 +368,43 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     let load_before = load_average();
     let mut records = Vec::new();
     let mut table = String::from(
-        "| case | grains | steps | engine | loop s | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|\n",
+        "| case | grains | steps | engine | loop s (best) | loop s (median) | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in &cases {
         let dir = out.join(c.name);
-        let mut runs: Vec<(String, usize, Measured)> = Vec::new();
-        for th in [1, 2] {
-            eprintln!("bench: {} native, {th} thread(s)", c.name);
-            runs.push((
-                format!("native {th}T"),
-                th,
-                best(|| native(&bin, &c.scene, &dir.join(format!("native-{th}")), th))?,
-            ));
-        }
+        // (label, workers, is LAMMPS)
+        let mut configs: Vec<(String, usize, bool)> = vec![
+            ("native 1T".into(), 1, false),
+            ("native 2T".into(), 2, false),
+        ];
         if have_lmp {
-            for ranks in [1, 2] {
-                eprintln!("bench: {} LAMMPS, {ranks} rank(s)", c.name);
-                runs.push((
-                    if ranks == 1 {
-                        "lammps serial".into()
-                    } else {
-                        format!("lammps mpi {ranks}")
-                    },
-                    ranks,
-                    best(|| lammps(&c.scene, &dir.join(format!("lammps-{ranks}")), ranks))?,
-                ));
+            configs.push(("lammps serial".into(), 1, true));
+            configs.push(("lammps mpi 2".into(), 2, true));
+        }
+        let mut all: Vec<Vec<Measured>> = vec![Vec::new(); configs.len()];
+        for rep in 0..REPEAT {
+            for ((label, n, lmp), ms) in configs.iter().zip(all.iter_mut()) {
+                eprintln!("bench: {} {label} ({}/{REPEAT})", c.name, rep + 1);
+                ms.push(if *lmp {
+                    lammps(&c.scene, &dir.join(format!("lammps-{n}")), *n)?
+                } else {
+                    native(&bin, &c.scene, &dir.join(format!("native-{n}")), *n)?
+                });
             }
         }
-        for (label, procs, m) in &runs {
+        let mut runs: Vec<(String, usize, Measured, f64)> = Vec::new();
+        for ((label, n, _), ms) in configs.into_iter().zip(&all) {
+            let (m, median) = best_and_median(ms)?;
+            runs.push((label, n, m, median));
+        }
+        for (label, procs, m, median) in &runs {
             let sps = c.steps as f64 / m.loop_s;
             // the LAMMPS run with as many processes as this native run has threads
             let partner = runs
                 .iter()
-                .find(|(l, p, _)| l.starts_with("lammps") && p == procs);
+                .find(|(l, p, _, _)| l.starts_with("lammps") && p == procs);
             let (speed, mem) = match (label.starts_with("native"), partner) {
-                (true, Some((_, _, l))) => (
+                (true, Some((_, _, l, _))) => (
                     Some(l.loop_s / m.loop_s),
                     Some(m.peak_kb as f64 / l.peak_kb as f64),
                 ),
@@ -402,11 +412,12 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
             };
             let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2}"));
             table.push_str(&format!(
-                "| {} | {} | {} | {label} | {:.3} | {:.0} | {:.3e} | {:.1} | {} | {} |\n",
+                "| {} | {} | {} | {label} | {:.3} | {:.3} | {:.0} | {:.3e} | {:.1} | {} | {} |\n",
                 c.name,
                 c.grains,
                 c.steps,
                 m.loop_s,
+                median,
                 sps,
                 sps * c.grains as f64,
                 m.peak_kb as f64 / 1024.0,
@@ -421,6 +432,7 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
                 "engine": label,
                 "threads_or_ranks": procs,
                 "loop_s": m.loop_s,
+                "loop_s_median": median,
                 "process_s": m.process_s,
                 "steps_per_s": sps,
                 "particle_steps_per_s": sps * c.grains as f64,
