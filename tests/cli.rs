@@ -163,9 +163,20 @@ fn output_is_byte_identical_for_one_and_two_threads() {
     // also with gravity: the parallel gather adds it (the serial path after
     // the pair sums)
     let with_gravity = SHEARED_1000.replacen("[[plates]]", "[gravity]\ng = 0.5\n\n[[plates]]", 1);
+    // and with walls instead of plates: the parallel gather adds the wall
+    // forces grain by grain before the final half kick (grains fall onto
+    // the floor under strong gravity)
+    let plates = SHEARED_1000.find("[[plates]]").expect("plates");
+    let protocol = SHEARED_1000.find("[[protocol]]").expect("protocol");
+    let with_walls = format!(
+        "{}[gravity]\ng = 200.0\n[walls]\nylo = 0.0\nyhi = 31.0\n{}",
+        &SHEARED_1000[..plates],
+        &SHEARED_1000[protocol..]
+    );
     for (name, text) in [
         ("sheared", SHEARED_1000),
         ("gravity", with_gravity.as_str()),
+        ("walls", with_walls.as_str()),
     ] {
         let scene = dir.path().join(format!("{name}.toml"));
         std::fs::write(&scene, text).expect("write");
