@@ -168,6 +168,7 @@ pub fn build_pairs(grains: &Grains, geo: &Periodic, skin: f64, out: &mut Vec<(u3
         let xi = grains.x[i];
         let ri = grains.radius[i];
         let gi = grains.group[i];
+        let first = out.len();
         for &c in &stencil {
             for &j in &members[start[c] as usize..start[c + 1] as usize] {
                 let j = j as usize;
@@ -180,8 +181,10 @@ pub fn build_pairs(grains: &Grains, geo: &Periodic, skin: f64, out: &mut Vec<(u3
                 }
             }
         }
+        // i ascends, so sorting each grain's few partners sorts the list
+        out[first..].sort_unstable();
     }
-    out.sort_unstable();
+    debug_assert!(out.windows(2).all(|w| w[0] < w[1]));
 }
 
 #[cfg(test)]
