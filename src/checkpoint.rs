@@ -83,6 +83,20 @@ fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
+/// Identity of the running build: the FNV-1a hash of the executable's bytes
+/// (the engine, the deck writer and the measurement are all compiled into
+/// it), computed once per process; "unknown" if the executable cannot be
+/// read. A run record made by another build is not reused.
+pub fn build_id() -> &'static str {
+    static ID: std::sync::OnceLock<String> = std::sync::OnceLock::new();
+    ID.get_or_init(|| {
+        std::env::current_exe()
+            .and_then(std::fs::read)
+            .map(|b| format!("{:016x}", fnv1a(&b)))
+            .unwrap_or_else(|_| "unknown".into())
+    })
+}
+
 /// Hash of a validated scene: every field except the path it was read from
 /// (a scene moved or reached through `extends` is the same scene).
 pub fn scene_hash(scene: &Scene) -> String {

@@ -47,7 +47,7 @@ fn lammps_quick_couette_reproduces_its_golden_record() {
 /// A finished run is reused only for the same resolved scene: editing the
 /// scene file reruns it (the cache once kept a record of the old protocol).
 #[test]
-fn a_run_record_is_reused_only_for_the_same_scene() {
+fn a_run_record_is_reused_only_for_the_same_scene_and_build() {
     use granflow::compare::suite::{StatKind, StatScene};
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().expect("tempdir");
@@ -72,6 +72,14 @@ fn a_run_record_is_reused_only_for_the_same_scene() {
         first.wall_s, again.wall_s,
         "the same scene reuses its record"
     );
+    // a record of another build (engine, decks, measurement) is not reused
+    let key = work.join("cache/s1/native/scene.hash");
+    let text = std::fs::read_to_string(&key).expect("scene.hash");
+    let (scene_hash, build) = text.trim().split_once(' ').expect("scene and build");
+    assert_eq!(build, granflow::checkpoint::build_id());
+    std::fs::write(&key, format!("{scene_hash} another-build\n")).expect("write key");
+    let rebuilt = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("rerun");
+    assert_ne!(first.wall_s, rebuilt.wall_s, "another build reruns");
     std::fs::write(dir.path().join("cache.toml"), scene_text(0.2)).expect("edit scene");
     let edited = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("edited run");
     assert_ne!(first.wall_s, edited.wall_s, "an edited scene reruns");

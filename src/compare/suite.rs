@@ -2,7 +2,8 @@
 //! run natively (measured in memory) and in LAMMPS (deck, `lmp`, measured
 //! from its dumps), or with the LAMMPS side taken from the committed golden
 //! results when `lmp` is absent. Runs are resumable: a run directory with a
-//! complete `record.json` for the same scene text is not run again.
+//! complete `record.json` for the same scene and the same build is not run
+//! again.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -401,9 +402,14 @@ pub fn run_stat(
     let scene = Scene::load(&scene_path)?;
     let record_path = out.join("record.json");
     // a finished run is reused only for the same scene (the hash of the
-    // resolved scene with its seed): editing a scene file reruns it
+    // resolved scene with its seed) and the same build (engine, decks and
+    // measurement): editing a scene file or the code reruns it
     let hash_path = out.join("scene.hash");
-    let hash = crate::checkpoint::scene_hash(&scene);
+    let hash = format!(
+        "{} {}",
+        crate::checkpoint::scene_hash(&scene),
+        crate::checkpoint::build_id()
+    );
     let same_scene = std::fs::read_to_string(&hash_path).is_ok_and(|h| h.trim() == hash);
     if same_scene {
         if let Some(r) = load_record(&record_path) {
