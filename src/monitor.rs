@@ -169,14 +169,11 @@ impl Monitor {
     /// [`Monitor::scan`] plus velocities and spins of every grain.
     pub fn full_scan(&self, sys: &System) -> Option<Problem> {
         let g = &sys.grains;
-        let (lo, hi) = self.bounded.unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+        // positions: Monitor::scan, below (the engine tested each one)
         let bad =
             g.v.iter()
                 .zip(&g.omega)
-                .any(|(v, w)| !(v.x + v.y + w).is_finite())
-                || g.x
-                    .iter()
-                    .any(|x| !((x.x + x.y).is_finite() && x.y >= lo && x.y <= hi));
+                .any(|(v, w)| !(v.x + v.y + w).is_finite());
         if bad {
             self.diagnose(sys)
         } else {

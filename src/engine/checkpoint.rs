@@ -206,13 +206,7 @@ impl System {
         self.contacts.pairs = s.pairs.clone();
         let (slots, outs): (Vec<PairSlot>, Vec<ContactForce>) = s.slots.iter().map(slot).unzip();
         self.contacts.slots = slots;
-        self.contacts.restore_touching(
-            outs.into_iter()
-                .zip(&self.contacts.slots)
-                .filter(|(_, s)| s.touching())
-                .map(|(o, _)| o)
-                .collect(),
-        );
+        self.contacts.restore_touching(&outs);
         self.contacts
             .reindex(&self.grains.radius, &self.grains.mass);
         self.walls.slots = s

@@ -225,14 +225,17 @@ impl Contacts {
             .flat_map(|t| t.k.iter().map(|&k| k as usize).zip(&t.out))
     }
 
-    /// Replace the forces of the touching pairs (checkpoint restore): one
-    /// entry per slot that is touching, in pair order.
-    pub(crate) fn restore_touching(&mut self, outs: Vec<ContactForce>) {
-        let k: Vec<u32> = (0..self.slots.len() as u32)
-            .filter(|&k| self.slots[k as usize].touching())
-            .collect();
-        debug_assert_eq!(k.len(), outs.len());
-        self.set_touching(Touching { k, out: outs });
+    /// Replace the forces of the touching pairs (checkpoint restore) from
+    /// one entry per slot: those of the touching slots are kept.
+    pub(crate) fn restore_touching(&mut self, outs: &[ContactForce]) {
+        let mut t = Touching::default();
+        for (k, (s, o)) in self.slots.iter().zip(outs).enumerate() {
+            if s.touching() {
+                t.k.push(k as u32);
+                t.out.push(*o);
+            }
+        }
+        self.set_touching(t);
     }
 }
 
@@ -961,9 +964,9 @@ where
 /// [`pair_forces`] for one contact law `law(grains, pair constants, i, j,
 /// hit, slot) -> forces` of a touching pair (`keep_shear`: a separated pair
 /// keeps its shear, LIGGGHTS). In parallel the gather writes each grain's
-/// force from zero and adds gravity to free grains (the serial path's order:
-/// pair sums, then gravity), then the final half kick if `pass.kick`;
-/// serially the caller zeroes before and adds gravity after.
+/// force from zero; serially the pair sums start from the caller's zeroed
+/// forces. Either way each free grain's pair sum is followed by
+/// `pass.finish` (gravity, wall, final half kick).
 fn pair_forces_with<L>(
     g: &mut Grains,
     contacts: &mut Contacts,
@@ -1020,10 +1023,7 @@ where
                 },
             )
             .reduce(|| 0.0, max_nan);
-        let walls = max_nan(
-            0.0,
-            gather_parallel(g, c, wall_slots, &mut f, &mut torque, finish),
-        );
+        let walls = gather_parallel(g, c, wall_slots, &mut f, &mut torque, finish);
         deepest = max_nan(deepest, walls);
     } else {
         // serial: one chunk; the gather follows the law pass, in pair order
@@ -1294,7 +1294,7 @@ mod tests {
             normal: 10.0 + k as f64,
             ..ContactForce::default()
         };
-        c.restore_touching(vec![force(1), force(3)]);
+        c.restore_touching(&(0..4).map(force).collect::<Vec<_>>());
         c.rebuild(vec![(0, 2), (1, 2), (2, 3), (3, 4)]);
         let t: Vec<(usize, f64)> = c.touching_forces().map(|(k, o)| (k, o.normal)).collect();
         assert_eq!(t, vec![(0, 11.0), (2, 13.0)]);
