@@ -101,7 +101,6 @@ const CAUSE_ENERGY: &str = "dt too large for the stiffest contact (normal or tan
 /// Per-run instability monitor.
 #[derive(Debug, Clone)]
 pub struct Monitor {
-    bounded: Option<(f64, f64)>,
     undriven: bool,
     /// Energy at the previous thermo output (None before the first one).
     pub energy: Option<f64>,
@@ -128,9 +127,7 @@ pub fn undriven(scene: &Scene) -> bool {
 impl Monitor {
     /// Monitor for `sys` built from `scene`.
     pub fn new(scene: &Scene) -> Monitor {
-        let d = &scene.domain;
         Monitor {
-            bounded: (!d.periodic_y).then_some((d.ylo, d.yhi)),
             undriven: undriven(scene),
             energy: None,
             source: scene.source.clone(),
@@ -194,7 +191,8 @@ impl Monitor {
         if !nonfinite.is_empty() {
             return Some(Problem::NonFinite(nonfinite));
         }
-        if let Some((lo, hi)) = self.bounded {
+        // the engine's y range (boxes not periodic in y)
+        if let Some((lo, hi)) = sys.params.bounds_y {
             let out: Vec<(usize, f64)> = (0..g.len())
                 .filter(|&i| !(g.x[i].y >= lo && g.x[i].y <= hi))
                 .map(|i| (i, g.x[i].y))
