@@ -205,7 +205,7 @@ impl Monitor {
             .contacts
             .touching_forces()
             .filter_map(|(k, o)| {
-                let (i, j) = sys.contacts.pairs[k];
+                let (i, j) = sys.contacts.pairs()[k];
                 let (i, j) = (i as usize, j as usize);
                 let frac = o.overlap / g.radius[i].min(g.radius[j]);
                 (frac > OVERLAP_LIMIT).then_some((i, j, frac))

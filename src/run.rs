@@ -460,7 +460,7 @@ pub fn run_scene_with(
         frames,
         rebuilds: sys.stats.rebuilds,
         final_contacts: sys.contacts.touching(),
-        final_pairs: sys.contacts.pairs.len(),
+        final_pairs: sys.contacts.pairs().len(),
         truncated,
     };
     let mut json = serde_json::to_vec_pretty(&summary).expect("serializable");

@@ -42,7 +42,7 @@ fn per_contact_output_is_single_with_end_of_step_velocities() {
                 let a: Vec<_> = c
                     .touching_forces()
                     .map(|(k, o)| {
-                        let (i, j) = c.pairs[k];
+                        let (i, j) = c.pairs()[k];
                         ((i + 1, j + 1), o.normal, o.tangential)
                     })
                     .collect();

@@ -321,7 +321,7 @@ impl DumpWriter {
                 ContactValues::Applied => Vec::new(),
             };
             for (k, (pk, o)) in c.touching_forces().enumerate() {
-                let (i, j) = c.pairs[pk];
+                let (i, j) = c.pairs()[pk];
                 let slot = &c.slots[pk];
                 let (i, j) = (i as usize, j as usize);
                 let (dist, normal, t, tn) = match single

@@ -136,7 +136,7 @@ impl System {
             f: vecs(&g.f),
             omega: g.omega.clone(),
             torque: g.torque.clone(),
-            pairs: self.contacts.pairs.clone(),
+            pairs: self.contacts.pairs().to_vec(),
             slots: {
                 // apart pairs store zero forces
                 let mut outs = vec![ContactForce::default(); self.contacts.slots.len()];
@@ -203,7 +203,7 @@ impl System {
         g.f = unvecs(&s.f);
         g.omega = s.omega.clone();
         g.torque = s.torque.clone();
-        self.contacts.pairs = s.pairs.clone();
+        self.contacts.set_pairs(s.pairs.clone());
         let (slots, outs): (Vec<PairSlot>, Vec<ContactForce>) = s.slots.iter().map(slot).unzip();
         self.contacts.slots = slots;
         self.contacts.restore_touching(&outs);

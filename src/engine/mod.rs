@@ -16,7 +16,7 @@ use crate::math::{Vector, INERTIA_FACTOR};
 use crate::scene::ContactModel;
 use crate::scene::{ContactParams, Drive, Plate, Scene, Walls};
 use contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
-use neighbor::Periodic;
+use neighbor::{MinImage, Periodic};
 pub use state::{Grains, Group};
 
 /// Pairs below this count are evaluated serially (rayon overhead); the
@@ -86,8 +86,13 @@ struct Touching {
 /// history survives neighbour rebuilds.
 #[derive(Debug, Clone, Default)]
 pub struct Contacts {
-    /// Sorted candidate pairs.
-    pub pairs: Vec<(u32, u32)>,
+    /// Sorted candidate pairs (private: the distance pass indexes the
+    /// positions unchecked, sound because [`Contacts::reindex`] has checked
+    /// every index of this list against the grain count, `indexed`).
+    pairs: Vec<(u32, u32)>,
+    /// `Some(n)`: every index in `pairs` is below n (set by `reindex`,
+    /// cleared by any change of the list).
+    indexed: Option<usize>,
     /// One slot per pair.
     pub slots: Vec<PairSlot>,
     /// Per pair: the slot holds history or contact state (touching, or a
@@ -157,9 +162,21 @@ impl Contacts {
             }
         }
         drop(old);
-        self.pairs = new_pairs;
+        self.set_pairs(new_pairs);
         self.slots = slots;
         self.set_touching(moved);
+    }
+
+    /// The sorted candidate pairs (i < j).
+    pub fn pairs(&self) -> &[(u32, u32)] {
+        &self.pairs
+    }
+
+    /// Replace the pair list; [`Contacts::reindex`] must follow before a
+    /// force evaluation.
+    pub(crate) fn set_pairs(&mut self, pairs: Vec<(u32, u32)>) {
+        self.pairs = pairs;
+        self.indexed = None;
     }
 
     /// Make `t` the touching list (one chunk).
@@ -181,6 +198,11 @@ impl Contacts {
         self.consts.clear();
         for &(i, j) in &self.pairs {
             let (i, j) = (i as usize, j as usize);
+            // the bound that the distance pass relies on
+            assert!(
+                i < n && j < n,
+                "pair ({i}, {j}) out of range for {n} grains"
+            );
             let radsum = radius[i] + radius[j];
             let (mi, mj) = (mass[i], mass[j]);
             self.cut_sq.push(radsum * radsum);
@@ -204,6 +226,7 @@ impl Contacts {
         for k in 0..n {
             self.first[k + 1] += self.first[k];
         }
+        self.indexed = Some(n);
         self.chunk_max_j.clear();
         self.chunk_max_j.extend(
             self.pairs
@@ -830,17 +853,17 @@ fn pair_forces(
                 params,
                 pass,
                 false,
-                |gr, k, i, j, h, slot| {
+                |k, s, h, slot| {
                     let r = h.rsq.sqrt();
                     let kin = Kinematics {
                         del: h.del,
                         rsq: h.rsq,
                         radsum: k.radsum,
-                        v_rel: gr.v[i] - gr.v[j],
-                        wr: (gr.radius[i] * gr.omega[i] + gr.radius[j] * gr.omega[j]) * (1.0 / r),
+                        v_rel: s.v_rel,
+                        wr: (s.radius_i * s.omega_i + s.radius_j * s.omega_j) * (1.0 / r),
                         meff: k.meff,
-                        radius_i: gr.radius[i],
-                        radius_j: gr.radius[j],
+                        radius_i: s.radius_i,
+                        radius_j: s.radius_j,
                     };
                     if slot.start == NOT_TOUCHING {
                         slot.start = step;
@@ -858,17 +881,11 @@ fn pair_forces(
                 params,
                 pass,
                 true,
-                |gr, _, i, j, h, slot| {
+                |_, &s, h, slot| {
                     let s = PairState {
                         del: h.del,
                         rsq: h.rsq,
-                        radius_i: gr.radius[i],
-                        radius_j: gr.radius[j],
-                        v_rel: gr.v[i] - gr.v[j],
-                        omega_i: gr.omega[i],
-                        omega_j: gr.omega[j],
-                        mass_i: gr.mass[i],
-                        mass_j: gr.mass[j],
+                        ..s
                     };
                     if slot.start == NOT_TOUCHING {
                         slot.start = step;
@@ -891,6 +908,7 @@ fn distance_pass(
     x: &[Vector],
     geo: &Periodic,
     pairs: &[(u32, u32)],
+    indexed: Option<usize>,
     cut_sq: &[f64],
     slots: &mut [PairSlot],
     active: &mut [bool],
@@ -903,21 +921,33 @@ fn distance_pass(
     // which only advances for a touching one, and the same for the pairs
     // that came apart (`hits` and `gone` hold one more than `pairs`)
     assert!(hits.len() > pairs.len() && gone.len() > pairs.len());
+    assert!(
+        indexed.is_some_and(|n| n <= x.len()),
+        "pair list not indexed for these grains"
+    );
     let (mut n, mut m) = (0, 0);
+    let image = MinImage::new(geo);
     for (k, ((&(i, j), &cut), a)) in pairs.iter().zip(cut_sq).zip(active.iter_mut()).enumerate() {
-        let del = geo.delta(&x[i as usize], &x[j as usize]);
-        let rsq = del.norm_squared();
+        // SAFETY: i, j < `indexed` ≤ x.len() (checked by `Contacts::reindex`
+        // for this list, asserted above); n, m ≤ k < pairs.len() < the
+        // lengths of hits and gone (asserted above). The bounds checks cost
+        // ≈ 15% of this pass.
+        let (xi, xj) = unsafe { (x.get_unchecked(i as usize), x.get_unchecked(j as usize)) };
+        let (del, rsq) = image.delta_sq(xi, xj);
         // NaN counts as touching, so that the law propagates it to the monitor
         let touching = 1 - (rsq >= cut) as usize;
         let was = *a as usize;
         *a = touching != 0;
-        hits[n] = Hit {
+        let hit = Hit {
             k: k as u32,
             rsq,
             del,
         };
+        unsafe {
+            *hits.get_unchecked_mut(n) = hit;
+            *gone.get_unchecked_mut(m) = k as u32;
+        }
         n += touching;
-        gone[m] = k as u32;
         m += was & (1 - touching);
     }
     for &k in &gone[..m] {
@@ -938,6 +968,7 @@ fn law_pass<L>(
     gr: &Grains,
     base: usize,
     pairs: &[(u32, u32)],
+    indexed: Option<usize>,
     consts: &[PairConst],
     slots: &mut [PairSlot],
     hits: &[Hit],
@@ -945,24 +976,53 @@ fn law_pass<L>(
     law: &L,
 ) -> f64
 where
-    L: Fn(&Grains, &PairConst, usize, usize, &Hit, &mut PairSlot) -> ContactForce,
+    L: Fn(&PairConst, &PairState, &Hit, &mut PairSlot) -> ContactForce,
 {
+    // sized up front and written in place: a `push` per contact keeps the
+    // law's values on the stack around its (cold) reallocation call
     touch.k.clear();
-    touch.out.clear();
+    touch.k.extend(hits.iter().map(|h| base as u32 + h.k));
+    touch.out.resize(hits.len(), ContactForce::default());
+    // the bounds of the unchecked reads below, once per call
+    let n = indexed.expect("pair list not indexed for these grains");
+    assert!(
+        n <= gr.v.len() && n <= gr.omega.len() && n <= gr.radius.len() && n <= gr.mass.len(),
+        "pair list indexed for more grains than these"
+    );
+    assert!(consts.len() == pairs.len() && slots.len() == pairs.len());
+    assert!(hits.iter().fold(0, |m, h| m.max(h.k as usize)) < pairs.len() || hits.is_empty());
     let mut deepest = 0.0;
-    for h in hits {
+    for (h, o) in hits.iter().zip(touch.out.iter_mut()) {
         let k = h.k as usize;
-        let (i, j) = (pairs[k].0 as usize, pairs[k].1 as usize);
-        let out = law(gr, &consts[k], i, j, h, &mut slots[k]);
-        deepest = max_nan(deepest, out.overlap * consts[k].inv_rmin);
-        touch.k.push((base + k) as u32);
-        touch.out.push(out);
+        // SAFETY: k < pairs.len() = consts.len() = slots.len(), and every
+        // index of the list is below `indexed` ≤ each grain array's length
+        // (asserted above; `Contacts::reindex` checked the indices). The
+        // bounds checks of these reads cost ≈ 10% of this pass.
+        let (c, slot, s) = unsafe {
+            let &(i, j) = pairs.get_unchecked(k);
+            let (i, j) = (i as usize, j as usize);
+            let s = PairState {
+                del: h.del,
+                rsq: h.rsq,
+                radius_i: *gr.radius.get_unchecked(i),
+                radius_j: *gr.radius.get_unchecked(j),
+                v_rel: gr.v.get_unchecked(i) - gr.v.get_unchecked(j),
+                omega_i: *gr.omega.get_unchecked(i),
+                omega_j: *gr.omega.get_unchecked(j),
+                mass_i: *gr.mass.get_unchecked(i),
+                mass_j: *gr.mass.get_unchecked(j),
+            };
+            (consts.get_unchecked(k), slots.get_unchecked_mut(k), s)
+        };
+        let out = law(c, &s, h, slot);
+        deepest = max_nan(deepest, out.overlap * c.inv_rmin);
+        *o = out;
     }
     deepest
 }
 
-/// [`pair_forces`] for one contact law `law(grains, pair constants, i, j,
-/// hit, slot) -> forces` of a touching pair (`keep_shear`: a separated pair
+/// [`pair_forces`] for one contact law `law(pair constants, the two
+/// grains' state, hit, slot) -> forces` of a touching pair (`keep_shear`: a separated pair
 /// keeps its shear, LIGGGHTS). In parallel the gather writes each grain's
 /// force from zero; serially the pair sums start from the caller's zeroed
 /// forces. Either way each free grain's pair sum is followed by
@@ -977,7 +1037,7 @@ fn pair_forces_with<L>(
     law: L,
 ) -> f64
 where
-    L: Fn(&Grains, &PairConst, usize, usize, &Hit, &mut PairSlot) -> ContactForce + Sync,
+    L: Fn(&PairConst, &PairState, &Hit, &mut PairSlot) -> ContactForce + Sync,
 {
     let geo = params.geo;
     // forces and torques are gathered into these (moved out of `g` so that the
@@ -986,6 +1046,7 @@ where
     let mut torque = std::mem::take(&mut g.torque);
     let gr: &Grains = g;
     let c = contacts;
+    let indexed = c.indexed;
     let ForcePass { par, finish } = pass;
     let mut deepest;
     if par {
@@ -1016,10 +1077,20 @@ where
             .map(
                 |(ci, (((((((pairs, cut_sq), consts), slots), active), hits), gone), touch))| {
                     let nh = distance_pass(
-                        &gr.x, &geo, pairs, cut_sq, slots, active, keep_shear, hits, gone,
+                        &gr.x, &geo, pairs, indexed, cut_sq, slots, active, keep_shear, hits, gone,
                     );
                     let base = ci * PAIR_CHUNK;
-                    law_pass(gr, base, pairs, consts, slots, &hits[..nh], touch, &law)
+                    law_pass(
+                        gr,
+                        base,
+                        pairs,
+                        indexed,
+                        consts,
+                        slots,
+                        &hits[..nh],
+                        touch,
+                        &law,
+                    )
                 },
             )
             .reduce(|| 0.0, max_nan);
@@ -1040,6 +1111,7 @@ where
             &gr.x,
             &geo,
             &c.pairs,
+            c.indexed,
             &c.cut_sq,
             &mut c.slots,
             &mut c.active,
@@ -1052,6 +1124,7 @@ where
             gr,
             0,
             &c.pairs,
+            c.indexed,
             &c.consts,
             &mut c.slots,
             &c.hits[..nh],

@@ -62,6 +62,83 @@ impl Periodic {
     }
 }
 
+/// [`Periodic::delta`] with its squared norm, both axes at once: with
+/// SSE2 (the x86-64 baseline) the two comparisons, the shift and the
+/// subtraction are one instruction each for x and y together. The same
+/// operations on the same values as the scalar form, so the same bits: a
+/// shift of −L is the same IEEE operation as adding L, no shift subtracts
+/// +0 (which keeps −0, NaN and ±∞), and a non-periodic y has half length +∞
+/// so that it is never shifted.
+#[derive(Debug, Clone, Copy)]
+pub struct MinImage {
+    #[cfg(target_arch = "x86_64")]
+    half: std::arch::x86_64::__m128d,
+    #[cfg(target_arch = "x86_64")]
+    len: std::arch::x86_64::__m128d,
+    #[cfg(not(target_arch = "x86_64"))]
+    geo: Periodic,
+}
+
+impl MinImage {
+    /// For the box of `geo`.
+    #[cfg(target_arch = "x86_64")]
+    pub fn new(geo: &Periodic) -> Self {
+        use std::arch::x86_64::_mm_set_pd;
+        let (hy, ly) = if geo.periodic_y {
+            (0.5 * geo.ly, geo.ly)
+        } else {
+            (f64::INFINITY, 0.0)
+        };
+        // SAFETY: SSE2 is part of the x86-64 baseline, always present
+        unsafe {
+            Self {
+                half: _mm_set_pd(hy, 0.5 * geo.lx),
+                len: _mm_set_pd(ly, geo.lx),
+            }
+        }
+    }
+
+    /// For the box of `geo`.
+    #[cfg(not(target_arch = "x86_64"))]
+    pub fn new(geo: &Periodic) -> Self {
+        Self { geo: *geo }
+    }
+
+    /// `(a − b, |a − b|²)` with the minimum image, as
+    /// `(geo.delta(a, b), geo.delta(a, b).norm_squared())`.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub fn delta_sq(&self, a: &Vector, b: &Vector) -> (Vector, f64) {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86-64 baseline, always present
+        unsafe {
+            let d = _mm_sub_pd(_mm_set_pd(a.y, a.x), _mm_set_pd(b.y, b.x));
+            let neg = _mm_set1_pd(-0.0);
+            let over = _mm_cmpgt_pd(d, self.half);
+            let under = _mm_cmplt_pd(d, _mm_xor_pd(self.half, neg));
+            let shift = _mm_or_pd(
+                _mm_and_pd(over, self.len),
+                _mm_and_pd(under, _mm_xor_pd(self.len, neg)),
+            );
+            let d = _mm_sub_pd(d, shift);
+            let sq = _mm_mul_pd(d, d);
+            let rsq = _mm_cvtsd_f64(_mm_add_sd(sq, _mm_unpackhi_pd(sq, sq)));
+            let dx = _mm_cvtsd_f64(d);
+            let dy = _mm_cvtsd_f64(_mm_unpackhi_pd(d, d));
+            (Vector::new(dx, dy), rsq)
+        }
+    }
+
+    /// `(a − b, |a − b|²)` with the minimum image, as
+    /// `(geo.delta(a, b), geo.delta(a, b).norm_squared())`.
+    #[cfg(not(target_arch = "x86_64"))]
+    #[inline(always)]
+    pub fn delta_sq(&self, a: &Vector, b: &Vector) -> (Vector, f64) {
+        let d = self.geo.delta(a, b);
+        (d, d.norm_squared())
+    }
+}
+
 /// Wrap `v` into [lo, lo + len).
 #[inline]
 fn wrap_coord(v: f64, lo: f64, len: f64) -> f64 {
@@ -261,5 +338,51 @@ mod tests {
         };
         let d = geo.delta(&vector(9.8, 1.0), &vector(0.1, 1.0));
         assert!((d.x - (-0.3)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn two_lane_minimum_image_is_the_scalar_one_to_the_bit() {
+        // random separations across both halves of the box, plus the edge
+        // values: exactly ±L/2, ±0, ±∞, NaN, and coordinates many periods out
+        let mut rng = SplitMix64::new(7);
+        let mut coords: Vec<f64> = (0..400).map(|_| rng.range(-10.0, 20.0)).collect();
+        coords.extend([
+            0.0,
+            -0.0,
+            5.0,
+            -5.0,
+            2.5,
+            -2.5,
+            1e300,
+            f64::INFINITY,
+            f64::NAN,
+        ]);
+        for periodic_y in [false, true] {
+            let geo = Periodic {
+                lx: 10.0,
+                ly: 5.0,
+                ylo: 0.0,
+                periodic_y,
+            };
+            let image = MinImage::new(&geo);
+            let bits = |v: &Vector| (v.x.to_bits(), v.y.to_bits());
+            for (n, &a) in coords.iter().enumerate() {
+                let b = coords[(n * 7 + 3) % coords.len()];
+                let c = coords[(n * 13 + 5) % coords.len()];
+                for (p, q) in [
+                    (vector(a, b), vector(c, a)),
+                    (vector(a, 0.0), vector(0.0, a)),
+                ] {
+                    let d = geo.delta(&p, &q);
+                    let (d2, rsq) = image.delta_sq(&p, &q);
+                    assert_eq!(
+                        bits(&d),
+                        bits(&d2),
+                        "{p:?} − {q:?}, periodic y {periodic_y}"
+                    );
+                    assert_eq!(d.norm_squared().to_bits(), rsq.to_bits());
+                }
+            }
+        }
     }
 }

@@ -37,7 +37,7 @@ impl System {
         let g: &Grains = &self.grains;
         let geo = &self.params.geo;
         let mut out = Vec::new();
-        for (&(i, j), slot) in self.contacts.pairs.iter().zip(&self.contacts.slots) {
+        for (&(i, j), slot) in self.contacts.pairs().iter().zip(&self.contacts.slots) {
             let (i, j) = (i as usize, j as usize);
             let del = geo.delta(&g.x[i], &g.x[j]);
             let rsq = del.norm_squared();

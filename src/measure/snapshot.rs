@@ -99,7 +99,7 @@ impl Snapshot {
         let contacts = c
             .touching_forces()
             .map(|(k, o)| {
-                let (i, j) = c.pairs[k];
+                let (i, j) = c.pairs()[k];
                 ContactRow {
                     id1: Grains::id(i as usize),
                     id2: Grains::id(j as usize),
