@@ -5,6 +5,8 @@
 
 pub mod checkpoint;
 pub mod contact;
+#[cfg(target_arch = "x86_64")]
+mod hooke_x4;
 pub mod init;
 pub mod neighbor;
 pub mod single;
@@ -817,6 +819,28 @@ struct GrainsStatic<'a> {
     mass: &'a [f64],
 }
 
+/// The kinematics of a touching pair for the LAMMPS law (the rolling term
+/// `wr` as LAMMPS forms it).
+#[inline(always)]
+fn lammps_kinematics(k: &PairConst, s: &PairState, h: &Hit) -> Kinematics {
+    let r = h.rsq.sqrt();
+    Kinematics {
+        del: h.del,
+        rsq: h.rsq,
+        radsum: k.radsum,
+        v_rel: s.v_rel,
+        wr: (s.radius_i * s.omega_i + s.radius_j * s.omega_j) * (1.0 / r),
+        meff: k.meff,
+        radius_i: s.radius_i,
+        radius_j: s.radius_j,
+    }
+}
+
+/// The LAMMPS law's parameters, dt and step when the law pass may run it
+/// four contacts at a time (`hooke_x4`: μ ≠ 0 and the history update on;
+/// the same bits as the scalar law).
+type FourLanes = Option<(ContactParams, f64, u64)>;
+
 /// A candidate pair found touching by the distance pass of
 /// [`pair_forces`]: its index and branch vector.
 #[derive(Debug, Clone, Copy, Default)]
@@ -854,22 +878,12 @@ fn pair_forces(
                 pass,
                 false,
                 |k, s, h, slot| {
-                    let r = h.rsq.sqrt();
-                    let kin = Kinematics {
-                        del: h.del,
-                        rsq: h.rsq,
-                        radsum: k.radsum,
-                        v_rel: s.v_rel,
-                        wr: (s.radius_i * s.omega_i + s.radius_j * s.omega_j) * (1.0 / r),
-                        meff: k.meff,
-                        radius_i: s.radius_i,
-                        radius_j: s.radius_j,
-                    };
                     if slot.start == NOT_TOUCHING {
                         slot.start = step;
                     }
-                    hooke_history(&p, &kin, &mut slot.shear, dt, update)
+                    hooke_history(&p, &lammps_kinematics(k, s, h), &mut slot.shear, dt, update)
                 },
+                (update && p.mu != 0.0).then_some((p, dt, step)),
             )
         }
         ContactModel::LiggghtsHooke(mat) => {
@@ -892,6 +906,7 @@ fn pair_forces(
                     }
                     liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update)
                 },
+                None,
             )
         }
     }
@@ -974,6 +989,7 @@ fn law_pass<L>(
     hits: &[Hit],
     touch: &mut Touching,
     law: &L,
+    x4: FourLanes,
 ) -> f64
 where
     L: Fn(&PairConst, &PairState, &Hit, &mut PairSlot) -> ContactForce,
@@ -992,7 +1008,20 @@ where
     assert!(consts.len() == pairs.len() && slots.len() == pairs.len());
     assert!(hits.iter().fold(0, |m, h| m.max(h.k as usize)) < pairs.len() || hits.is_empty());
     let mut deepest = 0.0;
-    for (h, o) in hits.iter().zip(touch.out.iter_mut()) {
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if let Some((p, dt, step)) = x4 {
+        if hooke_x4::available() {
+            // SAFETY: AVX2 is present; the bounds are those asserted above,
+            // and `touch.out` has one entry per hit
+            (done, deepest) = unsafe {
+                hooke_x4::hooke_law_x4(&p, dt, step, gr, pairs, consts, slots, hits, &mut touch.out)
+            };
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x4;
+    for (h, o) in hits[done..].iter().zip(touch.out[done..].iter_mut()) {
         let k = h.k as usize;
         // SAFETY: k < pairs.len() = consts.len() = slots.len(), and every
         // index of the list is below `indexed` ≤ each grain array's length
@@ -1027,6 +1056,7 @@ where
 /// force from zero; serially the pair sums start from the caller's zeroed
 /// forces. Either way each free grain's pair sum is followed by
 /// `pass.finish` (gravity, wall, final half kick).
+#[allow(clippy::too_many_arguments)]
 fn pair_forces_with<L>(
     g: &mut Grains,
     contacts: &mut Contacts,
@@ -1035,6 +1065,7 @@ fn pair_forces_with<L>(
     pass: ForcePass,
     keep_shear: bool,
     law: L,
+    x4: FourLanes,
 ) -> f64
 where
     L: Fn(&PairConst, &PairState, &Hit, &mut PairSlot) -> ContactForce + Sync,
@@ -1090,6 +1121,7 @@ where
                         &hits[..nh],
                         touch,
                         &law,
+                        x4,
                     )
                 },
             )
@@ -1130,6 +1162,7 @@ where
             &c.hits[..nh],
             touch,
             &law,
+            x4,
         );
         for (&k, o) in touch.k.iter().zip(&touch.out) {
             let (i, j) = c.pairs[k as usize];
