@@ -35,7 +35,14 @@ pub(super) fn available() -> bool {
 #[inline]
 fn lanes_of(v: [&Vector; 4]) -> (__m256d, __m256d) {
     // SAFETY: each pointer is that of a live `Vector`, two contiguous f64
-    let [a, b, c, d] = v.map(|v| unsafe { _mm_loadu_pd(v.as_ptr()) });
+    let (a, b, c, d) = unsafe {
+        (
+            _mm_loadu_pd(v[0].as_ptr()),
+            _mm_loadu_pd(v[1].as_ptr()),
+            _mm_loadu_pd(v[2].as_ptr()),
+            _mm_loadu_pd(v[3].as_ptr()),
+        )
+    };
     let ac = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(a), c);
     let bd = _mm256_insertf128_pd::<1>(_mm256_castpd128_pd256(b), d);
     (_mm256_unpacklo_pd(ac, bd), _mm256_unpackhi_pd(ac, bd))
@@ -99,31 +106,43 @@ pub(super) unsafe fn hooke_law_x4(
     let mut deepest = 0.0;
     for b in 0..blocks {
         let h = &hits[4 * b..4 * b + 4];
-        let k = [0, 1, 2, 3].map(|l| h[l].k as usize);
-        // SAFETY (all unchecked reads): the bounds of this function's contract
-        let ij = k.map(|k| unsafe {
-            let &(i, j) = pairs.get_unchecked(k);
-            (i as usize, j as usize)
-        });
-        let c = k.map(|k| unsafe { consts.get_unchecked(k) });
-        for &k in &k {
-            let s = unsafe { slots.get_unchecked_mut(k) };
-            if s.start == NOT_TOUCHING {
-                s.start = step;
+        // (plain loops: closures would not inherit this function's AVX2
+        // and stay out of line)
+        let mut k = [0; 4];
+        let (mut i, mut j) = ([0; 4], [0; 4]);
+        let mut c = [&consts[0]; 4];
+        for l in 0..4 {
+            k[l] = h[l].k as usize;
+            // SAFETY (all unchecked reads): the bounds of this function's contract
+            unsafe {
+                let &(a, b) = pairs.get_unchecked(k[l]);
+                (i[l], j[l]) = (a as usize, b as usize);
+                c[l] = consts.get_unchecked(k[l]);
+                let s = slots.get_unchecked_mut(k[l]);
+                if s.start == NOT_TOUCHING {
+                    s.start = step;
+                }
             }
         }
         let (dx, dy) = lanes_of([&h[0].del, &h[1].del, &h[2].del, &h[3].del]);
         let rsq = set([h[0].rsq, h[1].rsq, h[2].rsq, h[3].rsq]);
-        let (vix, viy) = lanes_of(ij.map(|(i, _)| unsafe { g.v.get_unchecked(i) }));
-        let (vjx, vjy) = lanes_of(ij.map(|(_, j)| unsafe { g.v.get_unchecked(j) }));
-        let ri = set(ij.map(|(i, _)| unsafe { *g.radius.get_unchecked(i) }));
-        let rj = set(ij.map(|(_, j)| unsafe { *g.radius.get_unchecked(j) }));
-        let wi = set(ij.map(|(i, _)| unsafe { *g.omega.get_unchecked(i) }));
-        let wj = set(ij.map(|(_, j)| unsafe { *g.omega.get_unchecked(j) }));
-        let radsum = set(c.map(|c| c.radsum));
-        let meff = set(c.map(|c| c.meff));
-        let inv_rmin = set(c.map(|c| c.inv_rmin));
-        let (sx, sy) = lanes_of(k.map(|k| unsafe { &slots.get_unchecked(k).shear }));
+        let (vix, viy, vjx, vjy, ri, rj, wi, wj, sx, sy);
+        unsafe {
+            let v = |n: usize| g.v.get_unchecked(n);
+            (vix, viy) = lanes_of([v(i[0]), v(i[1]), v(i[2]), v(i[3])]);
+            (vjx, vjy) = lanes_of([v(j[0]), v(j[1]), v(j[2]), v(j[3])]);
+            let r = |n: usize| *g.radius.get_unchecked(n);
+            ri = set([r(i[0]), r(i[1]), r(i[2]), r(i[3])]);
+            rj = set([r(j[0]), r(j[1]), r(j[2]), r(j[3])]);
+            let w = |n: usize| *g.omega.get_unchecked(n);
+            wi = set([w(i[0]), w(i[1]), w(i[2]), w(i[3])]);
+            wj = set([w(j[0]), w(j[1]), w(j[2]), w(j[3])]);
+            let s = |n: usize| &slots.get_unchecked(n).shear;
+            (sx, sy) = lanes_of([s(k[0]), s(k[1]), s(k[2]), s(k[3])]);
+        }
+        let radsum = set([c[0].radsum, c[1].radsum, c[2].radsum, c[3].radsum]);
+        let meff = set([c[0].meff, c[1].meff, c[2].meff, c[3].meff]);
+        let inv_rmin = set([c[0].inv_rmin, c[1].inv_rmin, c[2].inv_rmin, c[3].inv_rmin]);
 
         // the kinematics of the pair closure: r, v_i − v_j, wr
         let r = _mm256_sqrt_pd(rsq);

@@ -146,6 +146,15 @@ fn wrap_coord(v: f64, lo: f64, len: f64) -> f64 {
     if v >= lo && v < hi {
         return v;
     }
+    wrap_outside(v, lo, len)
+}
+
+/// [`wrap_coord`] of a coordinate outside the box (rare: out of line, so
+/// that the integration loop around the fast path keeps its registers).
+#[cold]
+#[inline(never)]
+fn wrap_outside(v: f64, lo: f64, len: f64) -> f64 {
+    let hi = lo + len;
     let mut w = lo + (v - lo).rem_euclid(len);
     if w >= hi {
         // rem_euclid of a tiny negative offset rounds up to len
