@@ -97,10 +97,6 @@ pub struct Contacts {
     indexed: Option<usize>,
     /// One slot per pair.
     pub slots: Vec<PairSlot>,
-    /// Per pair: the slot holds history or contact state (touching, or a
-    /// kept shear); false means it is in its reset state and an apart pair
-    /// needs no work. After a force evaluation it equals `touching()`.
-    active: Vec<bool>,
     /// Per pair: (r_i + r_j)², the contact test's threshold (apart from the
     /// other constants: it is all the distance pass reads).
     cut_sq: Vec<f64>,
@@ -112,10 +108,9 @@ pub struct Contacts {
     /// Per chunk of [`PAIR_CHUNK`] pairs: the largest second grain (the
     /// parallel gather skips chunks that cannot reach its grains).
     chunk_max_j: Vec<u32>,
-    /// Scratch of the distance pass: the touching pairs of this step, and
-    /// those that came apart (per parallel chunk: `PAIR_CHUNK + 1` each).
+    /// Scratch of the distance pass: the touching pairs of this step (per
+    /// parallel chunk: `PAIR_CHUNK + 1` each).
     hits: Vec<Hit>,
-    gone: Vec<u32>,
     /// The touching pairs and their forces of the last evaluation, per
     /// chunk (`touch[..n_touch]`; one chunk serially).
     touch: Vec<Touching>,
@@ -181,6 +176,19 @@ impl Contacts {
         self.indexed = None;
     }
 
+    /// Regroup the touching list into `chunks` lists, chunk c holding the
+    /// pairs `c·PAIR_CHUNK..(c + 1)·PAIR_CHUNK` (pair order is kept).
+    fn split_touching(&mut self, chunks: usize) {
+        let mut parts: Vec<Touching> = (0..chunks).map(|_| Touching::default()).collect();
+        for (k, o) in self.touching_forces() {
+            let t = &mut parts[(k / PAIR_CHUNK).min(chunks - 1)];
+            t.k.push(k as u32);
+            t.out.push(*o);
+        }
+        self.touch = parts;
+        self.n_touch = chunks;
+    }
+
     /// Make `t` the touching list (one chunk).
     fn set_touching(&mut self, t: Touching) {
         if self.touch.is_empty() {
@@ -192,7 +200,7 @@ impl Contacts {
     }
 
     /// Rebuild the per-pair constants, the grain-major offsets of the pair
-    /// list for `n` grains and the active flags from the slots. Called after
+    /// list for `n` grains. Called after
     /// every change of the pair list (rebuild, checkpoint restore).
     pub fn reindex(&mut self, radius: &[f64], mass: &[f64]) {
         let n = radius.len();
@@ -214,12 +222,6 @@ impl Contacts {
                 inv_rmin: 1.0 / radius[i].min(radius[j]),
             });
         }
-        self.active.clear();
-        self.active.extend(
-            self.slots
-                .iter()
-                .map(|s| s.touching() || s.shear != Vector::zeros()),
-        );
         self.first.clear();
         self.first.resize(n + 1, 0);
         for &(i, _) in &self.pairs {
@@ -912,67 +914,68 @@ fn pair_forces(
     }
 }
 
-/// The distance pass over `pairs[range]`: resets the slots of pairs that came
-/// apart (the only reset of the history in LAMMPS; LIGGGHTS 3.8, `keep_shear`,
-/// keeps the shear of a separated pair until the next rebuild, see
-/// [`Contacts::rebuild`]) and writes the touching ones (indices into
-/// `pairs`) to the start of `hits`; returns their number.
+/// The distance pass over a chunk of pairs: writes the touching ones
+/// (indices into `pairs`) to the start of `hits` and returns their number.
 #[inline(never)]
-#[allow(clippy::too_many_arguments)]
 fn distance_pass(
     x: &[Vector],
     geo: &Periodic,
     pairs: &[(u32, u32)],
     indexed: Option<usize>,
     cut_sq: &[f64],
-    slots: &mut [PairSlot],
-    active: &mut [bool],
-    keep_shear: bool,
     hits: &mut [Hit],
-    gone: &mut [u32],
 ) -> usize {
     // branch-free on the contact test (touching or not is data-dependent
     // and mispredicts): every candidate is written at the end of `hits`,
-    // which only advances for a touching one, and the same for the pairs
-    // that came apart (`hits` and `gone` hold one more than `pairs`)
-    assert!(hits.len() > pairs.len() && gone.len() > pairs.len());
+    // which only advances for a touching one (`hits` holds one more than
+    // `pairs`)
+    assert!(hits.len() > pairs.len());
     assert!(
         indexed.is_some_and(|n| n <= x.len()),
         "pair list not indexed for these grains"
     );
-    let (mut n, mut m) = (0, 0);
+    let mut n = 0;
     let image = MinImage::new(geo);
-    for (k, ((&(i, j), &cut), a)) in pairs.iter().zip(cut_sq).zip(active.iter_mut()).enumerate() {
+    for (k, (&(i, j), &cut)) in pairs.iter().zip(cut_sq).enumerate() {
         // SAFETY: i, j < `indexed` ≤ x.len() (checked by `Contacts::reindex`
-        // for this list, asserted above); n, m ≤ k < pairs.len() < the
-        // lengths of hits and gone (asserted above). The bounds checks cost
-        // ≈ 15% of this pass.
+        // for this list, asserted above); n ≤ k < pairs.len() < hits.len()
+        // (asserted above). The bounds checks cost ≈ 15% of this pass.
         let (xi, xj) = unsafe { (x.get_unchecked(i as usize), x.get_unchecked(j as usize)) };
         let (del, rsq) = image.delta_sq(xi, xj);
         // NaN counts as touching, so that the law propagates it to the monitor
         let touching = 1 - (rsq >= cut) as usize;
-        let was = *a as usize;
-        *a = touching != 0;
         let hit = Hit {
             k: k as u32,
             rsq,
             del,
         };
-        unsafe {
-            *hits.get_unchecked_mut(n) = hit;
-            *gone.get_unchecked_mut(m) = k as u32;
-        }
+        unsafe { *hits.get_unchecked_mut(n) = hit };
         n += touching;
-        m += was & (1 - touching);
-    }
-    for &k in &gone[..m] {
-        let slot = &mut slots[k as usize];
-        if !keep_shear {
-            slot.shear = Vector::zeros();
-        }
-        slot.start = NOT_TOUCHING;
     }
     n
+}
+
+/// Reset the slots of the pairs that came apart: those of the last
+/// evaluation's touching list `prev` (indices from `base`, the chunk's first
+/// pair) that are not among this pass's `hits`. This is the only reset of
+/// the history in LAMMPS; LIGGGHTS 3.8 (`keep_shear`) keeps a separated
+/// pair's shear until the next rebuild, see [`Contacts::rebuild`]. Both
+/// lists ascend, so a merge finds them (per contact, not per candidate).
+fn reset_gone(prev: &[u32], base: usize, hits: &[Hit], slots: &mut [PairSlot], keep_shear: bool) {
+    let mut h = 0;
+    for &p in prev {
+        let k = p as usize - base;
+        while h < hits.len() && (hits[h].k as usize) < k {
+            h += 1;
+        }
+        if h == hits.len() || hits[h].k as usize != k {
+            let slot = &mut slots[k];
+            if !keep_shear {
+                slot.shear = Vector::zeros();
+            }
+            slot.start = NOT_TOUCHING;
+        }
+    }
 }
 
 /// The contact law over the hits of one chunk of pairs (`base`: the index
@@ -1088,29 +1091,27 @@ where
         let chunks = c.pairs.len().div_ceil(PAIR_CHUNK);
         if c.hits.len() < chunks * per {
             c.hits.resize(chunks * per, Hit::default());
-            c.gone.resize(chunks * per, 0);
         }
-        if c.touch.len() < chunks {
-            c.touch.resize_with(chunks, Touching::default);
+        // each chunk finds the pairs that came apart in its own part of the
+        // last touching list: split a single list (after a rebuild, a
+        // restore or a serial step) by chunk
+        if c.n_touch != chunks {
+            c.split_touching(chunks);
         }
-        c.n_touch = chunks;
         deepest = c
             .pairs
             .par_chunks(PAIR_CHUNK)
             .zip(c.cut_sq.par_chunks(PAIR_CHUNK))
             .zip(c.consts.par_chunks(PAIR_CHUNK))
             .zip(c.slots.par_chunks_mut(PAIR_CHUNK))
-            .zip(c.active.par_chunks_mut(PAIR_CHUNK))
             .zip(c.hits.par_chunks_mut(per))
-            .zip(c.gone.par_chunks_mut(per))
             .zip(c.touch.par_iter_mut())
             .enumerate()
             .map(
-                |(ci, (((((((pairs, cut_sq), consts), slots), active), hits), gone), touch))| {
-                    let nh = distance_pass(
-                        &gr.x, &geo, pairs, indexed, cut_sq, slots, active, keep_shear, hits, gone,
-                    );
+                |(ci, (((((pairs, cut_sq), consts), slots), hits), touch))| {
+                    let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, hits);
                     let base = ci * PAIR_CHUNK;
+                    reset_gone(&touch.k, base, &hits[..nh], slots, keep_shear);
                     law_pass(
                         gr,
                         base,
@@ -1133,25 +1134,13 @@ where
         // (the same sums in the same order as the parallel gather)
         if c.hits.len() <= c.pairs.len() {
             c.hits.resize(c.pairs.len() + 1, Hit::default());
-            c.gone.resize(c.pairs.len() + 1, 0);
         }
-        if c.touch.is_empty() {
-            c.touch.push(Touching::default());
+        if c.n_touch != 1 {
+            c.split_touching(1);
         }
-        c.n_touch = 1;
-        let nh = distance_pass(
-            &gr.x,
-            &geo,
-            &c.pairs,
-            c.indexed,
-            &c.cut_sq,
-            &mut c.slots,
-            &mut c.active,
-            keep_shear,
-            &mut c.hits,
-            &mut c.gone,
-        );
+        let nh = distance_pass(&gr.x, &geo, &c.pairs, c.indexed, &c.cut_sq, &mut c.hits);
         let touch = &mut c.touch[0];
+        reset_gone(&touch.k, 0, &c.hits[..nh], &mut c.slots, keep_shear);
         deepest = law_pass(
             gr,
             0,
@@ -1370,7 +1359,6 @@ mod tests {
         };
         c.slots[3].start = 5;
         c.reindex(&vec![0.5; n], &vec![1.0; n]);
-        assert!(c.active[3] && c.active.iter().filter(|a| **a).count() == 1);
         for g in 0..n {
             let as_first: Vec<usize> = (c.first[g] as usize..c.first[g + 1] as usize).collect();
             let expect: Vec<usize> = (0..c.pairs.len())
@@ -1385,6 +1373,59 @@ mod tests {
 
     /// A rebuild keeps the history and last forces of the touching pairs
     /// under their new indices, in pair order.
+    #[test]
+    fn pairs_that_came_apart_are_those_of_the_last_list_not_hit_now() {
+        let touched = PairSlot {
+            shear: Vector::new(1e-3, -2e-3),
+            start: 4,
+        };
+        let hit = |k: u32| Hit {
+            k,
+            ..Hit::default()
+        };
+        // chunk from pair 100: last touching 101, 103, 104, 107; now 103, 105, 107
+        let prev = [101, 103, 104, 107];
+        let hits = [hit(3), hit(5), hit(7)];
+        for keep_shear in [false, true] {
+            let mut slots = vec![touched; 8];
+            reset_gone(&prev, 100, &hits, &mut slots, keep_shear);
+            for (k, s) in slots.iter().enumerate() {
+                let reset = k == 1 || k == 4;
+                assert_eq!(s.start == NOT_TOUCHING, reset, "slot {k}");
+                let kept = !reset || keep_shear;
+                assert_eq!(s.shear == touched.shear, kept, "shear of {k}");
+            }
+        }
+    }
+
+    #[test]
+    fn touching_list_splits_by_chunk_in_pair_order() {
+        let mut c = Contacts::default();
+        let ks = [
+            3,
+            PAIR_CHUNK as u32 - 1,
+            PAIR_CHUNK as u32,
+            3 * PAIR_CHUNK as u32 + 2,
+        ];
+        c.set_touching(Touching {
+            k: ks.to_vec(),
+            out: ks
+                .iter()
+                .map(|&k| ContactForce {
+                    normal: k as f64,
+                    ..ContactForce::default()
+                })
+                .collect(),
+        });
+        c.split_touching(4);
+        assert_eq!(
+            c.touch.iter().map(|t| t.k.len()).collect::<Vec<_>>(),
+            [2, 1, 0, 1]
+        );
+        let back: Vec<(usize, f64)> = c.touching_forces().map(|(k, o)| (k, o.normal)).collect();
+        assert_eq!(back, ks.map(|k| (k as usize, k as f64)));
+    }
+
     #[test]
     fn rebuild_carries_touching_pairs_and_their_forces() {
         let mut c = Contacts {
