@@ -546,6 +546,10 @@ impl System {
                          t: &mut [f64]| {
             let hi = lo + x.len();
             let (dtfm, dtir, x0) = (&dtfm[lo..hi], &dtir[lo..hi], &x0[lo..hi]);
+            // the constants by value: read through the closure's references,
+            // they were loaded again for every grain
+            let (geo, dt, ylo, yhi) = (geo, dt, ylo, yhi);
+            let escaped = |x: &Vector| !(x.x + x.y).is_finite() | !(x.y >= ylo && x.y <= yhi);
             let mut moved: f64 = 0.0;
             let mut bad = false;
             for ((((x, v), w), (f, t)), ((&dtfm, &dtir), x0)) in x
