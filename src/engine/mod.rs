@@ -5,6 +5,7 @@
 
 pub mod checkpoint;
 pub mod contact;
+mod drift;
 #[cfg(target_arch = "x86_64")]
 mod hooke_x4;
 pub mod init;
@@ -524,20 +525,16 @@ impl System {
         let c = &self.consts;
         let x0 = &self.x_at_build;
         let nf = c.n_free;
-        // fix nve/sphere disc, one pass per free grain: the half kick, then
-        // its force and torque are spent and zeroed for the coming
-        // evaluation, then the drift fused with the rebuild test's
-        // displacement (min image from the build position); the largest
-        // squared displacement is a max that ignores NaN, the same in any
-        // order
+        // fix nve/sphere disc, one pass per free grain (drift.rs): half
+        // kick, zeroed force and torque, drift, wrap, the rebuild test's
+        // displacement and the monitor's position test
         let (dtfm, dtir) = (&c.dtfm[..nf], &c.dtirotate[..nf]);
         let (ylo, yhi) = self
             .params
             .bounds_y
             .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-        // the monitor's per-step test, fused: a position that is not finite
-        // or outside a bounded box
-        let escaped = |x: &Vector| !(x.x + x.y).is_finite() | !(x.y >= ylo && x.y <= yhi);
+        let drift = drift::Drift { geo, dt, ylo, yhi };
+        let escaped = |x: &Vector| drift.escaped(x);
         let integrate = |lo: usize,
                          x: &mut [Vector],
                          v: &mut [Vector],
@@ -545,30 +542,16 @@ impl System {
                          f: &mut [Vector],
                          t: &mut [f64]| {
             let hi = lo + x.len();
-            let (dtfm, dtir, x0) = (&dtfm[lo..hi], &dtir[lo..hi], &x0[lo..hi]);
-            // the constants by value: read through the closure's references,
-            // they were loaded again for every grain
-            let (geo, dt, ylo, yhi) = (geo, dt, ylo, yhi);
-            let escaped = |x: &Vector| !(x.x + x.y).is_finite() | !(x.y >= ylo && x.y <= yhi);
-            let mut moved: f64 = 0.0;
-            let mut bad = false;
-            for ((((x, v), w), (f, t)), ((&dtfm, &dtir), x0)) in x
-                .iter_mut()
-                .zip(v.iter_mut())
-                .zip(w.iter_mut())
-                .zip(f.iter_mut().zip(t.iter_mut()))
-                .zip(dtfm.iter().zip(dtir).zip(x0))
-            {
-                half_kick(v, w, f, *t, dtfm, dtir);
-                *f = Vector::zeros();
-                *t = 0.0;
-                *x += *v * dt;
-                geo.wrap(x);
-                let d = geo.delta(x, x0).norm_squared();
-                moved = if d > moved { d } else { moved };
-                bad |= escaped(x);
-            }
-            (moved, bad)
+            drift.run(drift::Part {
+                x,
+                v,
+                w,
+                f,
+                t,
+                dtfm: &dtfm[lo..hi],
+                dtir: &dtir[lo..hi],
+                x0: &x0[lo..hi],
+            })
         };
         let keep_larger =
             |a: (f64, bool), d: (f64, bool)| (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1);
@@ -788,7 +771,18 @@ impl Finish<'_> {
     ) -> f64 {
         let hi = (lo + f.len()).min(self.n_free).max(lo);
         let mut deepest = 0.0;
-        for l in 0..hi - lo {
+        let mut from = 0;
+        #[cfg(target_arch = "x86_64")]
+        if let (None, Some((dtfm, dtir))) = (self.walls, self.kick) {
+            if is_x86_feature_detected!("avx2") {
+                let n = hi - lo;
+                let (f, t, v, w) = (&mut f[..n], &mut t[..n], &mut v[..n], &mut w[..n]);
+                let (m, dtfm, dtir) = (&gr.mass[lo..hi], &dtfm[lo..hi], &dtir[lo..hi]);
+                // SAFETY: AVX2 is present; every slice has length n
+                from = unsafe { drift::gravity_kick_avx2(self.gravity, m, dtfm, dtir, f, t, v, w) };
+            }
+        }
+        for l in from..hi - lo {
             let i = lo + l;
             let (fi, ti, vi, wi) = (&mut f[l], &mut t[l], &mut v[l], &mut w[l]);
             if let Some(gmag) = self.gravity {

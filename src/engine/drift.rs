@@ -1,0 +1,422 @@
+//! The free grains' pass before the forces (`fix nve/sphere` disc, first
+//! half): the half kick, then force and torque are spent and zeroed for the
+//! coming evaluation, then the drift, the wrap into the box, the rebuild
+//! test's displacement from the build position and the monitor's position
+//! test. The largest squared displacement is a max that ignores NaN, the
+//! same in any order.
+//!
+//! On x86-64 with AVX2 two grains share each register (a `Vector` is two
+//! contiguous f64, so the x, v and f arrays load as they lie); each lane
+//! performs the scalar pass's IEEE operations in its order, so the bits are
+//! the same (`tests::two_lanes_give_the_scalar_pass_to_the_bit`). A pair
+//! with a coordinate outside the box takes the scalar wrap.
+
+use super::neighbor::Periodic;
+use crate::math::Vector;
+
+/// The constants of the pass.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Drift {
+    pub geo: Periodic,
+    pub dt: f64,
+    /// y bounds of the monitor's position test (±∞ if unbounded).
+    pub ylo: f64,
+    pub yhi: f64,
+}
+
+/// One part of the free grains: `x, v, w, f, t` are updated, the per-grain
+/// half-kick constants `dtfm, dtir` and the build positions `x0` read; all
+/// of one length.
+pub(super) struct Part<'a> {
+    pub x: &'a mut [Vector],
+    pub v: &'a mut [Vector],
+    pub w: &'a mut [f64],
+    pub f: &'a mut [Vector],
+    pub t: &'a mut [f64],
+    pub dtfm: &'a [f64],
+    pub dtir: &'a [f64],
+    pub x0: &'a [Vector],
+}
+
+// the two-lane loads read a slice of vectors as contiguous f64
+const _: () = assert!(std::mem::size_of::<Vector>() == 16);
+
+impl Drift {
+    /// The monitor's per-step test: a position that is not finite or
+    /// outside a bounded box.
+    #[inline(always)]
+    pub fn escaped(&self, x: &Vector) -> bool {
+        !(x.x + x.y).is_finite() | !(x.y >= self.ylo && x.y <= self.yhi)
+    }
+
+    /// The pass over `p`: returns the largest squared displacement from the
+    /// build positions and whether a grain escaped.
+    pub fn run(&self, p: Part) -> (f64, bool) {
+        let n = p.x.len();
+        assert!(
+            [p.v.len(), p.w.len(), p.f.len(), p.t.len()]
+                .iter()
+                .chain(&[p.dtfm.len(), p.dtir.len(), p.x0.len()])
+                .all(|&l| l == n),
+            "integration part of unequal lengths"
+        );
+        #[cfg(target_arch = "x86_64")]
+        if is_x86_feature_detected!("avx2") {
+            // SAFETY: AVX2 is present and the lengths are equal (asserted)
+            return unsafe { self.run_avx2(p) };
+        }
+        self.scalar(p, 0, (0.0, false))
+    }
+
+    /// Grains `from..` of `p`, continuing `(moved, bad)`.
+    fn scalar(&self, p: Part, from: usize, (mut moved, mut bad): (f64, bool)) -> (f64, bool) {
+        let (geo, dt) = (self.geo, self.dt);
+        let Part {
+            x,
+            v,
+            w,
+            f,
+            t,
+            dtfm,
+            dtir,
+            x0,
+        } = p;
+        for ((((x, v), w), (f, t)), ((&dtfm, &dtir), x0)) in x[from..]
+            .iter_mut()
+            .zip(&mut v[from..])
+            .zip(&mut w[from..])
+            .zip(f[from..].iter_mut().zip(&mut t[from..]))
+            .zip(dtfm[from..].iter().zip(&dtir[from..]).zip(&x0[from..]))
+        {
+            super::half_kick(v, w, f, *t, dtfm, dtir);
+            *f = Vector::zeros();
+            *t = 0.0;
+            *x += *v * dt;
+            geo.wrap(x);
+            let d = geo.delta(x, x0).norm_squared();
+            moved = if d > moved { d } else { moved };
+            bad |= self.escaped(x);
+        }
+        (moved, bad)
+    }
+
+    /// Two grains per AVX2 register, the odd one scalar.
+    ///
+    /// # Safety
+    ///
+    /// AVX2 is present; all slices of `p` have one length.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn run_avx2(&self, p: Part) -> (f64, bool) {
+        use std::arch::x86_64::*;
+        let n = p.x.len();
+        let geo = self.geo;
+        let (xp, vp, fp) = (
+            p.x.as_mut_ptr() as *mut f64,
+            p.v.as_mut_ptr() as *mut f64,
+            p.f.as_mut_ptr() as *mut f64,
+        );
+        let x0p = p.x0.as_ptr() as *const f64;
+        let (wp, tp) = (p.w.as_mut_ptr(), p.t.as_mut_ptr());
+        let (dtfmp, dtirp) = (p.dtfm.as_ptr(), p.dtir.as_ptr());
+        let pair = |a: f64, b: f64| _mm256_set_pd(b, a, b, a);
+        let dt = _mm256_set1_pd(self.dt);
+        // the wrap's fast test (Periodic::wrap): x in [0, lx), a periodic y
+        // in [ylo, ylo + ly); a non-periodic y is never wrapped, and only a
+        // non-finite one fails (−∞, ∞) and takes the scalar path, which
+        // leaves it as it is
+        let (ylo, yhi, hy, ly) = if geo.periodic_y {
+            (geo.ylo, geo.ylo + geo.ly, 0.5 * geo.ly, geo.ly)
+        } else {
+            (f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY, 0.0)
+        };
+        let (lo, hi) = (pair(0.0, ylo), pair(0.0 + geo.lx, yhi));
+        // the minimum image of MinImage, per lane
+        let (half, len) = (pair(0.5 * geo.lx, hy), pair(geo.lx, ly));
+        let sign = _mm256_set1_pd(-0.0);
+        let (nhalf, nlen) = (_mm256_xor_pd(half, sign), _mm256_xor_pd(len, sign));
+        let (elo, ehi) = (_mm256_set1_pd(self.ylo), _mm256_set1_pd(self.yhi));
+        let fmax = _mm256_set1_pd(f64::MAX);
+        let zero = _mm256_setzero_pd();
+        let mut moved = zero;
+        let mut bad = false;
+        for b in 0..n / 2 {
+            let (o, s) = (4 * b, 2 * b);
+            // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
+            unsafe {
+                let d4 = spread(dtfmp.add(s));
+                let f = _mm256_loadu_pd(fp.add(o));
+                let v = _mm256_add_pd(_mm256_loadu_pd(vp.add(o)), _mm256_mul_pd(f, d4));
+                _mm256_storeu_pd(vp.add(o), v);
+                let t = _mm_loadu_pd(tp.add(s));
+                let w = _mm_add_pd(
+                    _mm_loadu_pd(wp.add(s)),
+                    _mm_mul_pd(_mm_loadu_pd(dtirp.add(s)), t),
+                );
+                _mm_storeu_pd(wp.add(s), w);
+                _mm256_storeu_pd(fp.add(o), zero);
+                _mm_storeu_pd(tp.add(s), _mm_setzero_pd());
+                let mut x = _mm256_add_pd(_mm256_loadu_pd(xp.add(o)), _mm256_mul_pd(v, dt));
+                let inside = _mm256_and_pd(
+                    _mm256_cmp_pd::<_CMP_GE_OQ>(x, lo),
+                    _mm256_cmp_pd::<_CMP_LT_OQ>(x, hi),
+                );
+                _mm256_storeu_pd(xp.add(o), x);
+                if _mm256_movemask_pd(inside) != 0b1111 {
+                    geo.wrap(&mut *(xp.add(o) as *mut Vector));
+                    geo.wrap(&mut *(xp.add(o + 2) as *mut Vector));
+                    x = _mm256_loadu_pd(xp.add(o));
+                }
+                let d = _mm256_sub_pd(x, _mm256_loadu_pd(x0p.add(o)));
+                let shift = _mm256_or_pd(
+                    _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, half), len),
+                    _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d, nhalf), nlen),
+                );
+                let d = _mm256_sub_pd(d, shift);
+                let sq = _mm256_mul_pd(d, d);
+                let rsq = _mm256_hadd_pd(sq, sq);
+                moved = _mm256_blendv_pd(moved, rsq, _mm256_cmp_pd::<_CMP_GT_OQ>(rsq, moved));
+                // escaped: x + y not finite (|x + y| ≤ MAX fails), or y out
+                // of the monitor's bounds (lanes 1 and 3 hold y)
+                let sum = _mm256_hadd_pd(x, x);
+                let good = _mm256_and_pd(
+                    _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_andnot_pd(sign, sum), fmax),
+                    _mm256_and_pd(
+                        _mm256_cmp_pd::<_CMP_GE_OQ>(x, elo),
+                        _mm256_cmp_pd::<_CMP_LE_OQ>(x, ehi),
+                    ),
+                );
+                bad |= _mm256_movemask_pd(good) & 0b1010 != 0b1010;
+            }
+        }
+        let mut lanes = [0.0; 4];
+        // SAFETY: four f64
+        unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), moved) };
+        let m = lanes
+            .iter()
+            .fold(0.0, |m: f64, &d| if d > m { d } else { m });
+        self.scalar(p, n / 2 * 2, (m, bad))
+    }
+}
+
+/// Lanes (a, a, b, b) from the two f64 at `p`.
+///
+/// # Safety
+///
+/// AVX2 is present; `p` points to two readable f64.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+unsafe fn spread(p: *const f64) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    // SAFETY: the caller's
+    unsafe { _mm256_permute4x64_pd::<0x50>(_mm256_castpd128_pd256(_mm_loadu_pd(p))) }
+}
+
+/// The free grains' end of a force evaluation without walls, two grains
+/// per AVX2 register: gravity (`f.y += m·(−g)`, x untouched), then the
+/// final half kick, the scalar [`Finish`](super::Finish)'s operations in
+/// its order; returns the number of grains done (the odd one is left to
+/// the scalar loop).
+///
+/// # Safety
+///
+/// AVX2 is present; all slices have one length.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn gravity_kick_avx2(
+    gravity: Option<f64>,
+    mass: &[f64],
+    dtfm: &[f64],
+    dtir: &[f64],
+    f: &mut [Vector],
+    t: &mut [f64],
+    v: &mut [Vector],
+    w: &mut [f64],
+) -> usize {
+    use std::arch::x86_64::*;
+    let n = f.len();
+    let (fp, vp) = (f.as_mut_ptr() as *mut f64, v.as_mut_ptr() as *mut f64);
+    let (tp, wp) = (t.as_ptr(), w.as_mut_ptr());
+    let neg_g = _mm256_set1_pd(-gravity.unwrap_or(0.0));
+    for b in 0..n / 2 {
+        let (o, s) = (4 * b, 2 * b);
+        // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
+        unsafe {
+            let mut f4 = _mm256_loadu_pd(fp.add(o));
+            if gravity.is_some() {
+                let g = _mm256_add_pd(f4, _mm256_mul_pd(spread(mass.as_ptr().add(s)), neg_g));
+                // y lanes only: adding +0 to an x of −0 would change it
+                f4 = _mm256_blend_pd::<0b1010>(f4, g);
+                _mm256_storeu_pd(fp.add(o), f4);
+            }
+            let v4 = _mm256_add_pd(
+                _mm256_loadu_pd(vp.add(o)),
+                _mm256_mul_pd(f4, spread(dtfm.as_ptr().add(s))),
+            );
+            _mm256_storeu_pd(vp.add(o), v4);
+            let w2 = _mm_add_pd(
+                _mm_loadu_pd(wp.add(s)),
+                _mm_mul_pd(_mm_loadu_pd(dtir.as_ptr().add(s)), _mm_loadu_pd(tp.add(s))),
+            );
+            _mm_storeu_pd(wp.add(s), w2);
+        }
+    }
+    n / 2 * 2
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::vector;
+    use crate::rng::SplitMix64;
+
+    /// Random grains, some about to leave the box on either side or far
+    /// outside it, one NaN: positions, velocities, spins, the displacement
+    /// and the escape flag agree with the scalar pass to the bit.
+    #[test]
+    fn two_lanes_give_the_scalar_pass_to_the_bit() {
+        #[cfg(target_arch = "x86_64")]
+        if !is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: the two-lane pass never runs here");
+            return;
+        }
+        let mut rng = SplitMix64::new(5);
+        let n = 301;
+        let lx = 20.0;
+        let x: Vec<Vector> = (0..n)
+            .map(|k| match k % 50 {
+                7 => vector(-1e-17, 3.0),
+                8 => vector(lx - 1e-15, 3.0),
+                9 => vector(3.0 * lx + 0.5, 3.0),
+                10 => vector(f64::NAN, 1.0),
+                11 => vector(2.0, -40.0),
+                _ => vector(rng.range(-0.5, lx + 0.5), rng.range(-1.0, 11.0)),
+            })
+            .collect();
+        let x0: Vec<Vector> = x
+            .iter()
+            .map(|x| x + vector(rng.range(-0.2, 0.2), rng.range(-0.2, 0.2)))
+            .collect();
+        let v: Vec<Vector> = (0..n)
+            .map(|_| vector(rng.range(-9.0, 9.0), rng.range(-9.0, 9.0)))
+            .collect();
+        let f: Vec<Vector> = (0..n)
+            .map(|_| vector(rng.range(-1e3, 1e3), rng.range(-1e3, 1e3)))
+            .collect();
+        let w: Vec<f64> = (0..n).map(|_| rng.range(-30.0, 30.0)).collect();
+        let t: Vec<f64> = (0..n).map(|_| rng.range(-50.0, 50.0)).collect();
+        let dtfm: Vec<f64> = (0..n).map(|_| rng.range(1e-5, 1e-4)).collect();
+        let dtir: Vec<f64> = (0..n).map(|_| rng.range(1e-4, 1e-3)).collect();
+        for periodic_y in [false, true] {
+            for (ylo, yhi) in [(f64::NEG_INFINITY, f64::INFINITY), (-20.0, 30.0)] {
+                let k = Drift {
+                    geo: Periodic {
+                        lx,
+                        ly: 10.0,
+                        ylo: 0.0,
+                        periodic_y,
+                    },
+                    dt: 1e-3,
+                    ylo,
+                    yhi,
+                };
+                let run = |vector_path: bool| {
+                    let (mut x, mut v, mut w, mut f, mut t) =
+                        (x.clone(), v.clone(), w.clone(), f.clone(), t.clone());
+                    let part = Part {
+                        x: &mut x,
+                        v: &mut v,
+                        w: &mut w,
+                        f: &mut f,
+                        t: &mut t,
+                        dtfm: &dtfm,
+                        dtir: &dtir,
+                        x0: &x0,
+                    };
+                    let r = if vector_path {
+                        k.run(part)
+                    } else {
+                        k.scalar(part, 0, (0.0, false))
+                    };
+                    (r, x, v, w, f, t)
+                };
+                let (a, b) = (run(false), run(true));
+                let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
+                    v.iter().map(|v| (v.x.to_bits(), v.y.to_bits())).collect()
+                };
+                assert_eq!(a.0 .0.to_bits(), b.0 .0.to_bits(), "moved");
+                assert_eq!(a.0 .1, b.0 .1, "escaped");
+                // the NaN grain leaves the rest alone
+                let finite = |v: &[Vector]| {
+                    bits(v)
+                        .into_iter()
+                        .enumerate()
+                        .filter(|(k, _)| k % 50 != 10)
+                        .collect::<Vec<_>>()
+                };
+                assert_eq!(finite(&a.1), finite(&b.1), "positions");
+                assert_eq!(bits(&a.2), bits(&b.2), "velocities");
+                let sb = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(sb(&a.3), sb(&b.3), "spins");
+                assert_eq!(bits(&a.4), bits(&b.4));
+                assert_eq!(sb(&a.5), sb(&b.5));
+                assert!(a.0 .1, "the NaN and the far grain escape");
+            }
+        }
+    }
+
+    #[test]
+    fn two_lane_gravity_and_kick_are_the_scalar_ones_to_the_bit() {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if !is_x86_feature_detected!("avx2") {
+                return;
+            }
+            let mut rng = SplitMix64::new(9);
+            let n = 37;
+            let r = |rng: &mut SplitMix64, a: f64| rng.range(-a, a);
+            let mass: Vec<f64> = (0..n).map(|_| rng.range(0.5, 2.0)).collect();
+            let dtfm: Vec<f64> = (0..n).map(|_| rng.range(1e-5, 1e-4)).collect();
+            let dtir: Vec<f64> = (0..n).map(|_| rng.range(1e-4, 1e-3)).collect();
+            let mut f: Vec<Vector> = (0..n)
+                .map(|_| vector(r(&mut rng, 1e3), r(&mut rng, 1e3)))
+                .collect();
+            f[3].x = -0.0;
+            let t: Vec<f64> = (0..n).map(|_| r(&mut rng, 50.0)).collect();
+            let v: Vec<Vector> = (0..n)
+                .map(|_| vector(r(&mut rng, 9.0), r(&mut rng, 9.0)))
+                .collect();
+            let w: Vec<f64> = (0..n).map(|_| r(&mut rng, 30.0)).collect();
+            for gravity in [None, Some(1.0), Some(9.81)] {
+                let (mut fs, mut vs, mut ws) = (f.clone(), v.clone(), w.clone());
+                for i in 0..n {
+                    if let Some(g) = gravity {
+                        fs[i].y += mass[i] * -g;
+                    }
+                    crate::engine::half_kick(
+                        &mut vs[i], &mut ws[i], &fs[i], t[i], dtfm[i], dtir[i],
+                    );
+                }
+                let (mut fv, mut vv, mut wv, mut tv) = (f.clone(), v.clone(), w.clone(), t.clone());
+                let done = unsafe {
+                    gravity_kick_avx2(
+                        gravity, &mass, &dtfm, &dtir, &mut fv, &mut tv, &mut vv, &mut wv,
+                    )
+                };
+                assert_eq!(done, n - 1);
+                let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
+                    v[..done]
+                        .iter()
+                        .map(|v| (v.x.to_bits(), v.y.to_bits()))
+                        .collect()
+                };
+                assert_eq!(bits(&fs), bits(&fv), "forces, gravity {gravity:?}");
+                assert_eq!(bits(&vs), bits(&vv), "velocities");
+                let sb = |s: &[f64]| s[..done].iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(sb(&ws), sb(&wv), "spins");
+            }
+        }
+    }
+}
