@@ -47,7 +47,7 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
     for _ in 0..20_000 {
         sys.step();
         for (k, &every) in intervals.iter().enumerate() {
-            if sys.step % every == 0 {
+            if sys.step.is_multiple_of(every) {
                 let snap = Snapshot::from_system(&sys);
                 exact[k].push(&snap);
                 rec[k].push(&without_ages(snap));
@@ -58,7 +58,7 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
     // steps (spanning t_c); only the samples enter the statistics.
     let burst_steps = |s: u64| {
         let back = (500 - s % 500) % 500;
-        back % 10 == 0 && back / 10 < 6
+        back.is_multiple_of(10) && back / 10 < 6
     };
     let mut burst_settings = settings;
     burst_settings.sample_every = Some(500);

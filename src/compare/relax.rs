@@ -119,7 +119,7 @@ mod tests {
                 let windows: Vec<serde_json::Value> = (0..40)
                     .map(|w| {
                         let t = 0.125 + 0.25 * w as f64;
-                        let noise = if (w + seed as usize) % 2 == 0 { 0.01 } else { -0.01 };
+                        let noise = if (w + seed as usize).is_multiple_of(2) { 0.01 } else { -0.01 };
                         json!({"t": t, "rho": rho + (prev - rho) * (-t / tau).exp() + noise, "err": 0.01})
                     })
                     .collect();

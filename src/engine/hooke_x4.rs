@@ -19,8 +19,9 @@
 use std::arch::x86_64::*;
 
 use super::contact::ContactForce;
+use super::distance::Hits;
 use super::state::Grains;
-use super::{max_nan, Hit, PairConst, PairSlot, NOT_TOUCHING};
+use super::{max_nan, PairConst, PairSlot, NOT_TOUCHING};
 use crate::math::Vector;
 use crate::scene::ContactParams;
 
@@ -48,6 +49,15 @@ fn lanes_of(v: [&Vector; 4]) -> (__m256d, __m256d) {
     (_mm256_unpacklo_pd(ac, bd), _mm256_unpackhi_pd(ac, bd))
 }
 
+/// Four f64 as lanes.
+#[target_feature(enable = "avx2")]
+#[inline]
+fn lanes4(s: &[f64]) -> __m256d {
+    assert!(s.len() >= 4);
+    // SAFETY: four readable f64
+    unsafe { _mm256_loadu_pd(s.as_ptr()) }
+}
+
 /// The four lanes of `v`.
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -72,14 +82,14 @@ fn select(m: __m256d, a: __m256d, b: __m256d) -> __m256d {
     _mm256_blendv_pd(a, b, m)
 }
 
-/// The contact law for `hits[..4 q]` (q = hits.len() / 4), written to
+/// The contact law for hits `..4 q` (q = hits.len() / 4), written to
 /// `out[..4 q]` with the pairs' shear history updated and `start` set for
 /// new contacts; returns the number done and the deepest overlap / smaller
 /// radius of them, NaN first (as [`max_nan`] over them in order).
 ///
 /// # Safety
 ///
-/// The CPU has AVX2 ([`available`]); every `hits[n].k` is below
+/// The CPU has AVX2 ([`available`]); every `hits.k[n]` is below
 /// `pairs.len()` = `consts.len()` = `slots.len()`; every index in `pairs`
 /// is below the length of each of `g.v`, `g.omega`, `g.radius`; `out` is
 /// at least as long as `hits`.
@@ -93,7 +103,7 @@ pub(super) unsafe fn hooke_law_x4(
     pairs: &[(u32, u32)],
     consts: &[PairConst],
     slots: &mut [PairSlot],
-    hits: &[Hit],
+    hits: Hits,
     out: &mut [ContactForce],
 ) -> (usize, f64) {
     let blocks = hits.len() / 4;
@@ -105,14 +115,13 @@ pub(super) unsafe fn hooke_law_x4(
     let (mu, dtv) = (_mm256_set1_pd(p.mu), _mm256_set1_pd(dt));
     let mut deepest = 0.0;
     for b in 0..blocks {
-        let h = &hits[4 * b..4 * b + 4];
         // (plain loops: closures would not inherit this function's AVX2
         // and stay out of line)
         let mut k = [0; 4];
         let (mut i, mut j) = ([0; 4], [0; 4]);
         let mut c = [&consts[0]; 4];
         for l in 0..4 {
-            k[l] = h[l].k as usize;
+            k[l] = hits.k[4 * b + l] as usize;
             // SAFETY (all unchecked reads): the bounds of this function's contract
             unsafe {
                 let &(a, b) = pairs.get_unchecked(k[l]);
@@ -124,8 +133,12 @@ pub(super) unsafe fn hooke_law_x4(
                 }
             }
         }
-        let (dx, dy) = lanes_of([&h[0].del, &h[1].del, &h[2].del, &h[3].del]);
-        let rsq = set([h[0].rsq, h[1].rsq, h[2].rsq, h[3].rsq]);
+        // the hit columns load as they lie
+        let (dx, dy, rsq) = (
+            lanes4(&hits.dx[4 * b..4 * b + 4]),
+            lanes4(&hits.dy[4 * b..4 * b + 4]),
+            lanes4(&hits.rsq[4 * b..4 * b + 4]),
+        );
         let (vix, viy, vjx, vjy, ri, rj, wi, wj, sx, sy);
         unsafe {
             let v = |n: usize| g.v.get_unchecked(n);
@@ -255,6 +268,7 @@ pub(super) unsafe fn hooke_law_x4(
 mod tests {
     use super::*;
     use crate::engine::contact::{hooke_history, PairState};
+    use crate::engine::distance::{Hit, HitList};
     use crate::engine::lammps_kinematics;
     use crate::engine::state::Group;
     use crate::math::vector;
@@ -339,6 +353,12 @@ mod tests {
                 start: if k % 3 == 0 { NOT_TOUCHING } else { 5 },
             })
             .collect();
+        let cols = HitList {
+            k: hits.iter().map(|h| h.k).collect(),
+            dx: hits.iter().map(|h| h.del.x).collect(),
+            dy: hits.iter().map(|h| h.del.y).collect(),
+            rsq: hits.iter().map(|h| h.rsq).collect(),
+        };
         let mut slid = 0;
         for (mu, limit) in [(0.5, false), (0.1, true), (1e-3, false)] {
             let p = ContactParams {
@@ -388,7 +408,12 @@ mod tests {
                     &pairs,
                     &consts,
                     &mut slots_v,
-                    &hits,
+                    Hits {
+                        k: &cols.k,
+                        dx: &cols.dx,
+                        dy: &cols.dy,
+                        rsq: &cols.rsq,
+                    },
                     &mut out_v,
                 )
             };

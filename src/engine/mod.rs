@@ -5,6 +5,7 @@
 
 pub mod checkpoint;
 pub mod contact;
+mod distance;
 mod drift;
 #[cfg(target_arch = "x86_64")]
 mod hooke_x4;
@@ -19,7 +20,8 @@ use crate::math::{Vector, INERTIA_FACTOR};
 use crate::scene::ContactModel;
 use crate::scene::{ContactParams, Drive, Plate, Scene, Walls};
 use contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
-use neighbor::{MinImage, Periodic};
+use distance::{distance_pass, Hit, HitCols, HitList, Hits};
+use neighbor::Periodic;
 pub use state::{Grains, Group};
 
 /// Pairs below this count are evaluated serially (rayon overhead); the
@@ -111,7 +113,7 @@ pub struct Contacts {
     chunk_max_j: Vec<u32>,
     /// Scratch of the distance pass: the touching pairs of this step (per
     /// parallel chunk: `PAIR_CHUNK + 1` each).
-    hits: Vec<Hit>,
+    hits: HitList,
     /// The touching pairs and their forces of the last evaluation, per
     /// chunk (`touch[..n_touch]`; one chunk serially).
     touch: Vec<Touching>,
@@ -841,15 +843,6 @@ fn lammps_kinematics(k: &PairConst, s: &PairState, h: &Hit) -> Kinematics {
 /// the same bits as the scalar law).
 type FourLanes = Option<(ContactParams, f64, u64)>;
 
-/// A candidate pair found touching by the distance pass of
-/// [`pair_forces`]: its index and branch vector.
-#[derive(Debug, Clone, Copy, Default)]
-struct Hit {
-    k: u32,
-    rsq: f64,
-    del: Vector,
-}
-
 /// Pair forces; returns the largest overlap / smaller radius of the touching pairs.
 ///
 /// Two passes over the candidates: a tight distance pass that resets the
@@ -912,61 +905,20 @@ fn pair_forces(
     }
 }
 
-/// The distance pass over a chunk of pairs: writes the touching ones
-/// (indices into `pairs`) to the start of `hits` and returns their number.
-#[inline(never)]
-fn distance_pass(
-    x: &[Vector],
-    geo: &Periodic,
-    pairs: &[(u32, u32)],
-    indexed: Option<usize>,
-    cut_sq: &[f64],
-    hits: &mut [Hit],
-) -> usize {
-    // branch-free on the contact test (touching or not is data-dependent
-    // and mispredicts): every candidate is written at the end of `hits`,
-    // which only advances for a touching one (`hits` holds one more than
-    // `pairs`)
-    assert!(hits.len() > pairs.len());
-    assert!(
-        indexed.is_some_and(|n| n <= x.len()),
-        "pair list not indexed for these grains"
-    );
-    let mut n = 0;
-    let image = MinImage::new(geo);
-    for (k, (&(i, j), &cut)) in pairs.iter().zip(cut_sq).enumerate() {
-        // SAFETY: i, j < `indexed` ≤ x.len() (checked by `Contacts::reindex`
-        // for this list, asserted above); n ≤ k < pairs.len() < hits.len()
-        // (asserted above). The bounds checks cost ≈ 15% of this pass.
-        let (xi, xj) = unsafe { (x.get_unchecked(i as usize), x.get_unchecked(j as usize)) };
-        let (del, rsq) = image.delta_sq(xi, xj);
-        // NaN counts as touching, so that the law propagates it to the monitor
-        let touching = 1 - (rsq >= cut) as usize;
-        let hit = Hit {
-            k: k as u32,
-            rsq,
-            del,
-        };
-        unsafe { *hits.get_unchecked_mut(n) = hit };
-        n += touching;
-    }
-    n
-}
-
 /// Reset the slots of the pairs that came apart: those of the last
 /// evaluation's touching list `prev` (indices from `base`, the chunk's first
 /// pair) that are not among this pass's `hits`. This is the only reset of
 /// the history in LAMMPS; LIGGGHTS 3.8 (`keep_shear`) keeps a separated
 /// pair's shear until the next rebuild, see [`Contacts::rebuild`]. Both
 /// lists ascend, so a merge finds them (per contact, not per candidate).
-fn reset_gone(prev: &[u32], base: usize, hits: &[Hit], slots: &mut [PairSlot], keep_shear: bool) {
+fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], keep_shear: bool) {
     let mut h = 0;
     for &p in prev {
         let k = p as usize - base;
-        while h < hits.len() && (hits[h].k as usize) < k {
+        while h < hits.len() && (hits[h] as usize) < k {
             h += 1;
         }
-        if h == hits.len() || hits[h].k as usize != k {
+        if h == hits.len() || hits[h] as usize != k {
             let slot = &mut slots[k];
             if !keep_shear {
                 slot.shear = Vector::zeros();
@@ -987,7 +939,7 @@ fn law_pass<L>(
     indexed: Option<usize>,
     consts: &[PairConst],
     slots: &mut [PairSlot],
-    hits: &[Hit],
+    hits: Hits,
     touch: &mut Touching,
     law: &L,
     x4: FourLanes,
@@ -998,7 +950,7 @@ where
     // sized up front and written in place: a `push` per contact keeps the
     // law's values on the stack around its (cold) reallocation call
     touch.k.clear();
-    touch.k.extend(hits.iter().map(|h| base as u32 + h.k));
+    touch.k.extend(hits.k.iter().map(|&k| base as u32 + k));
     touch.out.resize(hits.len(), ContactForce::default());
     // the bounds of the unchecked reads below, once per call
     let n = indexed.expect("pair list not indexed for these grains");
@@ -1007,7 +959,7 @@ where
         "pair list indexed for more grains than these"
     );
     assert!(consts.len() == pairs.len() && slots.len() == pairs.len());
-    assert!(hits.iter().fold(0, |m, h| m.max(h.k as usize)) < pairs.len() || hits.is_empty());
+    assert!(hits.k.iter().fold(0, |m, &k| m.max(k as usize)) < pairs.len() || hits.len() == 0);
     let mut deepest = 0.0;
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
@@ -1022,7 +974,8 @@ where
     }
     #[cfg(not(target_arch = "x86_64"))]
     let _ = x4;
-    for (h, o) in hits[done..].iter().zip(touch.out[done..].iter_mut()) {
+    for (l, o) in (done..hits.len()).zip(touch.out[done..].iter_mut()) {
+        let h = &hits.get(l);
         let k = h.k as usize;
         // SAFETY: k < pairs.len() = consts.len() = slots.len(), and every
         // index of the list is below `indexed` ≤ each grain array's length
@@ -1087,9 +1040,7 @@ where
         // parallel over grains
         let per = PAIR_CHUNK + 1;
         let chunks = c.pairs.len().div_ceil(PAIR_CHUNK);
-        if c.hits.len() < chunks * per {
-            c.hits.resize(chunks * per, Hit::default());
-        }
+        c.hits.reserve_rows(chunks * per);
         // each chunk finds the pairs that came apart in its own part of the
         // last touching list: split a single list (after a rebuild, a
         // restore or a serial step) by chunk
@@ -1102,25 +1053,34 @@ where
             .zip(c.cut_sq.par_chunks(PAIR_CHUNK))
             .zip(c.consts.par_chunks(PAIR_CHUNK))
             .zip(c.slots.par_chunks_mut(PAIR_CHUNK))
-            .zip(c.hits.par_chunks_mut(per))
+            .zip(
+                c.hits
+                    .k
+                    .par_chunks_mut(per)
+                    .zip(c.hits.dx.par_chunks_mut(per))
+                    .zip(
+                        c.hits
+                            .dy
+                            .par_chunks_mut(per)
+                            .zip(c.hits.rsq.par_chunks_mut(per)),
+                    ),
+            )
             .zip(c.touch.par_iter_mut())
             .enumerate()
             .map(
-                |(ci, (((((pairs, cut_sq), consts), slots), hits), touch))| {
+                |(ci, (((((pairs, cut_sq), consts), slots), ((k, dx), (dy, rsq))), touch))| {
+                    let hits = HitCols { k, dx, dy, rsq };
                     let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, hits);
+                    let hits = Hits {
+                        k: &k[..nh],
+                        dx: &dx[..nh],
+                        dy: &dy[..nh],
+                        rsq: &rsq[..nh],
+                    };
                     let base = ci * PAIR_CHUNK;
-                    reset_gone(&touch.k, base, &hits[..nh], slots, keep_shear);
+                    reset_gone(&touch.k, base, hits.k, slots, keep_shear);
                     law_pass(
-                        gr,
-                        base,
-                        pairs,
-                        indexed,
-                        consts,
-                        slots,
-                        &hits[..nh],
-                        touch,
-                        &law,
-                        x4,
+                        gr, base, pairs, indexed, consts, slots, hits, touch, &law, x4,
                     )
                 },
             )
@@ -1130,15 +1090,14 @@ where
     } else {
         // serial: one chunk; the gather follows the law pass, in pair order
         // (the same sums in the same order as the parallel gather)
-        if c.hits.len() <= c.pairs.len() {
-            c.hits.resize(c.pairs.len() + 1, Hit::default());
-        }
+        c.hits.reserve_rows(c.pairs.len() + 1);
         if c.n_touch != 1 {
             c.split_touching(1);
         }
-        let nh = distance_pass(&gr.x, &geo, &c.pairs, c.indexed, &c.cut_sq, &mut c.hits);
+        let nh = distance_pass(&gr.x, &geo, &c.pairs, c.indexed, &c.cut_sq, c.hits.cols());
         let touch = &mut c.touch[0];
-        reset_gone(&touch.k, 0, &c.hits[..nh], &mut c.slots, keep_shear);
+        let hits = c.hits.rows(nh);
+        reset_gone(&touch.k, 0, hits.k, &mut c.slots, keep_shear);
         deepest = law_pass(
             gr,
             0,
@@ -1146,7 +1105,7 @@ where
             c.indexed,
             &c.consts,
             &mut c.slots,
-            &c.hits[..nh],
+            hits,
             touch,
             &law,
             x4,
@@ -1377,13 +1336,9 @@ mod tests {
             shear: Vector::new(1e-3, -2e-3),
             start: 4,
         };
-        let hit = |k: u32| Hit {
-            k,
-            ..Hit::default()
-        };
         // chunk from pair 100: last touching 101, 103, 104, 107; now 103, 105, 107
         let prev = [101, 103, 104, 107];
-        let hits = [hit(3), hit(5), hit(7)];
+        let hits = [3, 5, 7];
         for keep_shear in [false, true] {
             let mut slots = vec![touched; 8];
             reset_gone(&prev, 100, &hits, &mut slots, keep_shear);

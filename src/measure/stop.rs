@@ -221,7 +221,7 @@ impl StopAccumulator {
         if self
             .settings
             .sample_every
-            .is_some_and(|n| frame.step % n != 0)
+            .is_some_and(|n| !frame.step.is_multiple_of(n))
         {
             return;
         }

@@ -417,7 +417,7 @@ pub fn on_schedule(every: u64, burst: Option<(u64, u64)>, step: u64) -> bool {
         None => r == 0,
         Some((frames, spacing)) => {
             let back = (every - r) % every;
-            back % spacing == 0 && back / spacing < frames
+            back.is_multiple_of(spacing) && back / spacing < frames
         }
     }
 }
@@ -432,7 +432,9 @@ impl Segment {
 
     /// Is `step` a sample frame (not only a burst frame)?
     pub fn samples_at(&self, step: u64) -> bool {
-        self.kind == SegmentKind::Record && self.dump_every > 0 && step % self.dump_every == 0
+        self.kind == SegmentKind::Record
+            && self.dump_every > 0
+            && step.is_multiple_of(self.dump_every)
     }
 }
 

@@ -133,7 +133,7 @@ pub fn refinement_study(
     let reference = template.with_n(n_ref)?.solve_velocity(v)?;
     let mut rows = Vec::new();
     for &n in ns {
-        if (n_ref - 1) % (n - 1) != 0 {
+        if !(n_ref - 1).is_multiple_of(n - 1) {
             return Err(TheoryError::InvalidInput(format!(
                 "n_ref − 1 = {} is not a multiple of n − 1 = {}",
                 n_ref - 1,

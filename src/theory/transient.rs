@@ -306,7 +306,7 @@ fn run(
         if iters <= 4 {
             dt = (dt * opts.growth).min(opts.dt_max);
         }
-        if opts.record_every > 0 && steps % opts.record_every == 0 {
+        if opts.record_every > 0 && steps.is_multiple_of(opts.record_every) {
             let v_top = layer.velocity(tau, &rho)?.1[n - 1];
             history.push(TransientSample {
                 t,

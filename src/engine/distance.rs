@@ -1,0 +1,325 @@
+//! The distance pass of the pair forces: which candidate pairs touch, with
+//! their branch vectors, written as columns (index, dx, dy, |del|²) so that
+//! a vector pass can store eight at once and the four-lane law load four.
+//!
+//! On x86-64 with AVX-512 (F) eight candidates share each register: their
+//! positions are loaded as the scalar pass loads them (a 16-byte vector per
+//! grain), the minimum image, |del|² and the contact test run on eight lanes
+//! with the scalar pass's operations ([`MinImage`]), and the touching ones
+//! are packed to the front of a register and stored in one go. The same
+//! bits as the scalar pass (`tests::eight_lanes_find_the_scalar_hits`).
+
+use super::neighbor::{MinImage, Periodic};
+use crate::math::Vector;
+
+/// A candidate pair found touching: its index in its chunk, branch vector
+/// x_i − x_j and |del|².
+#[derive(Debug, Clone, Copy, Default)]
+pub(super) struct Hit {
+    pub k: u32,
+    pub rsq: f64,
+    pub del: Vector,
+}
+
+/// Storage of the hit columns.
+#[derive(Debug, Clone, Default)]
+pub(super) struct HitList {
+    pub k: Vec<u32>,
+    pub dx: Vec<f64>,
+    pub dy: Vec<f64>,
+    pub rsq: Vec<f64>,
+}
+
+impl HitList {
+    /// At least `n` rows.
+    pub fn reserve_rows(&mut self, n: usize) {
+        if self.k.len() < n {
+            self.k.resize(n, 0);
+            self.dx.resize(n, 0.0);
+            self.dy.resize(n, 0.0);
+            self.rsq.resize(n, 0.0);
+        }
+    }
+
+    /// All rows, writable.
+    pub fn cols(&mut self) -> HitCols<'_> {
+        HitCols {
+            k: &mut self.k,
+            dx: &mut self.dx,
+            dy: &mut self.dy,
+            rsq: &mut self.rsq,
+        }
+    }
+
+    /// The first `n` rows.
+    pub fn rows(&self, n: usize) -> Hits<'_> {
+        Hits {
+            k: &self.k[..n],
+            dx: &self.dx[..n],
+            dy: &self.dy[..n],
+            rsq: &self.rsq[..n],
+        }
+    }
+}
+
+/// Writable hit columns (of one chunk), all of one length.
+pub(super) struct HitCols<'a> {
+    pub k: &'a mut [u32],
+    pub dx: &'a mut [f64],
+    pub dy: &'a mut [f64],
+    pub rsq: &'a mut [f64],
+}
+
+/// The hits of a distance pass, read.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Hits<'a> {
+    pub k: &'a [u32],
+    pub dx: &'a [f64],
+    pub dy: &'a [f64],
+    pub rsq: &'a [f64],
+}
+
+impl Hits<'_> {
+    /// Number of hits.
+    pub fn len(&self) -> usize {
+        self.k.len()
+    }
+
+    /// Hit `l`.
+    #[inline(always)]
+    pub fn get(&self, l: usize) -> Hit {
+        Hit {
+            k: self.k[l],
+            rsq: self.rsq[l],
+            del: Vector::new(self.dx[l], self.dy[l]),
+        }
+    }
+}
+
+/// The distance pass over a chunk of pairs: writes the touching ones
+/// (indices into `pairs`) to the front of `hits` and returns their number.
+/// NaN counts as touching, so that the law propagates it to the monitor.
+#[inline(never)]
+pub(super) fn distance_pass(
+    x: &[Vector],
+    geo: &Periodic,
+    pairs: &[(u32, u32)],
+    indexed: Option<usize>,
+    cut_sq: &[f64],
+    hits: HitCols,
+) -> usize {
+    // every candidate is written at the end of the hits, which only advance
+    // for a touching one (branch-free: touching or not is data-dependent
+    // and mispredicts); hence one row more than pairs
+    let m = pairs.len();
+    assert!(cut_sq.len() == m);
+    assert!(hits.k.len() > m && hits.dx.len() > m && hits.dy.len() > m && hits.rsq.len() > m);
+    assert!(
+        indexed.is_some_and(|n| n <= x.len()),
+        "pair list not indexed for these grains"
+    );
+    let mut from = 0;
+    let mut n = 0;
+    #[cfg(target_arch = "x86_64")]
+    if is_x86_feature_detected!("avx512f") {
+        // SAFETY: AVX-512 F is present; the bounds are those asserted above
+        (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, &hits) };
+    }
+    let image = MinImage::new(geo);
+    for k in from..m {
+        // SAFETY: i, j < `indexed` ≤ x.len() (checked by `Contacts::reindex`
+        // for this list, asserted above); n ≤ k < m < each column's length,
+        // k < m = cut_sq.len() (asserted above). The bounds checks cost
+        // ≈ 15% of this pass.
+        unsafe {
+            let &(i, j) = pairs.get_unchecked(k);
+            let (xi, xj) = (x.get_unchecked(i as usize), x.get_unchecked(j as usize));
+            let (del, rsq) = image.delta_sq(xi, xj);
+            let touching = 1 - (rsq >= *cut_sq.get_unchecked(k)) as usize;
+            *hits.k.get_unchecked_mut(n) = k as u32;
+            *hits.dx.get_unchecked_mut(n) = del.x;
+            *hits.dy.get_unchecked_mut(n) = del.y;
+            *hits.rsq.get_unchecked_mut(n) = rsq;
+            n += touching;
+        }
+    }
+    n
+}
+
+/// Candidates `0..8 q` of [`distance_pass`] (q = pairs.len() / 8), eight
+/// at a time; returns `(8 q, hits written)`.
+///
+/// # Safety
+///
+/// AVX-512 F is present; every index in `pairs` is below `x.len()`;
+/// `cut_sq` has one entry per pair and each hit column more rows than
+/// there are pairs.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn eight_lanes(
+    x: &[Vector],
+    geo: &Periodic,
+    pairs: &[(u32, u32)],
+    cut_sq: &[f64],
+    hits: &HitCols,
+) -> (usize, usize) {
+    use std::arch::x86_64::*;
+    let blocks = pairs.len() / 8;
+    let xp = x.as_ptr() as *const f64;
+    let (hx, lx) = (_mm512_set1_pd(0.5 * geo.lx), _mm512_set1_pd(geo.lx));
+    let (hy, ly) = if geo.periodic_y {
+        (_mm512_set1_pd(0.5 * geo.ly), _mm512_set1_pd(geo.ly))
+    } else {
+        (_mm512_set1_pd(f64::INFINITY), _mm512_setzero_pd())
+    };
+    let sign = _mm512_set1_pd(-0.0);
+    let (nhx, nhy) = (_mm512_xor_pd(hx, sign), _mm512_xor_pd(hy, sign));
+    let (nlx, nly) = (_mm512_xor_pd(lx, sign), _mm512_xor_pd(ly, sign));
+    let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let (kp, dxp, dyp, rp) = (
+        hits.k.as_ptr() as *mut u32,
+        hits.dx.as_ptr() as *mut f64,
+        hits.dy.as_ptr() as *mut f64,
+        hits.rsq.as_ptr() as *mut f64,
+    );
+    let mut n = 0;
+    for b in 0..blocks {
+        let k0 = 8 * b;
+        // SAFETY: k0 + 7 < pairs.len(); the indices are below x.len(); the
+        // packed stores write 8 rows from n ≤ k0, so below k0 + 8 ≤ the
+        // number of pairs < each column's length
+        unsafe {
+            // eight branch vectors x_i − x_j, each as the scalar pass forms it
+            let mut d = [_mm_setzero_pd(); 8];
+            for (l, d) in d.iter_mut().enumerate() {
+                let &(i, j) = pairs.get_unchecked(k0 + l);
+                *d = _mm_sub_pd(
+                    _mm_loadu_pd(xp.add(2 * i as usize)),
+                    _mm_loadu_pd(xp.add(2 * j as usize)),
+                );
+            }
+            // as columns: (x0 y0 x1 y1 x2 y2 x3 y3), (x4 ... y7) -> x, y
+            let lo = _mm512_insertf64x4::<1>(
+                _mm512_castpd256_pd512(_mm256_set_m128d(d[1], d[0])),
+                _mm256_set_m128d(d[3], d[2]),
+            );
+            let hi = _mm512_insertf64x4::<1>(
+                _mm512_castpd256_pd512(_mm256_set_m128d(d[5], d[4])),
+                _mm256_set_m128d(d[7], d[6]),
+            );
+            let even = _mm512_setr_epi64(0, 2, 4, 6, 8, 10, 12, 14);
+            let odd = _mm512_setr_epi64(1, 3, 5, 7, 9, 11, 13, 15);
+            let dx = image_lanes(_mm512_permutex2var_pd(lo, even, hi), hx, nhx, lx, nlx);
+            let dy = image_lanes(_mm512_permutex2var_pd(lo, odd, hi), hy, nhy, ly, nly);
+            let rsq = _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy));
+            // touching: not rsq ≥ cut (NaN counts)
+            let cut = _mm512_loadu_pd(cut_sq.as_ptr().add(k0));
+            let t = _mm512_cmp_pd_mask::<_CMP_NGE_UQ>(rsq, cut);
+            let ks = _mm256_add_epi32(lane, _mm256_set1_epi32(k0 as i32));
+            _mm256_storeu_si256(
+                kp.add(n) as *mut __m256i,
+                _mm512_castsi512_si256(_mm512_maskz_compress_epi32(
+                    t as u16,
+                    _mm512_castsi256_si512(ks),
+                )),
+            );
+            _mm512_storeu_pd(dxp.add(n), _mm512_maskz_compress_pd(t, dx));
+            _mm512_storeu_pd(dyp.add(n), _mm512_maskz_compress_pd(t, dy));
+            _mm512_storeu_pd(rp.add(n), _mm512_maskz_compress_pd(t, rsq));
+            n += t.count_ones() as usize;
+        }
+    }
+    (8 * blocks, n)
+}
+
+/// The minimum image of one axis on eight lanes: d − (L where d > L/2,
+/// −L where d < −L/2, +0 elsewhere), as [`MinImage`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn image_lanes(
+    d: std::arch::x86_64::__m512d,
+    h: std::arch::x86_64::__m512d,
+    nh: std::arch::x86_64::__m512d,
+    l: std::arch::x86_64::__m512d,
+    nl: std::arch::x86_64::__m512d,
+) -> std::arch::x86_64::__m512d {
+    use std::arch::x86_64::*;
+    let over = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, h);
+    let under = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, nh);
+    let shift = _mm512_mask_blend_pd(under, _mm512_maskz_mov_pd(over, l), nl);
+    _mm512_sub_pd(d, shift)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::vector;
+    use crate::rng::SplitMix64;
+
+    /// Random candidates across the periodic seams, some touching, one NaN:
+    /// the eight-lane pass finds the scalar pass's hits, with the same bits.
+    #[test]
+    fn eight_lanes_find_the_scalar_hits() {
+        let mut rng = SplitMix64::new(3);
+        let n = 400;
+        let mut x: Vec<Vector> = (0..n)
+            .map(|_| vector(rng.range(0.0, 12.0), rng.range(0.0, 9.0)))
+            .collect();
+        x[17] = vector(f64::NAN, 1.0);
+        let pairs: Vec<(u32, u32)> = (0..1203)
+            .map(|_| {
+                let i = (rng.next_u64() % (n as u64 - 1)) as u32;
+                (
+                    i,
+                    i + 1 + (rng.next_u64() % (n as u64 - 1 - i as u64)) as u32,
+                )
+            })
+            .collect();
+        let cut_sq: Vec<f64> = pairs.iter().map(|_| rng.range(1.0, 30.0)).collect();
+        for periodic_y in [false, true] {
+            let geo = Periodic {
+                lx: 12.0,
+                ly: 9.0,
+                ylo: 0.0,
+                periodic_y,
+            };
+            let run = |vector: bool| {
+                let mut h = HitList::default();
+                h.reserve_rows(pairs.len() + 1);
+                let got = if vector {
+                    distance_pass(&x, &geo, &pairs, Some(n), &cut_sq, h.cols())
+                } else {
+                    // the scalar loop alone
+                    let image = MinImage::new(&geo);
+                    let mut m = 0;
+                    for (k, &(i, j)) in pairs.iter().enumerate() {
+                        let (del, rsq) = image.delta_sq(&x[i as usize], &x[j as usize]);
+                        if rsq < cut_sq[k] || rsq.is_nan() {
+                            h.k[m] = k as u32;
+                            h.dx[m] = del.x;
+                            h.dy[m] = del.y;
+                            h.rsq[m] = rsq;
+                            m += 1;
+                        }
+                    }
+                    m
+                };
+                let r = h.rows(got);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                (r.k.to_vec(), bits(r.dx), bits(r.dy), bits(r.rsq))
+            };
+            let (a, b) = (run(false), run(true));
+            assert!(
+                a.0.len() > 100 && a.0.len() < pairs.len() / 2,
+                "{} hits",
+                a.0.len()
+            );
+            assert!(a
+                .0
+                .iter()
+                .any(|&k| pairs[k as usize].0 == 17 || pairs[k as usize].1 == 17));
+            assert_eq!(a, b, "periodic y {periodic_y}");
+        }
+    }
+}
