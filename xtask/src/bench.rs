@@ -43,8 +43,9 @@ const THICK_20K_STEPS: u64 = 1000;
 /// Each measurement is repeated this often, the configurations of a case
 /// interleaved (native 1T, 2T, LAMMPS serial, MPI, then again), so that a
 /// slow phase of the host hits all of them; the fastest counts. On this
-/// kind of host (2 shared vCPUs) single runs vary by ±20% within minutes.
-const REPEAT: usize = 5;
+/// kind of host (2 shared vCPUs) single runs vary by ±20% within minutes
+/// (7 rather than 5 since the loop became 3× faster: more runs per phase).
+const REPEAT: usize = 7;
 
 /// Run the prep scene natively to its end and return the final system.
 fn settle(scene: &Scene) -> System {
