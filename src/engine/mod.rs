@@ -31,8 +31,26 @@ pub const PARALLEL_PAIRS: usize = 2048;
 /// Pairs per parallel task of the force pass.
 const PAIR_CHUNK: usize = 1024;
 
-/// Grains per parallel task of the integration.
-const GRAIN_CHUNK: usize = 1024;
+/// The grain parts of the parallel passes, one per thread: part t holds
+/// grains `bounds[t]..bounds[t + 1]`, whose pairs (by first grain) are
+/// about a t-th share of the list, cut where rayon halves the pair chunks
+/// (`len / 2`). The integration, the pair passes (one run of whole chunks
+/// per thread) and the gather all split the grains so, and with rayon's
+/// joins a part stays on one thread from pass to pass: its grains' cache
+/// lines need not move between the cores. No result depends on the split.
+fn part_bounds(c: &Contacts, n: usize) -> Vec<usize> {
+    let parts = rayon::current_num_threads().clamp(1, n.max(1));
+    let chunks = c.pairs.len().div_ceil(PAIR_CHUNK);
+    let mut bounds = Vec::with_capacity(parts + 1);
+    bounds.push(0);
+    for t in 1..parts {
+        let want = chunks * t / parts * PAIR_CHUNK;
+        let at = c.first.partition_point(|&s| (s as usize) < want).min(n);
+        bounds.push(at.max(*bounds.last().unwrap_or(&0)));
+    }
+    bounds.push(n);
+    bounds
+}
 
 /// Marker of "not in contact" in [`PairSlot::start`].
 pub const NOT_TOUCHING: u64 = u64::MAX;
@@ -558,14 +576,25 @@ impl System {
         let keep_larger =
             |a: (f64, bool), d: (f64, bool)| (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1);
         let (mut moved, mut bad) = if par {
-            g.x[..nf]
-                .par_chunks_mut(GRAIN_CHUNK)
-                .zip(g.v[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .zip(g.omega[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .zip(g.f[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .zip(g.torque[..nf].par_chunks_mut(GRAIN_CHUNK))
-                .enumerate()
-                .map(|(ci, ((((x, v), w), f), t))| integrate(ci * GRAIN_CHUNK, x, v, w, f, t))
+            // the grain parts of the force evaluation's gather (one per
+            // thread), so that each thread keeps to the same grains
+            let bounds = part_bounds(&self.contacts, g.len());
+            let mut work = Vec::with_capacity(bounds.len());
+            let (mut xr, mut vr, mut wr) = (&mut g.x[..nf], &mut g.v[..nf], &mut g.omega[..nf]);
+            let (mut fr, mut tr) = (&mut g.f[..nf], &mut g.torque[..nf]);
+            for p in bounds.windows(2) {
+                let len = p[1].min(nf) - p[0].min(nf);
+                let (xa, xb) = xr.split_at_mut(len);
+                let (va, vb) = vr.split_at_mut(len);
+                let (wa, wb) = wr.split_at_mut(len);
+                let (fa, fb) = fr.split_at_mut(len);
+                let (ta, tb) = tr.split_at_mut(len);
+                work.push((p[0].min(nf), xa, va, wa, fa, ta));
+                (xr, vr, wr, fr, tr) = (xb, vb, wb, fb, tb);
+            }
+            work.into_par_iter()
+                .with_max_len(1)
+                .map(|(lo, x, v, w, f, t)| integrate(lo, x, v, w, f, t))
                 .reduce(|| (0.0, false), keep_larger)
         } else {
             integrate(
@@ -1067,6 +1096,8 @@ where
             )
             .zip(c.touch.par_iter_mut())
             .enumerate()
+            // one run of whole chunks per thread, as part_bounds
+            .with_min_len((chunks / rayon::current_num_threads()).max(1))
             .map(
                 |(ci, (((((pairs, cut_sq), consts), slots), ((k, dx), (dy, rsq))), touch))| {
                     let hits = HitCols { k, dx, dy, rsq };
@@ -1154,17 +1185,8 @@ fn gather_parallel(
     finish: Finish,
 ) -> f64 {
     let n = f.len();
-    let parts = rayon::current_num_threads().clamp(1, n.max(1));
-    let np = c.pairs.len();
-    // part t: grains [bounds[t], bounds[t + 1]), about np / parts pairs each
-    let mut bounds = Vec::with_capacity(parts + 1);
-    bounds.push(0);
-    for t in 1..parts {
-        let want = (np * t / parts) as u32;
-        let at = c.first.partition_point(|&s| s < want).min(n);
-        bounds.push(at.max(*bounds.last().unwrap_or(&0)));
-    }
-    bounds.push(n);
+    let bounds = part_bounds(c, n);
+    let parts = bounds.len() - 1;
     let st = GrainsStatic {
         x: &g.x,
         radius: &g.radius,
