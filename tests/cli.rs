@@ -148,8 +148,17 @@ fn run_with_steps_writes_complete_output_with_final_frame() {
 }
 
 fn run_threads(scene: &Path, threads: usize, out: &Path) {
-    granflow()
-        .args(["--threads", &threads.to_string(), "run", "--quiet"])
+    run_with(scene, threads, out, false);
+}
+
+/// `granflow run` with `threads`; `scalar`: with GRANFLOW_SCALAR (no vector
+/// kernels).
+fn run_with(scene: &Path, threads: usize, out: &Path, scalar: bool) {
+    let mut cmd = granflow();
+    if scalar {
+        cmd.env("GRANFLOW_SCALAR", "1");
+    }
+    cmd.args(["--threads", &threads.to_string(), "run", "--quiet"])
         .arg(scene)
         .arg("--out")
         .arg(out)
@@ -158,7 +167,7 @@ fn run_threads(scene: &Path, threads: usize, out: &Path) {
 }
 
 #[test]
-fn output_is_byte_identical_for_one_and_two_threads() {
+fn output_is_byte_identical_for_one_and_two_threads_and_scalar_kernels() {
     let dir = tempfile::tempdir().expect("tempdir");
     // also with gravity: the parallel gather adds it (the serial path after
     // the pair sums)
@@ -186,11 +195,19 @@ fn output_is_byte_identical_for_one_and_two_threads() {
         );
         run_threads(&scene, 1, &a);
         run_threads(&scene, 2, &b);
+        // and the scalar code throughout (the vector kernels claim its bits)
+        let c = dir.path().join(format!("{name}-scalar"));
+        run_with(&scene, 1, &c, true);
         for f in ["grains.dump", "contacts.dump", "thermo.txt"] {
             let x = std::fs::read(a.join(f)).expect("read");
             let y = std::fs::read(b.join(f)).expect("read");
+            let z = std::fs::read(c.join(f)).expect("read");
             assert!(!x.is_empty());
             assert!(x == y, "{name}: {f} differs between 1 and 2 threads");
+            assert!(
+                x == z,
+                "{name}: {f} differs between the vector and the scalar kernels"
+            );
         }
     }
     let a = dir.path().join("sheared-t1");

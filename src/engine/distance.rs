@@ -121,7 +121,7 @@ pub(super) fn distance_pass(
     let mut from = 0;
     let mut n = 0;
     #[cfg(target_arch = "x86_64")]
-    if is_x86_feature_detected!("avx512f") {
+    if super::vector_kernels("avx512f") {
         // SAFETY: AVX-512 F is present; the bounds are those asserted above
         (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, &hits) };
     }

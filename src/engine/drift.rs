@@ -61,7 +61,7 @@ impl Drift {
             "integration part of unequal lengths"
         );
         #[cfg(target_arch = "x86_64")]
-        if is_x86_feature_detected!("avx2") {
+        if super::vector_kernels("avx2") {
             // SAFETY: AVX2 is present and the lengths are equal (asserted)
             return unsafe { self.run_avx2(p) };
         }

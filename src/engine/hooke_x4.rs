@@ -28,7 +28,7 @@ use crate::scene::ContactParams;
 /// Whether this CPU runs the kernel (checked at run time: the build targets
 /// plain x86-64, and without AVX2 the scalar law runs).
 pub(super) fn available() -> bool {
-    is_x86_feature_detected!("avx2")
+    super::vector_kernels("avx2")
 }
 
 /// Lanes of x and of y from four 2-vectors.

@@ -28,6 +28,23 @@ pub use state::{Grains, Group};
 /// result is identical either way.
 pub const PARALLEL_PAIRS: usize = 2048;
 
+/// Whether this CPU runs the vector kernel for `feature` ("avx2",
+/// "avx512f"): detected at run time, and never with `GRANFLOW_SCALAR` set
+/// in the environment (read once), which runs the scalar code throughout,
+/// for the same bits (tests/cli.rs compares the two).
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn vector_kernels(feature: &str) -> bool {
+    static SCALAR: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    if *SCALAR.get_or_init(|| std::env::var_os("GRANFLOW_SCALAR").is_some()) {
+        return false;
+    }
+    match feature {
+        "avx2" => is_x86_feature_detected!("avx2"),
+        "avx512f" => is_x86_feature_detected!("avx512f"),
+        _ => false,
+    }
+}
+
 /// Pairs per parallel task of the force pass.
 const PAIR_CHUNK: usize = 1024;
 
@@ -805,7 +822,7 @@ impl Finish<'_> {
         let mut from = 0;
         #[cfg(target_arch = "x86_64")]
         if let (None, Some((dtfm, dtir))) = (self.walls, self.kick) {
-            if is_x86_feature_detected!("avx2") {
+            if vector_kernels("avx2") {
                 let n = hi - lo;
                 let (f, t, v, w) = (&mut f[..n], &mut t[..n], &mut v[..n], &mut w[..n]);
                 let (m, dtfm, dtir) = (&gr.mass[lo..hi], &dtfm[lo..hi], &dtir[lo..hi]);
