@@ -49,24 +49,57 @@ pub(crate) fn vector_kernels(feature: &str) -> bool {
 const PAIR_CHUNK: usize = 1024;
 
 /// The grain parts of the parallel passes, one per thread: part t holds
-/// grains `bounds[t]..bounds[t + 1]`, whose pairs (by first grain) are
-/// about a t-th share of the list, cut where rayon halves the pair chunks
-/// (`len / 2`). The integration, the pair passes (one run of whole chunks
-/// per thread) and the gather all split the grains so, and with rayon's
-/// joins a part stays on one thread from pass to pass: its grains' cache
-/// lines need not move between the cores. No result depends on the split.
+/// grains `bounds[t]..bounds[t + 1]`. The pair passes cut the chunk list
+/// into one run per thread of about equal cost (a candidate 1, a touching
+/// pair [`TOUCH_COST`] more) and record where each run's grains start
+/// (`Contacts::parts`); the gather and the next integration split the
+/// grains there, so that with rayon's joins each thread keeps to its
+/// grains from pass to pass and their cache lines need not move between
+/// the cores. No result depends on the split; before the first parallel
+/// pair pass (or after the grain count changed) the grains split evenly.
 fn part_bounds(c: &Contacts, n: usize) -> Vec<usize> {
     let parts = rayon::current_num_threads().clamp(1, n.max(1));
-    let chunks = c.pairs.len().div_ceil(PAIR_CHUNK);
-    let mut bounds = Vec::with_capacity(parts + 1);
-    bounds.push(0);
-    for t in 1..parts {
-        let want = chunks * t / parts * PAIR_CHUNK;
-        let at = c.first.partition_point(|&s| (s as usize) < want).min(n);
-        bounds.push(at.max(*bounds.last().unwrap_or(&0)));
+    if c.parts.len() == parts + 1 && c.parts.last() == Some(&n) {
+        return c.parts.clone();
     }
-    bounds.push(n);
-    bounds
+    (0..=parts).map(|t| n * t / parts).collect()
+}
+
+/// The cost of a touching pair in the pair passes and the gather, in units
+/// of a candidate's distance test (perf on the 5k layer: ≈ 7 for the law,
+/// ≈ 2 for the gather and the came-apart merge).
+const TOUCH_COST: usize = 8;
+
+/// Cut `chunks` pair chunks into `parts` runs of about equal cost (run t:
+/// chunks `cb[t]..cb[t + 1]`), by their candidates and last touching pairs.
+fn chunk_bounds(c: &Contacts, chunks: usize, parts: usize) -> Vec<usize> {
+    let cost = |ci: usize| {
+        let len = (c.pairs.len() - ci * PAIR_CHUNK).min(PAIR_CHUNK);
+        len + TOUCH_COST * c.touch.get(ci).map_or(0, |t| t.k.len())
+    };
+    let total: usize = (0..chunks).map(cost).sum();
+    let mut cb = Vec::with_capacity(parts + 1);
+    cb.push(0);
+    let mut acc = 0;
+    for ci in 0..chunks {
+        let before = acc;
+        acc += cost(ci);
+        // close run t at the chunk boundary nearest its share
+        while cb.len() < parts && acc * parts >= total * cb.len() {
+            let target = total * cb.len() / parts;
+            let cut = if target - before < acc - target {
+                ci
+            } else {
+                ci + 1
+            };
+            cb.push(cut.max(*cb.last().unwrap_or(&0)));
+        }
+    }
+    while cb.len() <= parts {
+        cb.push(chunks);
+    }
+    cb[parts] = chunks;
+    cb
 }
 
 /// Marker of "not in contact" in [`PairSlot::start`].
@@ -146,6 +179,9 @@ pub struct Contacts {
     /// Per chunk of [`PAIR_CHUNK`] pairs: the largest second grain (the
     /// parallel gather skips chunks that cannot reach its grains).
     chunk_max_j: Vec<u32>,
+    /// Where the grain parts of the parallel passes start (see
+    /// [`part_bounds`]; set by each parallel pair pass).
+    parts: Vec<usize>,
     /// Scratch of the distance pass: the touching pairs of this step (per
     /// parallel chunk: `PAIR_CHUNK + 1` each).
     hits: HitList,
@@ -1093,43 +1129,70 @@ where
         if c.n_touch != chunks {
             c.split_touching(chunks);
         }
-        deepest = c
-            .pairs
-            .par_chunks(PAIR_CHUNK)
-            .zip(c.cut_sq.par_chunks(PAIR_CHUNK))
-            .zip(c.consts.par_chunks(PAIR_CHUNK))
-            .zip(c.slots.par_chunks_mut(PAIR_CHUNK))
-            .zip(
-                c.hits
-                    .k
-                    .par_chunks_mut(per)
-                    .zip(c.hits.dx.par_chunks_mut(per))
-                    .zip(
-                        c.hits
-                            .dy
-                            .par_chunks_mut(per)
-                            .zip(c.hits.rsq.par_chunks_mut(per)),
-                    ),
-            )
-            .zip(c.touch.par_iter_mut())
-            .enumerate()
-            // one run of whole chunks per thread, as part_bounds
-            .with_min_len((chunks / rayon::current_num_threads()).max(1))
+        let parts = rayon::current_num_threads().clamp(1, chunks.max(1));
+        let cb = chunk_bounds(c, chunks, parts);
+        let n = gr.len();
+        c.parts = cb
+            .iter()
+            .map(|&q| c.pairs.get(q * PAIR_CHUNK).map_or(n, |p| p.0 as usize))
+            .collect();
+        c.parts[0] = 0;
+        // one run of whole chunks per part
+        let mut work = Vec::with_capacity(parts);
+        let (mut pr, mut cr, mut kr) = (&c.pairs[..], &c.cut_sq[..], &c.consts[..]);
+        let mut sr = &mut c.slots[..];
+        let (mut hk, mut hx) = (&mut c.hits.k[..], &mut c.hits.dx[..]);
+        let (mut hy, mut hr) = (&mut c.hits.dy[..], &mut c.hits.rsq[..]);
+        let mut tr = &mut c.touch[..chunks];
+        for t in 0..parts {
+            let np =
+                (cb[t + 1] * PAIR_CHUNK).min(pr.len() + cb[t] * PAIR_CHUNK) - cb[t] * PAIR_CHUNK;
+            let nh = (cb[t + 1] - cb[t]) * per;
+            let (pa, pb) = pr.split_at(np);
+            let (ca, cbb) = cr.split_at(np);
+            let (ka, kb) = kr.split_at(np);
+            let (sa, sb) = sr.split_at_mut(np);
+            let (hka, hkb) = hk.split_at_mut(nh);
+            let (hxa, hxb) = hx.split_at_mut(nh);
+            let (hya, hyb) = hy.split_at_mut(nh);
+            let (hra, hrb) = hr.split_at_mut(nh);
+            let (ta, tb) = tr.split_at_mut(cb[t + 1] - cb[t]);
+            work.push((cb[t], pa, ca, ka, sa, (hka, hxa, hya, hra), ta));
+            (pr, cr, kr, sr, hk, hx, hy, hr, tr) = (pb, cbb, kb, sb, hkb, hxb, hyb, hrb, tb);
+        }
+        deepest = work
+            .into_par_iter()
+            .with_max_len(1)
             .map(
-                |(ci, (((((pairs, cut_sq), consts), slots), ((k, dx), (dy, rsq))), touch))| {
-                    let hits = HitCols { k, dx, dy, rsq };
-                    let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, hits);
-                    let hits = Hits {
-                        k: &k[..nh],
-                        dx: &dx[..nh],
-                        dy: &dy[..nh],
-                        rsq: &rsq[..nh],
-                    };
-                    let base = ci * PAIR_CHUNK;
-                    reset_gone(&touch.k, base, hits.k, slots, keep_shear);
-                    law_pass(
-                        gr, base, pairs, indexed, consts, slots, hits, touch, &law, x4,
-                    )
+                |(c0, pairs, cut_sq, consts, slots, (hk, hx, hy, hr), touch)| {
+                    let mut deepest = 0.0;
+                    for (q, ((((pairs, cut_sq), consts), slots), touch)) in pairs
+                        .chunks(PAIR_CHUNK)
+                        .zip(cut_sq.chunks(PAIR_CHUNK))
+                        .zip(consts.chunks(PAIR_CHUNK))
+                        .zip(slots.chunks_mut(PAIR_CHUNK))
+                        .zip(touch.iter_mut())
+                        .enumerate()
+                    {
+                        let r = q * per..(q + 1) * per;
+                        let (k, dx) = (&mut hk[r.clone()], &mut hx[r.clone()]);
+                        let (dy, rsq) = (&mut hy[r.clone()], &mut hr[r]);
+                        let cols = HitCols { k, dx, dy, rsq };
+                        let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, cols);
+                        let hits = Hits {
+                            k: &k[..nh],
+                            dx: &dx[..nh],
+                            dy: &dy[..nh],
+                            rsq: &rsq[..nh],
+                        };
+                        let base = (c0 + q) * PAIR_CHUNK;
+                        reset_gone(&touch.k, base, hits.k, slots, keep_shear);
+                        let d = law_pass(
+                            gr, base, pairs, indexed, consts, slots, hits, touch, &law, x4,
+                        );
+                        deepest = max_nan(deepest, d);
+                    }
+                    deepest
                 },
             )
             .reduce(|| 0.0, max_nan);
@@ -1369,6 +1432,32 @@ mod tests {
 
     /// A rebuild keeps the history and last forces of the touching pairs
     /// under their new indices, in pair order.
+    #[test]
+    fn chunk_runs_cover_all_chunks_with_about_equal_cost() {
+        // 10 chunks; the first 3 dense (many touching pairs), the rest sparse
+        let n = 10 * PAIR_CHUNK;
+        let mut c = Contacts {
+            pairs: (0..n as u32).map(|k| (k / 4, k / 4 + 1)).collect(),
+            ..Contacts::default()
+        };
+        c.touch = (0..10)
+            .map(|ci| Touching {
+                k: (0..if ci < 3 { 500 } else { 20 }).collect(),
+                out: Vec::new(),
+            })
+            .collect();
+        c.n_touch = 10;
+        for parts in 1..=4 {
+            let cb = chunk_bounds(&c, 10, parts);
+            assert_eq!(cb.len(), parts + 1);
+            assert_eq!((cb[0], cb[parts]), (0, 10));
+            assert!(cb.windows(2).all(|w| w[0] <= w[1]), "{cb:?}");
+        }
+        // two parts: the dense chunks weigh ≈ 5,000 each against ≈ 1,200,
+        // so the first run ends after the second chunk
+        assert_eq!(chunk_bounds(&c, 10, 2), [0, 2, 10]);
+    }
+
     #[test]
     fn pairs_that_came_apart_are_those_of_the_last_list_not_hit_now() {
         let touched = PairSlot {
