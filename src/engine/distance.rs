@@ -106,7 +106,7 @@ pub(super) fn distance_pass(
     pairs: &[(u32, u32)],
     indexed: Option<usize>,
     cut_sq: &[f64],
-    hits: HitCols,
+    mut hits: HitCols,
 ) -> usize {
     // every candidate is written at the end of the hits, which only advance
     // for a touching one (branch-free: touching or not is data-dependent
@@ -123,7 +123,7 @@ pub(super) fn distance_pass(
     #[cfg(target_arch = "x86_64")]
     if super::vector_kernels("avx512f") {
         // SAFETY: AVX-512 F is present; the bounds are those asserted above
-        (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, &hits) };
+        (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, &mut hits) };
     }
     let image = MinImage::new(geo);
     for k in from..m {
@@ -161,7 +161,7 @@ unsafe fn eight_lanes(
     geo: &Periodic,
     pairs: &[(u32, u32)],
     cut_sq: &[f64],
-    hits: &HitCols,
+    hits: &mut HitCols,
 ) -> (usize, usize) {
     use std::arch::x86_64::*;
     let blocks = pairs.len() / 8;
@@ -177,10 +177,10 @@ unsafe fn eight_lanes(
     let (nlx, nly) = (_mm512_xor_pd(lx, sign), _mm512_xor_pd(ly, sign));
     let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
     let (kp, dxp, dyp, rp) = (
-        hits.k.as_ptr() as *mut u32,
-        hits.dx.as_ptr() as *mut f64,
-        hits.dy.as_ptr() as *mut f64,
-        hits.rsq.as_ptr() as *mut f64,
+        hits.k.as_mut_ptr(),
+        hits.dx.as_mut_ptr(),
+        hits.dy.as_mut_ptr(),
+        hits.rsq.as_mut_ptr(),
     );
     let mut n = 0;
     for b in 0..blocks {
