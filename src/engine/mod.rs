@@ -724,9 +724,9 @@ impl System {
     fn compute_forces_kick(&mut self, update: bool, kick: bool) {
         let par = self.parallel();
         let g = &mut self.grains;
-        // the parallel gather writes every force from zero; serially the
-        // pair sums start from zero (set by the initial integrate in a step)
-        if !par && !self.zeroed {
+        // the pair sums start from zero, set by the initial integrate in a
+        // step (here only for a setup call)
+        if !self.zeroed {
             g.f.iter_mut().for_each(|f| *f = Vector::zeros());
             g.torque.iter_mut().for_each(|t| *t = 0.0);
         }
@@ -1088,10 +1088,9 @@ where
 
 /// [`pair_forces`] for one contact law `law(pair constants, the two
 /// grains' state, hit, slot) -> forces` of a touching pair (`keep_shear`: a separated pair
-/// keeps its shear, LIGGGHTS). In parallel the gather writes each grain's
-/// force from zero; serially the pair sums start from the caller's zeroed
-/// forces. Either way each free grain's pair sum is followed by
-/// `pass.finish` (gravity, wall, final half kick).
+/// keeps its shear, LIGGGHTS). The pair sums start from the caller's
+/// zeroed forces, on either path; each free grain's pair sum is followed
+/// by `pass.finish` (gravity, wall, final half kick).
 #[allow(clippy::too_many_arguments)]
 fn pair_forces_with<L>(
     g: &mut Grains,
@@ -1254,8 +1253,8 @@ where
 /// thread, split to balance their pairs): a part walks the touching pairs
 /// in pair order and adds those of its grains, so every grain sums its
 /// pairs in the order of the serial gather, to the bit. Each force starts
-/// from zero; then the free grains' [`Finish`]. Returns the deepest wall
-/// overlap / radius.
+/// from the zero the integration left (no second zeroing pass); then the
+/// free grains' [`Finish`]. Returns the deepest wall overlap / radius.
 fn gather_parallel(
     g: &mut Grains,
     c: &Contacts,
@@ -1291,8 +1290,6 @@ fn gather_parallel(
         .with_max_len(1)
         .map(|(a, f, t, v, w, slots)| {
             let b = a + f.len();
-            f.iter_mut().for_each(|f| *f = Vector::zeros());
-            t.iter_mut().for_each(|t| *t = 0.0);
             // chunks holding a pair with i < b, of which some j may be ≥ a
             let last = (c.first[b] as usize).div_ceil(PAIR_CHUNK);
             for (ci, touch) in c.touch[..last.min(c.n_touch)].iter().enumerate() {
