@@ -70,6 +70,18 @@ pub(super) struct HitCols<'a> {
     pub rsq: &'a mut [f64],
 }
 
+impl HitCols<'_> {
+    /// The first `n` rows, read.
+    pub fn rows(&self, n: usize) -> Hits<'_> {
+        Hits {
+            k: &self.k[..n],
+            dx: &self.dx[..n],
+            dy: &self.dy[..n],
+            rsq: &self.rsq[..n],
+        }
+    }
+}
+
 /// The hits of a distance pass, read.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Hits<'a> {
@@ -106,7 +118,7 @@ pub(super) fn distance_pass(
     pairs: &[(u32, u32)],
     indexed: Option<usize>,
     cut_sq: &[f64],
-    mut hits: HitCols,
+    hits: &mut HitCols,
 ) -> usize {
     // every candidate is written at the end of the hits, which only advance
     // for a touching one (branch-free: touching or not is data-dependent
@@ -121,9 +133,9 @@ pub(super) fn distance_pass(
     let mut from = 0;
     let mut n = 0;
     #[cfg(target_arch = "x86_64")]
-    if super::vector_kernels("avx512f") {
+    if super::vector_kernels(super::Simd::Avx512f) {
         // SAFETY: AVX-512 F is present; the bounds are those asserted above
-        (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, &mut hits) };
+        (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, hits) };
     }
     let image = MinImage::new(geo);
     for k in from..m {
@@ -288,7 +300,7 @@ mod tests {
                 let mut h = HitList::default();
                 h.reserve_rows(pairs.len() + 1);
                 let got = if vector {
-                    distance_pass(&x, &geo, &pairs, Some(n), &cut_sq, h.cols())
+                    distance_pass(&x, &geo, &pairs, Some(n), &cut_sq, &mut h.cols())
                 } else {
                     // the scalar loop alone
                     let image = MinImage::new(&geo);

@@ -5,6 +5,9 @@
 //! test. The largest squared displacement is a max that ignores NaN, the
 //! same in any order.
 //!
+//! Also the pass after the forces without walls: gravity and the final
+//! half kick ([`gravity_kick_avx2`]).
+//!
 //! On x86-64 with AVX2 two grains share each register (a `Vector` is two
 //! contiguous f64, so the x, v and f arrays load as they lie); each lane
 //! performs the scalar pass's IEEE operations in its order, so the bits are
@@ -61,7 +64,7 @@ impl Drift {
             "integration part of unequal lengths"
         );
         #[cfg(target_arch = "x86_64")]
-        if super::vector_kernels("avx2") {
+        if super::vector_kernels(super::Simd::Avx2) {
             // SAFETY: AVX2 is present and the lengths are equal (asserted)
             return unsafe { self.run_avx2(p) };
         }

@@ -25,12 +25,6 @@ use super::{max_nan, PairConst, PairSlot, NOT_TOUCHING};
 use crate::math::Vector;
 use crate::scene::ContactParams;
 
-/// Whether this CPU runs the kernel (checked at run time: the build targets
-/// plain x86-64, and without AVX2 the scalar law runs).
-pub(super) fn available() -> bool {
-    super::vector_kernels("avx2")
-}
-
 /// Lanes of x and of y from four 2-vectors.
 #[target_feature(enable = "avx2")]
 #[inline]
@@ -89,7 +83,7 @@ fn select(m: __m256d, a: __m256d, b: __m256d) -> __m256d {
 ///
 /// # Safety
 ///
-/// The CPU has AVX2 ([`available`]); every `hits.k[n]` is below
+/// The CPU has AVX2 ([`super::vector_kernels`]); every `hits.k[n]` is below
 /// `pairs.len()` = `consts.len()` = `slots.len()`; every index in `pairs`
 /// is below the length of each of `g.v`, `g.omega`, `g.radius`; `out` is
 /// at least as long as `hits`.
@@ -291,7 +285,7 @@ mod tests {
     /// deepest overlap must agree.
     #[test]
     fn four_lanes_give_the_scalar_law_to_the_bit() {
-        if !available() {
+        if !is_x86_feature_detected!("avx2") {
             eprintln!("no AVX2 on this CPU: the four-lane law never runs here");
             return;
         }

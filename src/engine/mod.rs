@@ -28,20 +28,29 @@ pub use state::{Grains, Group};
 /// result is identical either way.
 pub const PARALLEL_PAIRS: usize = 2048;
 
-/// Whether this CPU runs the vector kernel for `feature` ("avx2",
-/// "avx512f"): detected at run time, and never with `GRANFLOW_SCALAR` set
-/// in the environment (read once), which runs the scalar code throughout,
-/// for the same bits (tests/cli.rs compares the two).
+/// The instruction sets of the vector kernels.
 #[cfg(target_arch = "x86_64")]
-pub(crate) fn vector_kernels(feature: &str) -> bool {
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Simd {
+    /// The four-lane law and the two-grain passes.
+    Avx2,
+    /// The eight-lane distance pass.
+    Avx512f,
+}
+
+/// Whether this CPU runs the vector kernels of `simd`: detected at run
+/// time, and never with `GRANFLOW_SCALAR` set in the environment (read
+/// once), which runs the scalar code throughout, for the same bits
+/// (tests/cli.rs compares the two).
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn vector_kernels(simd: Simd) -> bool {
     static SCALAR: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     if *SCALAR.get_or_init(|| std::env::var_os("GRANFLOW_SCALAR").is_some()) {
         return false;
     }
-    match feature {
-        "avx2" => is_x86_feature_detected!("avx2"),
-        "avx512f" => is_x86_feature_detected!("avx512f"),
-        _ => false,
+    match simd {
+        Simd::Avx2 => is_x86_feature_detected!("avx2"),
+        Simd::Avx512f => is_x86_feature_detected!("avx512f"),
     }
 }
 
@@ -607,7 +616,6 @@ impl System {
             .bounds_y
             .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         let drift = drift::Drift { geo, dt, ylo, yhi };
-        let escaped = |x: &Vector| drift.escaped(x);
         let integrate = |lo: usize,
                          x: &mut [Vector],
                          v: &mut [Vector],
@@ -685,7 +693,7 @@ impl System {
                 geo.wrap(&mut g.x[i]);
                 let d = geo.delta(&g.x[i], &x0[i]).norm_squared();
                 moved = if d > moved { d } else { moved };
-                bad |= escaped(&g.x[i]);
+                bad |= drift.escaped(&g.x[i]);
                 g.f[i] = Vector::zeros();
                 g.torque[i] = 0.0;
             }
@@ -858,7 +866,7 @@ impl Finish<'_> {
         let mut from = 0;
         #[cfg(target_arch = "x86_64")]
         if let (None, Some((dtfm, dtir))) = (self.walls, self.kick) {
-            if vector_kernels("avx2") {
+            if vector_kernels(Simd::Avx2) {
                 let n = hi - lo;
                 let (f, t, v, w) = (&mut f[..n], &mut t[..n], &mut v[..n], &mut w[..n]);
                 let (m, dtfm, dtir) = (&gr.mass[lo..hi], &dtfm[lo..hi], &dtir[lo..hi]);
@@ -927,9 +935,9 @@ type FourLanes = Option<(ContactParams, f64, u64)>;
 
 /// Pair forces; returns the largest overlap / smaller radius of the touching pairs.
 ///
-/// Two passes over the candidates: a tight distance pass that resets the
-/// pairs that came apart and lists the touching ones, then the contact law
-/// over that list only (most candidates are apart, and the law's square roots
+/// Two passes over the candidates: a tight distance pass that lists the
+/// touching ones (the pairs that came apart are then found per contact by
+/// [`reset_gone`]), then the contact law over that list only (most candidates are apart, and the law's square roots
 /// and divisions pipeline better in a loop of their own). Each slot sees the
 /// same operations as in a single pass, so the result is the same to the bit.
 fn pair_forces(
@@ -1046,7 +1054,7 @@ where
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     if let Some((p, dt, step)) = x4 {
-        if hooke_x4::available() {
+        if vector_kernels(Simd::Avx2) {
             // SAFETY: AVX2 is present; the bounds are those asserted above,
             // and `touch.out` has one entry per hit
             (done, deepest) = unsafe {
@@ -1176,14 +1184,9 @@ where
                         let r = q * per..(q + 1) * per;
                         let (k, dx) = (&mut hk[r.clone()], &mut hx[r.clone()]);
                         let (dy, rsq) = (&mut hy[r.clone()], &mut hr[r]);
-                        let cols = HitCols { k, dx, dy, rsq };
-                        let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, cols);
-                        let hits = Hits {
-                            k: &k[..nh],
-                            dx: &dx[..nh],
-                            dy: &dy[..nh],
-                            rsq: &rsq[..nh],
-                        };
+                        let mut cols = HitCols { k, dx, dy, rsq };
+                        let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, &mut cols);
+                        let hits = cols.rows(nh);
                         let base = (c0 + q) * PAIR_CHUNK;
                         reset_gone(&touch.k, base, hits.k, slots, keep_shear);
                         let d = law_pass(
@@ -1204,7 +1207,14 @@ where
         if c.n_touch != 1 {
             c.split_touching(1);
         }
-        let nh = distance_pass(&gr.x, &geo, &c.pairs, c.indexed, &c.cut_sq, c.hits.cols());
+        let nh = distance_pass(
+            &gr.x,
+            &geo,
+            &c.pairs,
+            c.indexed,
+            &c.cut_sq,
+            &mut c.hits.cols(),
+        );
         let touch = &mut c.touch[0];
         let hits = c.hits.rows(nh);
         reset_gone(&touch.k, 0, hits.k, &mut c.slots, keep_shear);
@@ -1427,8 +1437,6 @@ mod tests {
         }
     }
 
-    /// A rebuild keeps the history and last forces of the touching pairs
-    /// under their new indices, in pair order.
     #[test]
     fn chunk_runs_cover_all_chunks_with_about_equal_cost() {
         // 10 chunks; the first 3 dense (many touching pairs), the rest sparse
@@ -1504,6 +1512,8 @@ mod tests {
         assert_eq!(back, ks.map(|k| (k as usize, k as f64)));
     }
 
+    /// A rebuild keeps the history and last forces of the touching pairs
+    /// under their new indices, in pair order.
     #[test]
     fn rebuild_carries_touching_pairs_and_their_forces() {
         let mut c = Contacts {
