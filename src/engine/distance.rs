@@ -50,16 +50,6 @@ impl HitList {
             rsq: &mut self.rsq,
         }
     }
-
-    /// The first `n` rows.
-    pub fn rows(&self, n: usize) -> Hits<'_> {
-        Hits {
-            k: &self.k[..n],
-            dx: &self.dx[..n],
-            dy: &self.dy[..n],
-            rsq: &self.rsq[..n],
-        }
-    }
 }
 
 /// Writable hit columns (of one chunk), all of one length.
@@ -317,7 +307,8 @@ mod tests {
                     }
                     m
                 };
-                let r = h.rows(got);
+                let cols = h.cols();
+                let r = cols.rows(got);
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 (r.k.to_vec(), bits(r.dx), bits(r.dy), bits(r.rsq))
             };

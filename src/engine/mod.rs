@@ -1207,16 +1207,10 @@ where
         if c.n_touch != 1 {
             c.split_touching(1);
         }
-        let nh = distance_pass(
-            &gr.x,
-            &geo,
-            &c.pairs,
-            c.indexed,
-            &c.cut_sq,
-            &mut c.hits.cols(),
-        );
+        let mut cols = c.hits.cols();
+        let nh = distance_pass(&gr.x, &geo, &c.pairs, c.indexed, &c.cut_sq, &mut cols);
         let touch = &mut c.touch[0];
-        let hits = c.hits.rows(nh);
+        let hits = cols.rows(nh);
         reset_gone(&touch.k, 0, hits.k, &mut c.slots, keep_shear);
         deepest = law_pass(
             gr,
