@@ -13,8 +13,7 @@ pub mod init;
 pub mod neighbor;
 pub mod single;
 pub mod state;
-
-use rayon::prelude::*;
+mod team;
 
 use crate::math::{Vector, INERTIA_FACTOR};
 use crate::scene::ContactModel;
@@ -24,8 +23,9 @@ use distance::{distance_pass, Hit, HitCols, HitList, Hits};
 use neighbor::Periodic;
 pub use state::{Grains, Group};
 
-/// Pairs below this count are evaluated serially (rayon overhead); the
-/// result is identical either way.
+/// Pairs below this count are evaluated serially (the parallel passes'
+/// synchronisation would cost more than they save); the result is
+/// identical either way.
 pub const PARALLEL_PAIRS: usize = 2048;
 
 /// The instruction sets of the vector kernels.
@@ -54,6 +54,13 @@ pub(crate) fn vector_kernels(simd: Simd) -> bool {
     }
 }
 
+/// `f` over the parts of a parallel pass, part t on thread t of this
+/// thread's [`team::Team`] (as many threads as the current rayon pool:
+/// `--threads`); the results in part order.
+fn par_map<T: Send, R: Send>(work: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
+    team::with(rayon::current_num_threads(), |team| team.map(work, f))
+}
+
 /// Pairs per parallel task of the force pass.
 const PAIR_CHUNK: usize = 1024;
 
@@ -62,7 +69,7 @@ const PAIR_CHUNK: usize = 1024;
 /// into one run per thread of about equal cost (a candidate 1, a touching
 /// pair [`TOUCH_COST`] more) and record where each run's grains start
 /// (`Contacts::parts`); the gather and the next integration split the
-/// grains there, so that with rayon's joins each thread keeps to its
+/// grains there, so that (part t runs on thread t of the team) each thread keeps to its
 /// grains from pass to pass and their cache lines need not move between
 /// the cores. No result depends on the split; before the first parallel
 /// pair pass (or after the grain count changed) the grains split evenly.
@@ -573,8 +580,7 @@ impl System {
         self.final_integrate();
     }
 
-    /// Whether this step runs the parallel paths (more than one rayon
-    /// thread and enough pairs to pay for the fork-joins). Both paths give
+    /// Whether this step runs the parallel paths (more than one thread and enough pairs to pay for the fork-joins). Both paths give
     /// the same bits.
     fn parallel(&self) -> bool {
         self.contacts.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1
@@ -653,10 +659,9 @@ impl System {
                 work.push((p[0].min(nf), xa, va, wa, fa, ta));
                 (xr, vr, wr, fr, tr) = (xb, vb, wb, fb, tb);
             }
-            work.into_par_iter()
-                .with_max_len(1)
-                .map(|(lo, x, v, w, f, t)| integrate(lo, x, v, w, f, t))
-                .reduce(|| (0.0, false), keep_larger)
+            par_map(work, |(lo, x, v, w, f, t)| integrate(lo, x, v, w, f, t))
+                .into_iter()
+                .fold((0.0, false), keep_larger)
         } else {
             integrate(
                 0,
@@ -1167,37 +1172,36 @@ where
             work.push((cb[t], pa, ca, ka, sa, (hka, hxa, hya, hra), ta));
             (pr, cr, kr, sr, hk, hx, hy, hr, tr) = (pb, cbb, kb, sb, hkb, hxb, hyb, hrb, tb);
         }
-        deepest = work
-            .into_par_iter()
-            .with_max_len(1)
-            .map(
-                |(c0, pairs, cut_sq, consts, slots, (hk, hx, hy, hr), touch)| {
-                    let mut deepest = 0.0;
-                    for (q, ((((pairs, cut_sq), consts), slots), touch)) in pairs
-                        .chunks(PAIR_CHUNK)
-                        .zip(cut_sq.chunks(PAIR_CHUNK))
-                        .zip(consts.chunks(PAIR_CHUNK))
-                        .zip(slots.chunks_mut(PAIR_CHUNK))
-                        .zip(touch.iter_mut())
-                        .enumerate()
-                    {
-                        let r = q * per..(q + 1) * per;
-                        let (k, dx) = (&mut hk[r.clone()], &mut hx[r.clone()]);
-                        let (dy, rsq) = (&mut hy[r.clone()], &mut hr[r]);
-                        let mut cols = HitCols { k, dx, dy, rsq };
-                        let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, &mut cols);
-                        let hits = cols.rows(nh);
-                        let base = (c0 + q) * PAIR_CHUNK;
-                        reset_gone(&touch.k, base, hits.k, slots, keep_shear);
-                        let d = law_pass(
-                            gr, base, pairs, indexed, consts, slots, hits, touch, &law, x4,
-                        );
-                        deepest = max_nan(deepest, d);
-                    }
-                    deepest
-                },
-            )
-            .reduce(|| 0.0, max_nan);
+        deepest = par_map(
+            work,
+            |(c0, pairs, cut_sq, consts, slots, (hk, hx, hy, hr), touch)| {
+                let mut deepest = 0.0;
+                for (q, ((((pairs, cut_sq), consts), slots), touch)) in pairs
+                    .chunks(PAIR_CHUNK)
+                    .zip(cut_sq.chunks(PAIR_CHUNK))
+                    .zip(consts.chunks(PAIR_CHUNK))
+                    .zip(slots.chunks_mut(PAIR_CHUNK))
+                    .zip(touch.iter_mut())
+                    .enumerate()
+                {
+                    let r = q * per..(q + 1) * per;
+                    let (k, dx) = (&mut hk[r.clone()], &mut hx[r.clone()]);
+                    let (dy, rsq) = (&mut hy[r.clone()], &mut hr[r]);
+                    let mut cols = HitCols { k, dx, dy, rsq };
+                    let nh = distance_pass(&gr.x, &geo, pairs, indexed, cut_sq, &mut cols);
+                    let hits = cols.rows(nh);
+                    let base = (c0 + q) * PAIR_CHUNK;
+                    reset_gone(&touch.k, base, hits.k, slots, keep_shear);
+                    let d = law_pass(
+                        gr, base, pairs, indexed, consts, slots, hits, touch, &law, x4,
+                    );
+                    deepest = max_nan(deepest, d);
+                }
+                deepest
+            },
+        )
+        .into_iter()
+        .fold(0.0, max_nan);
         let walls = gather_parallel(g, c, wall_slots, &mut f, &mut torque, finish);
         deepest = max_nan(deepest, walls);
     } else {
@@ -1290,32 +1294,31 @@ fn gather_parallel(
         work.push((bounds[t], fa, ta, va, wa, sa));
         (fr, tr, vr, wr, sr) = (fb, tb, vb, wb, sb);
     }
-    work.into_par_iter()
-        .with_max_len(1)
-        .map(|(a, f, t, v, w, slots)| {
-            let b = a + f.len();
-            // chunks holding a pair with i < b, of which some j may be ≥ a
-            let last = (c.first[b] as usize).div_ceil(PAIR_CHUNK);
-            for (ci, touch) in c.touch[..last.min(c.n_touch)].iter().enumerate() {
-                if (c.chunk_max_j[ci] as usize) < a {
-                    continue;
+    par_map(work, |(a, f, t, v, w, slots)| {
+        let b = a + f.len();
+        // chunks holding a pair with i < b, of which some j may be ≥ a
+        let last = (c.first[b] as usize).div_ceil(PAIR_CHUNK);
+        for (ci, touch) in c.touch[..last.min(c.n_touch)].iter().enumerate() {
+            if (c.chunk_max_j[ci] as usize) < a {
+                continue;
+            }
+            for (&k, o) in touch.k.iter().zip(&touch.out) {
+                let (i, j) = c.pairs[k as usize];
+                let (i, j) = (i as usize, j as usize);
+                if (a..b).contains(&i) {
+                    f[i - a] += o.force;
+                    t[i - a] -= o.lever_i * o.n_cross_fs;
                 }
-                for (&k, o) in touch.k.iter().zip(&touch.out) {
-                    let (i, j) = c.pairs[k as usize];
-                    let (i, j) = (i as usize, j as usize);
-                    if (a..b).contains(&i) {
-                        f[i - a] += o.force;
-                        t[i - a] -= o.lever_i * o.n_cross_fs;
-                    }
-                    if (a..b).contains(&j) {
-                        f[j - a] -= o.force;
-                        t[j - a] -= o.lever_j * o.n_cross_fs;
-                    }
+                if (a..b).contains(&j) {
+                    f[j - a] -= o.force;
+                    t[j - a] -= o.lever_j * o.n_cross_fs;
                 }
             }
-            finish.apply(a, &st, f, t, v, w, slots)
-        })
-        .reduce(|| 0.0, max_nan)
+        }
+        finish.apply(a, &st, f, t, v, w, slots)
+    })
+    .into_iter()
+    .fold(0.0, max_nan)
 }
 
 /// The wall force on free grain i (`fix wall/gran hooke/history`, only the
