@@ -72,8 +72,13 @@ pub struct RunSummary {
     pub time: f64,
     /// Grains including plate grains.
     pub grains: usize,
-    /// Wall-clock seconds of the integration loop.
+    /// Wall-clock seconds of the whole run: setup, steps and output.
     pub wall_s: f64,
+    /// Wall-clock seconds of the steps alone, with the output they write:
+    /// each segment's setup (neighbour build, the setup force call and the
+    /// first frame) excluded, as from LAMMPS' `Loop time`, which starts after
+    /// `integrate->setup` (run.cpp). The bench compares this with it.
+    pub loop_s: f64,
     /// Steps per second.
     pub steps_per_s: f64,
     /// Grain-steps per second.
@@ -257,6 +262,7 @@ pub fn run_scene_with(
     };
 
     let started = Instant::now();
+    let mut in_loop = std::time::Duration::ZERO;
     let start_done = progress.done;
     let mut truncated = false;
     // The state at the last thermo output that passed every check.
@@ -319,6 +325,7 @@ pub fn run_scene_with(
                 }
             }
             let n = (seg.steps - progress.steps_in_segment).min(total - progress.done);
+            let loop_start = Instant::now();
             for _ in 0..n {
                 sys.step();
                 progress.done += 1;
@@ -367,6 +374,7 @@ pub fn run_scene_with(
                     bar.set_position(progress.done);
                 }
             }
+            in_loop += loop_start.elapsed();
             if progress.steps_in_segment < seg.steps {
                 progress.records.push(DoneSegment {
                     segment: seg_index,
@@ -454,6 +462,7 @@ pub fn run_scene_with(
         time: sys.time(),
         grains: sys.grains.len(),
         wall_s,
+        loop_s: in_loop.as_secs_f64(),
         steps_per_s: stepped as f64 / wall_s.max(1e-12),
         particle_steps_per_s: (stepped as f64 * sys.grains.len() as f64) / wall_s.max(1e-12),
         threads: rayon::current_num_threads(),

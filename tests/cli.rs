@@ -219,6 +219,9 @@ fn output_is_byte_identical_for_one_and_two_threads_and_scalar_kernels() {
         pairs as usize >= granflow::engine::PARALLEL_PAIRS,
         "scene too sparse to exercise the parallel force path ({pairs} pairs)"
     );
+    // neighbour builds after the first run in parallel too
+    let rebuilds = summary["rebuilds"].as_u64().expect("rebuilds");
+    assert!(rebuilds >= 3, "only {rebuilds} neighbour builds");
 }
 
 #[test]

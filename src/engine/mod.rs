@@ -594,8 +594,23 @@ impl System {
     }
 
     fn rebuild_neighbors(&mut self) {
+        let n = self.grains.len();
         let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
-        neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
+        if self.parallel() {
+            // each thread lists the pairs of its part of the grains (the
+            // grains it integrates); the parts' lists in order are the list
+            let grid = neighbor::CellGrid::new(&self.grains, &self.params.geo, self.params.skin);
+            let bounds = part_bounds(&self.contacts, n);
+            let per = pairs.capacity() / (bounds.len() - 1) + 64;
+            let parts = par_map(bounds.windows(2).collect(), |b: &[usize]| {
+                let mut out = Vec::with_capacity(per);
+                grid.pairs_of(b[0]..b[1], &mut out);
+                out
+            });
+            parts.iter().for_each(|p| pairs.extend_from_slice(p));
+        } else {
+            neighbor::build_pairs(&self.grains, &self.params.geo, self.params.skin, &mut pairs);
+        }
         self.contacts.rebuild(pairs);
         self.contacts
             .reindex(&self.grains.radius, &self.grains.mass);

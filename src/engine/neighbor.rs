@@ -172,105 +172,149 @@ pub fn interacts(a: Group, b: Group) -> bool {
 /// Build the sorted candidate pair list (i < j).
 pub fn build_pairs(grains: &Grains, geo: &Periodic, skin: f64, out: &mut Vec<(u32, u32)>) {
     out.clear();
-    let n = grains.len();
-    if n < 2 {
+    if grains.len() < 2 {
         return;
     }
-    let rmax = grains.max_radius();
-    let reach = 2.0 * rmax + skin;
-    let ymin = grains.x.iter().map(|x| x.y).fold(f64::INFINITY, f64::min);
-    let ymax = grains
-        .x
-        .iter()
-        .map(|x| x.y)
-        .fold(f64::NEG_INFINITY, f64::max);
-    let (y0, height) = if geo.periodic_y {
-        (geo.ylo, geo.ly)
-    } else {
-        (ymin, (ymax - ymin).max(reach))
-    };
-    // Cells at least `reach` wide; never more than ≈ 2 per grain, so that a
-    // grain far away (or grains tiny against the box) cannot ask for an
-    // absurd grid. Bigger cells give the same sorted pair list.
-    let cap = 2 * n + 64;
-    let nx = ((geo.lx / reach).floor() as usize).clamp(1, cap);
-    let ny = ((height / reach).floor() as usize).clamp(1, (cap / nx).max(1));
-    let cx = geo.lx / nx as f64;
-    let cy = height / ny as f64;
-    let cell_of = |x: &Vector| -> (usize, usize) {
-        let ix = ((x.x / cx).floor() as isize).clamp(0, nx as isize - 1) as usize;
-        let iy = (((x.y - y0) / cy).floor() as isize).clamp(0, ny as isize - 1) as usize;
-        (ix, iy)
-    };
-    // counting sort of grains into cells
-    let mut start = vec![0u32; nx * ny + 1];
-    let cells: Vec<usize> = grains
-        .x
-        .iter()
-        .map(|x| {
-            let (ix, iy) = cell_of(x);
-            iy * nx + ix
-        })
-        .collect();
-    for &c in &cells {
-        start[c + 1] += 1;
-    }
-    for c in 0..nx * ny {
-        start[c + 1] += start[c];
-    }
-    let mut fill = start.clone();
-    let mut members = vec![0u32; n];
-    for (i, &c) in cells.iter().enumerate() {
-        members[fill[c] as usize] = i as u32;
-        fill[c] += 1;
-    }
-    let wrap_x = |i: isize| -> Option<usize> { Some(i.rem_euclid(nx as isize) as usize) };
-    let wrap_y = |i: isize| -> Option<usize> {
-        if geo.periodic_y {
-            Some(i.rem_euclid(ny as isize) as usize)
-        } else if i < 0 || i >= ny as isize {
-            None
+    CellGrid::new(grains, geo, skin).pairs_of(0..grains.len(), out);
+}
+
+/// The grains binned into cells at least r_i + r_j + skin wide: the
+/// candidate pairs of any range of first grains, so that a build can be
+/// cut into parts (their lists, concatenated in range order, are the list
+/// of [`build_pairs`]).
+pub struct CellGrid<'a> {
+    grains: &'a Grains,
+    geo: Periodic,
+    skin: f64,
+    nx: usize,
+    ny: usize,
+    /// Cell c holds `members[start[c]..start[c + 1]]`, ascending.
+    start: Vec<u32>,
+    members: Vec<u32>,
+    /// The cell of each grain.
+    cell: Vec<u32>,
+}
+
+impl<'a> CellGrid<'a> {
+    /// Bin `grains` (at least one).
+    pub fn new(grains: &'a Grains, geo: &Periodic, skin: f64) -> Self {
+        let n = grains.len();
+        let rmax = grains.max_radius();
+        let reach = 2.0 * rmax + skin;
+        let ymin = grains.x.iter().map(|x| x.y).fold(f64::INFINITY, f64::min);
+        let ymax = grains
+            .x
+            .iter()
+            .map(|x| x.y)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let (y0, height) = if geo.periodic_y {
+            (geo.ylo, geo.ly)
         } else {
-            Some(i as usize)
+            (ymin, (ymax - ymin).max(reach))
+        };
+        // Cells at least `reach` wide; never more than ≈ 2 per grain, so
+        // that a grain far away (or grains tiny against the box) cannot ask
+        // for an absurd grid. Bigger cells give the same sorted pair list.
+        let cap = 2 * n + 64;
+        let nx = ((geo.lx / reach).floor() as usize).clamp(1, cap);
+        let ny = ((height / reach).floor() as usize).clamp(1, (cap / nx).max(1));
+        let cx = geo.lx / nx as f64;
+        let cy = height / ny as f64;
+        // counting sort of grains into cells
+        let cell: Vec<u32> = grains
+            .x
+            .iter()
+            .map(|x| {
+                let ix = ((x.x / cx).floor() as isize).clamp(0, nx as isize - 1) as usize;
+                let iy = (((x.y - y0) / cy).floor() as isize).clamp(0, ny as isize - 1) as usize;
+                (iy * nx + ix) as u32
+            })
+            .collect();
+        let mut start = vec![0u32; nx * ny + 1];
+        for &c in &cell {
+            start[c as usize + 1] += 1;
         }
-    };
-    let mut stencil: Vec<usize> = Vec::with_capacity(9);
-    for i in 0..n {
-        let (ix, iy) = cell_of(&grains.x[i]);
-        stencil.clear();
-        for dy in -1isize..=1 {
-            let Some(jy) = wrap_y(iy as isize + dy) else {
-                continue;
-            };
-            for dx in -1isize..=1 {
-                let Some(jx) = wrap_x(ix as isize + dx) else {
+        for c in 0..nx * ny {
+            start[c + 1] += start[c];
+        }
+        let mut fill = start.clone();
+        let mut members = vec![0u32; n];
+        for (i, &c) in cell.iter().enumerate() {
+            members[fill[c as usize] as usize] = i as u32;
+            fill[c as usize] += 1;
+        }
+        CellGrid {
+            grains,
+            geo: *geo,
+            skin,
+            nx,
+            ny,
+            start,
+            members,
+            cell,
+        }
+    }
+
+    /// Append the candidate pairs (i, j), i in `range`, j > i, sorted.
+    pub fn pairs_of(&self, range: std::ops::Range<usize>, out: &mut Vec<(u32, u32)>) {
+        let (g, geo, skin) = (self.grains, &self.geo, self.skin);
+        let (nx, ny) = (self.nx as isize, self.ny as isize);
+        // the neighbour of a cell index along an axis of n cells (|d| ≤ 1)
+        let step = |i: isize, d: isize, n: isize| -> isize {
+            match i + d {
+                k if k < 0 => n - 1,
+                k if k >= n => 0,
+                k => k,
+            }
+        };
+        // with fewer than 3 cells along a periodic axis a cell meets itself
+        // or another twice in its 3 × 3 stencil
+        let dedup = nx < 3 || (geo.periodic_y && ny < 3);
+        let mut stencil: Vec<usize> = Vec::with_capacity(9);
+        for i in range {
+            let c = self.cell[i] as isize;
+            let (ix, iy) = (c % nx, c / nx);
+            stencil.clear();
+            for dy in -1isize..=1 {
+                let jy = if geo.periodic_y {
+                    step(iy, dy, ny)
+                } else if (0..ny).contains(&(iy + dy)) {
+                    iy + dy
+                } else {
                     continue;
                 };
-                stencil.push(jy * nx + jx);
-            }
-        }
-        stencil.sort_unstable();
-        stencil.dedup();
-        let xi = grains.x[i];
-        let ri = grains.radius[i];
-        let gi = grains.group[i];
-        let first = out.len();
-        for &c in &stencil {
-            for &j in &members[start[c] as usize..start[c + 1] as usize] {
-                let j = j as usize;
-                if j <= i || !interacts(gi, grains.group[j]) {
-                    continue;
-                }
-                let cut = ri + grains.radius[j] + skin;
-                if geo.delta(&xi, &grains.x[j]).norm_squared() < cut * cut {
-                    out.push((i as u32, j as u32));
+                for dx in -1isize..=1 {
+                    stencil.push((jy * nx + step(ix, dx, nx)) as usize);
                 }
             }
+            if dedup {
+                stencil.sort_unstable();
+                stencil.dedup();
+            }
+            let xi = g.x[i];
+            let ri = g.radius[i];
+            let gi = g.group[i];
+            let first = out.len();
+            for &c in &stencil {
+                let cell = &self.members[self.start[c] as usize..self.start[c + 1] as usize];
+                // members ascend: skip those ≤ i
+                let from = cell.partition_point(|&j| j as usize <= i);
+                for &j in &cell[from..] {
+                    let j = j as usize;
+                    if !interacts(gi, g.group[j]) {
+                        continue;
+                    }
+                    let cut = ri + g.radius[j] + skin;
+                    if geo.delta(&xi, &g.x[j]).norm_squared() < cut * cut {
+                        out.push((i as u32, j as u32));
+                    }
+                }
+            }
+            // i ascends, so sorting each grain's few partners sorts the list
+            out[first..].sort_unstable();
         }
-        // i ascends, so sorting each grain's few partners sorts the list
-        out[first..].sort_unstable();
+        debug_assert!(out.windows(2).all(|w| w[0] < w[1]));
     }
-    debug_assert!(out.windows(2).all(|w| w[0] < w[1]));
 }
 
 #[cfg(test)]
@@ -281,38 +325,55 @@ mod tests {
 
     #[test]
     fn cell_list_matches_brute_force() {
-        let geo = Periodic {
-            lx: 7.3,
-            ly: 6.1,
-            ylo: -1.0,
-            periodic_y: true,
-        };
-        let mut g = Grains::default();
-        let mut rng = SplitMix64::new(3);
-        for _ in 0..300 {
-            let x = vector(rng.range(0.0, geo.lx), rng.range(-1.0, 5.1));
-            g.push(
-                Group::Free,
-                x,
-                Vector::zeros(),
-                0.0,
-                rng.range(0.2, 0.6),
-                1.0,
-            );
-        }
-        let mut pairs = Vec::new();
-        build_pairs(&g, &geo, 0.25, &mut pairs);
-        let mut brute = Vec::new();
-        for i in 0..g.len() {
-            for j in i + 1..g.len() {
-                let cut = g.radius[i] + g.radius[j] + 0.25;
-                if geo.delta(&g.x[i], &g.x[j]).norm_squared() < cut * cut {
-                    brute.push((i as u32, j as u32));
+        // 5 × 4 cells; then boxes of 1 and 2 cells along a periodic axis,
+        // where a cell meets itself or another twice in its stencil; and a
+        // wall-bounded y
+        for (lx, ly, periodic_y) in [
+            (7.3, 6.1, true),
+            (1.4, 6.1, true),
+            (2.9, 2.5, true),
+            (2.9, 6.1, false),
+        ] {
+            let geo = Periodic {
+                lx,
+                ly,
+                ylo: -1.0,
+                periodic_y,
+            };
+            let mut g = Grains::default();
+            let mut rng = SplitMix64::new(3);
+            for _ in 0..300 {
+                let x = vector(rng.range(0.0, geo.lx), rng.range(-1.0, ly - 1.0));
+                g.push(
+                    Group::Free,
+                    x,
+                    Vector::zeros(),
+                    0.0,
+                    rng.range(0.2, 0.6),
+                    1.0,
+                );
+            }
+            let mut pairs = Vec::new();
+            build_pairs(&g, &geo, 0.25, &mut pairs);
+            let mut brute = Vec::new();
+            for i in 0..g.len() {
+                for j in i + 1..g.len() {
+                    let cut = g.radius[i] + g.radius[j] + 0.25;
+                    if geo.delta(&g.x[i], &g.x[j]).norm_squared() < cut * cut {
+                        brute.push((i as u32, j as u32));
+                    }
                 }
             }
+            assert_eq!(pairs, brute, "box {lx} × {ly}");
+            assert!(!pairs.is_empty());
+            // the lists of consecutive ranges, concatenated, are the list
+            let grid = CellGrid::new(&g, &geo, 0.25);
+            let mut parts = Vec::new();
+            for r in [0..0, 0..17, 17..150, 150..151, 151..300] {
+                grid.pairs_of(r, &mut parts);
+            }
+            assert_eq!(parts, brute, "box {lx} × {ly}, in parts");
         }
-        assert_eq!(pairs, brute);
-        assert!(!pairs.is_empty());
     }
 
     #[test]

@@ -14,8 +14,11 @@
 //!   Lx = 200).
 //!
 //! Each engine runs as a child process under `/usr/bin/time` (peak RSS; for
-//! MPI the sum over the ranks). Speed is the integration loop: the native
-//! `summary.json` `wall_s`, LAMMPS' summed `Loop time` lines. Writes
+//! MPI the sum over the ranks). Speed is the integration loop, the same span
+//! in both: LAMMPS' summed `Loop time` lines (each `run`'s steps with their
+//! output; its setup, with the neighbour build, the setup force call and
+//! the first frame, comes before the timer starts), and the native
+//! `summary.json` `loop_s` (the same span of each segment). Writes
 //! `target/bench/bench.json` and prints a table.
 
 use std::path::{Path, PathBuf};
@@ -242,7 +245,7 @@ fn native(bin: &Path, scene: &Path, out: &Path, threads: usize) -> Result<Measur
     let summary: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("run/summary.json"))?)?;
     Ok(Measured {
-        loop_s: summary["wall_s"].as_f64().context("wall_s")?,
+        loop_s: summary["loop_s"].as_f64().context("loop_s")?,
         process_s,
         peak_kb: read_kb(&mem)?,
     })
