@@ -7,6 +7,7 @@ use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
+use crate::engine::single::SingleContact;
 use crate::engine::{Grains, System};
 use crate::error::{Error, Result};
 use crate::scene::{ContactValues, Domain};
@@ -168,10 +169,129 @@ pub struct DumpWriter {
     domain: Domain,
     values: ContactValues,
     buf: String,
+    /// The row text of a frame, one buffer per part (kept between frames).
+    rows: Vec<String>,
     /// Frames written.
     pub frames: u64,
     /// Step of the last frame.
     pub last_step: Option<u64>,
+}
+
+/// Frames with at least this many rows are formatted in one part per
+/// thread of the engine's team (the text is the same).
+const PARALLEL_ROWS: usize = 2048;
+
+/// Format rows `0..n` into `parts` (emptied first): one part, or above
+/// [`PARALLEL_ROWS`] one consecutive run of rows per thread, so that the
+/// parts in order hold the rows in order.
+fn format_rows(
+    parts: &mut Vec<String>,
+    n: usize,
+    rows: impl Fn(&mut String, std::ops::Range<usize>) + Sync,
+) {
+    let threads = if n >= PARALLEL_ROWS {
+        crate::engine::threads()
+    } else {
+        1
+    };
+    parts.resize_with(threads, String::new);
+    parts.iter_mut().for_each(String::clear);
+    if threads == 1 {
+        rows(&mut parts[0], 0..n);
+        return;
+    }
+    let work: Vec<(usize, String)> = parts.drain(..).enumerate().collect();
+    *parts = crate::engine::par_map(work, |(t, mut s)| {
+        rows(&mut s, n * t / threads..n * (t + 1) / threads);
+        s
+    });
+}
+
+/// `v` as the dumps write it: the shortest text that reads back to the
+/// same bits, an exponent without a plus sign (`1e16`, `1.5e-7`), `NaN`,
+/// `inf`, `-inf` (zmij's digits; the format of ryu, which the dumps used
+/// before, tested in `floats_are_written_as_ryu_wrote_them`).
+#[inline]
+fn push_f64(s: &mut String, b: &mut zmij::Buffer, v: f64) {
+    let t = b.format(v);
+    // only a large number has a positive exponent
+    if v.abs() >= 1e15 {
+        if let Some(p) = t.find("e+") {
+            s.push_str(&t[..p + 1]);
+            s.push_str(&t[p + 2..]);
+            return;
+        }
+    }
+    s.push_str(t);
+}
+
+/// The grain rows of grains `r` (columns [`GRAIN_COLUMNS`]).
+fn grain_rows(s: &mut String, g: &Grains, r: std::ops::Range<usize>) {
+    let (mut fb, mut ib) = (zmij::Buffer::new(), itoa::Buffer::new());
+    for i in r {
+        s.push_str(ib.format(Grains::id(i)));
+        s.push(' ');
+        s.push_str(ib.format(g.group[i].atom_type()));
+        for v in [
+            g.x[i].x,
+            g.x[i].y,
+            g.v[i].x,
+            g.v[i].y,
+            g.omega[i],
+            g.radius[i],
+            g.mass[i],
+            g.f[i].x,
+            g.f[i].y,
+            g.torque[i],
+        ] {
+            s.push(' ');
+            push_f64(s, &mut fb, v);
+        }
+        s.push('\n');
+    }
+}
+
+/// The contact rows of touching contacts `r` in pair order (columns
+/// [`CONTACT_COLUMNS`]); `single`: the single-contact values of each, when
+/// the scene asks for them.
+fn contact_rows(s: &mut String, sys: &System, single: &[SingleContact], r: std::ops::Range<usize>) {
+    let (mut fb, mut ib) = (zmij::Buffer::new(), itoa::Buffer::new());
+    let (g, c) = (&sys.grains, &sys.contacts);
+    let dt = sys.params.dt;
+    let geo = &sys.params.geo;
+    let (lo, len) = (r.start, r.len());
+    for (k, (pk, o)) in c.touching_forces().enumerate().skip(lo).take(len) {
+        let (i, j) = c.pairs()[pk];
+        let slot = &c.slots[pk];
+        let (i, j) = (i as usize, j as usize);
+        let (dist, normal, t, tn) = match single
+            .get(k)
+            .filter(|sc| sc.ids == (Grains::id(i), Grains::id(j)))
+        {
+            Some(sc) => (sc.dist, sc.normal, sc.tangential, sc.tangential_norm),
+            None => (
+                geo.delta(&g.x[i], &g.x[j]).norm(),
+                o.normal,
+                o.tangential,
+                o.tangential.norm(),
+            ),
+        };
+        s.push_str(ib.format(Grains::id(i)));
+        s.push(' ');
+        s.push_str(ib.format(Grains::id(j)));
+        for v in [
+            dist,
+            normal,
+            t.x,
+            t.y,
+            tn,
+            (sys.step - slot.start) as f64 * dt,
+        ] {
+            s.push(' ');
+            push_f64(s, &mut fb, v);
+        }
+        s.push_str(if o.sliding { " 1\n" } else { " 0\n" });
+    }
 }
 
 /// Header line of `frames.idx`.
@@ -194,6 +314,7 @@ impl DumpWriter {
             domain,
             values: ContactValues::Applied,
             buf: String::with_capacity(1 << 16),
+            rows: Vec::new(),
             frames: 0,
             last_step: None,
         })
@@ -209,6 +330,7 @@ impl DumpWriter {
             domain,
             values: ContactValues::Applied,
             buf: String::new(),
+            rows: Vec::new(),
             frames: 0,
             last_step: None,
         }
@@ -232,6 +354,7 @@ impl DumpWriter {
             domain,
             values: ContactValues::Applied,
             buf: String::with_capacity(1 << 16),
+            rows: Vec::new(),
             frames: at.frames,
             last_step: at.last_step,
         })
@@ -280,29 +403,12 @@ impl DumpWriter {
         );
         box_bounds(s, &self.domain);
         let _ = writeln!(s, "ITEM: ATOMS {}", GRAIN_COLUMNS.join(" "));
-        let (mut fb, mut ib) = (ryu::Buffer::new(), itoa::Buffer::new());
-        for i in 0..g.len() {
-            s.push_str(ib.format(Grains::id(i)));
-            s.push(' ');
-            s.push_str(ib.format(g.group[i].atom_type()));
-            for v in [
-                g.x[i].x,
-                g.x[i].y,
-                g.v[i].x,
-                g.v[i].y,
-                g.omega[i],
-                g.radius[i],
-                g.mass[i],
-                g.f[i].x,
-                g.f[i].y,
-                g.torque[i],
-            ] {
-                s.push(' ');
-                s.push_str(fb.format(v));
-            }
-            s.push('\n');
-        }
         grains_file.write_all(s.as_bytes())?;
+        let rows = &mut self.rows;
+        format_rows(rows, g.len(), |s, r| grain_rows(s, g, r));
+        for part in rows.iter() {
+            grains_file.write_all(part.as_bytes())?;
+        }
         if let Some(cf) = &mut self.contacts {
             s.clear();
             let c = &sys.contacts;
@@ -314,45 +420,15 @@ impl DumpWriter {
             );
             box_bounds(s, &self.domain);
             let _ = writeln!(s, "ITEM: ENTRIES {}", CONTACT_COLUMNS.join(" "));
-            let dt = sys.params.dt;
-            let geo = &sys.params.geo;
+            cf.write_all(s.as_bytes())?;
             let single = match self.values {
                 ContactValues::Single => sys.single_contacts(),
                 ContactValues::Applied => Vec::new(),
             };
-            for (k, (pk, o)) in c.touching_forces().enumerate() {
-                let (i, j) = c.pairs()[pk];
-                let slot = &c.slots[pk];
-                let (i, j) = (i as usize, j as usize);
-                let (dist, normal, t, tn) = match single
-                    .get(k)
-                    .filter(|sc| sc.ids == (Grains::id(i), Grains::id(j)))
-                {
-                    Some(sc) => (sc.dist, sc.normal, sc.tangential, sc.tangential_norm),
-                    None => (
-                        geo.delta(&g.x[i], &g.x[j]).norm(),
-                        o.normal,
-                        o.tangential,
-                        o.tangential.norm(),
-                    ),
-                };
-                s.push_str(ib.format(Grains::id(i)));
-                s.push(' ');
-                s.push_str(ib.format(Grains::id(j)));
-                for v in [
-                    dist,
-                    normal,
-                    t.x,
-                    t.y,
-                    tn,
-                    (sys.step - slot.start) as f64 * dt,
-                ] {
-                    s.push(' ');
-                    s.push_str(fb.format(v));
-                }
-                s.push_str(if o.sliding { " 1\n" } else { " 0\n" });
+            format_rows(rows, touching, |s, r| contact_rows(s, sys, &single, r));
+            for part in rows.iter() {
+                cf.write_all(part.as_bytes())?;
             }
-            cf.write_all(s.as_bytes())?;
         }
         // the frame is whole in the OS before the index names it
         grains_file.flush()?;
@@ -387,6 +463,83 @@ impl DumpWriter {
         match self.index {
             Some(i) => i.finish(),
             None => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    fn ours(v: f64) -> String {
+        let mut s = String::new();
+        push_f64(&mut s, &mut zmij::Buffer::new(), v);
+        s
+    }
+
+    /// The dumps (and golden/) were written with ryu's format; zmij gives
+    /// the same digits and differs only in writing `e+`.
+    #[test]
+    fn floats_are_written_as_ryu_wrote_them() {
+        let mut r = ryu::Buffer::new();
+        let mut check = |v: f64| {
+            let want = if v.is_finite() {
+                r.format_finite(v).to_owned()
+            } else {
+                r.format(v).to_owned()
+            };
+            assert_eq!(ours(v), want, "{v:e} ({:#x})", v.to_bits());
+        };
+        for v in [0.0, -0.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            check(v);
+        }
+        // every power of ten, the floats next to it, and both signs: where
+        // the notation switches between fixed and exponent
+        for e in -324..=308 {
+            let p: f64 = format!("1e{e}").parse().expect("float");
+            for b in [p.to_bits().saturating_sub(1), p.to_bits(), p.to_bits() + 1] {
+                let v = f64::from_bits(b);
+                if v.is_finite() {
+                    check(v);
+                    check(-v);
+                    check(v * 1.5);
+                }
+            }
+        }
+        let mut rng = SplitMix64::new(11);
+        for k in 0..400_000 {
+            let u = rng.next_u64();
+            // random bit patterns, and values of the sizes a dump holds
+            let v = if k % 2 == 0 {
+                f64::from_bits(u)
+            } else {
+                (rng.range(-1.0, 1.0)) * 10f64.powi((u % 40) as i32 - 20)
+            };
+            check(v);
+        }
+    }
+
+    #[test]
+    fn rows_formatted_in_parts_are_the_rows_in_order() {
+        let row = |s: &mut String, r: std::ops::Range<usize>| {
+            for i in r {
+                let _ = writeln!(s, "{i} {}", i * i);
+            }
+        };
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .expect("pool");
+            let mut parts = vec![String::from("stale")];
+            for n in [0, 10, 5000] {
+                pool.install(|| format_rows(&mut parts, n, row));
+                let mut want = String::new();
+                row(&mut want, 0..n);
+                assert_eq!(parts.concat(), want, "{threads} threads, {n} rows");
+            }
+            assert_eq!(parts.len(), threads);
         }
     }
 }

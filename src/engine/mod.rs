@@ -54,11 +54,17 @@ pub(crate) fn vector_kernels(simd: Simd) -> bool {
     }
 }
 
+/// Threads of the parallel passes: those of the current rayon pool
+/// (`--threads`).
+pub(crate) fn threads() -> usize {
+    rayon::current_num_threads()
+}
+
 /// `f` over the parts of a parallel pass, part t on thread t of this
-/// thread's [`team::Team`] (as many threads as the current rayon pool:
-/// `--threads`); the results in part order.
-fn par_map<T: Send, R: Send>(work: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
-    team::with(rayon::current_num_threads(), |team| team.map(work, f))
+/// thread's [`team::Team`] (of [`threads`] threads); the results in part
+/// order.
+pub(crate) fn par_map<T: Send, R: Send>(work: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
+    team::with(threads(), |team| team.map(work, f))
 }
 
 /// Pairs per parallel task of the force pass.
