@@ -202,6 +202,9 @@ pub fn run_scene_with(
     let mut sys = System::new(scene)?;
     let mut monitor = Monitor::new(scene);
     let hash = checkpoint::scene_hash(scene);
+    // with a second core, the frames of a system that steps on one thread
+    // are written while it steps on (DumpWriter)
+    let background = rayon::current_num_threads() > 1;
     let (mut progress, mut outs) = if opts.resume {
         let cp = Checkpoint::load(&opts.out, scene)?;
         sys.restore(&cp.engine)
@@ -212,7 +215,8 @@ pub fn run_scene_with(
         monitor.energy = cp.monitor_energy;
         let outs = Outputs {
             dumps: DumpWriter::resume(&opts.out, scene.domain, &cp.dumps)?
-                .with_contact_values(scene.contact_values),
+                .with_contact_values(scene.contact_values)
+                .in_background(background),
             thermo: AtomicFile::resume(&opts.out.join("thermo.txt"), cp.thermo_bytes)?,
         };
         (cp.progress, outs)
@@ -227,6 +231,7 @@ pub fn run_scene_with(
             } else {
                 DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?
                     .with_contact_values(scene.contact_values)
+                    .in_background(background)
             },
             thermo: AtomicFile::create(&opts.out.join("thermo.txt"))?,
         };

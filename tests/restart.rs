@@ -327,3 +327,44 @@ fn sigkilled_run_leaves_complete_indexed_frames_and_resumes_identically() {
     run(&scene, &reference, &[]).success();
     assert_identical(&reference, &out);
 }
+
+/// `granflow --threads N run ...`.
+fn run_threads(
+    threads: &str,
+    scene: &Path,
+    out: &Path,
+    extra: &[&str],
+) -> assert_cmd::assert::Assert {
+    granflow()
+        .args(["--threads", threads, "run", "--quiet"])
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .assert()
+}
+
+/// With two threads a small system steps on one and its frames are written
+/// on a writer thread while it steps on: the same files as with one thread,
+/// also across an abort (frames handed over but not written are cut like
+/// any frame after the checkpoint) and a resume.
+#[test]
+fn frames_written_in_the_background_are_the_frames_written_in_place() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let scene = write_scene(dir.path(), "small.toml", SMALL);
+    let one = dir.path().join("one-thread");
+    run_threads("1", &scene, &one, &[]).success();
+    let two = dir.path().join("two-threads");
+    run_threads("2", &scene, &two, &[]).success();
+    assert_identical(&one, &two);
+    let out = dir.path().join("aborted");
+    run_threads(
+        "2",
+        &scene,
+        &out,
+        &["--checkpoint-every", "250", "--abort-at-step", "1180"],
+    )
+    .failure();
+    run_threads("2", &scene, &out, &["--resume"]).success();
+    assert_identical(&one, &out);
+}

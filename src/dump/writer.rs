@@ -6,6 +6,9 @@ use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 
 use crate::engine::single::SingleContact;
 use crate::engine::{Grains, System};
@@ -161,35 +164,82 @@ pub struct DumpOffsets {
 /// where the frame ends). A killed run therefore leaves `*.partial` files
 /// whose frames up to the last index line are complete; anything after it
 /// (at most one frame cut by the kill) is discarded by `--resume`.
+///
+/// A frame is first copied out of the system ([`Frame`]), then written. With
+/// [`DumpWriter::in_background`] and a system that steps on one thread, a
+/// writer thread formats and writes it while the system steps on (the
+/// second core is otherwise idle); a system that steps in parallel has its
+/// frames written in place, their rows formatted by the engine's team. Every
+/// call that reports on the files (offsets, sync, finish) waits for the
+/// frames handed over, and an error of the writer thread is returned by the
+/// next call. The text is the same either way.
 #[derive(Debug)]
 pub struct DumpWriter {
-    grains: Option<AtomicFile>,
-    contacts: Option<AtomicFile>,
-    index: Option<AtomicFile>,
-    domain: Domain,
+    out: Arc<Mutex<Output>>,
+    enabled: bool,
     values: ContactValues,
-    buf: String,
-    /// The row text of a frame, one buffer per part (kept between frames).
-    rows: Vec<String>,
+    background: bool,
+    worker: Option<Worker>,
+    /// A frame's buffers for the next frame written in place.
+    spare: Option<Frame>,
     /// Frames written.
     pub frames: u64,
     /// Step of the last frame.
     pub last_step: Option<u64>,
 }
 
+/// The files, and the first error of the writer thread.
+#[derive(Debug)]
+struct Output {
+    grains: Option<AtomicFile>,
+    contacts: Option<AtomicFile>,
+    index: Option<AtomicFile>,
+    domain: Domain,
+    buf: String,
+    /// The row text of a frame, one buffer per part (kept between frames).
+    rows: Vec<String>,
+    error: Option<Error>,
+}
+
+/// One frame's values, copied from the system.
+#[derive(Debug, Default)]
+struct Frame {
+    step: u64,
+    /// Atom type and the values of [`GRAIN_COLUMNS`] after id and type.
+    grains: Vec<(u32, [f64; 10])>,
+    /// Ids, the values of [`CONTACT_COLUMNS`] after the ids, sliding.
+    contacts: Vec<(u32, u32, [f64; 6], bool)>,
+}
+
+#[derive(Debug)]
+struct Worker {
+    tx: SyncSender<Msg>,
+    /// Frames written, returned for their buffers.
+    back: Receiver<Frame>,
+    handle: JoinHandle<()>,
+}
+
+#[derive(Debug)]
+enum Msg {
+    Frame(Frame),
+    /// Reply once every frame before it is written.
+    Drain(SyncSender<()>),
+}
+
 /// Frames with at least this many rows are formatted in one part per
 /// thread of the engine's team (the text is the same).
 const PARALLEL_ROWS: usize = 2048;
 
-/// Format rows `0..n` into `parts` (emptied first): one part, or above
-/// [`PARALLEL_ROWS`] one consecutive run of rows per thread, so that the
-/// parts in order hold the rows in order.
+/// Format rows `0..n` into `parts` (emptied first): one part, or with
+/// `parallel` and at least [`PARALLEL_ROWS`] rows one consecutive run of
+/// rows per thread, so that the parts in order hold the rows in order.
 fn format_rows(
     parts: &mut Vec<String>,
     n: usize,
+    parallel: bool,
     rows: impl Fn(&mut String, std::ops::Range<usize>) + Sync,
 ) {
-    let threads = if n >= PARALLEL_ROWS {
+    let threads = if parallel && n >= PARALLEL_ROWS {
         crate::engine::threads()
     } else {
         1
@@ -225,25 +275,69 @@ fn push_f64(s: &mut String, b: &mut zmij::Buffer, v: f64) {
     s.push_str(t);
 }
 
-/// The grain rows of grains `r` (columns [`GRAIN_COLUMNS`]).
-fn grain_rows(s: &mut String, g: &Grains, r: std::ops::Range<usize>) {
+impl Frame {
+    /// Copy the values of a frame of `sys` (its buffers reused).
+    fn fill(&mut self, sys: &System, values: ContactValues, contacts: bool) {
+        let g: &Grains = &sys.grains;
+        self.step = sys.step;
+        self.grains.clear();
+        self.grains.extend((0..g.len()).map(|i| {
+            (
+                g.group[i].atom_type(),
+                [
+                    g.x[i].x,
+                    g.x[i].y,
+                    g.v[i].x,
+                    g.v[i].y,
+                    g.omega[i],
+                    g.radius[i],
+                    g.mass[i],
+                    g.f[i].x,
+                    g.f[i].y,
+                    g.torque[i],
+                ],
+            )
+        }));
+        self.contacts.clear();
+        if !contacts {
+            return;
+        }
+        let c = &sys.contacts;
+        let dt = sys.params.dt;
+        let geo = &sys.params.geo;
+        let single: Vec<SingleContact> = match values {
+            ContactValues::Single => sys.single_contacts(),
+            ContactValues::Applied => Vec::new(),
+        };
+        for (k, (pk, o)) in c.touching_forces().enumerate() {
+            let (i, j) = c.pairs()[pk];
+            let slot = &c.slots[pk];
+            let (i, j) = (i as usize, j as usize);
+            let ids = (Grains::id(i), Grains::id(j));
+            let (dist, normal, t, tn) = match single.get(k).filter(|sc| sc.ids == ids) {
+                Some(sc) => (sc.dist, sc.normal, sc.tangential, sc.tangential_norm),
+                None => (
+                    geo.delta(&g.x[i], &g.x[j]).norm(),
+                    o.normal,
+                    o.tangential,
+                    o.tangential.norm(),
+                ),
+            };
+            let age = (sys.step - slot.start) as f64 * dt;
+            self.contacts
+                .push((ids.0, ids.1, [dist, normal, t.x, t.y, tn, age], o.sliding));
+        }
+    }
+}
+
+/// The grain rows `r` of `f` (columns [`GRAIN_COLUMNS`]).
+fn grain_rows(s: &mut String, f: &Frame, r: std::ops::Range<usize>) {
     let (mut fb, mut ib) = (zmij::Buffer::new(), itoa::Buffer::new());
-    for i in r {
-        s.push_str(ib.format(Grains::id(i)));
+    for (i, (ty, vals)) in f.grains[r.clone()].iter().enumerate() {
+        s.push_str(ib.format(Grains::id(r.start + i)));
         s.push(' ');
-        s.push_str(ib.format(g.group[i].atom_type()));
-        for v in [
-            g.x[i].x,
-            g.x[i].y,
-            g.v[i].x,
-            g.v[i].y,
-            g.omega[i],
-            g.radius[i],
-            g.mass[i],
-            g.f[i].x,
-            g.f[i].y,
-            g.torque[i],
-        ] {
+        s.push_str(ib.format(*ty));
+        for &v in vals {
             s.push(' ');
             push_f64(s, &mut fb, v);
         }
@@ -251,89 +345,169 @@ fn grain_rows(s: &mut String, g: &Grains, r: std::ops::Range<usize>) {
     }
 }
 
-/// The contact rows of touching contacts `r` in pair order (columns
-/// [`CONTACT_COLUMNS`]); `single`: the single-contact values of each, when
-/// the scene asks for them.
-fn contact_rows(s: &mut String, sys: &System, single: &[SingleContact], r: std::ops::Range<usize>) {
+/// The contact rows `r` of `f` in pair order (columns [`CONTACT_COLUMNS`]).
+fn contact_rows(s: &mut String, f: &Frame, r: std::ops::Range<usize>) {
     let (mut fb, mut ib) = (zmij::Buffer::new(), itoa::Buffer::new());
-    let (g, c) = (&sys.grains, &sys.contacts);
-    let dt = sys.params.dt;
-    let geo = &sys.params.geo;
-    let (lo, len) = (r.start, r.len());
-    for (k, (pk, o)) in c.touching_forces().enumerate().skip(lo).take(len) {
-        let (i, j) = c.pairs()[pk];
-        let slot = &c.slots[pk];
-        let (i, j) = (i as usize, j as usize);
-        let (dist, normal, t, tn) = match single
-            .get(k)
-            .filter(|sc| sc.ids == (Grains::id(i), Grains::id(j)))
-        {
-            Some(sc) => (sc.dist, sc.normal, sc.tangential, sc.tangential_norm),
-            None => (
-                geo.delta(&g.x[i], &g.x[j]).norm(),
-                o.normal,
-                o.tangential,
-                o.tangential.norm(),
-            ),
-        };
-        s.push_str(ib.format(Grains::id(i)));
+    for (i, j, vals, sliding) in &f.contacts[r] {
+        s.push_str(ib.format(*i));
         s.push(' ');
-        s.push_str(ib.format(Grains::id(j)));
-        for v in [
-            dist,
-            normal,
-            t.x,
-            t.y,
-            tn,
-            (sys.step - slot.start) as f64 * dt,
-        ] {
+        s.push_str(ib.format(*j));
+        for &v in vals {
             s.push(' ');
             push_f64(s, &mut fb, v);
         }
-        s.push_str(if o.sliding { " 1\n" } else { " 0\n" });
+        s.push_str(if *sliding { " 1\n" } else { " 0\n" });
+    }
+}
+
+impl Output {
+    fn new(
+        grains: Option<AtomicFile>,
+        contacts: Option<AtomicFile>,
+        index: Option<AtomicFile>,
+        domain: Domain,
+    ) -> Self {
+        Output {
+            grains,
+            contacts,
+            index,
+            domain,
+            buf: String::with_capacity(1 << 16),
+            rows: Vec::new(),
+            error: None,
+        }
+    }
+
+    /// Write frame `f` (rows formatted by the team with `parallel`).
+    fn write(&mut self, f: &Frame, parallel: bool) -> Result<()> {
+        let Output {
+            grains,
+            contacts,
+            index,
+            domain,
+            buf: s,
+            rows,
+            ..
+        } = self;
+        let Some(grains_file) = grains else {
+            return Ok(());
+        };
+        s.clear();
+        let _ = write!(
+            s,
+            "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\n",
+            f.step,
+            f.grains.len()
+        );
+        box_bounds(s, domain);
+        let _ = writeln!(s, "ITEM: ATOMS {}", GRAIN_COLUMNS.join(" "));
+        grains_file.write_all(s.as_bytes())?;
+        format_rows(rows, f.grains.len(), parallel, |s, r| grain_rows(s, f, r));
+        for part in rows.iter() {
+            grains_file.write_all(part.as_bytes())?;
+        }
+        if let Some(cf) = contacts {
+            s.clear();
+            let _ = write!(
+                s,
+                "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ENTRIES\n{}\n",
+                f.step,
+                f.contacts.len()
+            );
+            box_bounds(s, domain);
+            let _ = writeln!(s, "ITEM: ENTRIES {}", CONTACT_COLUMNS.join(" "));
+            cf.write_all(s.as_bytes())?;
+            format_rows(rows, f.contacts.len(), parallel, |s, r| {
+                contact_rows(s, f, r)
+            });
+            for part in rows.iter() {
+                cf.write_all(part.as_bytes())?;
+            }
+        }
+        // the frame is whole in the OS before the index names it
+        grains_file.flush()?;
+        if let Some(cf) = contacts {
+            cf.flush()?;
+        }
+        s.clear();
+        let _ = writeln!(
+            s,
+            "{} {} {}",
+            f.step,
+            grains_file.len(),
+            contacts.as_ref().map_or(0, |c| c.len())
+        );
+        if let Some(index) = index {
+            index.write_all(s.as_bytes())?;
+            index.flush()?;
+        }
+        Ok(())
     }
 }
 
 /// Header line of `frames.idx`.
 pub const INDEX_HEADER: &str = "# step grains_dump_end_byte contacts_dump_end_byte\n";
 
+/// Lock `m` (a writer thread that panicked left the files as they were).
+fn lock(m: &Mutex<Output>) -> std::sync::MutexGuard<'_, Output> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The writer thread: write each frame, keep the first error (later frames
+/// are dropped so that the files end at the last whole frame).
+fn write_frames(out: &Mutex<Output>, rx: Receiver<Msg>, back: SyncSender<Frame>) {
+    for msg in rx {
+        match msg {
+            Msg::Frame(f) => {
+                let mut o = lock(out);
+                if o.error.is_none() {
+                    if let Err(e) = o.write(&f, false) {
+                        o.error = Some(e);
+                    }
+                }
+                drop(o);
+                let _ = back.try_send(f);
+            }
+            Msg::Drain(reply) => {
+                let _ = reply.send(());
+            }
+        }
+    }
+}
+
 impl DumpWriter {
+    fn with_output(out: Output, enabled: bool, frames: u64, last_step: Option<u64>) -> Self {
+        DumpWriter {
+            out: Arc::new(Mutex::new(out)),
+            enabled,
+            values: ContactValues::Applied,
+            background: false,
+            worker: None,
+            spare: None,
+            frames,
+            last_step,
+        }
+    }
+
     /// Open `grains.dump` (and `contacts.dump` if wanted) in `dir`.
     pub fn create(dir: &Path, domain: Domain, contacts: bool) -> Result<Self> {
         let mut index = AtomicFile::create(&dir.join("frames.idx"))?;
         index.write_all(INDEX_HEADER.as_bytes())?;
         index.flush()?;
-        Ok(Self {
-            grains: Some(AtomicFile::create(&dir.join("grains.dump"))?),
-            contacts: if contacts {
-                Some(AtomicFile::create(&dir.join("contacts.dump"))?)
-            } else {
-                None
-            },
-            index: Some(index),
-            domain,
-            values: ContactValues::Applied,
-            buf: String::with_capacity(1 << 16),
-            rows: Vec::new(),
-            frames: 0,
-            last_step: None,
-        })
+        let grains = AtomicFile::create(&dir.join("grains.dump"))?;
+        let contacts = if contacts {
+            Some(AtomicFile::create(&dir.join("contacts.dump"))?)
+        } else {
+            None
+        };
+        let out = Output::new(Some(grains), contacts, Some(index), domain);
+        Ok(Self::with_output(out, true, 0, None))
     }
 
     /// A writer that writes nothing but keeps the frame bookkeeping (runs
     /// measured in memory only).
     pub fn disabled(domain: Domain) -> Self {
-        Self {
-            grains: None,
-            contacts: None,
-            index: None,
-            domain,
-            values: ContactValues::Applied,
-            buf: String::new(),
-            rows: Vec::new(),
-            frames: 0,
-            last_step: None,
-        }
+        Self::with_output(Output::new(None, None, None, domain), false, 0, None)
     }
 
     /// Choose the per-contact force values (default: applied).
@@ -342,30 +516,52 @@ impl DumpWriter {
         self
     }
 
-    /// Reopen the dumps of an interrupted run at the offsets of a checkpoint.
-    pub fn resume(dir: &Path, domain: Domain, at: &DumpOffsets) -> Result<Self> {
-        Ok(Self {
-            grains: Some(AtomicFile::resume(&dir.join("grains.dump"), at.grains)?),
-            contacts: match at.contacts {
-                Some(len) => Some(AtomicFile::resume(&dir.join("contacts.dump"), len)?),
-                None => None,
-            },
-            index: Some(AtomicFile::resume(&dir.join("frames.idx"), at.index)?),
-            domain,
-            values: ContactValues::Applied,
-            buf: String::with_capacity(1 << 16),
-            rows: Vec::new(),
-            frames: at.frames,
-            last_step: at.last_step,
-        })
+    /// Write the frames of a system that steps on one thread on a writer
+    /// thread of their own (for runs given two or more cores).
+    pub fn in_background(mut self, yes: bool) -> Self {
+        self.background = yes;
+        self
     }
 
-    /// Current offsets (everything is flushed after each frame).
+    /// Reopen the dumps of an interrupted run at the offsets of a checkpoint.
+    pub fn resume(dir: &Path, domain: Domain, at: &DumpOffsets) -> Result<Self> {
+        let grains = AtomicFile::resume(&dir.join("grains.dump"), at.grains)?;
+        let contacts = match at.contacts {
+            Some(len) => Some(AtomicFile::resume(&dir.join("contacts.dump"), len)?),
+            None => None,
+        };
+        let index = AtomicFile::resume(&dir.join("frames.idx"), at.index)?;
+        let out = Output::new(Some(grains), contacts, Some(index), domain);
+        Ok(Self::with_output(out, true, at.frames, at.last_step))
+    }
+
+    /// Wait until the writer thread has written every frame handed to it.
+    fn drain(&self) {
+        if let Some(w) = &self.worker {
+            let (tx, rx) = sync_channel(1);
+            if w.tx.send(Msg::Drain(tx)).is_ok() {
+                let _ = rx.recv();
+            }
+        }
+    }
+
+    /// The writer thread's first error, once every frame is written.
+    fn check(&mut self) -> Result<()> {
+        self.drain();
+        match lock(&self.out).error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Current offsets (once every frame handed over is written).
     pub fn offsets(&self) -> DumpOffsets {
+        self.drain();
+        let o = lock(&self.out);
         DumpOffsets {
-            grains: self.grains.as_ref().map_or(0, |g| g.len()),
-            contacts: self.contacts.as_ref().map(|c| c.len()),
-            index: self.index.as_ref().map_or(0, |i| i.len()),
+            grains: o.grains.as_ref().map_or(0, |g| g.len()),
+            contacts: o.contacts.as_ref().map(|c| c.len()),
+            index: o.index.as_ref().map_or(0, |i| i.len()),
             frames: self.frames,
             last_step: self.last_step,
         }
@@ -373,13 +569,15 @@ impl DumpWriter {
 
     /// Sync all files to disk (before a checkpoint names their lengths).
     pub fn sync(&mut self) -> Result<()> {
-        if let Some(g) = &mut self.grains {
+        self.check()?;
+        let mut o = lock(&self.out);
+        if let Some(g) = &mut o.grains {
             g.sync()?;
         }
-        if let Some(c) = &mut self.contacts {
+        if let Some(c) = &mut o.contacts {
             c.sync()?;
         }
-        match &mut self.index {
+        match &mut o.index {
             Some(i) => i.sync(),
             None => Ok(()),
         }
@@ -387,80 +585,85 @@ impl DumpWriter {
 
     /// Write the current state as one frame of each dump.
     pub fn frame(&mut self, sys: &System) -> Result<()> {
-        let Some(grains_file) = &mut self.grains else {
-            self.frames += 1;
-            self.last_step = Some(sys.step);
-            return Ok(());
-        };
-        let s = &mut self.buf;
-        s.clear();
-        let g: &Grains = &sys.grains;
-        let _ = write!(
-            s,
-            "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\n",
-            sys.step,
-            g.len()
-        );
-        box_bounds(s, &self.domain);
-        let _ = writeln!(s, "ITEM: ATOMS {}", GRAIN_COLUMNS.join(" "));
-        grains_file.write_all(s.as_bytes())?;
-        let rows = &mut self.rows;
-        format_rows(rows, g.len(), |s, r| grain_rows(s, g, r));
-        for part in rows.iter() {
-            grains_file.write_all(part.as_bytes())?;
-        }
-        if let Some(cf) = &mut self.contacts {
-            s.clear();
-            let c = &sys.contacts;
-            let touching = c.touching();
-            let _ = write!(
-                s,
-                "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ENTRIES\n{}\n",
-                sys.step, touching
-            );
-            box_bounds(s, &self.domain);
-            let _ = writeln!(s, "ITEM: ENTRIES {}", CONTACT_COLUMNS.join(" "));
-            cf.write_all(s.as_bytes())?;
-            let single = match self.values {
-                ContactValues::Single => sys.single_contacts(),
-                ContactValues::Applied => Vec::new(),
-            };
-            format_rows(rows, touching, |s, r| contact_rows(s, sys, &single, r));
-            for part in rows.iter() {
-                cf.write_all(part.as_bytes())?;
+        if self.enabled {
+            let contacts = lock(&self.out).contacts.is_some();
+            let mut f = self
+                .spare
+                .take()
+                .or_else(|| self.worker.as_ref().and_then(|w| w.back.try_recv().ok()))
+                .unwrap_or_default();
+            f.fill(sys, self.values, contacts);
+            if self.background && !sys.steps_in_parallel() {
+                self.hand_over(f)?;
+            } else {
+                self.check()?;
+                lock(&self.out).write(&f, true)?;
+                self.spare = Some(f);
             }
-        }
-        // the frame is whole in the OS before the index names it
-        grains_file.flush()?;
-        if let Some(cf) = &mut self.contacts {
-            cf.flush()?;
-        }
-        s.clear();
-        let _ = writeln!(
-            s,
-            "{} {} {}",
-            sys.step,
-            grains_file.len(),
-            self.contacts.as_ref().map_or(0, |c| c.len())
-        );
-        if let Some(index) = &mut self.index {
-            index.write_all(s.as_bytes())?;
-            index.flush()?;
         }
         self.frames += 1;
         self.last_step = Some(sys.step);
         Ok(())
     }
 
+    /// Give frame `f` to the writer thread (started on first use).
+    fn hand_over(&mut self, f: Frame) -> Result<()> {
+        if self.worker.is_none() {
+            let (tx, rx) = sync_channel(2);
+            let (back_tx, back) = sync_channel(2);
+            let out = Arc::clone(&self.out);
+            let handle = std::thread::Builder::new()
+                .name("granflow-dumps".into())
+                .spawn(move || write_frames(&out, rx, back_tx))
+                .map_err(|e| Error::io(Path::new("grains.dump"), e))?;
+            self.worker = Some(Worker { tx, back, handle });
+        }
+        if let Some(w) = &self.worker {
+            if w.tx.send(Msg::Frame(f)).is_err() {
+                // the thread ended: its error (or panic) is reported below
+                return self.stop_worker();
+            }
+        }
+        // an error of an earlier frame stops the run here
+        match lock(&self.out).error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// End the writer thread after its last frame; its error, if any.
+    fn stop_worker(&mut self) -> Result<()> {
+        if let Some(w) = self.worker.take() {
+            drop(w.tx);
+            if w.handle.join().is_err() {
+                let o = lock(&self.out);
+                let file = o
+                    .grains
+                    .as_ref()
+                    .map_or(Path::new("grains.dump"), |g| g.path());
+                return Err(Error::io(
+                    file,
+                    std::io::Error::other("the dump writer thread panicked"),
+                ));
+            }
+        }
+        match lock(&self.out).error.take() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
     /// Finish all files (rename into place).
-    pub fn finish(self) -> Result<()> {
-        if let Some(g) = self.grains {
+    pub fn finish(mut self) -> Result<()> {
+        self.stop_worker()?;
+        let mut o = lock(&self.out);
+        if let Some(g) = o.grains.take() {
             g.finish()?;
         }
-        if let Some(c) = self.contacts {
+        if let Some(c) = o.contacts.take() {
             c.finish()?;
         }
-        match self.index {
+        match o.index.take() {
             Some(i) => i.finish(),
             None => Ok(()),
         }
@@ -534,7 +737,7 @@ mod tests {
                 .expect("pool");
             let mut parts = vec![String::from("stale")];
             for n in [0, 10, 5000] {
-                pool.install(|| format_rows(&mut parts, n, row));
+                pool.install(|| format_rows(&mut parts, n, true, row));
                 let mut want = String::new();
                 row(&mut want, 0..n);
                 assert_eq!(parts.concat(), want, "{threads} threads, {n} rows");

@@ -586,6 +586,12 @@ impl System {
         self.final_integrate();
     }
 
+    /// Whether the steps run on the engine's team of threads (the dump
+    /// writer leaves the other cores to it then).
+    pub fn steps_in_parallel(&self) -> bool {
+        self.parallel()
+    }
+
     /// Whether this step runs the parallel paths (more than one thread and enough pairs to pay for the fork-joins). Both paths give
     /// the same bits.
     fn parallel(&self) -> bool {
