@@ -699,29 +699,34 @@ impl System {
                 &mut g.torque[..nf],
             )
         };
+        let all_dtfm = &c.dtfm;
         for plate in &self.plates {
             let elapsed = (self.step - plate.origin_step) as f64 * dt;
-            for (k, i) in plate.range.clone().enumerate() {
-                let dtfm = c.dtfm[i];
-                for c in 0..2 {
-                    match plate.spec.drive[c] {
-                        // fix move linear: x = x_origin + V·(t − t_origin)
-                        Drive::Velocity(v) => {
+            let r = plate.range.clone();
+            // one axis at a time over the plate's grains (a grain's
+            // operations are those of a loop per grain, in its order)
+            for c in 0..2 {
+                match plate.spec.drive[c] {
+                    // fix move linear: x = x_origin + V·(t − t_origin)
+                    Drive::Velocity(v) => {
+                        for (k, i) in r.clone().enumerate() {
                             g.v[i][c] = v;
-                            g.x[i][c] = plate.origin[k][c] + v * elapsed;
+                            let x = plate.origin[k][c] + v * elapsed;
                             // the prescribed position can be many periods
                             // away: wrap it fully (fmod is exact)
-                            if c == 0 {
-                                g.x[i][c] = g.x[i][c].rem_euclid(geo.lx);
-                            }
+                            g.x[i][c] = if c == 0 { wrap_exact(x, geo.lx) } else { x };
                         }
-                        // fix nve
-                        _ => {
-                            g.v[i][c] += dtfm * g.f[i][c];
+                    }
+                    // fix nve
+                    _ => {
+                        for i in r.clone() {
+                            g.v[i][c] += all_dtfm[i] * g.f[i][c];
                             g.x[i][c] += dt * g.v[i][c];
                         }
                     }
                 }
+            }
+            for i in r {
                 geo.wrap(&mut g.x[i]);
                 let d = geo.delta(&g.x[i], &x0[i]).norm_squared();
                 moved = if d > moved { d } else { moved };
@@ -841,6 +846,17 @@ impl System {
     pub fn momentum(&self) -> Vector {
         let g = &self.grains;
         (0..g.len()).fold(Vector::zeros(), |acc, i| acc + g.v[i] * g.mass[i])
+    }
+}
+
+/// `x.rem_euclid(l)`, to the bit, without the division when x is in
+/// [0, l) already (there `x % l` is x and the result x).
+#[inline]
+fn wrap_exact(x: f64, l: f64) -> f64 {
+    if x >= 0.0 && x < l {
+        x
+    } else {
+        x.rem_euclid(l)
     }
 }
 
@@ -1428,6 +1444,39 @@ fn plate_forces(g: &mut Grains, plates: &[PlateBody], delta: f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn exact_wrap_is_rem_euclid_to_the_bit() {
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let l = 23.7;
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            l,
+            -l,
+            2.0 * l,
+            f64::NAN,
+            f64::INFINITY,
+            -1e300,
+            1e300,
+        ];
+        xs.extend([
+            l.next_down(),
+            l.next_up(),
+            (-l).next_up(),
+            f64::MIN_POSITIVE,
+        ]);
+        for _ in 0..10_000 {
+            xs.push(rng.range(-5.0 * l, 5.0 * l));
+        }
+        for x in xs {
+            let (a, b) = (wrap_exact(x, l), x.rem_euclid(l));
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{x:e}"
+            );
+        }
+    }
 
     #[test]
     fn pair_offsets_and_chunk_bounds_match_the_pair_list() {
