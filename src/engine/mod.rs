@@ -175,6 +175,23 @@ impl WallSlot {
 struct Touching {
     k: Vec<u32>,
     out: Vec<ContactForce>,
+    /// After a parallel pair pass: the positions in this list of the pairs
+    /// whose second grain lies beyond the grains of the chunk's part (the
+    /// only ones the gather of a later part reads).
+    far: Vec<u32>,
+}
+
+impl Touching {
+    /// Set `far` for a chunk whose part ends before grain `end` (`pairs`:
+    /// the chunk's pairs, the first of index `base`).
+    fn mark_far(&mut self, pairs: &[(u32, u32)], base: usize, end: usize) {
+        self.far.clear();
+        for (pos, &k) in self.k.iter().enumerate() {
+            if pairs[k as usize - base].1 as usize >= end {
+                self.far.push(pos as u32);
+            }
+        }
+    }
 }
 
 /// Candidate pairs (i < j) with their contact history, keyed by grain ids:
@@ -195,15 +212,12 @@ pub struct Contacts {
     cut_sq: Vec<f64>,
     /// Per pair: the constants of the contact law.
     consts: Vec<PairConst>,
-    /// The pairs with first grain i are `pairs[first[i]..first[i + 1]]`
-    /// (splits the grains of the parallel gather).
-    first: Vec<u32>,
-    /// Per chunk of [`PAIR_CHUNK`] pairs: the largest second grain (the
-    /// parallel gather skips chunks that cannot reach its grains).
-    chunk_max_j: Vec<u32>,
     /// Where the grain parts of the parallel passes start (see
     /// [`part_bounds`]; set by each parallel pair pass).
     parts: Vec<usize>,
+    /// The runs of chunks of those parts (part t: chunks
+    /// `part_chunks[t]..part_chunks[t + 1]`).
+    part_chunks: Vec<usize>,
     /// Scratch of the distance pass: the touching pairs of this step (per
     /// parallel chunk: `PAIR_CHUNK + 1` each).
     hits: HitList,
@@ -318,21 +332,7 @@ impl Contacts {
                 inv_rmin: 1.0 / radius[i].min(radius[j]),
             });
         }
-        self.first.clear();
-        self.first.resize(n + 1, 0);
-        for &(i, _) in &self.pairs {
-            self.first[i as usize + 1] += 1;
-        }
-        for k in 0..n {
-            self.first[k + 1] += self.first[k];
-        }
         self.indexed = Some(n);
-        self.chunk_max_j.clear();
-        self.chunk_max_j.extend(
-            self.pairs
-                .chunks(PAIR_CHUNK)
-                .map(|c| c.iter().map(|p| p.1).max().unwrap_or(0)),
-        );
     }
 
     /// Number of touching pairs.
@@ -1192,6 +1192,8 @@ where
             .map(|&q| c.pairs.get(q * PAIR_CHUNK).map_or(n, |p| p.0 as usize))
             .collect();
         c.parts[0] = 0;
+        c.part_chunks.clone_from(&cb);
+        let ends = &c.parts[1..];
         // one run of whole chunks per part
         let mut work = Vec::with_capacity(parts);
         let (mut pr, mut cr, mut kr) = (&c.pairs[..], &c.cut_sq[..], &c.consts[..]);
@@ -1212,12 +1214,12 @@ where
             let (hya, hyb) = hy.split_at_mut(nh);
             let (hra, hrb) = hr.split_at_mut(nh);
             let (ta, tb) = tr.split_at_mut(cb[t + 1] - cb[t]);
-            work.push((cb[t], pa, ca, ka, sa, (hka, hxa, hya, hra), ta));
+            work.push((cb[t], ends[t], pa, ca, ka, sa, (hka, hxa, hya, hra), ta));
             (pr, cr, kr, sr, hk, hx, hy, hr, tr) = (pb, cbb, kb, sb, hkb, hxb, hyb, hrb, tb);
         }
         deepest = par_map(
             work,
-            |(c0, pairs, cut_sq, consts, slots, (hk, hx, hy, hr), touch)| {
+            |(c0, end, pairs, cut_sq, consts, slots, (hk, hx, hy, hr), touch)| {
                 let mut deepest = 0.0;
                 for (q, ((((pairs, cut_sq), consts), slots), touch)) in pairs
                     .chunks(PAIR_CHUNK)
@@ -1239,6 +1241,7 @@ where
                         gr, base, pairs, indexed, consts, slots, hits, touch, &law, x4,
                     );
                     deepest = max_nan(deepest, d);
+                    touch.mark_far(pairs, base, end);
                 }
                 deepest
             },
@@ -1300,12 +1303,14 @@ where
     deepest
 }
 
-/// The deterministic gather, parallel over parts of the grains (one per
-/// thread, split to balance their pairs): a part walks the touching pairs
-/// in pair order and adds those of its grains, so every grain sums its
-/// pairs in the order of the serial gather, to the bit. Each force starts
-/// from the zero the integration left (no second zeroing pass); then the
-/// free grains' [`Finish`]. Returns the deepest wall overlap / radius.
+/// The deterministic gather, parallel over the parts of the pair pass
+/// just done (part t: grains `parts[t]..parts[t + 1]`, the pairs of chunks
+/// `part_chunks[t]..part_chunks[t + 1]`): a part first adds the pairs of
+/// earlier parts that reach its grains (their `far` lists), then walks its
+/// own chunks, so every grain sums its pairs in pair order, as the serial
+/// gather does, to the bit. Each force starts from the zero the
+/// integration left (no second zeroing pass); then the free grains'
+/// [`Finish`]. Returns the deepest wall overlap / radius.
 fn gather_parallel(
     g: &mut Grains,
     c: &Contacts,
@@ -1315,8 +1320,13 @@ fn gather_parallel(
     finish: Finish,
 ) -> f64 {
     let n = f.len();
-    let bounds = part_bounds(c, n);
+    // the split of the pair pass of this evaluation
+    let bounds = &c.parts;
     let parts = bounds.len() - 1;
+    assert!(
+        bounds.last() == Some(&n) && c.part_chunks.len() == parts + 1,
+        "gather without the parts of a parallel pair pass"
+    );
     let st = GrainsStatic {
         x: &g.x,
         radius: &g.radius,
@@ -1334,28 +1344,41 @@ fn gather_parallel(
         let (wa, wb) = wr.split_at_mut(len);
         // wall slots exist only with walls (one per grain)
         let (sa, sb) = sr.split_at_mut(len.min(sr.len()));
-        work.push((bounds[t], fa, ta, va, wa, sa));
+        work.push((t, bounds[t], fa, ta, va, wa, sa));
         (fr, tr, vr, wr, sr) = (fb, tb, vb, wb, sb);
     }
-    par_map(work, |(a, f, t, v, w, slots)| {
+    par_map(work, |(part, a, f, t, v, w, slots)| {
         let b = a + f.len();
-        // chunks holding a pair with i < b, of which some j may be ≥ a
-        let last = (c.first[b] as usize).div_ceil(PAIR_CHUNK);
-        for (ci, touch) in c.touch[..last.min(c.n_touch)].iter().enumerate() {
-            if (c.chunk_max_j[ci] as usize) < a {
-                continue;
+        let add = |f: &mut [Vector],
+                   t: &mut [f64],
+                   o: &ContactForce,
+                   i: Option<usize>,
+                   j: Option<usize>| {
+            if let Some(i) = i {
+                f[i - a] += o.force;
+                t[i - a] -= o.lever_i * o.n_cross_fs;
             }
+            if let Some(j) = j {
+                f[j - a] -= o.force;
+                t[j - a] -= o.lever_j * o.n_cross_fs;
+            }
+        };
+        let mine = |g: u32| Some(g as usize).filter(|g| (a..b).contains(g));
+        // the pairs of earlier parts that reach these grains, in pair order
+        for touch in &c.touch[..c.part_chunks[part]] {
+            for &pos in &touch.far {
+                let (k, o) = (touch.k[pos as usize], &touch.out[pos as usize]);
+                let (i, j) = c.pairs[k as usize];
+                add(f, t, o, mine(i), mine(j));
+            }
+        }
+        // its own chunks: a ≤ i < j, and i = b only for a grain whose pairs
+        // run on into the next part's chunks
+        let below = |g: u32| Some(g as usize).filter(|&g| g < b);
+        for touch in &c.touch[c.part_chunks[part]..c.part_chunks[part + 1]] {
             for (&k, o) in touch.k.iter().zip(&touch.out) {
                 let (i, j) = c.pairs[k as usize];
-                let (i, j) = (i as usize, j as usize);
-                if (a..b).contains(&i) {
-                    f[i - a] += o.force;
-                    t[i - a] -= o.lever_i * o.n_cross_fs;
-                }
-                if (a..b).contains(&j) {
-                    f[j - a] -= o.force;
-                    t[j - a] -= o.lever_j * o.n_cross_fs;
-                }
+                add(f, t, o, below(i), below(j));
             }
         }
         finish.apply(a, &st, f, t, v, w, slots)
@@ -1478,35 +1501,106 @@ mod tests {
         }
     }
 
+    /// The parallel gather against the serial sums in pair order, to the
+    /// bit, with 1 to 4 parts: grains whose pairs straddle two chunks and
+    /// two parts, parts of no chunk, grains of no pair.
     #[test]
-    fn pair_offsets_and_chunk_bounds_match_the_pair_list() {
+    fn parallel_gather_sums_every_grain_in_pair_order() {
         let mut rng = crate::rng::SplitMix64::new(7);
-        let n = 200;
+        let n = 240;
         let mut pairs = Vec::new();
-        for i in 0..n as u32 {
+        for i in 0..200u32 {
             for j in i + 1..n as u32 {
                 if rng.range(0.0, 1.0) < 0.2 {
                     pairs.push((i, j));
                 }
             }
         }
-        assert!(pairs.len() > 2 * PAIR_CHUNK, "several chunks");
+        let chunks = pairs.len().div_ceil(PAIR_CHUNK);
+        assert!(chunks >= 4, "several chunks");
+        let mut g = Grains::default();
+        for _ in 0..n {
+            g.push(Group::Free, Vector::zeros(), Vector::zeros(), 0.0, 0.5, 1.0);
+        }
         let mut c = Contacts {
-            slots: vec![PairSlot::default(); pairs.len()],
             pairs,
             ..Contacts::default()
         };
-        c.slots[3].start = 5;
-        c.reindex(&vec![0.5; n], &vec![1.0; n]);
-        for g in 0..n {
-            let as_first: Vec<usize> = (c.first[g] as usize..c.first[g + 1] as usize).collect();
-            let expect: Vec<usize> = (0..c.pairs.len())
-                .filter(|&k| c.pairs[k].0 as usize == g)
-                .collect();
-            assert_eq!(as_first, expect);
+        let v = |rng: &mut crate::rng::SplitMix64| {
+            crate::math::vector(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0))
+        };
+        c.touch = (0..chunks)
+            .map(|ci| {
+                let mut t = Touching::default();
+                for k in ci * PAIR_CHUNK..((ci + 1) * PAIR_CHUNK).min(c.pairs.len()) {
+                    if rng.range(0.0, 1.0) < 0.5 {
+                        t.k.push(k as u32);
+                        t.out.push(ContactForce {
+                            force: v(&mut rng),
+                            n_cross_fs: rng.range(-1.0, 1.0),
+                            lever_i: rng.range(0.3, 0.7),
+                            lever_j: rng.range(0.3, 0.7),
+                            ..ContactForce::default()
+                        });
+                    }
+                }
+                t
+            })
+            .collect();
+        c.n_touch = chunks;
+        let (mut f0, mut t0) = (vec![Vector::zeros(); n], vec![0.0; n]);
+        for (k, o) in c.touching_forces() {
+            let (i, j) = c.pairs[k];
+            let (i, j) = (i as usize, j as usize);
+            f0[i] += o.force;
+            f0[j] -= o.force;
+            t0[i] -= o.lever_i * o.n_cross_fs;
+            t0[j] -= o.lever_j * o.n_cross_fs;
         }
-        for (ci, chunk) in c.pairs.chunks(PAIR_CHUNK).enumerate() {
-            assert_eq!(c.chunk_max_j[ci], chunk.iter().map(|p| p.1).max().unwrap());
+        for parts in 1..=4 {
+            // the pair pass's split and far lists
+            let mut cb: Vec<usize> = (0..=parts).map(|t| chunks * t / parts).collect();
+            if parts == 4 {
+                cb[2] = cb[1]; // a part of no chunk
+            }
+            c.parts = cb
+                .iter()
+                .map(|&q| c.pairs.get(q * PAIR_CHUNK).map_or(n, |p| p.0 as usize))
+                .collect();
+            c.parts[0] = 0;
+            for t in 0..parts {
+                for ci in cb[t]..cb[t + 1] {
+                    let hi = ((ci + 1) * PAIR_CHUNK).min(c.pairs.len());
+                    let (pairs, end) = (&c.pairs[ci * PAIR_CHUNK..hi], c.parts[t + 1]);
+                    c.touch[ci].mark_far(pairs, ci * PAIR_CHUNK, end);
+                }
+            }
+            c.part_chunks = cb;
+            let (mut f, mut t) = (vec![Vector::zeros(); n], vec![0.0; n]);
+            let finish = Finish {
+                n_free: n,
+                gravity: None,
+                walls: None,
+                kick: None,
+            };
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(parts)
+                .build()
+                .expect("pool");
+            pool.install(|| gather_parallel(&mut g, &c, &mut [], &mut f, &mut t, finish));
+            for i in 0..n {
+                assert_eq!(
+                    f[i].x.to_bits(),
+                    f0[i].x.to_bits(),
+                    "{parts} parts: grain {i}"
+                );
+                assert_eq!(
+                    f[i].y.to_bits(),
+                    f0[i].y.to_bits(),
+                    "{parts} parts: grain {i}"
+                );
+                assert_eq!(t[i].to_bits(), t0[i].to_bits(), "{parts} parts: grain {i}");
+            }
         }
     }
 
@@ -1521,7 +1615,7 @@ mod tests {
         c.touch = (0..10)
             .map(|ci| Touching {
                 k: (0..if ci < 3 { 500 } else { 20 }).collect(),
-                out: Vec::new(),
+                ..Touching::default()
             })
             .collect();
         c.n_touch = 10;
@@ -1575,6 +1669,7 @@ mod tests {
                     ..ContactForce::default()
                 })
                 .collect(),
+            far: Vec::new(),
         });
         c.split_touching(4);
         assert_eq!(
