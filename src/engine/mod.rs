@@ -669,13 +669,66 @@ impl System {
         };
         let keep_larger =
             |a: (f64, bool), d: (f64, bool)| (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1);
-        let (mut moved, mut bad) = if par {
+        // the plates' grains nf.. (`PlateSlices`, indexed from nf)
+        let step = self.step;
+        let plates = &self.plates;
+        let all_dtfm = &c.dtfm;
+        let plates_pass = |(x, v, f, t): PlateSlices| -> (f64, bool) {
+            let (mut moved, mut bad) = (0.0, false);
+            for plate in plates {
+                let elapsed = (step - plate.origin_step) as f64 * dt;
+                let r = plate.range.start - nf..plate.range.end - nf;
+                // one axis at a time over the plate's grains (a grain's
+                // operations are those of a loop per grain, in its order)
+                for c in 0..2 {
+                    match plate.spec.drive[c] {
+                        // fix move linear: x = x_origin + V·(t − t_origin)
+                        Drive::Velocity(vc) => {
+                            for (k, l) in r.clone().enumerate() {
+                                v[l][c] = vc;
+                                let xc = plate.origin[k][c] + vc * elapsed;
+                                // the prescribed position can be many
+                                // periods away: wrap it fully (fmod is exact)
+                                x[l][c] = if c == 0 { wrap_exact(xc, geo.lx) } else { xc };
+                            }
+                        }
+                        // fix nve
+                        _ => {
+                            for l in r.clone() {
+                                v[l][c] += all_dtfm[nf + l] * f[l][c];
+                                x[l][c] += dt * v[l][c];
+                            }
+                        }
+                    }
+                }
+                for l in r {
+                    geo.wrap(&mut x[l]);
+                    let d = geo.delta(&x[l], &x0[nf + l]).norm_squared();
+                    moved = if d > moved { d } else { moved };
+                    bad |= drift.escaped(&x[l]);
+                    f[l] = Vector::zeros();
+                    t[l] = 0.0;
+                }
+            }
+            (moved, bad)
+        };
+        let n = g.len();
+        let (x, xp) = g.x.split_at_mut(nf);
+        let (v, vp) = g.v.split_at_mut(nf);
+        let (f, fp) = g.f.split_at_mut(nf);
+        let (t, tp) = g.torque.split_at_mut(nf);
+        let w = &mut g.omega[..nf];
+        let plate_slices: PlateSlices = (xp, vp, fp, tp);
+        let (moved, bad) = if par {
             // the grain parts of the force evaluation's gather (one per
-            // thread), so that each thread keeps to the same grains
-            let bounds = part_bounds(&self.contacts, g.len());
+            // thread), so that each thread keeps to the same grains; the
+            // plates go with the first part (the bottom of a layer holds
+            // the most contacts, so the cost-balanced split gives it the
+            // fewest grains, and the plates ran serially after the pass)
+            let bounds = part_bounds(&self.contacts, n);
             let mut work = Vec::with_capacity(bounds.len());
-            let (mut xr, mut vr, mut wr) = (&mut g.x[..nf], &mut g.v[..nf], &mut g.omega[..nf]);
-            let (mut fr, mut tr) = (&mut g.f[..nf], &mut g.torque[..nf]);
+            let (mut xr, mut vr, mut wr, mut fr, mut tr) = (x, v, w, f, t);
+            let mut pl = Some(plate_slices);
             for p in bounds.windows(2) {
                 let len = p[1].min(nf) - p[0].min(nf);
                 let (xa, xb) = xr.split_at_mut(len);
@@ -683,58 +736,21 @@ impl System {
                 let (wa, wb) = wr.split_at_mut(len);
                 let (fa, fb) = fr.split_at_mut(len);
                 let (ta, tb) = tr.split_at_mut(len);
-                work.push((p[0].min(nf), xa, va, wa, fa, ta));
+                work.push((p[0].min(nf), xa, va, wa, fa, ta, pl.take()));
                 (xr, vr, wr, fr, tr) = (xb, vb, wb, fb, tb);
             }
-            par_map(work, |(lo, x, v, w, f, t)| integrate(lo, x, v, w, f, t))
-                .into_iter()
-                .fold((0.0, false), keep_larger)
-        } else {
-            integrate(
-                0,
-                &mut g.x[..nf],
-                &mut g.v[..nf],
-                &mut g.omega[..nf],
-                &mut g.f[..nf],
-                &mut g.torque[..nf],
-            )
-        };
-        let all_dtfm = &c.dtfm;
-        for plate in &self.plates {
-            let elapsed = (self.step - plate.origin_step) as f64 * dt;
-            let r = plate.range.clone();
-            // one axis at a time over the plate's grains (a grain's
-            // operations are those of a loop per grain, in its order)
-            for c in 0..2 {
-                match plate.spec.drive[c] {
-                    // fix move linear: x = x_origin + V·(t − t_origin)
-                    Drive::Velocity(v) => {
-                        for (k, i) in r.clone().enumerate() {
-                            g.v[i][c] = v;
-                            let x = plate.origin[k][c] + v * elapsed;
-                            // the prescribed position can be many periods
-                            // away: wrap it fully (fmod is exact)
-                            g.x[i][c] = if c == 0 { wrap_exact(x, geo.lx) } else { x };
-                        }
-                    }
-                    // fix nve
-                    _ => {
-                        for i in r.clone() {
-                            g.v[i][c] += all_dtfm[i] * g.f[i][c];
-                            g.x[i][c] += dt * g.v[i][c];
-                        }
-                    }
+            par_map(work, |(lo, x, v, w, f, t, pl)| {
+                let free = integrate(lo, x, v, w, f, t);
+                match pl {
+                    Some(pl) => keep_larger(free, plates_pass(pl)),
+                    None => free,
                 }
-            }
-            for i in r {
-                geo.wrap(&mut g.x[i]);
-                let d = geo.delta(&g.x[i], &x0[i]).norm_squared();
-                moved = if d > moved { d } else { moved };
-                bad |= drift.escaped(&g.x[i]);
-                g.f[i] = Vector::zeros();
-                g.torque[i] = 0.0;
-            }
-        }
+            })
+            .into_iter()
+            .fold((0.0, false), keep_larger)
+        } else {
+            keep_larger(integrate(0, x, v, w, f, t), plates_pass(plate_slices))
+        };
         self.moved_sq = moved;
         self.stats.escaped = bad;
         self.zeroed = true;
@@ -859,6 +875,14 @@ fn wrap_exact(x: f64, l: f64) -> f64 {
         x.rem_euclid(l)
     }
 }
+
+/// Positions, velocities, forces and torques of the plates' grains.
+type PlateSlices<'a> = (
+    &'a mut [Vector],
+    &'a mut [Vector],
+    &'a mut [Vector],
+    &'a mut [f64],
+);
 
 /// Maximum that propagates NaN (an instability must not hide behind `f64::max`).
 #[inline]
