@@ -188,9 +188,15 @@ pub struct CellGrid<'a> {
     skin: f64,
     nx: usize,
     ny: usize,
-    /// Cell c holds `members[start[c]..start[c + 1]]`, ascending.
+    /// Cell c holds `members[start[c]..start[c + 1]]`, ascending; the cells
+    /// of a row are consecutive.
     start: Vec<u32>,
     members: Vec<u32>,
+    /// Positions, radii and groups of `members`, in their order (the
+    /// search reads a row of three cells as one contiguous run).
+    xs: Vec<Vector>,
+    rs: Vec<f64>,
+    gs: Vec<Group>,
     /// The cell of each grain.
     cell: Vec<u32>,
 }
@@ -243,6 +249,9 @@ impl<'a> CellGrid<'a> {
             members[fill[c as usize] as usize] = i as u32;
             fill[c as usize] += 1;
         }
+        let xs = members.iter().map(|&i| grains.x[i as usize]).collect();
+        let rs = members.iter().map(|&i| grains.radius[i as usize]).collect();
+        let gs = members.iter().map(|&i| grains.group[i as usize]).collect();
         CellGrid {
             grains,
             geo: *geo,
@@ -251,6 +260,9 @@ impl<'a> CellGrid<'a> {
             ny,
             start,
             members,
+            xs,
+            rs,
+            gs,
             cell,
         }
     }
@@ -270,11 +282,15 @@ impl<'a> CellGrid<'a> {
         // with fewer than 3 cells along a periodic axis a cell meets itself
         // or another twice in its 3 × 3 stencil
         let dedup = nx < 3 || (geo.periodic_y && ny < 3);
-        let mut stencil: Vec<usize> = Vec::with_capacity(9);
+        // runs of member positions to search: a row's three cells are one
+        // run unless the row wraps at this cell
+        let mut runs: Vec<(usize, usize)> = Vec::with_capacity(9);
+        let mut cells: Vec<usize> = Vec::with_capacity(9);
         for i in range {
             let c = self.cell[i] as isize;
             let (ix, iy) = (c % nx, c / nx);
-            stencil.clear();
+            runs.clear();
+            cells.clear();
             for dy in -1isize..=1 {
                 let jy = if geo.periodic_y {
                     step(iy, dy, ny)
@@ -283,29 +299,37 @@ impl<'a> CellGrid<'a> {
                 } else {
                     continue;
                 };
-                for dx in -1isize..=1 {
-                    stencil.push((jy * nx + step(ix, dx, nx)) as usize);
+                let row = (jy * nx) as usize;
+                if !dedup && ix >= 1 && ix + 1 < nx {
+                    let (a, b) = (row + ix as usize - 1, row + ix as usize + 2);
+                    runs.push((self.start[a] as usize, self.start[b] as usize));
+                } else {
+                    for dx in -1isize..=1 {
+                        cells.push(row + step(ix, dx, nx) as usize);
+                    }
                 }
             }
             if dedup {
-                stencil.sort_unstable();
-                stencil.dedup();
+                cells.sort_unstable();
+                cells.dedup();
             }
+            runs.extend(
+                cells
+                    .iter()
+                    .map(|&c| (self.start[c] as usize, self.start[c + 1] as usize)),
+            );
             let xi = g.x[i];
             let ri = g.radius[i];
             let gi = g.group[i];
             let first = out.len();
-            for &c in &stencil {
-                let cell = &self.members[self.start[c] as usize..self.start[c + 1] as usize];
-                // members ascend: skip those ≤ i
-                let from = cell.partition_point(|&j| j as usize <= i);
-                for &j in &cell[from..] {
-                    let j = j as usize;
-                    if !interacts(gi, g.group[j]) {
+            for &(a, b) in &runs {
+                for m in a..b {
+                    let j = self.members[m] as usize;
+                    if j <= i || !interacts(gi, self.gs[m]) {
                         continue;
                     }
-                    let cut = ri + g.radius[j] + skin;
-                    if geo.delta(&xi, &g.x[j]).norm_squared() < cut * cut {
+                    let cut = ri + self.rs[m] + skin;
+                    if geo.delta(&xi, &self.xs[m]).norm_squared() < cut * cut {
                         out.push((i as u32, j as u32));
                     }
                 }
