@@ -17,7 +17,7 @@ use granflow::scene::{derived, Scene};
     about = "Granular shear-flow validation harness"
 )]
 struct Cli {
-    /// Rayon worker threads (default: all cores). Output is identical for any count.
+    /// Threads (default: all cores): the engine's parallel passes, and the dump writer of a system that steps on one. Output is identical for any count.
     #[arg(long, global = true)]
     threads: Option<usize>,
     #[command(subcommand)]
@@ -117,11 +117,9 @@ fn main() -> Result<()> {
         pool = pool.num_threads(n);
     }
     let pool = pool.build().context("setting up the rayon thread pool")?;
-    // The whole command runs on a worker of the pool: the engine's parallel
-    // loops (up to four per step) then fork inside the pool, where the other
-    // workers steal them, instead of being injected from outside with the
-    // caller asleep on a latch until each ends (system time of 2 threads on
-    // the settled 5k layer: 0.25–0.29 s that way, 0.07–0.19 s this way).
+    // The pool's size is the thread count the engine's team and the dump
+    // writer read (rayon::current_num_threads: engine::threads); the
+    // command runs on one of its workers.
     pool.install(|| command(cli))
 }
 
