@@ -722,21 +722,26 @@ impl System {
         let (moved, bad) = if par {
             // the grain parts of the force evaluation's gather (one per
             // thread), so that each thread keeps to the same grains; the
-            // plates go with the first part (the bottom of a layer holds
-            // the most contacts, so the cost-balanced split gives it the
-            // fewest grains, and the plates ran serially after the pass)
+            // plates go with the part of the fewest free grains (the split
+            // balances the pairs' cost, so where the contacts crowd a part
+            // holds few grains)
             let bounds = part_bounds(&self.contacts, n);
+            let free = |p: &[usize]| p[1].min(nf) - p[0].min(nf);
+            let lightest = (0..bounds.len() - 1)
+                .min_by_key(|&t| free(&bounds[t..t + 2]))
+                .unwrap_or(0);
             let mut work = Vec::with_capacity(bounds.len());
             let (mut xr, mut vr, mut wr, mut fr, mut tr) = (x, v, w, f, t);
             let mut pl = Some(plate_slices);
-            for p in bounds.windows(2) {
-                let len = p[1].min(nf) - p[0].min(nf);
+            for (t, p) in bounds.windows(2).enumerate() {
+                let len = free(p);
                 let (xa, xb) = xr.split_at_mut(len);
                 let (va, vb) = vr.split_at_mut(len);
                 let (wa, wb) = wr.split_at_mut(len);
                 let (fa, fb) = fr.split_at_mut(len);
                 let (ta, tb) = tr.split_at_mut(len);
-                work.push((p[0].min(nf), xa, va, wa, fa, ta, pl.take()));
+                let plates = if t == lightest { pl.take() } else { None };
+                work.push((p[0].min(nf), xa, va, wa, fa, ta, plates));
                 (xr, vr, wr, fr, tr) = (xb, vb, wb, fb, tb);
             }
             par_map(work, |(lo, x, v, w, f, t, pl)| {
