@@ -247,25 +247,29 @@ impl Contacts {
     /// history is already zero; LIGGGHTS 3.8 keeps a separated pair's shear
     /// until this point and only carries touching pairs across a rebuild.
     fn rebuild(&mut self, new_pairs: Vec<(u32, u32)>) {
-        let mut slots = Vec::with_capacity(new_pairs.len());
+        // every new pair starts apart; the old pairs in contact (a few in
+        // ten) carry their slot, and their forces, to their new index
+        let mut slots = vec![PairSlot::default(); new_pairs.len()];
         let mut moved = Touching::default();
         let mut old = self.touching_forces().peekable();
-        let mut k = 0;
-        for (nk, p) in new_pairs.iter().enumerate() {
-            while k < self.pairs.len() && self.pairs[k] < *p {
-                k += 1;
+        let mut nk = 0;
+        for (k, (p, slot)) in self.pairs.iter().zip(&self.slots).enumerate() {
+            if !slot.touching() {
+                continue;
+            }
+            // both lists are sorted: the new index only moves on
+            while nk < new_pairs.len() && new_pairs[nk] < *p {
+                nk += 1;
             }
             while old.peek().is_some_and(|&(ok, _)| ok < k) {
                 old.next();
             }
-            if k < self.pairs.len() && self.pairs[k] == *p && self.slots[k].touching() {
-                slots.push(self.slots[k]);
+            if nk < new_pairs.len() && new_pairs[nk] == *p {
+                slots[nk] = *slot;
                 if let Some((_, o)) = old.next_if(|&(ok, _)| ok == k) {
                     moved.k.push(nk as u32);
                     moved.out.push(*o);
                 }
-            } else {
-                slots.push(PairSlot::default());
             }
         }
         drop(old);
@@ -609,11 +613,14 @@ impl System {
         let n = self.grains.len();
         let mut pairs = Vec::with_capacity(self.contacts.pairs.len());
         if self.parallel() {
-            // each thread lists the pairs of its part of the grains (the
-            // grains it integrates); the parts' lists in order are the list
+            // each thread lists the pairs of a part of the grains; the
+            // parts' lists in order are the list
             let grid = neighbor::CellGrid::new(&self.grains, &self.params.geo, self.params.skin);
-            let bounds = part_bounds(&self.contacts, n);
-            let per = pairs.capacity() / (bounds.len() - 1) + 64;
+            // the search costs per grain: an even split (the passes' split
+            // follows the contacts, 3,620 / 1,480 grains on the 5k layer)
+            let parts = threads().clamp(1, n.max(1));
+            let bounds: Vec<usize> = (0..=parts).map(|t| n * t / parts).collect();
+            let per = pairs.capacity() / parts + 64;
             let parts = par_map(bounds.windows(2).collect(), |b: &[usize]| {
                 let mut out = Vec::with_capacity(per);
                 grid.pairs_of(b[0]..b[1], &mut out);
