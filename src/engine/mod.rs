@@ -1,7 +1,8 @@
 //! The native DEM: a [`System`] holds every piece of state; [`System::step`]
 //! advances it by one velocity-Verlet step in the LAMMPS order
 //! (initial_integrate → neighbour rebuild if due → forces: pair, gravity,
-//! walls, plates → final_integrate). The engine does no I/O.
+//! walls, plates → final_integrate, whose half kicks are fused into the
+//! force evaluation). The engine does no I/O.
 
 pub mod checkpoint;
 pub mod contact;
@@ -587,7 +588,6 @@ impl System {
             self.rebuild_neighbors();
         }
         self.compute_forces_kick(true, true);
-        self.final_integrate();
     }
 
     /// Whether the steps run on the engine's team of threads (the dump
@@ -729,14 +729,11 @@ impl System {
         let (moved, bad) = if par {
             // the grain parts of the force evaluation's gather (one per
             // thread), so that each thread keeps to the same grains; the
-            // plates go with the part of the fewest free grains (the split
-            // balances the pairs' cost, so where the contacts crowd a part
-            // holds few grains)
+            // plates go with the last part, whose range holds their grains
+            // (its gather sums their pairs and finishes them)
             let bounds = part_bounds(&self.contacts, n);
             let free = |p: &[usize]| p[1].min(nf) - p[0].min(nf);
-            let lightest = (0..bounds.len() - 1)
-                .min_by_key(|&t| free(&bounds[t..t + 2]))
-                .unwrap_or(0);
+            let last = bounds.len() - 2;
             let mut work = Vec::with_capacity(bounds.len());
             let (mut xr, mut vr, mut wr, mut fr, mut tr) = (x, v, w, f, t);
             let mut pl = Some(plate_slices);
@@ -747,7 +744,7 @@ impl System {
                 let (wa, wb) = wr.split_at_mut(len);
                 let (fa, fb) = fr.split_at_mut(len);
                 let (ta, tb) = tr.split_at_mut(len);
-                let plates = if t == lightest { pl.take() } else { None };
+                let plates = if t == last { pl.take() } else { None };
                 work.push((p[0].min(nf), xa, va, wa, fa, ta, plates));
                 (xr, vr, wr, fr, tr) = (xb, vb, wb, fb, tb);
             }
@@ -768,23 +765,6 @@ impl System {
         self.zeroed = true;
     }
 
-    /// The final half kick of the plates (the free grains' is fused into
-    /// the force evaluation).
-    fn final_integrate(&mut self) {
-        let g = &mut self.grains;
-        let c = &self.consts;
-        for plate in &self.plates {
-            for i in plate.range.clone() {
-                let dtfm = c.dtfm[i];
-                for c in 0..2 {
-                    if !matches!(plate.spec.drive[c], Drive::Velocity(_)) {
-                        g.v[i][c] += dtfm * g.f[i][c];
-                    }
-                }
-            }
-        }
-    }
-
     /// Zero and recompute all forces and torques. `update` = false is the
     /// LAMMPS setup call (no history increment).
     fn compute_forces(&mut self, update: bool) {
@@ -793,7 +773,8 @@ impl System {
 
     /// [`System::compute_forces`]; with `kick`, the free grains' final half
     /// kick follows each one's forces (pairs, gravity, wall) in the same
-    /// per-grain pass.
+    /// per-grain pass, and the plates' (`fix nve`) their aveforce /
+    /// setforce.
     fn compute_forces_kick(&mut self, update: bool, kick: bool) {
         let par = self.parallel();
         let g = &mut self.grains;
@@ -816,6 +797,7 @@ impl System {
                     .as_ref()
                     .map(|w| (w, self.params.dt, self.step, update)),
                 kick: kick.then_some((&c.dtfm[..], &c.dtirotate[..])),
+                plates: (par && !self.plates.is_empty()).then_some((&self.plates[..], self.delta)),
             },
         };
         self.stats.max_overlap_ratio = pair_forces(
@@ -827,7 +809,13 @@ impl System {
             update,
             pass,
         );
-        plate_forces(g, &self.plates, self.delta);
+        // the plates' forces and, in a step, their final half kick: done by
+        // the parallel gather's last part when it holds their grains (the
+        // core that sums their pairs), else here
+        if !(par && plates_in_gather(&self.contacts, c.n_free)) {
+            let dtfm = kick.then_some(&c.dtfm[..]);
+            plate_finish(&self.plates, self.delta, dtfm, 0, &mut g.f, &mut g.v);
+        }
     }
 
     /// Translational + rotational kinetic energy of all grains (plates translate only).
@@ -928,6 +916,9 @@ struct Finish<'a> {
     gravity: Option<f64>,
     walls: Option<(&'a Walls, f64, u64, bool)>,
     kick: Option<(&'a [f64], &'a [f64])>,
+    /// The plates and the driving parameter, for a parallel gather whose
+    /// last part holds all their grains ([`plates_in_gather`]).
+    plates: Option<(&'a [PlateBody], f64)>,
 }
 
 impl Finish<'_> {
@@ -1363,6 +1354,7 @@ fn gather_parallel(
         bounds.last() == Some(&n) && c.part_chunks.len() == parts + 1,
         "gather without the parts of a parallel pair pass"
     );
+    let own_plates = plates_in_gather(c, finish.n_free);
     let st = GrainsStatic {
         x: &g.x,
         radius: &g.radius,
@@ -1417,7 +1409,12 @@ fn gather_parallel(
                 add(f, t, o, below(i), below(j));
             }
         }
-        finish.apply(a, &st, f, t, v, w, slots)
+        let deepest = finish.apply(a, &st, f, t, v, w, slots);
+        if let Some((plates, delta)) = finish.plates.filter(|_| part == parts - 1 && own_plates) {
+            let dtfm = finish.kick.map(|(dtfm, _)| dtfm);
+            plate_finish(plates, delta, dtfm, a, f, v);
+        }
+        deepest
     })
     .into_iter()
     .fold(0.0, max_nan)
@@ -1477,24 +1474,55 @@ fn wall_force(
 
 /// LAMMPS `fix aveforce` / `fix setforce` on each plate: every grain gets the
 /// group-average force plus applied/N (free components) or zero (fixed).
-fn plate_forces(g: &mut Grains, plates: &[PlateBody], delta: f64) {
+/// Whether a parallel gather's last part holds every plate grain (the
+/// plates' grains follow the free ones), and so finishes the plates.
+fn plates_in_gather(c: &Contacts, n_free: usize) -> bool {
+    c.parts.len() >= 2 && c.parts[c.parts.len() - 2] <= n_free
+}
+
+/// The plates' end of a force evaluation on grains indexed from `base`:
+/// `fix aveforce` / `setforce` per driven axis, then, with `dtfm` (a step,
+/// not a setup call), the final half kick of the axes not driven by a
+/// velocity (`fix nve`), for every plate in turn.
+fn plate_finish(
+    plates: &[PlateBody],
+    delta: f64,
+    dtfm: Option<&[f64]>,
+    base: usize,
+    f: &mut [Vector],
+    v: &mut [Vector],
+) {
     for plate in plates {
-        let n = plate.range.len() as f64;
+        let r = plate.range.start - base..plate.range.end - base;
+        let n = r.len() as f64;
         for c in 0..2 {
             match plate.spec.drive[c] {
                 Drive::Force { .. } => {
-                    let sum: f64 = plate.range.clone().map(|i| g.f[i][c]).sum();
+                    let sum: f64 = f[r.clone()].iter().map(|f| f[c]).sum();
                     let fave = sum / n + plate.spec.drive[c].applied_force(delta) / n;
-                    for i in plate.range.clone() {
-                        g.f[i][c] = fave;
+                    for fi in &mut f[r.clone()] {
+                        fi[c] = fave;
                     }
                 }
                 Drive::Fixed => {
-                    for i in plate.range.clone() {
-                        g.f[i][c] = 0.0;
+                    for fi in &mut f[r.clone()] {
+                        fi[c] = 0.0;
                     }
                 }
                 Drive::Velocity(_) => {}
+            }
+        }
+    }
+    let Some(dtfm) = dtfm else {
+        return;
+    };
+    for plate in plates {
+        for i in plate.range.clone() {
+            let dtfm = dtfm[i];
+            for c in 0..2 {
+                if !matches!(plate.spec.drive[c], Drive::Velocity(_)) {
+                    v[i - base][c] += dtfm * f[i - base][c];
+                }
             }
         }
     }
@@ -1618,6 +1646,7 @@ mod tests {
                 gravity: None,
                 walls: None,
                 kick: None,
+                plates: None,
             };
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(parts)
