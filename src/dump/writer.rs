@@ -11,7 +11,7 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 
 use crate::engine::single::SingleContact;
-use crate::engine::{Grains, System};
+use crate::engine::{lock, Grains, System};
 use crate::error::{Error, Result};
 use crate::scene::{ContactValues, Domain};
 
@@ -330,6 +330,9 @@ impl Frame {
     }
 }
 
+/// A formatter of rows `r` of a frame.
+type RowFn = fn(&mut String, &Frame, std::ops::Range<usize>);
+
 /// The grain rows `r` of `f` (columns [`GRAIN_COLUMNS`]).
 fn grain_rows(s: &mut String, f: &Frame, r: std::ops::Range<usize>) {
     let (mut fb, mut ib) = (zmij::Buffer::new(), itoa::Buffer::new());
@@ -392,37 +395,36 @@ impl Output {
         let Some(grains_file) = grains else {
             return Ok(());
         };
-        s.clear();
-        let _ = write!(
-            s,
-            "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ATOMS\n{}\n",
-            f.step,
-            f.grains.len()
-        );
-        box_bounds(s, domain);
-        let _ = writeln!(s, "ITEM: ATOMS {}", GRAIN_COLUMNS.join(" "));
-        grains_file.write_all(s.as_bytes())?;
-        format_rows(rows, f.grains.len(), parallel, |s, r| grain_rows(s, f, r));
-        for part in rows.iter() {
-            grains_file.write_all(part.as_bytes())?;
-        }
-        if let Some(cf) = contacts {
+        // one dump's part of the frame: its header, then its rows
+        let mut section = |file: &mut AtomicFile, items: &str, columns: &[&str], n, row: RowFn| {
             s.clear();
             let _ = write!(
                 s,
-                "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF ENTRIES\n{}\n",
-                f.step,
-                f.contacts.len()
+                "ITEM: TIMESTEP\n{}\nITEM: NUMBER OF {items}\n{n}\n",
+                f.step
             );
             box_bounds(s, domain);
-            let _ = writeln!(s, "ITEM: ENTRIES {}", CONTACT_COLUMNS.join(" "));
-            cf.write_all(s.as_bytes())?;
-            format_rows(rows, f.contacts.len(), parallel, |s, r| {
-                contact_rows(s, f, r)
-            });
-            for part in rows.iter() {
-                cf.write_all(part.as_bytes())?;
-            }
+            let _ = writeln!(s, "ITEM: {items} {}", columns.join(" "));
+            file.write_all(s.as_bytes())?;
+            format_rows(rows, n, parallel, |s, r| row(s, f, r));
+            rows.iter()
+                .try_for_each(|part| file.write_all(part.as_bytes()))
+        };
+        section(
+            grains_file,
+            "ATOMS",
+            GRAIN_COLUMNS,
+            f.grains.len(),
+            grain_rows,
+        )?;
+        if let Some(cf) = contacts {
+            section(
+                cf,
+                "ENTRIES",
+                CONTACT_COLUMNS,
+                f.contacts.len(),
+                contact_rows,
+            )?;
         }
         // the frame is whole in the OS before the index names it
         grains_file.flush()?;
@@ -447,11 +449,6 @@ impl Output {
 
 /// Header line of `frames.idx`.
 pub const INDEX_HEADER: &str = "# step grains_dump_end_byte contacts_dump_end_byte\n";
-
-/// Lock `m` (a writer thread that panicked left the files as they were).
-fn lock(m: &Mutex<Output>) -> std::sync::MutexGuard<'_, Output> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// The writer thread: write each frame, keep the first error (later frames
 /// are dropped so that the files end at the last whole frame).
@@ -545,13 +542,18 @@ impl DumpWriter {
         }
     }
 
-    /// The writer thread's first error, once every frame is written.
-    fn check(&mut self) -> Result<()> {
-        self.drain();
+    /// The writer thread's first error so far, taken.
+    fn take_error(&self) -> Result<()> {
         match lock(&self.out).error.take() {
             Some(e) => Err(e),
             None => Ok(()),
         }
+    }
+
+    /// The writer thread's first error, once every frame is written.
+    fn check(&mut self) -> Result<()> {
+        self.drain();
+        self.take_error()
     }
 
     /// Current offsets (once every frame handed over is written).
@@ -625,10 +627,7 @@ impl DumpWriter {
             }
         }
         // an error of an earlier frame stops the run here
-        match lock(&self.out).error.take() {
-            Some(e) => Err(e),
-            None => Ok(()),
-        }
+        self.take_error()
     }
 
     /// End the writer thread after its last frame; its error, if any.
@@ -647,10 +646,7 @@ impl DumpWriter {
                 ));
             }
         }
-        match lock(&self.out).error.take() {
-            Some(e) => Err(e),
-            None => Ok(()),
-        }
+        self.take_error()
     }
 
     /// Finish all files (rename into place).

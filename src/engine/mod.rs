@@ -15,6 +15,7 @@ pub mod neighbor;
 pub mod single;
 pub mod state;
 mod team;
+pub(crate) use team::lock;
 
 use crate::math::{Vector, INERTIA_FACTOR};
 use crate::scene::ContactModel;
@@ -81,10 +82,17 @@ const PAIR_CHUNK: usize = 1024;
 /// the cores. No result depends on the split; before the first parallel
 /// pair pass (or after the grain count changed) the grains split evenly.
 fn part_bounds(c: &Contacts, n: usize) -> Vec<usize> {
-    let parts = rayon::current_num_threads().clamp(1, n.max(1));
+    let parts = threads().clamp(1, n.max(1));
     if c.parts.len() == parts + 1 && c.parts.last() == Some(&n) {
         return c.parts.clone();
     }
+    even_bounds(n)
+}
+
+/// `n` items cut into one run of about equal length per thread (part t:
+/// `bounds[t]..bounds[t + 1]`).
+fn even_bounds(n: usize) -> Vec<usize> {
+    let parts = threads().clamp(1, n.max(1));
     (0..=parts).map(|t| n * t / parts).collect()
 }
 
@@ -599,7 +607,7 @@ impl System {
     /// Whether this step runs the parallel paths (more than one thread and enough pairs to pay for the fork-joins). Both paths give
     /// the same bits.
     fn parallel(&self) -> bool {
-        self.contacts.pairs.len() >= PARALLEL_PAIRS && rayon::current_num_threads() > 1
+        self.contacts.pairs.len() >= PARALLEL_PAIRS && threads() > 1
     }
 
     /// Any grain moved more than skin/2 since the last build (the largest
@@ -618,9 +626,8 @@ impl System {
             let grid = neighbor::CellGrid::new(&self.grains, &self.params.geo, self.params.skin);
             // the search costs per grain: an even split (the passes' split
             // follows the contacts, 3,620 / 1,480 grains on the 5k layer)
-            let parts = threads().clamp(1, n.max(1));
-            let bounds: Vec<usize> = (0..=parts).map(|t| n * t / parts).collect();
-            let per = pairs.capacity() / parts + 64;
+            let bounds = even_bounds(n);
+            let per = pairs.capacity() / (bounds.len() - 1) + 64;
             let parts = par_map(bounds.windows(2).collect(), |b: &[usize]| {
                 let mut out = Vec::with_capacity(per);
                 grid.pairs_of(b[0]..b[1], &mut out);
@@ -1211,7 +1218,7 @@ where
         if c.n_touch != chunks {
             c.split_touching(chunks);
         }
-        let parts = rayon::current_num_threads().clamp(1, chunks.max(1));
+        let parts = threads().clamp(1, chunks.max(1));
         let cb = chunk_bounds(c, chunks, parts);
         let n = gr.len();
         c.parts = cb

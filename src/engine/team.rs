@@ -17,7 +17,7 @@
 
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -25,6 +25,12 @@ use std::time::{Duration, Instant};
 /// work between two regions of a step (a neighbour build of the 20k layer
 /// takes ≈ 1 ms), shorter than a pause a user would notice as a busy core.
 const IDLE_PARK: Duration = Duration::from_millis(5);
+
+/// Lock `m`. A thread that panicked while holding it left the data as it
+/// was (each use writes whole values), so the lock is taken as it stands.
+pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// The current region's job: the caller's closure with its lifetime erased.
 #[derive(Clone, Copy)]
@@ -61,7 +67,7 @@ impl Shared {
                 // count ourselves before the last check, so that a notifier
                 // that changed the state either sees us or we see the change
                 self.sleepers.fetch_add(1, Ordering::SeqCst);
-                let mut guard = self.park.lock().unwrap_or_else(|e| e.into_inner());
+                let mut guard = lock(&self.park);
                 while !done() {
                     guard = self.wake.wait(guard).unwrap_or_else(|e| e.into_inner());
                 }
@@ -76,7 +82,7 @@ impl Shared {
     fn notify(&self) {
         std::sync::atomic::fence(Ordering::SeqCst);
         if self.sleepers.load(Ordering::SeqCst) > 0 {
-            drop(self.park.lock().unwrap_or_else(|e| e.into_inner()));
+            drop(lock(&self.park));
             self.wake.notify_all();
         }
     }
@@ -141,10 +147,10 @@ impl Team {
         let out: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
         self.run(&|t| {
             for k in (t..n).step_by(self.size) {
-                let item = slots[k].lock().unwrap_or_else(|e| e.into_inner()).take();
+                let item = lock(&slots[k]).take();
                 if let Some(item) = item {
                     let r = f(item);
-                    *out[k].lock().unwrap_or_else(|e| e.into_inner()) = Some(r);
+                    *lock(&out[k]) = Some(r);
                 }
             }
         });
@@ -167,14 +173,14 @@ impl Team {
         let job: *const (dyn Fn(usize) + Sync + '_) = f;
         #[allow(clippy::missing_transmute_annotations)]
         let job = Job(unsafe { std::mem::transmute(job) });
-        *sh.job.lock().unwrap_or_else(|e| e.into_inner()) = Some(job);
+        *lock(&sh.job) = Some(job);
         sh.running.store(self.size - 1, Ordering::Release);
         sh.epoch.fetch_add(1, Ordering::AcqRel);
         sh.notify();
         let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
         sh.wait_until(|| sh.running.load(Ordering::Acquire) == 0);
-        *sh.job.lock().unwrap_or_else(|e| e.into_inner()) = None;
-        let theirs = sh.panicked.lock().unwrap_or_else(|e| e.into_inner()).take();
+        *lock(&sh.job) = None;
+        let theirs = lock(&sh.panicked).take();
         if let Some(p) = mine.err().or(theirs) {
             resume_unwind(p);
         }
@@ -191,13 +197,13 @@ fn helper(t: usize, sh: &Shared) {
             return;
         }
         seen = sh.epoch.load(Ordering::Acquire);
-        let job = *sh.job.lock().unwrap_or_else(|e| e.into_inner());
+        let job = *lock(&sh.job);
         if let Some(Job(f)) = job {
             // SAFETY: see `Team::run`: the closure lives until `running`
             // reaches zero, which needs this thread's decrement below.
             let f = unsafe { &*f };
             if let Err(p) = catch_unwind(AssertUnwindSafe(|| f(t))) {
-                *sh.panicked.lock().unwrap_or_else(|e| e.into_inner()) = Some(p);
+                *lock(&sh.panicked) = Some(p);
             }
         }
         if sh.running.fetch_sub(1, Ordering::AcqRel) == 1 {
