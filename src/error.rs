@@ -33,6 +33,14 @@ pub enum Error {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// A run record (JSON of a measured run) cannot be used.
+    #[error("{file}: {message}")]
+    Record {
+        /// The record file.
+        file: PathBuf,
+        /// What is wrong and how to fix it.
+        message: String,
+    },
     /// A checkpoint cannot be used (missing, unreadable, another scene).
     #[error("{file}: {message}")]
     Checkpoint {

@@ -16,14 +16,18 @@
 //! - [`monitor`]: per-step instability detection of a native run.
 //! - [`checkpoint`]: checkpoints and restart of a native run.
 //! - [`measure`]: order parameter, stress split, strain rate, error bars.
+//! - [`fit`]: the fitting core (least squares that report convergence, χ², dof, covariance).
+//! - [`calibrate`]: the Letter's constitutive relations fitted per engine, and the thick-layer prediction.
 //! - [`theory`]: the continuum order-parameter theory.
 //! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, and their runners.
 
+pub mod calibrate;
 pub mod checkpoint;
 pub mod compare;
 pub mod dump;
 pub mod engine;
 pub mod error;
+pub mod fit;
 pub mod math;
 pub mod measure;
 pub mod monitor;

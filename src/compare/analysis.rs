@@ -38,6 +38,10 @@ pub struct Check {
     pub native_wall_s: f64,
     /// Reference wall seconds.
     pub reference_wall_s: f64,
+    /// Why a check failed without a z (e.g. one engine could not fit a
+    /// constant); absent from the JSON when None.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
 }
 
 /// Read `v[a][b]...` as a number (NaN if absent or null).
@@ -161,6 +165,7 @@ pub(crate) fn push_check(
         pass: v.pass,
         native_wall_s: walls.0,
         reference_wall_s: walls.1,
+        reason: None,
     });
     v
 }

@@ -71,7 +71,7 @@ pub fn settings_for(scene: &Scene) -> StopSettings {
 }
 
 /// One measured stop.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StopRow {
     /// Segment index in the scene.
     pub segment: usize,

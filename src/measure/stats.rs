@@ -8,13 +8,27 @@
 //!   linearised series (a − r b)/b̄, blocked the same way.
 //! - [`drift`]: stationarity test, first half against second half.
 
-/// A mean with its standard error.
+/// A mean with its standard error. A value that could not be estimated is
+/// NaN in memory and `null` in JSON (serde_json writes non-finite floats as
+/// `null`; [`nan_null`] reads them back).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Estimate {
     /// The mean.
+    #[serde(deserialize_with = "nan_null::de")]
     pub mean: f64,
     /// Its standard error (from blocking).
+    #[serde(deserialize_with = "nan_null::de")]
     pub err: f64,
+}
+
+/// Reading back the `null` that serde_json writes for a non-finite float.
+pub mod nan_null {
+    use serde::{Deserialize, Deserializer};
+
+    /// A float, or NaN for `null`.
+    pub fn de<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+        Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+    }
 }
 
 impl Estimate {
@@ -147,17 +161,19 @@ pub fn ratio_of_means(a: &[f64], b: &[f64]) -> Estimate {
 /// Stationarity check of a series: first half against second half, and a
 /// linear trend fit whose slope error is inflated by the blocked correlation
 /// time of the residuals.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Drift {
     /// First half.
     pub first: Estimate,
     /// Second half.
     pub second: Estimate,
     /// |first − second| / combined error.
+    #[serde(deserialize_with = "nan_null::de")]
     pub z_halves: f64,
     /// Fitted change over the whole window (slope × length), with its error.
     pub trend: Estimate,
     /// |trend| / its error.
+    #[serde(deserialize_with = "nan_null::de")]
     pub z_trend: f64,
     /// Either test exceeds [`DRIFT_Z`] and the change exceeds the absolute floor.
     pub relaxing: bool,

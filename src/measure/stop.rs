@@ -4,7 +4,7 @@
 use super::contacts::{AgeTracker, Classifier};
 use super::frame::{bin_frame, strain_rate, total, BinSums, Layout, Tensor};
 use super::snapshot::Snapshot;
-use super::stats::{blocking, drift, ratio_of_means, Drift, Estimate};
+use super::stats::{blocking, drift, nan_null, ratio_of_means, Drift, Estimate};
 
 /// How the measured region is found in each frame.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -62,13 +62,16 @@ pub const RHO_WINDOWS: usize = 40;
 /// solid and total contacts, with its error from the frame-to-frame scatter
 /// (frames within a window are correlated, so the error is a weight for the
 /// fit, not a calibrated bar; the relaxation fit scales its errors by χ²).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RhoWindow {
     /// Mid time of the window since the stop's first frame.
+    #[serde(deserialize_with = "nan_null::de")]
     pub t: f64,
     /// ρ in the window.
+    #[serde(deserialize_with = "nan_null::de")]
     pub rho: f64,
     /// Error of ρ in the window.
+    #[serde(deserialize_with = "nan_null::de")]
     pub err: f64,
 }
 
@@ -92,9 +95,10 @@ pub struct StopAccumulator {
 }
 
 /// One y-bin of a stop's profile.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ProfileBin {
     /// Mean bin centre.
+    #[serde(deserialize_with = "nan_null::de")]
     pub y: f64,
     /// Order parameter in the bin.
     pub rho: Estimate,
@@ -103,15 +107,18 @@ pub struct ProfileBin {
     /// Area fraction.
     pub nu: Estimate,
     /// Contacts per frame.
+    #[serde(deserialize_with = "nan_null::de")]
     pub z: f64,
     /// |ρ(first half) − ρ(second half)| of the record window (drift).
+    #[serde(deserialize_with = "nan_null::de")]
     pub rho_drift: f64,
     /// |Vx(first half) − Vx(second half)|.
+    #[serde(deserialize_with = "nan_null::de")]
     pub vx_drift: f64,
 }
 
 /// The measured means of one stop.
-#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct StopResult {
     /// Frames used.
     pub frames: usize,
@@ -138,7 +145,8 @@ pub struct StopResult {
     /// Region height.
     pub height: Estimate,
     /// Mean x-velocity of the bottom and the top plate (NaN with fewer than
-    /// two plates).
+    /// two plates; NaN in records written before it was measured).
+    #[serde(default = "no_plates")]
     pub plate_vx: [Estimate; 2],
     /// Stationarity of the per-frame ρ.
     pub drift_rho: Drift,
@@ -146,10 +154,20 @@ pub struct StopResult {
     pub drift_gamma_dot: Drift,
     /// Both stationary.
     pub stationary: bool,
-    /// y-profile.
+    /// y-profile (absent in the compacted partial-window records).
+    #[serde(default)]
     pub profile: Vec<ProfileBin>,
     /// ρ(t) in up to [`RHO_WINDOWS`] windows of equal sample count.
+    #[serde(default)]
     pub rho_t: Vec<RhoWindow>,
+}
+
+fn no_plates() -> [Estimate; 2] {
+    let nan = Estimate {
+        mean: f64::NAN,
+        err: f64::NAN,
+    };
+    [nan, nan]
 }
 
 /// Each plate's (mean y, mean x-velocity), lowest first (plates are atom

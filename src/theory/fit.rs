@@ -220,6 +220,13 @@ pub fn fit_d(
         200,
     )?;
     let d = ld.exp();
+    // a minimum on the edge of the range is the range, not a fit
+    if (ld - l0).abs() < 1e-6 || (l1 - ld).abs() < 1e-6 {
+        return Err(TheoryError::NoSolution(format!(
+            "χ²(D) is smallest at the edge of [{}, {}]: the data want D outside the range",
+            opts.d_min, opts.d_max
+        )));
+    }
     let sol = model_at(template, drive, d)?;
     let r0 = residuals_of(&sol, data);
     let c0: f64 = r0.iter().map(|x| x * x).sum();

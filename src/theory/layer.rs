@@ -477,7 +477,10 @@ impl Layer {
         let n = rho.len();
         let mut gdot = vec![0.0; n];
         for i in 0..n {
-            gdot[i] = self.model.strain_rate(self.model.q(rho[i]) * tau)?.0;
+            gdot[i] = self
+                .model
+                .strain_rate_at(self.model.q(rho[i]) * tau, self.sigma_yy[i])?
+                .0;
         }
         let mut vx = vec![0.0; n];
         for i in 1..n {
@@ -502,7 +505,7 @@ impl Layer {
                 self.h
             };
             let q = self.model.q(rho[i]);
-            let (g, dg) = self.model.strain_rate(q * tau)?;
+            let (g, dg) = self.model.strain_rate_at(q * tau, self.sigma_yy[i])?;
             v += wgt * g;
             dvt += wgt * dg * q;
             dv_drho[i] = wgt * dg * self.model.dq(rho[i]) * tau;

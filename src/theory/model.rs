@@ -89,6 +89,26 @@ pub struct ModelParams {
     pub mu_f: f64,
     /// Optional shear-thinning of μ_f (absent: Newtonian, as in the Letter).
     pub shear_thinning: Option<ShearThinning>,
+    /// Optional inner exponent c of q(ρ) = (1 − ρ^c)^a (absent: the Letter's
+    /// (1 − ρ)^a; the calibration uses it when the power law's local exponent
+    /// drifts with ρ, docs/calibration.md §3.1).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub q_inner_exp: Option<f64>,
+    /// Optional pressure dependence of μ_f (absent: one μ_f everywhere).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub mu_f_pressure: Option<MuPressure>,
+}
+
+/// μ_f(σ_yy) = μ_f (σ_yy / p_ref)^β: the fluid viscosity's dependence on the
+/// local normal stress, fitted across the Couette pressures
+/// (docs/calibration.md §3.2); multiplies every viscosity of the law.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MuPressure {
+    /// Reference pressure at which μ_f holds.
+    pub p_ref: f64,
+    /// Exponent β.
+    pub beta: f64,
 }
 
 impl Default for ModelParams {
@@ -103,6 +123,8 @@ impl Default for ModelParams {
             qy_exp: 1.9,
             mu_f: 12.0,
             shear_thinning: None,
+            q_inner_exp: None,
+            mu_f_pressure: None,
         }
     }
 }
@@ -165,6 +187,28 @@ impl ModelParams {
         )?;
         check("qy_exp", self.qy_exp, self.qy_exp > 0.0, "must be > 0")?;
         check("mu_f", self.mu_f, self.mu_f > 0.0, "must be > 0")?;
+        if let Some(c) = self.q_inner_exp {
+            check(
+                "q_inner_exp",
+                c,
+                c >= 1.0,
+                "must be ≥ 1 (q differentiable at ρ = 0)",
+            )?;
+        }
+        if let Some(mp) = &self.mu_f_pressure {
+            check(
+                "mu_f_pressure.p_ref",
+                mp.p_ref,
+                mp.p_ref > 0.0,
+                "must be > 0",
+            )?;
+            check(
+                "mu_f_pressure.beta",
+                mp.beta,
+                mp.beta.abs() < 10.0,
+                "must be finite, |β| < 10",
+            )?;
+        }
         if let Some(st) = &self.shear_thinning {
             check(
                 "shear_thinning.gdot_c",
@@ -246,16 +290,45 @@ impl ModelParams {
         }
     }
 
-    /// q(ρ) = (1 − ρ)^a = σ^f_yx / σ_yx (Letter Fig. 2a), ρ clamped to [0, 1].
+    /// q(ρ) = (1 − ρ)^a = σ^f_yx / σ_yx (Letter Fig. 2a), ρ clamped to [0, 1];
+    /// (1 − ρ^c)^a with [`ModelParams::q_inner_exp`] = c.
     #[inline]
     pub fn q(&self, rho: f64) -> f64 {
-        (1.0 - rho).clamp(0.0, 1.0).powf(self.q_exp)
+        match self.q_inner_exp {
+            None => (1.0 - rho).clamp(0.0, 1.0).powf(self.q_exp),
+            Some(c) => (1.0 - rho.clamp(0.0, 1.0).powf(c))
+                .clamp(0.0, 1.0)
+                .powf(self.q_exp),
+        }
     }
 
-    /// dq/dρ = −a (1 − ρ)^(a−1).
+    /// dq/dρ = −a (1 − ρ)^(a−1), or −a c ρ^(c−1) (1 − ρ^c)^(a−1).
     #[inline]
     pub fn dq(&self, rho: f64) -> f64 {
-        -self.q_exp * (1.0 - rho).clamp(0.0, 1.0).powf(self.q_exp - 1.0)
+        match self.q_inner_exp {
+            None => -self.q_exp * (1.0 - rho).clamp(0.0, 1.0).powf(self.q_exp - 1.0),
+            Some(c) => {
+                let r = rho.clamp(0.0, 1.0);
+                -self.q_exp
+                    * c
+                    * r.powf(c - 1.0)
+                    * (1.0 - r.powf(c)).clamp(0.0, 1.0).powf(self.q_exp - 1.0)
+            }
+        }
+    }
+
+    /// The factor μ_f(σ_yy)/μ_f of [`MuPressure`] (1 without it).
+    pub fn mu_factor(&self, sigma_yy: f64) -> f64 {
+        self.mu_f_pressure
+            .map_or(1.0, |m| (sigma_yy / m.p_ref).max(0.0).powf(m.beta))
+    }
+
+    /// [`ModelParams::strain_rate`] at normal stress σ_yy: every viscosity
+    /// scaled by [`ModelParams::mu_factor`], so γ̇ solves σ_f(γ̇) = σ / factor.
+    pub fn strain_rate_at(&self, sigma: f64, sigma_yy: f64) -> TheoryResult<(f64, f64)> {
+        let k = self.mu_factor(sigma_yy);
+        let (g, dg) = self.strain_rate(sigma / k)?;
+        Ok((g, dg / k))
     }
 
     /// q_x(ρ) = (1 − ρ)^b = σ^f_xx / σ_xx (Letter Fig. 2b).

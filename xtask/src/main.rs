@@ -10,9 +10,13 @@
 //! - `bench-reader [DUMP] [--mb N]`: dump-reader throughput in MB/s.
 //! - `bench [--prepare] [--out DIR]`: native engine against LAMMPS (serial and
 //!   2 MPI ranks) on the bench scenes: speed, peak memory, ratios.
+//! - `calibrate [--records DIR] [--out DIR]`: the calibration chain from run
+//!   records (docs/calibration.md), running nothing.
 
 mod bench;
 mod bench_reader;
+mod calibrate;
+mod calibrate_render;
 mod decks;
 mod golden;
 mod plots;
@@ -22,7 +26,7 @@ mod validate;
 
 use anyhow::{bail, Result};
 
-const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--out DIR]";
+const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--out DIR], calibrate [--records DIR] [--out DIR]";
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -33,6 +37,7 @@ fn main() -> Result<()> {
         Some("reference") => golden::reference(&root, &args[1..]),
         Some("decks") => decks::run(&args[1..]),
         Some("bench") => bench::run(&root, &args[1..]),
+        Some("calibrate") => calibrate::run(&root, &args[1..]),
         Some("bench-reader") => bench_reader::run(&root, &args[1..]),
         Some(other) => bail!("unknown task `{other}`; {USAGE}"),
         None => bail!("usage: cargo xtask <task>; {USAGE}"),

@@ -255,6 +255,7 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
             pass: d.pass,
             native_wall_s: d.native_wall_s,
             reference_wall_s: d.reference_wall_s.unwrap_or(f64::NAN),
+            reason: None,
         });
     }
     Ok(Outcome {

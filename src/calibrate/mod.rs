@@ -1,0 +1,620 @@
+//! The calibration chain (docs/calibration.md): from the thin Couette cell's
+//! stationary fluid-branch stops to the Letter's constitutive constants, per
+//! engine and per pressure, tested for collapse across pressures, pooled,
+//! then used by the continuum theory to predict the thick layer with D the
+//! only free parameter; every constant compared between the engines.
+//!
+//! Owns the order of the steps and the typed outputs ([`Constant`],
+//! [`Calibration`]). Reads typed run records (`measure::pipeline::StopRow`),
+//! never JSON by path; runs nothing. Submodules: [`select`] (which stops),
+//! [`relations`] (the fits of q, q_x, q_y, μ_f, F), [`layer`] (the thick-layer
+//! prediction), [`checks`] (engine against engine), [`records`] (the typed
+//! input from run records).
+
+pub mod checks;
+pub mod layer;
+pub mod records;
+pub mod relations;
+pub mod select;
+
+use crate::compare::analysis::Check;
+use crate::compare::suite::RunRecord;
+use crate::fit::{FitResult, Fitted, NoFit, Point};
+use crate::measure::pipeline::StopRow;
+use crate::measure::stats::Estimate;
+use relations::Relations;
+
+/// One Couette ramp run with typed stops.
+#[derive(Debug, Clone)]
+pub struct Run {
+    /// Scene name.
+    pub scene: String,
+    /// Engine ("native", "lammps").
+    pub engine: String,
+    /// Seed.
+    pub seed: u64,
+    /// External pressure of the scene.
+    pub p_ext: f64,
+    /// Stops in protocol order.
+    pub stops: Vec<StopRow>,
+}
+
+impl Run {
+    /// Typed view of a run record; `p_ext` from its scene.
+    pub fn from_record(r: &RunRecord, p_ext: f64) -> Result<Run, String> {
+        let stops = r
+            .stops
+            .iter()
+            .enumerate()
+            .map(|(k, v)| {
+                serde_json::from_value::<StopRow>(v.clone()).map_err(|e| {
+                    format!(
+                        "{} {} seed {}: stop {k} is not a measurement row: {e}",
+                        r.scene, r.engine, r.seed
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Run {
+            scene: r.scene.clone(),
+            engine: r.engine.clone(),
+            seed: r.seed,
+            p_ext,
+            stops,
+        })
+    }
+}
+
+/// A calibrated constant (calibration.json, docs/calibration.md §6).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Constant {
+    /// Name as in the Letter (`a`, `b`, `c`, `b_prime`, `mu_f`, `rho_star`, `A`, `delta_star`, …).
+    pub name: String,
+    /// Engine.
+    pub engine: String,
+    /// Pressure of the group (None when pooled over pressures).
+    pub p_ext: Option<f64>,
+    /// Value (NaN/null when no fit).
+    pub mean: f64,
+    /// Its error (see `err_method`).
+    pub err: f64,
+    /// χ² of the fit that gave it.
+    pub chi2: f64,
+    /// Degrees of freedom.
+    pub dof: usize,
+    /// The fit converged.
+    pub converged: bool,
+    /// Stops (data points) used.
+    pub stops_used: usize,
+    /// Seeds whose stops were used.
+    pub seeds: Vec<u64>,
+    /// The model form.
+    pub form: String,
+    /// How `err` was obtained.
+    pub err_method: String,
+    /// Profile-likelihood interval, where computed.
+    pub interval: Option<(f64, f64)>,
+    /// Why there is no value (None when converged).
+    pub reason: Option<String>,
+}
+
+/// Test of one common value across pressures for a constant of one engine.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Collapse {
+    /// Constant.
+    pub name: String,
+    /// Engine.
+    pub engine: String,
+    /// χ² of the weighted mean.
+    pub chi2: f64,
+    /// Pressures − 1.
+    pub dof: usize,
+    /// P(χ² ≥ observed).
+    pub p_value: f64,
+    /// p ≥ [`COLLAPSE_P`].
+    pub collapses: bool,
+}
+
+/// p-value below which a constant is said to depend on P_ext (1%: with
+/// about twenty constants per engine, 0.2 false alarms per calibration).
+pub const COLLAPSE_P: f64 = 0.01;
+
+/// Everything the calibration produced.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Calibration {
+    /// Every constant per engine (per pressure and pooled).
+    pub constants: Vec<Constant>,
+    /// Engine-against-engine checks of the constants (summary.json keys).
+    pub checks: Vec<Check>,
+    /// Collapse tests across pressures.
+    pub collapse: Vec<Collapse>,
+    /// Which q form the theory uses, per engine, and why.
+    pub forms: Vec<String>,
+    /// Selection counts per engine and pressure.
+    pub selection: Vec<SelectionSummary>,
+    /// Fits per engine and pressure (None = pooled), for the plots.
+    #[serde(skip)]
+    pub groups: Vec<Group>,
+    /// Thick-layer predictions.
+    pub layers: Vec<layer::Prediction>,
+}
+
+/// Counts of one selection.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SelectionSummary {
+    /// Engine.
+    pub engine: String,
+    /// Pressure.
+    pub p_ext: Option<f64>,
+    /// Points used.
+    pub used: usize,
+    /// Left out, by reason.
+    pub excluded: select::Excluded,
+    /// Jam bracket.
+    pub bracket: Option<(f64, f64)>,
+}
+
+/// The fits of one engine at one pressure (or pooled), with their points.
+#[derive(Debug, Clone)]
+pub struct Group {
+    /// Engine.
+    pub engine: String,
+    /// Pressure (None when pooled).
+    pub p_ext: Option<f64>,
+    /// The points.
+    pub points: Vec<select::CalPoint>,
+    /// The fits.
+    pub relations: Relations,
+}
+
+/// How a constant is read off a group's fits.
+struct Reader {
+    name: &'static str,
+    form: &'static str,
+    fit: fn(&Relations) -> &FitResult,
+    k: usize,
+}
+
+const READERS: [Reader; 15] = [
+    Reader {
+        name: "a",
+        form: "q = (1 − ρ)^a",
+        fit: |r| &r.q_power,
+        k: 0,
+    },
+    Reader {
+        name: "q_c",
+        form: "q = (1 − ρ^c)^b",
+        fit: |r| &r.q_two,
+        k: 0,
+    },
+    Reader {
+        name: "q_b",
+        form: "q = (1 − ρ^c)^b",
+        fit: |r| &r.q_two,
+        k: 1,
+    },
+    Reader {
+        name: "b",
+        form: "q_x = (1 − ρ)^b",
+        fit: |r| &r.qx_power,
+        k: 0,
+    },
+    Reader {
+        name: "qx_c",
+        form: "q_x = (1 − ρ^c)^b",
+        fit: |r| &r.qx_two,
+        k: 0,
+    },
+    Reader {
+        name: "qx_b",
+        form: "q_x = (1 − ρ^c)^b",
+        fit: |r| &r.qx_two,
+        k: 1,
+    },
+    Reader {
+        name: "c",
+        form: "q_y = (1 − ρ^c)^b'",
+        fit: |r| &r.qy_two,
+        k: 0,
+    },
+    Reader {
+        name: "b_prime",
+        form: "q_y = (1 − ρ^c)^b'",
+        fit: |r| &r.qy_two,
+        k: 1,
+    },
+    Reader {
+        name: "mu_f",
+        form: "−σ^f_yx = μ_f γ̇ (lower half of the stops in γ̇)",
+        fit: |r| &r.mu_f,
+        k: 0,
+    },
+    Reader {
+        name: "mu_0",
+        form: "Cross: −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇c)",
+        fit: |r| &r.cross,
+        k: 0,
+    },
+    Reader {
+        name: "mu_inf",
+        form: "Cross: −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇c)",
+        fit: |r| &r.cross,
+        k: 1,
+    },
+    Reader {
+        name: "gdot_c",
+        form: "Cross: −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇c)",
+        fit: |r| &r.cross,
+        k: 2,
+    },
+    Reader {
+        name: "rho_star",
+        form: "F fluid branch ρ−(δ), δ* in the jam bracket",
+        fit: |r| &r.branch,
+        k: 0,
+    },
+    Reader {
+        name: "A",
+        form: "F fluid branch ρ−(δ), δ* in the jam bracket",
+        fit: |r| &r.branch,
+        k: 1,
+    },
+    Reader {
+        name: "delta_star",
+        form: "F fluid branch ρ−(δ), δ* in the jam bracket",
+        fit: |r| &r.branch,
+        k: 2,
+    },
+];
+
+/// Jackknife error over seeds of parameter values θ_{−s}.
+fn jackknife(values: &[f64]) -> Option<f64> {
+    let n = values.len();
+    if n < 2 || values.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    let m = values.iter().sum::<f64>() / n as f64;
+    let s = values.iter().map(|v| (v - m).powi(2)).sum::<f64>();
+    Some(((n - 1) as f64 / n as f64 * s).sqrt())
+}
+
+/// The constant read by `rd` off `main`, its error the largest of the fit's
+/// (covariance × sqrt(χ²/ν)), the profile half-width and the jackknife over seeds.
+fn constant_of(rd: &Reader, g: &Group, leave_one_out: &[Relations], seeds: &[u64]) -> Constant {
+    let fit = (rd.fit)(&g.relations);
+    let base = Constant {
+        name: rd.name.into(),
+        engine: g.engine.clone(),
+        p_ext: g.p_ext,
+        mean: f64::NAN,
+        err: f64::NAN,
+        chi2: f64::NAN,
+        dof: 0,
+        converged: false,
+        stops_used: g.points.len(),
+        seeds: seeds.to_vec(),
+        form: rd.form.into(),
+        err_method: String::new(),
+        interval: None,
+        reason: None,
+    };
+    let f: &Fitted = match fit {
+        Ok(f) => f,
+        Err(e) => {
+            return Constant {
+                reason: Some(e.reason.clone()),
+                ..base
+            }
+        }
+    };
+    let p = f.params[rd.k];
+    let mut err = p.err;
+    let mut method = if f.chi2_red() > 1.0 {
+        "covariance × sqrt(χ²/ν)".to_string()
+    } else {
+        "covariance".to_string()
+    };
+    let interval = if rd.name == "rho_star" || rd.name == "A" || rd.name == "delta_star" {
+        g.relations.branch_intervals.get(rd.k).copied().flatten()
+    } else {
+        None
+    };
+    if let Some((lo, hi)) = interval {
+        let half = 0.5 * (hi - lo);
+        if err.is_nan() || err < half {
+            err = half;
+            method = "profile likelihood (Δχ² = s²)".into();
+        }
+    }
+    let loo: Vec<f64> = leave_one_out
+        .iter()
+        .map(|r| {
+            (rd.fit)(r)
+                .as_ref()
+                .map_or(f64::NAN, |f| f.params[rd.k].mean)
+        })
+        .collect();
+    match jackknife(&loo) {
+        Some(jk) if jk > err || !err.is_finite() => {
+            err = jk;
+            method = format!("jackknife over {} seeds", seeds.len());
+        }
+        Some(_) => method.push_str(&format!(" (≥ jackknife over {} seeds)", seeds.len())),
+        None if seeds.len() < 2 => method.push_str(&format!(
+            "; {} seed: no seed-to-seed spread in the error",
+            seeds.len()
+        )),
+        None => method.push_str("; jackknife failed (a leave-one-seed-out fit did not converge)"),
+    }
+    Constant {
+        mean: p.mean,
+        err,
+        chi2: f.chi2,
+        dof: f.dof,
+        converged: true,
+        err_method: method,
+        interval,
+        ..base
+    }
+}
+
+/// The constants of one group, with jackknife fits over its seeds.
+fn group_constants(g: &Group, bracket: Option<(f64, f64)>) -> Vec<Constant> {
+    let mut seeds: Vec<u64> = g.points.iter().map(|p| p.seed).collect();
+    seeds.sort_unstable();
+    seeds.dedup();
+    let loo: Vec<Relations> = if seeds.len() >= 2 {
+        seeds
+            .iter()
+            .map(|&s| {
+                let pts: Vec<_> = g.points.iter().filter(|p| p.seed != s).cloned().collect();
+                relations::fit_all_fast(&pts, bracket)
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    READERS
+        .iter()
+        .map(|rd| constant_of(rd, g, &loo, &seeds))
+        .collect()
+}
+
+/// χ² of one common value for per-pressure estimates.
+fn collapse_of(name: &str, engine: &str, per_p: &[Estimate]) -> Option<Collapse> {
+    let ok: Vec<&Estimate> = per_p
+        .iter()
+        .filter(|e| e.mean.is_finite() && e.err > 0.0)
+        .collect();
+    if ok.len() < 2 {
+        return None;
+    }
+    let w: f64 = ok.iter().map(|e| 1.0 / (e.err * e.err)).sum();
+    let m = ok.iter().map(|e| e.mean / (e.err * e.err)).sum::<f64>() / w;
+    let chi2 = ok
+        .iter()
+        .map(|e| ((e.mean - m) / e.err).powi(2))
+        .sum::<f64>();
+    let dof = ok.len() - 1;
+    let p_value = crate::fit::chi2_sf(chi2, dof);
+    Some(Collapse {
+        name: name.into(),
+        engine: engine.into(),
+        chi2,
+        dof,
+        p_value,
+        collapses: p_value >= COLLAPSE_P,
+    })
+}
+
+/// μ_f(P) = μ_20 (P/20)^β from the per-pressure μ_f constants.
+fn mu_law(engine: &str, per_p: &[&Constant]) -> Vec<Constant> {
+    let pts: Vec<Point> = per_p
+        .iter()
+        .filter(|c| c.converged)
+        .map(|c| Point {
+            x: Estimate {
+                mean: c.p_ext.unwrap_or(f64::NAN),
+                err: 0.0,
+            },
+            y: Estimate {
+                mean: c.mean,
+                err: c.err,
+            },
+        })
+        .collect();
+    let f = relations::fit_mu_law(&pts);
+    let seeds = per_p.first().map(|c| c.seeds.clone()).unwrap_or_default();
+    ["mu_20", "mu_beta"]
+        .iter()
+        .enumerate()
+        .map(|(k, name)| law_constant(name, k, engine, &f, pts.len(), &seeds))
+        .collect()
+}
+
+fn law_constant(
+    name: &str,
+    k: usize,
+    engine: &str,
+    f: &Result<Fitted, NoFit>,
+    n: usize,
+    seeds: &[u64],
+) -> Constant {
+    let (mean, err, chi2, dof, reason) = match f {
+        Ok(f) => (f.params[k].mean, f.params[k].err, f.chi2, f.dof, None),
+        Err(e) => (f64::NAN, f64::NAN, f64::NAN, 0, Some(e.reason.clone())),
+    };
+    Constant {
+        name: name.into(),
+        engine: engine.into(),
+        p_ext: None,
+        mean,
+        err,
+        chi2,
+        dof,
+        converged: reason.is_none(),
+        stops_used: n,
+        seeds: seeds.to_vec(),
+        form: "μ_f(P) = μ_20 (P/20)^β through the per-pressure μ_f".into(),
+        err_method: "covariance × sqrt(χ²/ν) of the per-pressure errors".into(),
+        interval: None,
+        reason,
+    }
+}
+
+/// Names whose collapse across pressures is tested.
+const COLLAPSE_NAMES: [&str; 8] = [
+    "a",
+    "b",
+    "c",
+    "b_prime",
+    "mu_f",
+    "rho_star",
+    "A",
+    "delta_star",
+];
+
+/// The calibration of one engine: per-pressure groups, the pooled group,
+/// collapse tests and the μ_f law.
+fn engine_calibration(engine: &str, runs: &[&Run]) -> EngineCal {
+    let mut pressures: Vec<f64> = runs.iter().map(|r| r.p_ext).collect();
+    pressures.sort_by(f64::total_cmp);
+    pressures.dedup();
+    let mut out = EngineCal::default();
+    let mut pooled_runs = Vec::new();
+    for &p in &pressures {
+        let rs: Vec<&Run> = runs.iter().copied().filter(|r| r.p_ext == p).collect();
+        pooled_runs.extend(rs.iter().copied());
+        out.add_group(engine, Some(p), &rs);
+    }
+    out.add_group(engine, None, &pooled_runs);
+    for name in COLLAPSE_NAMES {
+        let per_p: Vec<Estimate> = out
+            .constants
+            .iter()
+            .filter(|c| c.name == name && c.p_ext.is_some())
+            .map(|c| Estimate {
+                mean: c.mean,
+                err: c.err,
+            })
+            .collect();
+        out.collapse.extend(collapse_of(name, engine, &per_p));
+    }
+    let mus: Vec<&Constant> = out
+        .constants
+        .iter()
+        .filter(|c| c.name == "mu_f" && c.p_ext.is_some())
+        .collect();
+    let law = mu_law(engine, &mus);
+    out.constants.extend(law);
+    out
+}
+
+#[derive(Default)]
+struct EngineCal {
+    constants: Vec<Constant>,
+    collapse: Vec<Collapse>,
+    selection: Vec<SelectionSummary>,
+    groups: Vec<Group>,
+}
+
+impl EngineCal {
+    fn add_group(&mut self, engine: &str, p_ext: Option<f64>, runs: &[&Run]) {
+        let sel = select::select(runs);
+        let bracket = sel.bracket();
+        let g = Group {
+            engine: engine.into(),
+            p_ext,
+            relations: relations::fit_all(&sel.points, bracket),
+            points: sel.points.clone(),
+        };
+        self.constants.extend(group_constants(&g, bracket));
+        self.selection.push(SelectionSummary {
+            engine: engine.into(),
+            p_ext,
+            used: sel.points.len(),
+            excluded: sel.excluded.clone(),
+            bracket,
+        });
+        self.groups.push(g);
+    }
+}
+
+/// The q form the theory uses for an engine: the power law unless its local
+/// exponent drifts (|z| > `relations::DRIFT_Z`) and the two-exponent form
+/// has the smaller χ²/ν.
+pub fn q_form(g: &Group) -> QForm {
+    let r = &g.relations;
+    let drifts = r.q_drift.as_ref().is_ok_and(|d| d.z > relations::DRIFT_Z);
+    match (&r.q_power, &r.q_two) {
+        (_, Ok(two)) if drifts => QForm::Two {
+            c: two.params[0].mean,
+            b: two.params[1].mean,
+        },
+        (Ok(p), Ok(two)) if two.chi2_red() < p.chi2_red() && drifts => QForm::Two {
+            c: two.params[0].mean,
+            b: two.params[1].mean,
+        },
+        (Ok(p), _) => QForm::Power(p.params[0].mean),
+        (Err(_), Ok(two)) => QForm::Two {
+            c: two.params[0].mean,
+            b: two.params[1].mean,
+        },
+        _ => QForm::Letter,
+    }
+}
+
+/// The form of q(ρ) handed to the theory.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum QForm {
+    /// (1 − ρ)^a.
+    Power(f64),
+    /// (1 − ρ^c)^b.
+    Two {
+        /// Inner exponent.
+        c: f64,
+        /// Outer exponent.
+        b: f64,
+    },
+    /// No fit: the Letter's (1 − ρ)^2.5.
+    Letter,
+}
+
+/// Run the whole chain on Couette ramp runs and thick-layer runs.
+pub fn calibrate(couette: &[Run], layers: &[layer::LayerRun]) -> Calibration {
+    let mut engines: Vec<String> = couette.iter().map(|r| r.engine.clone()).collect();
+    engines.sort();
+    engines.dedup();
+    let mut cal = Calibration {
+        constants: Vec::new(),
+        checks: Vec::new(),
+        collapse: Vec::new(),
+        forms: Vec::new(),
+        selection: Vec::new(),
+        groups: Vec::new(),
+        layers: Vec::new(),
+    };
+    for e in &engines {
+        let runs: Vec<&Run> = couette.iter().filter(|r| &r.engine == e).collect();
+        let ec = engine_calibration(e, &runs);
+        cal.constants.extend(ec.constants);
+        cal.collapse.extend(ec.collapse);
+        cal.selection.extend(ec.selection);
+        cal.groups.extend(ec.groups);
+    }
+    for e in &engines {
+        let model = layer::model_for(&cal, e);
+        cal.forms.push(format!("{e}: {}", model.describe));
+        cal.layers
+            .extend(layer::predict_all(layers, e, &model, "calibrated"));
+    }
+    for e in &engines {
+        let letter = layer::letter_model();
+        cal.layers
+            .extend(layer::predict_all(layers, e, &letter, "letter"));
+    }
+    cal.constants.extend(layer::constants(&cal.layers));
+    cal.checks = checks::checks(&cal.constants);
+    cal
+}

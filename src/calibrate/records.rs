@@ -1,0 +1,90 @@
+//! Run records of the full tier as the calibration's typed input: every
+//! `<dir>/<scene>/<engine>-s<seed>.json` present for the full tier's Couette
+//! ramps and thick layers, with the scene's plate weight, speed and width.
+
+use std::path::{Path, PathBuf};
+
+use super::layer::LayerRun;
+use super::Run;
+use crate::compare::suite::{statistical_set, RunRecord, StatKind, Tier};
+use crate::scene::{Drive, Scene};
+use crate::{Error, Result};
+
+/// The record files of one scene directory, sorted (engine, then seed).
+fn record_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Ok(Vec::new());
+    };
+    let mut paths: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    paths.sort();
+    Ok(paths)
+}
+
+fn read_record(path: &Path) -> Result<RunRecord> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&text).map_err(|e| Error::Record {
+        file: path.into(),
+        message: format!(
+            "not a run record ({e}); regenerate it with `cargo xtask validate --full`"
+        ),
+    })
+}
+
+fn plate_speed(s: &Scene) -> f64 {
+    s.plates
+        .iter()
+        .find_map(|p| match p.drive[0] {
+            Drive::Velocity(v) => Some(v),
+            _ => None,
+        })
+        .unwrap_or(0.0)
+}
+
+fn typed(r: &RunRecord, p_ext: f64, path: &Path) -> Result<Run> {
+    Run::from_record(r, p_ext).map_err(|message| Error::Record {
+        file: path.into(),
+        message,
+    })
+}
+
+/// The Couette ramp runs and the thick-layer runs under `dir`.
+pub fn load(root: &Path, dir: &Path) -> Result<(Vec<Run>, Vec<LayerRun>)> {
+    let mut couette = Vec::new();
+    let mut layers = Vec::new();
+    for s in statistical_set(Tier::Full) {
+        let scene_path = root.join(&s.path);
+        let scene = Scene::load(&scene_path)?;
+        let p_ext = scene.p_ext.ok_or_else(|| Error::SceneInvalid {
+            file: scene_path.clone(),
+            field: "p_ext".into(),
+            message: "the calibration needs the plate load".into(),
+        })?;
+        for path in record_files(&dir.join(&s.name))? {
+            let r = read_record(&path)?;
+            match s.kind {
+                StatKind::Ramp => couette.push(typed(&r, p_ext, &path)?),
+                StatKind::Layer => {
+                    let run = typed(&r, p_ext, &path)?;
+                    let stop = run.stops.last().cloned().ok_or_else(|| Error::Record {
+                        file: path.clone(),
+                        message: "no stop: the run did not finish".into(),
+                    })?;
+                    layers.push(LayerRun {
+                        scene: r.scene.clone(),
+                        engine: r.engine.clone(),
+                        seed: r.seed,
+                        p_ext,
+                        v: plate_speed(&scene),
+                        lx: scene.domain.lx,
+                        stop,
+                    });
+                }
+                StatKind::Relax => {}
+            }
+        }
+    }
+    Ok((couette, layers))
+}

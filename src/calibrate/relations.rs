@@ -1,0 +1,538 @@
+//! The Letter's constitutive relations fitted to calibration points
+//! (docs/calibration.md §3): q, q_x, q_y against ρ; μ_f from the fluid shear
+//! stress at low γ̇; (ρ*, A, δ*) of F from the fluid branch ρ−(δ).
+//!
+//! Owns the model forms and the rules that choose data within a fit (the
+//! low-γ̇ window, the jam bracket's bound on δ*); uses only the fitting core.
+
+use super::select::{branch_points, q_points, viscosity_points, CalPoint};
+use crate::fit::{
+    least_squares, least_squares_1d, profile_interval, FitResult, Fitted, FnModel, Model, NoFit,
+    Point,
+};
+use crate::measure::stats::Estimate;
+
+/// q = (1 − ρ)^a (Letter Fig. 2; also q_x with exponent b).
+pub fn power_model() -> impl Model {
+    FnModel::new(&["a"], |rho: f64, p: &[f64]| {
+        (1.0 - rho).clamp(0.0, 1.0).powf(p[0])
+    })
+}
+
+/// q = (1 − ρ^c)^b (Letter Fig. 2b's form of q_y; tried for q and q_x too);
+/// exponents in (0, ∞), NaN outside (negative exponents have spurious minima).
+pub fn two_exponent_model() -> impl Model {
+    FnModel::new(&["c", "b"], |rho: f64, p: &[f64]| {
+        if p[0] > 0.0 && p[1] > 0.0 {
+            (1.0 - rho.clamp(0.0, 1.0).powf(p[0]))
+                .clamp(0.0, 1.0)
+                .powf(p[1])
+        } else {
+            f64::NAN
+        }
+    })
+}
+
+/// The exponent of a power law, on [0.05, 20] (log scan, then Brent).
+pub fn fit_power(points: &[Point]) -> FitResult {
+    least_squares_1d(&power_model(), points, 0.05, 20.0, true)
+}
+
+/// Best of the converged (1 − ρ^c)^b fits from three start values.
+pub fn fit_two_exponent(points: &[Point]) -> FitResult {
+    let m = two_exponent_model();
+    let fits: Vec<FitResult> = [[1.0, 2.0], [1.5, 3.0], [0.7, 1.5]]
+        .iter()
+        .map(|p0| least_squares(&m, points, p0))
+        .collect();
+    best_of(fits)
+}
+
+/// The converged fit of smallest χ² (or the first failure).
+fn best_of(fits: Vec<FitResult>) -> FitResult {
+    let mut best: Option<Fitted> = None;
+    let mut first_err = None;
+    for f in fits {
+        match f {
+            Ok(f) if best.as_ref().is_none_or(|b| f.chi2 < b.chi2) => best = Some(f),
+            Ok(_) => {}
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    best.ok_or_else(|| first_err.unwrap_or_else(|| NoFit::new("no start value")))
+}
+
+/// Drift of the local exponent a(ρ) = ln q / ln(1 − ρ) with ρ: the slope of
+/// a weighted straight line through the local exponents, and its z. A
+/// power law has no drift; |z| > [`DRIFT_Z`] says it does not describe the data.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct ExponentDrift {
+    /// Slope da/dρ with its error.
+    pub slope: Estimate,
+    /// |slope| / error.
+    pub z: f64,
+    /// Local exponent at the smallest and the largest ρ of the data.
+    pub range: (f64, f64),
+}
+
+/// z beyond which the local exponent is said to drift (3σ).
+pub const DRIFT_Z: f64 = 3.0;
+
+/// The local-exponent drift of (ρ, q) points.
+pub fn exponent_drift(points: &[Point]) -> Result<ExponentDrift, NoFit> {
+    let local: Vec<Point> = points
+        .iter()
+        .filter(|p| p.y.mean > 0.0 && p.y.mean < 1.0 && p.x.mean > 0.0 && p.x.mean < 1.0)
+        .map(|p| {
+            let (rho, q) = (p.x.mean, p.y.mean);
+            let l1 = (1.0 - rho).ln();
+            let a = q.ln() / l1;
+            let da_dq = 1.0 / (q * l1);
+            let da_drho = q.ln() / (l1 * l1 * (1.0 - rho));
+            Point {
+                x: Estimate {
+                    mean: rho,
+                    err: 0.0,
+                },
+                y: Estimate {
+                    mean: a,
+                    err: ((da_dq * p.y.err).powi(2) + (da_drho * p.x.err).powi(2)).sqrt(),
+                },
+            }
+        })
+        .collect();
+    let line = FnModel::new(&["a0", "slope"], |x: f64, p: &[f64]| p[0] + p[1] * x);
+    let f = least_squares(&line, &local, &[2.0, 0.0])?;
+    let slope = f.params[1];
+    let (lo, hi) = local
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), p| {
+            (a.min(p.x.mean), b.max(p.x.mean))
+        });
+    let at = |x: f64| f.params[0].mean + slope.mean * x;
+    Ok(ExponentDrift {
+        slope,
+        z: slope.mean.abs() / slope.err,
+        range: (at(lo), at(hi)),
+    })
+}
+
+/// The low-γ̇ window of μ_f: the lower half of the points in γ̇ (at least 3).
+/// A fixed share, not a χ²-driven prefix: the share cannot be moved by one
+/// noisy stop, and at P_ext = 20–40 the lower half of the stationary fluid
+/// stops spans γ̇ ≲ 0.5–0.7, below the shear-thinning that sets in near
+/// γ̇ ≈ 0.8 (docs/calibration.md §3.2).
+pub fn low_rate_window(points: &[Point]) -> Vec<Point> {
+    let mut pts = points.to_vec();
+    pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
+    let k = pts.len().div_ceil(2).max(3).min(pts.len());
+    pts.truncate(k);
+    pts
+}
+
+/// −σ^f_yx = μ_f γ̇ through the origin (effective variance: γ̇ has errors
+/// too), an exact one-dimensional minimisation on μ_f ∈ [0.1, 1000].
+pub fn fit_mu_f(points: &[Point]) -> FitResult {
+    let line = FnModel::new(&["mu_f"], |g: f64, p: &[f64]| p[0] * g);
+    least_squares_1d(&line, &low_rate_window(points), 0.1, 1000.0, true)
+}
+
+/// The Cross law −σ^f_yx = μ∞ γ̇ + (μ0 − μ∞) γ̇ / (1 + γ̇/γ̇_c) on all points
+/// (μ0 the low-rate viscosity; μ∞ < μ0 thins).
+pub fn fit_cross(points: &[Point], mu0: f64) -> FitResult {
+    let m = FnModel::new(&["mu_0", "mu_inf", "gdot_c"], |g: f64, p: &[f64]| {
+        p[1] * g + (p[0] - p[1]) * g / (1.0 + g / p[2])
+    });
+    let gmax = points.iter().map(|p| p.x.mean).fold(0.0, f64::max);
+    let fits = [0.3, 1.0, 3.0]
+        .iter()
+        .map(|&share| least_squares(&m, points, &[mu0, 0.5 * mu0, share * gmax]))
+        .collect();
+    let f = best_of(fits)?;
+    let gc = f.params[2];
+    let determined = gc.err.is_finite() && gc.err < gc.mean;
+    if gc.mean <= 0.0 || gc.mean > 3.0 * gmax || !determined {
+        return Err(NoFit::new(format!(
+            "γ̇_c = {:.3e} ± {:.1e} against data up to γ̇ = {gmax:.2}: no crossover within the data (the law reduces to a line)",
+            gc.mean, gc.err
+        )));
+    }
+    Ok(f)
+}
+
+/// μ_f(P) = μ_20 (P/20)^β through per-pressure values (P, μ_f ± err).
+pub fn fit_mu_law(points: &[Point]) -> FitResult {
+    let m = FnModel::new(&["mu_20", "beta"], |p: f64, q: &[f64]| {
+        q[0] * (p / 20.0).powf(q[1])
+    });
+    let mu0 = points.first().map_or(10.0, |p| p.y.mean);
+    least_squares(&m, points, &[mu0, 0.5])
+}
+
+/// The fluid branch of F: ρ−(δ) = ρ*(1 − sqrt(1 − e^{−A(δ²−δ*²)})) for δ ≥ δ*
+/// (below δ* it is continued by its end value ρ*, which the bounded δ*
+/// keeps away from the data).
+pub fn branch_model() -> impl Model {
+    FnModel::new(&["rho_star", "A", "delta_star"], |d: f64, p: &[f64]| {
+        if p[1] <= 0.0 {
+            return f64::NAN;
+        }
+        let s = (-p[1] * (d * d - p[2] * p[2])).exp();
+        if s >= 1.0 {
+            p[0]
+        } else {
+            p[0] * (1.0 - (1.0 - s).sqrt())
+        }
+    })
+}
+
+/// Bounds of F's parameters: ρ* ∈ (0, 1], A ∈ (0, 10⁴], δ* in the jam bracket.
+fn branch_bounds(bracket: (f64, f64)) -> [(f64, f64); 3] {
+    [(1e-6, 1.0), (1e-6, 1e4), bracket]
+}
+
+fn inside(p: &[Estimate], bounds: &[(f64, f64); 3]) -> bool {
+    p.iter()
+        .zip(bounds)
+        .all(|(e, (lo, hi))| e.mean >= *lo && e.mean <= *hi)
+}
+
+/// F's (ρ*, A, δ*) fitted to fluid-branch points with δ* bounded by the jam
+/// bracket. Unconstrained fits from a grid of starts; if none lands inside
+/// the bounds, δ* is held at each end of the bracket and ρ* at 1 in turn
+/// (an active bound), and the best constrained fit is returned with the held
+/// parameter's error NaN.
+pub fn fit_branch(points: &[Point], bracket: (f64, f64)) -> FitResult {
+    let m = branch_model();
+    let bounds = branch_bounds(bracket);
+    let w = bracket.1 - bracket.0;
+    let mut fits = Vec::new();
+    for ds in [0.25, 0.5, 0.75] {
+        for rs in [0.5, 0.8] {
+            for a in [10.0, 25.0, 60.0] {
+                fits.push(least_squares(&m, points, &[rs, a, bracket.0 + ds * w]));
+            }
+        }
+    }
+    let interior: Vec<FitResult> = fits
+        .into_iter()
+        .filter(|f| f.as_ref().is_ok_and(|f| inside(&f.params, &bounds)))
+        .collect();
+    if !interior.is_empty() {
+        return best_of(interior);
+    }
+    let mut held = Vec::new();
+    for (k, v) in [(2, bracket.0), (2, bracket.1), (0, 1.0)] {
+        held.push(fit_held(&m, points, k, v, &bounds));
+    }
+    best_of(held).map_err(|e| NoFit::new(format!("no fit inside the bounds: {}", e.reason)))
+}
+
+/// A fit with parameter `k` held at `value`, reported with all three names.
+fn fit_held<M: Model>(
+    m: &M,
+    points: &[Point],
+    k: usize,
+    value: f64,
+    bounds: &[(f64, f64); 3],
+) -> FitResult {
+    let held = HeldModel { model: m, k, value };
+    let starts = [[0.6, 25.0, value], [0.9, 10.0, value], [0.5, 60.0, value]];
+    let fits = starts
+        .iter()
+        .map(|s| {
+            let p0: Vec<f64> = (0..3).filter(|&i| i != k).map(|i| s[i]).collect();
+            least_squares(&held, points, &p0)
+        })
+        .collect();
+    let f = best_of(fits)?;
+    let mut params = f.params.clone();
+    params.insert(
+        k,
+        Estimate {
+            mean: value,
+            err: f64::NAN,
+        },
+    );
+    if !inside(&params, bounds) {
+        return Err(NoFit::new("the constrained fit leaves the bounds too"));
+    }
+    Ok(Fitted {
+        names: m.names(),
+        params,
+        covariance: Vec::new(),
+        dof: f.dof,
+        method: format!(
+            "{} with {} held at its bound {value}",
+            f.method,
+            m.names()[k]
+        ),
+        ..f
+    })
+}
+
+struct HeldModel<'a, M: Model> {
+    model: &'a M,
+    k: usize,
+    value: f64,
+}
+
+impl<M: Model> Model for HeldModel<'_, M> {
+    fn names(&self) -> Vec<String> {
+        let mut n = self.model.names();
+        n.remove(self.k);
+        n
+    }
+    fn eval(&self, x: f64, p: &[f64]) -> f64 {
+        let mut full = p.to_vec();
+        full.insert(self.k, self.value);
+        self.model.eval(x, &full)
+    }
+}
+
+/// Profile-likelihood intervals of F's parameters within their bounds. A
+/// parameter held at a bound gets the one-sided interval from the bound
+/// inwards; the others are then not profiled (None).
+pub fn branch_intervals(
+    points: &[Point],
+    fit: &Fitted,
+    bracket: (f64, f64),
+) -> Vec<Option<(f64, f64)>> {
+    let bounds = branch_bounds(bracket);
+    let m = branch_model();
+    if fit.covariance.is_empty() {
+        return (0..3)
+            .map(|k| {
+                let v = fit.params[k].mean;
+                if fit.params[k].err.is_finite() {
+                    return None;
+                }
+                let (lo, hi) = bounds[k];
+                let inward = if (v - lo).abs() <= (hi - v).abs() {
+                    hi
+                } else {
+                    lo
+                };
+                let ((a, _), (b, _)) =
+                    profile_interval(&m, points, fit, k, inward.min(v), inward.max(v));
+                Some((a.min(b), a.max(b)))
+            })
+            .collect();
+    }
+    (0..3)
+        .map(|k| {
+            let ((lo, _), (hi, _)) = profile_interval(&m, points, fit, k, bounds[k].0, bounds[k].1);
+            Some((lo, hi))
+        })
+        .collect()
+}
+
+/// Every relation fitted to one group of calibration points.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Relations {
+    /// Points used.
+    pub n: usize,
+    /// q = (1 − ρ)^a.
+    pub q_power: FitResult,
+    /// q = (1 − ρ^c)^b.
+    pub q_two: FitResult,
+    /// Local-exponent drift of q.
+    pub q_drift: Result<ExponentDrift, NoFit>,
+    /// q_x = (1 − ρ)^b.
+    pub qx_power: FitResult,
+    /// q_x = (1 − ρ^c)^b.
+    pub qx_two: FitResult,
+    /// Local-exponent drift of q_x.
+    pub qx_drift: Result<ExponentDrift, NoFit>,
+    /// q_y = (1 − ρ^c)^b'.
+    pub qy_two: FitResult,
+    /// μ_f on the low-γ̇ window, and the largest γ̇ in it.
+    pub mu_f: FitResult,
+    /// Largest γ̇ of the window.
+    pub mu_f_gdot_max: f64,
+    /// Cross law on all points.
+    pub cross: FitResult,
+    /// F's fluid branch.
+    pub branch: FitResult,
+    /// Profile-likelihood intervals of (ρ*, A, δ*).
+    pub branch_intervals: Vec<Option<(f64, f64)>>,
+    /// The jam bracket bounding δ*.
+    pub bracket: Option<(f64, f64)>,
+}
+
+/// Fit every relation to `points`; δ* bounded by `bracket`; with the
+/// profile-likelihood intervals of F's parameters.
+pub fn fit_all(points: &[CalPoint], bracket: Option<(f64, f64)>) -> Relations {
+    fit_with(points, bracket, true)
+}
+
+/// [`fit_all`] without the profile intervals (for the jackknife refits).
+pub fn fit_all_fast(points: &[CalPoint], bracket: Option<(f64, f64)>) -> Relations {
+    fit_with(points, bracket, false)
+}
+
+fn fit_with(points: &[CalPoint], bracket: Option<(f64, f64)>, intervals: bool) -> Relations {
+    let q = q_points(points, 0);
+    let qx = q_points(points, 1);
+    let qy = q_points(points, 2);
+    let visc = viscosity_points(points);
+    let mu_f = fit_mu_f(&visc);
+    let mu0 = mu_f.as_ref().map_or(10.0, |f| f.params[0].mean);
+    let bp = branch_points(points);
+    let branch = match bracket {
+        Some(b) => fit_branch(&bp, b),
+        None => Err(NoFit::new("no jam bracket: no down ramp re-jammed")),
+    };
+    let branch_intervals = match (&branch, bracket) {
+        (Ok(f), Some(b)) if intervals => branch_intervals(&bp, f, b),
+        _ => vec![None; 3],
+    };
+    Relations {
+        n: points.len(),
+        q_power: fit_power(&q),
+        q_two: fit_two_exponent(&q),
+        q_drift: exponent_drift(&q),
+        qx_power: fit_power(&qx),
+        qx_two: fit_two_exponent(&qx),
+        qx_drift: exponent_drift(&qx),
+        qy_two: fit_two_exponent(&qy),
+        mu_f_gdot_max: low_rate_window(&visc).last().map_or(f64::NAN, |p| p.x.mean),
+        mu_f,
+        cross: fit_cross(&visc, mu0),
+        branch,
+        branch_intervals,
+        bracket,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::SplitMix64;
+
+    fn gauss(rng: &mut SplitMix64) -> f64 {
+        let u1 = rng.uniform().max(1e-300);
+        let u2 = rng.uniform();
+        (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos()
+    }
+
+    fn letter_branch(d: f64) -> f64 {
+        0.6 * (1.0 - (1.0 - (-25.0 * (d * d - 0.26 * 0.26)).exp()).sqrt())
+    }
+
+    #[test]
+    fn fluid_branch_is_recovered_with_delta_star_in_the_bracket() {
+        let mut rng = SplitMix64::new(17);
+        let pts: Vec<Point> = (0..14)
+            .map(|k| {
+                let d = 0.28 + 0.014 * k as f64;
+                Point {
+                    x: Estimate {
+                        mean: d + 2e-4 * gauss(&mut rng),
+                        err: 2e-4,
+                    },
+                    y: Estimate {
+                        mean: letter_branch(d) + 0.004 * gauss(&mut rng),
+                        err: 0.004,
+                    },
+                }
+            })
+            .collect();
+        let f = fit_branch(&pts, (0.24, 0.28)).expect("fit");
+        for (k, truth) in [0.6, 25.0, 0.26].iter().enumerate() {
+            let p = f.params[k];
+            assert!(
+                (p.mean - truth).abs() < 4.0 * p.err,
+                "{}: {p:?}",
+                f.names[k]
+            );
+        }
+        let iv = branch_intervals(&pts, &f, (0.24, 0.28));
+        let (lo, hi) = iv[2].expect("interval");
+        assert!(lo >= 0.24 && hi <= 0.28 && lo < 0.26 + 1e-9 || hi > 0.26 - 1e-9);
+    }
+
+    #[test]
+    fn fluid_branch_never_leaves_its_bounds() {
+        // data that an unbounded fit would explain with δ* < 0 and ρ* > 1
+        // (a nearly straight ρ(δ)): the result respects the bounds or fails
+        let pts: Vec<Point> = (0..10)
+            .map(|k| {
+                let d = 0.30 + 0.02 * k as f64;
+                Point {
+                    x: Estimate { mean: d, err: 1e-4 },
+                    y: Estimate {
+                        mean: 0.5 - 2.0 * (d - 0.30),
+                        err: 0.005,
+                    },
+                }
+            })
+            .collect();
+        if let Ok(f) = fit_branch(&pts, (0.26, 0.28)) {
+            assert!(f.params[0].mean > 0.0 && f.params[0].mean <= 1.0, "{f:?}");
+            assert!((0.26..=0.28).contains(&f.params[2].mean), "{f:?}");
+        }
+    }
+
+    #[test]
+    fn mu_f_window_is_the_lower_half_and_ignores_thinning() {
+        // σ = 8 γ̇ up to 0.6, thinning beyond; 12 points
+        let mut rng = SplitMix64::new(2);
+        let pts: Vec<Point> = (1..=12)
+            .map(|k| {
+                let g = 0.1 * k as f64;
+                let s = if g <= 0.6 {
+                    8.0 * g
+                } else {
+                    4.8 + 3.0 * (g - 0.6)
+                };
+                Point {
+                    x: Estimate {
+                        mean: g,
+                        err: 0.005,
+                    },
+                    y: Estimate {
+                        mean: s + 0.03 * gauss(&mut rng),
+                        err: 0.03,
+                    },
+                }
+            })
+            .collect();
+        let f = fit_mu_f(&pts).expect("fit");
+        assert!(
+            (f.params[0].mean - 8.0).abs() < 4.0 * f.params[0].err,
+            "{f:?}"
+        );
+        assert_eq!(f.n, 6);
+        // the start value of the old fit (10) is not an answer
+        assert!((f.params[0].mean - 10.0).abs() > 0.5);
+    }
+
+    #[test]
+    fn drifting_exponent_is_flagged_and_a_power_law_is_not() {
+        let mut rng = SplitMix64::new(6);
+        let rhos: Vec<f64> = (1..15).map(|k| 0.04 * k as f64).collect();
+        let make = |rng: &mut SplitMix64, f: &dyn Fn(f64) -> f64| -> Vec<Point> {
+            rhos.iter()
+                .map(|&r| Point {
+                    x: Estimate { mean: r, err: 0.0 },
+                    y: Estimate {
+                        mean: f(r) + 0.003 * gauss(rng),
+                        err: 0.003,
+                    },
+                })
+                .collect()
+        };
+        let power = make(&mut rng, &|r| (1.0 - r).powf(2.0));
+        let d = exponent_drift(&power).expect("drift");
+        assert!(d.z < DRIFT_Z, "{d:?}");
+        let two = make(&mut rng, &|r| (1.0 - r.powf(1.4)).powf(3.4));
+        let d = exponent_drift(&two).expect("drift");
+        assert!(d.z > DRIFT_Z, "{d:?}");
+        let f2 = fit_two_exponent(&two).expect("two");
+        let fp = fit_power(&two).expect("power");
+        assert!(f2.chi2_red() < 2.0 && fp.chi2_red() > 5.0, "{f2:?} {fp:?}");
+    }
+}

@@ -1,0 +1,118 @@
+//! The calibration chain on the committed full-tier records (golden/full):
+//! typed records read back exactly, and every constant the Letter names is
+//! either a converged fit with χ², dof and an error, or a "no fit" with its
+//! reason, for both engines (docs/calibration.md).
+
+use std::path::Path;
+
+use granflow::calibrate::{calibrate, records};
+use granflow::measure::pipeline::StopRow;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Every key of `a` is in `b` with the same value (null = NaN on both sides).
+fn same_fields(a: &serde_json::Value, b: &serde_json::Value, at: &str) {
+    match (a, b) {
+        (serde_json::Value::Object(x), serde_json::Value::Object(y)) => {
+            for (k, v) in x {
+                let w = y.get(k).unwrap_or_else(|| panic!("{at}.{k} lost"));
+                same_fields(v, w, &format!("{at}.{k}"));
+            }
+        }
+        (serde_json::Value::Array(x), serde_json::Value::Array(y)) => {
+            assert_eq!(x.len(), y.len(), "{at}: length");
+            for (k, (v, w)) in x.iter().zip(y).enumerate() {
+                same_fields(v, w, &format!("{at}[{k}]"));
+            }
+        }
+        _ => assert_eq!(a, b, "{at}"),
+    }
+}
+
+#[test]
+fn typed_stop_rows_read_back_every_field_of_the_golden_records() {
+    let mut n = 0;
+    for tier in ["full", "quick"] {
+        let dir = root().join("golden").join(tier);
+        for scene in std::fs::read_dir(&dir).expect("golden dir") {
+            for f in std::fs::read_dir(scene.expect("entry").path()).expect("scene dir") {
+                let path = f.expect("entry").path();
+                let text = std::fs::read_to_string(&path).expect("read");
+                let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+                for (k, stop) in v["stops"].as_array().expect("stops").iter().enumerate() {
+                    let row: StopRow = serde_json::from_value(stop.clone())
+                        .unwrap_or_else(|e| panic!("{}: stop {k}: {e}", path.display()));
+                    let back = serde_json::to_value(&row).expect("serialize");
+                    same_fields(stop, &back, &format!("{}:{k}", path.display()));
+                    n += 1;
+                }
+            }
+        }
+    }
+    assert!(n > 500, "only {n} stops read");
+}
+
+#[test]
+fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
+    let (couette, layers) =
+        records::load(root(), &root().join("golden/full")).expect("records load");
+    assert!(!couette.is_empty() && !layers.is_empty());
+    let cal = calibrate(&couette, &layers);
+    let names = [
+        "a",
+        "b",
+        "c",
+        "b_prime",
+        "mu_f",
+        "rho_star",
+        "A",
+        "delta_star",
+        "D_rho",
+        "D_vx",
+        "D_joint",
+        "tau_layer",
+    ];
+    for engine in ["native", "lammps"] {
+        for name in names {
+            let found: Vec<_> = cal
+                .constants
+                .iter()
+                .filter(|c| c.engine == engine && c.name == name)
+                .collect();
+            assert!(!found.is_empty(), "{engine} {name} missing");
+            for c in found {
+                if c.converged {
+                    assert!(
+                        c.mean.is_finite() && c.err.is_finite() && c.err > 0.0,
+                        "{c:?}"
+                    );
+                    let measured = c.name == "tau_md";
+                    assert!(
+                        (measured || c.chi2.is_finite()) && c.stops_used > 0,
+                        "{c:?}"
+                    );
+                    assert!(c.reason.is_none(), "{c:?}");
+                } else {
+                    assert!(c.reason.as_deref().is_some_and(|r| !r.is_empty()), "{c:?}");
+                }
+            }
+        }
+    }
+    // the fluid-branch constants respect their bounds
+    for c in cal.constants.iter().filter(|c| c.converged) {
+        match c.name.as_str() {
+            "rho_star" => assert!(c.mean > 0.0 && c.mean <= 1.0, "{c:?}"),
+            "A" => assert!(c.mean > 0.0, "{c:?}"),
+            _ => {}
+        }
+    }
+    for ch in &cal.checks {
+        assert_eq!(ch.tier, "calibration");
+        assert!(
+            ch.z.is_finite() || (!ch.pass && ch.reason.is_some()),
+            "{ch:?}"
+        );
+    }
+}
