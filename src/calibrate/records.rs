@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use super::layer::LayerRun;
 use super::Run;
-use crate::compare::suite::{statistical_set, RunRecord, StatKind, Tier};
+use crate::compare::suite::{statistical_set, RunRecord, StatKind, StatScene, Tier};
 use crate::scene::{Drive, Scene};
 use crate::{Error, Result};
 
@@ -50,41 +50,59 @@ fn typed(r: &RunRecord, p_ext: f64, path: &Path) -> Result<Run> {
     })
 }
 
-/// The Couette ramp runs and the thick-layer runs under `dir`.
+/// The typed runs of one full-tier scene's records (`path` names them in errors).
+pub fn typed_runs(
+    root: &Path,
+    s: &StatScene,
+    recs: &[(PathBuf, RunRecord)],
+) -> Result<(Vec<Run>, Vec<LayerRun>)> {
+    let mut couette = Vec::new();
+    let mut layers = Vec::new();
+    let scene_path = root.join(&s.path);
+    let scene = Scene::load(&scene_path)?;
+    let p_ext = scene.p_ext.ok_or_else(|| Error::SceneInvalid {
+        file: scene_path.clone(),
+        field: "p_ext".into(),
+        message: "the calibration needs the plate load".into(),
+    })?;
+    for (path, r) in recs {
+        match s.kind {
+            StatKind::Ramp => couette.push(typed(r, p_ext, path)?),
+            StatKind::Layer => {
+                let run = typed(r, p_ext, path)?;
+                let stop = run.stops.last().cloned().ok_or_else(|| Error::Record {
+                    file: path.clone(),
+                    message: "no stop: the run did not finish".into(),
+                })?;
+                layers.push(LayerRun {
+                    scene: r.scene.clone(),
+                    engine: r.engine.clone(),
+                    seed: r.seed,
+                    p_ext,
+                    v: plate_speed(&scene),
+                    lx: scene.domain.lx,
+                    stop,
+                });
+            }
+            StatKind::Relax => {}
+        }
+    }
+    Ok((couette, layers))
+}
+
+/// The Couette ramp runs and the thick-layer runs under `dir`
+/// (`<dir>/<scene>/<engine>-s<seed>.json`, the layout of golden/full).
 pub fn load(root: &Path, dir: &Path) -> Result<(Vec<Run>, Vec<LayerRun>)> {
     let mut couette = Vec::new();
     let mut layers = Vec::new();
     for s in statistical_set(Tier::Full) {
-        let scene_path = root.join(&s.path);
-        let scene = Scene::load(&scene_path)?;
-        let p_ext = scene.p_ext.ok_or_else(|| Error::SceneInvalid {
-            file: scene_path.clone(),
-            field: "p_ext".into(),
-            message: "the calibration needs the plate load".into(),
-        })?;
-        for path in record_files(&dir.join(&s.name))? {
-            let r = read_record(&path)?;
-            match s.kind {
-                StatKind::Ramp => couette.push(typed(&r, p_ext, &path)?),
-                StatKind::Layer => {
-                    let run = typed(&r, p_ext, &path)?;
-                    let stop = run.stops.last().cloned().ok_or_else(|| Error::Record {
-                        file: path.clone(),
-                        message: "no stop: the run did not finish".into(),
-                    })?;
-                    layers.push(LayerRun {
-                        scene: r.scene.clone(),
-                        engine: r.engine.clone(),
-                        seed: r.seed,
-                        p_ext,
-                        v: plate_speed(&scene),
-                        lx: scene.domain.lx,
-                        stop,
-                    });
-                }
-                StatKind::Relax => {}
-            }
-        }
+        let recs = record_files(&dir.join(&s.name))?
+            .into_iter()
+            .map(|p| read_record(&p).map(|r| (p, r)))
+            .collect::<Result<Vec<_>>>()?;
+        let (c, l) = typed_runs(root, &s, &recs)?;
+        couette.extend(c);
+        layers.extend(l);
     }
     Ok((couette, layers))
 }

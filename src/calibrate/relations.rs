@@ -119,24 +119,35 @@ pub fn exponent_drift(points: &[Point]) -> Result<ExponentDrift, NoFit> {
     })
 }
 
-/// The low-γ̇ window of μ_f: the lower half of the points in γ̇ (at least 3).
-/// A fixed share, not a χ²-driven prefix: the share cannot be moved by one
-/// noisy stop, and at P_ext = 20–40 the lower half of the stationary fluid
-/// stops spans γ̇ ≲ 0.5–0.7, below the shear-thinning that sets in near
-/// γ̇ ≈ 0.8 (docs/calibration.md §3.2).
+/// p-value at which a low-γ̇ prefix counts as linear.
+pub const LINEAR_P: f64 = 0.01;
+
+fn origin_line() -> impl Model {
+    FnModel::new(&["mu_f"], |g: f64, p: &[f64]| p[0] * g)
+}
+
+/// The low-γ̇ window of μ_f: the points sorted by γ̇, the longest prefix of
+/// at least 3 whose line through the origin has p ≥ [`LINEAR_P`] (every
+/// prefix is tried: one failing prefix does not end the search); if none
+/// passes, the lower half (at least 3), whose fit then carries the scatter
+/// in its error (docs/calibration.md §3.2).
 pub fn low_rate_window(points: &[Point]) -> Vec<Point> {
     let mut pts = points.to_vec();
     pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
-    let k = pts.len().div_ceil(2).max(3).min(pts.len());
+    let line = origin_line();
+    let linear = (3..=pts.len()).rev().find(|&k| {
+        least_squares_1d(&line, &pts[..k], 0.1, 1000.0, true).is_ok_and(|f| f.p_value() >= LINEAR_P)
+    });
+    let k = linear.unwrap_or_else(|| pts.len().div_ceil(2).max(3).min(pts.len()));
     pts.truncate(k);
     pts
 }
 
 /// −σ^f_yx = μ_f γ̇ through the origin (effective variance: γ̇ has errors
-/// too), an exact one-dimensional minimisation on μ_f ∈ [0.1, 1000].
+/// too) on the low-γ̇ window, an exact one-dimensional minimisation on
+/// μ_f ∈ [0.1, 1000].
 pub fn fit_mu_f(points: &[Point]) -> FitResult {
-    let line = FnModel::new(&["mu_f"], |g: f64, p: &[f64]| p[0] * g);
-    least_squares_1d(&line, &low_rate_window(points), 0.1, 1000.0, true)
+    least_squares_1d(&origin_line(), &low_rate_window(points), 0.1, 1000.0, true)
 }
 
 /// The Cross law −σ^f_yx = μ∞ γ̇ + (μ0 − μ∞) γ̇ / (1 + γ̇/γ̇_c) on all points
@@ -477,7 +488,7 @@ mod tests {
     }
 
     #[test]
-    fn mu_f_window_is_the_lower_half_and_ignores_thinning() {
+    fn mu_f_window_is_the_linear_low_rate_prefix_and_ignores_thinning() {
         // σ = 8 γ̇ up to 0.6, thinning beyond; 12 points
         let mut rng = SplitMix64::new(2);
         let pts: Vec<Point> = (1..=12)

@@ -1,15 +1,12 @@
-//! The Letter's fits, each with its uncertainty (physics.md §4, issue 5):
-//! q(ρ) = (1−ρ)^a, q_x = (1−ρ)^b, q_y = (1−ρ^c)^b', μ_f from σ^f_yx = μ_f γ̇
-//! at small γ̇, the jump points δ1 (up) and δ2 (down), and ρ*, A, δ* of F
-//! fitted to the fluid branch ρ−(δ).
+//! The quick report's fits of the Letter's relations (q(ρ) = (1−ρ)^a,
+//! q_x = (1−ρ)^b, q_y = (1−ρ^c)^b', μ_f, ρ*, A, δ* of F), the jump points δ1
+//! (up) and δ2 (down), and the OP relaxation ρ(t), as `Option<Fit>`.
 //!
-//! Fitting is weighted least squares by Levenberg–Marquardt with a
-//! central-difference Jacobian. Errors in x enter by effective variance
-//! σ² = σ_y² + (∂f/∂x σ_x)². Parameter errors are sqrt(diag((JᵀWJ)⁻¹)),
-//! scaled by sqrt(χ²/ν) when χ²/ν > 1 (the model does not describe the data
-//! within their errors: the spread, not the error bars, sets the uncertainty).
-
-use nalgebra::{DMatrix, DVector};
+//! Every fit runs on the fitting core ([`crate::fit`], docs/calibration.md
+//! §1: effective variance, convergence required, errors scaled by
+//! sqrt(χ²/ν) when > 1); None is a fit that did not converge. The
+//! calibration proper, with reasons, χ², dof and seed errors, is
+//! [`crate::calibrate`].
 
 use super::stats::Estimate;
 
@@ -26,122 +23,24 @@ pub struct Fit {
     pub n: usize,
 }
 
-/// One data point (x ± σx, y ± σy).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Point {
-    /// Abscissa.
-    pub x: Estimate,
-    /// Ordinate.
-    pub y: Estimate,
-}
+pub use crate::fit::Point;
 
-/// Smallest error admitted on a point: a point quoted with zero error
-/// (e.g. ρ = 1 exactly) would otherwise get infinite weight.
-const ERR_FLOOR: f64 = 1e-6;
-
-/// Weighted Levenberg–Marquardt for y = f(x; p).
+/// Weighted least squares for y = f(x; p) by the fitting core
+/// ([`crate::fit::least_squares`]): None when it did not converge (the
+/// reason is dropped here; `crate::calibrate` keeps it).
 pub fn levenberg_marquardt(
     names: Vec<&'static str>,
     points: &[Point],
     p0: &[f64],
     model: impl Fn(f64, &[f64]) -> f64,
 ) -> Option<Fit> {
-    let n = points.len();
-    let m = p0.len();
-    if n <= m {
-        return None;
-    }
-    let sigma = |p: &[f64], pt: &Point| -> f64 {
-        let h = 1e-6 * pt.x.mean.abs().max(1e-3);
-        let slope = (model(pt.x.mean + h, p) - model(pt.x.mean - h, p)) / (2.0 * h);
-        let s2 = pt.y.err.powi(2) + (slope * pt.x.err).powi(2);
-        if s2.is_finite() {
-            s2.sqrt().max(ERR_FLOOR)
-        } else {
-            pt.y.err.max(ERR_FLOOR)
-        }
-    };
-    let chi2 = |p: &[f64]| -> f64 {
-        points
-            .iter()
-            .map(|pt| ((pt.y.mean - model(pt.x.mean, p)) / sigma(p, pt)).powi(2))
-            .sum()
-    };
-    let jac = |p: &[f64], s: &[f64]| -> DMatrix<f64> {
-        let mut j = DMatrix::zeros(n, m);
-        for k in 0..m {
-            let h = 1e-6 * p[k].abs().max(1e-6);
-            let mut hi = p.to_vec();
-            let mut lo = p.to_vec();
-            hi[k] += h;
-            lo[k] -= h;
-            for (i, pt) in points.iter().enumerate() {
-                j[(i, k)] = (model(pt.x.mean, &hi) - model(pt.x.mean, &lo)) / (2.0 * h) / s[i];
-            }
-        }
-        j
-    };
-    let mut p = p0.to_vec();
-    let mut c = chi2(&p);
-    if !c.is_finite() {
-        return None;
-    }
-    let mut lambda = 1e-3;
-    for _ in 0..200 {
-        let s: Vec<f64> = points.iter().map(|pt| sigma(&p, pt)).collect();
-        let j = jac(&p, &s);
-        let r = DVector::from_iterator(
-            n,
-            points
-                .iter()
-                .zip(&s)
-                .map(|(pt, si)| (pt.y.mean - model(pt.x.mean, &p)) / si),
-        );
-        let jtj = j.transpose() * &j;
-        let g = j.transpose() * r;
-        let mut improved = false;
-        let mut converged = false;
-        for _ in 0..20 {
-            let mut a = jtj.clone();
-            for k in 0..m {
-                a[(k, k)] *= 1.0 + lambda;
-                a[(k, k)] += 1e-12;
-            }
-            let Some(step) = a.lu().solve(&g) else {
-                lambda *= 10.0;
-                continue;
-            };
-            let trial: Vec<f64> = p.iter().zip(step.iter()).map(|(a, b)| a + b).collect();
-            let ct = chi2(&trial);
-            if ct.is_finite() && ct < c {
-                converged = (c - ct) < 1e-10 * c.max(1e-300);
-                p = trial;
-                c = ct;
-                lambda = (lambda / 10.0).max(1e-12);
-                improved = true;
-                break;
-            }
-            lambda *= 10.0;
-        }
-        if !improved || converged {
-            break;
-        }
-    }
-    let s: Vec<f64> = points.iter().map(|pt| sigma(&p, pt)).collect();
-    let j = jac(&p, &s);
-    let cov = (j.transpose() * &j).try_inverse()?;
-    let dof = (n - m) as f64;
-    let scale = (c / dof).max(1.0).sqrt();
+    let m = crate::fit::FnModel::new(&names, model);
+    let f = crate::fit::least_squares(&m, points, p0).ok()?;
     Some(Fit {
         names,
-        params: (0..m)
-            .map(|k| Estimate {
-                mean: p[k],
-                err: cov[(k, k)].max(0.0).sqrt() * scale,
-            })
-            .collect(),
-        chi2_red: c / dof,
-        n,
+        chi2_red: f.chi2_red(),
+        n: f.n,
+        params: f.params,
     })
 }
 
@@ -159,7 +58,8 @@ pub fn fit_qy(points: &[Point]) -> Option<Fit> {
     })
 }
 
-/// Points whose strain rate is significantly positive (γ̇ > 2σ_γ̇): a stop
+/// Points whose strain rate is significantly positive (γ̇ > 5σ_γ̇, as the
+/// calibration's selection): a stop
 /// whose γ̇ is indistinguishable from zero (a jammed or creeping layer)
 /// carries no viscosity information, and its tiny errors would dominate a
 /// weighted fit (on the quick Couette ramps such a stop, γ̇ = 3e-4 with
@@ -168,26 +68,30 @@ fn flowing(points: &[Point]) -> Vec<Point> {
     points
         .iter()
         .copied()
-        .filter(|p| p.x.mean > 0.0 && p.x.mean > 2.0 * p.x.err.max(0.0))
+        .filter(|p| {
+            p.x.mean > 0.0 && p.x.mean > crate::calibrate::select::FLOW_Z * p.x.err.max(0.0)
+        })
         .collect()
 }
 
-/// μ_f from −σ^f_yx = μ_f γ̇ through the origin on the low-γ̇ points:
-/// points sorted by γ̇, the longest prefix (≥ 3 points) whose linear fit has
-/// χ²/ν ≤ 2 is "low". Returns the fit and the largest γ̇ used.
+/// μ_f from −σ^f_yx = μ_f γ̇ through the origin on the flowing points'
+/// lower half in γ̇ (the rule of `calibrate::relations::fit_mu_f`).
+/// Returns the fit and the largest γ̇ used.
 pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
-    let mut pts = flowing(points);
-    pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
-    let mut best = None;
-    for k in 3..=pts.len() {
-        let fit = levenberg_marquardt(vec!["mu_f"], &pts[..k], &[10.0], |g, p| p[0] * g)?;
-        if fit.chi2_red <= 2.0 || best.is_none() {
-            best = Some((fit, pts[k - 1].x.mean));
-        } else {
-            break;
-        }
-    }
-    best
+    let pts = flowing(points);
+    let gmax = crate::calibrate::relations::low_rate_window(&pts)
+        .last()
+        .map(|p| p.x.mean)?;
+    let f = crate::calibrate::relations::fit_mu_f(&pts).ok()?;
+    Some((
+        Fit {
+            names: vec!["mu_f"],
+            chi2_red: f.chi2_red(),
+            n: f.n,
+            params: f.params,
+        },
+        gmax,
+    ))
 }
 
 /// Rate-dependent fluid stress (beyond the Letter, issue 6):

@@ -7,7 +7,9 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use granflow::calibrate::{self, Calibration};
+use granflow::calibrate::layer::LayerRun;
+use granflow::calibrate::{self, Calibration, Run};
+use granflow::compare::suite::{RunRecord, StatScene};
 use granflow::dump::writer::write_atomic;
 
 use crate::calibrate_render as render;
@@ -47,7 +49,37 @@ pub fn calibrate_into(root: &Path, records: &Path, out: &Path) -> Result<Calibra
             records.display()
         );
     }
-    let cal = calibrate::calibrate(&couette, &layers);
+    write(out, &couette, &layers)
+}
+
+/// The calibration of a full validation's records, written into `out`.
+pub fn calibrate_stat(
+    root: &Path,
+    out: &Path,
+    stat: &[(StatScene, Vec<RunRecord>, Vec<RunRecord>)],
+) -> Result<Calibration> {
+    let mut couette = Vec::new();
+    let mut layers = Vec::new();
+    for (s, native, reference) in stat {
+        let recs: Vec<(PathBuf, RunRecord)> = native
+            .iter()
+            .chain(reference)
+            .map(|r| {
+                (
+                    PathBuf::from(format!("{}/{}-s{}", s.name, r.engine, r.seed)),
+                    r.clone(),
+                )
+            })
+            .collect();
+        let (c, l) = granflow::calibrate::records::typed_runs(root, s, &recs)?;
+        couette.extend(c);
+        layers.extend(l);
+    }
+    write(out, &couette, &layers)
+}
+
+fn write(out: &Path, couette: &[Run], layers: &[LayerRun]) -> Result<Calibration> {
+    let cal = calibrate::calibrate(couette, layers);
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let json = serde_json::to_vec_pretty(&cal)?;
     write_atomic(&out.join("calibration.json"), &json)?;

@@ -237,6 +237,9 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
 
     // Letter table and fits
     let _ = writeln!(s, "## The Letter's numbers beside ours\n");
+    if o.tier == granflow::compare::suite::Tier::Quick {
+        let _ = writeln!(s, "Quick tier: the 2 τ holds are not stationary (see Stationarity below), so these fits are **transient**: a check of the pipeline, not the calibration. The calibration (stationary stops of the full tier, every constant per engine with χ², dof and errors from seeds, compared between the engines) is `cargo xtask calibrate` (docs/calibration.md).\n");
+    }
     for (scene, nf, rf) in &o.fits {
         let _ = writeln!(
             s,
@@ -461,6 +464,11 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
 
     // thick layer and D
     let _ = writeln!(s, "\n## Thick layer: profiles and D\n");
+    if o.tier == granflow::compare::suite::Tier::Quick {
+        let _ = writeln!(s, "Quick tier: the layers are still consolidating (bulk ρ below its settled value), so these D are transient, with the Letter's constants and unit weights, from the first seed only; they feed nothing. The calibrated prediction (each engine's own constants, every seed, residuals weighted by their errors, D for ρ, Vx and both) reads the full tier's records: `cargo xtask calibrate` (docs/calibration.md), also run by `cargo xtask validate --full`.\n");
+    } else {
+        let _ = writeln!(s, "The calibrated prediction from this validation's records: [calibrate/calibration.md](calibrate/calibration.md) (docs/calibration.md).\n");
+    }
     let mut layer_plots = Vec::new();
     for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Layer) {
         let scene = granflow::scene::Scene::load(&root.join(&sc.path))?;
@@ -470,7 +478,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
             if let Some(r) = recs.first() {
                 match layer_d_fit(r, p_ext, v, scene.domain.lx) {
                     Some((d, e, chi)) => {
-                        let _ = writeln!(s, "- {} {engine}: D = {d:.3} ± {e:.3} (χ²/ν = {chi:.2}); Letter (case a): D = 5", sc.name);
+                        let _ = writeln!(s, "- {} {engine} seed {}: D = {d:.3} ± {e:.3} (mean square residual, unit weights: {chi:.3}); the Letter: D = 5 in case (a), 1 in case (b)", sc.name, r.seed);
                     }
                     None => {
                         let _ = writeln!(s, "- {} {engine}: D fit did not converge", sc.name);

@@ -281,7 +281,12 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         );
     }
     std::fs::create_dir_all(&o.out).with_context(|| format!("creating {}", o.out.display()))?;
-    let outcome = validate(root, &o, live)?;
+    let mut outcome = validate(root, &o, live)?;
+    if outcome.tier == Tier::Full {
+        // the calibration chain on this validation's records (docs/calibration.md)
+        let cal = crate::calibrate::calibrate_stat(root, &o.out.join("calibrate"), &outcome.stat)?;
+        outcome.checks.extend(cal.checks);
+    }
     crate::report::write(root, &o.out, &outcome)?;
     let failed: Vec<&Check> = outcome.checks.iter().filter(|c| !c.pass).collect();
     println!(
