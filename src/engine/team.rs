@@ -8,23 +8,56 @@
 //! the process spent 0.4 s in the kernel, 7,700 context switches, and a
 //! quarter of the second core idle (docs/performance.md). MPI ranks poll
 //! instead. The team's helpers do the same: between regions they spin on an
-//! epoch counter (parking only after [`IDLE_PARK`] without work), so a
-//! region starts within a cache-line transfer.
+//! epoch counter (parking only after [`SPIN`] without work), so a region
+//! starts within a cache-line transfer.
+//!
+//! A busy host deschedules helpers. Three rules keep the caller from
+//! waiting for a thread that does not run (docs/performance.md, "The team
+//! under contention"):
+//! - an item is claimed by whoever starts it first: once the caller has run
+//!   its own items it runs every item no helper has claimed yet, so a
+//!   region never waits for a helper that has not started;
+//! - a region in which the caller ran a helper's item, or waited for a
+//!   helper's part longer than its own took (a late helper), makes
+//!   the caller run the next regions alone, [`SOLO_FIRST`] of them, doubling
+//!   up to [`SOLO_MAX`] while the helpers stay late and halving when they
+//!   are on time; before the region that tries them again the caller wakes
+//!   the parked helpers, so that they spin when it starts;
+//! - waits spin for at most [`SPIN`], then park.
 //!
 //! The team only schedules: [`Team::map`] runs item t of a list on thread
-//! t mod size and returns the results in item order, so what each part
-//! computes, and every result, is independent of the team.
+//! t mod size, or on the caller, and returns the results in item order, so
+//! what each part computes, and every result, is independent of the team.
 
+use std::cell::Cell;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
 use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-/// How long a waiting thread spins before it parks. Longer than the serial
-/// work between two regions of a step (a neighbour build of the 20k layer
-/// takes ≈ 1 ms), shorter than a pause a user would notice as a busy core.
-const IDLE_PARK: Duration = Duration::from_millis(5);
+/// How long a waiting thread spins before it parks. Longer than the gaps
+/// between the regions of an ordinary step, so that helpers stay hot from
+/// region to region; a neighbour build (≈ 1 ms on the 20k layer) parks
+/// them, and costs one late region. Short, because on a busy host a spinning
+/// thread uses up its fair share of the core and is then descheduled in the
+/// middle of its part: 50 µs against the former 5 ms took the median of
+/// 2,000 steps of the settling 5k layer at 2 threads beside two busy
+/// processes from 1.96 to 0.76 s (docs/performance.md).
+const SPIN: Duration = Duration::from_micros(50);
+
+/// A region counts as late also when the caller waited for a helper's part
+/// longer than its own part took, plus this: a helper descheduled in the
+/// middle of its part (parts are cut for equal work).
+const SLOW_SLACK: Duration = Duration::from_micros(20);
+
+/// Regions the caller runs alone after the first late region.
+const SOLO_FIRST: u32 = 4;
+
+/// At most this many regions alone between two tries of the helpers
+/// (≈ 700 steps, 30–100 ms of the bench layers at one thread): a host
+/// that becomes quiet gets its second thread back within that time.
+const SOLO_MAX: u32 = 2048;
 
 /// Lock `m`. A thread that panicked while holding it left the data as it
 /// was (each use writes whole values), so the lock is taken as it stands.
@@ -32,20 +65,28 @@ pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
     m.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// The current region's job: the caller's closure with its lifetime erased.
+/// The current region's job, the caller's closure with its lifetime erased:
+/// given the thread, it runs that thread's unclaimed items and returns how
+/// many it ran.
 #[derive(Clone, Copy)]
-struct Job(*const (dyn Fn(usize) + Sync));
+struct Job(*const (dyn Fn(usize) -> usize + Sync));
 
 // SAFETY: the closure is Sync, and `Team::run` does not return (or unwind)
-// before every helper has finished with it.
+// before every helper that took it has finished with it.
 unsafe impl Send for Job {}
 
 struct Shared {
     /// Incremented to start a region.
     epoch: AtomicU64,
-    /// Helpers that have not finished the current region.
-    running: AtomicUsize,
-    job: Mutex<Option<Job>>,
+    /// The open region's epoch and job; `None` once the caller has closed
+    /// it. A helper takes the job and counts itself in `active` under this
+    /// lock, so after closing, `active` only falls.
+    job: Mutex<Option<(u64, Job)>>,
+    /// Helpers running a job.
+    active: AtomicUsize,
+    /// Incremented to make parked helpers spin again (the next region
+    /// tries them).
+    warm: AtomicU64,
     /// The panic of a helper in the current region.
     panicked: Mutex<Option<Box<dyn std::any::Any + Send>>>,
     stop: AtomicBool,
@@ -53,6 +94,9 @@ struct Shared {
     sleepers: AtomicUsize,
     park: Mutex<()>,
     wake: Condvar,
+    /// Tests hold the helpers here, as a descheduled thread would be held.
+    #[cfg(test)]
+    hold: AtomicBool,
 }
 
 impl Shared {
@@ -63,7 +107,7 @@ impl Shared {
         while !done() {
             std::hint::spin_loop();
             spins = spins.wrapping_add(1);
-            if spins.is_multiple_of(1024) && start.elapsed() > IDLE_PARK {
+            if spins.is_multiple_of(1024) && start.elapsed() > SPIN {
                 // count ourselves before the last check, so that a notifier
                 // that changed the state either sees us or we see the change
                 self.sleepers.fetch_add(1, Ordering::SeqCst);
@@ -94,6 +138,10 @@ pub struct Team {
     size: usize,
     shared: Arc<Shared>,
     helpers: Vec<JoinHandle<()>>,
+    /// Regions the caller still runs alone.
+    solo: Cell<u32>,
+    /// The length of the next solo run if the helpers are late again.
+    backoff: Cell<u32>,
 }
 
 impl std::fmt::Debug for Team {
@@ -109,13 +157,16 @@ impl Team {
     pub fn new(size: usize) -> Team {
         let shared = Arc::new(Shared {
             epoch: AtomicU64::new(0),
-            running: AtomicUsize::new(0),
             job: Mutex::new(None),
+            active: AtomicUsize::new(0),
+            warm: AtomicU64::new(0),
             panicked: Mutex::new(None),
             stop: AtomicBool::new(false),
             sleepers: AtomicUsize::new(0),
             park: Mutex::new(()),
             wake: Condvar::new(),
+            #[cfg(test)]
+            hold: AtomicBool::new(false),
         });
         let mut helpers = Vec::with_capacity(size.saturating_sub(1));
         for t in 1..size {
@@ -132,28 +183,36 @@ impl Team {
             size: helpers.len() + 1,
             shared,
             helpers,
+            solo: Cell::new(0),
+            backoff: Cell::new(SOLO_FIRST),
         }
     }
 
     /// `f(item)` for every item, item t on thread t mod size (t = 0 on the
-    /// caller); the results in item order. A panic in any is re-raised
-    /// here once all have finished.
+    /// caller) unless the caller gets to it first; the results in item
+    /// order. A panic in any is re-raised here once all have finished.
     pub fn map<T: Send, R: Send>(&self, items: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
-        if self.size == 1 || items.len() <= 1 {
+        if self.size == 1 || items.len() <= 1 || self.alone() {
             return items.into_iter().map(f).collect();
         }
-        let n = items.len();
+        let (n, size) = (items.len(), self.size);
         let slots: Vec<Mutex<Option<T>>> = items.into_iter().map(|t| Mutex::new(Some(t))).collect();
         let out: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
-        self.run(&|t| {
-            for k in (t..n).step_by(self.size) {
-                let item = lock(&slots[k]).take();
-                if let Some(item) = item {
-                    let r = f(item);
-                    *lock(&out[k]) = Some(r);
-                }
-            }
-        });
+        // item k, if nobody has claimed it yet
+        let claim = |k: usize| {
+            let item = lock(&slots[k]).take();
+            item.map(|item| *lock(&out[k]) = Some(f(item))).is_some()
+        };
+        let late = self.run(
+            &|t| (t..n).step_by(size).filter(|&k| claim(k)).count(),
+            &|| {
+                (0..n)
+                    .filter(|k| k % size != 0)
+                    .filter(|&k| claim(k))
+                    .count()
+            },
+        );
+        self.after_region(late);
         out.into_iter()
             .map(|r| {
                 r.into_inner()
@@ -163,51 +222,101 @@ impl Team {
             .collect()
     }
 
-    /// `f(t)` for t in 0..size, t = 0 on the caller; returns when all are
-    /// done, re-raising a panic of any.
-    fn run(&self, f: &(dyn Fn(usize) + Sync)) {
+    /// Whether the caller runs this region alone (counting it); before the
+    /// last solo region the parked helpers are woken to spin.
+    fn alone(&self) -> bool {
+        let left = self.solo.get();
+        if left == 0 {
+            return false;
+        }
+        self.solo.set(left - 1);
+        if left == 1 {
+            self.shared.warm.fetch_add(1, Ordering::AcqRel);
+            self.shared.notify();
+        }
+        true
+    }
+
+    /// The solo rule after a region in which the helpers were `late` or not.
+    fn after_region(&self, late: bool) {
+        let b = self.backoff.get();
+        if late {
+            self.solo.set(b);
+            self.backoff.set((b * 2).min(SOLO_MAX));
+        } else {
+            self.backoff.set((b / 2).max(SOLO_FIRST));
+        }
+    }
+
+    /// `job(t)` on every helper t that starts it while the region is open,
+    /// `job(0)` and then `steal()` on the caller; returns, when all are
+    /// done, whether a helper was late (the caller ran one of its items, or
+    /// waited for it longer than its own part took), re-raising a panic of
+    /// any.
+    fn run(&self, job: &(dyn Fn(usize) -> usize + Sync), steal: &dyn Fn() -> usize) -> bool {
         let sh = &*self.shared;
-        // SAFETY (of the erased lifetime): helpers use the job only between
-        // the epoch increment and their decrement of `running`, and this
-        // function neither returns nor unwinds before `running` is zero.
-        let job: *const (dyn Fn(usize) + Sync + '_) = f;
+        // SAFETY (of the erased lifetime): helpers take the job only while
+        // the region is open and count themselves in `active` as they do;
+        // this function closes the region and waits for `active` to reach
+        // zero before it returns or unwinds.
+        let ptr: *const (dyn Fn(usize) -> usize + Sync + '_) = job;
         #[allow(clippy::missing_transmute_annotations)]
-        let job = Job(unsafe { std::mem::transmute(job) });
-        *lock(&sh.job) = Some(job);
-        sh.running.store(self.size - 1, Ordering::Release);
-        sh.epoch.fetch_add(1, Ordering::AcqRel);
+        let erased = Job(unsafe { std::mem::transmute(ptr) });
+        let epoch = sh.epoch.load(Ordering::Acquire) + 1;
+        *lock(&sh.job) = Some((epoch, erased));
+        sh.epoch.store(epoch, Ordering::Release);
         sh.notify();
-        let mine = catch_unwind(AssertUnwindSafe(|| f(0)));
-        sh.wait_until(|| sh.running.load(Ordering::Acquire) == 0);
+        let start = Instant::now();
+        let mine = catch_unwind(AssertUnwindSafe(|| job(0)));
+        let stolen = catch_unwind(AssertUnwindSafe(steal));
         *lock(&sh.job) = None;
+        let own = start.elapsed();
+        sh.wait_until(|| sh.active.load(Ordering::Acquire) == 0);
+        let waited = start.elapsed() - own;
+        let slow = waited > own + SLOW_SLACK;
         let theirs = lock(&sh.panicked).take();
-        if let Some(p) = mine.err().or(theirs) {
+        let stolen = mine.and(stolen).unwrap_or_else(|p| resume_unwind(p));
+        if let Some(p) = theirs {
             resume_unwind(p);
         }
+        stolen > 0 || slow
     }
 }
 
 fn helper(t: usize, sh: &Shared) {
-    let mut seen = 0;
+    let (mut seen, mut warm) = (0, 0);
     loop {
         sh.wait_until(|| {
-            sh.epoch.load(Ordering::Acquire) != seen || sh.stop.load(Ordering::Acquire)
+            sh.epoch.load(Ordering::Acquire) != seen
+                || sh.warm.load(Ordering::Acquire) != warm
+                || sh.stop.load(Ordering::Acquire)
         });
         if sh.stop.load(Ordering::Acquire) {
             return;
         }
+        warm = sh.warm.load(Ordering::Acquire);
         seen = sh.epoch.load(Ordering::Acquire);
-        let job = *lock(&sh.job);
-        if let Some(Job(f)) = job {
-            // SAFETY: see `Team::run`: the closure lives until `running`
+        #[cfg(test)]
+        while sh.hold.load(Ordering::Acquire) {
+            std::thread::yield_now();
+        }
+        let job = {
+            let open = lock(&sh.job);
+            open.inspect(|_| {
+                sh.active.fetch_add(1, Ordering::AcqRel);
+            })
+        };
+        if let Some((epoch, Job(f))) = job {
+            seen = epoch;
+            // SAFETY: see `Team::run`: the closure lives until `active`
             // reaches zero, which needs this thread's decrement below.
             let f = unsafe { &*f };
             if let Err(p) = catch_unwind(AssertUnwindSafe(|| f(t))) {
                 *lock(&sh.panicked) = Some(p);
             }
-        }
-        if sh.running.fetch_sub(1, Ordering::AcqRel) == 1 {
-            sh.notify();
+            if sh.active.fetch_sub(1, Ordering::AcqRel) == 1 {
+                sh.notify();
+            }
         }
     }
 }
@@ -259,11 +368,16 @@ mod tests {
                 out.iter().map(|r| r.0).collect::<Vec<_>>(),
                 (0..n).collect::<Vec<_>>()
             );
-            // item t on thread t mod 3: helpers 1 and 2 take items 1, 2, 4, 5
+            // item t on thread t mod 3, or on the caller if it got there first
+            let caller = std::thread::current().name().map(str::to_owned);
             for (k, name) in out.iter().filter(|_| n > 1) {
                 match k % 3 {
-                    0 => assert_ne!(name.as_deref(), Some("granflow-team-1")),
-                    t => assert_eq!(name.as_deref(), Some(format!("granflow-team-{t}").as_str())),
+                    0 => assert_eq!(name, &caller),
+                    t => assert!(
+                        name.as_deref() == Some(format!("granflow-team-{t}").as_str())
+                            || name == &caller,
+                        "item {k} ran on {name:?}"
+                    ),
                 }
             }
         }
@@ -318,12 +432,64 @@ mod tests {
     fn parked_helpers_wake_for_the_next_region() {
         let team = Team::new(2);
         for _ in 0..3 {
-            // longer than IDLE_PARK: the helper parks between the regions
-            std::thread::sleep(IDLE_PARK * 3);
+            // longer than SPIN: the helper parks between the regions
+            std::thread::sleep(SPIN * 3);
             assert_eq!(team.map(vec![1, 2], |k| k + 1), vec![2, 3]);
         }
         // a dropped team ends its helpers (Drop joins them)
         drop(team);
+    }
+
+    /// The thread each item ran on.
+    fn names(team: &Team, pause_first: Duration) -> Vec<Option<String>> {
+        team.map(vec![0, 1], |k| {
+            if k == 0 {
+                std::thread::sleep(pause_first);
+            }
+            std::thread::current().name().map(str::to_owned)
+        })
+    }
+
+    #[test]
+    fn a_descheduled_helpers_items_run_on_the_caller() {
+        let team = Team::new(2);
+        let caller = std::thread::current().name().map(str::to_owned);
+        team.shared.hold.store(true, Ordering::Release);
+        let t = Instant::now();
+        assert_eq!(names(&team, Duration::ZERO), vec![caller.clone(); 2]);
+        // the region did not wait for the held helper (it spins for ever)
+        assert!(t.elapsed() < Duration::from_secs(5));
+        team.shared.hold.store(false, Ordering::Release);
+    }
+
+    #[test]
+    fn after_a_late_helper_the_caller_runs_alone_then_tries_it_again() {
+        let team = Team::new(2);
+        let caller = std::thread::current().name().map(str::to_owned);
+        team.shared.hold.store(true, Ordering::Release);
+        names(&team, Duration::ZERO);
+        team.shared.hold.store(false, Ordering::Release);
+        // SOLO_FIRST regions alone, though the helper is free again
+        for _ in 0..SOLO_FIRST {
+            assert_eq!(names(&team, Duration::ZERO), vec![caller.clone(); 2]);
+        }
+        assert_eq!(team.solo.get(), 0);
+        // then the helper's item goes to the helper again: the caller's own
+        // item lasts long enough for it to claim it (a few tries on a
+        // loaded host, each followed by a solo run while it is late)
+        let mut tries = 0;
+        loop {
+            if team.solo.get() > 0 {
+                names(&team, Duration::ZERO);
+                continue;
+            }
+            tries += 1;
+            let got = names(&team, Duration::from_millis(50));
+            if got[1].as_deref() == Some("granflow-team-1") {
+                break;
+            }
+            assert!(tries < 5, "the helper never came back: {got:?}");
+        }
     }
 
     #[test]
