@@ -41,18 +41,21 @@ pub(crate) enum Simd {
 }
 
 /// Whether this CPU runs the vector kernels of `simd`: detected at run
-/// time, and never with `GRANFLOW_SCALAR` set in the environment (read
-/// once), which runs the scalar code throughout, for the same bits
-/// (tests/cli.rs compares the two).
+/// time, never with `GRANFLOW_SCALAR` set in the environment (the scalar
+/// code throughout), and not the AVX-512 ones with `GRANFLOW_NO_AVX512`
+/// set (the AVX2 path of an AVX-512 host); both read once. Every path
+/// gives the same bits (tests/cli.rs compares them).
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn vector_kernels(simd: Simd) -> bool {
-    static SCALAR: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    if *SCALAR.get_or_init(|| std::env::var_os("GRANFLOW_SCALAR").is_some()) {
-        return false;
-    }
+    static OFF: std::sync::OnceLock<(bool, bool)> = std::sync::OnceLock::new();
+    let (scalar, no_avx512) = *OFF.get_or_init(|| {
+        let set = |k: &str| std::env::var_os(k).is_some();
+        (set("GRANFLOW_SCALAR"), set("GRANFLOW_NO_AVX512"))
+    });
     match simd {
+        _ if scalar => false,
         Simd::Avx2 => is_x86_feature_detected!("avx2"),
-        Simd::Avx512f => is_x86_feature_detected!("avx512f"),
+        Simd::Avx512f => !no_avx512 && is_x86_feature_detected!("avx512f"),
     }
 }
 
