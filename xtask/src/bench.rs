@@ -1,6 +1,9 @@
-//! `cargo xtask bench [--prepare] [--out DIR]`: the native engine against
-//! LAMMPS (serial and `mpirun -np 2`) on the same scenes, from the same
-//! initial state, with the same dump and thermo cadence (docs/performance.md).
+//! `cargo xtask bench [--prepare] [--contended] [--repeat N] [--case NAME]...
+//! [--out DIR]`: the native engine against LAMMPS (serial and `mpirun -np
+//! 2`, with the validation deck and a tuned one) on the same scenes, from
+//! the same initial state, with the same dump and thermo cadence; with
+//! `--contended` also beside one busy process and beside one per core
+//! (docs/performance.md).
 //!
 //! Cases:
 //! - `couette`: scenes/bench/couette.toml (550 grains: a short compression,
@@ -42,13 +45,16 @@ struct Case {
 
 /// The bench protocol appended to a prepared state: one hold.
 const THICK_BENCH_STEPS: u64 = 4000;
-const THICK_20K_STEPS: u64 = 1000;
+const THICK_20K_STEPS: u64 = 2000;
 /// Each measurement is repeated this often, the configurations of a case
 /// interleaved (native 1T, 2T, LAMMPS serial, MPI, then again), so that a
 /// slow phase of the host hits all of them; the fastest counts. On this
 /// kind of host (2 shared vCPUs) single runs vary by ±20% within minutes
 /// (7 rather than 5 since the loop became 3× faster: more runs per phase).
 const REPEAT: usize = 7;
+/// The neighbour skin of the tuned LAMMPS deck: the fastest of a sweep
+/// (docs/performance.md, "A fair anchor").
+const TUNED_SKIN: f64 = 0.3;
 
 /// Run the prep scene natively to its end and return the final system.
 fn settle(scene: &Scene) -> System {
@@ -200,6 +206,158 @@ fn prepare(root: &Path, dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// The LAMMPS deck a user tuning LAMMPS for speed would run, from the
+/// validation deck `deck` (same physics, initial state and dump cadence):
+/// default atom sorting (every 1000 steps) instead of `sort 0 0.0`, the
+/// neighbour skin `skin` (chosen by measurement, docs/performance.md), and
+/// constant plate forces: each `fix aveforce` driven by an equal-style
+/// variable `(a+b*v_delta)/n` is redefined before each `run` with the
+/// value for that segment's δ (a fix redefined under its own ID keeps its
+/// place in LAMMPS' fix list, so the force order is unchanged).
+fn tuned_deck(deck: &str, skin: f64) -> Result<String> {
+    let num = granflow::reference::num;
+    // plate force variables: name -> (a, b, n)
+    let mut vars: Vec<(String, [f64; 3])> = Vec::new();
+    // aveforce fixes: (id, group, args with variables)
+    let mut fixes: Vec<(String, String, Vec<String>)> = Vec::new();
+    let mut delta = 0.0;
+    let mut out = String::with_capacity(deck.len());
+    let value = |arg: &str, vars: &[(String, [f64; 3])], delta: f64| -> Result<String> {
+        match arg.strip_prefix("v_") {
+            None => Ok(arg.to_string()),
+            Some(name) => {
+                let [a, b, n] = vars
+                    .iter()
+                    .find(|(v, _)| v == name)
+                    .map(|(_, c)| *c)
+                    .with_context(|| format!("tuned deck: no plate variable {name}"))?;
+                Ok(num((a + b * delta) / n))
+            }
+        }
+    };
+    for line in deck.lines() {
+        let w: Vec<&str> = line.split_whitespace().collect();
+        match w.as_slice() {
+            ["atom_modify", rest @ ..] => {
+                let kept: Vec<&str> = match rest.iter().position(|&x| x == "sort") {
+                    Some(k) => rest[..k]
+                        .iter()
+                        .chain(rest.get(k + 3..).unwrap_or(&[]))
+                        .copied()
+                        .collect(),
+                    None => rest.to_vec(),
+                };
+                if !kept.is_empty() {
+                    out.push_str(&format!("atom_modify {}\n", kept.join(" ")));
+                }
+                continue;
+            }
+            ["neighbor", _, style] => {
+                out.push_str(&format!("neighbor {} {style}\n", num(skin)));
+                continue;
+            }
+            ["variable", "delta", "equal", d] => {
+                delta = d
+                    .parse()
+                    .with_context(|| format!("tuned deck: delta `{d}`"))?;
+                out.push_str(line);
+                out.push('\n');
+                for (id, group, args) in &fixes {
+                    let args: Vec<String> = args
+                        .iter()
+                        .map(|a| value(a, &vars, delta))
+                        .collect::<Result<_>>()?;
+                    out.push_str(&format!("fix {id} {group} aveforce {}\n", args.join(" ")));
+                }
+                continue;
+            }
+            ["variable", name, "equal", formula] if name.starts_with("plate_") => {
+                if let Some(c) = plate_formula(formula) {
+                    vars.push((name.to_string(), c));
+                    continue;
+                }
+            }
+            ["fix", id, group, "aveforce", args @ ..] => {
+                let args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+                if args.iter().any(|a| a.starts_with("v_")) {
+                    let now: Vec<String> = args
+                        .iter()
+                        .map(|a| value(a, &vars, delta))
+                        .collect::<Result<_>>()?;
+                    out.push_str(&format!("fix {id} {group} aveforce {}\n", now.join(" ")));
+                    fixes.push((id.to_string(), group.to_string(), args));
+                    continue;
+                }
+            }
+            _ => {}
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    Ok(out)
+}
+
+/// `(a+b*v_delta)/n` (as the validation deck writes a plate's force per
+/// grain) as [a, b, n]; `None` for any other formula.
+fn plate_formula(f: &str) -> Option<[f64; 3]> {
+    let (sum, n) = f.strip_prefix('(')?.split_once(")/")?;
+    let (a, rest) = sum.split_once('+')?;
+    let b = rest.strip_suffix("*v_delta")?;
+    Some([a.parse().ok()?, b.parse().ok()?, n.parse().ok()?])
+}
+
+/// The native engine's vector kernels as one label: what this host runs
+/// with the given environment (`GRANFLOW_SCALAR`, `GRANFLOW_NO_AVX512`).
+fn kernels(env: &[(&str, &str)]) -> &'static str {
+    let has = |k: &str| env.iter().any(|(e, _)| *e == k);
+    #[cfg(target_arch = "x86_64")]
+    {
+        if has("GRANFLOW_SCALAR") || !std::is_x86_feature_detected!("avx2") {
+            "scalar"
+        } else if has("GRANFLOW_NO_AVX512") || !std::is_x86_feature_detected!("avx512f") {
+            "avx2"
+        } else {
+            "avx512"
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = has;
+        "scalar"
+    }
+}
+
+/// Busy processes competing for the cores while they live: each is a shell
+/// loop that ends by itself when this process is gone (it polls its parent
+/// with `kill -0`), and dropping the guard kills them by pid, so neither an
+/// error, a Ctrl-C (which reaches the whole process group) nor a killed
+/// bench leaves one running.
+struct Busy(Vec<std::process::Child>);
+
+impl Busy {
+    fn start(n: usize) -> Result<Busy> {
+        let mut b = Busy(Vec::with_capacity(n));
+        for _ in 0..n {
+            let child = Command::new("sh")
+                .args(["-c", "while kill -0 $PPID 2>/dev/null; do :; done"])
+                .stdin(std::process::Stdio::null())
+                .spawn()
+                .context("starting a busy process (sh)")?;
+            b.0.push(child);
+        }
+        Ok(b)
+    }
+}
+
+impl Drop for Busy {
+    fn drop(&mut self) {
+        for c in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
 /// Peak RSS in kB written by `/usr/bin/time -f %M -o FILE`.
 fn read_kb(path: &Path) -> Result<u64> {
     let s = std::fs::read_to_string(path).with_context(|| format!("{}", path.display()))?;
@@ -217,7 +375,13 @@ struct Measured {
     peak_kb: u64,
 }
 
-fn native(bin: &Path, scene: &Path, out: &Path, threads: usize) -> Result<Measured> {
+fn native(
+    bin: &Path,
+    scene: &Path,
+    out: &Path,
+    threads: usize,
+    env: &[(&str, &str)],
+) -> Result<Measured> {
     let _ = std::fs::remove_dir_all(out);
     std::fs::create_dir_all(out)?;
     let mem = out.join("peak_rss_kb");
@@ -235,6 +399,7 @@ fn native(bin: &Path, scene: &Path, out: &Path, threads: usize) -> Result<Measur
         .arg("--out")
         .arg(out.join("run"))
         .arg("--quiet")
+        .envs(env.iter().copied())
         .stderr(std::process::Stdio::null())
         .stdout(std::process::Stdio::null())
         .status()?;
@@ -251,7 +416,9 @@ fn native(bin: &Path, scene: &Path, out: &Path, threads: usize) -> Result<Measur
     })
 }
 
-fn lammps(scene_path: &Path, out: &Path, ranks: usize) -> Result<Measured> {
+/// LAMMPS on `scene_path` with `ranks` processes: the validation deck, or
+/// with `tuned`, [`tuned_deck`] of it.
+fn lammps(scene_path: &Path, out: &Path, ranks: usize, tuned: bool) -> Result<Measured> {
     let _ = std::fs::remove_dir_all(out);
     let scene = Scene::load(scene_path)?;
     let files = write_deck(
@@ -260,6 +427,10 @@ fn lammps(scene_path: &Path, out: &Path, ranks: usize) -> Result<Measured> {
         out,
         &scene_path.display().to_string(),
     )?;
+    if tuned {
+        let deck = std::fs::read_to_string(&files.deck)?;
+        std::fs::write(&files.deck, tuned_deck(&deck, TUNED_SKIN)?)?;
+    }
     let inner = "/usr/bin/time -f %M -o peak_rss_kb.${OMPI_COMM_WORLD_RANK:-0} \
                  lmp -in in.deck -log log.lammps -screen none";
     let t = Instant::now();
@@ -328,17 +499,125 @@ fn load_average() -> Option<f64> {
         .ok()
 }
 
+/// What one configuration of a case runs.
+#[derive(Debug, Clone)]
+enum Kind {
+    /// The native binary with these environment variables.
+    Native(Vec<(&'static str, &'static str)>),
+    /// LAMMPS with the validation deck, or (`true`) the tuned one.
+    Lammps(bool),
+}
+
+#[derive(Debug, Clone)]
+struct Config {
+    label: String,
+    workers: usize,
+    /// Busy processes beside it (0: uncontended).
+    busy: usize,
+    kind: Kind,
+}
+
+impl Config {
+    fn dir(&self, case: &Path) -> PathBuf {
+        let what = match &self.kind {
+            Kind::Native(env) if env.is_empty() => "native".to_string(),
+            Kind::Native(_) => "native-env".to_string(),
+            Kind::Lammps(false) => "lammps".to_string(),
+            Kind::Lammps(true) => "lammps-tuned".to_string(),
+        };
+        case.join(format!("{what}-{}", self.workers))
+    }
+
+    fn run(&self, bin: &Path, scene: &Path, case: &Path) -> Result<Measured> {
+        match &self.kind {
+            Kind::Native(env) => native(bin, scene, &self.dir(case), self.workers, env),
+            Kind::Lammps(tuned) => lammps(scene, &self.dir(case), self.workers, *tuned),
+        }
+    }
+
+    fn is_native(&self) -> bool {
+        matches!(self.kind, Kind::Native(_))
+    }
+}
+
+/// The configurations of a case: uncontended, every engine and kernel set;
+/// with `contended`, the native default and LAMMPS' validation deck (1 and
+/// 2 workers) again beside one busy process, and beside one per core.
+fn configs(have_lmp: bool, contended: bool, cores: usize) -> Vec<Config> {
+    let mut out = Vec::new();
+    let mut modes = vec![0];
+    if contended {
+        modes.push(1);
+        if cores > 1 {
+            modes.push(cores);
+        }
+    }
+    let avx2 = kernels(&[]) == "avx512";
+    for busy in modes {
+        let tag = if busy == 0 {
+            String::new()
+        } else {
+            format!(" +{busy} busy")
+        };
+        for workers in [1, 2] {
+            let mut add = |label: String, kind| {
+                out.push(Config {
+                    label: format!("{label}{tag}"),
+                    workers,
+                    busy,
+                    kind,
+                })
+            };
+            add(format!("native {workers}T"), Kind::Native(Vec::new()));
+            if busy == 0 && avx2 {
+                add(
+                    format!("native {workers}T avx2"),
+                    Kind::Native(vec![("GRANFLOW_NO_AVX512", "1")]),
+                );
+            }
+            if have_lmp {
+                let lmp = if workers == 1 {
+                    "lammps serial".to_string()
+                } else {
+                    format!("lammps mpi {workers}")
+                };
+                add(lmp.clone(), Kind::Lammps(false));
+                if busy == 0 {
+                    add(format!("{lmp} tuned"), Kind::Lammps(true));
+                }
+            }
+        }
+    }
+    out
+}
+
+const USAGE: &str =
+    "cargo xtask bench [--prepare] [--contended] [--repeat N] [--case NAME]... [--out DIR]";
+
 /// Entry point of the subcommand.
 pub fn run(root: &Path, args: &[String]) -> Result<()> {
     let mut force_prepare = false;
+    let mut contended = false;
+    let mut repeat = REPEAT;
+    let mut only: Vec<String> = Vec::new();
     let mut out = root.join("target/bench");
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--prepare" => force_prepare = true,
+            "--contended" => contended = true,
+            "--repeat" => {
+                let n = it.next().context("--repeat needs a count")?;
+                repeat = n
+                    .parse()
+                    .ok()
+                    .filter(|&n: &usize| n > 0)
+                    .with_context(|| format!("--repeat {n}: give a positive integer"))?;
+            }
+            "--case" => only.push(it.next().context("--case needs a name")?.clone()),
             "--out" => out = PathBuf::from(it.next().context("--out needs a directory")?),
             other => {
-                bail!("unknown option {other}; usage: cargo xtask bench [--prepare] [--out DIR]")
+                bail!("unknown option {other}; usage: {USAGE}")
             }
         }
     }
@@ -355,12 +634,19 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     if force_prepare || !scenes.join("thick-20k.toml").exists() {
         prepare(root, &scenes)?;
     }
-    let mut cases = Vec::new();
-    for (name, path) in [
+    let all_cases = [
         ("couette", root.join("scenes/bench/couette.toml")),
         ("thick-5k", scenes.join("thick-5k.toml")),
         ("thick-20k", scenes.join("thick-20k.toml")),
-    ] {
+    ];
+    if let Some(bad) = only.iter().find(|n| all_cases.iter().all(|(c, _)| c != n)) {
+        bail!("--case {bad}: no such case; the cases are couette, thick-5k, thick-20k");
+    }
+    let mut cases = Vec::new();
+    for (name, path) in all_cases {
+        if !only.is_empty() && !only.iter().any(|n| n == name) {
+            continue;
+        }
         let sc = Scene::load(&path)?;
         cases.push(Case {
             name,
@@ -369,79 +655,97 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
             scene: path,
         });
     }
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
     let load_before = load_average();
     let mut records = Vec::new();
     let mut table = String::from(
-        "| case | grains | steps | engine | loop s (best) | loop s (median) | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| case | grains | steps | engine | loop s (best) | loop s (median) | spread | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | native/LAMMPS tuned | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in &cases {
         let dir = out.join(c.name);
-        // (label, workers, is LAMMPS)
-        let mut configs: Vec<(String, usize, bool)> = vec![
-            ("native 1T".into(), 1, false),
-            ("native 2T".into(), 2, false),
-        ];
-        if have_lmp {
-            configs.push(("lammps serial".into(), 1, true));
-            configs.push(("lammps mpi 2".into(), 2, true));
-        }
+        let configs = configs(have_lmp, contended, cores);
         let mut all: Vec<Vec<Measured>> = vec![Vec::new(); configs.len()];
-        for rep in 0..REPEAT {
-            for ((label, n, lmp), ms) in configs.iter().zip(all.iter_mut()) {
-                eprintln!("bench: {} {label} ({}/{REPEAT})", c.name, rep + 1);
-                ms.push(if *lmp {
-                    lammps(&c.scene, &dir.join(format!("lammps-{n}")), *n)?
-                } else {
-                    native(&bin, &c.scene, &dir.join(format!("native-{n}")), *n)?
-                });
+        for rep in 0..repeat {
+            // one contention mode at a time, its busy processes alive only
+            // while its configurations run
+            let mut k = 0;
+            while k < configs.len() {
+                let busy = configs[k].busy;
+                let _busy = Busy::start(busy)?;
+                while k < configs.len() && configs[k].busy == busy {
+                    let cf = &configs[k];
+                    eprintln!("bench: {} {} ({}/{repeat})", c.name, cf.label, rep + 1);
+                    all[k].push(cf.run(&bin, &c.scene, &dir)?);
+                    k += 1;
+                }
             }
         }
-        let mut runs: Vec<(String, usize, Measured, f64)> = Vec::new();
-        for ((label, n, _), ms) in configs.into_iter().zip(&all) {
+        let mut runs: Vec<(&Config, Measured, f64)> = Vec::new();
+        for (cf, ms) in configs.iter().zip(&all) {
             let (m, median) = best_and_median(ms)?;
-            runs.push((label, n, m, median));
+            runs.push((cf, m, median));
         }
-        for (label, procs, m, median) in &runs {
+        for (cf, m, median) in &runs {
             let sps = c.steps as f64 / m.loop_s;
-            // the LAMMPS run with as many processes as this native run has threads
-            let partner = runs
-                .iter()
-                .find(|(l, p, _, _)| l.starts_with("lammps") && p == procs);
-            let (speed, mem) = match (label.starts_with("native"), partner) {
-                (true, Some((_, _, l, _))) => (
-                    Some(l.loop_s / m.loop_s),
-                    Some(m.peak_kb as f64 / l.peak_kb as f64),
-                ),
-                _ => (None, None),
+            // LAMMPS with as many processes as this native run has threads,
+            // under the same contention
+            let partner = |tuned: bool| {
+                runs.iter()
+                    .find(|(l, _, _)| {
+                        matches!(l.kind, Kind::Lammps(t) if t == tuned)
+                            && l.workers == cf.workers
+                            && l.busy == cf.busy
+                    })
+                    .filter(|_| cf.is_native())
+                    .map(|(_, l, _)| l)
             };
+            let speed = partner(false).map(|l| l.loop_s / m.loop_s);
+            let speed_tuned = partner(true).map(|l| l.loop_s / m.loop_s);
+            let mem = partner(false).map(|l| m.peak_kb as f64 / l.peak_kb as f64);
+            let spread = median / m.loop_s;
             let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2}"));
             table.push_str(&format!(
-                "| {} | {} | {} | {label} | {:.3} | {:.3} | {:.0} | {:.3e} | {:.1} | {} | {} |\n",
+                "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.3e} | {:.1} | {} | {} | {} |\n",
                 c.name,
                 c.grains,
                 c.steps,
+                cf.label,
                 m.loop_s,
                 median,
+                spread,
                 sps,
                 sps * c.grains as f64,
                 m.peak_kb as f64 / 1024.0,
                 f(speed),
+                f(speed_tuned),
                 f(mem)
             ));
+            let (kern, deck) = match &cf.kind {
+                Kind::Native(env) => (Some(kernels(env)), None),
+                Kind::Lammps(t) => (None, Some(if *t { "tuned" } else { "validation" })),
+            };
             records.push(json!({
                 "case": c.name,
                 "scene": c.scene.strip_prefix(root).unwrap_or(&c.scene).display().to_string(),
                 "grains": c.grains,
                 "steps": c.steps,
-                "engine": label,
-                "threads_or_ranks": procs,
+                "engine": cf.label,
+                "threads_or_ranks": cf.workers,
+                "contended": cf.busy > 0,
+                "busy_processes": cf.busy,
+                "kernels": kern,
+                "lammps_deck": deck,
                 "loop_s": m.loop_s,
                 "loop_s_median": median,
+                "spread_median_over_best": spread,
                 "process_s": m.process_s,
                 "steps_per_s": sps,
                 "particle_steps_per_s": sps * c.grains as f64,
                 "peak_rss_kb": m.peak_kb,
                 "speed_ratio_native_over_lammps": speed,
+                "speed_ratio_native_over_lammps_tuned": speed_tuned,
                 "memory_ratio_native_over_lammps": mem,
             }));
         }
@@ -449,8 +753,10 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     std::fs::create_dir_all(&out)?;
     let doc = json!({
         "lammps": if have_lmp { "lmp (live)" } else { "not installed: native only" },
-        "host_cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-        "repeat_best_of": REPEAT,
+        "host_cores": cores,
+        "host_kernels": kernels(&[]),
+        "lammps_tuned_skin": TUNED_SKIN,
+        "repeat_best_of": repeat,
         "load_average_1min_before": load_before,
         "load_average_1min_after": load_average(),
         "records": records,
@@ -459,4 +765,62 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     println!("{table}");
     println!("wrote {}", out.join("bench.json").display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const DECK: &str = "atom_modify map array sort 0 0.0\n\
+        neighbor 0.3 bin\n\
+        variable delta equal 0.0\n\
+        variable plate_top_fx equal (0.0+1000.0*v_delta)/50\n\
+        variable plate_top_fy equal (-1000.0+0.0*v_delta)/50\n\
+        fix plate_top_ave plate_top aveforce v_plate_top_fx v_plate_top_fy NULL\n\
+        fix gf_2d all enforce2d\n\
+        variable delta equal 0.4\n\
+        run 20000\n";
+
+    #[test]
+    fn the_tuned_deck_sorts_by_default_and_drives_the_plates_by_constants() {
+        let t = tuned_deck(DECK, 0.2).unwrap();
+        assert!(
+            t.starts_with("atom_modify map array\nneighbor 0.2 bin\n"),
+            "{t}"
+        );
+        assert!(!t.contains("v_plate"), "{t}");
+        assert!(!t.contains("variable plate"), "{t}");
+        // the fix at its place for δ = 0, redefined for the segment's δ = 0.4
+        assert!(
+            t.contains("fix plate_top_ave plate_top aveforce 0.0 -20.0 NULL\nfix gf_2d"),
+            "{t}"
+        );
+        assert!(t.contains("variable delta equal 0.4\nfix plate_top_ave plate_top aveforce 8.0 -20.0 NULL\nrun 20000"), "{t}");
+    }
+
+    #[test]
+    fn a_plate_formula_of_another_form_is_left_to_lammps() {
+        assert_eq!(
+            plate_formula("(0.0+-1000.0*v_delta)/50"),
+            Some([0.0, -1000.0, 50.0])
+        );
+        assert_eq!(plate_formula("v_a*2"), None);
+        let deck = "variable plate_x equal v_a*2\nfix a b aveforce v_plate_x NULL NULL\n";
+        // the variable stays, so the fix cannot be made constant: an error
+        assert!(tuned_deck(deck, 0.3).is_err());
+    }
+
+    #[test]
+    fn busy_processes_end_with_their_guard() {
+        let pids: Vec<u32> = {
+            let b = Busy::start(2).unwrap();
+            b.0.iter().map(|c| c.id()).collect()
+        };
+        for pid in pids {
+            assert!(
+                !Path::new(&format!("/proc/{pid}")).exists(),
+                "busy {pid} still runs"
+            );
+        }
+    }
 }

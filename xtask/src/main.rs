@@ -8,7 +8,8 @@
 //! - `decks [--check]`: regenerate `reference-inputs/` from `scenes/`
 //!   (with `--check`: fail if they are stale).
 //! - `bench-reader [DUMP] [--mb N]`: dump-reader throughput in MB/s.
-//! - `bench [--prepare] [--out DIR]`: native engine against LAMMPS (serial and
+//! - `bench [--prepare] [--contended] [--repeat N] [--case NAME] [--out DIR]`:
+//!   native engine against LAMMPS (serial and
 //!   2 MPI ranks) on the bench scenes: speed, peak memory, ratios.
 
 mod bench;
@@ -22,7 +23,7 @@ mod validate;
 
 use anyhow::{bail, Result};
 
-const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--out DIR]";
+const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--contended] [--repeat N] [--case NAME] [--out DIR]";
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
