@@ -680,3 +680,144 @@ fn measured_stress_matches_lammps_compute_pressure() {
         assert!((a - b).abs() <= 1e-12 * scale, "{a} vs {b}");
     }
 }
+
+/// Run a generated deck in a fresh directory under `dir/name`; returns it.
+fn run_generated(
+    sc: &Scene,
+    opts: granflow::reference::DeckOptions,
+    dir: &std::path::Path,
+    name: &str,
+) -> std::path::PathBuf {
+    use granflow::reference::{write_deck_with, Engine};
+    let d = dir.join(name);
+    write_deck_with(sc, Engine::Lammps, &d, "tiny-ramp", opts).expect("deck");
+    granflow::reference::run_deck(Engine::Lammps, &d, |_| {}).expect("lmp");
+    d
+}
+
+fn tiny_ramp() -> Scene {
+    Scene::load(&root().join("tests/scenes/tiny-ramp.toml")).expect("scene")
+}
+
+/// An equal-style variable referenced in another formula (`v_delta` in
+/// `(F+P*v_delta)/N`) enters it as text at 15 significant digits (LAMMPS'
+/// `retrieve` prints `%.15g`), so δ-variable decks apply δ rounded (a ramp's
+/// 0.30000000000000004 as 0.3) while the native engine and the decks' plate
+/// forces as numbers keep δ's bits. Confirmed three ways on a ramp whose δ
+/// need 17 digits: the variable deck equals, byte for byte, the number deck
+/// of the same ramp with δ written at 15 digits, and the number deck of the
+/// exact δ differs (from the first stop at such a δ); the number deck also
+/// shows that a `fix aveforce` redefined with the same ID keeps its place.
+#[test]
+fn delta_variables_round_delta_to_15_digits_and_plate_force_numbers_do_not() {
+    use granflow::reference::{DeckOptions, PlateForces};
+    if !require("lmp", "delta variables") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let exact = tiny_ramp();
+    // the ramp's upper stop is 0.1 + 0.2 = 0.30000000000000004, not 0.3
+    assert!(exact
+        .segments
+        .iter()
+        .any(|s| s.delta != 0.3 && (s.delta - 0.3).abs() < 1e-15));
+    // the same ramp with δ at 15 significant digits (`deltas` keeps literals)
+    let text = std::fs::read_to_string(root().join("tests/scenes/tiny-ramp.toml"))
+        .expect("scene")
+        .replace(
+            "from = 0.1\nto = 0.3\nstep = 0.2\nback_to = 0.1",
+            "deltas = [0.1, 0.3, 0.1]",
+        );
+    let rounded_path = tmp.path().join("tiny-ramp-15.toml");
+    std::fs::write(
+        &rounded_path,
+        text.replace("../../scenes/", &format!("{}/scenes/", root().display())),
+    )
+    .expect("write");
+    let rounded = Scene::load(&rounded_path).expect("rounded scene");
+    let var = DeckOptions {
+        plate_forces: PlateForces::Variables,
+        ..DeckOptions::default()
+    };
+    let a = run_generated(&exact, var, tmp.path(), "variables");
+    let b = run_generated(&rounded, DeckOptions::default(), tmp.path(), "numbers-15");
+    let c = run_generated(&exact, DeckOptions::default(), tmp.path(), "numbers");
+    let deck = std::fs::read_to_string(c.join("in.deck")).expect("deck");
+    assert!(!deck.contains("v_delta") && deck.matches("aveforce").count() > 3);
+    for f in ["grains.dump", "contacts.dump"] {
+        let read = |d: &std::path::Path| std::fs::read(d.join(f)).expect(f);
+        assert!(
+            read(&a) == read(&b),
+            "{f}: variables differ from numbers at 15 digits"
+        );
+        assert!(read(&a) != read(&c), "{f}: the exact δ must show");
+    }
+    // identical up to the first stop at a 17-digit δ (setup at step 12000)
+    let (fa, fc) = (
+        read_all(&a.join("grains.dump")).expect("dump"),
+        read_all(&c.join("grains.dump")).expect("dump"),
+    );
+    let first = fa
+        .iter()
+        .zip(&fc)
+        .find(|(x, y)| {
+            x.values
+                .iter()
+                .zip(&y.values)
+                .any(|(u, v)| u.to_bits() != v.to_bits())
+        })
+        .map(|(x, _)| x.step);
+    assert_eq!(first, Some(12000));
+}
+
+/// The statistical decks' dumps (`%a` floats, only the measured columns)
+/// hold the same bits as the full `%.17g` dumps of the same run in every
+/// column they keep, and measure to the same stops.
+#[test]
+fn hex_float_dumps_of_measured_columns_read_back_exactly() {
+    use granflow::reference::DeckOptions;
+    if !require("lmp", "hex float dumps") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let sc = tiny_ramp();
+    let full = run_generated(&sc, DeckOptions::default(), tmp.path(), "full");
+    let meas = run_generated(&sc, DeckOptions::measurement(), tmp.path(), "measured");
+    let text = std::fs::read_to_string(meas.join("grains.dump")).expect("dump");
+    assert!(text.contains(" 0x1."), "floats in hex");
+    for f in ["grains.dump", "contacts.dump"] {
+        let (a, b) = (
+            read_all(&full.join(f)).expect(f),
+            read_all(&meas.join(f)).expect(f),
+        );
+        assert_eq!(a.len(), b.len(), "{f}: frames");
+        for (fa, fb) in a.iter().zip(&b) {
+            assert_eq!((fa.step, fa.rows), (fb.step, fb.rows), "{f}");
+            for (cb, name) in fb.columns.iter().enumerate() {
+                let ca = fa.col(name).expect("column of the full dump");
+                for r in 0..fb.rows {
+                    assert_eq!(
+                        fa.get(r, ca).to_bits(),
+                        fb.get(r, cb).to_bits(),
+                        "{f} step {} row {r} column {name}",
+                        fa.step
+                    );
+                }
+            }
+        }
+    }
+    let grains = read_all(&meas.join("grains.dump")).expect("grains");
+    assert_eq!(
+        grains[0].columns.join(" "),
+        granflow::reference::lammps::MEASURED_GRAIN_KEYWORDS
+    );
+    let (x, y) = (
+        granflow::measure::files::measure_dir(&sc, &full).expect("measure full"),
+        granflow::measure::files::measure_dir(&sc, &meas).expect("measure hex"),
+    );
+    assert_eq!(
+        serde_json::to_string(&x).expect("json"),
+        serde_json::to_string(&y).expect("json")
+    );
+    assert!(x.len() == 3, "three stops measured");
+}

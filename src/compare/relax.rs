@@ -134,6 +134,7 @@ mod tests {
             wall_s: 1.0,
             stops,
             partial: Vec::new(),
+            ranks: None,
         }
     }
 

@@ -11,7 +11,8 @@ use std::time::Instant;
 use crate::dump::writer::write_atomic;
 use crate::error::{Error, Result};
 use crate::measure::pipeline::{settings_for, RunMeasure, StopRow};
-use crate::reference::{run_deck, write_deck, Engine};
+use crate::reference::runner::{run_deck_with, Launcher};
+use crate::reference::{run_deck, write_deck, write_deck_with, DeckOptions, Engine};
 use crate::run::{run_scene_with, RunOptions};
 use crate::scene::Scene;
 
@@ -52,7 +53,7 @@ pub struct DetScene {
     pub chaotic: bool,
 }
 
-/// The deterministic tier (issue 3 tolerances: 1e-10 on the impact-level
+/// The deterministic tier (tolerances of golden/README.md: 1e-10 on the impact-level
 /// scenes, whose trajectories agree to round-off; 1e-8 until divergence on
 /// the 200-grain chaotic ones).
 pub fn deterministic_set() -> Vec<DetScene> {
@@ -202,7 +203,7 @@ pub fn run_deterministic(root: &Path, d: &DetScene, live: bool, work: &Path) -> 
         scene: d.name.into(),
         engine: d.engine.name().into(),
         source: source.into(),
-        // forces are reported; the tolerance is on the trajectory (issue 3)
+        // forces are reported; the tolerance is on the trajectory (golden/README.md)
         pass: max.kinematic() <= d.tol,
         max,
         divergence_step,
@@ -239,7 +240,7 @@ pub enum StatKind {
 }
 
 /// The statistical tier of a validation size (≥ 3 seeds per engine for the
-/// Couette ramp, as the issue asks; two for the thick layer in quick: with
+/// Couette ramp; two for the thick layer in quick: with
 /// one seed per engine the first validation could not tell chaos from an
 /// engine difference in ρ(y), golden/README.md).
 pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
@@ -345,6 +346,10 @@ pub struct RunRecord {
     pub stops: Vec<serde_json::Value>,
     /// Stops measured on each of [`FRACTIONS`] of their frames.
     pub partial: Vec<Vec<serde_json::Value>>,
+    /// MPI ranks of a reference run (from its log; absent in native records
+    /// and in records written before ranks were noted, which ran serially).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ranks: Option<u32>,
 }
 
 impl RunRecord {
@@ -387,8 +392,60 @@ fn load_record(path: &Path) -> Option<RunRecord> {
     serde_json::from_str(&text).ok()
 }
 
+/// Where one seed of a statistical scene runs in one engine:
+/// `work/<scene>/s<seed>/<engine>`, with its seeded scene.
+struct RunDir {
+    out: PathBuf,
+    scene_path: PathBuf,
+    scene: Scene,
+    hash: String,
+}
+
+impl RunDir {
+    fn new(root: &Path, s: &StatScene, seed: u64, engine: &str, work: &Path) -> Result<Self> {
+        let out = work.join(&s.name).join(format!("s{seed}")).join(engine);
+        // one seeded copy per engine directory: jobs of one seed run concurrently
+        let scene_path = seeded_scene(root, &s.path, seed, &out)?;
+        let scene = Scene::load(&scene_path)?;
+        // a finished run is reused only for the same scene (the hash of the
+        // resolved scene with its seed) and the same build (engine, decks and
+        // measurement): editing a scene file or the code reruns it
+        let hash = format!(
+            "{} {}",
+            crate::checkpoint::scene_hash(&scene),
+            crate::checkpoint::build_id()
+        );
+        Ok(RunDir {
+            out,
+            scene_path,
+            scene,
+            hash,
+        })
+    }
+
+    fn finished(&self) -> Option<RunRecord> {
+        let h = std::fs::read_to_string(self.out.join("scene.hash")).ok()?;
+        (h.trim() == self.hash)
+            .then(|| load_record(&self.out.join("record.json")))
+            .flatten()
+    }
+}
+
+/// The record of a finished run of this scene, seed and engine in `work`
+/// made by this build (what [`run_stat`] would reuse), if any.
+pub fn finished_record(
+    root: &Path,
+    s: &StatScene,
+    seed: u64,
+    engine: &str,
+    work: &Path,
+) -> Result<Option<RunRecord>> {
+    Ok(RunDir::new(root, s, seed, engine, work)?.finished())
+}
+
 /// Run (or resume) one seed of a statistical scene in one engine
 /// ("native" or "lammps") and return its record. `work/<scene>/s<seed>/<engine>`.
+/// The reference engine runs serially.
 pub fn run_stat(
     root: &Path,
     s: &StatScene,
@@ -396,60 +453,63 @@ pub fn run_stat(
     engine: &str,
     work: &Path,
 ) -> Result<RunRecord> {
-    let out = work.join(&s.name).join(format!("s{seed}")).join(engine);
-    // one seeded copy per engine directory: jobs of one seed run concurrently
-    let scene_path = seeded_scene(root, &s.path, seed, &out)?;
-    let scene = Scene::load(&scene_path)?;
-    let record_path = out.join("record.json");
-    // a finished run is reused only for the same scene (the hash of the
-    // resolved scene with its seed) and the same build (engine, decks and
-    // measurement): editing a scene file or the code reruns it
-    let hash_path = out.join("scene.hash");
-    let hash = format!(
-        "{} {}",
-        crate::checkpoint::scene_hash(&scene),
-        crate::checkpoint::build_id()
-    );
-    let same_scene = std::fs::read_to_string(&hash_path).is_ok_and(|h| h.trim() == hash);
-    if same_scene {
-        if let Some(r) = load_record(&record_path) {
-            return Ok(r);
-        }
+    let launcher = Engine::parse(engine).map(Launcher::serial);
+    run_stat_with(root, s, seed, engine, work, launcher.as_ref())
+}
+
+/// [`run_stat`] with the reference engine started by `launcher` (e.g.
+/// `mpirun -np 8 lmp`; `None`: serial). The record notes the rank count.
+pub fn run_stat_with(
+    root: &Path,
+    s: &StatScene,
+    seed: u64,
+    engine: &str,
+    work: &Path,
+    launcher: Option<&Launcher>,
+) -> Result<RunRecord> {
+    let dir = RunDir::new(root, s, seed, engine, work)?;
+    if let Some(r) = dir.finished() {
+        return Ok(r);
     }
+    let (out, scene) = (&dir.out, &dir.scene);
+    let record_path = out.join("record.json");
     let _ = std::fs::remove_file(&record_path);
-    std::fs::create_dir_all(&out).map_err(|e| Error::io(&out, e))?;
+    std::fs::create_dir_all(out).map_err(|e| Error::io(out, e))?;
     let t = Instant::now();
-    let (rows, partial) = match engine {
+    let (rows, partial, ranks) = match engine {
         "native" => {
-            let mut meas = RunMeasure::new(&scene, settings_for(&scene)).with_fractions(&FRACTIONS);
+            let mut meas = RunMeasure::new(scene, settings_for(scene)).with_fractions(&FRACTIONS);
             run_scene_with(
-                &scene,
+                scene,
                 &RunOptions {
                     no_dumps: true,
-                    ..RunOptions::new(&out)
+                    ..RunOptions::new(out)
                 },
                 &mut meas,
             )?;
-            meas.finish_all()
+            let (rows, partial) = meas.finish_all();
+            (rows, partial, None)
         }
         name => {
             let eng = Engine::parse(name).ok_or_else(|| Error::SceneInvalid {
-                file: scene_path.clone(),
+                file: dir.scene_path.clone(),
                 field: "engine".into(),
                 message: format!("unknown engine {name:?}"),
             })?;
-            write_deck(&scene, eng, &out, &s.path)?;
+            let serial = Launcher::serial(eng);
+            // only the columns the measurement and the output check read
+            write_deck_with(scene, eng, out, &s.path, DeckOptions::measurement())?;
             // lost atoms / NaN / deep overlaps in the output stop the tier
             // here, with step and grains, instead of as NaN means later
-            let run = run_deck(eng, &out, |_| {});
-            crate::reference::check::check_run(&scene, eng, &out, run)?;
+            let run = run_deck_with(eng, launcher.unwrap_or(&serial), out, |_| {});
+            let report = crate::reference::check::check_run(scene, eng, out, run)?;
             let (rows, partial) =
-                crate::measure::files::measure_dir_fractions(&scene, &out, &FRACTIONS)?;
+                crate::measure::files::measure_dir_fractions(scene, out, &FRACTIONS)?;
             // the dumps are large and fully summarised by the record
             for f in ["grains.dump", "contacts.dump"] {
                 let _ = std::fs::remove_file(out.join(f));
             }
-            (rows, partial)
+            (rows, partial, Some(report.ranks))
         }
     };
     let mut record = RunRecord {
@@ -459,6 +519,7 @@ pub fn run_stat(
         wall_s: t.elapsed().as_secs_f64(),
         stops: to_values(&rows),
         partial: partial.iter().map(|p| to_values(p)).collect(),
+        ranks,
     };
     record.compact_partial();
     let json = serde_json::to_vec_pretty(&record).map_err(|e| Error::SceneParse {
@@ -466,7 +527,10 @@ pub fn run_stat(
         message: e.to_string(),
     })?;
     write_atomic(&record_path, &json)?;
-    write_atomic(&hash_path, format!("{hash}\n").as_bytes())?;
+    write_atomic(
+        &out.join("scene.hash"),
+        format!("{}\n", dir.hash).as_bytes(),
+    )?;
     Ok(record)
 }
 

@@ -2,8 +2,9 @@
 //! `dump custom` (`ITEM: ATOMS`) and per-contact `dump local`
 //! (`ITEM: ENTRIES`). Columns are found by header name; LAMMPS compute
 //! columns (`c_gf_pair[2]`, …) are mapped to the native names by an alias
-//! table. One frame is in memory at a time, so multi-GB dumps read in
-//! bounded memory. Malformed or truncated input is an [`Error::Dump`] naming
+//! table. Values are decimal or C99 hexadecimal floats (`%a`, which the
+//! statistical decks write: exact and cheaper for LAMMPS to format). One
+//! frame is in memory at a time, so multi-GB dumps read in bounded memory. Malformed or truncated input is an [`Error::Dump`] naming
 //! the file and line.
 
 use std::fs::File;
@@ -263,9 +264,9 @@ impl<R: BufRead> DumpReader<R> {
             }
             let before = values.len();
             for tok in self.line.split_ascii_whitespace() {
-                match tok.parse::<f64>() {
-                    Ok(x) => values.push(x),
-                    Err(_) => {
+                match parse_value(tok) {
+                    Some(x) => values.push(x),
+                    None => {
                         let c = values.len() - before;
                         let name = columns.get(c).map_or("?", |s| s.as_str());
                         return Err(self.err(format!(
@@ -298,6 +299,56 @@ impl<R: BufRead> DumpReader<R> {
             rows,
         }))
     }
+}
+
+/// A dump value: decimal (Rust's `f64` syntax, also `nan`, `inf`) or a C99
+/// hexadecimal float as printed by `%a` (`-0x1.8p+3`, `0x0p+0`, subnormals
+/// `0x0.8p-1022`), read exactly.
+pub fn parse_value(tok: &str) -> Option<f64> {
+    let b = tok.as_bytes();
+    let hex = b.len() > 2 && (b[1] == b'x' || (b[0] == b'-' && b[2] == b'x'));
+    if hex {
+        parse_hex(tok)
+    } else {
+        tok.parse().ok()
+    }
+}
+
+/// `[-]0xH[.HHH]p±D` exactly (at most 15 hex digits: `%a` prints 14 for a
+/// double).
+fn parse_hex(tok: &str) -> Option<f64> {
+    let (neg, rest) = match tok.strip_prefix('-') {
+        Some(r) => (true, r),
+        None => (false, tok),
+    };
+    let rest = rest.strip_prefix("0x")?;
+    let (mant, exp) = rest.split_once('p')?;
+    let exp: i32 = exp.parse().ok()?;
+    let (int, frac) = mant.split_once('.').unwrap_or((mant, ""));
+    if int.is_empty() || int.len() + frac.len() > 15 {
+        return None;
+    }
+    let mut m: u64 = 0;
+    for c in int.bytes().chain(frac.bytes()) {
+        m = (m << 4) | u64::from((c as char).to_digit(16)?);
+    }
+    if m >= 1 << 53 {
+        return None;
+    }
+    // m · 2^(exp − 4·frac digits), scaled in exact power-of-two steps
+    let mut e = exp - 4 * frac.len() as i32;
+    let mut x = m as f64;
+    let pow2 = |k: i32| f64::from_bits(((k + 1023) as u64) << 52);
+    while e > 1000 {
+        x *= pow2(1000);
+        e -= 1000;
+    }
+    while e < -1000 {
+        x *= pow2(-1000);
+        e += 1000;
+    }
+    x *= pow2(e);
+    Some(if neg { -x } else { x })
 }
 
 fn shorten(s: &str) -> String {
@@ -337,6 +388,72 @@ pub fn read_all(path: &Path) -> Result<Vec<Frame>> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn hex_floats_read_back_exactly() {
+        use super::parse_value;
+        for (s, v) in [
+            ("0x1.4p+3", 10.0),
+            ("-0x1.8p+0", -1.5),
+            ("0x0p+0", 0.0),
+            ("0x1p-1074", f64::from_bits(1)),
+            ("0x0.0000000000001p-1022", f64::from_bits(1)),
+            ("0x1.fffffffffffffp+1023", f64::MAX),
+            (
+                "0x1.1215b5dd066c6p+0",
+                f64::from_bits(0x3FF1_215B_5DD0_66C6),
+            ),
+        ] {
+            assert_eq!(parse_value(s).map(f64::to_bits), Some(v.to_bits()), "{s}");
+        }
+        assert_eq!(
+            parse_value("-0x0p+0").map(f64::to_bits),
+            Some((-0.0f64).to_bits())
+        );
+        assert!(parse_value("-nan").is_some_and(f64::is_nan));
+        for bad in ["0x", "0xp+1", "0x1.g", "0x1.0", "0x1.0000000000000000p+0"] {
+            assert_eq!(parse_value(bad), None, "{bad}");
+        }
+    }
+
+    /// glibc's `%a` of a finite double: `[-]0x1.<hex>p±E`, subnormals
+    /// `0x0.<hex>p-1022`, trailing zero digits dropped.
+    fn glibc_a(x: f64) -> String {
+        let b = x.to_bits();
+        let sign = if b >> 63 == 1 { "-" } else { "" };
+        let (e, m) = ((b >> 52) & 0x7ff, b & ((1 << 52) - 1));
+        let (lead, exp) = match (e, m) {
+            (0, 0) => (0, 0),
+            (0, _) => (0, -1022),
+            _ => (1, e as i64 - 1023),
+        };
+        let digits = format!("{m:013x}");
+        let digits = digits.trim_end_matches('0');
+        let dot = if digits.is_empty() { "" } else { "." };
+        format!("{sign}0x{lead}{dot}{digits}p{exp:+}")
+    }
+
+    #[test]
+    fn random_hex_floats_round_trip_bit_for_bit() {
+        let mut s = 0x9E37_79B9_7F4A_7C15u64;
+        for k in 0..200_000 {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            // every third value a subnormal or a small integer-valued double
+            let bits = match k % 3 {
+                0 => s >> 12,
+                1 => ((s >> 40) as f64).to_bits(),
+                _ => s,
+            };
+            let x = f64::from_bits(bits);
+            if !x.is_finite() {
+                continue;
+            }
+            let t = glibc_a(x);
+            assert_eq!(super::parse_value(&t).map(f64::to_bits), Some(bits), "{t}");
+        }
+    }
+
     use super::*;
 
     const TWO_FRAMES: &str = "ITEM: TIMESTEP\n0\nITEM: NUMBER OF ATOMS\n2\nITEM: BOX BOUNDS pp ff pp\n0 10\n0 10\n-0.5 0.5\n\

@@ -2,17 +2,23 @@
 //! the deck and data file of every scene under `scenes/` (LAMMPS decks for
 //! `gran/hooke/history` scenes, LIGGGHTS decks for `liggghts-hooke` ones).
 //! `cargo xtask decks` regenerates them; `--check` (and a test) fails when
-//! they are stale.
+//! they are stale. The Letter's scenes (`scenes/letter/`) are the
+//! statistical tier's: their decks dump the measured columns only, as the
+//! validation runs them ([`DeckOptions::measurement`]); every other deck
+//! dumps every column.
 
 use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 use crate::scene::{ContactModel, Scene};
 
-use super::{generate, Engine, DATA_FILE, DECK_FILE};
+use super::{generate_with, DeckOptions, Engine, DATA_FILE, DECK_FILE};
 
 /// Directory of the committed decks, relative to the repository root.
 pub const INPUTS_DIR: &str = "reference-inputs";
+
+/// Scenes of the statistical tier (decks with the measured columns only).
+pub const STATISTICAL_SCENES: &str = "scenes/letter/";
 
 /// One expected file: path relative to the root, and its content.
 #[derive(Debug, Clone)]
@@ -53,7 +59,12 @@ pub fn expected(root: &Path) -> Result<Vec<ExpectedFile>> {
         };
         let stem = rel.strip_prefix("scenes").unwrap_or(rel).with_extension("");
         let dir = Path::new(INPUTS_DIR).join(engine.name()).join(stem);
-        let (deck, data) = generate(&scene, engine, &rel_str)?;
+        let opts = if rel_str.starts_with(STATISTICAL_SCENES) {
+            DeckOptions::measurement()
+        } else {
+            DeckOptions::default()
+        };
+        let (deck, data) = generate_with(&scene, engine, &rel_str, opts)?;
         out.push(ExpectedFile {
             path: dir.join(DECK_FILE),
             text: deck,

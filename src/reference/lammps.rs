@@ -1,8 +1,8 @@
 //! LAMMPS decks (`pair_style gran/hooke/history`, 29 Sep 2021) reproducing a
 //! native run: same initial state (data file with bit-exact masses), same
 //! contact law, plates, walls, gravity, protocol segments and dump cadence.
-//! Semantics follow /work/shared/notes/lammps.md; each detail relied upon is
-//! confirmed by a deck in `tests/lammps_details.rs`.
+//! Semantics: docs/reference.md; each detail relied upon is confirmed by a
+//! deck in `tests/lammps_details.rs`.
 
 use std::fmt::Write as _;
 
@@ -14,6 +14,59 @@ use super::{next_dump_formula, num, output_plan, CONTACT_DUMP, DATA_FILE, GRAIN_
 
 /// `dump custom` keywords, in the order of [`crate::dump::GRAIN_COLUMNS`].
 pub const GRAIN_DUMP_KEYWORDS: &str = "id type x y vx vy omegaz radius mass fx fy tqz";
+
+/// The grain columns a statistical run reads: the measurement's
+/// (`measure::files`: id type x y vx vy radius mass) and the output check's
+/// (`reference::check`: omegaz for the rotational energy).
+pub const MEASURED_GRAIN_KEYWORDS: &str = "id type x y vx vy omegaz radius mass";
+
+/// Which columns a deck's dumps hold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Columns {
+    /// Every column of the native dumps (trajectory comparisons).
+    #[default]
+    All,
+    /// Only what the measurement and the output check read (statistical
+    /// runs): no forces and torques per grain, no |ft| per contact.
+    Measured,
+}
+
+/// How a deck applies the force on force-driven plates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PlateForces {
+    /// `fix aveforce` with the per-grain value (F + P·δ)/N as a number,
+    /// redefined (in place: same fix ID, same position in the fix list)
+    /// when δ changes between segments; nothing is evaluated per step.
+    #[default]
+    Constants,
+    /// `fix aveforce v_name` with an equal-style variable of `v_delta`,
+    /// evaluated by LAMMPS at every step (the LIGGGHTS decks' form).
+    Variables,
+}
+
+/// Choices of a generated deck that do not change its physics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DeckOptions {
+    /// Dump columns.
+    pub columns: Columns,
+    /// Plate force form (LAMMPS decks; LIGGGHTS decks always use variables).
+    pub plate_forces: PlateForces,
+    /// Floats in the dumps as C99 hexadecimal (`%a`: exact, and about half
+    /// the formatting cost of `%.17g` in LAMMPS, docs/reference.md) instead
+    /// of 17 significant digits (LAMMPS decks).
+    pub hex_floats: bool,
+}
+
+impl DeckOptions {
+    /// The options of a statistical run: measured columns only, hex floats.
+    pub fn measurement() -> Self {
+        DeckOptions {
+            columns: Columns::Measured,
+            hex_floats: true,
+            ..Self::default()
+        }
+    }
+}
 
 /// ID of the `compute pair/local` of the contact dump.
 pub const PAIR_COMPUTE: &str = "gf_pair";
@@ -174,6 +227,15 @@ fn sanitize(name: &str) -> String {
 /// gravity, walls, plate forces, enforce2d).
 pub(crate) struct Common<'a> {
     pub scene: &'a Scene,
+    pub forces: PlateForces,
+}
+
+/// The per-grain force LAMMPS' `fix aveforce` adds for a plate component
+/// driven by a total `force + per_delta·δ` over `n` grains, in the
+/// operation order of the equal-style variable `(F+P*v_delta)/N` that
+/// [`PlateForces::Variables`] writes (same bits; tests/lammps_details.rs).
+pub fn plate_force(force: f64, per_delta: f64, delta: f64, n: usize) -> f64 {
+    (force + per_delta * delta) / n as f64
 }
 
 impl Common<'_> {
@@ -215,51 +277,89 @@ impl Common<'_> {
         }
     }
 
-    /// δ variable and per-grain plate forces (`fix aveforce` adds the value
-    /// to every grain: total/N), then `fix setforce` for held components.
+    /// Per-grain plate forces (`fix aveforce` adds the value to every
+    /// grain: total/N), then `fix setforce` for held components; with
+    /// [`PlateForces::Variables`] first the δ variable.
     pub fn plate_forces(&self, s: &mut String) {
-        let _ = writeln!(s, "variable delta equal {}", num(self.first_delta()));
+        let delta = self.first_delta();
+        if self.forces == PlateForces::Variables {
+            let _ = writeln!(s, "variable delta equal {}", num(delta));
+        }
         for (p, plate) in self.scene.plates.iter().enumerate() {
             let grp = plate_group(self.scene, p);
-            let n = plate.count;
-            let mut ave = Vec::new();
-            let mut set = Vec::new();
-            let mut any_ave = false;
-            let mut any_set = false;
-            for (c, axis) in ["x", "y"].iter().enumerate() {
-                match plate.drive[c] {
-                    Drive::Force { force, per_delta } => {
+            if self.forces == PlateForces::Variables {
+                for (c, axis) in ["x", "y"].iter().enumerate() {
+                    if let Drive::Force { force, per_delta } = plate.drive[c] {
                         let _ = writeln!(
                             s,
-                            "variable {grp}_f{axis} equal ({}+{}*v_delta)/{n}",
+                            "variable {grp}_f{axis} equal ({}+{}*v_delta)/{}",
                             num(force),
-                            num(per_delta)
+                            num(per_delta),
+                            plate.count
                         );
-                        ave.push(format!("v_{grp}_f{axis}"));
-                        set.push("NULL".to_string());
-                        any_ave = true;
-                    }
-                    Drive::Fixed => {
-                        ave.push("NULL".into());
-                        set.push("0.0".into());
-                        any_set = true;
-                    }
-                    Drive::Velocity(_) => {
-                        ave.push("NULL".into());
-                        set.push("NULL".into());
                     }
                 }
             }
-            if any_ave {
-                let _ = writeln!(s, "fix {grp}_ave {grp} aveforce {} {} NULL", ave[0], ave[1]);
-            }
-            if any_set {
+            self.aveforce(p, delta, s);
+            let set: Vec<&str> = plate
+                .drive
+                .iter()
+                .map(|d| if *d == Drive::Fixed { "0.0" } else { "NULL" })
+                .collect();
+            if plate.drive.contains(&Drive::Fixed) {
                 let _ = writeln!(
                     s,
                     "fix {grp}_hold {grp} setforce {} {} NULL",
                     set[0], set[1]
                 );
             }
+        }
+    }
+
+    /// The `fix aveforce` of plate `p` at `delta`, if a component is
+    /// force-driven (a number per component, or its variable).
+    fn aveforce(&self, p: usize, delta: f64, s: &mut String) {
+        let plate = &self.scene.plates[p];
+        let grp = plate_group(self.scene, p);
+        let mut any = false;
+        let args: Vec<String> = ["x", "y"]
+            .iter()
+            .enumerate()
+            .map(|(c, axis)| match plate.drive[c] {
+                Drive::Force { force, per_delta } => {
+                    any = true;
+                    match self.forces {
+                        PlateForces::Variables => format!("v_{grp}_f{axis}"),
+                        PlateForces::Constants => {
+                            num(plate_force(force, per_delta, delta, plate.count))
+                        }
+                    }
+                }
+                _ => "NULL".into(),
+            })
+            .collect();
+        if any {
+            let _ = writeln!(
+                s,
+                "fix {grp}_ave {grp} aveforce {} {} NULL",
+                args[0], args[1]
+            );
+        }
+    }
+
+    /// What a segment at `delta` sets: the δ variable, or (constants) the
+    /// plates' `fix aveforce` redefined in place when δ changed.
+    fn segment_forces(&self, delta: f64, previous: f64, s: &mut String) {
+        match self.forces {
+            PlateForces::Variables => {
+                let _ = writeln!(s, "variable delta equal {}", num(delta));
+            }
+            PlateForces::Constants if delta.to_bits() != previous.to_bits() => {
+                for p in 0..self.scene.plates.len() {
+                    self.aveforce(p, delta, s);
+                }
+            }
+            PlateForces::Constants => {}
         }
     }
 
@@ -297,9 +397,11 @@ pub(crate) struct DumpStyle {
 /// The protocol: one `run` per native segment, dumps defined per segment
 /// with a variable cadence (`dump_modify every v_...`) so that frames fall
 /// on exactly the native steps (see [`super::output_plan`]).
-pub(crate) fn protocol(scene: &Scene, style: &DumpStyle, s: &mut String) {
+pub(crate) fn protocol(c: &Common, style: &DumpStyle, s: &mut String) {
+    let scene = c.scene;
     let plan = output_plan(scene);
     let mut created = false;
+    let mut delta = c.first_delta();
     for (k, (seg, out)) in scene.segments.iter().zip(&plan).enumerate() {
         let kind = match seg.kind {
             SegmentKind::Settle => "settle",
@@ -314,7 +416,8 @@ pub(crate) fn protocol(scene: &Scene, style: &DumpStyle, s: &mut String) {
             out.start,
             out.end
         );
-        let _ = writeln!(s, "variable delta equal {}", num(seg.delta));
+        c.segment_forces(seg.delta, delta, s);
+        delta = seg.delta;
         let _ = writeln!(s, "thermo {}", seg.thermo_every);
         if out.dumps() {
             let append = if created { " append yes" } else { "" };
@@ -355,10 +458,13 @@ pub(crate) fn protocol(scene: &Scene, style: &DumpStyle, s: &mut String) {
 }
 
 /// The LAMMPS deck and data file of a scene.
-pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
+pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(String, String)> {
     let sys = System::new(scene)?;
     let data = data_file(scene, &sys, source);
-    let c = Common { scene };
+    let c = Common {
+        scene,
+        forces: opts.plate_forces,
+    };
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -427,19 +533,31 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     );
     let _ = writeln!(s, "thermo_style custom step time ke atoms");
     let _ = writeln!(s, "thermo_modify norm no");
+    let measured = opts.columns == Columns::Measured;
+    let float_format = if opts.hex_floats {
+        "format float %a"
+    } else {
+        "format float %.17g"
+    };
     let style = DumpStyle {
-        grain_keywords: GRAIN_DUMP_KEYWORDS,
-        grain_format: "format float %.17g".into(),
+        grain_keywords: if measured {
+            MEASURED_GRAIN_KEYWORDS
+        } else {
+            GRAIN_DUMP_KEYWORDS
+        },
+        grain_format: float_format.into(),
         contact_columns: scene.dump_contacts.then(|| {
             CONTACT_ALIASES
                 .iter()
                 .map(|(l, _)| *l)
+                // |ft| (p4) is read by neither the measurement nor the check
+                .filter(|l| !(measured && *l == "c_gf_pair[5]"))
                 .collect::<Vec<_>>()
                 .join(" ")
         }),
-        contact_format: "format float %.17g".into(),
+        contact_format: float_format.into(),
     };
-    protocol(scene, &style, &mut s);
+    protocol(&c, &style, &mut s);
     Ok((s, data))
 }
 

@@ -12,7 +12,10 @@ use crate::engine::System;
 use crate::error::{Error, Result};
 use crate::scene::{ContactModel, Scene};
 
-use super::lammps::{data_file_with, exact_density_for, protocol, Common, DumpStyle};
+use super::lammps::{
+    data_file_with, exact_density_for, protocol, Columns, Common, DumpStyle, PlateForces,
+    MEASURED_GRAIN_KEYWORDS,
+};
 use super::{num, DATA_FILE};
 
 /// LIGGGHTS contact-dump column names and the native names they map to
@@ -26,7 +29,7 @@ pub fn disc_mass(density: f64, radius: f64) -> f64 {
 }
 
 /// The LIGGGHTS deck and data file of a scene.
-pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
+pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String, String)> {
     let ContactModel::LiggghtsHooke(mat) = scene.contact.model else {
         return Err(Error::SceneInvalid {
             file: scene.source.clone(),
@@ -47,7 +50,12 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     let data = data_file_with(scene, &sys, source, |m, r| {
         exact_density_for(m, r, disc_mass)
     });
-    let c = Common { scene };
+    // δ as a variable: the in-place redefinition of `fix aveforce` is
+    // confirmed for LAMMPS only (tests/lammps_details.rs)
+    let c = Common {
+        scene,
+        forces: PlateForces::Variables,
+    };
     let ntypes = 1 + scene.plates.len();
     let mut s = String::new();
     let _ = writeln!(
@@ -121,14 +129,17 @@ pub fn generate(scene: &Scene, source: &str) -> Result<(String, String)> {
     let _ = writeln!(s, "fix gf_2d all enforce2d");
     let _ = writeln!(s, "thermo_style custom step time ke atoms");
     let _ = writeln!(s, "thermo_modify norm no");
+    // old dump_modify syntax: one format string for the whole line
+    let (grain_keywords, floats) = match columns {
+        Columns::All => (super::lammps::GRAIN_DUMP_KEYWORDS, 10),
+        Columns::Measured => (MEASURED_GRAIN_KEYWORDS, 7),
+    };
     let style = DumpStyle {
-        grain_keywords: super::lammps::GRAIN_DUMP_KEYWORDS,
-        // old dump_modify syntax: one format string for the whole line
-        grain_format:
-            "format \"%d %d %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g %.17g\"".into(),
+        grain_keywords,
+        grain_format: format!("format \"%d %d{}\"", " %.17g".repeat(floats)),
         contact_columns: None,
         contact_format: String::new(),
     };
-    protocol(scene, &style, &mut s);
+    protocol(&c, &style, &mut s);
     Ok((s, data))
 }

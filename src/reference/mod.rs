@@ -2,7 +2,7 @@
 //! plus a data file that start from exactly the native initial state, and a
 //! runner for the reference binaries.
 //!
-//! - [`lammps`]: `gran/hooke/history` decks (lammps.md semantics).
+//! - [`lammps`]: `gran/hooke/history` decks (docs/reference.md).
 //! - [`liggghts`]: LIGGGHTS 3.8 `gran model hooke tangential history` decks.
 //! - [`runner`]: runs `lmp` / `liggghts`, streams progress, surfaces `ERROR` lines.
 //!
@@ -22,6 +22,7 @@ use crate::dump::writer::write_atomic;
 use crate::error::{Error, Result};
 use crate::scene::{on_schedule, Scene, SegmentKind};
 
+pub use lammps::{Columns, DeckOptions, PlateForces};
 pub use runner::{run_deck, RunReport};
 
 /// Name of the input deck inside a deck directory.
@@ -213,6 +214,16 @@ pub struct DeckFiles {
 /// `source` is how the scene is named in the header (a relative path keeps
 /// committed decks machine-independent).
 pub fn generate(scene: &Scene, engine: Engine, source: &str) -> Result<(String, String)> {
+    generate_with(scene, engine, source, DeckOptions::default())
+}
+
+/// [`generate`] with deck options (columns, plate-force form).
+pub fn generate_with(
+    scene: &Scene,
+    engine: Engine,
+    source: &str,
+    opts: DeckOptions,
+) -> Result<(String, String)> {
     if scene.segments.is_empty() {
         return Err(Error::SceneInvalid {
             file: scene.source.clone(),
@@ -221,14 +232,25 @@ pub fn generate(scene: &Scene, engine: Engine, source: &str) -> Result<(String, 
         });
     }
     match engine {
-        Engine::Lammps => lammps::generate(scene, source),
-        Engine::Liggghts => liggghts::generate(scene, source),
+        Engine::Lammps => lammps::generate(scene, source, opts),
+        Engine::Liggghts => liggghts::generate(scene, source, opts.columns),
     }
 }
 
 /// Write `in.deck` and `data.grains` for a scene into `dir` (created).
 pub fn write_deck(scene: &Scene, engine: Engine, dir: &Path, source: &str) -> Result<DeckFiles> {
-    let (deck, data) = generate(scene, engine, source)?;
+    write_deck_with(scene, engine, dir, source, DeckOptions::default())
+}
+
+/// [`write_deck`] with deck options.
+pub fn write_deck_with(
+    scene: &Scene,
+    engine: Engine,
+    dir: &Path,
+    source: &str,
+    opts: DeckOptions,
+) -> Result<DeckFiles> {
+    let (deck, data) = generate_with(scene, engine, source, opts)?;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let deck_path = dir.join(DECK_FILE);
     let data_path = dir.join(DATA_FILE);

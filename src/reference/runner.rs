@@ -1,5 +1,8 @@
 //! Runs a reference binary on a deck directory: streams its screen output,
 //! and on failure surfaces the engine's own `ERROR` line and exit status.
+//! The binary is started directly (serial) or through a [`Launcher`]
+//! (`mpirun -np 8 lmp`, from `--lmp` or `GRANFLOW_LMP`); the rank count
+//! LAMMPS ran on is read back from its log.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -21,6 +24,84 @@ pub struct RunReport {
     pub wall_s: f64,
     /// Lines the engine printed.
     pub lines: usize,
+    /// MPI ranks the engine reported (`Loop time of … on N procs`; 1 if
+    /// the log names none).
+    pub ranks: u32,
+}
+
+/// Environment variable holding the command that starts LAMMPS (e.g.
+/// `mpirun -np 8 lmp`); `GRANFLOW_LIGGGHTS` likewise for LIGGGHTS.
+pub const LMP_ENV: &str = "GRANFLOW_LMP";
+
+/// The command line that starts a reference engine: the engine's binary
+/// (serial) or a launcher ending in it, split on whitespace (no shell
+/// quoting: a wrapper script covers anything more).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Launcher {
+    words: Vec<String>,
+}
+
+impl Launcher {
+    /// The engine's binary on PATH, serial.
+    pub fn serial(engine: Engine) -> Self {
+        Launcher {
+            words: vec![engine.binary().to_string()],
+        }
+    }
+
+    /// A launcher from a command line (`mpirun -np 8 lmp`); `what` names
+    /// where it came from in the error for an empty one.
+    pub fn parse(cmd: &str, what: &str) -> Result<Self> {
+        let words: Vec<String> = cmd.split_whitespace().map(str::to_string).collect();
+        if words.is_empty() {
+            return Err(Error::SceneInvalid {
+                file: what.into(),
+                field: "launcher".into(),
+                message: "empty command; give the engine's command line, e.g.                           \"mpirun -np 8 lmp\", or leave it unset for the serial binary"
+                    .into(),
+            });
+        }
+        Ok(Launcher { words })
+    }
+
+    /// The environment variable of an engine's launcher.
+    pub fn env_var(engine: Engine) -> &'static str {
+        match engine {
+            Engine::Lammps => LMP_ENV,
+            Engine::Liggghts => "GRANFLOW_LIGGGHTS",
+        }
+    }
+
+    /// The launcher of a run: `flag` (a `--lmp` value) if given, else the
+    /// engine's environment variable if set, else the serial binary.
+    pub fn choose(engine: Engine, flag: Option<&str>) -> Result<Self> {
+        let var = Self::env_var(engine);
+        match (flag, std::env::var(var)) {
+            (Some(cmd), _) => Self::parse(cmd, "--lmp"),
+            (None, Ok(cmd)) => Self::parse(&cmd, var),
+            (None, Err(_)) => Ok(Self::serial(engine)),
+        }
+    }
+
+    /// The command line, as given.
+    pub fn command_line(&self) -> String {
+        self.words.join(" ")
+    }
+
+    /// The program it starts (first word).
+    fn program(&self) -> &str {
+        &self.words[0]
+    }
+}
+
+/// The rank count in a LAMMPS/LIGGGHTS log: `Loop time of T on N procs`.
+pub fn ranks_in_log(log: &str) -> Option<u32> {
+    log.lines().find_map(|l| {
+        let rest = l.strip_prefix("Loop time of ")?;
+        let mut w = rest.split_whitespace();
+        let (_, on, n) = (w.next()?, w.next()?, w.next()?);
+        (on == "on").then(|| n.parse().ok()).flatten()
+    })
 }
 
 /// Is the engine's binary on PATH?
@@ -29,6 +110,10 @@ pub fn available(engine: Engine) -> bool {
 }
 
 fn find_binary(name: &str) -> Option<std::path::PathBuf> {
+    if name.contains('/') {
+        let p = std::path::PathBuf::from(name);
+        return p.is_file().then_some(p);
+    }
     let path = std::env::var_os("PATH")?;
     std::env::split_paths(&path)
         .map(|d| d.join(name))
@@ -38,12 +123,31 @@ fn find_binary(name: &str) -> Option<std::path::PathBuf> {
 /// Run `engine` on `dir/in.deck` with `dir` as working directory. Previous
 /// dumps in `dir` are removed first (decks append across segments).
 /// `echo` receives every line the engine prints (progress).
-pub fn run_deck(engine: Engine, dir: &Path, mut echo: impl FnMut(&str)) -> Result<RunReport> {
-    let bin = engine.binary();
+pub fn run_deck(engine: Engine, dir: &Path, echo: impl FnMut(&str)) -> Result<RunReport> {
+    run_deck_with(engine, &Launcher::serial(engine), dir, echo)
+}
+
+/// [`run_deck`] started through `launcher` (its first word found on PATH).
+pub fn run_deck_with(
+    engine: Engine,
+    launcher: &Launcher,
+    dir: &Path,
+    mut echo: impl FnMut(&str),
+) -> Result<RunReport> {
+    let bin = launcher.program();
     let Some(exe) = find_binary(bin) else {
+        let install = if launcher.words.len() == 1 && bin == engine.binary() {
+            INSTALL_HINT.to_string()
+        } else {
+            format!(
+                "correct the launcher `{}` (from --lmp or {})",
+                launcher.command_line(),
+                Launcher::env_var(engine)
+            )
+        };
         return Err(Error::EngineMissing {
             binary: bin.into(),
-            install: INSTALL_HINT.into(),
+            install,
         });
     };
     for f in [GRAIN_DUMP, CONTACT_DUMP, "log.lammps", "log.liggghts"] {
@@ -56,6 +160,7 @@ pub fn run_deck(engine: Engine, dir: &Path, mut echo: impl FnMut(&str)) -> Resul
     let started = std::time::Instant::now();
     let mut child = Command::new(&exe)
         .current_dir(dir)
+        .args(&launcher.words[1..])
         .args(["-in", DECK_FILE, "-log", &log])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
@@ -109,7 +214,7 @@ pub fn run_deck(engine: Engine, dir: &Path, mut echo: impl FnMut(&str)) -> Resul
                 .join("\n")
         };
         return Err(Error::EngineFailed {
-            binary: bin.into(),
+            binary: launcher.command_line(),
             dir: dir.to_path_buf(),
             status: status
                 .code()
@@ -118,9 +223,42 @@ pub fn run_deck(engine: Engine, dir: &Path, mut echo: impl FnMut(&str)) -> Resul
             context,
         });
     }
+    let wall_s = started.elapsed().as_secs_f64();
+    let ranks = std::fs::read_to_string(dir.join(&log))
+        .ok()
+        .and_then(|l| ranks_in_log(&l))
+        .unwrap_or(1);
     Ok(RunReport {
         engine,
-        wall_s: started.elapsed().as_secs_f64(),
+        wall_s,
         lines,
+        ranks,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rank_count_is_read_from_the_loop_time_line() {
+        let log = "LAMMPS (29 Sep 2021)\nLoop time of 1.25 on 8 procs for 100 steps with 5 atoms\n";
+        assert_eq!(ranks_in_log(log), Some(8));
+        assert_eq!(
+            ranks_in_log("Loop time of 0.5 on 1 procs for 1 steps"),
+            Some(1)
+        );
+        assert_eq!(ranks_in_log("no loop here"), None);
+    }
+
+    #[test]
+    fn launcher_words_are_split_and_an_empty_one_is_refused() {
+        let l = Launcher::parse("  mpirun -np 8\tlmp ", "--lmp").expect("launcher");
+        assert_eq!(l.command_line(), "mpirun -np 8 lmp");
+        assert_eq!(l.program(), "mpirun");
+        let err = Launcher::parse("   ", "GRANFLOW_LMP").expect_err("empty");
+        assert!(err.to_string().contains("GRANFLOW_LMP"), "{err}");
+        let flag = Launcher::choose(Engine::Lammps, Some("lmp -sf omp")).expect("flag");
+        assert_eq!(flag.command_line(), "lmp -sf omp");
+    }
 }
