@@ -6,7 +6,8 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 
 use granflow::measure::pipeline::{settings_for, RunMeasure};
-use granflow::reference::{run_deck, write_deck, Engine};
+use granflow::reference::runner::{run_deck_with, Launcher};
+use granflow::reference::{write_deck, Engine};
 use granflow::run::{run_scene, run_scene_with, write_data_file, RunOptions};
 use granflow::scene::{derived, Scene};
 
@@ -99,6 +100,11 @@ enum Cmd {
         /// With --run: do not echo the engine's output.
         #[arg(long)]
         quiet: bool,
+        /// With --run: the command that starts the engine, e.g. "mpirun -np 8
+        /// lmp" (default: $GRANFLOW_LMP / $GRANFLOW_LIGGGHTS, else the serial
+        /// binary on PATH).
+        #[arg(long)]
+        lmp: Option<String>,
     },
     /// Write the initial state of a scene as a LAMMPS data file.
     Data {
@@ -256,6 +262,7 @@ fn command(cli: Cli) -> Result<()> {
             out,
             run,
             quiet,
+            lmp,
         } => {
             let eng = Engine::parse(&engine).with_context(|| {
                 format!("unknown engine {engine:?}: use `--engine lammps` or `--engine liggghts`")
@@ -272,7 +279,8 @@ fn command(cli: Cli) -> Result<()> {
                 files.data.display()
             );
             if run {
-                let run = run_deck(eng, &out, |line| {
+                let launcher = Launcher::choose(eng, lmp.as_deref())?;
+                let run = run_deck_with(eng, &launcher, &out, |line| {
                     if !quiet {
                         eprintln!("{}: {line}", eng.binary());
                     }

@@ -3,12 +3,14 @@
 //! - `golden --check`: fresh native runs of the quick statistical scenes
 //!   against their golden records (to round-off: the engine is
 //!   deterministic), and with `lmp` present the LAMMPS runs too.
-//! - `golden --bless`: rewrite the golden records from a fresh quick
-//!   validation (native always, LAMMPS when `lmp` is present) and print what
-//!   changed.
-//! - `reference [--full]`: regenerate the LAMMPS reference data (quick or
-//!   full run records, and the deterministic scenes' trajectory dumps), with
-//!   progress, resumable (finished runs in target/validate/runs are kept).
+//! - `golden --bless [--scene NAME] [--engine native|lammps]`: rewrite the
+//!   golden records from a fresh quick validation (native always, LAMMPS
+//!   when `lmp` is present; only the matching scenes / engine) and print
+//!   what changed.
+//! - `reference [--full] [--lmp CMD]`: regenerate the LAMMPS reference data
+//!   (quick or full run records, and the deterministic scenes' trajectory
+//!   dumps), with progress, resumable (finished runs in target/validate/runs
+//!   are kept); `--lmp` starts the statistical runs' LAMMPS (e.g. under MPI).
 
 use std::path::Path;
 
@@ -54,26 +56,37 @@ fn save_records(root: &Path, o: &Outcome, engines: &[&str]) -> Result<usize> {
 pub fn run(root: &Path, args: &[String]) -> Result<()> {
     match args {
         [a] if a == "--check" => check(root),
-        [a] if a == "--bless" => {
+        [a, rest @ ..] if a == "--bless" => {
             let live = available(Engine::Lammps);
-            let o = Opts {
-                tier: Tier::Quick,
-                scene: None,
-                out: root.join("target/validate"),
-                seeds: None,
-                jobs: 2,
-            };
+            let mut o = Opts::new(root, Tier::Quick);
+            let mut only: Option<String> = None;
+            let mut it = rest.iter();
+            while let Some(a) = it.next() {
+                match a.as_str() {
+                    "--scene" => o.scene = Some(it.next().context("--scene needs a name")?.clone()),
+                    "--engine" => only = Some(it.next().context("--engine needs native or lammps")?.clone()),
+                    other => bail!("unknown option {other}; usage: cargo xtask golden --bless [--scene NAME] [--engine native|lammps]"),
+                }
+            }
             let outcome = validate(root, &o, live)?;
-            let engines: &[&str] = if live {
+            let all: &[&str] = if live {
                 &["native", "lammps"]
             } else {
                 &["native"]
             };
+            let engines: Vec<&str> = all
+                .iter()
+                .copied()
+                .filter(|e| only.as_deref().is_none_or(|o| o == *e))
+                .collect();
+            let engines = &engines[..];
             let n = save_records(root, &outcome, engines)?;
             println!("blessed {n} golden records ({})", engines.join(", "));
             Ok(())
         }
-        _ => bail!("usage: cargo xtask golden --check | --bless"),
+        _ => bail!(
+            "usage: cargo xtask golden --check | --bless [--scene NAME] [--engine native|lammps]"
+        ),
     }
 }
 
@@ -125,23 +138,27 @@ fn check(root: &Path) -> Result<()> {
 
 /// Entry point of `cargo xtask reference`.
 pub fn reference(root: &Path, args: &[String]) -> Result<()> {
-    let tier = match args {
-        [] => Tier::Quick,
-        [a] if a == "--full" => Tier::Full,
-        _ => bail!("usage: cargo xtask reference [--full]"),
-    };
+    const USAGE: &str = "usage: cargo xtask reference [--full] [--lmp CMD]";
+    let mut o = Opts::new(root, Tier::Quick);
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--full" => o.tier = Tier::Full,
+            "--lmp" => {
+                o.lmp = Some(
+                    it.next()
+                        .with_context(|| format!("--lmp needs a command; {USAGE}"))?
+                        .clone(),
+                )
+            }
+            other => bail!("unknown option {other}; {USAGE}"),
+        }
+    }
     if !available(Engine::Lammps) {
         bail!(
             "`lmp` not found: the reference data need LAMMPS (apt-get install -y lammps liggghts)"
         );
     }
-    let o = Opts {
-        tier,
-        scene: None,
-        out: root.join("target/validate"),
-        seeds: None,
-        jobs: 2,
-    };
     let outcome = validate(root, &o, true)?;
     let n = save_records(root, &outcome, &["lammps", "native"])?;
     let mut dumps = 0;

@@ -1,10 +1,12 @@
 //! `cargo xtask <task>`: project automation, one file per subcommand.
 //!
-//! - `validate [--quick | --full] [--scene NAME] [--out DIR]`: the main job
-//!   (both engines, one analysis, agreement checks, theory, report).
+//! - `validate [--quick | --full] [--scene NAME] [--out DIR] [--lmp CMD]`:
+//!   the main job (both engines, one analysis, agreement checks, theory,
+//!   report); `--emit-jobs DIR`, `--run-job DIR K`, `--collect DIR` run the
+//!   statistical tier as independent jobs (a Slurm job array).
 //! - `golden [--check | --bless]`: compare a fresh quick run with the golden
 //!   results, or rewrite them.
-//! - `reference [--full]`: regenerate the LAMMPS reference data in golden/.
+//! - `reference [--full] [--lmp CMD]`: regenerate the LAMMPS reference data in golden/.
 //! - `decks [--check]`: regenerate `reference-inputs/` from `scenes/`
 //!   (with `--check`: fail if they are stale).
 //! - `bench-reader [DUMP] [--mb N]`: dump-reader throughput in MB/s.
@@ -15,6 +17,7 @@ mod bench;
 mod bench_reader;
 mod decks;
 mod golden;
+mod jobs;
 mod plots;
 mod report;
 mod sections;
@@ -22,7 +25,7 @@ mod validate;
 
 use anyhow::{bail, Result};
 
-const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR], golden [--check|--bless], reference [--full], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--out DIR]";
+const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR] [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K], golden [--check|--bless], reference [--full] [--lmp CMD], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--out DIR]";
 
 fn main() -> Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -1,10 +1,17 @@
-//! `cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR] [--seeds N] [--jobs N]`: the
+//! `cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR] [--seeds N] [--jobs N]
+//! [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K]`: the
 //! project's main job. Runs the validation set natively and in LAMMPS (live
 //! when `lmp` is on PATH, else the committed golden LAMMPS results, said in
 //! the first line and in the report), measures both with one pipeline,
 //! checks agreement, fits the Letter's relations, runs the continuum theory
 //! and writes `report.md`, `summary.json` and PNG plots. A failing check
 //! fails the command after the whole report is written.
+//!
+//! Both tiers' runs share one queue, longest first by the wall time of the
+//! run's golden record, so both cores stay busy to the end; each finished
+//! run prints a progress line with an estimate of the time left, and the
+//! end the wall time per tier. `--emit-jobs`, `--run-job` and `--collect`
+//! split the statistical tier into independent jobs (xtask/src/jobs.rs).
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -13,7 +20,21 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use granflow::compare::analysis::{self, Check, LetterFits};
 use granflow::compare::suite::{self, DetResult, RunRecord, StatKind, StatScene, Tier};
-use granflow::reference::{runner::available, Engine};
+use granflow::reference::runner::{available, Launcher};
+use granflow::reference::Engine;
+
+/// What a validation does with the statistical runs.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Mode {
+    /// Run them here (or reuse finished ones).
+    Run,
+    /// Write them as independent jobs into DIR and stop.
+    EmitJobs(PathBuf),
+    /// Measure and report the records the jobs in DIR wrote.
+    Collect(PathBuf),
+    /// Run job K of DIR.
+    RunJob(PathBuf, usize),
+}
 
 /// Options of a validation.
 pub struct Opts {
@@ -27,9 +48,106 @@ pub struct Opts {
     pub seeds: Option<usize>,
     /// Parallel runs.
     pub jobs: usize,
+    /// Command starting LAMMPS for the statistical runs (`--lmp`; else
+    /// `GRANFLOW_LMP`, else `lmp`); the trajectory tier always runs `lmp`
+    /// serially.
+    pub lmp: Option<String>,
+    /// Run, emit, collect or run one job.
+    pub mode: Mode,
+    /// A statistical set read from a file (`--set FILE`) instead of the tier's.
+    pub set: Option<Vec<StatScene>>,
 }
 
-const USAGE: &str = "usage: cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR] [--seeds N] [--jobs N]";
+impl Opts {
+    /// The default options of a tier (used by `golden` and `reference`).
+    pub fn new(root: &Path, tier: Tier) -> Self {
+        Opts {
+            tier,
+            scene: None,
+            out: root.join("target/validate"),
+            seeds: None,
+            jobs: 2,
+            lmp: None,
+            mode: Mode::Run,
+            set: None,
+        }
+    }
+
+    /// The statistical scenes of this validation (tier, `--scene`, `--seeds`).
+    pub fn stat_scenes(&self) -> Vec<StatScene> {
+        self.set
+            .clone()
+            .unwrap_or_else(|| suite::statistical_set(self.tier))
+            .into_iter()
+            .filter(|s| self.keep(&s.name))
+            .map(|mut s| {
+                if let Some(n) = self.seeds {
+                    s.seeds.truncate(n);
+                }
+                s
+            })
+            .collect()
+    }
+
+    fn keep(&self, name: &str) -> bool {
+        self.scene
+            .as_ref()
+            .is_none_or(|s| name.contains(s.as_str()))
+    }
+}
+
+const USAGE: &str = "usage: cargo xtask validate [--quick | --full] [--scene NAME] [--set FILE] [--out DIR] [--seeds N] [--jobs N] [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K]";
+
+/// A statistical set from a TOML file: `[[scene]]` tables with `name`,
+/// `path` (relative to the repository or absolute), `kind` ("ramp",
+/// "layer", "relax") and `seeds`.
+fn read_set(file: &Path) -> Result<Vec<StatScene>> {
+    let text = std::fs::read_to_string(file).with_context(|| file.display().to_string())?;
+    let v: toml::Value = toml::from_str(&text).with_context(|| file.display().to_string())?;
+    let at = |k: usize, key: &str| format!("{}: scene {} field `{key}`", file.display(), k + 1);
+    let tables = v
+        .get("scene")
+        .and_then(|s| s.as_array())
+        .with_context(|| format!("{}: no [[scene]] tables", file.display()))?;
+    let mut out = Vec::new();
+    for (k, s) in tables.iter().enumerate() {
+        let text = |key: &str| -> Result<String> {
+            s.get(key)
+                .and_then(|x| x.as_str())
+                .map(str::to_string)
+                .with_context(|| format!("{}: expected a string", at(k, key)))
+        };
+        let kind = match text("kind")?.as_str() {
+            "ramp" => StatKind::Ramp,
+            "layer" => StatKind::Layer,
+            "relax" => StatKind::Relax,
+            other => bail!(
+                "{}: {other:?}; expected ramp, layer or relax",
+                at(k, "kind")
+            ),
+        };
+        let seeds = s
+            .get("seeds")
+            .and_then(|x| x.as_array())
+            .map(|a| {
+                a.iter()
+                    .map(|x| x.as_integer().and_then(|i| u64::try_from(i).ok()))
+                    .collect::<Option<Vec<u64>>>()
+            })
+            .flatten()
+            .filter(|v| !v.is_empty())
+            .with_context(|| {
+                format!("{}: expected a list of seeds, e.g. [1, 2]", at(k, "seeds"))
+            })?;
+        out.push(StatScene {
+            name: text("name")?,
+            path: text("path")?,
+            seeds,
+            kind,
+        });
+    }
+    Ok(out)
+}
 
 fn positive(it: Option<&String>, flag: &str) -> Result<usize> {
     let v = it.with_context(|| format!("{flag} needs a number; {USAGE}"))?;
@@ -40,26 +158,63 @@ fn positive(it: Option<&String>, flag: &str) -> Result<usize> {
 }
 
 fn parse(root: &Path, args: &[String]) -> Result<Opts> {
-    let mut o = Opts {
-        tier: Tier::Quick,
-        scene: None,
-        out: root.join("target/validate"),
-        seeds: None,
-        jobs: 2,
-    };
+    let mut o = Opts::new(root, Tier::Quick);
     let mut it = args.iter();
+    let dir = |v: Option<&String>, flag: &str| -> Result<PathBuf> {
+        Ok(PathBuf::from(v.with_context(|| {
+            format!("{flag} needs a directory; {USAGE}")
+        })?))
+    };
     while let Some(a) = it.next() {
         match a.as_str() {
             "--quick" => o.tier = Tier::Quick,
             "--full" => o.tier = Tier::Full,
             "--scene" => o.scene = Some(it.next().context("--scene needs a name")?.clone()),
-            "--out" => o.out = PathBuf::from(it.next().context("--out needs a directory")?),
+            "--out" => o.out = dir(it.next(), "--out")?,
+            "--set" => o.set = Some(read_set(&dir(it.next(), "--set")?)?),
             "--seeds" => o.seeds = Some(positive(it.next(), "--seeds")?),
             "--jobs" => o.jobs = positive(it.next(), "--jobs")?,
+            "--lmp" => {
+                o.lmp = Some(
+                    it.next()
+                        .with_context(|| {
+                            format!("--lmp needs a command, e.g. \"mpirun -np 8 lmp\"; {USAGE}")
+                        })?
+                        .clone(),
+                )
+            }
+            "--emit-jobs" => o.mode = Mode::EmitJobs(dir(it.next(), "--emit-jobs")?),
+            "--collect" => o.mode = Mode::Collect(dir(it.next(), "--collect")?),
+            "--run-job" => {
+                let d = dir(it.next(), "--run-job")?;
+                let v = it
+                    .next()
+                    .with_context(|| format!("--run-job DIR needs a job index; {USAGE}"))?;
+                let k = v.parse::<usize>().with_context(|| {
+                    format!(
+                        "--run-job {} {v:?}: expected a job index (0, 1, ...)",
+                        d.display()
+                    )
+                })?;
+                o.mode = Mode::RunJob(d, k);
+            }
             other => bail!("unknown option {other}; {USAGE}"),
         }
     }
     Ok(o)
+}
+
+/// Wall time of one tier: its runs' seconds and when its last run ended.
+#[derive(Debug, Clone)]
+pub struct TierTime {
+    /// "deterministic", "statistical native", "statistical lammps".
+    pub what: String,
+    /// Runs.
+    pub runs: usize,
+    /// Sum of the runs' wall seconds.
+    pub run_s: f64,
+    /// Seconds after the start of the validation at which its last run ended.
+    pub done_at_s: f64,
 }
 
 /// Everything a validation produced (for the report).
@@ -78,124 +233,292 @@ pub struct Outcome {
     pub fits: Vec<(String, LetterFits, LetterFits)>,
     /// Wall seconds of the whole validation.
     pub wall_s: f64,
+    /// Wall time per tier.
+    pub tiers: Vec<TierTime>,
 }
 
-/// A named unit of work.
-type Job<T> = (String, Box<dyn FnOnce() -> Result<T> + Send>);
+/// What a job produces.
+enum Out {
+    Det(DetResult),
+    Stat(RunRecord),
+}
 
-/// Run `jobs` on `workers` threads, printing progress.
-fn run_jobs<T: Send>(jobs: Vec<Job<T>>, workers: usize) -> Vec<(String, Result<T>)> {
+/// A named unit of work with its expected wall seconds.
+struct Job {
+    name: String,
+    /// Tier line of the summary it counts for.
+    what: String,
+    estimate_s: f64,
+    run: Box<dyn FnOnce() -> Result<Out> + Send>,
+}
+
+/// A finished job.
+struct Done {
+    name: String,
+    what: String,
+    wall_s: f64,
+    end_s: f64,
+    result: Result<Out>,
+}
+
+/// Expected seconds left: the jobs not started at their estimate and the
+/// running ones at what their estimate leaves, both scaled by how the
+/// finished jobs compared with their estimates, shared among `workers`.
+fn eta(pending: f64, running: &[(f64, f64)], speed: f64, workers: usize) -> f64 {
+    let left: Vec<f64> = running
+        .iter()
+        .map(|&(est, ran)| (est * speed - ran).max(0.0))
+        .collect();
+    let longest = left.iter().copied().fold(0.0, f64::max);
+    ((pending * speed + left.iter().sum::<f64>()) / workers as f64).max(longest)
+}
+
+/// Progress shared by the workers.
+#[derive(Default)]
+struct Progress {
+    /// (estimate, start) of the running jobs, by queue index.
+    running: Vec<(usize, f64, f64)>,
+    pending_s: f64,
+    done: usize,
+    est_done: f64,
+    wall_done: f64,
+}
+
+/// Run `jobs` on `workers` threads, longest estimate first, printing a
+/// progress line with the time left after each.
+fn run_jobs(mut jobs: Vec<Job>, workers: usize) -> Vec<Done> {
     let n = jobs.len();
-    let queue = Mutex::new(jobs.into_iter().enumerate().collect::<Vec<_>>());
+    jobs.sort_by(|a, b| b.estimate_s.total_cmp(&a.estimate_s));
+    let progress = Mutex::new(Progress {
+        pending_s: jobs.iter().map(|j| j.estimate_s).sum(),
+        ..Default::default()
+    });
+    let queue = Mutex::new(jobs.into_iter().enumerate().rev().collect::<Vec<_>>());
     let results = Mutex::new(Vec::new());
     let started = Instant::now();
     std::thread::scope(|s| {
         for _ in 0..workers {
             s.spawn(|| loop {
                 let job = queue.lock().map(|mut q| q.pop()).unwrap_or(None);
-                let Some((k, (name, f))) = job else { break };
-                let t = Instant::now();
-                let r = f();
-                eprintln!(
-                    "  [{:>2}/{n}] {name}: {} in {:.1} s (elapsed {:.0} s)",
-                    n - k,
-                    if r.is_ok() { "done" } else { "FAILED" },
-                    t.elapsed().as_secs_f64(),
-                    started.elapsed().as_secs_f64()
-                );
+                let Some((k, job)) = job else { break };
+                let t0 = started.elapsed().as_secs_f64();
+                if let Ok(mut p) = progress.lock() {
+                    p.pending_s -= job.estimate_s;
+                    p.running.push((k, job.estimate_s, t0));
+                }
+                let result = (job.run)();
+                let end_s = started.elapsed().as_secs_f64();
+                let wall_s = end_s - t0;
+                if let Ok(mut p) = progress.lock() {
+                    p.running.retain(|r| r.0 != k);
+                    p.done += 1;
+                    p.est_done += job.estimate_s;
+                    p.wall_done += wall_s;
+                    let speed = if p.est_done > 1.0 {
+                        p.wall_done / p.est_done
+                    } else {
+                        1.0
+                    };
+                    let running: Vec<(f64, f64)> =
+                        p.running.iter().map(|r| (r.1, end_s - r.2)).collect();
+                    eprintln!(
+                        "  [{:>2}/{n}] {}: {} in {wall_s:.1} s; elapsed {end_s:.0} s, about {:.0} s left",
+                        p.done,
+                        job.name,
+                        if result.is_ok() { "done" } else { "FAILED" },
+                        eta(p.pending_s, &running, speed, workers)
+                    );
+                }
                 if let Ok(mut v) = results.lock() {
-                    v.push((k, name, r));
+                    v.push((
+                        k,
+                        Done {
+                            name: job.name,
+                            what: job.what,
+                            wall_s,
+                            end_s,
+                            result,
+                        },
+                    ));
                 }
             });
         }
     });
     let mut v = results.into_inner().unwrap_or_default();
-    v.sort_by_key(|(k, _, _)| *k);
-    v.into_iter().map(|(_, n, r)| (n, r)).collect()
+    v.sort_by_key(|(k, _)| *k);
+    v.into_iter().map(|(_, d)| d).collect()
+}
+
+/// Expected wall seconds of a statistical run: none if this build already
+/// finished it (reused), else its golden record's (same seed, else another
+/// seed of the scene), else a minute.
+fn stat_estimate(
+    root: &Path,
+    o: &Opts,
+    s: &StatScene,
+    seed: u64,
+    engine: &str,
+    work: &Path,
+) -> f64 {
+    if let Ok(Some(_)) = suite::finished_record(root, s, seed, engine, work) {
+        return 0.0;
+    }
+    std::iter::once(seed)
+        .chain(s.seeds.iter().copied())
+        .find_map(|k| suite::load_golden(root, o.tier, &s.name, engine, k).ok())
+        .map_or(60.0, |r| r.wall_s)
+}
+
+/// Expected wall seconds of a deterministic scene (both engines), measured
+/// on the 2-core host: the 200-grain chaotic scenes take seconds, the
+/// impact scenes a fraction of one.
+fn det_estimate(d: &suite::DetScene) -> f64 {
+    if d.chaotic {
+        8.0
+    } else {
+        1.0
+    }
+}
+
+/// A rayon pool of `threads` for one run (runs sharing the global pool beside
+/// LAMMPS made the engine's fork-joins wait on descheduled workers, 2.5–4×
+/// slower than one thread; the output is the same for any thread count).
+fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> Result<T> + Send) -> Result<T> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("rayon pool of a run")?;
+    pool.install(f)
 }
 
 /// Run the whole validation (also used by `golden` and `reference`).
 pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
+    let scenes = o.stat_scenes();
+    validate_scenes(root, o, live, &scenes)
+}
+
+/// [`validate`] over a given statistical set (`--collect` reads it from the
+/// jobs file).
+pub fn validate_scenes(root: &Path, o: &Opts, live: bool, scenes: &[StatScene]) -> Result<Outcome> {
     let started = Instant::now();
-    let work = o.out.join("runs");
-    let keep = |name: &str| o.scene.as_ref().is_none_or(|s| name.contains(s.as_str()));
-    // deterministic tier
-    eprintln!("deterministic tier:");
-    let mut det = Vec::new();
-    for d in suite::deterministic_set()
-        .into_iter()
-        .filter(|d| keep(d.name))
+    let work = match &o.mode {
+        Mode::Collect(dir) => dir.join("runs"),
+        _ => o.out.join("runs"),
+    };
+    let launcher = if live {
+        Some(Launcher::choose(Engine::Lammps, o.lmp.as_deref())?)
+    } else {
+        None
+    };
+    if let Some(l) = launcher
+        .as_ref()
+        .filter(|l| **l != Launcher::serial(Engine::Lammps))
     {
-        let live_d = live && available(d.engine);
-        let t = Instant::now();
-        let r = suite::run_deterministic(root, &d, live_d, &work)
-            .with_context(|| format!("deterministic scene {}", d.name))?;
-        eprintln!(
-            "  {:<18} {:<8} ({}): max {:.2e}{} in {:.1} s: {}",
-            d.name,
-            d.engine.name(),
-            r.source,
-            r.max.kinematic().max(r.max.force),
-            r.divergence_step
-                .map_or(String::new(), |s| format!(", diverges at step {s}")),
-            t.elapsed().as_secs_f64(),
-            if r.pass { "pass" } else { "FAIL" }
-        );
-        det.push(r);
+        eprintln!("statistical LAMMPS runs through `{}`", l.command_line());
     }
-    // statistical tier
-    eprintln!("statistical tier ({}):", o.tier.name());
-    let scenes: Vec<StatScene> = suite::statistical_set(o.tier)
-        .into_iter()
-        .filter(|s| keep(&s.name))
-        .map(|mut s| {
-            if let Some(n) = o.seeds {
-                s.seeds.truncate(n);
-            }
-            s
-        })
-        .collect();
-    let mut jobs: Vec<Job<RunRecord>> = Vec::new();
-    // Each native run gets its share of the cores in its own rayon pool:
-    // runs sharing the global pool (and the cores with LAMMPS) made the
-    // engine's fork-joins wait on descheduled workers, 2.5–4× slower than
-    // one thread (thick-a-quick: 151 s at "2 threads" beside another run).
-    // The output is the same for any thread count.
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let threads = (cores / o.jobs.max(1)).max(1);
-    for s in &scenes {
+    let mut jobs: Vec<Job> = Vec::new();
+    for d in suite::deterministic_set()
+        .into_iter()
+        .filter(|d| o.keep(d.name))
+    {
+        let live_d = live && available(d.engine);
+        let (root, work) = (root.to_path_buf(), work.clone());
+        jobs.push(Job {
+            name: format!("{} ({})", d.name, d.engine.name()),
+            what: "deterministic".into(),
+            estimate_s: det_estimate(&d),
+            run: Box::new(move || {
+                let r = in_pool(threads, || {
+                    Ok(suite::run_deterministic(&root, &d, live_d, &work)?)
+                })
+                .with_context(|| format!("deterministic scene {}", d.name))?;
+                Ok(Out::Det(r))
+            }),
+        });
+    }
+    let engines: &[&str] = if live {
+        &["native", "lammps"]
+    } else {
+        &["native"]
+    };
+    for s in scenes {
         for &seed in &s.seeds {
-            let engines: &[&str] = if live {
-                &["native", "lammps"]
-            } else {
-                &["native"]
-            };
             for &e in engines {
                 let (root, s, work) = (root.to_path_buf(), s.clone(), work.clone());
-                jobs.push((
-                    format!("{} seed {seed} {e}", s.name),
-                    Box::new(move || {
-                        let pool = rayon::ThreadPoolBuilder::new()
-                            .num_threads(threads)
-                            .build()
-                            .context("rayon pool of a run")?;
-                        Ok(pool.install(|| suite::run_stat(&root, &s, seed, e, &work))?)
+                let estimate_s = stat_estimate(&root, o, &s, seed, e, &work);
+                let collect = matches!(o.mode, Mode::Collect(_));
+                let l = launcher.clone();
+                jobs.push(Job {
+                    name: format!("{} seed {seed} {e}", s.name),
+                    what: format!("statistical {e}"),
+                    estimate_s: if collect { 0.0 } else { estimate_s },
+                    run: Box::new(move || {
+                        if collect {
+                            return suite::finished_record(&root, &s, seed, e, &work)?
+                                .map(Out::Stat)
+                                .with_context(|| {
+                                    format!(
+                                        "no record of {} seed {seed} {e} by this build in {}: run its job first",
+                                        s.name,
+                                        work.display()
+                                    )
+                                });
+                        }
+                        in_pool(threads, || {
+                            Ok(suite::run_stat_with(&root, &s, seed, e, &work, l.as_ref())?)
+                        })
+                        .map(Out::Stat)
                     }),
-                ));
+                });
             }
         }
     }
-    // longest first: the queue pops from the end
-    jobs.reverse();
-    let results = run_jobs(jobs, o.jobs);
+    eprintln!(
+        "{} runs ({}), {} at a time, longest first:",
+        jobs.len(),
+        o.tier.name(),
+        o.jobs
+    );
+    let done = run_jobs(jobs, o.jobs);
+    let tiers = tier_times(&done);
+    let mut det = Vec::new();
     let mut records: Vec<RunRecord> = Vec::new();
-    for (name, r) in results {
-        records.push(r.with_context(|| format!("run {name}"))?);
+    let mut failed = Vec::new();
+    for d in done {
+        match d.result {
+            Ok(Out::Det(r)) => {
+                eprintln!(
+                    "  {:<18} {:<8} ({}): max {:.2e}{} in {:.1} s: {}",
+                    r.scene,
+                    r.engine,
+                    r.source,
+                    r.max.kinematic().max(r.max.force),
+                    r.divergence_step
+                        .map_or(String::new(), |s| format!(", diverges at step {s}")),
+                    d.wall_s,
+                    if r.pass { "pass" } else { "FAIL" }
+                );
+                det.push(r);
+            }
+            Ok(Out::Stat(r)) => records.push(r),
+            Err(e) => failed.push(format!("{}: {e:#}", d.name)),
+        }
     }
+    if !failed.is_empty() {
+        bail!(
+            "{} of the runs failed:\n  {}",
+            failed.len(),
+            failed.join("\n  ")
+        );
+    }
+    let order = suite::deterministic_set();
+    det.sort_by_key(|r| order.iter().position(|d| d.name == r.scene));
     let mut stat = Vec::new();
     let mut checks = Vec::new();
     let mut fits = Vec::new();
-    for s in &scenes {
+    for s in scenes {
         let native: Vec<RunRecord> = records
             .iter()
             .filter(|r| r.scene == s.name && r.engine == "native")
@@ -265,14 +588,56 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
         checks,
         fits,
         wall_s: started.elapsed().as_secs_f64(),
+        tiers,
     })
+}
+
+/// Wall time per tier line from the finished jobs.
+fn tier_times(done: &[Done]) -> Vec<TierTime> {
+    let mut v: Vec<TierTime> = Vec::new();
+    for d in done {
+        let i = match v.iter().position(|t| t.what == d.what) {
+            Some(i) => i,
+            None => {
+                v.push(TierTime {
+                    what: d.what.clone(),
+                    runs: 0,
+                    run_s: 0.0,
+                    done_at_s: 0.0,
+                });
+                v.len() - 1
+            }
+        };
+        let t = &mut v[i];
+        t.runs += 1;
+        t.run_s += d.wall_s;
+        t.done_at_s = t.done_at_s.max(d.end_s);
+    }
+    v
 }
 
 /// Entry point of `cargo xtask validate`.
 pub fn run(root: &Path, args: &[String]) -> Result<()> {
-    let o = parse(root, args)?;
-    let live = available(Engine::Lammps);
-    if live {
+    let mut o = parse(root, args)?;
+    let mut live = available(Engine::Lammps);
+    let scenes = match &o.mode {
+        Mode::EmitJobs(dir) => return crate::jobs::emit(root, &o, dir),
+        Mode::RunJob(dir, k) => return crate::jobs::run_job(&o, dir, *k),
+        Mode::Collect(dir) => {
+            // the jobs decide the tier and whether LAMMPS records exist
+            let list = crate::jobs::read(dir)?;
+            o.tier = list.tier;
+            live = list.jobs.iter().any(|j| j.engine != "native");
+            list.scenes()
+        }
+        Mode::Run => o.stat_scenes(),
+    };
+    if let (Mode::Collect(dir), true) = (&o.mode, live) {
+        println!(
+            "reference engine: the LAMMPS records of the jobs in {}",
+            dir.display()
+        );
+    } else if live {
         println!("reference engine: LAMMPS live (`lmp` found on PATH)");
     } else {
         println!(
@@ -280,15 +645,35 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         );
     }
     std::fs::create_dir_all(&o.out).with_context(|| format!("creating {}", o.out.display()))?;
-    let outcome = validate(root, &o, live)?;
+    let started = Instant::now();
+    let outcome = validate_scenes(root, &o, live, &scenes)?;
+    let report_started = Instant::now();
     crate::report::write(root, &o.out, &outcome)?;
     let failed: Vec<&Check> = outcome.checks.iter().filter(|c| !c.pass).collect();
+    println!("wall time per tier (runs two at a time share the wall clock):");
+    for t in &outcome.tiers {
+        println!(
+            "  {:<22} {:>3} runs, {:>6.0} s of runs, last one done at {:>4.0} s",
+            t.what, t.runs, t.run_s, t.done_at_s
+        );
+    }
+    println!(
+        "  {:<22} {:.0} s (measurement analysis, theory, report and plots)",
+        "analysis and report",
+        outcome.wall_s
+            - outcome
+                .tiers
+                .iter()
+                .map(|t| t.done_at_s)
+                .fold(0.0, f64::max)
+            + report_started.elapsed().as_secs_f64()
+    );
     println!(
         "{} checks, {} failed; report: {}; wall time {:.0} s",
         outcome.checks.len(),
         failed.len(),
         o.out.join("report.md").display(),
-        outcome.wall_s
+        started.elapsed().as_secs_f64()
     );
     if !failed.is_empty() {
         for c in failed.iter().take(20) {
@@ -312,4 +697,47 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_left_scales_estimates_by_the_observed_speed() {
+        // 100 s pending, runs twice as slow as estimated, 2 workers: 100 s
+        assert_eq!(eta(100.0, &[], 2.0, 2), 100.0);
+        // a running job estimated at 50 s that ran 20 s at speed 1 leaves 30 s
+        assert_eq!(eta(0.0, &[(50.0, 20.0)], 1.0, 2), 30.0);
+        // never less than the longest running job's remainder
+        assert_eq!(eta(10.0, &[(100.0, 0.0)], 1.0, 2), 100.0);
+    }
+
+    #[test]
+    fn jobs_run_longest_estimate_first() {
+        let order = std::sync::Arc::new(Mutex::new(Vec::new()));
+        let jobs: Vec<Job> = [3.0, 10.0, 1.0, 5.0]
+            .into_iter()
+            .map(|est| {
+                let order = order.clone();
+                Job {
+                    name: format!("{est}"),
+                    what: "t".into(),
+                    estimate_s: est,
+                    run: Box::new(move || {
+                        if let Ok(mut o) = order.lock() {
+                            o.push(est);
+                        }
+                        bail!("no work")
+                    }),
+                }
+            })
+            .collect();
+        let done = run_jobs(jobs, 1);
+        assert_eq!(*order.lock().expect("order"), vec![10.0, 5.0, 3.0, 1.0]);
+        assert_eq!(done.len(), 4);
+        assert!(done.iter().all(|d| d.result.is_err()));
+        let t = tier_times(&done);
+        assert_eq!((t.len(), t[0].runs), (1, 4));
+    }
 }
