@@ -129,12 +129,11 @@ fn read_set(file: &Path) -> Result<Vec<StatScene>> {
         let seeds = s
             .get("seeds")
             .and_then(|x| x.as_array())
-            .map(|a| {
+            .and_then(|a| {
                 a.iter()
                     .map(|x| x.as_integer().and_then(|i| u64::try_from(i).ok()))
                     .collect::<Option<Vec<u64>>>()
             })
-            .flatten()
             .filter(|v| !v.is_empty())
             .with_context(|| {
                 format!("{}: expected a list of seeds, e.g. [1, 2]", at(k, "seeds"))
