@@ -368,9 +368,11 @@ fn stat_estimate(
         .map_or(60.0, |r| r.wall_s)
 }
 
-/// Expected wall seconds of a deterministic scene (both engines), measured
-/// on the 2-core host: the 200-grain chaotic scenes take seconds, the
-/// impact scenes a fraction of one.
+/// Expected wall seconds of a deterministic scene (both engines): a rough
+/// order (the 200-grain chaotic scenes take seconds, the impact scenes a
+/// fraction of one: "all engine tests together take about 15 s",
+/// docs/reference.md); it only places these short runs at the end of the
+/// queue, where they fill the cores while the last long runs finish.
 fn det_estimate(d: &suite::DetScene) -> f64 {
     if d.chaotic {
         8.0
