@@ -579,6 +579,7 @@ pub fn validate_scenes(root: &Path, o: &Opts, live: bool, scenes: &[StatScene]) 
             pass: d.pass,
             native_wall_s: d.native_wall_s,
             reference_wall_s: d.reference_wall_s.unwrap_or(f64::NAN),
+            reason: None,
         });
     }
     Ok(Outcome {
