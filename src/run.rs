@@ -483,52 +483,7 @@ pub fn run_scene_with(
     Ok(summary)
 }
 
-/// Write the initial state of a scene as a LAMMPS data file (`atom_style
-/// sphere`: id type diameter density x y z; masses reproduced with
-/// `density` = m / (4π/3 r³), LAMMPS' sphere convention).
-pub fn write_data_file(scene: &Scene, path: &Path) -> Result<()> {
-    let sys = System::new(scene)?;
-    let g = &sys.grains;
-    let d = &scene.domain;
-    let mut s = String::new();
-    let ntypes = 1 + scene.plates.len();
-    let _ = writeln!(
-        s,
-        "LAMMPS data file written by granflow from {}\n",
-        scene.source.display()
-    );
-    let _ = writeln!(s, "{} atoms\n{} atom types\n", g.len(), ntypes);
-    let _ = writeln!(s, "{:?} {:?} xlo xhi", 0.0f64, d.lx);
-    let _ = writeln!(s, "{:?} {:?} ylo yhi", d.ylo, d.yhi);
-    let _ = writeln!(s, "{:?} {:?} zlo zhi\n", -0.5f64, 0.5f64);
-    let _ = writeln!(s, "Atoms # sphere\n");
-    for i in 0..g.len() {
-        let r = g.radius[i];
-        let density = g.mass[i] / (4.0 / 3.0 * std::f64::consts::PI * r * r * r);
-        let _ = writeln!(
-            s,
-            "{} {} {:?} {:?} {:?} {:?} 0.0",
-            i + 1,
-            g.group[i].atom_type(),
-            2.0 * r,
-            density,
-            g.x[i].x,
-            g.x[i].y
-        );
-    }
-    let _ = writeln!(s, "\nVelocities\n");
-    for i in 0..g.len() {
-        let _ = writeln!(
-            s,
-            "{} {:?} {:?} 0.0 0.0 0.0 {:?}",
-            i + 1,
-            g.v[i].x,
-            g.v[i].y,
-            g.omega[i]
-        );
-    }
-    write_atomic(path, s.as_bytes())
-}
+pub use crate::reference::datafile::write_data_file;
 
 /// What [`salvage`] kept of a killed run.
 #[derive(Debug, Clone, serde::Serialize)]

@@ -4,6 +4,7 @@
 //!
 //! - [`lammps`]: `gran/hooke/history` decks (lammps.md semantics).
 //! - [`liggghts`]: LIGGGHTS 3.8 `gran model hooke tangential history` decks.
+//! - [`datafile`]: the LAMMPS data file of a scene's initial state, both ways.
 //! - [`runner`]: runs `lmp` / `liggghts`, streams progress, surfaces `ERROR` lines.
 //!
 //! The output cadence is computed once here ([`output_plan`]) from the same
@@ -11,6 +12,7 @@
 //! same global steps.
 
 pub mod check;
+pub mod datafile;
 pub mod inputs;
 pub mod lammps;
 pub mod liggghts;

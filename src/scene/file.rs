@@ -8,6 +8,8 @@
 
 use serde::Deserialize;
 
+use super::{ContactValues, Placement};
+
 /// Top level of a scene file.
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
@@ -88,7 +90,7 @@ pub struct GrainsFile {
     /// Alternative to `density`: mass of a grain of the mean diameter.
     pub mass: Option<f64>,
     /// "lattice" (jittered square lattice, default) or "random" (random sequential addition).
-    pub placement: Option<String>,
+    pub placement: Option<Placement>,
     /// y range of the placement region (default: between plates/walls or the whole box).
     pub region_y: Option<[f64; 2]>,
     /// Amplitude of uniformly random initial velocity components (default 0).
@@ -129,7 +131,7 @@ pub struct GrainListFile {
 pub struct ContactFile {
     /// "lammps-hooke" (default: LAMMPS gran/hooke/history) or "liggghts-hooke"
     /// (LIGGGHTS hooke/history from material properties).
-    pub model: Option<String>,
+    pub model: Option<ModelName>,
     /// liggghts-hooke: Young's modulus.
     pub youngs_modulus: Option<f64>,
     /// liggghts-hooke: Poisson ratio.
@@ -156,6 +158,28 @@ pub struct ContactFile {
     pub dampflag: Option<bool>,
     /// LAMMPS `limit_damping`: clamp the normal force at ≥ 0. Default false.
     pub limit_damping: Option<bool>,
+}
+
+/// `contact.model`: the contact law's name in the file.
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelName {
+    /// LAMMPS `gran/hooke/history` (the default).
+    LammpsHooke,
+    /// LIGGGHTS `hooke/history` from material properties.
+    LiggghtsHooke,
+}
+
+/// `protocol[i].kind`.
+#[derive(Debug, Deserialize, Clone, Copy, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum StageKind {
+    /// Not recorded.
+    Settle,
+    /// Recorded at one δ.
+    Hold,
+    /// Stops over a range of δ, each a settle and a record.
+    Ramp,
 }
 
 /// `[gravity]`.
@@ -232,7 +256,7 @@ pub enum DriveFile {
 #[serde(deny_unknown_fields)]
 pub struct StageFile {
     /// "settle" (not recorded), "hold" (recorded) or "ramp" (stops, each settle + record).
-    pub kind: String,
+    pub kind: StageKind,
     /// Duration of settle/hold stages (time units).
     pub duration: Option<f64>,
     /// Driving parameter δ of settle/hold stages (default 0).
@@ -272,7 +296,7 @@ pub struct OutputFile {
     /// Per-contact forces in the contact dump: "applied" (default: the forces
     /// of the step, half-step velocities) or "single" (as LAMMPS `compute
     /// pair/local` reports them: end-of-step velocities, stored history).
-    pub contact_values: Option<String>,
+    pub contact_values: Option<ContactValues>,
 }
 
 /// `[neighbor]`.

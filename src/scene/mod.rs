@@ -225,8 +225,10 @@ impl Domain {
     }
 }
 
-/// How grains are placed initially.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// How grains are placed initially (`grains.placement`: "lattice" or
+/// "random"; serialized by variant name, which the scene hash keeps).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, Deserialize)]
+#[serde(rename_all(deserialize = "lowercase"))]
 pub enum Placement {
     /// Jittered square lattice filling the region row by row.
     Lattice,
@@ -356,8 +358,9 @@ pub struct Segment {
     pub thermo_every: u64,
 }
 
-/// Per-contact force values written to the native contact dump.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// Per-contact force values written to the native contact dump
+/// (`output.contact_values`: "applied" or "single").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ContactValues {
     /// The forces applied in the step (half-step velocities, history after

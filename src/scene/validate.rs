@@ -3,7 +3,10 @@
 
 use std::path::Path;
 
-use super::file::{ContactFile, DriveFile, GrainListFile, SceneFile, StageFile};
+use super::file::{
+    BoxFile, ContactFile, DriveFile, GrainsFile, ModelName, PlateFile, SceneFile, StageFile,
+    StageKind, WallsFile,
+};
 use super::*;
 
 struct Ctx<'a> {
@@ -43,6 +46,24 @@ impl Ctx<'_> {
         }
     }
 
+    /// Refuse a height `y` whose disc of radius `r` leaves a bounded box.
+    fn inside_y(&self, domain: &Domain, field: &str, y: f64, r: f64) -> Result<()> {
+        if domain.periodic_y {
+            return Ok(());
+        }
+        if y - r < domain.ylo || y + r > domain.yhi {
+            Err(self.err(
+                field,
+                format!(
+                    "y = {y} with radius {r} leaves the box y ∈ [{}, {}]; move it or enlarge box.ly",
+                    domain.ylo, domain.yhi
+                ),
+            ))
+        } else {
+            Ok(())
+        }
+    }
+
     /// Convert a duration to a whole number of steps (rounded; at least 1).
     fn steps(&self, field: &str, duration: f64, dt: f64) -> Result<u64> {
         let d = self.positive(field, duration)?;
@@ -61,17 +82,8 @@ impl Ctx<'_> {
 }
 
 fn contact_params(ctx: &Ctx, prefix: &str, c: &ContactFile) -> Result<ContactParams> {
-    match c.model.as_deref() {
-        None | Some("lammps-hooke") => {}
-        Some("liggghts-hooke") => return liggghts_params(ctx, prefix, c),
-        Some(other) => {
-            return Err(ctx.err(
-                format!("{prefix}.model"),
-                format!(
-                    "unknown contact model {other:?}; use \"lammps-hooke\" or \"liggghts-hooke\""
-                ),
-            ))
-        }
+    if c.model == Some(ModelName::LiggghtsHooke) {
+        return liggghts_params(ctx, prefix, c);
     }
     let liggghts_only = [
         ("youngs_modulus", c.youngs_modulus.is_some()),
@@ -313,8 +325,28 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
     }
     let mut out = Vec::new();
     for (i, s) in stages.iter().enumerate() {
-        let field = format!("protocol[{i}]");
-        let thermo_every = s.thermo_every.unwrap_or(1000).max(1);
+        let stage = StageCommon::new(ctx, i, s)?;
+        match s.kind {
+            StageKind::Settle => out.push(single_segment(ctx, &stage, s, SegmentKind::Settle, dt)?),
+            StageKind::Hold => out.push(single_segment(ctx, &stage, s, SegmentKind::Record, dt)?),
+            StageKind::Ramp => ramp_segments(ctx, &stage, s, dt, &mut out)?,
+        }
+    }
+    Ok(out)
+}
+
+/// What every stage's segments share: its index, field name and cadences.
+struct StageCommon {
+    index: usize,
+    field: String,
+    thermo_every: u64,
+    dump_every: u64,
+    burst: Option<(u64, u64)>,
+}
+
+impl StageCommon {
+    fn new(ctx: &Ctx, index: usize, s: &StageFile) -> Result<Self> {
+        let field = format!("protocol[{index}]");
         let dump_every = s.dump_every.unwrap_or(0);
         let burst = match s.burst {
             None => None,
@@ -330,190 +362,112 @@ fn segments(ctx: &Ctx, stages: &[StageFile], dt: f64) -> Result<Vec<Segment>> {
                 Some((frames, spacing))
             }
         };
-        let single = |kind: SegmentKind| -> Result<Segment> {
-            if s.deltas.is_some() || s.from.is_some() || s.settle.is_some() || s.record.is_some() {
-                return Err(ctx.err(
-                    &field,
-                    "ramp keys (deltas/from/to/step/settle/record) only belong to kind = \"ramp\"",
-                ));
-            }
-            let duration = s
-                .duration
-                .ok_or_else(|| ctx.err(format!("{field}.duration"), "missing"))?;
-            Ok(Segment {
-                stage: i,
-                stop: None,
-                kind,
-                delta: ctx.finite(&format!("{field}.delta"), s.delta.unwrap_or(0.0))?,
-                steps: ctx.steps(&format!("{field}.duration"), duration, dt)?,
-                burst,
-                dump_every: if kind == SegmentKind::Settle {
-                    0
-                } else {
-                    dump_every
-                },
-                thermo_every,
-            })
-        };
-        match s.kind.as_str() {
-            "settle" => out.push(single(SegmentKind::Settle)?),
-            "hold" => out.push(single(SegmentKind::Record)?),
-            "ramp" => {
-                if s.duration.is_some() || s.delta.is_some() {
-                    return Err(ctx.err(
-                        &field,
-                        "a ramp has `settle` and `record` per stop, not `duration`/`delta`",
-                    ));
-                }
-                let deltas = ramp_deltas(ctx, &field, s)?;
-                let settle = s
-                    .settle
-                    .ok_or_else(|| ctx.err(format!("{field}.settle"), "missing"))?;
-                let record = s
-                    .record
-                    .ok_or_else(|| ctx.err(format!("{field}.record"), "missing"))?;
-                // settle = 0: record right after the step in δ (relaxation runs)
-                let settle_steps = if settle == 0.0 {
-                    0
-                } else {
-                    ctx.steps(&format!("{field}.settle"), settle, dt)?
-                };
-                let record_steps = ctx.steps(&format!("{field}.record"), record, dt)?;
-                for (k, &delta) in deltas.iter().enumerate() {
-                    if settle_steps > 0 {
-                        out.push(Segment {
-                            stage: i,
-                            stop: Some(k),
-                            kind: SegmentKind::Settle,
-                            delta,
-                            steps: settle_steps,
-                            dump_every: 0,
-                            burst: None,
-                            thermo_every,
-                        });
-                    }
-                    out.push(Segment {
-                        stage: i,
-                        stop: Some(k),
-                        kind: SegmentKind::Record,
-                        delta,
-                        steps: record_steps,
-                        dump_every,
-                        burst,
-                        thermo_every,
-                    });
-                }
-            }
-            other => {
-                return Err(ctx.err(
-                    format!("{field}.kind"),
-                    format!("unknown stage kind {other:?}; use \"settle\", \"hold\" or \"ramp\""),
-                ))
-            }
-        }
+        Ok(Self {
+            index,
+            field,
+            thermo_every: s.thermo_every.unwrap_or(1000).max(1),
+            dump_every,
+            burst,
+        })
     }
-    Ok(out)
+}
+
+/// A settle or hold stage: one segment.
+fn single_segment(
+    ctx: &Ctx,
+    stage: &StageCommon,
+    s: &StageFile,
+    kind: SegmentKind,
+    dt: f64,
+) -> Result<Segment> {
+    let field = &stage.field;
+    if s.deltas.is_some() || s.from.is_some() || s.settle.is_some() || s.record.is_some() {
+        return Err(ctx.err(
+            field,
+            "ramp keys (deltas/from/to/step/settle/record) only belong to kind = \"ramp\"",
+        ));
+    }
+    let duration = s
+        .duration
+        .ok_or_else(|| ctx.err(format!("{field}.duration"), "missing"))?;
+    Ok(Segment {
+        stage: stage.index,
+        stop: None,
+        kind,
+        delta: ctx.finite(&format!("{field}.delta"), s.delta.unwrap_or(0.0))?,
+        steps: ctx.steps(&format!("{field}.duration"), duration, dt)?,
+        burst: stage.burst,
+        dump_every: if kind == SegmentKind::Settle {
+            0
+        } else {
+            stage.dump_every
+        },
+        thermo_every: stage.thermo_every,
+    })
+}
+
+/// A ramp stage: per stop a settle segment (unless `settle = 0`) and a
+/// record segment, appended to `out`.
+fn ramp_segments(
+    ctx: &Ctx,
+    stage: &StageCommon,
+    s: &StageFile,
+    dt: f64,
+    out: &mut Vec<Segment>,
+) -> Result<()> {
+    let field = &stage.field;
+    if s.duration.is_some() || s.delta.is_some() {
+        return Err(ctx.err(
+            field,
+            "a ramp has `settle` and `record` per stop, not `duration`/`delta`",
+        ));
+    }
+    let deltas = ramp_deltas(ctx, field, s)?;
+    let settle = s
+        .settle
+        .ok_or_else(|| ctx.err(format!("{field}.settle"), "missing"))?;
+    let record = s
+        .record
+        .ok_or_else(|| ctx.err(format!("{field}.record"), "missing"))?;
+    // settle = 0: record right after the step in δ (relaxation runs)
+    let settle_steps = if settle == 0.0 {
+        0
+    } else {
+        ctx.steps(&format!("{field}.settle"), settle, dt)?
+    };
+    let record_steps = ctx.steps(&format!("{field}.record"), record, dt)?;
+    for (k, &delta) in deltas.iter().enumerate() {
+        if settle_steps > 0 {
+            out.push(Segment {
+                stage: stage.index,
+                stop: Some(k),
+                kind: SegmentKind::Settle,
+                delta,
+                steps: settle_steps,
+                dump_every: 0,
+                burst: None,
+                thermo_every: stage.thermo_every,
+            });
+        }
+        out.push(Segment {
+            stage: stage.index,
+            stop: Some(k),
+            kind: SegmentKind::Record,
+            delta,
+            steps: record_steps,
+            dump_every: stage.dump_every,
+            burst: stage.burst,
+            thermo_every: stage.thermo_every,
+        });
+    }
+    Ok(())
 }
 
 /// Validate a parsed scene file. `path` is used in error messages.
-/// The type-1 atoms of a LAMMPS data file (`atom_style sphere`: `Atoms`
-/// lines `id type diameter density x y z`, `Velocities` lines
-/// `id vx vy vz wx wy wz`) in id order, as listed grains (mass from the
-/// scene's density, as for [[grains.list]]).
-pub fn read_data_grains(file: &Path) -> std::result::Result<Vec<GrainListFile>, String> {
-    let text = std::fs::read_to_string(file).map_err(|e| e.to_string())?;
-    let mut atoms: Vec<(u64, GrainListFile)> = Vec::new();
-    let mut vel: std::collections::HashMap<u64, [f64; 3]> = std::collections::HashMap::new();
-    let mut section = "";
-    for (n, line) in text.lines().enumerate().skip(1) {
-        let t = line.split('#').next().unwrap_or("").trim();
-        if t.is_empty() {
-            continue;
-        }
-        if t.chars().next().is_some_and(|c| c.is_ascii_alphabetic()) {
-            section = if t.starts_with("Atoms") {
-                "atoms"
-            } else if t.starts_with("Velocities") {
-                "velocities"
-            } else {
-                "other"
-            };
-            continue;
-        }
-        let v: Vec<&str> = t.split_whitespace().collect();
-        let num = |k: usize| -> std::result::Result<f64, String> {
-            v.get(k)
-                .and_then(|s| s.parse::<f64>().ok())
-                .ok_or_else(|| format!("line {}: column {} is not a number", n + 1, k + 1))
-        };
-        match section {
-            "atoms" => {
-                let id = num(0)? as u64;
-                if num(1)? != 1.0 {
-                    continue;
-                }
-                atoms.push((
-                    id,
-                    GrainListFile {
-                        x: num(4)?,
-                        y: num(5)?,
-                        diameter: Some(num(2)?),
-                        vx: 0.0,
-                        vy: 0.0,
-                        omega: 0.0,
-                    },
-                ));
-            }
-            "velocities" => {
-                vel.insert(num(0)? as u64, [num(1)?, num(2)?, num(6)?]);
-            }
-            _ => {}
-        }
-    }
-    if atoms.is_empty() {
-        return Err("no type-1 atoms in an `Atoms` section".into());
-    }
-    atoms.sort_by_key(|a| a.0);
-    Ok(atoms
-        .into_iter()
-        .map(|(id, mut g)| {
-            if let Some(&[vx, vy, w]) = vel.get(&id) {
-                (g.vx, g.vy, g.omega) = (vx, vy, w);
-            }
-            g
-        })
-        .collect())
-}
-
 pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
     let ctx = Ctx { file: path };
     let dt = ctx.positive("dt", raw.dt)?;
-    let lx = ctx.positive("box.lx", raw.domain.lx)?;
-    let ly = ctx.positive("box.ly", raw.domain.ly)?;
-    let ylo = ctx.finite("box.ylo", raw.domain.ylo)?;
-    let domain = Domain {
-        lx,
-        ylo,
-        yhi: ylo + ly,
-        periodic_y: raw.domain.periodic_y,
-    };
-    let inside_y = |field: &str, y: f64, r: f64| -> Result<()> {
-        if domain.periodic_y {
-            return Ok(());
-        }
-        if y - r < domain.ylo || y + r > domain.yhi {
-            Err(ctx.err(
-                field,
-                format!(
-                    "y = {y} with radius {r} leaves the box y ∈ [{}, {}]; move it or enlarge box.ly",
-                    domain.ylo, domain.yhi
-                ),
-            ))
-        } else {
-            Ok(())
-        }
-    };
-
+    let domain = domain(&ctx, &raw.domain)?;
     let p_ext = match raw.p_ext {
         Some(p) => Some(ctx.non_negative("p_ext", p)?),
         None => None,
@@ -523,262 +477,11 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
         Some(g) => Some(ctx.non_negative("gravity.g", g.g.unwrap_or(1.0))?),
         None => None,
     };
-
-    // Grain density: either given, or from the mass of a mean grain.
-    let g = raw.grains.clone();
-    let mean_d = match &g {
-        Some(g) => ctx.positive("grains.diameter", g.diameter.unwrap_or(1.0))?,
-        None => 1.0,
-    };
-    let density = match g.as_ref().map(|g| (g.density, g.mass)) {
-        Some((Some(_), Some(_))) => {
-            return Err(ctx.err("grains.mass", "give `density` or `mass`, not both"))
-        }
-        Some((Some(rho), None)) => ctx.positive("grains.density", rho)?,
-        Some((None, Some(m))) => {
-            ctx.positive("grains.mass", m)? / crate::math::grain_volume(mean_d / 2.0)
-        }
-        _ => 1.0 / crate::math::grain_volume(mean_d / 2.0),
-    };
-
-    // Walls.
-    let walls = match &raw.walls {
-        None => None,
-        Some(w) => {
-            if domain.periodic_y {
-                return Err(ctx.err("walls", "walls need a bounded y: remove box.periodic_y"));
-            }
-            let wc = match &w.contact {
-                Some(c) => contact_params(&ctx, "walls.contact", c)?,
-                None => contact,
-            };
-            if wc.model != ContactModel::LammpsHooke || contact.model != ContactModel::LammpsHooke {
-                return Err(ctx.err(
-                    "walls",
-                    "flat walls are implemented for the gran/hooke/history model only; with \
-                     model = \"liggghts-hooke\" use a rough plate instead",
-                ));
-            }
-            for (name, v) in [("walls.ylo", w.ylo), ("walls.yhi", w.yhi)] {
-                if let Some(y) = v {
-                    ctx.finite(name, y)?;
-                    if y < domain.ylo || y > domain.yhi {
-                        return Err(ctx.err(
-                            name,
-                            format!(
-                                "wall at {y} is outside the box [{}, {}]",
-                                domain.ylo, domain.yhi
-                            ),
-                        ));
-                    }
-                }
-            }
-            if w.ylo.is_none() && w.yhi.is_none() {
-                return Err(ctx.err("walls", "give ylo and/or yhi"));
-            }
-            if let (Some(a), Some(b)) = (w.ylo, w.yhi) {
-                if a >= b {
-                    return Err(ctx.err("walls.yhi", format!("yhi = {b} must exceed ylo = {a}")));
-                }
-            }
-            Some(Walls {
-                ylo: w.ylo,
-                yhi: w.yhi,
-                contact: wc,
-            })
-        }
-    };
-
-    // Plates.
-    let mut plates: Vec<Plate> = Vec::new();
-    if domain.periodic_y && !raw.plates.is_empty() {
-        return Err(ctx.err("plates", "plates need a bounded y: remove box.periodic_y"));
-    }
-    for (i, p) in raw.plates.iter().enumerate() {
-        let f = format!("plates[{i}]");
-        let diameter = ctx.positive(&format!("{f}.diameter"), p.diameter)?;
-        let spacing = ctx.positive(&format!("{f}.spacing"), p.spacing.unwrap_or(diameter))?;
-        let n = lx / spacing;
-        if n > MAX_GRAINS as f64 {
-            return Err(ctx.err(
-                format!("{f}.spacing"),
-                format!("lx / spacing = {n:e} plate grains exceed the limit of {MAX_GRAINS}; enlarge the spacing"),
-            ));
-        }
-        if (n - n.round()).abs() > 1e-9 * n.max(1.0) || n.round() < 1.0 {
-            return Err(ctx.err(
-                format!("{f}.spacing"),
-                format!("box.lx = {lx} must be a whole multiple of the spacing {spacing} (periodic chain)"),
-            ));
-        }
-        let radius = diameter / 2.0;
-        let y = ctx.finite(&format!("{f}.y"), p.y)?;
-        inside_y(&format!("{f}.y"), y, radius)?;
-        if plates.iter().any(|q| q.name == p.name) {
-            return Err(ctx.err(
-                format!("{f}.name"),
-                format!("duplicate plate name {:?}", p.name),
-            ));
-        }
-        for q in &plates {
-            if (q.y - y).abs() < q.radius + radius {
-                return Err(ctx.err(
-                    format!("{f}.y"),
-                    format!("plate {:?} overlaps plate {:?}: their centre lines are {} apart, less than the sum of radii {}", p.name, q.name, (q.y - y).abs(), q.radius + radius),
-                ));
-            }
-        }
-        let grain_mass = match p.grain_mass {
-            Some(m) => ctx.positive(&format!("{f}.grain_mass"), m)?,
-            None => density * crate::math::grain_volume(radius),
-        };
-        plates.push(Plate {
-            name: p.name.clone(),
-            y,
-            radius,
-            spacing,
-            count: n.round() as usize,
-            grain_mass,
-            drive: [
-                drive(&ctx, &format!("{f}.drive_x"), &p.drive_x, p_ext, lx)?,
-                drive(&ctx, &format!("{f}.drive_y"), &p.drive_y, p_ext, lx)?,
-            ],
-        });
-    }
-
-    // Default placement band: between the plates / walls, else the box.
-    let mut band = [domain.ylo, domain.yhi];
-    if let Some(w) = &walls {
-        if let Some(a) = w.ylo {
-            band[0] = band[0].max(a);
-        }
-        if let Some(b) = w.yhi {
-            band[1] = band[1].min(b);
-        }
-    }
-    // The lowest plate bounds the band from below and the highest from above;
-    // a single plate bounds the side of the box it sits in.
-    let mid = 0.5 * (domain.ylo + domain.yhi);
-    let lowest = plates.iter().min_by(|a, b| a.y.total_cmp(&b.y));
-    let highest = plates.iter().max_by(|a, b| a.y.total_cmp(&b.y));
-    if let Some(lo) = lowest.filter(|p| plates.len() >= 2 || p.y < mid) {
-        band[0] = band[0].max(lo.y + lo.radius);
-    }
-    if let Some(hi) = highest.filter(|p| plates.len() >= 2 || p.y >= mid) {
-        band[1] = band[1].min(hi.y - hi.radius);
-    }
-
-    let grains = match g {
-        None => GrainSet::Listed(Vec::new()),
-        Some(g) if !g.list.is_empty() || g.data.is_some() => {
-            if g.count.is_some() || g.packing.is_some() {
-                return Err(ctx.err(
-                    "grains.list",
-                    "give either `count`/`packing` (generated) or [[grains.list]] entries / \
-                     `grains.data`, not both",
-                ));
-            }
-            let from_data;
-            let entries = match &g.data {
-                Some(_) if !g.list.is_empty() => {
-                    return Err(ctx.err(
-                        "grains.data",
-                        "give either [[grains.list]] entries or `grains.data`, not both",
-                    ))
-                }
-                Some(d) => {
-                    let file = path.parent().unwrap_or(Path::new(".")).join(d);
-                    from_data = read_data_grains(&file)
-                        .map_err(|m| ctx.err("grains.data", format!("{}: {m}", file.display())))?;
-                    &from_data
-                }
-                None => &g.list,
-            };
-            let mut list = Vec::with_capacity(entries.len());
-            for (i, e) in entries.iter().enumerate() {
-                let f = format!("grains.list[{i}]");
-                let d = ctx.positive(&format!("{f}.diameter"), e.diameter.unwrap_or(mean_d))?;
-                let x = ctx.finite(&format!("{f}.x"), e.x)?;
-                let y = ctx.finite(&format!("{f}.y"), e.y)?;
-                if !(0.0..lx).contains(&x) {
-                    return Err(ctx.err(format!("{f}.x"), format!("x = {x} is outside [0, {lx})")));
-                }
-                inside_y(&format!("{f}.y"), y, 0.0)?;
-                list.push(GrainInit {
-                    x: [x, y],
-                    radius: d / 2.0,
-                    v: [
-                        ctx.finite(&format!("{f}.vx"), e.vx)?,
-                        ctx.finite(&format!("{f}.vy"), e.vy)?,
-                    ],
-                    omega: ctx.finite(&format!("{f}.omega"), e.omega)?,
-                });
-            }
-            GrainSet::Listed(list)
-        }
-        Some(g) => {
-            let width = ctx.non_negative("grains.width", g.width.unwrap_or(0.2))?;
-            if width >= 2.0 {
-                return Err(ctx.err(
-                    "grains.width",
-                    format!("Δr = {width} must be < 2 (diameters d(1 ± Δr/2) must stay positive)"),
-                ));
-            }
-            let region_y = match g.region_y {
-                Some([a, b]) => {
-                    inside_y("grains.region_y", a, 0.0)?;
-                    inside_y("grains.region_y", b, 0.0)?;
-                    [a, b]
-                }
-                None => band,
-            };
-            if region_y[1] - region_y[0] < mean_d * (1.0 + width / 2.0) {
-                return Err(ctx.err(
-                    "grains.region_y",
-                    format!(
-                        "placement band y ∈ [{}, {}] is thinner than one grain (d_max = {}); enlarge box.ly or move the plates",
-                        region_y[0],
-                        region_y[1],
-                        mean_d * (1.0 + width / 2.0)
-                    ),
-                ));
-            }
-            let mean_area =
-                std::f64::consts::PI / 4.0 * mean_d * mean_d * (1.0 + width * width / 12.0);
-            let count = match (g.count, g.packing) {
-                (Some(_), Some(_)) => {
-                    return Err(ctx.err("grains.packing", "give `count` or `packing`, not both"))
-                }
-                (Some(n), None) => n,
-                (None, Some(phi)) => {
-                    let phi = ctx.positive("grains.packing", phi)?;
-                    (phi * lx * (region_y[1] - region_y[0]) / mean_area).round() as usize
-                }
-                (None, None) => {
-                    return Err(ctx.err("grains", "give `count`, `packing` or [[grains.list]]"))
-                }
-            };
-            let placement = match g.placement.as_deref().unwrap_or("lattice") {
-                "lattice" => Placement::Lattice,
-                "random" => Placement::Random,
-                other => {
-                    return Err(ctx.err(
-                        "grains.placement",
-                        format!("unknown placement {other:?}; use \"lattice\" or \"random\""),
-                    ))
-                }
-            };
-            GrainSet::Generated {
-                count,
-                diameter: mean_d,
-                width,
-                placement,
-                region_y,
-                velocity: ctx.non_negative("grains.velocity", g.velocity.unwrap_or(0.0))?,
-            }
-        }
-    };
-
+    let (mean_d, density) = density(&ctx, raw.grains.as_ref())?;
+    let walls = walls(&ctx, raw.walls.as_ref(), &domain, contact)?;
+    let plates = plates(&ctx, &raw.plates, &domain, density, p_ext)?;
+    let band = placement_band(&domain, walls.as_ref(), &plates);
+    let grains = grains(&ctx, raw.grains.as_ref(), &domain, mean_d, band)?;
     let skin = ctx.positive("neighbor.skin", raw.neighbor.skin.unwrap_or(0.3 * mean_d))?;
     let segments = segments(&ctx, &raw.protocol, dt)?;
     let total_steps = segments.iter().fold(0u64, |a, s| a.saturating_add(s.steps));
@@ -808,29 +511,345 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
         segments,
         dump_contacts: raw.output.contacts.unwrap_or(true),
         p_ext,
-        contact_values: match raw.output.contact_values.as_deref() {
-            None | Some("applied") => ContactValues::Applied,
-            Some("single") => {
-                if contact.model != ContactModel::LammpsHooke {
-                    return Err(ctx.err(
-                        "output.contact_values",
-                        "\"single\" reproduces LAMMPS gran/hooke/history output; it needs the lammps-hooke model",
-                    ));
-                }
-                ContactValues::Single
-            }
-            Some(other) => {
-                return Err(ctx.err(
-                    "output.contact_values",
-                    format!("unknown value {other:?}; use \"applied\" or \"single\""),
-                ))
-            }
-        },
+        contact_values: contact_values(&ctx, raw.output.contact_values, &contact)?,
         skin,
     };
     check_combinations(&ctx, &scene)?;
     check_timestep(&ctx, &scene, raw.allow_large_dt)?;
     Ok(scene)
+}
+
+/// `[box]`.
+fn domain(ctx: &Ctx, b: &BoxFile) -> Result<Domain> {
+    let lx = ctx.positive("box.lx", b.lx)?;
+    let ly = ctx.positive("box.ly", b.ly)?;
+    let ylo = ctx.finite("box.ylo", b.ylo)?;
+    Ok(Domain {
+        lx,
+        ylo,
+        yhi: ylo + ly,
+        periodic_y: b.periodic_y,
+    })
+}
+
+/// The mean diameter and the grain density: either given, or from the mass
+/// of a mean grain.
+fn density(ctx: &Ctx, g: Option<&GrainsFile>) -> Result<(f64, f64)> {
+    let mean_d = match g {
+        Some(g) => ctx.positive("grains.diameter", g.diameter.unwrap_or(1.0))?,
+        None => 1.0,
+    };
+    let density = match g.map(|g| (g.density, g.mass)) {
+        Some((Some(_), Some(_))) => {
+            return Err(ctx.err("grains.mass", "give `density` or `mass`, not both"))
+        }
+        Some((Some(rho), None)) => ctx.positive("grains.density", rho)?,
+        Some((None, Some(m))) => {
+            ctx.positive("grains.mass", m)? / crate::math::grain_volume(mean_d / 2.0)
+        }
+        _ => 1.0 / crate::math::grain_volume(mean_d / 2.0),
+    };
+    Ok((mean_d, density))
+}
+
+/// `[walls]`.
+fn walls(
+    ctx: &Ctx,
+    w: Option<&WallsFile>,
+    domain: &Domain,
+    contact: ContactParams,
+) -> Result<Option<Walls>> {
+    let Some(w) = w else {
+        return Ok(None);
+    };
+    if domain.periodic_y {
+        return Err(ctx.err("walls", "walls need a bounded y: remove box.periodic_y"));
+    }
+    let wc = match &w.contact {
+        Some(c) => contact_params(ctx, "walls.contact", c)?,
+        None => contact,
+    };
+    if wc.model != ContactModel::LammpsHooke || contact.model != ContactModel::LammpsHooke {
+        return Err(ctx.err(
+            "walls",
+            "flat walls are implemented for the gran/hooke/history model only; with \
+             model = \"liggghts-hooke\" use a rough plate instead",
+        ));
+    }
+    for (name, v) in [("walls.ylo", w.ylo), ("walls.yhi", w.yhi)] {
+        if let Some(y) = v {
+            ctx.finite(name, y)?;
+            if y < domain.ylo || y > domain.yhi {
+                return Err(ctx.err(
+                    name,
+                    format!(
+                        "wall at {y} is outside the box [{}, {}]",
+                        domain.ylo, domain.yhi
+                    ),
+                ));
+            }
+        }
+    }
+    if w.ylo.is_none() && w.yhi.is_none() {
+        return Err(ctx.err("walls", "give ylo and/or yhi"));
+    }
+    if let (Some(a), Some(b)) = (w.ylo, w.yhi) {
+        if a >= b {
+            return Err(ctx.err("walls.yhi", format!("yhi = {b} must exceed ylo = {a}")));
+        }
+    }
+    Ok(Some(Walls {
+        ylo: w.ylo,
+        yhi: w.yhi,
+        contact: wc,
+    }))
+}
+
+/// `[[plates]]`, each checked against the ones before it.
+fn plates(
+    ctx: &Ctx,
+    raw: &[PlateFile],
+    domain: &Domain,
+    density: f64,
+    p_ext: Option<f64>,
+) -> Result<Vec<Plate>> {
+    if domain.periodic_y && !raw.is_empty() {
+        return Err(ctx.err("plates", "plates need a bounded y: remove box.periodic_y"));
+    }
+    let mut plates: Vec<Plate> = Vec::new();
+    for (i, p) in raw.iter().enumerate() {
+        let plate = plate(
+            ctx,
+            &format!("plates[{i}]"),
+            p,
+            domain,
+            density,
+            p_ext,
+            &plates,
+        )?;
+        plates.push(plate);
+    }
+    Ok(plates)
+}
+
+/// One plate `f` (= `plates[i]`); `earlier` are the plates validated before it.
+fn plate(
+    ctx: &Ctx,
+    f: &str,
+    p: &PlateFile,
+    domain: &Domain,
+    density: f64,
+    p_ext: Option<f64>,
+    earlier: &[Plate],
+) -> Result<Plate> {
+    let lx = domain.lx;
+    let diameter = ctx.positive(&format!("{f}.diameter"), p.diameter)?;
+    let spacing = ctx.positive(&format!("{f}.spacing"), p.spacing.unwrap_or(diameter))?;
+    let n = lx / spacing;
+    if n > MAX_GRAINS as f64 {
+        return Err(ctx.err(
+            format!("{f}.spacing"),
+            format!("lx / spacing = {n:e} plate grains exceed the limit of {MAX_GRAINS}; enlarge the spacing"),
+        ));
+    }
+    if (n - n.round()).abs() > 1e-9 * n.max(1.0) || n.round() < 1.0 {
+        return Err(ctx.err(
+            format!("{f}.spacing"),
+            format!(
+                "box.lx = {lx} must be a whole multiple of the spacing {spacing} (periodic chain)"
+            ),
+        ));
+    }
+    let radius = diameter / 2.0;
+    let y = ctx.finite(&format!("{f}.y"), p.y)?;
+    ctx.inside_y(domain, &format!("{f}.y"), y, radius)?;
+    if earlier.iter().any(|q| q.name == p.name) {
+        return Err(ctx.err(
+            format!("{f}.name"),
+            format!("duplicate plate name {:?}", p.name),
+        ));
+    }
+    for q in earlier {
+        if (q.y - y).abs() < q.radius + radius {
+            return Err(ctx.err(
+                format!("{f}.y"),
+                format!("plate {:?} overlaps plate {:?}: their centre lines are {} apart, less than the sum of radii {}", p.name, q.name, (q.y - y).abs(), q.radius + radius),
+            ));
+        }
+    }
+    let grain_mass = match p.grain_mass {
+        Some(m) => ctx.positive(&format!("{f}.grain_mass"), m)?,
+        None => density * crate::math::grain_volume(radius),
+    };
+    Ok(Plate {
+        name: p.name.clone(),
+        y,
+        radius,
+        spacing,
+        count: n.round() as usize,
+        grain_mass,
+        drive: [
+            drive(ctx, &format!("{f}.drive_x"), &p.drive_x, p_ext, lx)?,
+            drive(ctx, &format!("{f}.drive_y"), &p.drive_y, p_ext, lx)?,
+        ],
+    })
+}
+
+/// The default placement band of generated grains: between the plates /
+/// walls, else the box. The lowest plate bounds the band from below and the
+/// highest from above; a single plate bounds the side of the box it sits in.
+fn placement_band(domain: &Domain, walls: Option<&Walls>, plates: &[Plate]) -> [f64; 2] {
+    let mut band = [domain.ylo, domain.yhi];
+    if let Some(w) = walls {
+        if let Some(a) = w.ylo {
+            band[0] = band[0].max(a);
+        }
+        if let Some(b) = w.yhi {
+            band[1] = band[1].min(b);
+        }
+    }
+    let mid = 0.5 * (domain.ylo + domain.yhi);
+    let lowest = plates.iter().min_by(|a, b| a.y.total_cmp(&b.y));
+    let highest = plates.iter().max_by(|a, b| a.y.total_cmp(&b.y));
+    if let Some(lo) = lowest.filter(|p| plates.len() >= 2 || p.y < mid) {
+        band[0] = band[0].max(lo.y + lo.radius);
+    }
+    if let Some(hi) = highest.filter(|p| plates.len() >= 2 || p.y >= mid) {
+        band[1] = band[1].min(hi.y - hi.radius);
+    }
+    band
+}
+
+/// `[grains]`: listed (`[[grains.list]]` or `grains.data`) or generated.
+fn grains(
+    ctx: &Ctx,
+    g: Option<&GrainsFile>,
+    domain: &Domain,
+    mean_d: f64,
+    band: [f64; 2],
+) -> Result<GrainSet> {
+    match g {
+        None => Ok(GrainSet::Listed(Vec::new())),
+        Some(g) if !g.list.is_empty() || g.data.is_some() => listed_grains(ctx, g, domain, mean_d),
+        Some(g) => generated_grains(ctx, g, domain, mean_d, band),
+    }
+}
+
+fn listed_grains(ctx: &Ctx, g: &GrainsFile, domain: &Domain, mean_d: f64) -> Result<GrainSet> {
+    if g.count.is_some() || g.packing.is_some() {
+        return Err(ctx.err(
+            "grains.list",
+            "give either `count`/`packing` (generated) or [[grains.list]] entries / \
+             `grains.data`, not both",
+        ));
+    }
+    let from_data;
+    let entries = match &g.data {
+        Some(_) if !g.list.is_empty() => {
+            return Err(ctx.err(
+                "grains.data",
+                "give either [[grains.list]] entries or `grains.data`, not both",
+            ))
+        }
+        Some(d) => {
+            let file = ctx.file.parent().unwrap_or(Path::new(".")).join(d);
+            from_data = crate::reference::datafile::read_grains(&file)
+                .map_err(|m| ctx.err("grains.data", format!("{}: {m}", file.display())))?;
+            &from_data
+        }
+        None => &g.list,
+    };
+    let lx = domain.lx;
+    let mut list = Vec::with_capacity(entries.len());
+    for (i, e) in entries.iter().enumerate() {
+        let f = format!("grains.list[{i}]");
+        let d = ctx.positive(&format!("{f}.diameter"), e.diameter.unwrap_or(mean_d))?;
+        let x = ctx.finite(&format!("{f}.x"), e.x)?;
+        let y = ctx.finite(&format!("{f}.y"), e.y)?;
+        if !(0.0..lx).contains(&x) {
+            return Err(ctx.err(format!("{f}.x"), format!("x = {x} is outside [0, {lx})")));
+        }
+        ctx.inside_y(domain, &format!("{f}.y"), y, 0.0)?;
+        list.push(GrainInit {
+            x: [x, y],
+            radius: d / 2.0,
+            v: [
+                ctx.finite(&format!("{f}.vx"), e.vx)?,
+                ctx.finite(&format!("{f}.vy"), e.vy)?,
+            ],
+            omega: ctx.finite(&format!("{f}.omega"), e.omega)?,
+        });
+    }
+    Ok(GrainSet::Listed(list))
+}
+
+fn generated_grains(
+    ctx: &Ctx,
+    g: &GrainsFile,
+    domain: &Domain,
+    mean_d: f64,
+    band: [f64; 2],
+) -> Result<GrainSet> {
+    let width = ctx.non_negative("grains.width", g.width.unwrap_or(0.2))?;
+    if width >= 2.0 {
+        return Err(ctx.err(
+            "grains.width",
+            format!("Δr = {width} must be < 2 (diameters d(1 ± Δr/2) must stay positive)"),
+        ));
+    }
+    let region_y = match g.region_y {
+        Some([a, b]) => {
+            ctx.inside_y(domain, "grains.region_y", a, 0.0)?;
+            ctx.inside_y(domain, "grains.region_y", b, 0.0)?;
+            [a, b]
+        }
+        None => band,
+    };
+    let d_max = mean_d * (1.0 + width / 2.0);
+    if region_y[1] - region_y[0] < d_max {
+        return Err(ctx.err(
+            "grains.region_y",
+            format!(
+                "placement band y ∈ [{}, {}] is thinner than one grain (d_max = {d_max}); enlarge box.ly or move the plates",
+                region_y[0], region_y[1],
+            ),
+        ));
+    }
+    let mean_area = std::f64::consts::PI / 4.0 * mean_d * mean_d * (1.0 + width * width / 12.0);
+    let count = match (g.count, g.packing) {
+        (Some(_), Some(_)) => {
+            return Err(ctx.err("grains.packing", "give `count` or `packing`, not both"))
+        }
+        (Some(n), None) => n,
+        (None, Some(phi)) => {
+            let phi = ctx.positive("grains.packing", phi)?;
+            (phi * domain.lx * (region_y[1] - region_y[0]) / mean_area).round() as usize
+        }
+        (None, None) => return Err(ctx.err("grains", "give `count`, `packing` or [[grains.list]]")),
+    };
+    Ok(GrainSet::Generated {
+        count,
+        diameter: mean_d,
+        width,
+        placement: g.placement.unwrap_or(Placement::Lattice),
+        region_y,
+        velocity: ctx.non_negative("grains.velocity", g.velocity.unwrap_or(0.0))?,
+    })
+}
+
+/// `output.contact_values`: "single" reproduces the LAMMPS law's output.
+fn contact_values(
+    ctx: &Ctx,
+    v: Option<ContactValues>,
+    contact: &ContactParams,
+) -> Result<ContactValues> {
+    match v.unwrap_or(ContactValues::Applied) {
+        ContactValues::Single if contact.model != ContactModel::LammpsHooke => Err(ctx.err(
+            "output.contact_values",
+            "\"single\" reproduces LAMMPS gran/hooke/history output; it needs the lammps-hooke model",
+        )),
+        v => Ok(v),
+    }
 }
 
 /// Refuse a time step above t/10 of the fastest contact time scale (issue 8):
@@ -924,8 +943,19 @@ fn check_timestep(ctx: &Ctx, scene: &Scene, allow: bool) -> Result<()> {
 /// of engine state, the size of the project's machines.
 pub const MAX_GRAINS: usize = 50_000_000;
 
-/// Refuse combinations that are undefined or cannot run (issue 8).
+/// Refuse combinations that are undefined or cannot run.
 fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
+    check_grain_limit(ctx, scene)?;
+    check_minimum_image(ctx, scene)?;
+    check_gravity(ctx, scene)?;
+    if let GrainSet::Listed(list) = &scene.grains {
+        check_listed_overlaps(ctx, scene, list)?;
+    }
+    Ok(())
+}
+
+/// At most [`MAX_GRAINS`] grains, flowing and plate.
+fn check_grain_limit(ctx: &Ctx, scene: &Scene) -> Result<()> {
     let n = scene
         .plates
         .iter()
@@ -940,7 +970,11 @@ fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
             ),
         ));
     }
-    // Minimum image: a pair must see only one image of its partner.
+    Ok(())
+}
+
+/// Minimum image: a pair must see only one image of its partner.
+fn check_minimum_image(ctx: &Ctx, scene: &Scene) -> Result<()> {
     let (_, rmax_free) = scene.radius_range();
     let rmax = scene.plates.iter().map(|p| p.radius).fold(
         if scene.grain_count() > 0 {
@@ -975,6 +1009,12 @@ fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
             ),
         ));
     }
+    Ok(())
+}
+
+/// Gravity needs a support: a bounded y with a floor wall or a plate below
+/// the grains.
+fn check_gravity(ctx: &Ctx, scene: &Scene) -> Result<()> {
     if let Some(g) = scene.gravity.filter(|&g| g > 0.0) {
         if scene.domain.periodic_y && scene.grain_count() > 0 {
             return Err(ctx.err(
@@ -999,60 +1039,62 @@ fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
             ));
         }
     }
-    // Listed grains: no initial overlap beyond the run's instability limit
-    // (pairs from the engine's cell list with zero skin: O(n)).
-    if let GrainSet::Listed(list) = &scene.grains {
-        let geo = crate::engine::neighbor::Periodic::new(&scene.domain);
-        let lim = crate::monitor::OVERLAP_LIMIT;
-        let mut grains = crate::engine::Grains::default();
-        for e in list {
-            let x = crate::math::vector(e.x[0], e.x[1]);
-            grains.push(
-                crate::engine::Group::Free,
-                x,
-                crate::math::Vector::zeros(),
-                0.0,
-                e.radius,
-                1.0,
-            );
+    Ok(())
+}
+
+/// Listed grains: no initial overlap beyond the run's instability limit
+/// (pairs from the engine's cell list with zero skin: O(n)).
+fn check_listed_overlaps(ctx: &Ctx, scene: &Scene, list: &[GrainInit]) -> Result<()> {
+    let geo = crate::engine::neighbor::Periodic::new(&scene.domain);
+    let lim = crate::monitor::OVERLAP_LIMIT;
+    let mut grains = crate::engine::Grains::default();
+    for e in list {
+        let x = crate::math::vector(e.x[0], e.x[1]);
+        grains.push(
+            crate::engine::Group::Free,
+            x,
+            crate::math::Vector::zeros(),
+            0.0,
+            e.radius,
+            1.0,
+        );
+    }
+    let mut pairs = Vec::new();
+    crate::engine::neighbor::build_pairs(&grains, &geo, 0.0, &mut pairs);
+    for (i, j) in pairs {
+        let (i, j) = (i as usize, j as usize);
+        let (ri, rj) = (list[i].radius, list[j].radius);
+        let d = geo.delta(&grains.x[i], &grains.x[j]).norm();
+        let overlap = ri + rj - d;
+        if overlap > lim * ri.min(rj) {
+            return Err(ctx.err(
+                format!("grains.list[{j}]"),
+                format!(
+                    "overlaps grains.list[{i}] by {overlap:.4} = {:.2} of the smaller radius \
+                     (centres {d:.4} apart); more than {lim} r is refused (a run stops \
+                     there as unstable); move the grains apart",
+                    overlap / ri.min(rj)
+                ),
+            ));
         }
-        let mut pairs = Vec::new();
-        crate::engine::neighbor::build_pairs(&grains, &geo, 0.0, &mut pairs);
-        for (i, j) in pairs {
-            let (i, j) = (i as usize, j as usize);
-            let (ri, rj) = (list[i].radius, list[j].radius);
-            let d = geo.delta(&grains.x[i], &grains.x[j]).norm();
-            let overlap = ri + rj - d;
-            if overlap > lim * ri.min(rj) {
+    }
+    for (i, (e, pos)) in list.iter().zip(&grains.x).enumerate() {
+        for p in &scene.plates {
+            let dy = (pos.y - p.y).abs();
+            // nearest plate grain along x (centres at (k + 1/2) spacing)
+            let u = (pos.x / p.spacing - 0.5).rem_euclid(1.0);
+            let dx = u.min(1.0 - u) * p.spacing;
+            let d = (dx * dx + dy * dy).sqrt();
+            let overlap = e.radius + p.radius - d;
+            if overlap > lim * e.radius.min(p.radius) {
                 return Err(ctx.err(
-                    format!("grains.list[{j}]"),
+                    format!("grains.list[{i}]"),
                     format!(
-                        "overlaps grains.list[{i}] by {overlap:.4} = {:.2} of the smaller radius \
-                         (centres {d:.4} apart); more than {lim} r is refused (a run stops \
-                         there as unstable); move the grains apart",
-                        overlap / ri.min(rj)
+                        "overlaps plate {:?} by {overlap:.4} (more than {lim} of the smaller \
+                         radius); move the grain or the plate",
+                        p.name
                     ),
                 ));
-            }
-        }
-        for (i, (e, pos)) in list.iter().zip(&grains.x).enumerate() {
-            for p in &scene.plates {
-                let dy = (pos.y - p.y).abs();
-                // nearest plate grain along x (centres at (k + 1/2) spacing)
-                let u = (pos.x / p.spacing - 0.5).rem_euclid(1.0);
-                let dx = u.min(1.0 - u) * p.spacing;
-                let d = (dx * dx + dy * dy).sqrt();
-                let overlap = e.radius + p.radius - d;
-                if overlap > lim * e.radius.min(p.radius) {
-                    return Err(ctx.err(
-                        format!("grains.list[{i}]"),
-                        format!(
-                            "overlaps plate {:?} by {overlap:.4} (more than {lim} of the smaller \
-                             radius); move the grain or the plate",
-                            p.name
-                        ),
-                    ));
-                }
             }
         }
     }
