@@ -186,6 +186,36 @@ fn prepare_out(out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Refuse a fresh run into a directory holding an interrupted run (a
+/// checkpoint or `.partial` outputs): starting would delete what `--resume`
+/// or `salvage` can still continue or keep. The CLI asks this unless
+/// `--force`; [`run_scene`] itself overwrites (the validation suite reruns
+/// killed runs afresh).
+pub fn refuse_interrupted(out: &Path) -> Result<()> {
+    let checkpoint = checkpoint::path_in(out);
+    let partial = ["grains.dump", "contacts.dump", "frames.idx", "thermo.txt"]
+        .iter()
+        .map(|n| out.join(format!("{n}.partial")))
+        .find(|p| p.exists());
+    let (file, how) = if checkpoint.exists() {
+        (
+            checkpoint,
+            "continue it with `granflow run SCENE --out DIR --resume`",
+        )
+    } else if let Some(p) = partial {
+        (p, "keep its complete frames with `granflow salvage DIR`")
+    } else {
+        return Ok(());
+    };
+    Err(Error::Checkpoint {
+        file,
+        message: format!(
+            "{} holds an interrupted run; {how}, or pass --force to overwrite it",
+            out.display()
+        ),
+    })
+}
+
 /// The open output files of a run.
 struct Outputs {
     dumps: DumpWriter,
@@ -198,8 +228,10 @@ pub fn run_scene_with(
     opts: &RunOptions,
     observer: &mut dyn FrameObserver,
 ) -> Result<RunSummary> {
-    prepare_out(&opts.out)?;
+    // everything that can refuse the scene runs before the directory is made
+    crate::scene::derived::check_memory(scene)?;
     let mut sys = System::new(scene)?;
+    prepare_out(&opts.out)?;
     let mut monitor = Monitor::new(scene);
     let hash = checkpoint::scene_hash(scene);
     // with a second core, the frames of a system that steps on one thread

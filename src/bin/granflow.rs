@@ -1,6 +1,7 @@
 //! The `granflow` command line.
 
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -18,8 +19,11 @@ use granflow::scene::{derived, Scene};
 )]
 struct Cli {
     /// Threads (default: all cores): the engine's parallel passes, and the dump writer of a system that steps on one. Output is identical for any count.
-    #[arg(long, global = true)]
+    #[arg(long, global = true, value_parser = positive::<usize>, allow_hyphen_values = true, value_name = "N")]
     threads: Option<usize>,
+    /// Test hook: panic before the command runs (a real panic keeps its backtrace).
+    #[arg(long, global = true, hide = true)]
+    panic_for_test: bool,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -34,7 +38,7 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
         /// Stop after N protocol steps (output stays complete, with a final frame).
-        #[arg(long)]
+        #[arg(long, value_parser = positive::<u64>, allow_hyphen_values = true, value_name = "N")]
         steps: Option<u64>,
         /// No progress bar.
         #[arg(long)]
@@ -46,11 +50,15 @@ enum Cmd {
         #[arg(long)]
         no_dumps: bool,
         /// Write DIR/checkpoint.json every N steps (global steps that are multiples of N).
-        #[arg(long, value_name = "N")]
+        #[arg(long, value_parser = positive::<u64>, allow_hyphen_values = true, value_name = "N")]
         checkpoint_every: Option<u64>,
         /// Continue the interrupted run in DIR from its checkpoint (byte-identical output).
         #[arg(long)]
         resume: bool,
+        /// Start afresh in a directory that holds an interrupted run (its
+        /// checkpoint and partial files are overwritten).
+        #[arg(long, conflicts_with = "resume")]
+        force: bool,
         /// Test hook: abort the process right after step N (simulates a crash).
         #[arg(long, hide = true, value_name = "N")]
         abort_at_step: Option<u64>,
@@ -110,8 +118,48 @@ enum Cmd {
     },
 }
 
-fn main() -> Result<()> {
+/// A positive integer option (`--steps`, `--threads`, ...), with a message
+/// that says so for `-1` or `0` (clap would suggest `-- -1`).
+fn positive<T: std::str::FromStr + PartialOrd + Default>(s: &str) -> Result<T, String> {
+    match s.parse::<T>() {
+        Ok(v) if v > T::default() => Ok(v),
+        _ => Err(format!("must be a positive integer, got `{s}`")),
+    }
+}
+
+/// A user error prints its message and cause chain only, whatever
+/// RUST_BACKTRACE says (anyhow would append a captured backtrace); a panic
+/// keeps the standard hook and its backtrace.
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            let top = e.to_string();
+            eprintln!("Error: {top}");
+            // a cause whose text the message already holds (an I/O error
+            // wrapped with its file) is not repeated
+            let causes: Vec<String> = e
+                .chain()
+                .skip(1)
+                .map(|c| c.to_string())
+                .filter(|c| !top.contains(c.as_str()))
+                .collect();
+            if !causes.is_empty() {
+                eprintln!("\nCaused by:");
+                for c in causes {
+                    eprintln!("    {c}");
+                }
+            }
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> Result<()> {
     let cli = Cli::parse();
+    if cli.panic_for_test {
+        panic!("test panic requested by --panic-for-test");
+    }
     let mut pool = rayon::ThreadPoolBuilder::new();
     if let Some(n) = cli.threads {
         pool = pool.num_threads(n);
@@ -134,17 +182,18 @@ fn command(cli: Cli) -> Result<()> {
             no_dumps,
             checkpoint_every,
             resume,
+            force,
             abort_at_step,
         } => {
             let sc = Scene::load(&scene)?;
+            if !resume && !force {
+                granflow::run::refuse_interrupted(&out)?;
+            }
             if measure && resume {
                 anyhow::bail!(
                     "--measure with --resume: the in-memory measurement would miss the frames \
                      written before the checkpoint; measure a fresh run (drop --resume)"
                 );
-            }
-            if checkpoint_every == Some(0) {
-                anyhow::bail!("--checkpoint-every 0: give a positive number of steps");
             }
             for w in derived::timestep_warnings(&sc) {
                 eprintln!("warning: {w}");
@@ -189,9 +238,11 @@ fn command(cli: Cli) -> Result<()> {
             println!("output in {}", out.display());
         }
         Cmd::Measure { dir, scene, out } => {
+            granflow::measure::files::require_dumps(&dir)?;
             let path = scene.unwrap_or_else(|| dir.join("scene.toml"));
             let sc = Scene::load(&path)
                 .with_context(|| format!("no scene for {}: pass --scene SCENE", dir.display()))?;
+            granflow::measure::files::check_recorded(&sc, &dir)?;
             let rows = granflow::measure::files::measure_dir(&sc, &dir)?;
             print!("{}", granflow::measure::pipeline::table(&rows));
             let out = out.unwrap_or_else(|| dir.join("stops.json"));
@@ -201,6 +252,9 @@ fn command(cli: Cli) -> Result<()> {
         }
         Cmd::Check { scene } => {
             let sc = Scene::load(&scene)?;
+            // what `run` refuses before its first step: memory, then placement
+            derived::check_memory(&sc)?;
+            granflow::engine::System::new(&sc)?;
             println!("scene {} ({}): valid", sc.name, scene.display());
             println!(
                 "grains: {} flowing + {} plate = {}",

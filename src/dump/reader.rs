@@ -84,6 +84,7 @@ pub struct DumpReader<R> {
     line: String,
     aliases: Vec<(String, String)>,
     done: bool,
+    finite: bool,
 }
 
 impl DumpReader<BufReader<File>> {
@@ -104,7 +105,16 @@ impl<R: BufRead> DumpReader<R> {
             line: String::new(),
             aliases: default_aliases(),
             done: false,
+            finite: false,
         }
+    }
+
+    /// Refuse NaN and infinite values (an error naming line and column).
+    /// Off by default: the output check of a reference run reads dumps to
+    /// find and report them (`reference::check`).
+    pub fn finite_only(mut self) -> Self {
+        self.finite = true;
+        self
     }
 
     /// Replace the alias table (header name → native name).
@@ -261,9 +271,26 @@ impl<R: BufRead> DumpReader<R> {
                     "truncated: frame at step {step} has {r} of {rows} rows"
                 )));
             }
+            if self.line.starts_with("ITEM:") {
+                return Err(self.err(format!(
+                    "frame at step {step} (line {line}) has {r} rows, fewer than the {rows} its \
+                     header announces: `{}` starts the next item",
+                    shorten(&self.line)
+                )));
+            }
             let before = values.len();
             for tok in self.line.split_ascii_whitespace() {
                 match tok.parse::<f64>() {
+                    Ok(x) if self.finite && !x.is_finite() => {
+                        let c = values.len() - before;
+                        let name = columns.get(c).map_or("?", |s| s.as_str());
+                        return Err(self.err(format!(
+                            "non-finite value `{}` in column {} (`{name}`) of the frame at step \
+                             {step}: the run that wrote it was unstable; measure only finite output",
+                            shorten(tok),
+                            c + 1
+                        )));
+                    }
                     Ok(x) => values.push(x),
                     Err(_) => {
                         let c = values.len() - before;

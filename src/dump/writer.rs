@@ -32,9 +32,58 @@ fn partial_name(path: &Path) -> PathBuf {
     PathBuf::from(tmp)
 }
 
+/// Refuse a target path that exists and is not a regular file: renaming
+/// over it would replace a device node, a symlink or a directory entry.
+pub fn refuse_non_regular(path: &Path) -> Result<()> {
+    let Ok(meta) = std::fs::symlink_metadata(path) else {
+        return Ok(());
+    };
+    let t = meta.file_type();
+    if t.is_file() {
+        return Ok(());
+    }
+    let what = file_kind(&t);
+    Err(Error::io(
+        path,
+        std::io::Error::other(format!(
+            "exists and is {what}, not a regular file; refusing to replace it: remove it \
+             first or choose another path"
+        )),
+    ))
+}
+
+/// What a non-regular directory entry is, for messages.
+fn file_kind(t: &std::fs::FileType) -> &'static str {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_char_device() {
+            return "a character device";
+        }
+        if t.is_block_device() {
+            return "a block device";
+        }
+        if t.is_fifo() {
+            return "a named pipe";
+        }
+        if t.is_socket() {
+            return "a socket";
+        }
+    }
+    if t.is_symlink() {
+        "a symbolic link"
+    } else if t.is_dir() {
+        "a directory"
+    } else {
+        "not a regular file"
+    }
+}
+
 impl AtomicFile {
-    /// Create the temporary file.
+    /// Create the temporary file; refused when `path` exists and is not a
+    /// regular file ([`refuse_non_regular`]).
     pub fn create(path: &Path) -> Result<Self> {
+        refuse_non_regular(path)?;
         let tmp = partial_name(path);
         let f = File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
         Ok(Self {

@@ -17,6 +17,7 @@ use crate::scene::Scene;
 /// sphere`: id type diameter density x y z; masses reproduced with
 /// `density` = m / (4π/3 r³), LAMMPS' sphere convention).
 pub fn write_data_file(scene: &Scene, path: &Path) -> Result<()> {
+    crate::scene::derived::check_memory(scene)?;
     let sys = System::new(scene)?;
     let g = &sys.grains;
     let d = &scene.domain;

@@ -230,7 +230,16 @@ pub fn generate(scene: &Scene, engine: Engine, source: &str) -> Result<(String, 
 
 /// Write `in.deck` and `data.grains` for a scene into `dir` (created).
 pub fn write_deck(scene: &Scene, engine: Engine, dir: &Path, source: &str) -> Result<DeckFiles> {
+    crate::scene::derived::check_memory(scene)?;
     let (deck, data) = generate(scene, engine, source)?;
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::io(
+            dir,
+            std::io::Error::other(
+                "exists and is not a directory; hint: give --out a directory path (created if missing)",
+            ),
+        ));
+    }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let deck_path = dir.join(DECK_FILE);
     let data_path = dir.join(DATA_FILE);

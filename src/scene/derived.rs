@@ -184,3 +184,75 @@ pub fn memory_estimate_for(n: usize) -> usize {
     let per_pair = 8 * 8; // indices, shear (2), start step, outputs
     n.saturating_mul(per_grain + 4 * per_pair)
 }
+
+/// Bytes this process may still allocate, from what the machine says: the
+/// kernel's `MemAvailable` (/proc/meminfo), the cgroup's limit less its use
+/// (v2 `memory.max`, v1 `memory.limit_in_bytes`) and the address-space limit
+/// (`ulimit -v`) less the process' virtual size; the smallest of them. None
+/// where none can be read (not Linux).
+pub fn available_memory() -> Option<u64> {
+    let read = |p: &str| std::fs::read_to_string(p).ok();
+    let num = |s: &str| s.trim().parse::<u64>().ok();
+    let field_kib = |text: &str, key: &str| {
+        text.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(num)
+            .map(|k| k.saturating_mul(1024))
+    };
+    let mut limits = Vec::new();
+    if let Some(t) = read("/proc/meminfo") {
+        limits.extend(field_kib(&t, "MemAvailable:"));
+    }
+    for (max, used) in [
+        ("/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory.current"),
+        (
+            "/sys/fs/cgroup/memory/memory.limit_in_bytes",
+            "/sys/fs/cgroup/memory/memory.usage_in_bytes",
+        ),
+    ] {
+        if let (Some(m), Some(u)) = (
+            read(max).as_deref().and_then(num),
+            read(used).as_deref().and_then(num),
+        ) {
+            limits.push(m.saturating_sub(u));
+        }
+    }
+    let address_limit = read("/proc/self/limits").and_then(|t| {
+        t.lines()
+            .find(|l| l.starts_with("Max address space"))
+            .and_then(|l| l.split_whitespace().nth(3))
+            .and_then(num)
+    });
+    if let Some(limit) = address_limit {
+        let size = read("/proc/self/status").and_then(|t| field_kib(&t, "VmSize:"));
+        limits.push(limit.saturating_sub(size.unwrap_or(0)));
+    }
+    limits.into_iter().min()
+}
+
+/// Refuse a scene whose engine state ([`memory_estimate`]) exceeds the
+/// memory this process may still allocate ([`available_memory`]): the
+/// allocation would abort the process, or swap.
+pub fn check_memory(scene: &Scene) -> crate::error::Result<()> {
+    let need = memory_estimate(scene) as u64;
+    let Some(have) = available_memory() else {
+        return Ok(());
+    };
+    if need <= have {
+        return Ok(());
+    }
+    let mib = |b: u64| b as f64 / (1u64 << 20) as f64;
+    Err(crate::error::Error::SceneInvalid {
+        file: scene.source.clone(),
+        field: "grains.count".into(),
+        message: format!(
+            "{} grains (flowing + plate) need ≈ {:.0} MiB of engine state, more than the {:.0} MiB \
+             this process may allocate (the least of MemAvailable, the cgroup's memory limit and \
+             ulimit -v); lower grains.count / packing, or run where more memory is free",
+            scene.total_grains(),
+            mib(need),
+            mib(have)
+        ),
+    })
+}

@@ -242,8 +242,10 @@ pub enum DriveFile {
         #[serde(default)]
         shear: f64,
     },
-    /// Held at rest (`fix setforce 0`).
-    Fixed,
+    /// Held at rest (`fix setforce 0`). A struct variant without fields, so
+    /// that a key beside `mode` is refused as unknown (a unit variant of an
+    /// internally tagged enum would ignore it).
+    Fixed {},
     /// Prescribed velocity (`fix move linear`).
     Velocity {
         /// The velocity component.

@@ -43,8 +43,12 @@ fn resolve(text: &str, path: &Path, depth: usize) -> Result<(toml::Value, Vec<Pa
         ));
     }
     let parent_path = path.parent().unwrap_or(Path::new(".")).join(&parent);
-    let parent_text =
-        std::fs::read_to_string(&parent_path).map_err(|e| Error::io(&parent_path, e))?;
+    let parent_text = std::fs::read_to_string(&parent_path).map_err(|e| {
+        parse_err(format!(
+            "`extends = {parent:?}`: cannot read {} ({e}); the path is relative to this file",
+            parent_path.display()
+        ))
+    })?;
     let (mut base, mut chain) = resolve(&parent_text, &parent_path, depth + 1)?;
     merge(&mut base, value);
     chain.insert(0, path.to_path_buf());

@@ -75,7 +75,7 @@ impl Ctx<'_> {
             ));
         }
         if n > 1e15 {
-            return Err(self.err(field, format!("duration {d} is {n} steps: too long")));
+            return Err(self.err(field, format!("duration {d} is {n:.3e} steps of dt = {dt:e}: too long (at most 1e15); raise dt or shorten the stage")));
         }
         Ok(n as u64)
     }
@@ -239,7 +239,7 @@ fn drive(ctx: &Ctx, field: &str, d: &DriveFile, p_ext: Option<f64>, lx: f64) -> 
                 per_delta: ctx.finite(&format!("{field}.per_delta"), per_delta)? + shear * load,
             }
         }
-        DriveFile::Fixed => Drive::Fixed,
+        DriveFile::Fixed {} => Drive::Fixed,
         DriveFile::Velocity { value } => {
             Drive::Velocity(ctx.finite(&format!("{field}.value"), value)?)
         }
@@ -769,7 +769,15 @@ fn listed_grains(ctx: &Ctx, g: &GrainsFile, domain: &Domain, mean_d: f64) -> Res
         if !(0.0..lx).contains(&x) {
             return Err(ctx.err(format!("{f}.x"), format!("x = {x} is outside [0, {lx})")));
         }
-        ctx.inside_y(domain, &format!("{f}.y"), y, 0.0)?;
+        if !domain.periodic_y && !(domain.ylo..=domain.yhi).contains(&y) {
+            return Err(ctx.err(
+                format!("{f}.y"),
+                format!(
+                    "the centre y = {y} is outside the box y ∈ [{}, {}]; move the grain or enlarge box.ly",
+                    domain.ylo, domain.yhi
+                ),
+            ));
+        }
         list.push(GrainInit {
             x: [x, y],
             radius: d / 2.0,
@@ -949,7 +957,53 @@ fn check_combinations(ctx: &Ctx, scene: &Scene) -> Result<()> {
     check_minimum_image(ctx, scene)?;
     check_gravity(ctx, scene)?;
     if let GrainSet::Listed(list) = &scene.grains {
+        check_listed_bounds(ctx, scene, list)?;
         check_listed_overlaps(ctx, scene, list)?;
+    }
+    Ok(())
+}
+
+/// Listed grains: the whole disc inside a bounded box, and no deeper in a
+/// wall than the run's instability limit (a side with a wall is judged by
+/// the wall: grains settled on it overlap it slightly).
+fn check_listed_bounds(ctx: &Ctx, scene: &Scene, list: &[GrainInit]) -> Result<()> {
+    let d = &scene.domain;
+    if d.periodic_y {
+        return Ok(());
+    }
+    let lim = crate::monitor::OVERLAP_LIMIT;
+    let (wlo, whi) = scene.walls.map_or((None, None), |w| (w.ylo, w.yhi));
+    for (i, e) in list.iter().enumerate() {
+        let (y, r) = (e.x[1], e.radius);
+        let field = format!("grains.list[{i}]");
+        let into = [
+            ("walls.ylo", wlo.map(|w| w - (y - r))),
+            ("walls.yhi", whi.map(|w| y + r - w)),
+        ];
+        for (wall, depth) in into {
+            if let Some(depth) = depth.filter(|&p| p > lim * r) {
+                return Err(ctx.err(
+                    &field,
+                    format!(
+                        "reaches {depth:.4} = {:.2} r into the wall {wall} (y = {y}, radius {r}); \
+                         more than {lim} r is refused (a run stops there as unstable); move the grain",
+                        depth / r
+                    ),
+                ));
+            }
+        }
+        let out_lo = wlo.is_none() && y - r < d.ylo;
+        let out_hi = whi.is_none() && y + r > d.yhi;
+        if out_lo || out_hi {
+            return Err(ctx.err(
+                format!("{field}.y"),
+                format!(
+                    "y = {y} with radius {r} leaves the box y ∈ [{}, {}] (a grain must fit \
+                     inside it, as generated grains do); move it or enlarge box.ly",
+                    d.ylo, d.yhi
+                ),
+            ));
+        }
     }
     Ok(())
 }

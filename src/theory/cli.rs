@@ -102,6 +102,71 @@ fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
     write_atomic(path, s.as_bytes())
 }
 
+/// Largest grid of `theory layer`: the bordered Newton solve costs O(n) per
+/// iteration; at this n a velocity-driven solve took 10.7 s and 58 MB
+/// (load 11 on 2 cores; docs/stability.md), and a larger one is refused
+/// before anything is allocated.
+pub const MAX_LAYER_N: usize = 200_000;
+
+/// Largest `theory bifurcation --points`: a row of the table per point.
+pub const MAX_BRANCH_POINTS: usize = 1_000_000;
+
+/// Peak memory per grid point of a layer solve (58 MB at n = 200,000).
+const LAYER_BYTES_PER_POINT: f64 = 300.0;
+
+/// Smallest width of the solid/fluid front in grid cells
+/// ([`Layer::front_cells`]): below it the front is not resolved.
+pub const MIN_FRONT_CELLS: f64 = 2.0;
+
+/// Refuse non-finite or non-positive `--p-ext`/`--d`, a non-finite drive and
+/// a grid beyond [`MAX_LAYER_N`], naming the option.
+fn check_layer_args(
+    p_ext: f64,
+    d: f64,
+    n: usize,
+    drives: [(&str, Option<f64>); 3],
+) -> anyhow::Result<()> {
+    for (name, v) in [("--p-ext", p_ext), ("--d", d)] {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("{name} must be a finite number > 0, got {v}");
+        }
+    }
+    for (name, v) in drives {
+        if let Some(v) = v.filter(|v| !v.is_finite()) {
+            anyhow::bail!("{name} must be finite, got {v}");
+        }
+    }
+    if n > MAX_LAYER_N {
+        anyhow::bail!(
+            "{n} grid points (--n, or layer.n of the params file) exceed the limit of {MAX_LAYER_N} \
+             (≈ {:.0} MiB and minutes of Newton iterations beyond it); use a smaller --n",
+            (n as f64) * LAYER_BYTES_PER_POINT / (1u64 << 20) as f64
+        );
+    }
+    Ok(())
+}
+
+/// Refuse a D whose front spans fewer than [`MIN_FRONT_CELLS`] cells of the
+/// grid, naming the n that resolves it (or saying that none within the limit does).
+fn check_front_resolved(layer: &Layer, d: f64) -> anyhow::Result<()> {
+    let cells = layer.front_cells();
+    if cells >= MIN_FRONT_CELLS || !cells.is_finite() {
+        return Ok(());
+    }
+    let n = layer.n();
+    let needed = ((n - 1) as f64 * MIN_FRONT_CELLS / cells).ceil() + 1.0;
+    if needed <= MAX_LAYER_N as f64 {
+        anyhow::bail!(
+            "--d {d:e}: the solid/fluid front is {cells:.3e} grid cells wide at n = {n} (fewer \
+             than {MIN_FRONT_CELLS}: unresolved); use --n {needed:.0} or more, or a larger --d"
+        );
+    }
+    anyhow::bail!(
+        "--d {d:e}: the solid/fluid front is {cells:.3e} grid cells wide at n = {n}; resolving it \
+         needs n ≥ {needed:.3e}, above the limit of {MAX_LAYER_N}; use a larger --d"
+    )
+}
+
 fn opt(x: Option<f64>) -> String {
     x.map_or(String::new(), |v| format!("{v:.12e}"))
 }
@@ -284,9 +349,15 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
             no_sensitivity,
         } => {
             let p = TheoryParams::load_or_default(params.as_deref())?;
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            if points > MAX_BRANCH_POINTS {
+                anyhow::bail!(
+                    "--points {points} exceeds the limit of {MAX_BRANCH_POINTS} δ points of the \
+                     branch table; use fewer"
+                );
+            }
             let m = &p.model;
             let th = homogeneous::thresholds(m)?;
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let (d0, d1) = (p.ramp.delta_min, p.ramp.delta_max);
             let k = points.max(2);
             let deltas: Vec<f64> = (0..k)
@@ -377,8 +448,16 @@ pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
             if let Some(n) = n {
                 p.layer.n = n;
             }
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            check_layer_args(
+                p_ext,
+                d,
+                p.layer.n,
+                [("--v", v), ("--force", force), ("--tau", tau)],
+            )?;
             let layer = Layer::new(p.model.clone(), p.layer.clone(), p_ext, d)?;
+            check_front_resolved(&layer, d)?;
+            // every refusal above leaves no output directory
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
             let tau_c = layer.tau_solid_threshold().ok();
             let (drive, owned): (String, Vec<(LayerSolution, &'static str)>) = if let Some(v) = v {
                 let sol = layer.solve_velocity(v)?;
