@@ -72,8 +72,10 @@ pub enum TheoryCommand {
     },
 }
 
-/// Write `bytes` to `path` atomically: temporary file in the same directory, fsync, rename.
+/// Write `bytes` to `path` atomically: temporary file in the same directory,
+/// fsync, rename; refused when `path` exists and is not a regular file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    crate::dump::writer::refuse_non_regular(path)?;
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
