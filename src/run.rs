@@ -186,6 +186,36 @@ fn prepare_out(out: &Path) -> Result<()> {
     Ok(())
 }
 
+/// Refuse a fresh run into a directory holding an interrupted run (a
+/// checkpoint or `.partial` outputs): starting would delete what `--resume`
+/// or `salvage` can still continue or keep. The CLI asks this unless
+/// `--force`; [`run_scene`] itself overwrites (the validation suite reruns
+/// killed runs afresh).
+pub fn refuse_interrupted(out: &Path) -> Result<()> {
+    let checkpoint = checkpoint::path_in(out);
+    let partial = ["grains.dump", "contacts.dump", "frames.idx", "thermo.txt"]
+        .iter()
+        .map(|n| out.join(format!("{n}.partial")))
+        .find(|p| p.exists());
+    let (file, how) = if checkpoint.exists() {
+        (
+            checkpoint,
+            "continue it with `granflow run SCENE --out DIR --resume`",
+        )
+    } else if let Some(p) = partial {
+        (p, "keep its complete frames with `granflow salvage DIR`")
+    } else {
+        return Ok(());
+    };
+    Err(Error::Checkpoint {
+        file,
+        message: format!(
+            "{} holds an interrupted run; {how}, or pass --force to overwrite it",
+            out.display()
+        ),
+    })
+}
+
 /// The open output files of a run.
 struct Outputs {
     dumps: DumpWriter,
@@ -198,8 +228,10 @@ pub fn run_scene_with(
     opts: &RunOptions,
     observer: &mut dyn FrameObserver,
 ) -> Result<RunSummary> {
-    prepare_out(&opts.out)?;
+    // everything that can refuse the scene runs before the directory is made
+    crate::scene::derived::check_memory(scene)?;
     let mut sys = System::new(scene)?;
+    prepare_out(&opts.out)?;
     let mut monitor = Monitor::new(scene);
     let hash = checkpoint::scene_hash(scene);
     // with a second core, the frames of a system that steps on one thread
@@ -483,52 +515,7 @@ pub fn run_scene_with(
     Ok(summary)
 }
 
-/// Write the initial state of a scene as a LAMMPS data file (`atom_style
-/// sphere`: id type diameter density x y z; masses reproduced with
-/// `density` = m / (4π/3 r³), LAMMPS' sphere convention).
-pub fn write_data_file(scene: &Scene, path: &Path) -> Result<()> {
-    let sys = System::new(scene)?;
-    let g = &sys.grains;
-    let d = &scene.domain;
-    let mut s = String::new();
-    let ntypes = 1 + scene.plates.len();
-    let _ = writeln!(
-        s,
-        "LAMMPS data file written by granflow from {}\n",
-        scene.source.display()
-    );
-    let _ = writeln!(s, "{} atoms\n{} atom types\n", g.len(), ntypes);
-    let _ = writeln!(s, "{:?} {:?} xlo xhi", 0.0f64, d.lx);
-    let _ = writeln!(s, "{:?} {:?} ylo yhi", d.ylo, d.yhi);
-    let _ = writeln!(s, "{:?} {:?} zlo zhi\n", -0.5f64, 0.5f64);
-    let _ = writeln!(s, "Atoms # sphere\n");
-    for i in 0..g.len() {
-        let r = g.radius[i];
-        let density = g.mass[i] / (4.0 / 3.0 * std::f64::consts::PI * r * r * r);
-        let _ = writeln!(
-            s,
-            "{} {} {:?} {:?} {:?} {:?} 0.0",
-            i + 1,
-            g.group[i].atom_type(),
-            2.0 * r,
-            density,
-            g.x[i].x,
-            g.x[i].y
-        );
-    }
-    let _ = writeln!(s, "\nVelocities\n");
-    for i in 0..g.len() {
-        let _ = writeln!(
-            s,
-            "{} {:?} {:?} 0.0 0.0 0.0 {:?}",
-            i + 1,
-            g.v[i].x,
-            g.v[i].y,
-            g.omega[i]
-        );
-    }
-    write_atomic(path, s.as_bytes())
-}
+pub use crate::reference::datafile::write_data_file;
 
 /// What [`salvage`] kept of a killed run.
 #[derive(Debug, Clone, serde::Serialize)]

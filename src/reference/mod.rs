@@ -4,6 +4,7 @@
 //!
 //! - [`lammps`]: `gran/hooke/history` decks (docs/reference.md).
 //! - [`liggghts`]: LIGGGHTS 3.8 `gran model hooke tangential history` decks.
+//! - [`datafile`]: the LAMMPS data file of a scene's initial state, both ways.
 //! - [`runner`]: runs `lmp` / `liggghts`, streams progress, surfaces `ERROR` lines.
 //!
 //! The output cadence is computed once here ([`output_plan`]) from the same
@@ -11,6 +12,7 @@
 //! same global steps.
 
 pub mod check;
+pub mod datafile;
 pub mod inputs;
 pub mod lammps;
 pub mod liggghts;
@@ -250,7 +252,16 @@ pub fn write_deck_with(
     source: &str,
     opts: DeckOptions,
 ) -> Result<DeckFiles> {
+    crate::scene::derived::check_memory(scene)?;
     let (deck, data) = generate_with(scene, engine, source, opts)?;
+    if dir.exists() && !dir.is_dir() {
+        return Err(Error::io(
+            dir,
+            std::io::Error::other(
+                "exists and is not a directory; hint: give --out a directory path (created if missing)",
+            ),
+        ));
+    }
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
     let deck_path = dir.join(DECK_FILE);
     let data_path = dir.join(DATA_FILE);

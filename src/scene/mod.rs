@@ -43,8 +43,12 @@ fn resolve(text: &str, path: &Path, depth: usize) -> Result<(toml::Value, Vec<Pa
         ));
     }
     let parent_path = path.parent().unwrap_or(Path::new(".")).join(&parent);
-    let parent_text =
-        std::fs::read_to_string(&parent_path).map_err(|e| Error::io(&parent_path, e))?;
+    let parent_text = std::fs::read_to_string(&parent_path).map_err(|e| {
+        parse_err(format!(
+            "`extends = {parent:?}`: cannot read {} ({e}); the path is relative to this file",
+            parent_path.display()
+        ))
+    })?;
     let (mut base, mut chain) = resolve(&parent_text, &parent_path, depth + 1)?;
     merge(&mut base, value);
     chain.insert(0, path.to_path_buf());
@@ -225,8 +229,10 @@ impl Domain {
     }
 }
 
-/// How grains are placed initially.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// How grains are placed initially (`grains.placement`: "lattice" or
+/// "random"; serialized by variant name, which the scene hash keeps).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, Deserialize)]
+#[serde(rename_all(deserialize = "lowercase"))]
 pub enum Placement {
     /// Jittered square lattice filling the region row by row.
     Lattice,
@@ -356,8 +362,9 @@ pub struct Segment {
     pub thermo_every: u64,
 }
 
-/// Per-contact force values written to the native contact dump.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+/// Per-contact force values written to the native contact dump
+/// (`output.contact_values`: "applied" or "single").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ContactValues {
     /// The forces applied in the step (half-step velocities, history after
