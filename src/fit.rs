@@ -399,7 +399,7 @@ pub fn profile_interval<M: Model>(
         if best.len() == 1 {
             return chi2(model, points, &p);
         }
-        let fixed = Fixed { model, k, value: v };
+        let fixed = Held { model, k, value: v };
         let rest: Vec<f64> = best
             .iter()
             .enumerate()
@@ -427,14 +427,18 @@ pub fn profile_interval<M: Model>(
     (side(lo), side(hi))
 }
 
-/// A model with parameter `k` held at `value` (for the profile).
-struct Fixed<'a, M: Model> {
-    model: &'a M,
-    k: usize,
-    value: f64,
+/// A model with parameter `k` held at `value` (the profile likelihood, and
+/// fits with a parameter on its bound); its parameters are the others.
+pub struct Held<'a, M: Model> {
+    /// The full model.
+    pub model: &'a M,
+    /// Index of the held parameter.
+    pub k: usize,
+    /// Its value.
+    pub value: f64,
 }
 
-impl<M: Model> Model for Fixed<'_, M> {
+impl<M: Model> Model for Held<'_, M> {
     fn names(&self) -> Vec<String> {
         let mut n = self.model.names();
         n.remove(self.k);

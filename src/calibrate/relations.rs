@@ -7,8 +7,8 @@
 
 use super::select::{branch_points, q_points, viscosity_points, CalPoint};
 use crate::fit::{
-    least_squares, least_squares_1d, profile_interval, FitResult, Fitted, FnModel, Model, NoFit,
-    Point,
+    least_squares, least_squares_1d, profile_interval, FitResult, Fitted, FnModel, Held, Model,
+    NoFit, Point,
 };
 use crate::measure::stats::Estimate;
 
@@ -249,7 +249,7 @@ fn fit_held<M: Model>(
     value: f64,
     bounds: &[(f64, f64); 3],
 ) -> FitResult {
-    let held = HeldModel { model: m, k, value };
+    let held = Held { model: m, k, value };
     let starts = [[0.6, 25.0, value], [0.9, 10.0, value], [0.5, 60.0, value]];
     let fits = starts
         .iter()
@@ -282,25 +282,6 @@ fn fit_held<M: Model>(
         ),
         ..f
     })
-}
-
-struct HeldModel<'a, M: Model> {
-    model: &'a M,
-    k: usize,
-    value: f64,
-}
-
-impl<M: Model> Model for HeldModel<'_, M> {
-    fn names(&self) -> Vec<String> {
-        let mut n = self.model.names();
-        n.remove(self.k);
-        n
-    }
-    fn eval(&self, x: f64, p: &[f64]) -> f64 {
-        let mut full = p.to_vec();
-        full.insert(self.k, self.value);
-        self.model.eval(x, &full)
-    }
 }
 
 /// Profile-likelihood intervals of F's parameters within their bounds. A

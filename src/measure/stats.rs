@@ -80,8 +80,12 @@ pub fn blocking(x: &[f64]) -> Blocking {
     }
     let mean = x.iter().sum::<f64>() / n as f64;
     if n == 1 {
+        // one sample has no scatter: its error is unknown, not zero
         return Blocking {
-            estimate: Estimate { mean, err: 0.0 },
+            estimate: Estimate {
+                mean,
+                err: f64::NAN,
+            },
             block: 1,
             levels: vec![0.0],
             converged: false,

@@ -75,6 +75,10 @@ pub struct RhoWindow {
     pub err: f64,
 }
 
+/// Frames below which a stop's errors are not estimated (null with a
+/// reason) and the stop is not called stationary.
+pub const MIN_ERROR_FRAMES: usize = 4;
+
 /// Tensor components in the order xx, yy, xy, yx (σ_ab = Σ d_a F_b / A).
 pub const COMPONENTS: [&str; 4] = ["xx", "yy", "xy", "yx"];
 
@@ -154,6 +158,10 @@ pub struct StopResult {
     pub drift_gamma_dot: Drift,
     /// Both stationary.
     pub stationary: bool,
+    /// Why the errors are null, when the stop has too few frames to
+    /// estimate them (fewer than [`MIN_ERROR_FRAMES`]); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unestimated: Option<String>,
     /// y-profile (absent in the compacted partial-window records).
     #[serde(default)]
     pub profile: Vec<ProfileBin>,
@@ -416,8 +424,15 @@ impl StopAccumulator {
                 }
             })
             .collect();
+        let n = se.z.len();
+        let few = (n < MIN_ERROR_FRAMES).then(|| {
+            format!(
+                "{n} frame(s): errors and the drift test need at least {MIN_ERROR_FRAMES} \
+                 (blocking needs a scatter, the drift test two halves); record longer"
+            )
+        });
         Some(StopResult {
-            frames: se.z.len(),
+            frames: n,
             rho: ratio_of_means(&se.z_solid, &se.z),
             z: est(&se.z),
             q: ratio_of_means(&se.sigma_f[3], &se.sigma[3]),
@@ -430,7 +445,8 @@ impl StopAccumulator {
             nu: est(&se.nu),
             height: est(&se.height),
             plate_vx: std::array::from_fn(|k| est(&se.plate_vx[k])),
-            stationary: !drift_rho.relaxing && !drift_gamma_dot.relaxing,
+            stationary: few.is_none() && !drift_rho.relaxing && !drift_gamma_dot.relaxing,
+            unestimated: few,
             drift_rho,
             drift_gamma_dot,
             profile,
