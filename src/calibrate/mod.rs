@@ -543,16 +543,12 @@ impl EngineCal {
 
 /// The q form the theory uses for an engine: the power law unless its local
 /// exponent drifts (|z| > `relations::DRIFT_Z`) and the two-exponent form
-/// has the smaller χ²/ν.
+/// converged; the two-exponent form also when only it converged.
 pub fn q_form(g: &Group) -> QForm {
     let r = &g.relations;
     let drifts = r.q_drift.as_ref().is_ok_and(|d| d.z > relations::DRIFT_Z);
     match (&r.q_power, &r.q_two) {
         (_, Ok(two)) if drifts => QForm::Two {
-            c: two.params[0].mean,
-            b: two.params[1].mean,
-        },
-        (Ok(p), Ok(two)) if two.chi2_red() < p.chi2_red() && drifts => QForm::Two {
             c: two.params[0].mean,
             b: two.params[1].mean,
         },

@@ -119,36 +119,7 @@ pub fn exponent_drift(points: &[Point]) -> Result<ExponentDrift, NoFit> {
     })
 }
 
-/// p-value at which a low-γ̇ prefix counts as linear.
-pub const LINEAR_P: f64 = 0.01;
-
-fn origin_line() -> impl Model {
-    FnModel::new(&["mu_f"], |g: f64, p: &[f64]| p[0] * g)
-}
-
-/// The low-γ̇ window of μ_f: the points sorted by γ̇, the longest prefix of
-/// at least 3 whose line through the origin has p ≥ [`LINEAR_P`] (every
-/// prefix is tried: one failing prefix does not end the search); if none
-/// passes, the lower half (at least 3), whose fit then carries the scatter
-/// in its error (docs/calibration.md §3.2).
-pub fn low_rate_window(points: &[Point]) -> Vec<Point> {
-    let mut pts = points.to_vec();
-    pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
-    let line = origin_line();
-    let linear = (3..=pts.len()).rev().find(|&k| {
-        least_squares_1d(&line, &pts[..k], 0.1, 1000.0, true).is_ok_and(|f| f.p_value() >= LINEAR_P)
-    });
-    let k = linear.unwrap_or_else(|| pts.len().div_ceil(2).max(3).min(pts.len()));
-    pts.truncate(k);
-    pts
-}
-
-/// −σ^f_yx = μ_f γ̇ through the origin (effective variance: γ̇ has errors
-/// too) on the low-γ̇ window, an exact one-dimensional minimisation on
-/// μ_f ∈ [0.1, 1000].
-pub fn fit_mu_f(points: &[Point]) -> FitResult {
-    least_squares_1d(&origin_line(), &low_rate_window(points), 0.1, 1000.0, true)
-}
+pub use crate::measure::fit::{fit_mu_f_typed as fit_mu_f, low_rate_window, LINEAR_P};
 
 /// The Cross law −σ^f_yx = μ∞ γ̇ + (μ0 − μ∞) γ̇ / (1 + γ̇/γ̇_c) on all points
 /// (μ0 the low-rate viscosity; μ∞ < μ0 thins).

@@ -16,9 +16,7 @@ use crate::measure::stats::Estimate;
 /// jump threshold of the ramp analysis, `compare::analysis::JAMMED_RHO`).
 pub const FLUID_RHO: f64 = crate::compare::analysis::JAMMED_RHO;
 
-/// γ̇ must exceed this many standard errors: creeping stops (γ̇ ≈ 1e-3)
-/// carry no viscosity information and leave μ_f's χ² flat.
-pub const FLOW_Z: f64 = 5.0;
+pub use crate::measure::fit::FLOW_Z;
 
 /// Direction of the ramp at a stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
@@ -95,23 +93,6 @@ impl Selection {
         let lo = self.brackets.iter().map(|b| b.1.jammed).reduce(f64::min)?;
         let hi = self.brackets.iter().map(|b| b.1.flowing).reduce(f64::max)?;
         Some((lo, hi))
-    }
-
-    /// Seeds present among the points.
-    pub fn seeds(&self) -> Vec<u64> {
-        let mut s: Vec<u64> = self.points.iter().map(|p| p.seed).collect();
-        s.sort_unstable();
-        s.dedup();
-        s
-    }
-
-    /// The points without those of one seed.
-    pub fn without_seed(&self, seed: u64) -> Vec<CalPoint> {
-        self.points
-            .iter()
-            .filter(|p| p.seed != seed)
-            .cloned()
-            .collect()
     }
 }
 

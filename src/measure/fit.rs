@@ -58,6 +58,43 @@ pub fn fit_qy(points: &[Point]) -> Option<Fit> {
     })
 }
 
+/// γ̇ must exceed this many standard errors for a stop to count as flowing:
+/// creeping stops (γ̇ ≈ 1e-3) carry no viscosity information and leave
+/// μ_f's χ² flat (also the calibration's selection rule).
+pub const FLOW_Z: f64 = 5.0;
+
+/// p-value at which a low-γ̇ prefix counts as linear.
+pub const LINEAR_P: f64 = 0.01;
+
+fn origin_line() -> impl crate::fit::Model {
+    crate::fit::FnModel::new(&["mu_f"], |g: f64, p: &[f64]| p[0] * g)
+}
+
+/// The low-γ̇ window of μ_f: the points sorted by γ̇, the longest prefix of
+/// at least 3 whose line through the origin has p ≥ [`LINEAR_P`] (every
+/// prefix is tried: one failing prefix does not end the search); if none
+/// passes, the lower half (at least 3), whose fit then carries the scatter
+/// in its error (docs/calibration.md §3.2).
+pub fn low_rate_window(points: &[Point]) -> Vec<Point> {
+    let mut pts = points.to_vec();
+    pts.sort_by(|a, b| a.x.mean.total_cmp(&b.x.mean));
+    let line = origin_line();
+    let linear = (3..=pts.len()).rev().find(|&k| {
+        crate::fit::least_squares_1d(&line, &pts[..k], 0.1, 1000.0, true)
+            .is_ok_and(|f| f.p_value() >= LINEAR_P)
+    });
+    let k = linear.unwrap_or_else(|| pts.len().div_ceil(2).max(3).min(pts.len()));
+    pts.truncate(k);
+    pts
+}
+
+/// −σ^f_yx = μ_f γ̇ through the origin (effective variance: γ̇ has errors
+/// too) on the low-γ̇ window, an exact one-dimensional minimisation on
+/// μ_f ∈ [0.1, 1000].
+pub fn fit_mu_f_typed(points: &[Point]) -> crate::fit::FitResult {
+    crate::fit::least_squares_1d(&origin_line(), &low_rate_window(points), 0.1, 1000.0, true)
+}
+
 /// Points whose strain rate is significantly positive (γ̇ > 5σ_γ̇, as the
 /// calibration's selection): a stop
 /// whose γ̇ is indistinguishable from zero (a jammed or creeping layer)
@@ -68,21 +105,17 @@ fn flowing(points: &[Point]) -> Vec<Point> {
     points
         .iter()
         .copied()
-        .filter(|p| {
-            p.x.mean > 0.0 && p.x.mean > crate::calibrate::select::FLOW_Z * p.x.err.max(0.0)
-        })
+        .filter(|p| p.x.mean > 0.0 && p.x.mean > FLOW_Z * p.x.err.max(0.0))
         .collect()
 }
 
 /// μ_f from −σ^f_yx = μ_f γ̇ through the origin on the flowing points'
-/// lower half in γ̇ (the rule of `calibrate::relations::fit_mu_f`).
+/// lower half in γ̇ ([`fit_mu_f_typed`], the calibration's rule).
 /// Returns the fit and the largest γ̇ used.
 pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
     let pts = flowing(points);
-    let gmax = crate::calibrate::relations::low_rate_window(&pts)
-        .last()
-        .map(|p| p.x.mean)?;
-    let f = crate::calibrate::relations::fit_mu_f(&pts).ok()?;
+    let gmax = low_rate_window(&pts).last().map(|p| p.x.mean)?;
+    let f = fit_mu_f_typed(&pts).ok()?;
     Some((
         Fit {
             names: vec!["mu_f"],

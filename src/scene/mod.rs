@@ -143,7 +143,7 @@ impl LiggghtsMaterial {
 }
 
 /// Parameters of the contact law. For [`ContactModel::LammpsHooke`] these are
-/// LAMMPS `gran/hooke/history`'s (see lammps.md); for
+/// LAMMPS `gran/hooke/history`'s (docs/reference.md); for
 /// [`ContactModel::LiggghtsHooke`] kn, kt, γn, γt hold the values of a pair of
 /// mean grains (for reports and the dt check) and the engine computes them
 /// per pair.
@@ -166,7 +166,7 @@ pub struct ContactParams {
 }
 
 impl ContactParams {
-    /// The Silbert-type default of physics.md: kn = 2e5, kt = 2/7 kn, γn = 50, γt = γn/2, μ = 0.5.
+    /// The Silbert-type default (docs/scenes.md): kn = 2e5, kt = 2/7 kn, γn = 50, γt = γn/2, μ = 0.5.
     pub const SILBERT: ContactParams = ContactParams {
         model: ContactModel::LammpsHooke,
         kn: 2.0e5,

@@ -860,7 +860,7 @@ fn contact_values(
     }
 }
 
-/// Refuse a time step above t/10 of the fastest contact time scale (issue 8):
+/// Refuse a time step above t/10 of the fastest contact time scale (docs/stability.md):
 /// the damped normal contact time t_c (or the undamped half-period π/ω0 for
 /// an overdamped contact) and the tangential half-period π/sqrt(kt/m_t);
 /// and a damping rate × dt above 1.
