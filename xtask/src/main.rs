@@ -28,12 +28,66 @@ mod report;
 mod sections;
 mod validate;
 
+use std::process::ExitCode;
+
 use anyhow::{bail, Result};
 
-const USAGE: &str = "tasks: validate [--quick|--full] [--scene NAME] [--out DIR] [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K], golden [--check|--bless], reference [--full] [--lmp CMD], decks [--check], bench-reader [DUMP] [--mb N], bench [--prepare] [--contended] [--repeat N] [--case NAME] [--out DIR], calibrate [--records DIR] [--out DIR]";
+/// Each task and its options, as `--help` prints them.
+const TASKS: [(&str, &str); 7] = [
+    (
+        "validate",
+        "[--quick | --full] [--scene NAME] [--set FILE] [--out DIR] [--seeds N] [--jobs N] \
+         [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K]",
+    ),
+    (
+        "golden",
+        "[--check | --bless [--scene NAME] [--engine native|lammps]]",
+    ),
+    ("reference", "[--full] [--lmp CMD]"),
+    ("decks", "[--check]"),
+    ("bench-reader", "[DUMP] [--mb N]"),
+    (
+        "bench",
+        "[--prepare] [--contended] [--repeat N] [--case NAME] [--out DIR]",
+    ),
+    ("calibrate", "[--records DIR] [--out DIR]"),
+];
 
-fn main() -> Result<()> {
+fn usage(task: Option<&str>) -> String {
+    let lines: Vec<String> = TASKS
+        .iter()
+        .filter(|(t, _)| task.is_none_or(|want| want == *t))
+        .map(|(t, opts)| format!("  cargo xtask {t} {opts}"))
+        .collect();
+    format!("usage:\n{}", lines.join("\n"))
+}
+
+/// Errors are printed as their message and causes, never as a backtrace
+/// (`RUST_BACKTRACE=1` is common in a developer's shell; a usage error is
+/// not a crash).
+fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args
+        .iter()
+        .any(|a| a == "--help" || a == "-h" || a == "help")
+    {
+        let task = args
+            .first()
+            .map(String::as_str)
+            .filter(|t| TASKS.iter().any(|(n, _)| n == t));
+        println!("{}", usage(task));
+        return ExitCode::SUCCESS;
+    }
+    match dispatch(&args) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn dispatch(args: &[String]) -> Result<()> {
     let root = decks::root();
     match args.first().map(String::as_str) {
         Some("validate") => validate::run(&root, &args[1..]),
@@ -43,7 +97,7 @@ fn main() -> Result<()> {
         Some("bench") => bench::run(&root, &args[1..]),
         Some("calibrate") => calibrate::run(&root, &args[1..]),
         Some("bench-reader") => bench_reader::run(&root, &args[1..]),
-        Some(other) => bail!("unknown task `{other}`; {USAGE}"),
-        None => bail!("usage: cargo xtask <task>; {USAGE}"),
+        Some(other) => bail!("unknown task `{other}`\n{}", usage(None)),
+        None => bail!("no task given\n{}", usage(None)),
     }
 }

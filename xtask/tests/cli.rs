@@ -1,0 +1,44 @@
+//! The xtask's own command line: `--help` answers with the usage and exit 0;
+//! a usage error is a message and exit 1, never a backtrace, whether or not
+//! `RUST_BACKTRACE=1` is set in the user's shell.
+
+use std::process::Command;
+
+fn xtask(args: &[&str], backtrace: bool) -> std::process::Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_xtask"));
+    c.args(args);
+    if backtrace {
+        c.env("RUST_BACKTRACE", "1");
+    } else {
+        c.env_remove("RUST_BACKTRACE");
+    }
+    c.output().expect("xtask")
+}
+
+#[test]
+fn help_prints_the_usage_of_every_task_or_of_one() {
+    let all = xtask(&["--help"], false);
+    assert!(all.status.success());
+    let text = String::from_utf8_lossy(&all.stdout);
+    for task in ["validate", "golden", "reference", "decks", "bench", "calibrate"] {
+        assert!(text.contains(&format!("cargo xtask {task} ")), "{task} missing: {text}");
+    }
+    let one = xtask(&["calibrate", "--help"], true);
+    assert!(one.status.success());
+    let text = String::from_utf8_lossy(&one.stdout);
+    assert!(text.contains("calibrate [--records DIR]") && !text.contains("validate"), "{text}");
+}
+
+#[test]
+fn a_usage_error_is_one_message_without_a_backtrace() {
+    for backtrace in [false, true] {
+        for args in [&["validate", "--bogus"][..], &["no-such-task"][..], &[][..]] {
+            let out = xtask(args, backtrace);
+            assert_eq!(out.status.code(), Some(1), "{args:?}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert!(err.starts_with("Error: "), "{args:?}: {err}");
+            assert!(err.contains("usage"), "{args:?}: {err}");
+            assert!(!err.contains("backtrace"), "{args:?} RUST_BACKTRACE={backtrace}: {err}");
+        }
+    }
+}
