@@ -108,6 +108,33 @@ fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
             _ => {}
         }
     }
+    // every group has its jump points beside F's limits; a ramp's solid
+    // yields above where its fluid jams, and δ* is the fit's own
+    for t in &cal.thresholds {
+        let (d1, d2) = (t.delta1.expect("δ1"), t.delta2.expect("δ2"));
+        assert!(d1.mean > d2.mean && d1.err > 0.0 && d2.err > 0.0, "{t:?}");
+        let star = cal
+            .constants
+            .iter()
+            .find(|c| c.name == "delta_star" && c.engine == t.engine && c.p_ext == t.p_ext)
+            .expect("δ* constant");
+        if let Some(s) = t.delta_star {
+            assert_eq!(s.mean, star.mean, "{t:?}");
+            let (m, solid) = (
+                t.delta_maxwell.expect("δ_M"),
+                t.delta_solid.expect("δ_solid"),
+            );
+            assert!(
+                s.mean <= m.mean && m.mean <= solid.mean,
+                "δ* ≤ δ_M ≤ δ_solid: {t:?}"
+            );
+        }
+    }
+    assert_eq!(
+        cal.thresholds.len(),
+        8,
+        "2 engines × (3 pressures + pooled)"
+    );
     for ch in &cal.checks {
         assert_eq!(ch.tier, "calibration");
         assert!(

@@ -8,14 +8,16 @@
 //! [`Calibration`]). Reads typed run records (`measure::pipeline::StopRow`),
 //! never JSON by path; runs nothing. Submodules: [`select`] (which stops),
 //! [`relations`] (the fits of q, q_x, q_y, μ_f, F), [`layer`] (the thick-layer
-//! prediction), [`checks`] (engine against engine), [`records`] (the typed
-//! input from run records).
+//! prediction), [`thresholds`] (the ramps' jumps beside F's stability
+//! limits), [`checks`] (engine against engine), [`records`] (the typed input
+//! from run records).
 
 pub mod checks;
 pub mod layer;
 pub mod records;
 pub mod relations;
 pub mod select;
+pub mod thresholds;
 
 use crate::compare::analysis::Check;
 use crate::compare::suite::RunRecord;
@@ -137,6 +139,8 @@ pub struct Calibration {
     pub groups: Vec<Group>,
     /// Thick-layer predictions.
     pub layers: Vec<layer::Prediction>,
+    /// The ramps' jump points beside the fitted F's stability limits.
+    pub thresholds: Vec<thresholds::Thresholds>,
 }
 
 /// Counts of one selection.
@@ -517,6 +521,7 @@ struct EngineCal {
     collapse: Vec<Collapse>,
     selection: Vec<SelectionSummary>,
     groups: Vec<Group>,
+    thresholds: Vec<thresholds::Thresholds>,
 }
 
 impl EngineCal {
@@ -530,6 +535,12 @@ impl EngineCal {
             points: sel.points.clone(),
         };
         self.constants.extend(group_constants(&g, bracket));
+        self.thresholds.push(thresholds::thresholds(
+            engine,
+            p_ext,
+            runs,
+            &g.relations.branch,
+        ));
         self.selection.push(SelectionSummary {
             engine: engine.into(),
             p_ext,
@@ -590,6 +601,7 @@ pub fn calibrate(couette: &[Run], layers: &[layer::LayerRun]) -> Calibration {
         selection: Vec::new(),
         groups: Vec::new(),
         layers: Vec::new(),
+        thresholds: Vec::new(),
     };
     for e in &engines {
         let runs: Vec<&Run> = couette.iter().filter(|r| &r.engine == e).collect();
@@ -598,6 +610,7 @@ pub fn calibrate(couette: &[Run], layers: &[layer::LayerRun]) -> Calibration {
         cal.collapse.extend(ec.collapse);
         cal.selection.extend(ec.selection);
         cal.groups.extend(ec.groups);
+        cal.thresholds.extend(ec.thresholds);
     }
     for e in &engines {
         let model = layer::model_for(&cal, e);

@@ -163,6 +163,42 @@ fn one_d_verdict(p: &Prediction) -> String {
     }
 }
 
+fn est(e: Option<granflow::measure::stats::Estimate>) -> String {
+    e.map_or("–".into(), |e| pm(e.mean, e.err))
+}
+
+fn verdict(v: Option<bool>, yes: &str, no: &str) -> String {
+    match v {
+        Some(true) => yes.into(),
+        Some(false) => format!("**{no}**"),
+        None => "–".into(),
+    }
+}
+
+/// δ1 and δ2 of the ramps beside the fitted F's stability limits.
+fn thresholds_table(s: &mut String, cal: &Calibration) {
+    let _ = writeln!(s, "\n## Jump points against the fitted F's stability limits\n\nA slow ramp yields between the Maxwell point and the solid's stability limit (δ_M ≤ δ1 ≤ δ_solid) and jams between δ* and δ_M; \"within\" allows {z} combined standard errors. δ* is fitted inside the jam bracket, so δ2 against δ* is a consistency check; δ1 against δ_solid is a test (docs/calibration.md §3.4).\n\n| engine | P_ext | runs | δ1 (up) | δ_M | δ_solid | δ1 within | δ2 (down) | δ* | δ2 within |\n|---|---|---|---|---|---|---|---|---|---|", z = granflow::calibrate::thresholds::BEYOND_Z);
+    for t in &cal.thresholds {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            t.engine,
+            t.p_ext.map_or("pooled".into(), |p| format!("{p}")),
+            t.runs,
+            est(t.delta1),
+            est(t.delta_maxwell),
+            t.delta_solid.map_or_else(
+                || t.reason.clone().unwrap_or("–".into()),
+                |e| pm(e.mean, e.err)
+            ),
+            verdict(t.up_within, "yes", "no"),
+            est(t.delta2),
+            est(t.delta_star),
+            verdict(t.down_within, "yes", "no"),
+        );
+    }
+}
+
 /// The markdown section.
 pub fn markdown(cal: &Calibration, plots: &[String]) -> String {
     let mut s = String::new();
@@ -219,6 +255,7 @@ pub fn markdown(cal: &Calibration, plots: &[String]) -> String {
             };
         }
     }
+    thresholds_table(&mut s, cal);
     let _ = writeln!(s, "\n## What the theory uses\n");
     for f in &cal.forms {
         let _ = writeln!(s, "- {f}");

@@ -20,13 +20,26 @@ fn help_prints_the_usage_of_every_task_or_of_one() {
     let all = xtask(&["--help"], false);
     assert!(all.status.success());
     let text = String::from_utf8_lossy(&all.stdout);
-    for task in ["validate", "golden", "reference", "decks", "bench", "calibrate"] {
-        assert!(text.contains(&format!("cargo xtask {task} ")), "{task} missing: {text}");
+    for task in [
+        "validate",
+        "golden",
+        "reference",
+        "decks",
+        "bench",
+        "calibrate",
+    ] {
+        assert!(
+            text.contains(&format!("cargo xtask {task} ")),
+            "{task} missing: {text}"
+        );
     }
     let one = xtask(&["calibrate", "--help"], true);
     assert!(one.status.success());
     let text = String::from_utf8_lossy(&one.stdout);
-    assert!(text.contains("calibrate [--records DIR]") && !text.contains("validate"), "{text}");
+    assert!(
+        text.contains("calibrate [--records DIR]") && !text.contains("validate"),
+        "{text}"
+    );
 }
 
 #[test]
@@ -38,7 +51,10 @@ fn a_usage_error_is_one_message_without_a_backtrace() {
             let err = String::from_utf8_lossy(&out.stderr);
             assert!(err.starts_with("Error: "), "{args:?}: {err}");
             assert!(err.contains("usage"), "{args:?}: {err}");
-            assert!(!err.contains("backtrace"), "{args:?} RUST_BACKTRACE={backtrace}: {err}");
+            assert!(
+                !err.contains("backtrace"),
+                "{args:?} RUST_BACKTRACE={backtrace}: {err}"
+            );
         }
     }
 }
