@@ -83,11 +83,68 @@ fn a_run_record_is_reused_only_for_the_same_scene_and_build() {
     std::fs::write(dir.path().join("cache.toml"), scene_text(0.2)).expect("edit scene");
     let edited = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("edited run");
     assert_ne!(first.wall_s, edited.wall_s, "an edited scene reruns");
-    let frames = |r: &suite::RunRecord| r.stops[0]["frames"].as_f64();
+    let frames = |r: &suite::RunRecord| r.stops[0].result.frames;
     assert!(
         frames(&edited) > frames(&first),
         "{:?} vs {:?}",
         frames(&edited),
         frames(&first)
+    );
+}
+
+/// `old` is contained in `new`: every key of `old` present in `new` with an
+/// equal value (numbers compared as f64, bit for bit), arrays of equal length.
+fn contained(old: &serde_json::Value, new: &serde_json::Value, at: &str) -> Result<(), String> {
+    use serde_json::Value;
+    match (old, new) {
+        (Value::Object(a), Value::Object(b)) => a.iter().try_for_each(|(k, v)| {
+            let w = b.get(k).ok_or(format!("{at}/{k} lost"))?;
+            contained(v, w, &format!("{at}/{k}"))
+        }),
+        (Value::Array(a), Value::Array(b)) if a.len() == b.len() => a
+            .iter()
+            .zip(b)
+            .enumerate()
+            .try_for_each(|(i, (v, w))| contained(v, w, &format!("{at}/{i}"))),
+        (Value::Number(a), Value::Number(b)) if a.as_f64() == b.as_f64() => Ok(()),
+        (a, b) if a == b => Ok(()),
+        (a, b) => Err(format!("{at}: {a} became {b}")),
+    }
+}
+
+/// Every committed record reads as a typed `RunRecord` and writes back
+/// (`golden --bless`'s writer) with every value it held unchanged; a record
+/// that already has every field of today's rows writes back byte for byte.
+/// Records written before `plate_vx` and `rho_t` existed gain them as null
+/// and empty on the way (their only difference).
+#[test]
+fn every_golden_record_round_trips_through_the_typed_record() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden");
+    let (mut n, mut exact) = (0, 0);
+    for tier in ["quick", "full"] {
+        for scene in std::fs::read_dir(root.join(tier)).expect("golden tier") {
+            for file in std::fs::read_dir(scene.expect("entry").path()).expect("scene dir") {
+                let path = file.expect("entry").path();
+                let text = std::fs::read_to_string(&path).expect("read record");
+                let record: suite::RunRecord = serde_json::from_str(&text)
+                    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+                let mut json = serde_json::to_vec_pretty(&record).expect("serialize");
+                json.push(b'\n');
+                let old: serde_json::Value = serde_json::from_str(&text).expect("json");
+                let new: serde_json::Value = serde_json::from_slice(&json).expect("json");
+                if let Err(e) = contained(&old, &new, "") {
+                    panic!("{}: {e}", path.display());
+                }
+                if contained(&new, &old, "").is_ok() {
+                    assert!(json == text.as_bytes(), "{}: bytes differ", path.display());
+                    exact += 1;
+                }
+                n += 1;
+            }
+        }
+    }
+    assert!(
+        n >= 20 && exact >= 10,
+        "{n} golden records, {exact} byte for byte"
     );
 }

@@ -42,28 +42,15 @@ pub struct Run {
 }
 
 impl Run {
-    /// Typed view of a run record; `p_ext` from its scene.
-    pub fn from_record(r: &RunRecord, p_ext: f64) -> Result<Run, String> {
-        let stops = r
-            .stops
-            .iter()
-            .enumerate()
-            .map(|(k, v)| {
-                serde_json::from_value::<StopRow>(v.clone()).map_err(|e| {
-                    format!(
-                        "{} {} seed {}: stop {k} is not a measurement row: {e}",
-                        r.scene, r.engine, r.seed
-                    )
-                })
-            })
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Run {
+    /// A ramp run of a record; `p_ext` from its scene.
+    pub fn from_record(r: &RunRecord, p_ext: f64) -> Run {
+        Run {
             scene: r.scene.clone(),
             engine: r.engine.clone(),
             seed: r.seed,
             p_ext,
-            stops,
-        })
+            stops: r.stops.clone(),
+        }
     }
 }
 

@@ -43,13 +43,6 @@ fn plate_speed(s: &Scene) -> f64 {
         .unwrap_or(0.0)
 }
 
-fn typed(r: &RunRecord, p_ext: f64, path: &Path) -> Result<Run> {
-    Run::from_record(r, p_ext).map_err(|message| Error::Record {
-        file: path.into(),
-        message,
-    })
-}
-
 /// The typed runs of one full-tier scene's records (`path` names them in errors).
 pub fn typed_runs(
     root: &Path,
@@ -67,10 +60,9 @@ pub fn typed_runs(
     })?;
     for (path, r) in recs {
         match s.kind {
-            StatKind::Ramp => couette.push(typed(r, p_ext, path)?),
+            StatKind::Ramp => couette.push(Run::from_record(r, p_ext)),
             StatKind::Layer => {
-                let run = typed(r, p_ext, path)?;
-                let stop = run.stops.last().cloned().ok_or_else(|| Error::Record {
+                let stop = r.stops.last().cloned().ok_or_else(|| Error::Record {
                     file: path.clone(),
                     message: "no stop: the run did not finish".into(),
                 })?;

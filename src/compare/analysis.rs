@@ -3,8 +3,10 @@
 //! Letter's fits for each engine.
 
 use super::ensemble::{compare, ensemble, EnsembleEstimate, Verdict};
+use super::quantity::{BinQuantity, StopQuantity, STOP_QUANTITIES};
 use super::suite::RunRecord;
 use crate::measure::fit::{self, Fit, Point};
+use crate::measure::pipeline::StopRow;
 use crate::measure::stats::Estimate;
 
 /// One check of the report (the keys of summary.json, README).
@@ -44,75 +46,27 @@ pub struct Check {
     pub reason: Option<String>,
 }
 
-/// Read `v[a][b]...` as a number (NaN if absent or null).
-pub fn num(v: &serde_json::Value, path: &[&str]) -> f64 {
-    let mut x = v;
-    for p in path {
-        match x.get(p) {
-            Some(y) => x = y,
-            None => return f64::NAN,
-        }
-    }
-    x.as_f64().unwrap_or(f64::NAN)
-}
-
-/// An estimate `{mean, err}` at `v[key]`.
-pub fn est(v: &serde_json::Value, key: &str) -> Estimate {
-    Estimate {
-        mean: num(v, &[key, "mean"]),
-        err: num(v, &[key, "err"]),
-    }
-}
-
-/// An estimate with the drift of a still-relaxing stop as a systematic
-/// error: err² + (d/2)², d the difference of the two half-window means
-/// (the change of the mean with averaging time, issue 7). `drift` names the
-/// stop's drift record (`drift_rho`, `drift_gamma_dot`) or a per-bin field.
-pub fn est_with_drift(v: &serde_json::Value, key: &str, drift: Option<&str>) -> Estimate {
-    let e = est(v, key);
-    let d = match drift {
-        Some(name) if name.starts_with("drift_") => {
-            (num(v, &[name, "first", "mean"]) - num(v, &[name, "second", "mean"])).abs()
-        }
-        Some(name) => num(v, &[name]),
-        None => 0.0,
-    };
-    if d.is_finite() && d > 0.0 {
-        Estimate {
-            mean: e.mean,
-            err: (e.err * e.err + 0.25 * d * d).sqrt(),
-        }
-    } else {
-        e
-    }
-}
-
-/// The drift record that bounds the bias of a stop quantity, if any.
-pub fn drift_of(quantity: &str) -> Option<&'static str> {
-    match quantity {
-        "rho" => Some("drift_rho"),
-        "gamma_dot" => Some("drift_gamma_dot"),
-        _ => None,
-    }
-}
-
 /// Absolute floors of the engine-vs-engine checks, measured (golden/README.md):
 /// three times the largest engine difference seen in the first quick
 /// validation among checks where both errors were below 0.002 (jammed or
 /// stationary stops, where block errors vanish but two packings still
 /// differ), rounded up; ν from its jammed-stop difference (0.0025) × 2.
-pub fn abs_floor(quantity: &str) -> f64 {
+pub fn abs_floor(quantity: StopQuantity) -> f64 {
     match quantity {
-        "rho" | "rho_profile" => 0.005,
-        "delta" | "gamma_dot" | "q" => 0.001,
-        "nu" => 0.005,
-        "vx_profile" => 0.01,
+        StopQuantity::Rho => 0.005,
+        StopQuantity::Delta | StopQuantity::GammaDot | StopQuantity::Q => 0.001,
+        StopQuantity::Nu => 0.005,
         _ => 0.0,
     }
 }
 
-/// Quantities compared per stop.
-pub const STOP_QUANTITIES: [&str; 5] = ["rho", "delta", "gamma_dot", "q", "nu"];
+/// Absolute floor of a profile bin check (ρ(y) as the stop ρ; Vx(y) 0.01).
+pub fn bin_floor(quantity: BinQuantity) -> f64 {
+    match quantity {
+        BinQuantity::Rho => 0.005,
+        BinQuantity::Vx => 0.01,
+    }
+}
 
 fn wall(records: &[&RunRecord]) -> f64 {
     records.iter().map(|r| r.wall_s).sum()
@@ -170,17 +124,10 @@ pub(crate) fn push_check(
     v
 }
 
-/// Stops of a record by segment index.
-pub(crate) fn stop_of(r: &RunRecord, segment: u64) -> Option<&serde_json::Value> {
-    r.stops
+fn segments(records: &[&RunRecord]) -> Vec<usize> {
+    let mut v: Vec<usize> = records
         .iter()
-        .find(|s| num(s, &["segment"]) as u64 == segment)
-}
-
-fn segments(records: &[&RunRecord]) -> Vec<u64> {
-    let mut v: Vec<u64> = records
-        .iter()
-        .flat_map(|r| r.stops.iter().map(|s| num(s, &["segment"]) as u64))
+        .flat_map(|r| r.stops.iter().map(|s| s.segment))
         .collect();
     v.sort_unstable();
     v.dedup();
@@ -188,11 +135,15 @@ fn segments(records: &[&RunRecord]) -> Vec<u64> {
 }
 
 /// Ensemble of one stop quantity over runs.
-pub fn stop_ensemble(records: &[&RunRecord], segment: u64, key: &str) -> Option<EnsembleEstimate> {
+pub fn stop_ensemble(
+    records: &[&RunRecord],
+    segment: usize,
+    q: StopQuantity,
+) -> Option<EnsembleEstimate> {
     let runs: Vec<Estimate> = records
         .iter()
-        .filter_map(|r| stop_of(r, segment))
-        .map(|s| est_with_drift(s, key, drift_of(key)))
+        .filter_map(|r| r.stop(segment))
+        .map(|s| q.with_drift(&s.result))
         .collect();
     ensemble(&runs)
 }
@@ -207,10 +158,14 @@ pub const JAMMED_RHO: f64 = 0.9;
 
 /// The jump points of one ramp run: (δ1, δ2) from ρ crossing [`JAMMED_RHO`].
 pub fn run_jumps(r: &RunRecord) -> (Option<fit::Jump>, Option<fit::Jump>) {
-    let pts: Vec<(f64, f64)> = r
-        .stops
+    stop_jumps(&r.stops)
+}
+
+/// [`run_jumps`] of a ramp's stops in protocol order.
+pub fn stop_jumps(stops: &[StopRow]) -> (Option<fit::Jump>, Option<fit::Jump>) {
+    let pts: Vec<(f64, f64)> = stops
         .iter()
-        .map(|s| (num(s, &["delta_set"]), num(s, &["rho", "mean"])))
+        .map(|s| (s.delta_set, s.result.rho.mean))
         .collect();
     fit::jumps(&pts, JAMMED_RHO)
 }
@@ -225,9 +180,8 @@ fn stop_checks(
     for seg in segments(native) {
         let delta = native
             .iter()
-            .find_map(|r| stop_of(r, seg))
-            .map(|s| num(s, &["delta_set"]))
-            .unwrap_or(f64::NAN);
+            .find_map(|r| r.stop(seg))
+            .map_or(f64::NAN, |s| s.delta_set);
         for q in STOP_QUANTITIES {
             if let (Some(a), Some(b)) = (
                 stop_ensemble(native, seg, q),
@@ -260,7 +214,7 @@ pub fn ramp_checks(
     let step = native
         .first()
         .map(|r| {
-            let d: Vec<f64> = r.stops.iter().map(|s| num(s, &["delta_set"])).collect();
+            let d: Vec<f64> = r.stops.iter().map(|s| s.delta_set).collect();
             d.windows(2)
                 .map(|w| (w[1] - w[0]).abs())
                 .fold(0.0, f64::max)
@@ -300,44 +254,27 @@ pub fn layer_checks(
         Some(&s) => s,
         None => return out,
     };
-    let nbins = native
+    let first_bins = native
         .first()
-        .and_then(|r| stop_of(r, seg))
-        .and_then(|s| s.get("profile"))
-        .and_then(|p| p.as_array())
-        .map_or(0, |a| a.len());
-    for b in 0..nbins {
-        for (key, qname) in [("rho", "rho_profile"), ("vx", "vx_profile")] {
+        .and_then(|r| r.stop(seg))
+        .map_or(&[][..], |s| &s.result.profile[..]);
+    for (b, bin0) in first_bins.iter().enumerate() {
+        for q in [BinQuantity::Rho, BinQuantity::Vx] {
             let runs = |rs: &[&RunRecord]| -> Vec<Estimate> {
                 rs.iter()
-                    .filter_map(|r| stop_of(r, seg))
-                    .filter_map(|s| s.get("profile").and_then(|p| p.get(b)))
-                    .map(|bin| {
-                        est_with_drift(
-                            bin,
-                            key,
-                            Some(if key == "rho" {
-                                "rho_drift"
-                            } else {
-                                "vx_drift"
-                            }),
-                        )
-                    })
+                    .filter_map(|r| r.stop(seg))
+                    .filter_map(|s| s.result.profile.get(b))
+                    .map(|bin| q.with_drift(bin))
                     .collect()
             };
-            let y = native
-                .first()
-                .and_then(|r| stop_of(r, seg))
-                .and_then(|s| s.get("profile").and_then(|p| p.get(b)))
-                .map_or(f64::NAN, |bin| num(bin, &["y"]));
             if let (Some(a), Some(bb)) = (ensemble(&runs(native)), ensemble(&runs(reference))) {
                 push_check(
                     &mut out,
                     &origin,
-                    format!("{key}(y = {y:.1})"),
+                    format!("{}(y = {:.1})", q.name(), bin0.y),
                     &a,
                     &bb,
-                    abs_floor(qname),
+                    bin_floor(q),
                 );
             }
         }
@@ -374,46 +311,35 @@ pub fn letter_fits(records: &[&RunRecord]) -> LetterFits {
     let mut visc = Vec::new();
     let mut branch = Vec::new();
     for r in records {
-        let deltas: Vec<f64> = r.stops.iter().map(|s| num(s, &["delta_set"])).collect();
-        let top = deltas.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        let top = r
+            .stops
+            .iter()
+            .map(|s| s.delta_set)
+            .fold(f64::NEG_INFINITY, f64::max);
         let mut seen_top = false;
-        for (s, &d) in r.stops.iter().zip(&deltas) {
-            if d == top {
+        for row in &r.stops {
+            if row.delta_set == top {
                 seen_top = true;
             }
-            let rho = est(s, "rho");
+            let s = &row.result;
+            let rho = s.rho;
             if rho.mean.is_nan() || rho.mean >= 0.95 {
                 continue;
             }
             if seen_top {
-                q.push(Point {
-                    x: rho,
-                    y: est(s, "q"),
-                });
-                qx.push(Point {
-                    x: rho,
-                    y: est(s, "q_x"),
-                });
-                qy.push(Point {
-                    x: rho,
-                    y: est(s, "q_y"),
-                });
+                q.push(Point { x: rho, y: s.q });
+                qx.push(Point { x: rho, y: s.q_x });
+                qy.push(Point { x: rho, y: s.q_y });
             }
-            let sf = s.get("sigma_fluid").and_then(|v| v.get(3));
-            if let Some(sf) = sf {
-                let sfyx = Estimate {
-                    mean: -num(sf, &["mean"]),
-                    err: num(sf, &["err"]),
-                };
-                visc.push(Point {
-                    x: est(s, "gamma_dot"),
-                    y: sfyx,
-                });
-            }
-            branch.push(Point {
-                x: est(s, "delta"),
-                y: rho,
+            let sf = s.sigma_fluid[3];
+            visc.push(Point {
+                x: s.gamma_dot,
+                y: Estimate {
+                    mean: -sf.mean,
+                    err: sf.err,
+                },
             });
+            branch.push(Point { x: s.delta, y: rho });
         }
     }
     let jumps: Vec<_> = records.iter().map(|r| run_jumps(r)).collect();

@@ -9,7 +9,7 @@
 //! floating-point sum; anything larger is a change of the physics or the
 //! measurement and must be blessed on purpose).
 
-use super::analysis::{est, num, STOP_QUANTITIES};
+use super::quantity::{StopQuantity, STOP_QUANTITIES};
 use super::suite::RunRecord;
 
 /// Relative tolerance of a fresh native run against its golden record.
@@ -31,9 +31,10 @@ pub fn diff_records(fresh: &RunRecord, golden: &RunRecord, rel_tol: f64) -> Vec<
         return out;
     }
     for (a, b) in fresh.stops.iter().zip(&golden.stops) {
-        let seg = num(a, &["segment"]);
-        for q in STOP_QUANTITIES.iter().chain(&["q_x", "q_y", "height"]) {
-            let (x, y) = (est(a, q), est(b, q));
+        let seg = a.segment;
+        let extra = [StopQuantity::QX, StopQuantity::QY, StopQuantity::Height];
+        for q in STOP_QUANTITIES.iter().chain(&extra) {
+            let (x, y) = (q.of(&a.result), q.of(&b.result));
             for (what, u, v) in [("mean", x.mean, y.mean), ("err", x.err, y.err)] {
                 let same = (u.is_nan() && v.is_nan())
                     || (u - v).abs() <= rel_tol * u.abs().max(v.abs()).max(1e-300);

@@ -6,6 +6,7 @@ pub mod convergence;
 pub mod ensemble;
 pub mod golden;
 pub mod outcome;
+pub mod quantity;
 pub mod relax;
 pub mod suite;
 pub mod trajectory;

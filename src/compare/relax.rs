@@ -4,10 +4,10 @@
 //! is compared between engines and with the theory's linear relaxation time
 //! 1/|∂F/∂ρ| on the branch the step ends on.
 
-use super::analysis::{est, num};
 use super::ensemble::{ensemble, EnsembleEstimate};
 use super::suite::RunRecord;
 use crate::measure::fit::{fit_relaxation, Fit, Point};
+use crate::measure::pipeline::StopRow;
 use crate::measure::stats::Estimate;
 
 /// Smallest change of ρ across a step for which τ is fitted: twice the
@@ -24,7 +24,7 @@ pub const TAU_FLOOR: f64 = 0.25;
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct RelaxStep {
     /// Segment of the stop after the step.
-    pub segment: u64,
+    pub segment: usize,
     /// δ before the step.
     pub delta_from: f64,
     /// δ after the step.
@@ -40,25 +40,22 @@ pub struct RelaxStep {
 }
 
 /// The ρ(t) windows of a stop as fit points.
-pub fn rho_t_points(stop: &serde_json::Value) -> Vec<Point> {
-    stop.get("rho_t")
-        .and_then(|v| v.as_array())
-        .map(|a| {
-            a.iter()
-                .map(|w| Point {
-                    x: Estimate {
-                        mean: num(w, &["t"]),
-                        err: 0.0,
-                    },
-                    y: Estimate {
-                        mean: num(w, &["rho"]),
-                        err: num(w, &["err"]),
-                    },
-                })
-                .filter(|p| p.x.mean.is_finite() && p.y.mean.is_finite())
-                .collect()
+pub fn rho_t_points(stop: &StopRow) -> Vec<Point> {
+    stop.result
+        .rho_t
+        .iter()
+        .map(|w| Point {
+            x: Estimate {
+                mean: w.t,
+                err: 0.0,
+            },
+            y: Estimate {
+                mean: w.rho,
+                err: w.err,
+            },
         })
-        .unwrap_or_default()
+        .filter(|p| p.x.mean.is_finite() && p.y.mean.is_finite())
+        .collect()
 }
 
 /// Every step of the runs (stops after the first), with fits per run.
@@ -70,21 +67,20 @@ pub fn relax_steps(records: &[&RunRecord]) -> Vec<RelaxStep> {
         .map(|k| {
             let prev = &first.stops[k - 1];
             let cur = &first.stops[k];
-            let segment = num(cur, &["segment"]) as u64;
-            let pick = |j: usize| -> Vec<&serde_json::Value> {
+            let pick = |j: usize| -> Vec<&StopRow> {
                 records.iter().filter_map(|r| r.stops.get(j)).collect()
             };
             let ens =
-                |j: usize| ensemble(&pick(j).iter().map(|s| est(s, "rho")).collect::<Vec<_>>());
+                |j: usize| ensemble(&pick(j).iter().map(|s| s.result.rho).collect::<Vec<_>>());
             let fits: Vec<Option<Fit>> = pick(k)
                 .iter()
                 .map(|s| fit_relaxation(&rho_t_points(s), MIN_CHANGE))
                 .collect();
             let taus: Vec<Estimate> = fits.iter().flatten().map(|f| f.params[2]).collect();
             RelaxStep {
-                segment,
-                delta_from: num(prev, &["delta_set"]),
-                delta_to: num(cur, &["delta_set"]),
+                segment: cur.segment,
+                delta_from: prev.delta_set,
+                delta_to: cur.delta_set,
                 rho_before: ens(k - 1),
                 rho_after: ens(k),
                 fits,
@@ -106,7 +102,7 @@ pub fn pooled_tau(steps: &[RelaxStep]) -> Option<EnsembleEstimate> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use serde_json::json;
+    use crate::measure::stop::{RhoWindow, StopResult};
 
     /// A record whose stops relax exponentially from the previous stop's ρ
     /// to their own with time constant `tau`, with deterministic ±0.01 noise.
@@ -116,15 +112,36 @@ mod tests {
             .iter()
             .enumerate()
             .map(|(k, &(delta, rho))| {
-                let windows: Vec<serde_json::Value> = (0..40)
+                let windows: Vec<RhoWindow> = (0..40)
                     .map(|w| {
                         let t = 0.125 + 0.25 * w as f64;
-                        let noise = if (w + seed as usize).is_multiple_of(2) { 0.01 } else { -0.01 };
-                        json!({"t": t, "rho": rho + (prev - rho) * (-t / tau).exp() + noise, "err": 0.01})
+                        let noise = if (w + seed as usize).is_multiple_of(2) {
+                            0.01
+                        } else {
+                            -0.01
+                        };
+                        RhoWindow {
+                            t,
+                            rho: rho + (prev - rho) * (-t / tau).exp() + noise,
+                            err: 0.01,
+                        }
                     })
                     .collect();
                 prev = rho;
-                json!({"segment": k + 2, "delta_set": delta, "rho": {"mean": rho, "err": 0.01}, "rho_t": windows})
+                StopRow {
+                    segment: k + 2,
+                    stage: 0,
+                    stop: Some(k),
+                    delta_set: delta,
+                    result: StopResult {
+                        rho: Estimate {
+                            mean: rho,
+                            err: 0.01,
+                        },
+                        rho_t: windows,
+                        ..StopResult::blank()
+                    },
+                }
             })
             .collect();
         RunRecord {

@@ -343,9 +343,12 @@ pub struct RunRecord {
     /// Wall seconds of the run (integration + output).
     pub wall_s: f64,
     /// Stops measured on all their frames.
-    pub stops: Vec<serde_json::Value>,
-    /// Stops measured on each of [`FRACTIONS`] of their frames.
-    pub partial: Vec<Vec<serde_json::Value>>,
+    #[serde(serialize_with = "stops_sorted")]
+    pub stops: Vec<StopRow>,
+    /// Stops measured on each of [`FRACTIONS`] of their frames (means only:
+    /// their profiles and ρ(t) windows are neither kept nor written).
+    #[serde(serialize_with = "partial_sorted")]
+    pub partial: Vec<Vec<StopRow>>,
     /// MPI ranks of a reference run (from its log; absent in native records
     /// and in records written before ranks were noted, which ran serially).
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -357,15 +360,56 @@ impl RunRecord {
     /// stops: the error-against-time analysis uses only their stop means,
     /// and the profiles made golden records three times larger.
     pub fn compact_partial(&mut self) {
-        for part in &mut self.partial {
-            for stop in part.iter_mut() {
-                if let Some(m) = stop.as_object_mut() {
-                    m.remove("profile");
-                    m.remove("rho_t");
-                }
-            }
+        for stop in self.partial.iter_mut().flatten() {
+            stop.result.profile.clear();
+            stop.result.rho_t.clear();
         }
     }
+
+    /// The stop of a segment.
+    pub fn stop(&self, segment: usize) -> Option<&StopRow> {
+        self.stops.iter().find(|s| s.segment == segment)
+    }
+}
+
+/// A stop as a JSON object with its keys in sorted order: the layout of
+/// every record written so far (golden/ diffs stay readable and stable).
+fn sorted_value<E: serde::ser::Error>(row: &StopRow) -> std::result::Result<serde_json::Value, E> {
+    serde_json::to_value(row).map_err(E::custom)
+}
+
+fn stops_sorted<S: serde::Serializer>(
+    rows: &[StopRow],
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    use serde::Serialize;
+    let v = rows
+        .iter()
+        .map(sorted_value::<S::Error>)
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    v.serialize(s)
+}
+
+/// Partial stops without `profile` and `rho_t` (see [`RunRecord::compact_partial`]).
+fn partial_sorted<S: serde::Serializer>(
+    parts: &[Vec<StopRow>],
+    s: S,
+) -> std::result::Result<S::Ok, S::Error> {
+    use serde::Serialize;
+    let mut out = Vec::with_capacity(parts.len());
+    for part in parts {
+        let mut vals = Vec::with_capacity(part.len());
+        for row in part {
+            let mut v = sorted_value::<S::Error>(row)?;
+            if let Some(m) = v.as_object_mut() {
+                m.remove("profile");
+                m.remove("rho_t");
+            }
+            vals.push(v);
+        }
+        out.push(vals);
+    }
+    out.serialize(s)
 }
 
 /// A seeded copy of a scene: `extends` the original with `seed = k`.
@@ -379,12 +423,6 @@ pub fn seeded_scene(root: &Path, path: &str, seed: u64, dir: &Path) -> Result<Pa
         format!("extends = {:?}\nseed = {seed}\n", abs.display().to_string()).as_bytes(),
     )?;
     Ok(p)
-}
-
-fn to_values(rows: &[StopRow]) -> Vec<serde_json::Value> {
-    rows.iter()
-        .map(|r| serde_json::to_value(r).unwrap_or(serde_json::Value::Null))
-        .collect()
 }
 
 fn load_record(path: &Path) -> Option<RunRecord> {
@@ -517,8 +555,8 @@ pub fn run_stat_with(
         engine: engine.into(),
         seed,
         wall_s: t.elapsed().as_secs_f64(),
-        stops: to_values(&rows),
-        partial: partial.iter().map(|p| to_values(p)).collect(),
+        stops: rows,
+        partial,
         ranks,
     };
     record.compact_partial();

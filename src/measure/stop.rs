@@ -170,12 +170,50 @@ pub struct StopResult {
     pub rho_t: Vec<RhoWindow>,
 }
 
+const NAN_ESTIMATE: Estimate = Estimate {
+    mean: f64::NAN,
+    err: f64::NAN,
+};
+
 fn no_plates() -> [Estimate; 2] {
-    let nan = Estimate {
-        mean: f64::NAN,
-        err: f64::NAN,
-    };
-    [nan, nan]
+    [NAN_ESTIMATE; 2]
+}
+
+impl StopResult {
+    /// A stop of no frames: every estimate NaN, drifts NaN and not
+    /// relaxing, not stationary, no profile. The template of synthetic
+    /// stops (tests of the analysis set the fields they exercise).
+    pub fn blank() -> Self {
+        let drift = Drift {
+            first: NAN_ESTIMATE,
+            second: NAN_ESTIMATE,
+            z_halves: f64::NAN,
+            trend: NAN_ESTIMATE,
+            z_trend: f64::NAN,
+            relaxing: false,
+        };
+        StopResult {
+            frames: 0,
+            rho: NAN_ESTIMATE,
+            z: NAN_ESTIMATE,
+            sigma: [NAN_ESTIMATE; 4],
+            sigma_fluid: [NAN_ESTIMATE; 4],
+            delta: NAN_ESTIMATE,
+            q: NAN_ESTIMATE,
+            q_x: NAN_ESTIMATE,
+            q_y: NAN_ESTIMATE,
+            gamma_dot: NAN_ESTIMATE,
+            nu: NAN_ESTIMATE,
+            height: NAN_ESTIMATE,
+            plate_vx: no_plates(),
+            drift_rho: drift,
+            drift_gamma_dot: drift,
+            stationary: false,
+            unestimated: None,
+            profile: Vec::new(),
+            rho_t: Vec::new(),
+        }
+    }
 }
 
 /// Each plate's (mean y, mean x-velocity), lowest first (plates are atom

@@ -4,16 +4,17 @@
 use std::path::Path;
 
 use anyhow::Result;
-use granflow::compare::analysis::{est, num};
+use granflow::compare::quantity::{BinQuantity, StopQuantity};
 use granflow::compare::suite::{RunRecord, StatKind};
+use granflow::measure::pipeline::StopRow;
 use granflow::plot::{chart, register_font, Series, LAMMPS, LETTER, NATIVE, THEORY};
 
 use crate::validate::Outcome;
 
 fn stops_xy(
     recs: &[RunRecord],
-    x: impl Fn(&serde_json::Value) -> (f64, f64),
-    y: impl Fn(&serde_json::Value) -> (f64, f64),
+    x: impl Fn(&StopRow) -> (f64, f64),
+    y: impl Fn(&StopRow) -> (f64, f64),
 ) -> Vec<(f64, f64, f64)> {
     recs.iter()
         .flat_map(|r| r.stops.iter())
@@ -25,9 +26,9 @@ fn stops_xy(
         .collect()
 }
 
-fn e_of(key: &'static str) -> impl Fn(&serde_json::Value) -> (f64, f64) {
+fn e_of(q: StopQuantity) -> impl Fn(&StopRow) -> (f64, f64) {
     move |s| {
-        let e = est(s, key);
+        let e = q.of(&s.result);
         (e.mean, e.err)
     }
 }
@@ -88,7 +89,7 @@ pub fn write_all(
             Series {
                 label: "native".into(),
                 color: NATIVE,
-                points: stops_xy(native, |s| (num(s, &["delta_set"]), 0.0), e_of("rho")),
+                points: stops_xy(native, |s| (s.delta_set, 0.0), e_of(StopQuantity::Rho)),
                 line: false,
             },
             Series {
@@ -96,8 +97,8 @@ pub fn write_all(
                 color: LAMMPS,
                 points: stops_xy(
                     reference,
-                    |s| (num(s, &["delta_set"]) + 0.004, 0.0),
-                    e_of("rho"),
+                    |s| (s.delta_set + 0.004, 0.0),
+                    e_of(StopQuantity::Rho),
                 ),
                 line: false,
             },
@@ -130,13 +131,13 @@ pub fn write_all(
             Series {
                 label: "q native".into(),
                 color: NATIVE,
-                points: stops_xy(native, e_of("rho"), e_of("q")),
+                points: stops_xy(native, e_of(StopQuantity::Rho), e_of(StopQuantity::Q)),
                 line: false,
             },
             Series {
                 label: "q LAMMPS".into(),
                 color: LAMMPS,
-                points: stops_xy(reference, e_of("rho"), e_of("q")),
+                points: stops_xy(reference, e_of(StopQuantity::Rho), e_of(StopQuantity::Q)),
                 line: false,
             },
             Series {
@@ -161,19 +162,19 @@ pub fn write_all(
             Series {
                 label: "q_x native".into(),
                 color: NATIVE,
-                points: stops_xy(native, e_of("rho"), e_of("q_x")),
+                points: stops_xy(native, e_of(StopQuantity::Rho), e_of(StopQuantity::QX)),
                 line: false,
             },
             Series {
                 label: "q_y native".into(),
                 color: THEORY,
-                points: stops_xy(native, e_of("rho"), e_of("q_y")),
+                points: stops_xy(native, e_of(StopQuantity::Rho), e_of(StopQuantity::QY)),
                 line: false,
             },
             Series {
                 label: "q_x LAMMPS".into(),
                 color: LAMMPS,
-                points: stops_xy(reference, e_of("rho"), e_of("q_x")),
+                points: stops_xy(reference, e_of(StopQuantity::Rho), e_of(StopQuantity::QX)),
                 line: false,
             },
             Series {
@@ -190,13 +191,12 @@ pub fn write_all(
             recs.iter()
                 .flat_map(|r| r.stops.iter())
                 .map(|s| {
-                    let key = if k == 0 { "sigma_fluid" } else { "sigma" };
-                    let e = s.get(key).and_then(|v| v.get(3));
-                    (
-                        num(s, &["gamma_dot", "mean"]),
-                        e.map_or(f64::NAN, |e| -num(e, &["mean"])),
-                        e.map_or(f64::NAN, |e| num(e, &["err"])),
-                    )
+                    let e = if k == 0 {
+                        s.result.sigma_fluid[3]
+                    } else {
+                        s.result.sigma[3]
+                    };
+                    (s.result.gamma_dot.mean, -e.mean, e.err)
                 })
                 .collect()
         };
@@ -248,13 +248,13 @@ pub fn write_all(
             Series {
                 label: "native".into(),
                 color: NATIVE,
-                points: stops_xy(native, e_of("rho"), e_of("nu")),
+                points: stops_xy(native, e_of(StopQuantity::Rho), e_of(StopQuantity::Nu)),
                 line: false,
             },
             Series {
                 label: "LAMMPS".into(),
                 color: LAMMPS,
-                points: stops_xy(reference, e_of("rho"), e_of("nu")),
+                points: stops_xy(reference, e_of(StopQuantity::Rho), e_of(StopQuantity::Nu)),
                 line: false,
             },
         ];
@@ -263,21 +263,23 @@ pub fn write_all(
         })?;
     }
     for (name, native, reference, p_ext, v, lx) in layers {
-        let prof = |r: &Option<RunRecord>, key: &'static str| -> Vec<(f64, f64, f64)> {
+        let prof = |r: &Option<RunRecord>, q: BinQuantity| -> Vec<(f64, f64, f64)> {
             r.as_ref()
                 .and_then(|r| r.stops.last())
-                .and_then(|s| s.get("profile").and_then(|p| p.as_array()).cloned())
-                .unwrap_or_default()
+                .map_or(&[][..], |s| &s.result.profile[..])
                 .iter()
-                .map(|b| (num(b, &["y"]), est(b, key).mean, est(b, key).err))
+                .map(|b| (b.y, q.of(b).mean, q.of(b).err))
                 .collect()
         };
         let theory = native.as_ref().and_then(|r| {
             let d = crate::report::fitted_d(r, *p_ext, *v, *lx)?;
-            let y0 = prof(native, "rho").first().map(|p| p.0).unwrap_or(0.0);
+            let y0 = prof(native, BinQuantity::Rho)
+                .first()
+                .map(|p| p.0)
+                .unwrap_or(0.0);
             crate::report::theory_profile(r, *p_ext, *v, *lx, d).map(|t| (d, y0, t))
         });
-        for (key, label) in [("rho", "ρ"), ("vx", "Vx")] {
+        for (key, label) in [(BinQuantity::Rho, "ρ"), (BinQuantity::Vx, "Vx")] {
             let mut series = vec![
                 Series {
                     label: "native".into(),
@@ -304,7 +306,7 @@ pub fn write_all(
                         .iter()
                         .map(|p| {
                             (
-                                if key == "rho" { p.1 } else { p.2 },
+                                if key == BinQuantity::Rho { p.1 } else { p.2 },
                                 p.0 + off.min(*y0),
                                 0.0,
                             )
@@ -313,7 +315,7 @@ pub fn write_all(
                     line: true,
                 });
             }
-            save(&format!("{name}-{key}-y.png"), &|p| {
+            save(&format!("{name}-{}-y.png", key.name()), &|p| {
                 chart(
                     p,
                     &format!("{name}: {label}(y)"),

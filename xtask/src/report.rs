@@ -5,8 +5,9 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Result;
-use granflow::compare::analysis::{est, num, LetterFits};
+use granflow::compare::analysis::LetterFits;
 use granflow::compare::ensemble::ensemble;
+use granflow::compare::quantity::StopQuantity;
 use granflow::compare::suite::{RunRecord, StatKind, FRACTIONS};
 use granflow::dump::writer::write_atomic;
 use granflow::measure::fit::Fit;
@@ -86,18 +87,18 @@ fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, 
 /// bottom plate's centre line), with the layer height and area fraction.
 pub fn layer_data(r: &RunRecord) -> Option<(ProfileData, f64, f64)> {
     let stop = r.stops.last()?;
-    let profile = stop.get("profile")?.as_array()?;
-    let height = num(stop, &["height", "mean"]);
-    let nu = num(stop, &["nu", "mean"]);
+    let profile = &stop.result.profile;
+    let height = stop.result.height.mean;
+    let nu = stop.result.nu.mean;
     // bins measured from the bottom plate's centre line: theory y from 0
-    let y0 = profile.first().map(|b| num(b, &["y"]))? - 0.5 * height / profile.len() as f64;
+    let y0 = profile.first().map(|b| b.y)? - 0.5 * height / profile.len() as f64;
     let mut data = ProfileData::default();
     for b in profile {
-        let (rho, vx) = (est(b, "rho"), est(b, "vx"));
+        let (rho, vx) = (b.rho, b.vx);
         if rho.mean.is_finite() && vx.mean.is_finite() {
-            data.y_rho.push(num(b, &["y"]) - y0);
+            data.y_rho.push(b.y - y0);
             data.rho.push(rho.mean);
-            data.y_vx.push(num(b, &["y"]) - y0);
+            data.y_vx.push(b.y - y0);
             data.vx.push(vx.mean);
         }
     }
@@ -356,12 +357,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
             let total: usize = recs.iter().map(|r| r.stops.len()).sum();
             let flagged: usize = recs
                 .iter()
-                .map(|r| {
-                    r.stops
-                        .iter()
-                        .filter(|st| st.get("stationary").and_then(|v| v.as_bool()) == Some(false))
-                        .count()
-                })
+                .map(|r| r.stops.iter().filter(|st| !st.result.stationary).count())
                 .sum();
             let _ = writeln!(s, "- {} {}: {flagged} of {total} stops", sc.name, engine);
         }
@@ -379,13 +375,15 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
                 .find(|g| g.kind == granflow::scene::SegmentKind::Record)
                 .map(|g| g.steps as f64 * scn.dt)
         });
-        let segs: Vec<u64> = native.first().map_or(Vec::new(), |r| {
-            r.stops
-                .iter()
-                .map(|s| num(s, &["segment"]) as u64)
-                .collect()
-        });
-        for q in ["rho", "delta", "gamma_dot", "q"] {
+        let segs: Vec<usize> = native
+            .first()
+            .map_or(Vec::new(), |r| r.stops.iter().map(|s| s.segment).collect());
+        for q in [
+            StopQuantity::Rho,
+            StopQuantity::Delta,
+            StopQuantity::GammaDot,
+            StopQuantity::Q,
+        ] {
             for (k, &frac) in FRACTIONS.iter().enumerate() {
                 let mut be = Vec::new();
                 let mut be_ref = Vec::new();
@@ -393,17 +391,17 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
                 let mut bias = Vec::new();
                 let mut diff = Vec::new();
                 for &seg in &segs {
-                    let at = |recs: &[RunRecord], part: bool, key: &str| -> Vec<Estimate> {
+                    let at = |recs: &[RunRecord], part: bool, q: StopQuantity| -> Vec<Estimate> {
                         recs.iter()
                             .filter_map(|r| {
                                 let list = if part { r.partial.get(k)? } else { &r.stops };
                                 list.iter()
-                                    .find(|s| num(s, &["segment"]) as u64 == seg)
-                                    .map(|s| est(s, key))
+                                    .find(|s| s.segment == seg)
+                                    .map(|s| q.of(&s.result))
                             })
                             .collect()
                     };
-                    let Some(flow) = ensemble(&at(native, false, "rho")) else {
+                    let Some(flow) = ensemble(&at(native, false, StopQuantity::Rho)) else {
                         continue;
                     };
                     if flow.mean >= 0.9 {
@@ -447,7 +445,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
                     nw,
                     rw
                 );
-                if q == "rho" {
+                if q == StopQuantity::Rho {
                     etime.push(plots::ErrorRow {
                         scene: sc.name.clone(),
                         block_native: mean(&be),
@@ -528,13 +526,7 @@ pub fn theory_profile(
     d: f64,
 ) -> Option<Vec<(f64, f64, f64)>> {
     let stop = r.stops.last()?;
-    let layer = layer_of(
-        num(stop, &["height", "mean"]),
-        num(stop, &["nu", "mean"]),
-        p_ext,
-        lx,
-        d,
-    )?;
+    let layer = layer_of(stop.result.height.mean, stop.result.nu.mean, p_ext, lx, d)?;
     let sol = layer.solve_velocity(v).ok()?;
     Some(
         sol.y

@@ -8,8 +8,9 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Result;
-use granflow::compare::analysis::{est, num};
+use granflow::compare::analysis::stop_ensemble;
 use granflow::compare::ensemble::EnsembleEstimate;
+use granflow::compare::quantity::StopQuantity;
 use granflow::compare::relax::{pooled_tau, relax_steps, rho_t_points, RelaxStep, MIN_CHANGE};
 use granflow::compare::suite::{RunRecord, StatKind, StatScene};
 use granflow::measure::fit::{self, Fit, Point};
@@ -240,20 +241,15 @@ pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -
                 reference.iter().collect()
             };
             let Some(first) = recs.first() else { continue };
-            let deltas: Vec<f64> = first
-                .stops
-                .iter()
-                .map(|st| num(st, &["delta_set"]))
-                .collect();
+            let deltas: Vec<f64> = first.stops.iter().map(|st| st.delta_set).collect();
             let top = deltas
                 .iter()
                 .enumerate()
                 .max_by(|a, b| a.1.total_cmp(b.1))
                 .map_or(0, |(k, _)| k);
             for (k, st) in first.stops.iter().enumerate() {
-                let seg = num(st, &["segment"]) as u64;
                 let d = deltas[k];
-                if let Some(e) = granflow::compare::analysis::stop_ensemble(&recs, seg, "rho") {
+                if let Some(e) = stop_ensemble(&recs, st.segment, StopQuantity::Rho) {
                     if e.mean < 0.95 {
                         // key: δ to 1e-3 and the ramp direction (up to the top stop, then down)
                         let key = (d * 1000.0).round() as i64 * 2 + i64::from(k > top);
@@ -284,10 +280,7 @@ pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -
                 points: recs
                     .iter()
                     .flat_map(|r| r.stops.iter())
-                    .map(|st| {
-                        let e = est(st, "rho");
-                        (num(st, &["delta", "mean"]), e.mean, e.err)
-                    })
+                    .map(|st| (st.result.delta.mean, st.result.rho.mean, st.result.rho.err))
                     .collect(),
                 line: false,
             });
@@ -337,16 +330,16 @@ fn viscosity_points(o: &Outcome, engine: usize) -> Vec<Point> {
         .filter(|(sc, _, _)| sc.kind == StatKind::Ramp)
         .flat_map(|(_, n, r)| if engine == 0 { n.iter() } else { r.iter() })
         .flat_map(|r| r.stops.iter())
-        .filter(|st| num(st, &["rho", "mean"]) < 0.95)
-        .filter_map(|st| {
-            let sf = st.get("sigma_fluid")?.get(3)?;
-            Some(Point {
-                x: est(st, "gamma_dot"),
+        .filter(|st| st.result.rho.mean < 0.95)
+        .map(|st| {
+            let sf = st.result.sigma_fluid[3];
+            Point {
+                x: st.result.gamma_dot,
                 y: Estimate {
-                    mean: -num(sf, &["mean"]),
-                    err: num(sf, &["err"]),
+                    mean: -sf.mean,
+                    err: sf.err,
                 },
-            })
+            }
         })
         .filter(|p| p.x.mean.is_finite() && p.y.mean.is_finite())
         .collect()
