@@ -1,4 +1,4 @@
-//! Bad input through the binary (issue 8): each is a clear error naming the
+//! Bad input through the binary (docs/stability.md): each is a clear error naming the
 //! file and the line or field with a hint, a non-zero exit, and nothing
 //! already written is lost.
 
@@ -247,7 +247,10 @@ fn bad_output_paths_are_clear_errors_and_lose_nothing() {
     assert_eq!(before, after, "the finished run's files are intact");
 }
 
-// ---- silent wrong results, vague messages, panics (issue 18 §2–4) ----
+// ---- silent wrong results, vague messages and panics: unknown or misspelt
+// keys and choices, placement and listed grains, step and count values,
+// backtraces, output paths that are not regular files, measuring against
+// another scene or protocol, non-finite dump values ----
 
 const COUETTE: &str = "scenes/couette.toml";
 

@@ -1,4 +1,4 @@
-//! Fuzzing of the scene parser and validator with proptest (issue 8): random
+//! Fuzzing of the scene parser and validator with proptest (docs/stability.md): random
 //! byte strings and random mutations of the shipped scenes never panic.
 //! Scenes that validate are also built (initial placement) and stepped a few
 //! times when small. Inputs that once found a bug live in `tests/corpus/`

@@ -1,6 +1,6 @@
 //! Every LAMMPS detail the decks and the equivalence rely on, confirmed
-//! against the installed `lmp` with a tiny deck or scene (lammps.md asks for
-//! each to be kept as a test).
+//! against the installed `lmp` with a tiny deck or scene, each kept as a test
+//! (the facts: docs/physics.md §2).
 
 mod common;
 

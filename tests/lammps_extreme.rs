@@ -1,4 +1,4 @@
-//! The stiff and extreme suite on both engines (issue 8, docs/stability.md):
+//! The stiff and extreme suite on both engines (docs/stability.md):
 //! each case is written once as a scene, run natively and as a LAMMPS deck,
 //! and both runs are classified by `compare::outcome` (completed with every
 //! measurement finite / stopped / refused). The classes must agree; where

@@ -1,5 +1,5 @@
 //! Trajectory-level agreement of the native engine with real LAMMPS on the
-//! deterministic verification scenes (physics.md §6, deterministic tier):
+//! deterministic verification scenes (docs/physics.md §6.1, deterministic tier):
 //! every dump frame, every grain, positions (modulo the periodic box),
 //! velocities, spins and forces, relative to the diameter / speed / force
 //! scales of the run.

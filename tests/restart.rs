@@ -1,4 +1,4 @@
-//! Checkpoint/restart and killed runs through the binary (issue 8):
+//! Checkpoint/restart and killed runs through the binary (docs/stability.md):
 //! a run interrupted (abort or SIGKILL) and resumed with `--resume` writes
 //! byte-identical dumps, thermo and protocol to an uninterrupted run.
 

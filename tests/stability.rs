@@ -1,4 +1,4 @@
-//! Stiff and extreme cases of the native engine (issue 8, docs/stability.md):
+//! Stiff and extreme cases of the native engine (docs/stability.md):
 //! each runs stably with every defined measurement finite, or is refused at
 //! validation, or is stopped by the instability monitor with an error that
 //! names the step, the grains and a likely cause.

@@ -1,5 +1,5 @@
 //! Verification of the native engine against analytic values of the linear
-//! spring-dashpot with Coulomb friction (lammps.md, "Analytic targets"; Chung
+//! spring-dashpot with Coulomb friction (docs/physics.md §2.7; Chung
 //! & Ooi 2011 linear-model counterparts). Every tolerance is stated with why.
 
 use std::path::Path;
@@ -84,10 +84,10 @@ fn head_on_restitution_and_contact_time_at_default_dt() {
         "dt=1e-4: e = {:.6} (analytic {:.6}, err {:.2e}); t_c = {:.6e} (analytic {:.6e})",
         got.restitution, exact.restitution, e_err, got.contact_time, exact.contact_time
     );
-    // LAMMPS itself is 3.5e-3 off at this dt (lammps.md): the integrator error
+    // LAMMPS itself is 3.5e-3 off at this dt (docs/physics.md §2.7): the integrator error
     // of ~50 steps per contact, not a model error.
     assert!(e_err <= 5e-3, "restitution error {e_err}");
-    // LAMMPS measured e = 0.88627 at this dt (lammps.md).
+    // LAMMPS measured e = 0.88627 at this dt (docs/physics.md §2.7).
     assert!(
         (got.restitution - 0.88627).abs() < 1e-5,
         "e = {}",
@@ -331,7 +331,7 @@ fn oblique_impact_rolling_regime_ends_rolling_at_two_thirds() {
     // when it is stiff against the contact duration; with the Silbert default
     // kt = 2/7 kn the contact point reverses (measured Vt'/Vt = 0.42, ω'R/Vt'
     // = 2.8: the negative tangential restitution of the Cundall–Strack
-    // spring, lammps.md). So the limit is checked with kt = 100 kn, and the
+    // spring, docs/physics.md §2.7). So the limit is checked with kt = 100 kn, and the
     // default's reversal is checked as the documented behaviour.
     let t_c = ContactParams::SILBERT.collision(1.0).contact_time;
     let dt = t_c / 1000.0;

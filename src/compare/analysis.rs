@@ -66,7 +66,8 @@ pub fn est(v: &serde_json::Value, key: &str) -> Estimate {
 
 /// An estimate with the drift of a still-relaxing stop as a systematic
 /// error: err² + (d/2)², d the difference of the two half-window means
-/// (the change of the mean with averaging time, issue 7). `drift` names the
+/// (the change of the mean with averaging time: short holds bias,
+/// docs/physics.md §6.4). `drift` names the
 /// stop's drift record (`drift_rho`, `drift_gamma_dot`) or a per-bin field.
 pub fn est_with_drift(v: &serde_json::Value, key: &str, drift: Option<&str>) -> Estimate {
     let e = est(v, key);

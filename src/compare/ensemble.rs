@@ -3,7 +3,7 @@
 //! run-to-run spread, and the z-score of two engines' ensembles.
 //!
 //! Dense flows are chaotic: two seeds of one engine differ near the
-//! transitions by many block errors (physics.md §6), so the error of an
+//! transitions by many block errors (docs/physics.md §6.3), so the error of an
 //! ensemble mean is sqrt(max(s², ⟨e²⟩)/n) with s the sample standard
 //! deviation of the n run means and e their block errors — the spread when
 //! it dominates, the block errors when the runs agree better than their

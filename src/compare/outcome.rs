@@ -1,5 +1,5 @@
-//! The outcome of a run of either engine, in the classes of issue 8's stiff
-//! and extreme suite (docs/stability.md): it **completed** with every
+//! The outcome of a run of either engine, in the classes of the stiff and
+//! extreme suite (docs/stability.md): it **completed** with every
 //! measurement finite, it was **stopped** (the native monitor, LAMMPS' lost
 //! atoms, or non-finite values / deep overlaps / energy growth found in the
 //! reference run's output by [`crate::reference::check`]), or it was

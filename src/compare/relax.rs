@@ -1,4 +1,5 @@
-//! The OP relaxation runs (issue 4/5): after each step in δ, ρ(t) is fitted
+//! The OP relaxation runs (the Letter's small perturbations in the hysteretic
+//! region, docs/physics.md §4.3): after each step in δ, ρ(t) is fitted
 //! as ρ∞ + (ρ0 − ρ∞) e^{−t/τ} (measure::fit::fit_relaxation) for every run,
 //! and the relaxation times of a step are pooled over seeds; the pooled τ
 //! is compared between engines and with the theory's linear relaxation time

@@ -1,4 +1,4 @@
-//! Contact classes (the Letter's definition, physics.md §3): a contact is
+//! Contact classes (the Letter's definition, docs/physics.md §3.1): a contact is
 //! solid-like if the two grains have stayed together longer than the
 //! collision time t_c without sliding (|Ft| < μ|Fn|); fluid-like otherwise.
 //!

@@ -127,7 +127,7 @@ pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
     ))
 }
 
-/// Rate-dependent fluid stress (beyond the Letter, issue 6):
+/// Rate-dependent fluid stress (beyond the Letter, docs/physics.md §5.5):
 /// −σ^f_yx = μ∞ γ̇ + (μ0 − μ∞) γ̇ / (1 + γ̇/γ̇_c) — shear-thinning for
 /// μ∞ < μ0, shear-thickening for μ∞ > μ0 (the fit decides) — the law of
 /// `theory::model::ShearThinning` with n = 1 (the Cross law: three

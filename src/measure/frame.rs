@@ -2,7 +2,7 @@
 //! part of the stress split by class, the kinetic part relative to the local
 //! mean flow, mass, momentum and grain area.
 //!
-//! Stress convention (physics.md §3, LAMMPS `compute pressure`): σ_ab =
+//! Stress convention (docs/physics.md §3.3, LAMMPS `compute pressure`): σ_ab =
 //! (1/A) [Σ m v'_a v'_b + Σ_c d_a F_b], with d = x(id1) − x(id2) and F the
 //! contact force on id1; positive in compression. A contact's d ⊗ F is shared
 //! among the bins its branch segment crosses, in proportion to the length

@@ -178,7 +178,7 @@ impl ContactParams {
     };
 
     /// Duration and restitution of a head-on contact between bodies of
-    /// effective mass `meff` (lammps.md, "Analytic targets").
+    /// effective mass `meff` (docs/physics.md §2.7).
     pub fn collision(&self, meff: f64) -> Collision {
         let omega0_sq = self.kn / meff;
         let omega_d_sq = omega0_sq - self.gamma_n * self.gamma_n / 4.0;

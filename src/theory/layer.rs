@@ -1,4 +1,4 @@
-//! Thick granular layer under gravity, steady 1D in y (physics.md §5, Letter Fig. 4):
+//! Thick granular layer under gravity, steady 1D in y (docs/physics.md §5.4, Letter Fig. 4):
 //!
 //! ```text
 //! D ρ'' + F(ρ, δ(y)) = 0  on y ∈ [0, H],  ρ'(0) = ρ'(H) = 0,
@@ -313,12 +313,12 @@ impl Layer {
         &self.y
     }
 
-    /// Hydrostatic σ_yy(y_i) = P_ext + g ν_m (H − y_i) (physics.md §5).
+    /// Hydrostatic σ_yy(y_i) = P_ext + g ν_m (H − y_i) (docs/physics.md §5.4).
     pub fn sigma_yy(&self) -> &[f64] {
         &self.sigma_yy
     }
 
-    /// Convert a plate force per box (F) into τ = F/Lx (physics.md §5).
+    /// Convert a plate force per box (F) into τ = F/Lx (docs/physics.md §5.4).
     pub fn tau_from_force(&self, force: f64) -> f64 {
         force / self.geom.lx
     }

@@ -2,9 +2,8 @@
 //!
 //! Reproduces the continuum side of Volfson, Tsimring & Aranson, "MD
 //! simulations and continuum theory of partially fluidized shear granular
-//! flows" (the Letter; LaTeX in `shared/seeds/000_1c9c972efcd6d640.txt`) and
-//! `shared/notes/physics.md` §5. The derivations and the measured numbers are
-//! in `docs/theory.md`.
+//! flows" (the Letter), summarised in docs/physics.md §5. The derivations
+//! and the measured numbers are in docs/theory.md.
 //!
 //! Codemap:
 //! - [`model`]: `F(ρ,δ)` (Letter Eq. FF), `q`, `q_x`, `q_y`, `μ_f(γ̇)`, the

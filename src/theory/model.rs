@@ -30,7 +30,7 @@
 //! bound: there is no bounded stable fluid state at all. Hence the Letter's `−F` is a sign
 //! slip for *this* `F` (it holds for `F` defined as the derivative of the free
 //! energy, `F_Letter = −F_fit`); this module always integrates
-//! **`Dρ/Dt = D∇²ρ + F(ρ, δ)`** (physics.md §5), see [`OP_SIGN`].
+//! **`Dρ/Dt = D∇²ρ + F(ρ, δ)`** (docs/physics.md §5.2), see [`OP_SIGN`].
 
 use serde::{Deserialize, Serialize};
 

@@ -21,7 +21,7 @@ use super::homogeneous::RampParams;
 use super::layer::LayerParams;
 use super::model::ModelParams;
 
-/// All parameters of the theory module (defaults: the Letter and physics.md).
+/// All parameters of the theory module (defaults: the Letter's values, docs/physics.md §4.3).
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 #[serde(default, deny_unknown_fields)]
 pub struct TheoryParams {
