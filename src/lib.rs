@@ -7,11 +7,14 @@
 //! one measurement pipeline for either engine's dumps, and the continuum
 //! order-parameter theory.
 //!
-//! Codemap:
-//! - [`math`]: the one place where the dimension lives.
+//! Codemap (every module; ARCHITECTURE.md has a paragraph on each, and
+//! docs/physics.md the physics they implement):
+//! - [`math`]: the vector types and disc geometry of this 2D build.
+//! - [`rng`]: SplitMix64, so that a scene and a seed always give the same packing.
+//! - [`error`]: the library's [`Error`]: scene, dump and I/O failures naming file, field or line.
 //! - [`scene`]: TOML scene files → validated [`scene::Scene`].
 //! - [`engine`]: the native DEM (state, neighbour grid, contact law, integrator, plates).
-//! - [`dump`]: LAMMPS-format dump writer (and reader).
+//! - [`dump`]: LAMMPS-format dump writer and the one streaming reader.
 //! - [`run`]: executes a scene's protocol and writes a run directory.
 //! - [`monitor`]: per-step instability detection of a native run.
 //! - [`checkpoint`]: checkpoints and restart of a native run.
@@ -19,7 +22,12 @@
 //! - [`fit`]: the fitting core (least squares that report convergence, χ², dof, covariance).
 //! - [`calibrate`]: the Letter's constitutive relations fitted per engine, and the thick-layer prediction.
 //! - [`theory`]: the continuum order-parameter theory.
-//! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, and their runners.
+//! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, their runners and output checks.
+//! - [`compare`]: agreement between engines (trajectories, ensembles, golden records, outcomes).
+//! - [`plot`]: PNG charts for the theory CLI and the validation report.
+//!
+//! The binary, `src/bin/granflow.rs`, is the command line (clap).
+//! `tests/architecture.rs` checks that this list names every module.
 
 pub mod calibrate;
 pub mod checkpoint;

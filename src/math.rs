@@ -1,8 +1,29 @@
-//! The one place where the spatial dimension lives.
+//! The vector types and the disc geometry of this 2D build.
 //!
-//! Everything dimension-specific (vector types, cross products, disc/sphere
-//! geometry) is defined here, so a 3D build can swap this module and reuse the
-//! engine unchanged (the pattern of dimforge/rapier's `math` module).
+//! Defined here and nowhere else: the vector types ([`Vector`],
+//! [`AngVector`], [`DIM`]), the two cross products, the disc area
+//! ([`grain_volume`]) and the inertia factor κ of I = κ m r²
+//! ([`INERTIA_FACTOR`]). The engine's contact law and the scene's masses use
+//! them (the pattern of dimforge/rapier's `math` module).
+//!
+//! The dimension itself is not confined to this module; a 3D build would
+//! have to change these too:
+//! - the engine's periodic geometry and vector kernels name x and y
+//!   (`engine::neighbor::Periodic`, `MinImage`, the distance, drift and
+//!   four-contact passes);
+//! - types that store or exchange vectors hold them as `[f64; 2]`: the
+//!   checkpoint (`engine::checkpoint`), the measurement's rows, sums and 2×2
+//!   tensors (`measure::snapshot`, `measure::frame`, with their own
+//!   minimum image, [`crate::measure::snapshot::BoxGeom::delta`]), a scene's
+//!   listed grains (`scene::GrainInit`), and the convergence study's states
+//!   (`compare::convergence`);
+//! - disc areas written out where a mean or a LAMMPS/LIGGGHTS convention is
+//!   computed (`scene::validate`'s mean grain area, `calibrate::layer`'s
+//!   mass per area, `reference::liggghts::disc_mass`).
+//!
+//! Every other `[f64; 2]` in the crate is a (lo, hi) pair, not a vector
+//! (placement bands, `region_y`, the dump box bounds). `tests/architecture.rs`
+//! checks that no other module defines a vector type or a cross product.
 //!
 //! In 2D a rotation is a scalar (the z component of the angular velocity);
 //! `AngVector` is `f64`. The cross products below are the 2D restrictions of the
@@ -48,7 +69,6 @@ pub fn grain_volume(radius: f64) -> f64 {
 /// (LAMMPS `fix nve/sphere disc`).
 pub const INERTIA_FACTOR: f64 = 0.5;
 
-/// Grains per unit length of a straight plate-chain... (helper for area fractions).
 /// Area fraction of `volumes` over a region of `area`.
 #[inline]
 pub fn packing_fraction(volumes: f64, area: f64) -> f64 {

@@ -3,7 +3,9 @@
 //! stress at low γ̇; (ρ*, A, δ*) of F from the fluid branch ρ−(δ).
 //!
 //! Owns the model forms and the rules that choose data within a fit (the
-//! low-γ̇ window, the jam bracket's bound on δ*); uses only the fitting core.
+//! low-γ̇ window, the jam bracket's bound on δ*). Its fits run on the fitting
+//! core (`crate::fit`, and `measure::fit` for μ_f) over the points of
+//! [`super::select`].
 
 use super::select::{branch_points, q_points, viscosity_points, CalPoint};
 use crate::fit::{

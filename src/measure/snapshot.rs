@@ -18,7 +18,14 @@ pub struct BoxGeom {
 }
 
 impl BoxGeom {
-    /// Minimum-image separation a − b.
+    /// Minimum-image separation a − b, for points any number of periods
+    /// apart (a dump's positions may lie outside the box between LAMMPS'
+    /// re-neighbourings). This is not the engine's
+    /// [`crate::engine::neighbor::Periodic::delta`], which shifts by at most one
+    /// period and keeps +L/2 where this one (round half away from zero) gives
+    /// −L/2. Sharing one function would change measured bits, so both stay.
+    /// Measurements from memory and from dumps both use this one, so they
+    /// agree with each other (`tests/measure_native.rs`).
     pub fn delta(&self, a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
         let mut dx = a[0] - b[0];
         dx -= self.lx * (dx / self.lx).round();

@@ -21,8 +21,14 @@
 //! - [`cli`]: `granflow theory bifurcation|layer`.
 //! - [`error`]: the error type [`TheoryError`].
 //!
-//! Sibling modules are referenced with `super::` only, so this directory can
-//! be compiled both as `crate::theory` and as the root of a scratch crate.
+//! Sibling modules are referenced with `super::`. From the rest of the crate
+//! the theory uses three items only: `crate::plot` (the charts of [`cli`]),
+//! `crate::dump::writer::refuse_non_regular` (the output-path check that
+//! every command shares, in [`cli`]) and `crate::rng::SplitMix64` (the seeded
+//! fluctuations of [`numeric`]). It uses nothing of the engines, the
+//! measurement, the fitting core or the calibration (the last two use the
+//! theory, not the reverse).
+//! `tests/architecture.rs` checks this.
 
 #![warn(missing_docs)]
 // Numerical kernels index several arrays in lockstep; index loops are clearer there.
