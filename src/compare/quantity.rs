@@ -128,7 +128,8 @@ impl BinQuantity {
 }
 
 /// err² + (d/2)² when the drift d is finite and positive: the change of the
-/// mean with averaging time bounds the bias of a stop still relaxing.
+/// mean with averaging time bounds the bias of a stop still relaxing (short
+/// holds bias, docs/physics.md §6.4).
 pub fn with_drift(e: Estimate, d: f64) -> Estimate {
     if d.is_finite() && d > 0.0 {
         Estimate {
