@@ -37,7 +37,7 @@ const TASKS: [(&str, &str); 7] = [
     (
         "validate",
         "[--quick | --full] [--scene NAME] [--set FILE] [--out DIR] [--seeds N] [--jobs N] \
-         [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K]",
+         [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K | --from-golden]",
     ),
     (
         "golden",

@@ -157,7 +157,9 @@ pub fn layer_rms(
 /// Write report.md, summary.json and the plots.
 pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     let mut s = String::new();
-    let source = if o.live {
+    let source = if o.from_golden {
+        "the committed golden records of both engines (`validate --from-golden`: nothing was run but the deterministic tier)"
+    } else if o.live {
         "LAMMPS run live (`lmp` on PATH)"
     } else {
         "LAMMPS NOT installed: the reference side comes from the committed golden results (golden/)"

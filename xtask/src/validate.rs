@@ -1,5 +1,5 @@
 //! `cargo xtask validate [--quick | --full] [--scene NAME] [--out DIR] [--seeds N] [--jobs N]
-//! [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K]`: the
+//! [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K | --from-golden]`: the
 //! project's main job. Runs the validation set natively and in LAMMPS (live
 //! when `lmp` is on PATH, else the committed golden LAMMPS results, said in
 //! the first line and in the report), measures both with one pipeline,
@@ -11,7 +11,11 @@
 //! run's golden record, so both cores stay busy to the end; each finished
 //! run prints a progress line with an estimate of the time left, and the
 //! end the wall time per tier. `--emit-jobs`, `--run-job` and `--collect`
-//! split the statistical tier into independent jobs (xtask/src/jobs.rs).
+//! split the statistical tier into independent jobs (xtask/src/jobs.rs);
+//! `--from-golden` reports the committed records of both engines without
+//! running them (seconds: only the deterministic tier runs), which is also
+//! how a change to the analysis or the report is shown to leave every
+//! number as it was.
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -34,6 +38,9 @@ pub enum Mode {
     Collect(PathBuf),
     /// Run job K of DIR.
     RunJob(PathBuf, usize),
+    /// Report the committed golden records of both engines (`--from-golden`):
+    /// only the deterministic tier runs.
+    Golden,
 }
 
 /// Options of a validation.
@@ -96,7 +103,7 @@ impl Opts {
     }
 }
 
-const USAGE: &str = "usage: cargo xtask validate [--quick | --full] [--scene NAME] [--set FILE] [--out DIR] [--seeds N] [--jobs N] [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K]";
+const USAGE: &str = "usage: cargo xtask validate [--quick | --full] [--scene NAME] [--set FILE] [--out DIR] [--seeds N] [--jobs N] [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K | --from-golden]";
 
 /// A statistical set from a TOML file: `[[scene]]` tables with `name`,
 /// `path` (relative to the repository or absolute), `kind` ("ramp",
@@ -184,6 +191,7 @@ fn parse(root: &Path, args: &[String]) -> Result<Opts> {
             }
             "--emit-jobs" => o.mode = Mode::EmitJobs(dir(it.next(), "--emit-jobs")?),
             "--collect" => o.mode = Mode::Collect(dir(it.next(), "--collect")?),
+            "--from-golden" => o.mode = Mode::Golden,
             "--run-job" => {
                 let d = dir(it.next(), "--run-job")?;
                 let v = it
@@ -222,6 +230,8 @@ pub struct Outcome {
     pub tier: Tier,
     /// LAMMPS live?
     pub live: bool,
+    /// Both engines' records read from golden/ (`--from-golden`)?
+    pub from_golden: bool,
     /// Deterministic tier.
     pub det: Vec<DetResult>,
     /// Statistical scenes with their records (native, reference).
@@ -406,7 +416,7 @@ pub fn validate_scenes(root: &Path, o: &Opts, live: bool, scenes: &[StatScene]) 
         Mode::Collect(dir) => dir.join("runs"),
         _ => o.out.join("runs"),
     };
-    let launcher = if live {
+    let launcher = if live && o.mode != Mode::Golden {
         Some(Launcher::choose(Engine::Lammps, o.lmp.as_deref())?)
     } else {
         None
@@ -448,14 +458,27 @@ pub fn validate_scenes(root: &Path, o: &Opts, live: bool, scenes: &[StatScene]) 
         for &seed in &s.seeds {
             for &e in engines {
                 let (root, s, work) = (root.to_path_buf(), s.clone(), work.clone());
-                let estimate_s = stat_estimate(&root, o, &s, seed, e, &work);
                 let collect = matches!(o.mode, Mode::Collect(_));
+                let golden = o.mode == Mode::Golden;
+                let estimate_s = if collect || golden {
+                    0.0
+                } else {
+                    stat_estimate(&root, o, &s, seed, e, &work)
+                };
+                let tier = o.tier;
                 let l = launcher.clone();
                 jobs.push(Job {
                     name: format!("{} seed {seed} {e}", s.name),
                     what: format!("statistical {e}"),
-                    estimate_s: if collect { 0.0 } else { estimate_s },
+                    estimate_s,
                     run: Box::new(move || {
+                        if golden {
+                            return suite::load_golden(&root, tier, &s.name, e, seed)
+                                .map(Out::Stat)
+                                .with_context(|| {
+                                    format!("--from-golden: {} seed {seed} {e} has no golden record (fewer seeds: --seeds N)", s.name)
+                                });
+                        }
                         if collect {
                             return suite::finished_record(&root, &s, seed, e, &work)?
                                 .map(Out::Stat)
@@ -585,6 +608,7 @@ pub fn validate_scenes(root: &Path, o: &Opts, live: bool, scenes: &[StatScene]) 
     Ok(Outcome {
         tier: o.tier,
         live,
+        from_golden: o.mode == Mode::Golden,
         det,
         stat,
         checks,
@@ -632,9 +656,15 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
             live = list.jobs.iter().any(|j| j.engine != "native");
             list.scenes()
         }
+        Mode::Golden => {
+            live = true; // both engines' records exist
+            o.stat_scenes()
+        }
         Mode::Run => o.stat_scenes(),
     };
-    if let (Mode::Collect(dir), true) = (&o.mode, live) {
+    if o.mode == Mode::Golden {
+        println!("both engines: the committed golden records (golden/{}); only the deterministic tier runs", o.tier.name());
+    } else if let (Mode::Collect(dir), true) = (&o.mode, live) {
         println!(
             "reference engine: the LAMMPS records of the jobs in {}",
             dir.display()

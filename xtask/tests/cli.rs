@@ -58,3 +58,35 @@ fn a_usage_error_is_one_message_without_a_backtrace() {
         }
     }
 }
+
+/// `validate --from-golden` reports the committed records without running
+/// them: the relaxation scene's checks come out of golden/quick in seconds,
+/// and the report says where the records came from.
+#[test]
+fn from_golden_reports_the_committed_records_without_running_them() {
+    let out = tempfile::tempdir().expect("tempdir");
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let r = Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .current_dir(&root)
+        .args([
+            "validate",
+            "--from-golden",
+            "--scene",
+            "relax-p20-quick",
+            "--out",
+        ])
+        .arg(out.path())
+        .output()
+        .expect("xtask");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let report = std::fs::read_to_string(out.path().join("report.md")).expect("report");
+    assert!(report.contains("committed golden records of both engines"));
+    let summary = std::fs::read_to_string(out.path().join("summary.json")).expect("summary");
+    let checks: Vec<serde_json::Value> = serde_json::from_str(&summary).expect("json");
+    assert!(!checks.is_empty(), "no checks");
+    assert!(checks.iter().all(|c| c["scene"] == "relax-p20-quick"));
+    assert!(
+        !out.path().join("runs/relax-p20-quick").exists(),
+        "nothing runs"
+    );
+}
