@@ -9,10 +9,11 @@
 
 use super::{q_form, Calibration, Constant, QForm};
 use crate::compare::ensemble::ensemble;
+use crate::compare::layer_run::theory_layer;
 use crate::measure::pipeline::StopRow;
 use crate::measure::stats::Estimate;
 use crate::theory::fit::{fit_d, Drive, FitOptions, ProfileData};
-use crate::theory::layer::{Layer, LayerParams};
+use crate::theory::layer::Layer;
 use crate::theory::model::{ModelParams, MuPressure};
 
 /// Bins whose centre lies within this distance (grain diameters) of the
@@ -310,13 +311,7 @@ fn rms_at(layer: &Layer, v: f64, bins: &[[f64; 5]]) -> Option<((f64, f64), Profi
 }
 
 fn layer_for(model: &ModelParams, height: f64, nu: f64, run: &LayerRun, d: f64) -> Option<Layer> {
-    let geom = LayerParams {
-        height,
-        nu_m: nu * 4.0 / std::f64::consts::PI,
-        lx: run.lx,
-        ..LayerParams::default()
-    };
-    Layer::new(model.clone(), geom, run.p_ext, d).ok()
+    theory_layer(model, height, nu, run.p_ext, run.lx, d)
 }
 
 fn d_fit(

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use super::layer::LayerRun;
 use super::Run;
 use crate::compare::suite::{statistical_set, RunRecord, StatKind, StatScene, Tier};
-use crate::scene::{Drive, Scene};
+use crate::scene::Scene;
 use crate::{Error, Result};
 
 /// The record files of one scene directory, sorted (engine, then seed).
@@ -31,16 +31,6 @@ fn read_record(path: &Path) -> Result<RunRecord> {
             "not a run record ({e}); regenerate it with `cargo xtask validate --full`"
         ),
     })
-}
-
-fn plate_speed(s: &Scene) -> f64 {
-    s.plates
-        .iter()
-        .find_map(|p| match p.drive[0] {
-            Drive::Velocity(v) => Some(v),
-            _ => None,
-        })
-        .unwrap_or(0.0)
 }
 
 /// The typed runs of one full-tier scene's records (`path` names them in errors).
@@ -71,7 +61,7 @@ pub fn typed_runs(
                     engine: r.engine.clone(),
                     seed: r.seed,
                     p_ext,
-                    v: plate_speed(&scene),
+                    v: scene.plate_velocity(),
                     lx: scene.domain.lx,
                     stop,
                 });

@@ -8,6 +8,7 @@ use super::suite::RunRecord;
 use crate::measure::fit::{self, Fit, Point};
 use crate::measure::pipeline::StopRow;
 use crate::measure::stats::Estimate;
+use crate::theory::model::ModelParams;
 
 /// One check of the report (the keys of summary.json, README).
 #[derive(Debug, Clone, serde::Serialize)]
@@ -299,6 +300,31 @@ pub struct LetterFits {
     pub delta1: Option<EnsembleEstimate>,
     /// δ2 over runs.
     pub delta2: Option<EnsembleEstimate>,
+}
+
+impl LetterFits {
+    /// The Letter's F and μ_f with ρ*, A, δ* replaced by the branch fit (when
+    /// all three are finite and positive) and μ_f by its fit (when positive).
+    pub fn model(&self) -> ModelParams {
+        let mut m = ModelParams::default();
+        if let Some(b) = &self.branch {
+            if b.params.iter().all(|p| p.mean.is_finite())
+                && b.params[0].mean > 0.0
+                && b.params[1].mean > 0.0
+                && b.params[2].mean > 0.0
+            {
+                m.rho_star = b.params[0].mean;
+                m.big_a = b.params[1].mean;
+                m.delta_star = b.params[2].mean;
+            }
+        }
+        if let Some((mu, _)) = &self.mu_f {
+            if mu.params[0].mean > 0.0 {
+                m.mu_f = mu.params[0].mean;
+            }
+        }
+        m
+    }
 }
 
 /// Fit the Letter's relations to all stops of the given ramp runs (the

@@ -446,6 +446,18 @@ impl Segment {
 }
 
 impl Scene {
+    /// The prescribed x-velocity of the first velocity-driven plate (0 when
+    /// no plate is velocity-driven in x).
+    pub fn plate_velocity(&self) -> f64 {
+        self.plates
+            .iter()
+            .find_map(|p| match p.drive[0] {
+                Drive::Velocity(v) => Some(v),
+                _ => None,
+            })
+            .unwrap_or(0.0)
+    }
+
     /// The scene file with its `extends` chain merged in and `name` filled
     /// in: a self-contained TOML that loads to the same [`Scene`] (written
     /// into run directories as `scene.toml`).

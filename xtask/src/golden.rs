@@ -20,9 +20,10 @@ use granflow::compare::suite::{self, golden_det_dump, golden_record_path, Tier};
 use granflow::dump::writer::write_atomic;
 use granflow::reference::{runner::available, Engine};
 
-use crate::validate::{validate, Opts, Outcome};
+use crate::validate::{validate, Opts};
+use granflow::compare::validation::Validation;
 
-fn save_records(root: &Path, o: &Outcome, engines: &[&str]) -> Result<usize> {
+fn save_records(root: &Path, o: &Validation, engines: &[&str]) -> Result<usize> {
     let mut n = 0;
     for (sc, native, reference) in &o.stat {
         for r in native.iter().chain(reference) {

@@ -21,7 +21,7 @@ use granflow::dump::writer::write_atomic;
 use granflow::reference::runner::Launcher;
 use granflow::reference::Engine;
 
-use crate::validate::Opts;
+use crate::opts::Opts;
 
 /// Name of the job list inside a jobs directory.
 pub const JOBS_FILE: &str = "jobs.tsv";

@@ -23,6 +23,7 @@ mod calibrate_render;
 mod decks;
 mod golden;
 mod jobs;
+mod opts;
 mod plots;
 mod report;
 mod sections;

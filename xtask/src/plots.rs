@@ -4,12 +4,14 @@
 use std::path::Path;
 
 use anyhow::Result;
+use granflow::compare::layer_run::{self, LayerCase, UnitDFit};
 use granflow::compare::quantity::{BinQuantity, StopQuantity};
 use granflow::compare::suite::{RunRecord, StatKind};
 use granflow::measure::pipeline::StopRow;
 use granflow::plot::{chart, register_font, Series, LAMMPS, LETTER, NATIVE, THEORY};
+use granflow::theory::model::ModelParams;
 
-use crate::validate::Outcome;
+use granflow::compare::validation::Validation;
 
 fn stops_xy(
     recs: &[RunRecord],
@@ -51,13 +53,54 @@ pub struct ErrorRow {
     pub lammps_s: f64,
 }
 
-/// A layer to plot: (scene, native record, reference record, P_ext, V, Lx).
-pub type LayerPlot = (String, Option<RunRecord>, Option<RunRecord>, f64, f64, f64);
+/// A thick layer of the report: the first seed's record of each engine, D
+/// fitted to each with the Letter's constants and unit weights (transient:
+/// the calibrated prediction is `cargo xtask calibrate`), and the theory's
+/// profile (y, ρ, Vx) at the native D.
+pub struct LayerPlot {
+    /// Scene name.
+    pub name: String,
+    /// First native record.
+    pub native: Option<RunRecord>,
+    /// First reference record.
+    pub reference: Option<RunRecord>,
+    /// D fitted to the native record.
+    pub native_fit: Option<UnitDFit>,
+    /// D fitted to the reference record.
+    pub reference_fit: Option<UnitDFit>,
+    /// The theory at the native D.
+    pub theory: Option<Vec<(f64, f64, f64)>>,
+}
+
+impl LayerPlot {
+    /// Fit D to each engine's record and solve the theory at the native D.
+    pub fn new(
+        name: &str,
+        native: Option<&RunRecord>,
+        reference: Option<&RunRecord>,
+        case: LayerCase,
+    ) -> Self {
+        let letter = ModelParams::default();
+        let fit = |r: Option<&RunRecord>| r.and_then(|r| layer_run::fit_d_unit(&letter, r, case));
+        let (native_fit, reference_fit) = (fit(native), fit(reference));
+        let theory = native
+            .zip(native_fit)
+            .and_then(|(r, f)| layer_run::theory_profile(&letter, r, case, f.d));
+        LayerPlot {
+            name: name.into(),
+            native: native.cloned(),
+            reference: reference.cloned(),
+            native_fit,
+            reference_fit,
+            theory,
+        }
+    }
+}
 
 /// Write every plot; returns the file names.
 pub fn write_all(
     out: &Path,
-    o: &Outcome,
+    o: &Validation,
     etime: &[ErrorRow],
     layers: &[LayerPlot],
 ) -> Result<Vec<String>> {
@@ -70,9 +113,7 @@ pub fn write_all(
     };
     for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Ramp) {
         let fits = o.fits.iter().find(|f| f.0 == sc.name);
-        let model = fits
-            .map(|f| crate::report::model_from(&f.1))
-            .unwrap_or_default();
+        let model = fits.map(|f| f.1.model()).unwrap_or_default();
         let theory: Vec<(f64, f64, f64)> = (0..=200)
             .map(|k| {
                 let d = 0.1 + 0.4 * k as f64 / 200.0;
@@ -262,7 +303,8 @@ pub fn write_all(
             chart(p, "area fraction ν against ρ", "ρ", "ν", &nu, false)
         })?;
     }
-    for (name, native, reference, p_ext, v, lx) in layers {
+    for layer in layers {
+        let (name, native, reference) = (&layer.name, &layer.native, &layer.reference);
         let prof = |r: &Option<RunRecord>, q: BinQuantity| -> Vec<(f64, f64, f64)> {
             r.as_ref()
                 .and_then(|r| r.stops.last())
@@ -271,13 +313,12 @@ pub fn write_all(
                 .map(|b| (b.y, q.of(b).mean, q.of(b).err))
                 .collect()
         };
-        let theory = native.as_ref().and_then(|r| {
-            let d = crate::report::fitted_d(r, *p_ext, *v, *lx)?;
+        let theory = layer.native_fit.zip(layer.theory.as_ref()).map(|(f, t)| {
             let y0 = prof(native, BinQuantity::Rho)
                 .first()
                 .map(|p| p.0)
                 .unwrap_or(0.0);
-            crate::report::theory_profile(r, *p_ext, *v, *lx, d).map(|t| (d, y0, t))
+            (f.d, y0, t)
         });
         for (key, label) in [(BinQuantity::Rho, "ρ"), (BinQuantity::Vx, "Vx")] {
             let mut series = vec![

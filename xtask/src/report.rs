@@ -7,18 +7,16 @@ use std::path::Path;
 use anyhow::Result;
 use granflow::compare::analysis::LetterFits;
 use granflow::compare::ensemble::ensemble;
+use granflow::compare::layer_run::LayerCase;
 use granflow::compare::quantity::StopQuantity;
 use granflow::compare::suite::{RunRecord, StatKind, FRACTIONS};
 use granflow::dump::writer::write_atomic;
 use granflow::measure::fit::Fit;
 use granflow::measure::stats::Estimate;
-use granflow::theory::fit::{fit_d, Drive as TheoryDrive, FitOptions, ProfileData};
 use granflow::theory::homogeneous::thresholds;
-use granflow::theory::layer::{Layer, LayerParams};
-use granflow::theory::model::ModelParams;
 
 use crate::plots;
-use crate::validate::Outcome;
+use granflow::compare::validation::Validation;
 
 fn pm(e: &Estimate) -> String {
     if e.mean.is_finite() {
@@ -32,130 +30,8 @@ fn fit_param(f: &Option<Fit>, k: usize) -> String {
     f.as_ref().map_or("–".into(), |f| pm(&f.params[k]))
 }
 
-/// The Letter's fitted F with ρ*, A, δ* replaced by a fit (if it converged).
-pub fn model_from(f: &LetterFits) -> ModelParams {
-    let mut m = ModelParams::default();
-    if let Some(b) = &f.branch {
-        if b.params.iter().all(|p| p.mean.is_finite())
-            && b.params[0].mean > 0.0
-            && b.params[1].mean > 0.0
-            && b.params[2].mean > 0.0
-        {
-            m.rho_star = b.params[0].mean;
-            m.big_a = b.params[1].mean;
-            m.delta_star = b.params[2].mean;
-        }
-    }
-    if let Some((mu, _)) = &f.mu_f {
-        if mu.params[0].mean > 0.0 {
-            m.mu_f = mu.params[0].mean;
-        }
-    }
-    m
-}
-
-/// The theory's layer for a measured one: its height, and the mass per area
-/// of unit-mass grains of mean diameter 1 at the measured area fraction ν.
-fn layer_of(height: f64, nu: f64, p_ext: f64, lx: f64, d: f64) -> Option<Layer> {
-    layer_with(ModelParams::default(), height, nu, p_ext, lx, d)
-}
-
-/// [`layer_of`] with a given model.
-fn layer_with(
-    model: ModelParams,
-    height: f64,
-    nu: f64,
-    p_ext: f64,
-    lx: f64,
-    d: f64,
-) -> Option<Layer> {
-    let geom = LayerParams {
-        height,
-        nu_m: nu * 4.0 / std::f64::consts::PI,
-        lx,
-        ..LayerParams::default()
-    };
-    Layer::new(model, geom, p_ext, d).ok()
-}
-
-/// D fitted to a layer run's profiles with the Letter's model.
-fn layer_d_fit(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<(f64, f64, f64)> {
-    layer_d_fit_with(ModelParams::default(), r, p_ext, v, lx)
-}
-
-/// A layer run's measured profiles in the theory's frame (y from the
-/// bottom plate's centre line), with the layer height and area fraction.
-pub fn layer_data(r: &RunRecord) -> Option<(ProfileData, f64, f64)> {
-    let stop = r.stops.last()?;
-    let profile = &stop.result.profile;
-    let height = stop.result.height.mean;
-    let nu = stop.result.nu.mean;
-    // bins measured from the bottom plate's centre line: theory y from 0
-    let y0 = profile.first().map(|b| b.y)? - 0.5 * height / profile.len() as f64;
-    let mut data = ProfileData::default();
-    for b in profile {
-        let (rho, vx) = (b.rho, b.vx);
-        if rho.mean.is_finite() && vx.mean.is_finite() {
-            data.y_rho.push(b.y - y0);
-            data.rho.push(rho.mean);
-            data.y_vx.push(b.y - y0);
-            data.vx.push(vx.mean);
-        }
-    }
-    Some((data, height, nu))
-}
-
-/// D fitted to a layer run's profiles with a given model: (D, its error, χ²/ν).
-pub fn layer_d_fit_with(
-    model: ModelParams,
-    r: &RunRecord,
-    p_ext: f64,
-    v: f64,
-    lx: f64,
-) -> Option<(f64, f64, f64)> {
-    let (data, height, nu) = layer_data(r)?;
-    let layer = layer_with(model, height, nu, p_ext, lx, 5.0)?;
-    let f = fit_d(
-        &layer,
-        TheoryDrive::Velocity(v),
-        &data,
-        &FitOptions::default(),
-    )
-    .ok()?;
-    Some((f.d, f.sigma_gn, f.reduced_chi2))
-}
-
-/// RMS residuals (ρ, Vx) of the model at diffusion D against a layer run.
-pub fn layer_rms(
-    model: ModelParams,
-    r: &RunRecord,
-    p_ext: f64,
-    v: f64,
-    lx: f64,
-    d: f64,
-) -> Option<(f64, f64)> {
-    let (data, height, nu) = layer_data(r)?;
-    let layer = layer_with(model, height, nu, p_ext, lx, d)?;
-    let sol = layer.solve_velocity(v).ok()?;
-    let rms = |ys: &[f64], vs: &[f64], model: &[f64]| {
-        let n = ys.len().max(1) as f64;
-        (ys.iter()
-            .zip(vs)
-            .map(|(&y, &m)| {
-                (granflow::theory::numeric::interp_linear(&sol.y, model, y) - m).powi(2)
-            })
-            .sum::<f64>()
-            / n)
-            .sqrt()
-    };
-    Some((
-        rms(&data.y_rho, &data.rho, &sol.rho),
-        rms(&data.y_vx, &data.vx, &sol.vx),
-    ))
-}
-
 /// Write report.md, summary.json and the plots.
-pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
+pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
     let mut s = String::new();
     let source = if o.from_golden {
         "the committed golden records of both engines (`validate --from-golden`: nothing was run but the deterministic tier)"
@@ -284,7 +160,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
             let _ = writeln!(s, "| {label} | {letter} | {} | {} |", cell(nf), cell(rf));
         }
         // theory thresholds with the fitted F
-        let th = |f: &LetterFits| match thresholds(&model_from(f)) {
+        let th = |f: &LetterFits| match thresholds(&f.model()) {
             Ok(t) => format!(
                 "solid unstable above {}; no fluid branch below {:.3}",
                 t.delta_solid_closed
@@ -298,7 +174,7 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
         // ramp yields at or below the solid-stability limit and jams at or
         // above δ*; computed, not assumed)
         let bracket = |f: &LetterFits| -> String {
-            let Ok(t) = thresholds(&model_from(f)) else {
+            let Ok(t) = thresholds(&f.model()) else {
                 return "no thresholds".into();
             };
             let up = match (f.delta1, t.delta_solid_closed) {
@@ -472,28 +348,27 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     let mut layer_plots = Vec::new();
     for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Layer) {
         let scene = granflow::scene::Scene::load(&root.join(&sc.path))?;
-        let p_ext = scene.p_ext.unwrap_or(1.0);
-        let v = crate::sections::plate_velocity(&scene);
-        for (engine, recs) in [("native", native), ("lammps", reference)] {
-            if let Some(r) = recs.first() {
-                match layer_d_fit(r, p_ext, v, scene.domain.lx) {
-                    Some((d, e, chi)) => {
-                        let _ = writeln!(s, "- {} {engine} seed {}: D = {d:.3} ± {e:.3} (mean square residual, unit weights: {chi:.3}); the Letter: D = 5 in case (a), 1 in case (b)", sc.name, r.seed);
-                    }
-                    None => {
-                        let _ = writeln!(s, "- {} {engine}: D fit did not converge", sc.name);
-                    }
+        let layer = plots::LayerPlot::new(
+            &sc.name,
+            native.first(),
+            reference.first(),
+            LayerCase::of(&scene),
+        );
+        for (engine, rec, fit) in [
+            ("native", &layer.native, layer.native_fit),
+            ("lammps", &layer.reference, layer.reference_fit),
+        ] {
+            let Some(r) = rec else { continue };
+            match fit {
+                Some(f) => {
+                    let _ = writeln!(s, "- {} {engine} seed {}: D = {:.3} ± {:.3} (mean square residual, unit weights: {:.3}); the Letter: D = 5 in case (a), 1 in case (b)", sc.name, r.seed, f.d, f.err, f.mean_square);
+                }
+                None => {
+                    let _ = writeln!(s, "- {} {engine}: D fit did not converge", sc.name);
                 }
             }
         }
-        layer_plots.push((
-            sc.name.clone(),
-            native.first().cloned(),
-            reference.first().cloned(),
-            p_ext,
-            v,
-            scene.domain.lx,
-        ));
+        layer_plots.push(layer);
     }
 
     let mut extra_plots = Vec::new();
@@ -517,30 +392,4 @@ pub fn write(root: &Path, out: &Path, o: &Outcome) -> Result<()> {
     let summary = serde_json::to_vec_pretty(&o.checks)?;
     write_atomic(&out.join("summary.json"), &summary)?;
     Ok(())
-}
-
-/// Theory profile for a layer with D (for plots): (y, ρ, Vx).
-pub fn theory_profile(
-    r: &RunRecord,
-    p_ext: f64,
-    v: f64,
-    lx: f64,
-    d: f64,
-) -> Option<Vec<(f64, f64, f64)>> {
-    let stop = r.stops.last()?;
-    let layer = layer_of(stop.result.height.mean, stop.result.nu.mean, p_ext, lx, d)?;
-    let sol = layer.solve_velocity(v).ok()?;
-    Some(
-        sol.y
-            .iter()
-            .zip(&sol.rho)
-            .zip(&sol.vx)
-            .map(|((y, r), v)| (*y, *r, *v))
-            .collect(),
-    )
-}
-
-/// D fitted to a layer record (for plots).
-pub fn fitted_d(r: &RunRecord, p_ext: f64, v: f64, lx: f64) -> Option<f64> {
-    layer_d_fit(r, p_ext, v, lx).map(|x| x.0)
 }

@@ -10,18 +10,18 @@ use std::path::Path;
 use anyhow::Result;
 use granflow::compare::analysis::stop_ensemble;
 use granflow::compare::ensemble::EnsembleEstimate;
+use granflow::compare::layer_run::{self, LayerCase, UnitDFit};
 use granflow::compare::quantity::StopQuantity;
 use granflow::compare::relax::{pooled_tau, relax_steps, rho_t_points, RelaxStep, MIN_CHANGE};
 use granflow::compare::suite::{RunRecord, StatKind, StatScene};
 use granflow::measure::fit::{self, Fit, Point};
 use granflow::measure::stats::Estimate;
 use granflow::plot::{chart, Series, LAMMPS, LETTER, NATIVE, OTHER, THEORY};
-use granflow::scene::{Drive, Scene};
+use granflow::scene::Scene;
 use granflow::theory::homogeneous::relaxation_rates;
 use granflow::theory::model::{ModelParams, ShearThinning};
 
-use crate::report::{layer_d_fit_with, layer_rms};
-use crate::validate::Outcome;
+use granflow::compare::validation::Validation;
 
 fn ens(e: &Option<EnsembleEstimate>) -> String {
     e.as_ref().map_or("–".into(), |e| {
@@ -56,7 +56,7 @@ fn fitted_curve(f: &Fit, t_end: f64) -> Vec<(f64, f64, f64)> {
 
 /// OP relaxation: a table per relaxation scene and the ρ(t) plot of the
 /// step with the largest change, both engines with their fits.
-pub fn relaxation(out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<String> {
+pub fn relaxation(out: &Path, o: &Validation, plots: &mut Vec<String>) -> Result<String> {
     let mut s = String::new();
     let scenes: Vec<_> = o
         .stat
@@ -190,7 +190,12 @@ fn chi2_consistency(v: &[(f64, EnsembleEstimate)]) -> Option<(f64, usize)> {
 /// Collapse across P_ext: the jump points of every ramp scene against its
 /// pressure, their χ² against one common value, and ρ(δ) of all pressures
 /// in one plot.
-pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -> Result<String> {
+pub fn collapse(
+    root: &Path,
+    out: &Path,
+    o: &Validation,
+    plots: &mut Vec<String>,
+) -> Result<String> {
     let mut s = String::new();
     let ramps: Vec<_> = o
         .stat
@@ -324,7 +329,7 @@ pub fn collapse(root: &Path, out: &Path, o: &Outcome, plots: &mut Vec<String>) -
 }
 
 /// Flowing stops of all ramp runs of one engine as (γ̇, −σ^f_yx) points.
-fn viscosity_points(o: &Outcome, engine: usize) -> Vec<Point> {
+fn viscosity_points(o: &Validation, engine: usize) -> Vec<Point> {
     o.stat
         .iter()
         .filter(|(sc, _, _)| sc.kind == StatKind::Ramp)
@@ -345,23 +350,12 @@ fn viscosity_points(o: &Outcome, engine: usize) -> Vec<Point> {
         .collect()
 }
 
-/// The prescribed x-velocity of a scene's velocity-driven plate (0 if none).
-pub fn plate_velocity(sc: &Scene) -> f64 {
-    sc.plates
-        .iter()
-        .find_map(|p| match p.drive[0] {
-            Drive::Velocity(v) => Some(v),
-            _ => None,
-        })
-        .unwrap_or(0.0)
-}
-
 /// μ_f(γ̇) fitted to the Couette stops (Newtonian and shear-thinning) and
 /// the thick-layer profiles of each engine fitted (D free) with each law.
 pub fn shear_thinning(
     root: &Path,
     out: &Path,
-    o: &Outcome,
+    o: &Validation,
     plots: &mut Vec<String>,
 ) -> Result<String> {
     let mut s = String::new();
@@ -421,18 +415,14 @@ pub fn shear_thinning(
         let Ok(scene) = Scene::load(&root.join(&sc.path)) else {
             continue;
         };
-        let (p_ext, v, lx) = (
-            scene.p_ext.unwrap_or(1.0),
-            plate_velocity(&scene),
-            scene.domain.lx,
-        );
+        let case = LayerCase::of(&scene);
         for (engine, recs) in [("native", native), ("LAMMPS", reference)] {
             let Some(r) = recs.first() else { continue };
             for (label, m) in &models {
-                match layer_d_fit_with(m.clone(), r, p_ext, v, lx) {
-                    Some((d, e, _)) => {
-                        let (rr, rv) = layer_rms(m.clone(), r, p_ext, v, lx, d)
-                            .unwrap_or((f64::NAN, f64::NAN));
+                match layer_run::fit_d_unit(m, r, case) {
+                    Some(UnitDFit { d, err: e, .. }) => {
+                        let (rr, rv) =
+                            layer_run::rms(m, r, case, d).unwrap_or((f64::NAN, f64::NAN));
                         let _ = writeln!(
                             s,
                             "| {} | {engine} | {label} | {d:.2} ± {e:.2} | {rr:.4} | {rv:.3} |",

@@ -17,234 +17,19 @@
 //! how a change to the analysis or the report is shown to leave every
 //! number as it was.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use granflow::compare::analysis::{self, Check, LetterFits};
+use granflow::compare::analysis::{self, Check};
 use granflow::compare::suite::{self, DetResult, RunRecord, StatKind, StatScene, Tier};
+use granflow::compare::validation::{TierTime, Validation};
 use granflow::reference::runner::{available, Launcher};
 use granflow::reference::Engine;
 
-/// What a validation does with the statistical runs.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum Mode {
-    /// Run them here (or reuse finished ones).
-    Run,
-    /// Write them as independent jobs into DIR and stop.
-    EmitJobs(PathBuf),
-    /// Measure and report the records the jobs in DIR wrote.
-    Collect(PathBuf),
-    /// Run job K of DIR.
-    RunJob(PathBuf, usize),
-    /// Report the committed golden records of both engines (`--from-golden`):
-    /// only the deterministic tier runs.
-    Golden,
-}
-
-/// Options of a validation.
-pub struct Opts {
-    /// Size.
-    pub tier: Tier,
-    /// Only scenes whose name contains this.
-    pub scene: Option<String>,
-    /// Output directory.
-    pub out: PathBuf,
-    /// At most this many seeds per scene (the first ones of its list).
-    pub seeds: Option<usize>,
-    /// Parallel runs.
-    pub jobs: usize,
-    /// Command starting LAMMPS for the statistical runs (`--lmp`; else
-    /// `GRANFLOW_LMP`, else `lmp`); the trajectory tier always runs `lmp`
-    /// serially.
-    pub lmp: Option<String>,
-    /// Run, emit, collect or run one job.
-    pub mode: Mode,
-    /// A statistical set read from a file (`--set FILE`) instead of the tier's.
-    pub set: Option<Vec<StatScene>>,
-}
-
-impl Opts {
-    /// The default options of a tier (used by `golden` and `reference`).
-    pub fn new(root: &Path, tier: Tier) -> Self {
-        Opts {
-            tier,
-            scene: None,
-            out: root.join("target/validate"),
-            seeds: None,
-            jobs: 2,
-            lmp: None,
-            mode: Mode::Run,
-            set: None,
-        }
-    }
-
-    /// The statistical scenes of this validation (tier, `--scene`, `--seeds`).
-    pub fn stat_scenes(&self) -> Vec<StatScene> {
-        self.set
-            .clone()
-            .unwrap_or_else(|| suite::statistical_set(self.tier))
-            .into_iter()
-            .filter(|s| self.keep(&s.name))
-            .map(|mut s| {
-                if let Some(n) = self.seeds {
-                    s.seeds.truncate(n);
-                }
-                s
-            })
-            .collect()
-    }
-
-    fn keep(&self, name: &str) -> bool {
-        self.scene
-            .as_ref()
-            .is_none_or(|s| name.contains(s.as_str()))
-    }
-}
-
-const USAGE: &str = "usage: cargo xtask validate [--quick | --full] [--scene NAME] [--set FILE] [--out DIR] [--seeds N] [--jobs N] [--lmp CMD] [--emit-jobs DIR | --collect DIR | --run-job DIR K | --from-golden]";
-
-/// A statistical set from a TOML file: `[[scene]]` tables with `name`,
-/// `path` (relative to the repository or absolute), `kind` ("ramp",
-/// "layer", "relax") and `seeds`.
-fn read_set(file: &Path) -> Result<Vec<StatScene>> {
-    let text = std::fs::read_to_string(file).with_context(|| file.display().to_string())?;
-    let v: toml::Value = toml::from_str(&text).with_context(|| file.display().to_string())?;
-    let at = |k: usize, key: &str| format!("{}: scene {} field `{key}`", file.display(), k + 1);
-    let tables = v
-        .get("scene")
-        .and_then(|s| s.as_array())
-        .with_context(|| format!("{}: no [[scene]] tables", file.display()))?;
-    let mut out = Vec::new();
-    for (k, s) in tables.iter().enumerate() {
-        let text = |key: &str| -> Result<String> {
-            s.get(key)
-                .and_then(|x| x.as_str())
-                .map(str::to_string)
-                .with_context(|| format!("{}: expected a string", at(k, key)))
-        };
-        let kind = match text("kind")?.as_str() {
-            "ramp" => StatKind::Ramp,
-            "layer" => StatKind::Layer,
-            "relax" => StatKind::Relax,
-            other => bail!(
-                "{}: {other:?}; expected ramp, layer or relax",
-                at(k, "kind")
-            ),
-        };
-        let seeds = s
-            .get("seeds")
-            .and_then(|x| x.as_array())
-            .and_then(|a| {
-                a.iter()
-                    .map(|x| x.as_integer().and_then(|i| u64::try_from(i).ok()))
-                    .collect::<Option<Vec<u64>>>()
-            })
-            .filter(|v| !v.is_empty())
-            .with_context(|| {
-                format!("{}: expected a list of seeds, e.g. [1, 2]", at(k, "seeds"))
-            })?;
-        out.push(StatScene {
-            name: text("name")?,
-            path: text("path")?,
-            seeds,
-            kind,
-        });
-    }
-    Ok(out)
-}
-
-fn positive(it: Option<&String>, flag: &str) -> Result<usize> {
-    let v = it.with_context(|| format!("{flag} needs a number; {USAGE}"))?;
-    match v.parse::<usize>() {
-        Ok(n) if n > 0 => Ok(n),
-        _ => bail!("{flag} {v:?}: expected a positive integer; {USAGE}"),
-    }
-}
-
-fn parse(root: &Path, args: &[String]) -> Result<Opts> {
-    let mut o = Opts::new(root, Tier::Quick);
-    let mut it = args.iter();
-    let dir = |v: Option<&String>, flag: &str| -> Result<PathBuf> {
-        Ok(PathBuf::from(v.with_context(|| {
-            format!("{flag} needs a directory; {USAGE}")
-        })?))
-    };
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--quick" => o.tier = Tier::Quick,
-            "--full" => o.tier = Tier::Full,
-            "--scene" => o.scene = Some(it.next().context("--scene needs a name")?.clone()),
-            "--out" => o.out = dir(it.next(), "--out")?,
-            "--set" => o.set = Some(read_set(&dir(it.next(), "--set")?)?),
-            "--seeds" => o.seeds = Some(positive(it.next(), "--seeds")?),
-            "--jobs" => o.jobs = positive(it.next(), "--jobs")?,
-            "--lmp" => {
-                o.lmp = Some(
-                    it.next()
-                        .with_context(|| {
-                            format!("--lmp needs a command, e.g. \"mpirun -np 8 lmp\"; {USAGE}")
-                        })?
-                        .clone(),
-                )
-            }
-            "--emit-jobs" => o.mode = Mode::EmitJobs(dir(it.next(), "--emit-jobs")?),
-            "--collect" => o.mode = Mode::Collect(dir(it.next(), "--collect")?),
-            "--from-golden" => o.mode = Mode::Golden,
-            "--run-job" => {
-                let d = dir(it.next(), "--run-job")?;
-                let v = it
-                    .next()
-                    .with_context(|| format!("--run-job DIR needs a job index; {USAGE}"))?;
-                let k = v.parse::<usize>().with_context(|| {
-                    format!(
-                        "--run-job {} {v:?}: expected a job index (0, 1, ...)",
-                        d.display()
-                    )
-                })?;
-                o.mode = Mode::RunJob(d, k);
-            }
-            other => bail!("unknown option {other}; {USAGE}"),
-        }
-    }
-    Ok(o)
-}
-
-/// Wall time of one tier: its runs' seconds and when its last run ended.
-#[derive(Debug, Clone)]
-pub struct TierTime {
-    /// "deterministic", "statistical native", "statistical lammps".
-    pub what: String,
-    /// Runs.
-    pub runs: usize,
-    /// Sum of the runs' wall seconds.
-    pub run_s: f64,
-    /// Seconds after the start of the validation at which its last run ended.
-    pub done_at_s: f64,
-}
-
-/// Everything a validation produced (for the report).
-pub struct Outcome {
-    /// Tier.
-    pub tier: Tier,
-    /// LAMMPS live?
-    pub live: bool,
-    /// Both engines' records read from golden/ (`--from-golden`)?
-    pub from_golden: bool,
-    /// Deterministic tier.
-    pub det: Vec<DetResult>,
-    /// Statistical scenes with their records (native, reference).
-    pub stat: Vec<(StatScene, Vec<RunRecord>, Vec<RunRecord>)>,
-    /// All checks.
-    pub checks: Vec<Check>,
-    /// Fits per ramp scene: (scene, native, reference).
-    pub fits: Vec<(String, LetterFits, LetterFits)>,
-    /// Wall seconds of the whole validation.
-    pub wall_s: f64,
-    /// Wall time per tier.
-    pub tiers: Vec<TierTime>,
-}
+use crate::opts::parse;
+pub use crate::opts::{Mode, Opts};
 
 /// What a job produces.
 enum Out {
@@ -403,14 +188,19 @@ fn in_pool<T: Send>(threads: usize, f: impl FnOnce() -> Result<T> + Send) -> Res
 }
 
 /// Run the whole validation (also used by `golden` and `reference`).
-pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Outcome> {
+pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Validation> {
     let scenes = o.stat_scenes();
     validate_scenes(root, o, live, &scenes)
 }
 
 /// [`validate`] over a given statistical set (`--collect` reads it from the
 /// jobs file).
-pub fn validate_scenes(root: &Path, o: &Opts, live: bool, scenes: &[StatScene]) -> Result<Outcome> {
+pub fn validate_scenes(
+    root: &Path,
+    o: &Opts,
+    live: bool,
+    scenes: &[StatScene],
+) -> Result<Validation> {
     let started = Instant::now();
     let work = match &o.mode {
         Mode::Collect(dir) => dir.join("runs"),
@@ -605,7 +395,7 @@ pub fn validate_scenes(root: &Path, o: &Opts, live: bool, scenes: &[StatScene]) 
             reason: None,
         });
     }
-    Ok(Outcome {
+    Ok(Validation {
         tier: o.tier,
         live,
         from_golden: o.mode == Mode::Golden,

@@ -1,0 +1,42 @@
+//! Everything one validation produced, typed: the deterministic tier's
+//! results, each statistical scene with both engines' run records, every
+//! check, the Letter's fits per ramp scene and the wall times. The report
+//! and its plots are rendered from it; it holds data only.
+
+use super::analysis::{Check, LetterFits};
+use super::suite::{DetResult, RunRecord, StatScene, Tier};
+
+/// Wall time of one tier: its runs' seconds and when its last run ended.
+#[derive(Debug, Clone)]
+pub struct TierTime {
+    /// "deterministic", "statistical native", "statistical lammps".
+    pub what: String,
+    /// Runs.
+    pub runs: usize,
+    /// Sum of the runs' wall seconds.
+    pub run_s: f64,
+    /// Seconds after the start of the validation at which its last run ended.
+    pub done_at_s: f64,
+}
+
+/// Everything a validation produced (for the report).
+pub struct Validation {
+    /// Tier.
+    pub tier: Tier,
+    /// LAMMPS live?
+    pub live: bool,
+    /// Both engines' records read from golden/ (`--from-golden`)?
+    pub from_golden: bool,
+    /// Deterministic tier.
+    pub det: Vec<DetResult>,
+    /// Statistical scenes with their records (native, reference).
+    pub stat: Vec<(StatScene, Vec<RunRecord>, Vec<RunRecord>)>,
+    /// All checks.
+    pub checks: Vec<Check>,
+    /// Fits per ramp scene: (scene, native, reference).
+    pub fits: Vec<(String, LetterFits, LetterFits)>,
+    /// Wall seconds of the whole validation.
+    pub wall_s: f64,
+    /// Wall time per tier.
+    pub tiers: Vec<TierTime>,
+}
