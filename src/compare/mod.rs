@@ -4,6 +4,7 @@
 pub mod analysis;
 pub mod convergence;
 pub mod ensemble;
+pub mod error_time;
 pub mod golden;
 pub mod layer_run;
 pub mod outcome;

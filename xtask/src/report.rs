@@ -6,10 +6,9 @@ use std::path::Path;
 
 use anyhow::Result;
 use granflow::compare::analysis::LetterFits;
-use granflow::compare::ensemble::ensemble;
+use granflow::compare::error_time::{self, ErrorTimeRow};
 use granflow::compare::layer_run::LayerCase;
-use granflow::compare::quantity::StopQuantity;
-use granflow::compare::suite::{RunRecord, StatKind, FRACTIONS};
+use granflow::compare::suite::StatKind;
 use granflow::dump::writer::write_atomic;
 use granflow::measure::fit::Fit;
 use granflow::measure::stats::Estimate;
@@ -33,6 +32,38 @@ fn fit_param(f: &Option<Fit>, k: usize) -> String {
 /// Write report.md, summary.json and the plots.
 pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
     let mut s = String::new();
+    header(&mut s, o);
+    deterministic(&mut s, o);
+    dt_sweep(&mut s, root, out);
+    letter_tables(&mut s, o);
+    statistical(&mut s, o);
+    stationarity(&mut s, o);
+    let etime = error_against_time(&mut s, root, o);
+    let layer_plots = layers(&mut s, root, o)?;
+    let mut extra_plots = Vec::new();
+    s.push_str(&crate::sections::relaxation(out, o, &mut extra_plots)?);
+    s.push_str(&crate::sections::collapse(root, out, o, &mut extra_plots)?);
+    s.push_str(&crate::sections::shear_thinning(
+        root,
+        out,
+        o,
+        &mut extra_plots,
+    )?);
+    let _ = writeln!(s, "\n## Plots\n");
+    let mut written = plots::write_all(out, o, &etime, &layer_plots)?;
+    written.extend(extra_plots);
+    for p in written {
+        let _ = writeln!(s, "![{p}]({p})");
+    }
+    write_atomic(&out.join("report.md"), s.as_bytes())?;
+    let summary = serde_json::to_vec_pretty(&o.checks)?;
+    write_atomic(&out.join("summary.json"), &summary)?;
+    Ok(())
+}
+
+/// Title, where the reference records came from, the check count and the
+/// compute behind the statistical tier.
+fn header(s: &mut String, o: &Validation) {
     let source = if o.from_golden {
         "the committed golden records of both engines (`validate --from-golden`: nothing was run but the deterministic tier)"
     } else if o.live {
@@ -66,7 +97,10 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
         s,
         "Compute behind the statistical tier (all runs, including runs resumed from earlier invocations): native {nw:.0} s, LAMMPS {rw:.0} s.\n"
     );
-    // deterministic tier
+}
+
+/// The trajectory comparison, frame by frame.
+fn deterministic(s: &mut String, o: &Validation) {
     let _ = writeln!(s, "## Deterministic tier (trajectories, frame by frame)\n");
     let _ = writeln!(s, "| scene | engine | source | frames | position | velocity | spin | force | divergence step | tolerance | pass |\n|---|---|---|---|---|---|---|---|---|---|---|");
     for d in &o.det {
@@ -87,8 +121,10 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
         );
     }
     let _ = writeln!(s, "\nRelative to the mean diameter (positions, modulo the periodic box), the largest speed, speed/radius and force of the run. Chaotic scenes (settle-200, shear-200) are compared until the first frame above the tolerance; tests/lammps_chaotic.rs shows that this divergence is round-off amplification.\n");
+}
 
-    // error against time step (the integrator alone)
+/// Error against time step of the native integrator alone.
+fn dt_sweep(s: &mut String, root: &Path, out: &Path) {
     let _ = writeln!(s, "## Error against time step (deterministic scenes, native)\n\nFinal state at dt against a run at dt = {:e} (src/compare/convergence.rs): max position and velocity error over grains, and the fitted order. Contacts begin and end between steps and the Hooke force and Coulomb cap have kinks, so the scheme is first order overall (docs/stability.md).\n", granflow::compare::convergence::DT_REF);
     let _ = writeln!(s, "| scene | dt = 1e-4 | 5e-5 | 2.5e-5 | 1.25e-5 | order (x) | order (v) |\n|---|---|---|---|---|---|---|");
     for name in ["head-on", "oblique", "wall-bounce", "rolling"] {
@@ -113,8 +149,10 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
         }
     }
     let _ = writeln!(s);
+}
 
-    // Letter table and fits
+/// The Letter's numbers beside each engine's fits, per ramp scene.
+fn letter_tables(s: &mut String, o: &Validation) {
     let _ = writeln!(s, "## The Letter's numbers beside ours\n");
     if o.tier == granflow::compare::suite::Tier::Quick {
         let _ = writeln!(s, "Quick tier: the 2 τ holds are not stationary (see Stationarity below), so these fits are **transient**: a check of the pipeline, not the calibration. The calibration (stationary stops of the full tier, every constant per engine with χ², dof and errors from seeds, compared between the engines) is `cargo xtask calibrate` (docs/calibration.md).\n");
@@ -206,8 +244,10 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
         };
         let _ = writeln!(s, "Jumps against the fitted theory (a quasi-static ramp yields at or below the solid-stability limit and jams at or above δ*): native {}; LAMMPS {}. Fits: weighted least squares with effective variance, errors scaled by √(χ²/ν) when above 1 (src/measure/fit.rs).\n", bracket(nf), bracket(rf));
     }
+}
 
-    // statistical checks
+/// The statistical checks.
+fn statistical(s: &mut String, o: &Validation) {
     let _ = writeln!(s, "## Statistical tier (ensembles over seeds)\n");
     let _ = writeln!(s, "Each engine's value is the mean over its seeds; its error is sqrt(max(spread², block error²)/n) (src/compare/ensemble.rs), where a run's error of ρ, γ̇ and the profile bins also carries its drift (half the difference of the half-window means, in quadrature) so that a still-relaxing stop is not compared on its block error alone. z = |a − b|/sqrt(σa² + σb²); a check passes with z ≤ 4 (family-wise false-alarm rate 0.6% over 100 checks) or a difference below the measured absolute floor (golden/README.md).\n");
     let _ = writeln!(s, "| scene | quantity | native | LAMMPS | z | rel. diff | tolerance | pass |\n|---|---|---|---|---|---|---|---|");
@@ -227,8 +267,10 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
             if c.pass { "yes" } else { "**NO**" }
         );
     }
+}
 
-    // stationarity
+/// How many stops each run flagged as still relaxing.
+fn stationarity(s: &mut String, o: &Validation) {
     let _ = writeln!(s, "\n## Stationarity\n\nStops flagged as still relaxing (drift of ρ or γ̇ between the halves of the record window, or a trend, above 3σ):\n");
     for (sc, native, reference) in &o.stat {
         for (engine, recs) in [("native", native), ("lammps", reference)] {
@@ -240,105 +282,42 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
             let _ = writeln!(s, "- {} {}: {flagged} of {total} stops", sc.name, engine);
         }
     }
+}
 
-    // error against run time
+/// The error-against-run-time table; returns its rows for the plots.
+fn error_against_time(s: &mut String, root: &Path, o: &Validation) -> Vec<ErrorTimeRow> {
     let _ = writeln!(s, "\n## Error against run time\n\nHeadline quantities at the flowing stops (ρ < 0.9 over the full window), measured on the first fraction of each stop's record window: the mean block error of one run (native, LAMMPS), the run-to-run spread of native seeds, the bias (change of the native ensemble mean against the full window) and the engine difference of the ensemble means. Averaging time: the record window of a stop × the fraction. Wall seconds: the measured wall time of one run of the scene × the fraction (the settle phases scale with it).\n");
     let _ = writeln!(s, "| scene | quantity | fraction | averaging time per stop (τ) | block error native | block error LAMMPS | spread native | bias native | engine difference | native wall s | LAMMPS wall s |\n|---|---|---|---|---|---|---|---|---|---|---|");
     let mut etime = Vec::new();
     for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Ramp) {
         let scene = granflow::scene::Scene::load(&root.join(&sc.path)).ok();
-        let record_tau = scene.as_ref().and_then(|scn| {
-            scn.segments
-                .iter()
-                .find(|g| g.kind == granflow::scene::SegmentKind::Record)
-                .map(|g| g.steps as f64 * scn.dt)
-        });
-        let segs: Vec<usize> = native
-            .first()
-            .map_or(Vec::new(), |r| r.stops.iter().map(|s| s.segment).collect());
-        for q in [
-            StopQuantity::Rho,
-            StopQuantity::Delta,
-            StopQuantity::GammaDot,
-            StopQuantity::Q,
-        ] {
-            for (k, &frac) in FRACTIONS.iter().enumerate() {
-                let mut be = Vec::new();
-                let mut be_ref = Vec::new();
-                let mut sp = Vec::new();
-                let mut bias = Vec::new();
-                let mut diff = Vec::new();
-                for &seg in &segs {
-                    let at = |recs: &[RunRecord], part: bool, q: StopQuantity| -> Vec<Estimate> {
-                        recs.iter()
-                            .filter_map(|r| {
-                                let list = if part { r.partial.get(k)? } else { &r.stops };
-                                list.iter()
-                                    .find(|s| s.segment == seg)
-                                    .map(|s| q.of(&s.result))
-                            })
-                            .collect()
-                    };
-                    let Some(flow) = ensemble(&at(native, false, StopQuantity::Rho)) else {
-                        continue;
-                    };
-                    if flow.mean >= 0.9 {
-                        continue;
-                    }
-                    let (np, nfull, rp) = (
-                        at(native, true, q),
-                        at(native, false, q),
-                        at(reference, true, q),
-                    );
-                    let (Some(a), Some(full), Some(b)) =
-                        (ensemble(&np), ensemble(&nfull), ensemble(&rp))
-                    else {
-                        continue;
-                    };
-                    be.push(a.block_err);
-                    be_ref.push(b.block_err);
-                    sp.push(a.spread);
-                    bias.push((a.mean - full.mean).abs());
-                    diff.push((a.mean - b.mean).abs());
-                }
-                let mean = |v: &[f64]| {
-                    if v.is_empty() {
-                        f64::NAN
-                    } else {
-                        v.iter().sum::<f64>() / v.len() as f64
-                    }
-                };
-                let nw = mean(&native.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
-                let rw = mean(&reference.iter().map(|r| r.wall_s).collect::<Vec<_>>()) * frac;
-                let _ = writeln!(
-                    s,
-                    "| {} | {q} | {frac} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.0} | {:.0} |",
-                    sc.name,
-                    record_tau.map_or("–".into(), |t| format!("{:.2}", t * frac)),
-                    mean(&be),
-                    mean(&be_ref),
-                    mean(&sp),
-                    mean(&bias),
-                    mean(&diff),
-                    nw,
-                    rw
-                );
-                if q == StopQuantity::Rho {
-                    etime.push(plots::ErrorRow {
-                        scene: sc.name.clone(),
-                        block_native: mean(&be),
-                        block_lammps: mean(&be_ref),
-                        spread: mean(&sp),
-                        diff: mean(&diff),
-                        native_s: nw,
-                        lammps_s: rw,
-                    });
-                }
-            }
-        }
+        let record_tau = scene.as_ref().and_then(error_time::record_window);
+        etime.extend(error_time::rows(&sc.name, record_tau, native, reference));
+    }
+    for r in &etime {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {:.4} | {:.4} | {:.4} | {:.4} | {:.4} | {:.0} | {:.0} |",
+            r.scene,
+            r.quantity,
+            r.fraction,
+            r.averaging_tau.map_or("–".into(), |t| format!("{t:.2}")),
+            r.block_native,
+            r.block_reference,
+            r.spread_native,
+            r.bias_native,
+            r.engine_diff,
+            r.native_wall_s,
+            r.reference_wall_s
+        );
     }
 
-    // thick layer and D
+    etime
+}
+
+/// The transient D of each thick layer; returns them with their theory
+/// profiles for the plots.
+fn layers(s: &mut String, root: &Path, o: &Validation) -> Result<Vec<plots::LayerPlot>> {
     let _ = writeln!(s, "\n## Thick layer: profiles and D\n");
     if o.tier == granflow::compare::suite::Tier::Quick {
         let _ = writeln!(s, "Quick tier: the layers are still consolidating (bulk ρ below its settled value), so these D are transient, with the Letter's constants and unit weights, from the first seed only; they feed nothing. The calibrated prediction (each engine's own constants, every seed, residuals weighted by their errors, D for ρ, Vx and both) reads the full tier's records: `cargo xtask calibrate` (docs/calibration.md), also run by `cargo xtask validate --full`.\n");
@@ -370,26 +349,5 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
         }
         layer_plots.push(layer);
     }
-
-    let mut extra_plots = Vec::new();
-    s.push_str(&crate::sections::relaxation(out, o, &mut extra_plots)?);
-    s.push_str(&crate::sections::collapse(root, out, o, &mut extra_plots)?);
-    s.push_str(&crate::sections::shear_thinning(
-        root,
-        out,
-        o,
-        &mut extra_plots,
-    )?);
-
-    // plots
-    let _ = writeln!(s, "\n## Plots\n");
-    let mut written = plots::write_all(out, o, &etime, &layer_plots)?;
-    written.extend(extra_plots);
-    for p in written {
-        let _ = writeln!(s, "![{p}]({p})");
-    }
-    write_atomic(&out.join("report.md"), s.as_bytes())?;
-    let summary = serde_json::to_vec_pretty(&o.checks)?;
-    write_atomic(&out.join("summary.json"), &summary)?;
-    Ok(())
+    Ok(layer_plots)
 }
