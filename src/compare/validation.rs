@@ -40,3 +40,43 @@ pub struct Validation {
     /// Wall time per tier.
     pub tiers: Vec<TierTime>,
 }
+
+/// One side of an engine comparison: the native engine or the reference.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Side {
+    /// The native engine.
+    Native,
+    /// The reference engine (LAMMPS).
+    Reference,
+}
+
+impl Side {
+    /// Both sides, native first (the order of every table).
+    pub const BOTH: [Side; 2] = [Side::Native, Side::Reference];
+
+    /// The label in the report's tables.
+    pub fn label(self) -> &'static str {
+        match self {
+            Side::Native => "native",
+            Side::Reference => "LAMMPS",
+        }
+    }
+
+    /// This side of a (native, reference) pair.
+    pub fn of<'a, T>(self, native: &'a T, reference: &'a T) -> &'a T {
+        match self {
+            Side::Native => native,
+            Side::Reference => reference,
+        }
+    }
+}
+
+impl Validation {
+    /// The Letter's fits of a ramp scene on one side.
+    pub fn fits_of(&self, scene: &str, side: Side) -> Option<&LetterFits> {
+        self.fits
+            .iter()
+            .find(|f| f.0 == scene)
+            .map(|f| side.of(&f.1, &f.2))
+    }
+}

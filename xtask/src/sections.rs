@@ -21,7 +21,7 @@ use granflow::scene::Scene;
 use granflow::theory::homogeneous::relaxation_rates;
 use granflow::theory::model::{ModelParams, ShearThinning};
 
-use granflow::compare::validation::Validation;
+use granflow::compare::validation::{Side, Validation};
 
 fn ens(e: &Option<EnsembleEstimate>) -> String {
     e.as_ref().map_or("–".into(), |e| {
@@ -208,12 +208,12 @@ pub fn collapse(
     }
     let _ = writeln!(s, "\n## Collapse across P_ext\n\nThe Letter's bifurcation diagrams ρ(δ) collapse for P_ext = 20, 30, 40 (δ is stress over pressure). The jump points per pressure (ensembles over seeds) and χ² of the hypothesis that they are one value (weighted mean; χ²/dof ≲ 1 + 2√(2/dof) is consistent at ~2σ):\n\n| engine | P_ext | δ1 (up) | δ2 (down) |\n|---|---|---|---|");
     let mut summary = Vec::new();
-    for (engine, pick) in [("native", 0usize), ("LAMMPS", 1)] {
+    for side in Side::BOTH {
+        let engine = side.label();
         let mut d1 = Vec::new();
         let mut d2 = Vec::new();
         for &(p, (sc, _, _)) in &ramps {
-            let f = o.fits.iter().find(|f| f.0 == sc.name);
-            let lf = f.map(|f| if pick == 0 { &f.1 } else { &f.2 });
+            let lf = o.fits_of(&sc.name, side);
             let (a, b) = (lf.and_then(|l| l.delta1), lf.and_then(|l| l.delta2));
             let _ = writeln!(s, "| {engine} | {p:.0} | {} | {} |", ens(&a), ens(&b));
             if let Some(a) = a {
@@ -236,15 +236,12 @@ pub fn collapse(
     );
     // the flowing stops at equal δ across pressures (ρ < 0.95 in every
     // pressure's ensemble): χ² of one common ρ per δ, summed over δ
-    for (engine, pick) in [("native", 0usize), ("LAMMPS", 1)] {
+    for side in Side::BOTH {
+        let engine = side.label();
         let mut by_delta: std::collections::BTreeMap<i64, Vec<(f64, EnsembleEstimate)>> =
             Default::default();
         for &(p, (_, native, reference)) in &ramps {
-            let recs: Vec<&RunRecord> = if pick == 0 {
-                native.iter().collect()
-            } else {
-                reference.iter().collect()
-            };
+            let recs: Vec<&RunRecord> = side.of(native, reference).iter().collect();
             let Some(first) = recs.first() else { continue };
             let deltas: Vec<f64> = first.stops.iter().map(|st| st.delta_set).collect();
             let top = deltas
@@ -329,11 +326,11 @@ pub fn collapse(
 }
 
 /// Flowing stops of all ramp runs of one engine as (γ̇, −σ^f_yx) points.
-fn viscosity_points(o: &Validation, engine: usize) -> Vec<Point> {
+fn viscosity_points(o: &Validation, side: Side) -> Vec<Point> {
     o.stat
         .iter()
         .filter(|(sc, _, _)| sc.kind == StatKind::Ramp)
-        .flat_map(|(_, n, r)| if engine == 0 { n.iter() } else { r.iter() })
+        .flat_map(|(_, n, r)| side.of(n, r).iter())
         .flat_map(|r| r.stops.iter())
         .filter(|st| st.result.rho.mean < 0.95)
         .map(|st| {
@@ -359,7 +356,7 @@ pub fn shear_thinning(
     plots: &mut Vec<String>,
 ) -> Result<String> {
     let mut s = String::new();
-    let pts = viscosity_points(o, 0);
+    let pts = viscosity_points(o, Side::Native);
     if pts.is_empty() {
         return Ok(s);
     }
