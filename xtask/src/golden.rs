@@ -7,56 +7,116 @@
 //!   golden records from a fresh quick validation (native always, LAMMPS
 //!   when `lmp` is present; only the matching scenes / engine) and print
 //!   what changed.
+//! - `golden --adopt DIR`: the finished records of an emitted jobs
+//!   directory (`validate --emit-jobs DIR`, run here or on a cluster) into
+//!   golden/ of the jobs' tier, compacted as `--bless` writes them.
 //! - `reference [--full] [--lmp CMD]`: regenerate the LAMMPS reference data
 //!   (quick or full run records, and the deterministic scenes' trajectory
 //!   dumps), with progress, resumable (finished runs in target/validate/runs
 //!   are kept); `--lmp` starts the statistical runs' LAMMPS (e.g. under MPI).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use granflow::compare::golden::{diff_records, NATIVE_REL_TOL};
-use granflow::compare::suite::{self, golden_det_dump, golden_record_path, Tier};
+use granflow::compare::suite::{self, golden_det_dump, golden_record_path, RunRecord, Tier};
 use granflow::dump::writer::write_atomic;
 use granflow::reference::{runner::available, Engine};
 
 use crate::validate::{validate, Opts};
 use granflow::compare::validation::Validation;
 
+/// Write one run record into golden/ (partial windows compacted), printing
+/// what changed against the record it replaces.
+fn save_record(root: &Path, tier: Tier, scene: &str, r: &RunRecord) -> Result<PathBuf> {
+    let p = golden_record_path(root, tier, scene, &r.engine, r.seed);
+    if let Some(d) = p.parent() {
+        std::fs::create_dir_all(d)?;
+    }
+    let mut r = r.clone();
+    r.compact_partial();
+    let mut json = serde_json::to_vec_pretty(&r)?;
+    json.push(b'\n');
+    if let Ok(old) = std::fs::read_to_string(&p) {
+        if let Ok(old) = serde_json::from_str(&old) {
+            for line in diff_records(&r, &old, 0.0).iter().take(10) {
+                println!("  changed: {line}");
+            }
+        }
+    }
+    write_atomic(&p, &json)?;
+    Ok(p)
+}
+
 fn save_records(root: &Path, o: &Validation, engines: &[&str]) -> Result<usize> {
     let mut n = 0;
     for (sc, native, reference) in &o.stat {
         for r in native.iter().chain(reference) {
-            if !engines.contains(&r.engine.as_str()) {
-                continue;
+            if engines.contains(&r.engine.as_str()) {
+                save_record(root, o.tier, &sc.name, r)?;
+                n += 1;
             }
-            let p = golden_record_path(root, o.tier, &sc.name, &r.engine, r.seed);
-            if let Some(d) = p.parent() {
-                std::fs::create_dir_all(d)?;
-            }
-            let mut r = r.clone();
-            r.compact_partial();
-            let r = &r;
-            let mut json = serde_json::to_vec_pretty(r)?;
-            json.push(b'\n');
-            if let Ok(old) = std::fs::read_to_string(&p) {
-                if let Ok(old) = serde_json::from_str(&old) {
-                    for line in diff_records(r, &old, 0.0).iter().take(10) {
-                        println!("  changed: {line}");
-                    }
-                }
-            }
-            write_atomic(&p, &json)?;
-            n += 1;
         }
     }
     Ok(n)
+}
+
+/// `golden --adopt DIR`: the finished records of an emitted jobs directory
+/// (`validate --emit-jobs DIR`, run anywhere, by any build) into golden/ of
+/// the jobs' tier; jobs without a record are listed and skipped.
+fn adopt(root: &Path, dir: &Path) -> Result<()> {
+    let list = crate::jobs::read(dir)?;
+    let (mut n, mut missing) = (0, Vec::new());
+    for j in &list.jobs {
+        let path = dir
+            .join("runs")
+            .join(&j.scene)
+            .join(format!("s{}", j.seed))
+            .join(&j.engine)
+            .join("record.json");
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            missing.push(format!("{} seed {} {}", j.scene, j.seed, j.engine));
+            continue;
+        };
+        let r: RunRecord = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a run record", path.display()))?;
+        if r.scene != j.scene || r.seed != j.seed || r.engine != j.engine {
+            bail!(
+                "{}: holds {} seed {} {}, the job is {} seed {} {}",
+                path.display(),
+                r.scene,
+                r.seed,
+                r.engine,
+                j.scene,
+                j.seed,
+                j.engine
+            );
+        }
+        let to = save_record(root, list.tier, &j.scene, &r)?;
+        println!("  {}", to.strip_prefix(root).unwrap_or(&to).display());
+        n += 1;
+    }
+    let shown: Vec<&str> = missing.iter().take(4).map(String::as_str).collect();
+    println!(
+        "adopted {n} records into golden/{}; {} jobs without a record{}{}",
+        list.tier.name(),
+        missing.len(),
+        if shown.is_empty() { "" } else { ": " },
+        shown.join(", ")
+            + if missing.len() > shown.len() {
+                ", …"
+            } else {
+                ""
+            }
+    );
+    Ok(())
 }
 
 /// Entry point of `cargo xtask golden`.
 pub fn run(root: &Path, args: &[String]) -> Result<()> {
     match args {
         [a] if a == "--check" => check(root),
+        [a, d] if a == "--adopt" => adopt(root, Path::new(d)),
         [a, rest @ ..] if a == "--bless" => {
             let live = available(Engine::Lammps);
             let mut o = Opts::new(root, Tier::Quick);
@@ -188,4 +248,43 @@ pub fn reference(root: &Path, args: &[String]) -> Result<()> {
     }
     println!("reference data: {n} run records and {dumps} trajectory dumps written to golden/");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A finished job's record lands in golden/<tier>/<scene>/<engine>-s<seed>.json
+    /// value for value; a record that is not the job's is refused.
+    #[test]
+    fn adopt_copies_finished_job_records_into_golden() {
+        let root = tempfile::tempdir().expect("tempdir");
+        let dir = root.path().join("jobs");
+        let run = dir.join("runs/relax-p20-quick/s2/native");
+        std::fs::create_dir_all(&run).expect("mkdir");
+        std::fs::write(
+            dir.join(crate::jobs::JOBS_FILE),
+            "# tier\tquick\n# root\t.\n0\trelax-p20-quick\tscenes/letter/quick/relax-p20.toml\trelax\t2\tnative\n\
+             1\trelax-p20-quick\tscenes/letter/quick/relax-p20.toml\trelax\t3\tnative\n",
+        )
+        .expect("jobs");
+        let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let golden = golden_record_path(&repo, Tier::Quick, "relax-p20-quick", "native", 2);
+        std::fs::copy(&golden, run.join("record.json")).expect("record");
+        adopt(root.path(), &dir).expect("adopt");
+        let to = golden_record_path(root.path(), Tier::Quick, "relax-p20-quick", "native", 2);
+        let a: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&golden).expect("read")).expect("json");
+        let b: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&to).expect("read")).expect("json");
+        assert_eq!(a, b);
+        let wrong = dir.join("runs/relax-p20-quick/s3/native");
+        std::fs::create_dir_all(&wrong).expect("mkdir");
+        std::fs::copy(&golden, wrong.join("record.json")).expect("record");
+        let e = adopt(root.path(), &dir).expect_err("seed 2's record as seed 3");
+        assert!(
+            format!("{e:#}").contains("the job is relax-p20-quick seed 3"),
+            "{e:#}"
+        );
+    }
 }

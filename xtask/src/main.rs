@@ -42,7 +42,7 @@ const TASKS: [(&str, &str); 7] = [
     ),
     (
         "golden",
-        "[--check | --bless [--scene NAME] [--engine native|lammps]]",
+        "[--check | --bless [--scene NAME] [--engine native|lammps] | --adopt DIR]",
     ),
     ("reference", "[--full] [--lmp CMD]"),
     ("decks", "[--check]"),
