@@ -60,7 +60,22 @@ pub(super) struct HitCols<'a> {
     pub rsq: &'a mut [f64],
 }
 
-impl HitCols<'_> {
+impl<'a> HitCols<'a> {
+    /// The first `n` rows and the rest.
+    pub fn split_at(self, n: usize) -> (HitCols<'a>, HitCols<'a>) {
+        let (k, kb) = self.k.split_at_mut(n);
+        let (dx, xb) = self.dx.split_at_mut(n);
+        let (dy, yb) = self.dy.split_at_mut(n);
+        let (rsq, rb) = self.rsq.split_at_mut(n);
+        let rest = HitCols {
+            k: kb,
+            dx: xb,
+            dy: yb,
+            rsq: rb,
+        };
+        (HitCols { k, dx, dy, rsq }, rest)
+    }
+
     /// The first `n` rows, read.
     pub fn rows(&self, n: usize) -> Hits<'_> {
         Hits {

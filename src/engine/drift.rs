@@ -14,6 +14,8 @@
 //! the same (`tests::two_lanes_give_the_scalar_pass_to_the_bit`). A pair
 //! with a coordinate outside the box takes the scalar wrap.
 
+#[cfg(target_arch = "x86_64")]
+use super::columns::GrainCols;
 use super::neighbor::Periodic;
 use crate::math::Vector;
 
@@ -91,7 +93,7 @@ impl Drift {
             .zip(f[from..].iter_mut().zip(&mut t[from..]))
             .zip(dtfm[from..].iter().zip(&dtir[from..]).zip(&x0[from..]))
         {
-            super::half_kick(v, w, f, *t, dtfm, dtir);
+            super::integrate::half_kick(v, w, f, *t, dtfm, dtir);
             *f = Vector::zeros();
             *t = 0.0;
             *x += *v * dt;
@@ -218,27 +220,20 @@ unsafe fn spread(p: *const f64) -> std::arch::x86_64::__m256d {
 
 /// The free grains' end of a force evaluation without walls, two grains
 /// per AVX2 register: gravity (`f.y += m·(−g)`, x untouched), then the
-/// final half kick, the scalar [`Finish`](super::Finish)'s operations in
+/// final half kick, the scalar `Finish`'s operations (gather.rs) in
 /// its order; returns the number of grains done (the odd one is left to
 /// the scalar loop).
 ///
 /// # Safety
 ///
-/// AVX2 is present; all slices have one length.
+/// AVX2 is present; the columns it reads and writes (mass, dtfm, dtir,
+/// f, torque, v, omega) have one length.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-pub(super) unsafe fn gravity_kick_avx2(
-    gravity: Option<f64>,
-    mass: &[f64],
-    dtfm: &[f64],
-    dtir: &[f64],
-    f: &mut [Vector],
-    t: &mut [f64],
-    v: &mut [Vector],
-    w: &mut [f64],
-) -> usize {
+pub(super) unsafe fn gravity_kick_avx2(gravity: Option<f64>, cols: GrainCols) -> usize {
     use std::arch::x86_64::*;
+    let (mass, dtfm, dtir) = (cols.mass, cols.dtfm, cols.dtir);
+    let (f, t, v, w) = (cols.f, cols.torque, cols.v, cols.omega);
     let n = f.len();
     let (fp, vp) = (f.as_mut_ptr() as *mut f64, v.as_mut_ptr() as *mut f64);
     let (tp, wp) = (t.as_ptr(), w.as_mut_ptr());
@@ -398,16 +393,27 @@ mod tests {
                     if let Some(g) = gravity {
                         fs[i].y += mass[i] * -g;
                     }
-                    crate::engine::half_kick(
+                    crate::engine::integrate::half_kick(
                         &mut vs[i], &mut ws[i], &fs[i], t[i], dtfm[i], dtir[i],
                     );
                 }
                 let (mut fv, mut vv, mut wv, mut tv) = (f.clone(), v.clone(), w.clone(), t.clone());
-                let done = unsafe {
-                    gravity_kick_avx2(
-                        gravity, &mass, &dtfm, &dtir, &mut fv, &mut tv, &mut vv, &mut wv,
-                    )
+                let (mut x, x0) = (vec![Vector::zeros(); n], vec![Vector::zeros(); n]);
+                let cols = GrainCols {
+                    lo: 0,
+                    x: &mut x,
+                    v: &mut vv,
+                    omega: &mut wv,
+                    f: &mut fv,
+                    torque: &mut tv,
+                    radius: &mass,
+                    mass: &mass,
+                    dtfm: &dtfm,
+                    dtir: &dtir,
+                    x0: &x0,
+                    wall: &mut [],
                 };
+                let done = unsafe { gravity_kick_avx2(gravity, cols) };
                 assert_eq!(done, n - 1);
                 let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
                     v[..done]

@@ -18,12 +18,14 @@
 
 use std::arch::x86_64::*;
 
+use super::columns::PairCols;
 use super::contact::ContactForce;
+use super::contacts::NOT_TOUCHING;
 use super::distance::Hits;
+use super::max_nan;
+use super::pairs::FourLanes;
 use super::state::Grains;
-use super::{max_nan, PairConst, PairSlot, NOT_TOUCHING};
 use crate::math::Vector;
-use crate::scene::ContactParams;
 
 /// Lanes of x and of y from four 2-vectors.
 #[target_feature(enable = "avx2")]
@@ -88,18 +90,15 @@ fn select(m: __m256d, a: __m256d, b: __m256d) -> __m256d {
 /// is below the length of each of `g.v`, `g.omega`, `g.radius`; `out` is
 /// at least as long as `hits`.
 #[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
 pub(super) unsafe fn hooke_law_x4(
-    p: &ContactParams,
-    dt: f64,
-    step: u64,
+    law: &FourLanes,
     g: &Grains,
-    pairs: &[(u32, u32)],
-    consts: &[PairConst],
-    slots: &mut [PairSlot],
+    cols: &mut PairCols,
     hits: Hits,
     out: &mut [ContactForce],
 ) -> (usize, f64) {
+    let (p, dt, step) = (&law.params, law.dt, law.step);
+    let (pairs, consts, slots) = (cols.pairs, cols.consts, &mut *cols.slots);
     let blocks = hits.len() / 4;
     let one = _mm256_set1_pd(1.0);
     let zero = _mm256_setzero_pd();
@@ -262,11 +261,13 @@ pub(super) unsafe fn hooke_law_x4(
 mod tests {
     use super::*;
     use crate::engine::contact::{hooke_history, PairState};
+    use crate::engine::contacts::{PairConst, PairSlot};
     use crate::engine::distance::{Hit, HitList};
-    use crate::engine::lammps_kinematics;
+    use crate::engine::pairs::lammps_kinematics;
     use crate::engine::state::Group;
     use crate::math::vector;
     use crate::rng::SplitMix64;
+    use crate::scene::ContactParams;
 
     /// The bits of `x`, with one NaN: which NaN an operation returns (sign,
     /// payload) depends on its operand order, which the compiler may swap
@@ -320,6 +321,7 @@ mod tests {
                 }
             })
             .collect();
+        let cut_sq: Vec<f64> = consts.iter().map(|c| c.radsum * c.radsum).collect();
         let hits: Vec<Hit> = (0..m)
             .map(|k| {
                 let radsum = consts[k].radsum;
@@ -394,14 +396,23 @@ mod tests {
             let mut slots_v = slots0.clone();
             let mut out_v = vec![ContactForce::default(); m];
             let (done, deep_v) = unsafe {
-                hooke_law_x4(
-                    &p,
+                let law = FourLanes {
+                    params: p,
                     dt,
                     step,
+                };
+                let mut pcols = PairCols {
+                    base: 0,
+                    indexed: Some(g.len()),
+                    pairs: &pairs,
+                    cut_sq: &cut_sq,
+                    consts: &consts,
+                    slots: &mut slots_v,
+                };
+                hooke_law_x4(
+                    &law,
                     &g,
-                    &pairs,
-                    &consts,
-                    &mut slots_v,
+                    &mut pcols,
                     Hits {
                         k: &cols.k,
                         dx: &cols.dx,

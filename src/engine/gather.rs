@@ -1,0 +1,322 @@
+//! The gather of a force evaluation: every grain's pair forces summed from
+//! the touching lists in pair order (serially, or in parallel over the
+//! grain parts of the pair pass, to the same bits), each free grain then
+//! finished in the same pass by gravity, its wall and the final half kick
+//! ([`Finish`]), and the plates by their drives when a part holds them.
+//! It owns the summation order of the forces; it never changes a pair's
+//! history or the touching lists (docs/physics.md §2).
+
+use super::columns::GrainCols;
+use super::contact::{hooke_history, ContactForce, Kinematics};
+use super::contacts::{Contacts, PairSlot, NOT_TOUCHING};
+use super::integrate::half_kick;
+use super::plates::{self, PlateDrive};
+#[cfg(target_arch = "x86_64")]
+use super::{drift, vector_kernels, Simd};
+use super::{max_nan, par_map};
+use crate::math::Vector;
+use crate::scene::Walls;
+
+/// The walls of a force evaluation (`fix wall/gran hooke/history`): the
+/// planes and law, dt, the step and whether the history is updated (false
+/// for the setup call).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct WallPass<'a> {
+    pub walls: &'a Walls,
+    pub dt: f64,
+    pub step: u64,
+    pub update: bool,
+}
+
+/// The per-grain end of a force evaluation for free grains `0..n_free`, in
+/// the LAMMPS order of the fixes: gravity, then the wall, then the final
+/// half kick if asked.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Finish<'a> {
+    pub n_free: usize,
+    pub gravity: Option<f64>,
+    pub walls: Option<WallPass<'a>>,
+    /// The final half kick (a step, not a setup call).
+    pub kick: bool,
+    /// The plates, for a parallel gather whose last part holds all their
+    /// grains ([`plates::in_gather`]).
+    pub plates: Option<PlateDrive<'a>>,
+}
+
+impl Finish<'_> {
+    /// The free grains of `cols`: gravity, wall and kick on each in turn;
+    /// returns the deepest wall overlap / radius.
+    fn apply(&self, cols: &mut GrainCols) -> f64 {
+        let lo = cols.lo;
+        let hi = (lo + cols.len()).min(self.n_free).max(lo);
+        let mut deepest = 0.0;
+        let mut from = 0;
+        #[cfg(target_arch = "x86_64")]
+        if self.walls.is_none() && self.kick && vector_kernels(Simd::Avx2) {
+            let (part, _) = cols.reborrow().split_at(hi - lo);
+            // SAFETY: AVX2 is present; every column of `part` has one length
+            from = unsafe { drift::gravity_kick_avx2(self.gravity, part) };
+        }
+        for l in from..hi - lo {
+            if let Some(gmag) = self.gravity {
+                cols.f[l].y += cols.mass[l] * -gmag;
+            }
+            if let Some(walls) = &self.walls {
+                deepest = max_nan(deepest, walls.force(cols, l));
+            }
+            if self.kick {
+                let (v, w) = (&mut cols.v[l], &mut cols.omega[l]);
+                half_kick(v, w, &cols.f[l], cols.torque[l], cols.dtfm[l], cols.dtir[l]);
+            }
+        }
+        deepest
+    }
+}
+
+impl WallPass<'_> {
+    /// The wall force on free grain `l` of `cols` (only the nearer plane
+    /// acts) added to its force and torque, from its velocity and spin;
+    /// returns its overlap / radius (0 when not touching).
+    #[inline]
+    fn force(&self, cols: &mut GrainCols, l: usize) -> f64 {
+        let w = self.walls;
+        let lo = w.ylo.unwrap_or(f64::NEG_INFINITY);
+        let hi = w.yhi.unwrap_or(f64::INFINITY);
+        let y = cols.x[l].y;
+        let d1 = y - lo;
+        let d2 = hi - y;
+        let dy = if d1 < d2 { d1 } else { -d2 };
+        let rsq = dy * dy;
+        let r_i = cols.radius[l];
+        let slot = &mut cols.wall[l];
+        if rsq > r_i * r_i {
+            slot.hist = PairSlot::default();
+            return 0.0;
+        }
+        if slot.hist.start == NOT_TOUCHING {
+            slot.hist.start = self.step;
+        }
+        let r = rsq.sqrt();
+        let k = Kinematics {
+            del: Vector::new(0.0, dy),
+            rsq,
+            radsum: r_i,
+            v_rel: cols.v[l],
+            wr: r_i * cols.omega[l] * (1.0 / r),
+            meff: cols.mass[l],
+            radius_i: r_i,
+            radius_j: 0.0,
+        };
+        let c = hooke_history(&w.contact, &k, &mut slot.hist.shear, self.dt, self.update);
+        slot.out = c;
+        cols.f[l] += c.force;
+        cols.torque[l] -= r_i * c.n_cross_fs;
+        c.overlap / r_i
+    }
+}
+
+/// The serial gather: the touching pairs of the one chunk in pair order,
+/// from the forces the integration zeroed, then the free grains' finish.
+/// Returns the deepest wall overlap / radius.
+pub(super) fn serial(mut cols: GrainCols, c: &Contacts, finish: &Finish) -> f64 {
+    let touch = &c.touch[0];
+    let (f, torque) = (&mut *cols.f, &mut *cols.torque);
+    for (&k, o) in touch.k.iter().zip(&touch.out) {
+        let (i, j) = c.pairs()[k as usize];
+        let (i, j) = (i as usize, j as usize);
+        f[i] += o.force;
+        f[j] -= o.force;
+        torque[i] -= o.lever_i * o.n_cross_fs;
+        torque[j] -= o.lever_j * o.n_cross_fs;
+    }
+    finish.apply(&mut cols)
+}
+
+/// Add the force of a touching pair to those of its grains `i`, `j` that
+/// the part `cols` sums (`None`: another part's).
+#[inline]
+fn add(cols: &mut GrainCols, o: &ContactForce, i: Option<usize>, j: Option<usize>) {
+    let a = cols.lo;
+    if let Some(i) = i {
+        cols.f[i - a] += o.force;
+        cols.torque[i - a] -= o.lever_i * o.n_cross_fs;
+    }
+    if let Some(j) = j {
+        cols.f[j - a] -= o.force;
+        cols.torque[j - a] -= o.lever_j * o.n_cross_fs;
+    }
+}
+
+/// The deterministic gather, parallel over the parts of the pair pass
+/// just done (part t: grains `parts[t]..parts[t + 1]`, the pairs of chunks
+/// `part_chunks[t]..part_chunks[t + 1]`): a part first adds the pairs of
+/// earlier parts that reach its grains (their `far` lists), then walks its
+/// own chunks, so every grain sums its pairs in pair order, as the serial
+/// gather does, to the bit. Each force starts from the zero the
+/// integration left (no second zeroing pass); then the free grains'
+/// [`Finish`]. Returns the deepest wall overlap / radius.
+pub(super) fn parallel(cols: GrainCols, c: &Contacts, finish: &Finish) -> f64 {
+    // the split of the pair pass of this evaluation
+    let bounds = &c.parts;
+    let parts = bounds.len() - 1;
+    assert!(
+        bounds.last() == Some(&cols.len()) && c.part_chunks.len() == parts + 1,
+        "gather without the parts of a parallel pair pass"
+    );
+    let own_plates = plates::in_gather(c, finish.n_free);
+    let mut work = Vec::with_capacity(parts);
+    let mut rest = cols;
+    for t in 0..parts {
+        let (part, tail) = rest.split_at(bounds[t + 1] - bounds[t]);
+        work.push((t, part));
+        rest = tail;
+    }
+    par_map(work, |(part, mut cols)| {
+        sum_part(&mut cols, c, part);
+        let deepest = finish.apply(&mut cols);
+        if let Some(drive) = finish.plates.filter(|_| part == parts - 1 && own_plates) {
+            drive.finish(finish.kick, &mut cols);
+        }
+        deepest
+    })
+    .into_iter()
+    .fold(0.0, max_nan)
+}
+
+/// The pair sums of the grains of part `part` (`cols`), in pair order.
+fn sum_part(cols: &mut GrainCols, c: &Contacts, part: usize) {
+    let (a, b) = (cols.lo, cols.lo + cols.len());
+    let mine = |g: u32| Some(g as usize).filter(|g| (a..b).contains(g));
+    // the pairs of earlier parts that reach these grains, in pair order
+    for touch in &c.touch[..c.part_chunks[part]] {
+        for &pos in &touch.far {
+            let (k, o) = (touch.k[pos as usize], &touch.out[pos as usize]);
+            let (i, j) = c.pairs()[k as usize];
+            add(cols, o, mine(i), mine(j));
+        }
+    }
+    // its own chunks: a ≤ i < j, and i = b only for a grain whose pairs
+    // run on into the next part's chunks
+    let below = |g: u32| Some(g as usize).filter(|&g| g < b);
+    for touch in &c.touch[c.part_chunks[part]..c.part_chunks[part + 1]] {
+        for (&k, o) in touch.k.iter().zip(&touch.out) {
+            let (i, j) = c.pairs()[k as usize];
+            add(cols, o, below(i), below(j));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::contacts::{Touching, PAIR_CHUNK};
+    use crate::engine::integrate::Integration;
+    use crate::engine::state::{Grains, Group};
+
+    /// The parallel gather against the serial sums in pair order, to the
+    /// bit, with 1 to 4 parts: grains whose pairs straddle two chunks and
+    /// two parts, parts of no chunk, grains of no pair.
+    #[test]
+    fn parallel_gather_sums_every_grain_in_pair_order() {
+        let mut rng = crate::rng::SplitMix64::new(7);
+        let n = 240;
+        let mut pairs = Vec::new();
+        for i in 0..200u32 {
+            for j in i + 1..n as u32 {
+                if rng.range(0.0, 1.0) < 0.2 {
+                    pairs.push((i, j));
+                }
+            }
+        }
+        let chunks = pairs.len().div_ceil(PAIR_CHUNK);
+        assert!(chunks >= 4, "several chunks");
+        let mut g = Grains::default();
+        for _ in 0..n {
+            g.push(Group::Free, Vector::zeros(), Vector::zeros(), 0.0, 0.5, 1.0);
+        }
+        let mut c = Contacts::default();
+        c.set_pairs(pairs);
+        let v = |rng: &mut crate::rng::SplitMix64| {
+            crate::math::vector(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0))
+        };
+        c.touch = (0..chunks)
+            .map(|ci| {
+                let mut t = Touching::default();
+                for k in ci * PAIR_CHUNK..((ci + 1) * PAIR_CHUNK).min(c.pairs().len()) {
+                    if rng.range(0.0, 1.0) < 0.5 {
+                        t.k.push(k as u32);
+                        t.out.push(ContactForce {
+                            force: v(&mut rng),
+                            n_cross_fs: rng.range(-1.0, 1.0),
+                            lever_i: rng.range(0.3, 0.7),
+                            lever_j: rng.range(0.3, 0.7),
+                            ..ContactForce::default()
+                        });
+                    }
+                }
+                t
+            })
+            .collect();
+        c.n_touch = chunks;
+        let (mut f0, mut t0) = (vec![Vector::zeros(); n], vec![0.0; n]);
+        for (k, o) in c.touching_forces() {
+            let (i, j) = c.pairs()[k];
+            let (i, j) = (i as usize, j as usize);
+            f0[i] += o.force;
+            f0[j] -= o.force;
+            t0[i] -= o.lever_i * o.n_cross_fs;
+            t0[j] -= o.lever_j * o.n_cross_fs;
+        }
+        for parts in 1..=4 {
+            // the pair pass's split and far lists
+            let mut cb: Vec<usize> = (0..=parts).map(|t| chunks * t / parts).collect();
+            if parts == 4 {
+                cb[2] = cb[1]; // a part of no chunk
+            }
+            c.parts = cb
+                .iter()
+                .map(|&q| c.pairs().get(q * PAIR_CHUNK).map_or(n, |p| p.0 as usize))
+                .collect();
+            c.parts[0] = 0;
+            for t in 0..parts {
+                for ci in cb[t]..cb[t + 1] {
+                    let hi = ((ci + 1) * PAIR_CHUNK).min(c.pairs().len());
+                    let pairs = c.pairs()[ci * PAIR_CHUNK..hi].to_vec();
+                    let end = c.parts[t + 1];
+                    c.touch[ci].mark_far(&pairs, ci * PAIR_CHUNK, end);
+                }
+            }
+            c.part_chunks = cb;
+            g.f.iter_mut().for_each(|f| *f = Vector::zeros());
+            g.torque.iter_mut().for_each(|t| *t = 0.0);
+            let finish = Finish {
+                n_free: n,
+                gravity: None,
+                walls: None,
+                kick: false,
+                plates: None,
+            };
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(parts)
+                .build()
+                .expect("pool");
+            let (k, x0) = (Integration::new(&g, 1e-4), g.x.clone());
+            let cols = GrainCols::new(&mut g, &k, &x0, &mut []);
+            pool.install(|| parallel(cols, &c, &finish));
+            let (f, t) = (&g.f, &g.torque);
+            for i in 0..n {
+                assert_eq!(
+                    f[i].x.to_bits(),
+                    f0[i].x.to_bits(),
+                    "{parts} parts: grain {i}"
+                );
+                assert_eq!(
+                    f[i].y.to_bits(),
+                    f0[i].y.to_bits(),
+                    "{parts} parts: grain {i}"
+                );
+                assert_eq!(t[i].to_bits(), t0[i].to_bits(), "{parts} parts: grain {i}");
+            }
+        }
+    }
+}

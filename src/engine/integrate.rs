@@ -1,0 +1,129 @@
+//! The first half of a velocity-Verlet step (`fix nve/sphere` disc on the
+//! free grains, the plates' own motion through [`super::plates`]), its
+//! per-grain constants ([`Integration`]) and the half kick the force
+//! evaluation ends with (docs/physics.md §2). It owns the order of the
+//! integration's parts; it reads no pair and no contact history.
+
+use super::columns::GrainCols;
+use super::drift::{Drift, Part};
+use super::par_map;
+use super::plates::{self, PlateBody};
+use super::state::{Grains, Group};
+use crate::math::{Vector, INERTIA_FACTOR};
+
+/// Per-grain constants of the velocity-Verlet half kicks.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Integration {
+    /// Free grains are `0..n_free` (plates follow).
+    pub n_free: usize,
+    /// dtf / m.
+    pub dtfm: Vec<f64>,
+    /// dtf / κ / (r r m).
+    pub dtirotate: Vec<f64>,
+}
+
+/// The half kick of one free grain (fix nve/sphere disc): v += dt/2 f/m,
+/// ω += dt/2 τ/(κ r² m).
+#[inline(always)]
+pub(super) fn half_kick(
+    v: &mut Vector,
+    w: &mut f64,
+    f: &Vector,
+    t: f64,
+    dtfm: f64,
+    dtirotate: f64,
+) {
+    *v += f * dtfm;
+    *w += dtirotate * t;
+}
+
+impl Integration {
+    /// The constants of `g` for time step `dt`, computed with the
+    /// expressions of the per-step integration (so the same bits).
+    pub fn new(g: &Grains, dt: f64) -> Self {
+        let dtf = 0.5 * dt;
+        let dtfrotate = dtf / INERTIA_FACTOR;
+        let n_free = g.group.iter().take_while(|gr| **gr == Group::Free).count();
+        Self {
+            n_free,
+            dtfm: g.mass.iter().map(|m| dtf / m).collect(),
+            dtirotate: g
+                .radius
+                .iter()
+                .zip(&g.mass)
+                .map(|(r, m)| dtfrotate / (r * r * m))
+                .collect(),
+        }
+    }
+}
+
+/// The constants of one initial integration.
+pub(super) struct Initial<'a> {
+    /// The free grains' pass (drift.rs).
+    pub drift: Drift,
+    /// Free grains are `0..n_free`, the plates' grains follow.
+    pub n_free: usize,
+    pub plates: &'a [PlateBody],
+    /// The step being taken.
+    pub step: u64,
+}
+
+/// The larger displacement (the first unless the second is larger, so a
+/// NaN never wins) and either escape flag.
+fn keep_larger(a: (f64, bool), d: (f64, bool)) -> (f64, bool) {
+    (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1)
+}
+
+impl Initial<'_> {
+    /// Integrate every grain of `cols` (all grains): the half kick, the
+    /// forces and torques spent and zeroed, the drift and the wrap, free
+    /// grains by the drift pass and the plates by their drives. With
+    /// `bounds` (the parts of the parallel passes, [`super::part_bounds`])
+    /// part t runs on thread t, the plates with the last part, whose range
+    /// holds their grains (its gather sums their pairs and finishes them).
+    /// Returns the largest squared displacement from the build positions
+    /// and whether a grain escaped.
+    pub fn run(&self, cols: GrainCols, bounds: Option<&[usize]>) -> (f64, bool) {
+        let nf = self.n_free;
+        let (free, plate_cols) = cols.split_at(nf);
+        let Some(bounds) = bounds else {
+            return keep_larger(self.free(free), self.plates(plate_cols));
+        };
+        let last = bounds.len() - 2;
+        let mut work = Vec::with_capacity(bounds.len());
+        let (mut rest, mut pl) = (free, Some(plate_cols));
+        for (t, p) in bounds.windows(2).enumerate() {
+            let (part, tail) = rest.split_at(p[1].min(nf) - p[0].min(nf));
+            work.push((part, if t == last { pl.take() } else { None }));
+            rest = tail;
+        }
+        par_map(work, |(free, pl)| {
+            let moved = self.free(free);
+            match pl {
+                Some(pl) => keep_larger(moved, self.plates(pl)),
+                None => moved,
+            }
+        })
+        .into_iter()
+        .fold((0.0, false), keep_larger)
+    }
+
+    /// The drift pass over free grains `cols`.
+    fn free(&self, cols: GrainCols) -> (f64, bool) {
+        self.drift.run(Part {
+            x: cols.x,
+            v: cols.v,
+            w: cols.omega,
+            f: cols.f,
+            t: cols.torque,
+            dtfm: cols.dtfm,
+            dtir: cols.dtir,
+            x0: cols.x0,
+        })
+    }
+
+    /// The plates' grains `cols`.
+    fn plates(&self, cols: GrainCols) -> (f64, bool) {
+        plates::initial(self.plates, self.step, &self.drift, cols)
+    }
+}

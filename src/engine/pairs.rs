@@ -1,0 +1,441 @@
+//! The pair pass of a force evaluation: per chunk of candidate pairs, the
+//! distance pass lists the touching ones, the pairs that came apart are
+//! reset, and the contact law runs over the touching ones only, its forces
+//! written to the chunk's touching list (docs/physics.md §2). Serially one
+//! chunk holds every pair; in parallel each thread takes a run of whole
+//! chunks of about equal cost. It owns the pairs' history updates; it
+//! never writes a grain (the gather sums the forces).
+
+use super::columns::PairCols;
+use super::contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
+use super::contacts::{Contacts, PairConst, PairSlot, Touching, NOT_TOUCHING, PAIR_CHUNK};
+use super::distance::{distance_pass, Hit, HitCols, Hits};
+use super::neighbor::Periodic;
+use super::state::Grains;
+#[cfg(target_arch = "x86_64")]
+use super::{hooke_x4, vector_kernels, Simd};
+use super::{max_nan, par_map, threads, Params};
+use crate::math::Vector;
+use crate::scene::{ContactModel, ContactParams};
+
+/// The cost of a touching pair in the pair passes and the gather, in units
+/// of a candidate's distance test (perf on the 5k layer: ≈ 7 for the law,
+/// ≈ 2 for the gather and the came-apart merge).
+const TOUCH_COST: usize = 8;
+
+/// Cut `chunks` pair chunks into `parts` runs of about equal cost (run t:
+/// chunks `cb[t]..cb[t + 1]`), by their candidates and last touching pairs.
+fn chunk_bounds(c: &Contacts, chunks: usize, parts: usize) -> Vec<usize> {
+    let cost = |ci: usize| {
+        let len = (c.pairs().len() - ci * PAIR_CHUNK).min(PAIR_CHUNK);
+        len + TOUCH_COST * c.touch.get(ci).map_or(0, |t| t.k.len())
+    };
+    let total: usize = (0..chunks).map(cost).sum();
+    let mut cb = Vec::with_capacity(parts + 1);
+    cb.push(0);
+    let mut acc = 0;
+    for ci in 0..chunks {
+        let before = acc;
+        acc += cost(ci);
+        // close run t at the chunk boundary nearest its share
+        while cb.len() < parts && acc * parts >= total * cb.len() {
+            let target = total * cb.len() / parts;
+            let cut = if target - before < acc - target {
+                ci
+            } else {
+                ci + 1
+            };
+            cb.push(cut.max(*cb.last().unwrap_or(&0)));
+        }
+    }
+    while cb.len() <= parts {
+        cb.push(chunks);
+    }
+    cb[parts] = chunks;
+    cb
+}
+
+/// The LAMMPS law's parameters, dt and step when the law pass may run it
+/// four contacts at a time (`hooke_x4`: μ ≠ 0 and the history update on;
+/// the same bits as the scalar law).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct FourLanes {
+    pub params: ContactParams,
+    pub dt: f64,
+    pub step: u64,
+}
+
+/// A contact law for the pair pass: `eval(pair constants, the two grains'
+/// state, hit, slot) -> forces` of a touching pair, whether a separated
+/// pair keeps its shear (LIGGGHTS), and the four-lane form if it has one.
+struct Law<L> {
+    eval: L,
+    keep_shear: bool,
+    x4: Option<FourLanes>,
+}
+
+/// The kinematics of a touching pair for the LAMMPS law (the rolling term
+/// `wr` as LAMMPS forms it).
+#[inline(always)]
+pub(super) fn lammps_kinematics(k: &PairConst, s: &PairState, h: &Hit) -> Kinematics {
+    let r = h.rsq.sqrt();
+    Kinematics {
+        del: h.del,
+        rsq: h.rsq,
+        radsum: k.radsum,
+        v_rel: s.v_rel,
+        wr: (s.radius_i * s.omega_i + s.radius_j * s.omega_j) * (1.0 / r),
+        meff: k.meff,
+        radius_i: s.radius_i,
+        radius_j: s.radius_j,
+    }
+}
+
+/// The pair pass of step `step` (`update`: the history increments, false
+/// for the setup call); returns the largest overlap / smaller radius of
+/// the touching pairs.
+///
+/// Two passes over the candidates: a tight distance pass that lists the
+/// touching ones (the pairs that came apart are then found per contact by
+/// [`reset_gone`]), then the contact law over that list only (most
+/// candidates are apart, and the law's square roots and divisions pipeline
+/// better in a loop of their own). Each slot sees the same operations as in
+/// a single pass, so the result is the same to the bit.
+pub(super) fn pair_forces(
+    g: &Grains,
+    contacts: &mut Contacts,
+    params: &Params,
+    step: u64,
+    update: bool,
+    par: bool,
+) -> f64 {
+    let (dt, geo) = (params.dt, params.geo);
+    match params.contact.model {
+        ContactModel::LammpsHooke => {
+            let p = params.contact;
+            let eval = |k: &PairConst, s: &PairState, h: &Hit, slot: &mut PairSlot| {
+                if slot.start == NOT_TOUCHING {
+                    slot.start = step;
+                }
+                hooke_history(&p, &lammps_kinematics(k, s, h), &mut slot.shear, dt, update)
+            };
+            let x4 = (update && p.mu != 0.0).then_some(FourLanes {
+                params: p,
+                dt,
+                step,
+            });
+            let law = Law {
+                eval,
+                keep_shear: false,
+                x4,
+            };
+            Pass { g, geo, law: &law }.run(contacts, par)
+        }
+        ContactModel::LiggghtsHooke(mat) => {
+            let (mu, limit) = (params.contact.mu, params.contact.limit_damping);
+            let eval = |_: &PairConst, &s: &PairState, h: &Hit, slot: &mut PairSlot| {
+                let s = PairState {
+                    del: h.del,
+                    rsq: h.rsq,
+                    ..s
+                };
+                if slot.start == NOT_TOUCHING {
+                    slot.start = step;
+                }
+                liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update)
+            };
+            let law = Law {
+                eval,
+                keep_shear: true,
+                x4: None,
+            };
+            Pass { g, geo, law: &law }.run(contacts, par)
+        }
+    }
+}
+
+/// What every chunk of a pair pass reads: the grains, the box, the law.
+struct Pass<'a, L> {
+    g: &'a Grains,
+    geo: Periodic,
+    law: &'a Law<L>,
+}
+
+/// A run of whole chunks: their pair columns, hit rows (`PAIR_CHUNK + 1`
+/// per chunk in parallel, all of them serially) and touching lists, and
+/// with `end` (a parallel pass) the end of the grains of its part.
+struct Chunks<'a> {
+    pairs: PairCols<'a>,
+    hits: HitCols<'a>,
+    touch: &'a mut [Touching],
+    end: Option<usize>,
+}
+
+impl Chunks<'_> {
+    /// The first `q` chunks (`per` hit rows each) and the rest.
+    fn split_at(self, q: usize, per: usize) -> (Self, Self) {
+        let np = (q * PAIR_CHUNK).min(self.pairs.len());
+        let (pa, pb) = self.pairs.split_at(np);
+        let (ha, hb) = self.hits.split_at(q * per);
+        let (ta, tb) = self.touch.split_at_mut(q);
+        let a = Chunks {
+            pairs: pa,
+            hits: ha,
+            touch: ta,
+            end: self.end,
+        };
+        let b = Chunks {
+            pairs: pb,
+            hits: hb,
+            touch: tb,
+            end: self.end,
+        };
+        (a, b)
+    }
+}
+
+impl<L> Pass<'_, L>
+where
+    L: Fn(&PairConst, &PairState, &Hit, &mut PairSlot) -> ContactForce + Sync,
+{
+    /// The pass over every pair of `c`, serially or in parallel; returns
+    /// the largest overlap / smaller radius.
+    fn run(&self, c: &mut Contacts, par: bool) -> f64 {
+        if par {
+            return self.parallel(c);
+        }
+        // serial: one chunk of every pair
+        c.hits.reserve_rows(c.pairs().len() + 1);
+        if c.n_touch != 1 {
+            c.split_touching(1);
+        }
+        let (pairs, hits, touch) = c.pass_cols();
+        self.chunk(Chunks {
+            pairs,
+            hits,
+            touch,
+            end: None,
+        })
+    }
+
+    /// Both passes in parallel over chunks of pairs (each chunk's hits and
+    /// touching list are its own), one run of whole chunks per part; sets
+    /// the parts the gather then splits the grains by.
+    fn parallel(&self, c: &mut Contacts) -> f64 {
+        let per = PAIR_CHUNK + 1;
+        let chunks = c.pairs().len().div_ceil(PAIR_CHUNK);
+        c.hits.reserve_rows(chunks * per);
+        // each chunk finds the pairs that came apart in its own part of the
+        // last touching list: split a single list (after a rebuild, a
+        // restore or a serial step) by chunk
+        if c.n_touch != chunks {
+            c.split_touching(chunks);
+        }
+        let parts = threads().clamp(1, chunks.max(1));
+        let cb = chunk_bounds(c, chunks, parts);
+        let n = self.g.len();
+        c.parts = cb
+            .iter()
+            .map(|&q| c.pairs().get(q * PAIR_CHUNK).map_or(n, |p| p.0 as usize))
+            .collect();
+        c.parts[0] = 0;
+        c.part_chunks.clone_from(&cb);
+        let ends = c.parts[1..].to_vec();
+        let (pairs, hits, touch) = c.pass_cols();
+        let mut rest = Chunks {
+            pairs,
+            hits,
+            touch,
+            end: None,
+        };
+        let mut work = Vec::with_capacity(parts);
+        for t in 0..parts {
+            let (mut part, tail) = rest.split_at(cb[t + 1] - cb[t], per);
+            part.end = Some(ends[t]);
+            work.push(part);
+            rest = tail;
+        }
+        par_map(work, |part| self.chunks(part, per))
+            .into_iter()
+            .fold(0.0, max_nan)
+    }
+
+    /// The chunks of one part in turn (`per` hit rows each).
+    fn chunks(&self, part: Chunks, per: usize) -> f64 {
+        let mut deepest = 0.0;
+        let mut rest = part;
+        while !rest.touch.is_empty() {
+            let (one, tail) = rest.split_at(1, per);
+            deepest = max_nan(deepest, self.chunk(one));
+            rest = tail;
+        }
+        deepest
+    }
+
+    /// One chunk: the distance pass, the reset of the pairs that came
+    /// apart, the law, and in a parallel pass the far list for the gather.
+    fn chunk(&self, ch: Chunks) -> f64 {
+        let Chunks {
+            mut pairs,
+            mut hits,
+            touch,
+            end,
+        } = ch;
+        let touch = &mut touch[0];
+        let p = &pairs;
+        let nh = distance_pass(
+            &self.g.x, &self.geo, p.pairs, p.indexed, p.cut_sq, &mut hits,
+        );
+        let rows = hits.rows(nh);
+        let keep_shear = self.law.keep_shear;
+        reset_gone(&touch.k, pairs.base, rows.k, pairs.slots, keep_shear);
+        let deepest = law_pass(self.g, &mut pairs, rows, touch, self.law);
+        if let Some(end) = end {
+            touch.mark_far(pairs.pairs, pairs.base, end);
+        }
+        deepest
+    }
+}
+
+/// Reset the slots of the pairs that came apart: those of the last
+/// evaluation's touching list `prev` (indices from `base`, the chunk's first
+/// pair) that are not among this pass's `hits`. This is the only reset of
+/// the history in LAMMPS; LIGGGHTS 3.8 (`keep_shear`) keeps a separated
+/// pair's shear until the next rebuild, see [`Contacts::rebuild`]. Both
+/// lists ascend, so a merge finds them (per contact, not per candidate).
+fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], keep_shear: bool) {
+    let mut h = 0;
+    for &p in prev {
+        let k = p as usize - base;
+        while h < hits.len() && (hits[h] as usize) < k {
+            h += 1;
+        }
+        if h == hits.len() || hits[h] as usize != k {
+            let slot = &mut slots[k];
+            if !keep_shear {
+                slot.shear = Vector::zeros();
+            }
+            slot.start = NOT_TOUCHING;
+        }
+    }
+}
+
+/// The contact law over the hits of one chunk of pairs `cols`, written to
+/// `touch` in pair order; returns the largest overlap / smaller radius.
+fn law_pass<L>(
+    gr: &Grains,
+    cols: &mut PairCols,
+    hits: Hits,
+    touch: &mut Touching,
+    law: &Law<L>,
+) -> f64
+where
+    L: Fn(&PairConst, &PairState, &Hit, &mut PairSlot) -> ContactForce,
+{
+    let (base, pairs, consts) = (cols.base, cols.pairs, cols.consts);
+    // sized up front and written in place: a `push` per contact keeps the
+    // law's values on the stack around its (cold) reallocation call
+    touch.k.clear();
+    touch.k.extend(hits.k.iter().map(|&k| base as u32 + k));
+    touch.out.resize(hits.len(), ContactForce::default());
+    // the bounds of the unchecked reads below, once per call
+    let n = cols
+        .indexed
+        .expect("pair list not indexed for these grains");
+    assert!(
+        n <= gr.v.len() && n <= gr.omega.len() && n <= gr.radius.len() && n <= gr.mass.len(),
+        "pair list indexed for more grains than these"
+    );
+    assert!(consts.len() == pairs.len() && cols.slots.len() == pairs.len());
+    assert!(hits.k.iter().fold(0, |m, &k| m.max(k as usize)) < pairs.len() || hits.len() == 0);
+    let mut deepest = 0.0;
+    let mut done = 0;
+    #[cfg(target_arch = "x86_64")]
+    if let Some(lanes) = &law.x4 {
+        if vector_kernels(Simd::Avx2) {
+            // SAFETY: AVX2 is present; the bounds are those asserted above,
+            // and `touch.out` has one entry per hit
+            (done, deepest) =
+                unsafe { hooke_x4::hooke_law_x4(lanes, gr, cols, hits, &mut touch.out) };
+        }
+    }
+    let slots = &mut *cols.slots;
+    for (l, o) in (done..hits.len()).zip(touch.out[done..].iter_mut()) {
+        let h = &hits.get(l);
+        let k = h.k as usize;
+        // SAFETY: k < pairs.len() = consts.len() = slots.len(), and every
+        // index of the list is below `indexed` ≤ each grain array's length
+        // (asserted above; `Contacts::reindex` checked the indices). The
+        // bounds checks of these reads cost ≈ 10% of this pass.
+        let (c, slot, s) = unsafe {
+            let &(i, j) = pairs.get_unchecked(k);
+            let (i, j) = (i as usize, j as usize);
+            let s = PairState {
+                del: h.del,
+                rsq: h.rsq,
+                radius_i: *gr.radius.get_unchecked(i),
+                radius_j: *gr.radius.get_unchecked(j),
+                v_rel: gr.v.get_unchecked(i) - gr.v.get_unchecked(j),
+                omega_i: *gr.omega.get_unchecked(i),
+                omega_j: *gr.omega.get_unchecked(j),
+                mass_i: *gr.mass.get_unchecked(i),
+                mass_j: *gr.mass.get_unchecked(j),
+            };
+            (consts.get_unchecked(k), slots.get_unchecked_mut(k), s)
+        };
+        let out = (law.eval)(c, &s, h, slot);
+        deepest = max_nan(deepest, out.overlap * c.inv_rmin);
+        *o = out;
+    }
+    deepest
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn chunk_runs_cover_all_chunks_with_about_equal_cost() {
+        // 10 chunks; the first 3 dense (many touching pairs), the rest sparse
+        let n = 10 * PAIR_CHUNK;
+        let mut c = Contacts::default();
+        c.set_pairs((0..n as u32).map(|k| (k / 4, k / 4 + 1)).collect());
+        c.touch = (0..10)
+            .map(|ci| Touching {
+                k: (0..if ci < 3 { 500 } else { 20 }).collect(),
+                ..Touching::default()
+            })
+            .collect();
+        c.n_touch = 10;
+        for parts in 1..=4 {
+            let cb = chunk_bounds(&c, 10, parts);
+            assert_eq!(cb.len(), parts + 1);
+            assert_eq!((cb[0], cb[parts]), (0, 10));
+            assert!(cb.windows(2).all(|w| w[0] <= w[1]), "{cb:?}");
+        }
+        // two parts: the dense chunks weigh ≈ 5,000 each against ≈ 1,200,
+        // so the first run ends after the second chunk
+        assert_eq!(chunk_bounds(&c, 10, 2), [0, 2, 10]);
+    }
+
+    #[test]
+    fn pairs_that_came_apart_are_those_of_the_last_list_not_hit_now() {
+        let touched = PairSlot {
+            shear: Vector::new(1e-3, -2e-3),
+            start: 4,
+        };
+        // chunk from pair 100: last touching 101, 103, 104, 107; now 103, 105, 107
+        let prev = [101, 103, 104, 107];
+        let hits = [3, 5, 7];
+        for keep_shear in [false, true] {
+            let mut slots = vec![touched; 8];
+            reset_gone(&prev, 100, &hits, &mut slots, keep_shear);
+            for (k, s) in slots.iter().enumerate() {
+                let reset = k == 1 || k == 4;
+                assert_eq!(s.start == NOT_TOUCHING, reset, "slot {k}");
+                let kept = !reset || keep_shear;
+                assert_eq!(s.shear == touched.shear, kept, "shear of {k}");
+            }
+        }
+    }
+}

@@ -1,0 +1,227 @@
+//! The plates: rigid rows of grains that follow the free grains in the
+//! grain columns, each axis driven by a prescribed velocity (`fix move
+//! linear`), a force (`fix aveforce` + `fix nve`) or held fixed (`fix
+//! setforce`), as docs/physics.md §4 describes. It owns the plates'
+//! run-time state and both halves of their integration; it never touches
+//! a free grain or a contact.
+
+use super::columns::GrainCols;
+use super::contacts::Contacts;
+use super::drift::Drift;
+use super::state::Grains;
+use crate::math::Vector;
+use crate::scene::{Drive, Plate};
+
+/// Run-time state of one plate.
+#[derive(Debug, Clone)]
+pub struct PlateBody {
+    /// Scene description (driving).
+    pub spec: Plate,
+    /// Index range of its grains.
+    pub range: std::ops::Range<usize>,
+    /// Unwrapped positions at `origin_step` (for prescribed-velocity components).
+    pub origin: Vec<Vector>,
+    /// Step of the origin.
+    pub origin_step: u64,
+}
+
+impl PlateBody {
+    /// Mean position, velocity and total contact force of the plate
+    /// (plate grains move rigidly, so any grain's velocity is the plate's).
+    pub fn velocity(&self, grains: &Grains) -> Vector {
+        grains.v[self.range.start]
+    }
+}
+
+/// Set the prescribed velocity components of every plate's grains (they
+/// hold from the start).
+pub(super) fn prescribe_velocities(plates: &[PlateBody], g: &mut Grains) {
+    for plate in plates {
+        for c in 0..2 {
+            if let Drive::Velocity(v) = plate.spec.drive[c] {
+                for i in plate.range.clone() {
+                    g.v[i][c] = v;
+                }
+            }
+        }
+    }
+}
+
+/// `x.rem_euclid(l)`, to the bit, without the division when x is in
+/// [0, l) already (there `x % l` is x and the result x).
+#[inline]
+fn wrap_exact(x: f64, l: f64) -> f64 {
+    if x >= 0.0 && x < l {
+        x
+    } else {
+        x.rem_euclid(l)
+    }
+}
+
+/// The first half of the step on the plates' grains `cols` (every plate's
+/// range lies in it), one axis at a time over a plate's grains (a grain's
+/// operations are those of a loop per grain, in its order); then the wrap,
+/// the rebuild test's displacement, the monitor's position test, and the
+/// forces and torques zeroed. Returns the largest squared displacement and
+/// whether a grain escaped.
+pub(super) fn initial(
+    plates: &[PlateBody],
+    step: u64,
+    drift: &Drift,
+    cols: GrainCols,
+) -> (f64, bool) {
+    let (mut moved, mut bad) = (0.0, false);
+    let geo = drift.geo;
+    for plate in plates {
+        let elapsed = (step - plate.origin_step) as f64 * drift.dt;
+        let r = plate.range.start - cols.lo..plate.range.end - cols.lo;
+        for c in 0..2 {
+            match plate.spec.drive[c] {
+                // fix move linear: x = x_origin + V·(t − t_origin)
+                Drive::Velocity(vc) => {
+                    for (k, l) in r.clone().enumerate() {
+                        cols.v[l][c] = vc;
+                        let xc = plate.origin[k][c] + vc * elapsed;
+                        // the prescribed position can be many periods
+                        // away: wrap it fully (fmod is exact)
+                        cols.x[l][c] = if c == 0 { wrap_exact(xc, geo.lx) } else { xc };
+                    }
+                }
+                // fix nve
+                _ => {
+                    for l in r.clone() {
+                        cols.v[l][c] += cols.dtfm[l] * cols.f[l][c];
+                        cols.x[l][c] += drift.dt * cols.v[l][c];
+                    }
+                }
+            }
+        }
+        for l in r {
+            geo.wrap(&mut cols.x[l]);
+            let d = geo.delta(&cols.x[l], &cols.x0[l]).norm_squared();
+            moved = if d > moved { d } else { moved };
+            bad |= drift.escaped(&cols.x[l]);
+            cols.f[l] = Vector::zeros();
+            cols.torque[l] = 0.0;
+        }
+    }
+    (moved, bad)
+}
+
+/// The plates and the driving parameter δ of a force evaluation.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct PlateDrive<'a> {
+    pub plates: &'a [PlateBody],
+    pub delta: f64,
+}
+
+/// Whether a parallel gather's last part holds every plate grain (the
+/// plates' grains follow the free ones), and so finishes the plates.
+pub(super) fn in_gather(c: &Contacts, n_free: usize) -> bool {
+    c.parts.len() >= 2 && c.parts[c.parts.len() - 2] <= n_free
+}
+
+impl PlateDrive<'_> {
+    /// The plates' end of a force evaluation on grains `cols` (every
+    /// plate's range lies in it): `fix aveforce` / `setforce` per driven
+    /// axis (every grain gets the group-average force plus applied/N on a
+    /// force-driven axis, zero on a fixed one), then, with `kick` (a step,
+    /// not a setup call), the final half kick of the axes not driven by a
+    /// velocity (`fix nve`), for every plate in turn.
+    pub fn finish(&self, kick: bool, cols: &mut GrainCols) {
+        let base = cols.lo;
+        for plate in self.plates {
+            let r = plate.range.start - base..plate.range.end - base;
+            let n = r.len() as f64;
+            for c in 0..2 {
+                match plate.spec.drive[c] {
+                    Drive::Force { .. } => {
+                        let sum: f64 = cols.f[r.clone()].iter().map(|f| f[c]).sum();
+                        let fave = sum / n + plate.spec.drive[c].applied_force(self.delta) / n;
+                        for fi in &mut cols.f[r.clone()] {
+                            fi[c] = fave;
+                        }
+                    }
+                    Drive::Fixed => {
+                        for fi in &mut cols.f[r.clone()] {
+                            fi[c] = 0.0;
+                        }
+                    }
+                    Drive::Velocity(_) => {}
+                }
+            }
+        }
+        if !kick {
+            return;
+        }
+        for plate in self.plates {
+            for i in plate.range.clone() {
+                let dtfm = cols.dtfm[i - base];
+                for c in 0..2 {
+                    if !matches!(plate.spec.drive[c], Drive::Velocity(_)) {
+                        cols.v[i - base][c] += dtfm * cols.f[i - base][c];
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::engine::System;
+    use crate::scene::Scene;
+
+    #[test]
+    fn exact_wrap_is_rem_euclid_to_the_bit() {
+        let mut rng = crate::rng::SplitMix64::new(5);
+        let l = 23.7;
+        let mut xs = vec![
+            0.0,
+            -0.0,
+            l,
+            -l,
+            2.0 * l,
+            f64::NAN,
+            f64::INFINITY,
+            -1e300,
+            1e300,
+        ];
+        xs.extend([
+            l.next_down(),
+            l.next_up(),
+            (-l).next_up(),
+            f64::MIN_POSITIVE,
+        ]);
+        for _ in 0..10_000 {
+            xs.push(rng.range(-5.0 * l, 5.0 * l));
+        }
+        for x in xs {
+            let (a, b) = (wrap_exact(x, l), x.rem_euclid(l));
+            assert!(
+                a.to_bits() == b.to_bits() || (a.is_nan() && b.is_nan()),
+                "{x:e}"
+            );
+        }
+    }
+
+    /// Regression: a plate pulled at prescribed velocity travelled more than
+    /// one box length and stayed outside [0, lx) (wrap subtracted one period).
+    #[test]
+    fn prescribed_plate_stays_in_box_after_many_periods() {
+        let text = "dt = 1e-3\nallow_large_dt = true\n[box]\nlx = 4.0\nly = 10.0\n\
+            [[plates]]\nname = \"top\"\ny = 5.0\ndiameter = 1.0\n\
+            drive_x = { mode = \"velocity\", value = 5.0 }\ndrive_y = { mode = \"fixed\" }\n\
+            [[protocol]]\nkind = \"hold\"\nduration = 1.0\n";
+        let scene = Scene::from_toml(text, std::path::Path::new("t.toml")).expect("scene");
+        let mut sys = System::new(&scene).expect("system");
+        sys.setup(0.0);
+        for _ in 0..1000 {
+            sys.step();
+        }
+        for x in &sys.grains.x {
+            assert!((0.0..4.0).contains(&x.x), "x = {}", x.x);
+        }
+    }
+}
