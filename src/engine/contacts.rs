@@ -4,7 +4,7 @@
 //! of [`PAIR_CHUNK`] pairs. A rebuild carries the history of the touching
 //! pairs to their new indices. It owns every change of the pair list and
 //! the bound the unchecked kernels rely on (`indexed`); it computes no
-//! force and touches no grain.
+//! force and writes no grain.
 
 use super::columns::PairCols;
 use super::contact::ContactForce;

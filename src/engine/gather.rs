@@ -3,8 +3,9 @@
 //! grain parts of the pair pass, to the same bits), each free grain then
 //! finished in the same pass by gravity, its wall and the final half kick
 //! ([`Finish`]), and the plates by their drives when a part holds them.
-//! It owns the summation order of the forces; it never changes a pair's
-//! history or the touching lists (docs/physics.md §2).
+//! It owns the summation order of the forces and the walls' history
+//! (docs/physics.md §1.6, §2.2; the order of the fixes: §2.3); it never
+//! changes a pair's history or the touching lists.
 
 use super::columns::GrainCols;
 use super::contact::{hooke_history, ContactForce, Kinematics};

@@ -78,17 +78,18 @@ fn select(m: __m256d, a: __m256d, b: __m256d) -> __m256d {
     _mm256_blendv_pd(a, b, m)
 }
 
-/// The contact law for hits `..4 q` (q = hits.len() / 4), written to
-/// `out[..4 q]` with the pairs' shear history updated and `start` set for
-/// new contacts; returns the number done and the deepest overlap / smaller
-/// radius of them, NaN first (as [`max_nan`] over them in order).
+/// The contact law (`law`: its parameters, dt, step) for hits `..4 q`
+/// (q = hits.len() / 4) of the pairs `cols`, written to `out[..4 q]` with
+/// the pairs' shear history updated and `start` set for new contacts;
+/// returns the number done and the deepest overlap / smaller radius of
+/// them, NaN first (as [`max_nan`] over them in order).
 ///
 /// # Safety
 ///
 /// The CPU has AVX2 ([`super::vector_kernels`]); every `hits.k[n]` is below
-/// `pairs.len()` = `consts.len()` = `slots.len()`; every index in `pairs`
-/// is below the length of each of `g.v`, `g.omega`, `g.radius`; `out` is
-/// at least as long as `hits`.
+/// `cols.pairs.len()` = `cols.consts.len()` = `cols.slots.len()`; every
+/// index in `cols.pairs` is below the length of each of `g.v`, `g.omega`,
+/// `g.radius`; `out` is at least as long as `hits`.
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn hooke_law_x4(
     law: &FourLanes,

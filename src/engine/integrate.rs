@@ -1,8 +1,9 @@
 //! The first half of a velocity-Verlet step (`fix nve/sphere` disc on the
 //! free grains, the plates' own motion through [`super::plates`]), its
 //! per-grain constants ([`Integration`]) and the half kick the force
-//! evaluation ends with (docs/physics.md §2). It owns the order of the
-//! integration's parts; it reads no pair and no contact history.
+//! evaluation ends with (docs/physics.md §1.5, §2.3). It owns the split of
+//! the first half step into parts; it reads no pair and no contact
+//! history.
 
 use super::columns::GrainCols;
 use super::drift::{Drift, Part};

@@ -2,13 +2,14 @@
 //! advances it by one velocity-Verlet step in the LAMMPS order
 //! (initial_integrate → neighbour rebuild if due → forces: pair, gravity,
 //! walls, plates → final_integrate, whose half kicks are fused into the
-//! force evaluation; docs/physics.md §2). This module owns that order and
-//! the parallel plumbing (threads, parts, vector kernels); the passes live
-//! in their files: `contacts.rs` (pair list, history, touching lists),
-//! `pairs.rs` (the pair pass), `gather.rs` (force sums and the per-grain
-//! finish), `integrate.rs` (the first half step), `plates.rs` (the plates'
-//! drives), `columns.rs` (the views a parallel pass splits). The engine
-//! does no I/O.
+//! force evaluation; docs/physics.md §2.3). This module owns that order,
+//! the run's parameters and counters, and the parallel plumbing (threads,
+//! grain parts, which vector kernels run); it computes no force itself.
+//! The passes live in their files: `contacts.rs` (pair list, history,
+//! touching lists), `pairs.rs` (the pair pass), `gather.rs` (force sums and
+//! the per-grain finish), `integrate.rs` (the first half step), `plates.rs`
+//! (the plates' drives), `columns.rs` (the views a parallel pass splits).
+//! The engine does no I/O and never sees a scene file.
 
 pub mod checkpoint;
 mod columns;

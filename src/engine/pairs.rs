@@ -1,10 +1,11 @@
 //! The pair pass of a force evaluation: per chunk of candidate pairs, the
 //! distance pass lists the touching ones, the pairs that came apart are
 //! reset, and the contact law runs over the touching ones only, its forces
-//! written to the chunk's touching list (docs/physics.md §2). Serially one
-//! chunk holds every pair; in parallel each thread takes a run of whole
-//! chunks of about equal cost. It owns the pairs' history updates; it
-//! never writes a grain (the gather sums the forces).
+//! written to the chunk's touching list (the laws: docs/physics.md §2.1,
+//! §2.6). Serially one chunk holds every pair; in parallel each thread
+//! takes a run of whole chunks of about equal cost. It owns the pairs'
+//! history updates and the grain parts of the pass; it never writes a
+//! grain (the gather sums the forces).
 
 use super::columns::PairCols;
 use super::contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
@@ -320,6 +321,23 @@ fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], k
     }
 }
 
+/// The bounds the law pass's unchecked reads rely on: every grain index of
+/// the pairs (below `indexed`) is one of `gr`'s grains, the columns of
+/// `cols` have one length, and every hit is one of its pairs.
+#[inline]
+fn assert_bounds(gr: &Grains, cols: &PairCols, hits: &Hits) {
+    let n = cols
+        .indexed
+        .expect("pair list not indexed for these grains");
+    assert!(
+        n <= gr.v.len() && n <= gr.omega.len() && n <= gr.radius.len() && n <= gr.mass.len(),
+        "pair list indexed for more grains than these"
+    );
+    let m = cols.pairs.len();
+    assert!(cols.consts.len() == m && cols.slots.len() == m);
+    assert!(hits.k.iter().fold(0, |a, &k| a.max(k as usize)) < m || hits.len() == 0);
+}
+
 /// The contact law over the hits of one chunk of pairs `cols`, written to
 /// `touch` in pair order; returns the largest overlap / smaller radius.
 fn law_pass<L>(
@@ -339,21 +357,13 @@ where
     touch.k.extend(hits.k.iter().map(|&k| base as u32 + k));
     touch.out.resize(hits.len(), ContactForce::default());
     // the bounds of the unchecked reads below, once per call
-    let n = cols
-        .indexed
-        .expect("pair list not indexed for these grains");
-    assert!(
-        n <= gr.v.len() && n <= gr.omega.len() && n <= gr.radius.len() && n <= gr.mass.len(),
-        "pair list indexed for more grains than these"
-    );
-    assert!(consts.len() == pairs.len() && cols.slots.len() == pairs.len());
-    assert!(hits.k.iter().fold(0, |m, &k| m.max(k as usize)) < pairs.len() || hits.len() == 0);
+    assert_bounds(gr, cols, &hits);
     let mut deepest = 0.0;
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     if let Some(lanes) = &law.x4 {
         if vector_kernels(Simd::Avx2) {
-            // SAFETY: AVX2 is present; the bounds are those asserted above,
+            // SAFETY: AVX2 is present; the bounds are those of `assert_bounds`,
             // and `touch.out` has one entry per hit
             (done, deepest) =
                 unsafe { hooke_x4::hooke_law_x4(lanes, gr, cols, hits, &mut touch.out) };
@@ -365,7 +375,7 @@ where
         let k = h.k as usize;
         // SAFETY: k < pairs.len() = consts.len() = slots.len(), and every
         // index of the list is below `indexed` ≤ each grain array's length
-        // (asserted above; `Contacts::reindex` checked the indices). The
+        // (`assert_bounds`; `Contacts::reindex` checked the indices). The
         // bounds checks of these reads cost ≈ 10% of this pass.
         let (c, slot, s) = unsafe {
             let &(i, j) = pairs.get_unchecked(k);

@@ -1,9 +1,9 @@
 //! The plates: rigid rows of grains that follow the free grains in the
 //! grain columns, each axis driven by a prescribed velocity (`fix move
 //! linear`), a force (`fix aveforce` + `fix nve`) or held fixed (`fix
-//! setforce`), as docs/physics.md §4 describes. It owns the plates'
-//! run-time state and both halves of their integration; it never touches
-//! a free grain or a contact.
+//! setforce`), as docs/physics.md §1.7 and §2.4 describe. It owns the
+//! plates' run-time state and both halves of their integration; it never
+//! touches a free grain or a contact.
 
 use super::columns::GrainCols;
 use super::contacts::Contacts;
@@ -26,8 +26,8 @@ pub struct PlateBody {
 }
 
 impl PlateBody {
-    /// Mean position, velocity and total contact force of the plate
-    /// (plate grains move rigidly, so any grain's velocity is the plate's).
+    /// The plate's velocity (plate grains move rigidly, so any grain's
+    /// velocity is the plate's).
     pub fn velocity(&self, grains: &Grains) -> Vector {
         grains.v[self.range.start]
     }
@@ -206,8 +206,8 @@ mod tests {
         }
     }
 
-    /// Regression: a plate pulled at prescribed velocity travelled more than
-    /// one box length and stayed outside [0, lx) (wrap subtracted one period).
+    /// A plate pulled at prescribed velocity over many box lengths stays in
+    /// [0, lx): its prescribed position is wrapped fully, not by one period.
     #[test]
     fn prescribed_plate_stays_in_box_after_many_periods() {
         let text = "dt = 1e-3\nallow_large_dt = true\n[box]\nlx = 4.0\nly = 10.0\n\
