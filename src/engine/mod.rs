@@ -40,90 +40,6 @@ use neighbor::Periodic;
 pub use plates::PlateBody;
 use plates::PlateDrive;
 pub use state::{Grains, Group};
-/// Pairs below this count are evaluated serially (the parallel passes'
-/// synchronisation would cost more than they save); the result is
-/// identical either way.
-pub const PARALLEL_PAIRS: usize = 2048;
-
-/// The instruction sets of the vector kernels.
-#[cfg(target_arch = "x86_64")]
-#[derive(Debug, Clone, Copy)]
-pub(crate) enum Simd {
-    /// The four-lane law and the two-grain passes.
-    Avx2,
-    /// The eight-lane distance pass.
-    Avx512f,
-}
-
-/// Whether this CPU runs the vector kernels of `simd`: detected at run
-/// time, never with `GRANFLOW_SCALAR` set in the environment (the scalar
-/// code throughout), and not the AVX-512 ones with `GRANFLOW_NO_AVX512`
-/// set (the AVX2 path of an AVX-512 host); both read once. Every path
-/// gives the same bits (tests/cli.rs compares them).
-#[cfg(target_arch = "x86_64")]
-pub(crate) fn vector_kernels(simd: Simd) -> bool {
-    static OFF: std::sync::OnceLock<(bool, bool)> = std::sync::OnceLock::new();
-    let (scalar, no_avx512) = *OFF.get_or_init(|| {
-        let set = |k: &str| std::env::var_os(k).is_some();
-        (set("GRANFLOW_SCALAR"), set("GRANFLOW_NO_AVX512"))
-    });
-    match simd {
-        _ if scalar => false,
-        Simd::Avx2 => is_x86_feature_detected!("avx2"),
-        Simd::Avx512f => !no_avx512 && is_x86_feature_detected!("avx512f"),
-    }
-}
-
-/// Threads of the parallel passes: those of the current rayon pool
-/// (`--threads`).
-pub(crate) fn threads() -> usize {
-    rayon::current_num_threads()
-}
-
-/// `f` over the parts of a parallel pass, part t on thread t of this
-/// thread's [`team::Team`] (of [`threads`] threads); the results in part
-/// order.
-pub(crate) fn par_map<T: Send, R: Send>(work: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
-    team::with(threads(), |team| team.map(work, f))
-}
-
-/// The grain parts of the parallel passes, one per thread: part t holds
-/// grains `bounds[t]..bounds[t + 1]`. The pair passes cut the chunk list
-/// into one run per thread of about equal cost (pairs.rs) and record where
-/// each run's grains start (`Contacts::parts`); the gather and the next
-/// integration split the grains there, so that (part t runs on thread t of
-/// the team) each thread keeps to its grains from pass to pass and their
-/// cache lines need not move between the cores. No result depends on the
-/// split; before the first parallel pair pass (or after the grain count
-/// changed) the grains split evenly.
-fn part_bounds(c: &Contacts, n: usize) -> Vec<usize> {
-    let parts = threads().clamp(1, n.max(1));
-    if c.parts.len() == parts + 1 && c.parts.last() == Some(&n) {
-        return c.parts.clone();
-    }
-    even_bounds(n)
-}
-
-/// `n` items cut into one run of about equal length per thread (part t:
-/// `bounds[t]..bounds[t + 1]`).
-fn even_bounds(n: usize) -> Vec<usize> {
-    let parts = threads().clamp(1, n.max(1));
-    (0..=parts).map(|t| n * t / parts).collect()
-}
-
-/// Maximum that propagates NaN (an instability must not hide behind `f64::max`).
-#[inline]
-fn max_nan(a: f64, b: f64) -> f64 {
-    if a.is_nan() || b > a || b.is_nan() {
-        if a.is_nan() {
-            a
-        } else {
-            b
-        }
-    } else {
-        a
-    }
-}
 
 /// Static parameters of a run.
 #[derive(Debug, Clone)]
@@ -444,5 +360,90 @@ impl System {
     pub fn momentum(&self) -> Vector {
         let g = &self.grains;
         (0..g.len()).fold(Vector::zeros(), |acc, i| acc + g.v[i] * g.mass[i])
+    }
+}
+
+/// Pairs below this count are evaluated serially (the parallel passes'
+/// synchronisation would cost more than they save); the result is
+/// identical either way.
+pub const PARALLEL_PAIRS: usize = 2048;
+
+/// The instruction sets of the vector kernels.
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Simd {
+    /// The four-lane law and the two-grain passes.
+    Avx2,
+    /// The eight-lane distance pass.
+    Avx512f,
+}
+
+/// Whether this CPU runs the vector kernels of `simd`: detected at run
+/// time, never with `GRANFLOW_SCALAR` set in the environment (the scalar
+/// code throughout), and not the AVX-512 ones with `GRANFLOW_NO_AVX512`
+/// set (the AVX2 path of an AVX-512 host); both read once. Every path
+/// gives the same bits (tests/cli.rs compares them).
+#[cfg(target_arch = "x86_64")]
+pub(crate) fn vector_kernels(simd: Simd) -> bool {
+    static OFF: std::sync::OnceLock<(bool, bool)> = std::sync::OnceLock::new();
+    let (scalar, no_avx512) = *OFF.get_or_init(|| {
+        let set = |k: &str| std::env::var_os(k).is_some();
+        (set("GRANFLOW_SCALAR"), set("GRANFLOW_NO_AVX512"))
+    });
+    match simd {
+        _ if scalar => false,
+        Simd::Avx2 => is_x86_feature_detected!("avx2"),
+        Simd::Avx512f => !no_avx512 && is_x86_feature_detected!("avx512f"),
+    }
+}
+
+/// Threads of the parallel passes: those of the current rayon pool
+/// (`--threads`).
+pub(crate) fn threads() -> usize {
+    rayon::current_num_threads()
+}
+
+/// `f` over the parts of a parallel pass, part t on thread t of this
+/// thread's [`team::Team`] (of [`threads`] threads); the results in part
+/// order.
+pub(crate) fn par_map<T: Send, R: Send>(work: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
+    team::with(threads(), |team| team.map(work, f))
+}
+
+/// The grain parts of the parallel passes, one per thread: part t holds
+/// grains `bounds[t]..bounds[t + 1]`. The pair passes cut the chunk list
+/// into one run per thread of about equal cost (pairs.rs) and record where
+/// each run's grains start (`Contacts::parts`); the gather and the next
+/// integration split the grains there, so that (part t runs on thread t of
+/// the team) each thread keeps to its grains from pass to pass and their
+/// cache lines need not move between the cores. No result depends on the
+/// split; before the first parallel pair pass (or after the grain count
+/// changed) the grains split evenly.
+fn part_bounds(c: &Contacts, n: usize) -> Vec<usize> {
+    let parts = threads().clamp(1, n.max(1));
+    if c.parts.len() == parts + 1 && c.parts.last() == Some(&n) {
+        return c.parts.clone();
+    }
+    even_bounds(n)
+}
+
+/// `n` items cut into one run of about equal length per thread (part t:
+/// `bounds[t]..bounds[t + 1]`).
+fn even_bounds(n: usize) -> Vec<usize> {
+    let parts = threads().clamp(1, n.max(1));
+    (0..=parts).map(|t| n * t / parts).collect()
+}
+
+/// Maximum that propagates NaN (an instability must not hide behind `f64::max`).
+#[inline]
+fn max_nan(a: f64, b: f64) -> f64 {
+    if a.is_nan() || b > a || b.is_nan() {
+        if a.is_nan() {
+            a
+        } else {
+            b
+        }
+    } else {
+        a
     }
 }
