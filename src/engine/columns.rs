@@ -5,10 +5,20 @@
 //! of every column. The views only borrow: they own no state and compute
 //! nothing.
 
-use super::contacts::{PairConst, PairSlot, WallSlot};
-use super::integrate::Integration;
+use super::slots::{PairConst, PairSlot, WallSlot};
 use super::state::Grains;
 use crate::math::Vector;
+
+/// Per-grain constants of the velocity-Verlet half kicks.
+#[derive(Debug, Clone, Default)]
+pub(super) struct Integration {
+    /// Free grains are `0..n_free` (plates follow).
+    pub n_free: usize,
+    /// dtf / m.
+    pub dtfm: Vec<f64>,
+    /// dtf / κ / (r r m).
+    pub dtirotate: Vec<f64>,
+}
 
 /// The per-grain columns of grains `lo..lo + len()`: the state the passes
 /// update, the constants they read and the wall slots (one per grain with

@@ -9,56 +9,11 @@
 use super::columns::PairCols;
 use super::contact::ContactForce;
 use super::distance::{HitCols, HitList};
-use crate::math::Vector;
+use super::slots::{PairConst, PairSlot, WallSlot};
 
 /// Pairs per chunk of the pair pass (the unit of its parallel runs and of
 /// the touching lists).
 pub(super) const PAIR_CHUNK: usize = 1024;
-
-/// Marker of "not in contact" in [`PairSlot::start`].
-pub const NOT_TOUCHING: u64 = u64::MAX;
-
-/// History of one candidate pair (its forces of the last evaluation are in
-/// the touching list, [`Contacts::touching_forces`]).
-#[derive(Debug, Clone, Copy)]
-pub struct PairSlot {
-    /// Accumulated tangential displacement (LAMMPS `shear[3]`), in i−j orientation.
-    pub shear: Vector,
-    /// Step at which the contact formed, or [`NOT_TOUCHING`].
-    pub start: u64,
-}
-
-impl Default for PairSlot {
-    fn default() -> Self {
-        Self {
-            shear: Vector::zeros(),
-            start: NOT_TOUCHING,
-        }
-    }
-}
-
-impl PairSlot {
-    /// Currently overlapping.
-    pub fn touching(&self) -> bool {
-        self.start != NOT_TOUCHING
-    }
-}
-
-/// History and last output of a grain's wall contact.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct WallSlot {
-    /// History, as for a pair.
-    pub hist: PairSlot,
-    /// Forces of the last evaluation (meaningful while touching).
-    pub out: ContactForce,
-}
-
-impl WallSlot {
-    /// Currently overlapping.
-    pub fn touching(&self) -> bool {
-        self.hist.touching()
-    }
-}
 
 /// The touching pairs of one chunk of the pair list at the last force
 /// evaluation, in pair order: their pair indices and forces.
@@ -116,19 +71,6 @@ pub struct Contacts {
     /// chunk (`touch[..n_touch]`; one chunk serially).
     pub(super) touch: Vec<Touching>,
     pub(super) n_touch: usize,
-}
-
-/// Constants of a candidate pair, computed at each rebuild with the
-/// expressions the contact law used per step (so the same bits).
-#[derive(Debug, Clone, Copy)]
-pub struct PairConst {
-    /// r_i + r_j.
-    pub radsum: f64,
-    /// m_i m_j / (m_i + m_j).
-    pub meff: f64,
-    /// 1 / min(r_i, r_j): the monitor's overlap ratio (a trigger for its
-    /// exact pass, so a product rather than the division).
-    pub inv_rmin: f64,
 }
 
 impl Contacts {
@@ -283,6 +225,7 @@ impl Contacts {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::math::Vector;
 
     #[test]
     fn touching_list_splits_by_chunk_in_pair_order() {

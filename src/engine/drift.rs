@@ -19,6 +19,21 @@ use super::columns::GrainCols;
 use super::neighbor::Periodic;
 use crate::math::Vector;
 
+/// The half kick of one free grain (fix nve/sphere disc): v += dt/2 f/m,
+/// ω += dt/2 τ/(κ r² m).
+#[inline(always)]
+pub(super) fn half_kick(
+    v: &mut Vector,
+    w: &mut f64,
+    f: &Vector,
+    t: f64,
+    dtfm: f64,
+    dtirotate: f64,
+) {
+    *v += f * dtfm;
+    *w += dtirotate * t;
+}
+
 /// The constants of the pass.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Drift {
@@ -93,7 +108,7 @@ impl Drift {
             .zip(f[from..].iter_mut().zip(&mut t[from..]))
             .zip(dtfm[from..].iter().zip(&dtir[from..]).zip(&x0[from..]))
         {
-            super::integrate::half_kick(v, w, f, *t, dtfm, dtir);
+            half_kick(v, w, f, *t, dtfm, dtir);
             *f = Vector::zeros();
             *t = 0.0;
             *x += *v * dt;
@@ -393,7 +408,7 @@ mod tests {
                     if let Some(g) = gravity {
                         fs[i].y += mass[i] * -g;
                     }
-                    crate::engine::integrate::half_kick(
+                    crate::engine::drift::half_kick(
                         &mut vs[i], &mut ws[i], &fs[i], t[i], dtfm[i], dtir[i],
                     );
                 }

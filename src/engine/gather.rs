@@ -9,9 +9,10 @@
 
 use super::columns::GrainCols;
 use super::contact::{hooke_history, ContactForce, Kinematics};
-use super::contacts::{Contacts, PairSlot, NOT_TOUCHING};
-use super::integrate::half_kick;
+use super::contacts::Contacts;
+use super::drift::half_kick;
 use super::plates::{self, PlateDrive};
+use super::slots::{PairSlot, NOT_TOUCHING};
 #[cfg(target_arch = "x86_64")]
 use super::{drift, vector_kernels, Simd};
 use super::{max_nan, par_map};
@@ -210,8 +211,8 @@ fn sum_part(cols: &mut GrainCols, c: &Contacts, part: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::columns::Integration;
     use crate::engine::contacts::{Touching, PAIR_CHUNK};
-    use crate::engine::integrate::Integration;
     use crate::engine::state::{Grains, Group};
 
     /// The parallel gather against the serial sums in pair order, to the

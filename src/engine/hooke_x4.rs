@@ -20,10 +20,10 @@ use std::arch::x86_64::*;
 
 use super::columns::PairCols;
 use super::contact::ContactForce;
-use super::contacts::NOT_TOUCHING;
 use super::distance::Hits;
 use super::max_nan;
 use super::pairs::FourLanes;
+use super::slots::NOT_TOUCHING;
 use super::state::Grains;
 use crate::math::Vector;
 
@@ -262,9 +262,9 @@ pub(super) unsafe fn hooke_law_x4(
 mod tests {
     use super::*;
     use crate::engine::contact::{hooke_history, PairState};
-    use crate::engine::contacts::{PairConst, PairSlot};
     use crate::engine::distance::{Hit, HitList};
     use crate::engine::pairs::lammps_kinematics;
+    use crate::engine::slots::{PairConst, PairSlot};
     use crate::engine::state::Group;
     use crate::math::vector;
     use crate::rng::SplitMix64;

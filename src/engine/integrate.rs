@@ -5,38 +5,12 @@
 //! the first half step into parts; it reads no pair and no contact
 //! history.
 
-use super::columns::GrainCols;
+use super::columns::{GrainCols, Integration};
 use super::drift::{Drift, Part};
 use super::par_map;
 use super::plates::{self, PlateBody};
 use super::state::{Grains, Group};
-use crate::math::{Vector, INERTIA_FACTOR};
-
-/// Per-grain constants of the velocity-Verlet half kicks.
-#[derive(Debug, Clone, Default)]
-pub(super) struct Integration {
-    /// Free grains are `0..n_free` (plates follow).
-    pub n_free: usize,
-    /// dtf / m.
-    pub dtfm: Vec<f64>,
-    /// dtf / κ / (r r m).
-    pub dtirotate: Vec<f64>,
-}
-
-/// The half kick of one free grain (fix nve/sphere disc): v += dt/2 f/m,
-/// ω += dt/2 τ/(κ r² m).
-#[inline(always)]
-pub(super) fn half_kick(
-    v: &mut Vector,
-    w: &mut f64,
-    f: &Vector,
-    t: f64,
-    dtfm: f64,
-    dtirotate: f64,
-) {
-    *v += f * dtfm;
-    *w += dtirotate * t;
-}
+use crate::math::INERTIA_FACTOR;
 
 impl Integration {
     /// The constants of `g` for time step `dt`, computed with the

@@ -26,6 +26,7 @@ pub mod neighbor;
 mod pairs;
 mod plates;
 pub mod single;
+mod slots;
 pub mod state;
 mod team;
 pub(crate) use team::lock;
@@ -33,12 +34,13 @@ pub(crate) use team::lock;
 use crate::math::{Vector, INERTIA_FACTOR};
 use crate::scene::{ContactParams, Scene, Walls};
 use columns::GrainCols;
-pub use contacts::{Contacts, PairConst, PairSlot, WallContacts, WallSlot, NOT_TOUCHING};
+use columns::Integration;
+pub use contacts::{Contacts, WallContacts};
 use gather::{Finish, WallPass};
-use integrate::Integration;
 use neighbor::Periodic;
 pub use plates::PlateBody;
 use plates::PlateDrive;
+pub use slots::{PairConst, PairSlot, WallSlot, NOT_TOUCHING};
 pub use state::{Grains, Group};
 
 /// Static parameters of a run.

@@ -9,9 +9,10 @@
 
 use super::columns::PairCols;
 use super::contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
-use super::contacts::{Contacts, PairConst, PairSlot, Touching, NOT_TOUCHING, PAIR_CHUNK};
+use super::contacts::{Contacts, Touching, PAIR_CHUNK};
 use super::distance::{distance_pass, Hit, HitCols, Hits};
 use super::neighbor::Periodic;
+use super::slots::{PairConst, PairSlot, NOT_TOUCHING};
 use super::state::Grains;
 #[cfg(target_arch = "x86_64")]
 use super::{hooke_x4, vector_kernels, Simd};
