@@ -17,7 +17,7 @@
 //! how a change to the analysis or the report is shown to leave every
 //! number as it was.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -193,6 +193,17 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Validation> {
     validate_scenes(root, o, live, &scenes)
 }
 
+/// What every statistical job of one validation shares.
+#[derive(Clone)]
+struct StatCtx {
+    root: PathBuf,
+    work: PathBuf,
+    tier: Tier,
+    mode: Mode,
+    threads: usize,
+    launcher: Option<Launcher>,
+}
+
 /// [`validate`] over a given statistical set (`--collect` reads it from the
 /// jobs file).
 pub fn validate_scenes(
@@ -206,39 +217,16 @@ pub fn validate_scenes(
         Mode::Collect(dir) => dir.join("runs"),
         _ => o.out.join("runs"),
     };
-    let launcher = if live && o.mode != Mode::Golden {
-        Some(Launcher::choose(Engine::Lammps, o.lmp.as_deref())?)
-    } else {
-        None
-    };
-    if let Some(l) = launcher
-        .as_ref()
-        .filter(|l| **l != Launcher::serial(Engine::Lammps))
-    {
-        eprintln!("statistical LAMMPS runs through `{}`", l.command_line());
-    }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let threads = (cores / o.jobs.max(1)).max(1);
-    let mut jobs: Vec<Job> = Vec::new();
-    for d in suite::deterministic_set()
-        .into_iter()
-        .filter(|d| o.keep(d.name))
-    {
-        let live_d = live && available(d.engine);
-        let (root, work) = (root.to_path_buf(), work.clone());
-        jobs.push(Job {
-            name: format!("{} ({})", d.name, d.engine.name()),
-            what: "deterministic".into(),
-            estimate_s: det_estimate(&d),
-            run: Box::new(move || {
-                let r = in_pool(threads, || {
-                    Ok(suite::run_deterministic(&root, &d, live_d, &work)?)
-                })
-                .with_context(|| format!("deterministic scene {}", d.name))?;
-                Ok(Out::Det(r))
-            }),
-        });
-    }
+    let ctx = StatCtx {
+        root: root.to_path_buf(),
+        work,
+        tier: o.tier,
+        mode: o.mode.clone(),
+        threads: (cores / o.jobs.max(1)).max(1),
+        launcher: launcher_for(o, live)?,
+    };
+    let mut jobs = det_jobs(&ctx, o, live);
     let engines: &[&str] = if live {
         &["native", "lammps"]
     } else {
@@ -247,45 +235,7 @@ pub fn validate_scenes(
     for s in scenes {
         for &seed in &s.seeds {
             for &e in engines {
-                let (root, s, work) = (root.to_path_buf(), s.clone(), work.clone());
-                let collect = matches!(o.mode, Mode::Collect(_));
-                let golden = o.mode == Mode::Golden;
-                let estimate_s = if collect || golden {
-                    0.0
-                } else {
-                    stat_estimate(&root, o, &s, seed, e, &work)
-                };
-                let tier = o.tier;
-                let l = launcher.clone();
-                jobs.push(Job {
-                    name: format!("{} seed {seed} {e}", s.name),
-                    what: format!("statistical {e}"),
-                    estimate_s,
-                    run: Box::new(move || {
-                        if golden {
-                            return suite::load_golden(&root, tier, &s.name, e, seed)
-                                .map(Out::Stat)
-                                .with_context(|| {
-                                    format!("--from-golden: {} seed {seed} {e} has no golden record (fewer seeds: --seeds N)", s.name)
-                                });
-                        }
-                        if collect {
-                            return suite::finished_record(&root, &s, seed, e, &work)?
-                                .map(Out::Stat)
-                                .with_context(|| {
-                                    format!(
-                                        "no record of {} seed {seed} {e} by this build in {}: run its job first",
-                                        s.name,
-                                        work.display()
-                                    )
-                                });
-                        }
-                        in_pool(threads, || {
-                            Ok(suite::run_stat_with(&root, &s, seed, e, &work, l.as_ref())?)
-                        })
-                        .map(Out::Stat)
-                    }),
-                });
+                jobs.push(stat_job(&ctx, o, s, seed, e));
             }
         }
     }
@@ -297,8 +247,113 @@ pub fn validate_scenes(
     );
     let done = run_jobs(jobs, o.jobs);
     let tiers = tier_times(&done);
+    let (det, records) = finished(done)?;
+    let (stat, mut checks, fits) = analyse(root, o, live, scenes, &records)?;
+    checks.extend(det.iter().map(det_check));
+    Ok(Validation {
+        tier: o.tier,
+        live,
+        from_golden: o.mode == Mode::Golden,
+        det,
+        stat,
+        checks,
+        fits,
+        wall_s: started.elapsed().as_secs_f64(),
+        tiers,
+    })
+}
+
+/// The launcher of the statistical LAMMPS runs (none when nothing runs
+/// LAMMPS), announced when it is not plain serial `lmp`.
+fn launcher_for(o: &Opts, live: bool) -> Result<Option<Launcher>> {
+    if !live || o.mode == Mode::Golden {
+        return Ok(None);
+    }
+    let l = Launcher::choose(Engine::Lammps, o.lmp.as_deref())?;
+    if l != Launcher::serial(Engine::Lammps) {
+        eprintln!("statistical LAMMPS runs through `{}`", l.command_line());
+    }
+    Ok(Some(l))
+}
+
+/// One job per deterministic scene kept by `--scene`.
+fn det_jobs(ctx: &StatCtx, o: &Opts, live: bool) -> Vec<Job> {
+    suite::deterministic_set()
+        .into_iter()
+        .filter(|d| o.keep(d.name))
+        .map(|d| {
+            let live_d = live && available(d.engine);
+            let (root, work, threads) = (ctx.root.clone(), ctx.work.clone(), ctx.threads);
+            Job {
+                name: format!("{} ({})", d.name, d.engine.name()),
+                what: "deterministic".into(),
+                estimate_s: det_estimate(&d),
+                run: Box::new(move || {
+                    let r = in_pool(threads, || {
+                        Ok(suite::run_deterministic(&root, &d, live_d, &work)?)
+                    })
+                    .with_context(|| format!("deterministic scene {}", d.name))?;
+                    Ok(Out::Det(r))
+                }),
+            }
+        })
+        .collect()
+}
+
+/// The job of one seed of a statistical scene in one engine: run it, or
+/// read its record (golden/ with `--from-golden`, the jobs directory with
+/// `--collect`).
+fn stat_job(ctx: &StatCtx, o: &Opts, s: &StatScene, seed: u64, e: &'static str) -> Job {
+    let estimate_s = match ctx.mode {
+        Mode::Collect(_) | Mode::Golden => 0.0,
+        _ => stat_estimate(&ctx.root, o, s, seed, e, &ctx.work),
+    };
+    let (ctx, s) = (ctx.clone(), s.clone());
+    Job {
+        name: format!("{} seed {seed} {e}", s.name),
+        what: format!("statistical {e}"),
+        estimate_s,
+        run: Box::new(move || stat_record(&ctx, &s, seed, e).map(Out::Stat)),
+    }
+}
+
+fn stat_record(ctx: &StatCtx, s: &StatScene, seed: u64, e: &str) -> Result<RunRecord> {
+    match ctx.mode {
+        Mode::Golden => {
+            suite::load_golden(&ctx.root, ctx.tier, &s.name, e, seed).with_context(|| {
+                format!(
+                "--from-golden: {} seed {seed} {e} has no golden record (fewer seeds: --seeds N)",
+                s.name
+            )
+            })
+        }
+        Mode::Collect(_) => {
+            suite::finished_record(&ctx.root, s, seed, e, &ctx.work)?.with_context(|| {
+                format!(
+                    "no record of {} seed {seed} {e} by this build in {}: run its job first",
+                    s.name,
+                    ctx.work.display()
+                )
+            })
+        }
+        _ => in_pool(ctx.threads, || {
+            Ok(suite::run_stat_with(
+                &ctx.root,
+                s,
+                seed,
+                e,
+                &ctx.work,
+                ctx.launcher.as_ref(),
+            )?)
+        }),
+    }
+}
+
+/// The finished jobs' results, deterministic ones printed and in the
+/// order of the deterministic set; an error naming every failed run.
+fn finished(done: Vec<Done>) -> Result<(Vec<DetResult>, Vec<RunRecord>)> {
     let mut det = Vec::new();
-    let mut records: Vec<RunRecord> = Vec::new();
+    let mut records = Vec::new();
     let mut failed = Vec::new();
     for d in done {
         match d.result {
@@ -329,32 +384,40 @@ pub fn validate_scenes(
     }
     let order = suite::deterministic_set();
     det.sort_by_key(|r| order.iter().position(|d| d.name == r.scene));
-    let mut stat = Vec::new();
-    let mut checks = Vec::new();
-    let mut fits = Vec::new();
+    Ok((det, records))
+}
+
+/// Statistical scenes with both engines' records, their checks, and the
+/// Letter's fits of each ramp scene.
+type Analysed = (
+    Vec<(StatScene, Vec<RunRecord>, Vec<RunRecord>)>,
+    Vec<Check>,
+    Vec<(String, analysis::LetterFits, analysis::LetterFits)>,
+);
+
+/// Each scene's records of both engines (the reference from golden/ when
+/// LAMMPS did not run), compared, with the Letter's fits of the ramps.
+fn analyse(
+    root: &Path,
+    o: &Opts,
+    live: bool,
+    scenes: &[StatScene],
+    records: &[RunRecord],
+) -> Result<Analysed> {
+    let (mut stat, mut checks, mut fits) = (Vec::new(), Vec::new(), Vec::new());
     for s in scenes {
-        let native: Vec<RunRecord> = records
-            .iter()
-            .filter(|r| r.scene == s.name && r.engine == "native")
-            .cloned()
-            .collect();
-        let reference: Vec<RunRecord> = if live {
+        let of = |engine: &str| -> Vec<RunRecord> {
             records
                 .iter()
-                .filter(|r| r.scene == s.name && r.engine == "lammps")
+                .filter(|r| r.scene == s.name && r.engine == engine)
                 .cloned()
                 .collect()
+        };
+        let native = of("native");
+        let reference = if live {
+            of("lammps")
         } else {
-            s.seeds
-                .iter()
-                .map(|&seed| suite::load_golden(root, o.tier, &s.name, "lammps", seed))
-                .collect::<granflow::Result<Vec<_>>>()
-                .with_context(|| {
-                    format!(
-                        "golden LAMMPS results of {} (regenerate with `cargo xtask reference`)",
-                        s.name
-                    )
-                })?
+            golden_reference(root, o.tier, s)?
         };
         let nr: Vec<&RunRecord> = native.iter().collect();
         let rr: Vec<&RunRecord> = reference.iter().collect();
@@ -372,40 +435,46 @@ pub fn validate_scenes(
         }
         stat.push((s.clone(), native, reference));
     }
-    for d in &det {
-        checks.push(Check {
-            scene: d.scene.clone(),
-            tier: "deterministic".into(),
-            quantity: "max relative trajectory difference".into(),
-            native_mean: 0.0,
-            native_err: 0.0,
-            reference_engine: d.engine.clone(),
-            reference_mean: d.max.kinematic().max(d.max.force),
-            reference_err: 0.0,
-            z: f64::NAN,
-            rel_diff: d.max.kinematic().max(d.max.force),
-            tolerance: if d.divergence_step.is_some() || d.tol > 1e-10 {
-                format!("≤ {:e} until divergence", d.tol)
-            } else {
-                format!("≤ {:e}", d.tol)
-            },
-            pass: d.pass,
-            native_wall_s: d.native_wall_s,
-            reference_wall_s: d.reference_wall_s.unwrap_or(f64::NAN),
-            reason: None,
-        });
+    Ok((stat, checks, fits))
+}
+
+/// The committed LAMMPS records of a scene's seeds.
+fn golden_reference(root: &Path, tier: Tier, s: &StatScene) -> Result<Vec<RunRecord>> {
+    s.seeds
+        .iter()
+        .map(|&seed| suite::load_golden(root, tier, &s.name, "lammps", seed))
+        .collect::<granflow::Result<Vec<_>>>()
+        .with_context(|| {
+            format!(
+                "golden LAMMPS results of {} (regenerate with `cargo xtask reference`)",
+                s.name
+            )
+        })
+}
+
+/// A deterministic scene's result as a check.
+fn det_check(d: &DetResult) -> Check {
+    Check {
+        scene: d.scene.clone(),
+        tier: "deterministic".into(),
+        quantity: "max relative trajectory difference".into(),
+        native_mean: 0.0,
+        native_err: 0.0,
+        reference_engine: d.engine.clone(),
+        reference_mean: d.max.kinematic().max(d.max.force),
+        reference_err: 0.0,
+        z: f64::NAN,
+        rel_diff: d.max.kinematic().max(d.max.force),
+        tolerance: if d.divergence_step.is_some() || d.tol > 1e-10 {
+            format!("≤ {:e} until divergence", d.tol)
+        } else {
+            format!("≤ {:e}", d.tol)
+        },
+        pass: d.pass,
+        native_wall_s: d.native_wall_s,
+        reference_wall_s: d.reference_wall_s.unwrap_or(f64::NAN),
+        reason: None,
     }
-    Ok(Validation {
-        tier: o.tier,
-        live,
-        from_golden: o.mode == Mode::Golden,
-        det,
-        stat,
-        checks,
-        fits,
-        wall_s: started.elapsed().as_secs_f64(),
-        tiers,
-    })
 }
 
 /// Wall time per tier line from the finished jobs.
