@@ -206,13 +206,24 @@ pub fn collapse(
     if ramps.len() < 2 {
         return Ok(s);
     }
+    jump_collapse(&mut s, o, &ramps);
+    branch_collapse(&mut s, &ramps);
+    collapse_plot(out, &ramps, plots)?;
+    Ok(s)
+}
+
+/// A ramp scene with its P_ext.
+type Ramp<'a> = (f64, &'a (StatScene, Vec<RunRecord>, Vec<RunRecord>));
+
+/// δ1 and δ2 per pressure and engine, and χ² of one common value.
+fn jump_collapse(s: &mut String, o: &Validation, ramps: &[Ramp]) {
     let _ = writeln!(s, "\n## Collapse across P_ext\n\nThe Letter's bifurcation diagrams ρ(δ) collapse for P_ext = 20, 30, 40 (δ is stress over pressure). The jump points per pressure (ensembles over seeds) and χ² of the hypothesis that they are one value (weighted mean; χ²/dof ≲ 1 + 2√(2/dof) is consistent at ~2σ):\n\n| engine | P_ext | δ1 (up) | δ2 (down) |\n|---|---|---|---|");
     let mut summary = Vec::new();
     for side in Side::BOTH {
         let engine = side.label();
         let mut d1 = Vec::new();
         let mut d2 = Vec::new();
-        for &(p, (sc, _, _)) in &ramps {
+        for &(p, (sc, _, _)) in ramps {
             let lf = o.fits_of(&sc.name, side);
             let (a, b) = (lf.and_then(|l| l.delta1), lf.and_then(|l| l.delta2));
             let _ = writeln!(s, "| {engine} | {p:.0} | {} | {} |", ens(&a), ens(&b));
@@ -234,13 +245,18 @@ pub fn collapse(
         "\n{}. The jump points are known only to a ramp step, so equal values give χ² = 0.\n",
         summary.join("; ")
     );
+}
+
+/// ρ at equal δ and ramp direction across pressures: χ² of one common ρ
+/// per δ, summed over δ, per engine.
+fn branch_collapse(s: &mut String, ramps: &[Ramp]) {
     // the flowing stops at equal δ across pressures (ρ < 0.95 in every
     // pressure's ensemble): χ² of one common ρ per δ, summed over δ
     for side in Side::BOTH {
         let engine = side.label();
         let mut by_delta: std::collections::BTreeMap<i64, Vec<(f64, EnsembleEstimate)>> =
             Default::default();
-        for &(p, (_, native, reference)) in &ramps {
+        for &(p, (_, native, reference)) in ramps {
             let recs: Vec<&RunRecord> = side.of(native, reference).iter().collect();
             let Some(first) = recs.first() else { continue };
             let deltas: Vec<f64> = first.stops.iter().map(|st| st.delta_set).collect();
@@ -272,6 +288,11 @@ pub fn collapse(
             let _ = writeln!(s, "Fluid branch, {engine}: ρ at equal δ and direction across pressures, χ² = {chi2:.1} for {dof} dof over {n} stops (errors with the seed spread and drift).\n");
         }
     }
+}
+
+/// ρ against measured δ of every ramp, both engines, with the theory's
+/// stable branches (the Letter's F).
+fn collapse_plot(out: &Path, ramps: &[Ramp], plots: &mut Vec<String>) -> Result<()> {
     let colors = granflow::plot::PALETTE;
     let mut series = Vec::new();
     for (k, &(p, (_, native, reference))) in ramps.iter().enumerate() {
@@ -321,8 +342,7 @@ pub fn collapse(
         "ρ",
         &series,
         plots,
-    )?;
-    Ok(s)
+    )
 }
 
 /// Flowing stops of all ramp runs of one engine as (γ̇, −σ^f_yx) points.
@@ -378,31 +398,7 @@ pub fn shear_thinning(
             };
             format!("μ0 = {:.2} ± {:.2}, μ∞ = {:.2} ± {:.2}, γ̇_c = {:.3} ± {:.3} (χ²/ν = {:.2}): {trend}", m0.mean, m0.err, mi.mean, mi.err, f.params[2].mean, f.params[2].err, f.chi2_red)
         }));
-    let mut models: Vec<(String, ModelParams)> =
-        vec![("Letter μ_f = 12".into(), ModelParams::default())];
-    if let Some((f, _)) = &newton {
-        models.push((
-            format!("Newtonian μ_f = {:.2}", f.params[0].mean),
-            ModelParams {
-                mu_f: f.params[0].mean,
-                ..ModelParams::default()
-            },
-        ));
-    }
-    if let Some(f) = &thin {
-        models.push((
-            "Cross law (fitted)".into(),
-            ModelParams {
-                mu_f: f.params[0].mean,
-                shear_thinning: Some(ShearThinning {
-                    gdot_c: f.params[2].mean,
-                    n: 1.0,
-                    mu_inf: f.params[1].mean,
-                }),
-                ..ModelParams::default()
-            },
-        ));
-    }
+    let models = mu_f_laws(newton.as_ref().map(|(f, _)| f), thin.as_ref());
     let _ = writeln!(s, "Thick layers fitted with each law (the Letter's F and q otherwise; D free): RMS residual of ρ(y) and Vx(y) at the best D. A law improves a case when both residuals drop.\n\n| scene | engine | μ_f law | D | RMS ρ | RMS Vx |\n|---|---|---|---|---|---|");
     for (sc, native, reference) in o
         .stat
@@ -467,4 +463,35 @@ pub fn shear_thinning(
         plots,
     )?;
     Ok(s)
+}
+
+/// The μ_f laws tried on the thick layers: the Letter's, the fitted
+/// Newtonian μ_f and the fitted Cross law (those that converged).
+fn mu_f_laws(newton: Option<&Fit>, thin: Option<&Fit>) -> Vec<(String, ModelParams)> {
+    let mut models: Vec<(String, ModelParams)> =
+        vec![("Letter μ_f = 12".into(), ModelParams::default())];
+    if let Some(f) = newton {
+        models.push((
+            format!("Newtonian μ_f = {:.2}", f.params[0].mean),
+            ModelParams {
+                mu_f: f.params[0].mean,
+                ..ModelParams::default()
+            },
+        ));
+    }
+    if let Some(f) = thin {
+        models.push((
+            "Cross law (fitted)".into(),
+            ModelParams {
+                mu_f: f.params[0].mean,
+                shear_thinning: Some(ShearThinning {
+                    gdot_c: f.params[2].mean,
+                    n: 1.0,
+                    mu_inf: f.params[1].mean,
+                }),
+                ..ModelParams::default()
+            },
+        ));
+    }
+    models
 }
