@@ -36,7 +36,7 @@ pub(super) fn half_kick(
 
 /// The constants of the pass.
 #[derive(Debug, Clone, Copy)]
-pub(super) struct Drift {
+pub(super) struct DriftPass {
     pub geo: Periodic,
     pub dt: f64,
     /// y bounds of the monitor's position test (±∞ if unbounded).
@@ -61,7 +61,7 @@ pub(super) struct Part<'a> {
 // the two-lane loads read a slice of vectors as contiguous f64
 const _: () = assert!(std::mem::size_of::<Vector>() == 16);
 
-impl Drift {
+impl DriftPass {
     /// The monitor's per-step test: a position that is not finite or
     /// outside a bounded box.
     #[inline(always)]
@@ -324,7 +324,7 @@ mod tests {
         let dtir: Vec<f64> = (0..n).map(|_| rng.range(1e-4, 1e-3)).collect();
         for periodic_y in [false, true] {
             for (ylo, yhi) in [(f64::NEG_INFINITY, f64::INFINITY), (-20.0, 30.0)] {
-                let k = Drift {
+                let k = DriftPass {
                     geo: Periodic {
                         lx,
                         ly: 10.0,

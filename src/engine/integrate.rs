@@ -6,7 +6,7 @@
 //! history.
 
 use super::columns::{GrainCols, Integration};
-use super::drift::{Drift, Part};
+use super::drift::{DriftPass, Part};
 use super::par_map;
 use super::plates::{self, PlateBody};
 use super::state::{Grains, Group};
@@ -35,7 +35,7 @@ impl Integration {
 /// The constants of one initial integration.
 pub(super) struct Initial<'a> {
     /// The free grains' pass (drift.rs).
-    pub drift: Drift,
+    pub drift: DriftPass,
     /// Free grains are `0..n_free`, the plates' grains follow.
     pub n_free: usize,
     pub plates: &'a [PlateBody],

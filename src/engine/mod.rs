@@ -246,7 +246,7 @@ impl System {
             .bounds_y
             .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
         let pass = integrate::Initial {
-            drift: drift::Drift {
+            drift: drift::DriftPass {
                 geo: self.params.geo,
                 dt: self.params.dt,
                 ylo,

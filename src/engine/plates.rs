@@ -7,7 +7,7 @@
 
 use super::columns::GrainCols;
 use super::contacts::Contacts;
-use super::drift::Drift;
+use super::drift::DriftPass;
 use super::state::Grains;
 use crate::math::Vector;
 use crate::scene::{Drive, Plate};
@@ -67,7 +67,7 @@ fn wrap_exact(x: f64, l: f64) -> f64 {
 pub(super) fn initial(
     plates: &[PlateBody],
     step: u64,
-    drift: &Drift,
+    drift: &DriftPass,
     cols: GrainCols,
 ) -> (f64, bool) {
     let (mut moved, mut bad) = (0.0, false);
