@@ -228,227 +228,358 @@ pub fn run_scene_with(
     opts: &RunOptions,
     observer: &mut dyn FrameObserver,
 ) -> Result<RunSummary> {
-    // everything that can refuse the scene runs before the directory is made
-    crate::scene::derived::check_memory(scene)?;
-    let mut sys = System::new(scene)?;
-    prepare_out(&opts.out)?;
-    let mut monitor = Monitor::new(scene);
-    let hash = checkpoint::scene_hash(scene);
-    // with a second core, the frames of a system that steps on one thread
-    // are written while it steps on (DumpWriter)
-    let background = rayon::current_num_threads() > 1;
-    let (mut progress, mut outs) = if opts.resume {
-        let cp = Checkpoint::load(&opts.out, scene)?;
-        sys.restore(&cp.engine)
-            .map_err(|message| Error::Checkpoint {
-                file: checkpoint::path_in(&opts.out),
-                message,
-            })?;
-        monitor.energy = cp.monitor_energy;
-        let outs = Outputs {
-            dumps: DumpWriter::resume(&opts.out, scene.domain, &cp.dumps)?
-                .with_contact_values(scene.contact_values)
-                .in_background(background),
-            thermo: AtomicFile::resume(&opts.out.join("thermo.txt"), cp.thermo_bytes)?,
-        };
-        (cp.progress, outs)
-    } else {
-        // a fresh run: a checkpoint left by an earlier run here is stale
-        for stale in [checkpoint::CHECKPOINT_FILE, checkpoint::LAST_GOOD_FILE] {
-            let _ = std::fs::remove_file(opts.out.join(stale));
-        }
-        let mut outs = Outputs {
-            dumps: if opts.no_dumps {
-                DumpWriter::disabled(scene.domain)
-            } else {
-                DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?
-                    .with_contact_values(scene.contact_values)
-                    .in_background(background)
-            },
-            thermo: AtomicFile::create(&opts.out.join("thermo.txt"))?,
-        };
-        let mut head = thermo_header(&sys);
-        head.push('\n');
-        outs.thermo.write_all(head.as_bytes())?;
-        let progress = checkpoint::Progress {
-            segment: 0,
-            steps_in_segment: 0,
-            segment_start: 0,
-            done: 0,
-            records: Vec::new(),
-        };
-        (progress, outs)
-    };
-    let mut line = String::new();
-
-    let total = opts
-        .max_steps
-        .map_or(scene.total_steps(), |m| m.min(scene.total_steps()));
-    let bar = if opts.progress {
-        let b = indicatif::ProgressBar::new(total);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} steps ({per_sec}, ETA {eta})",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b.set_position(progress.done);
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-
+    let mut run = Run::open(scene, opts, observer)?;
     let started = Instant::now();
-    let mut in_loop = std::time::Duration::ZERO;
-    let start_done = progress.done;
-    let mut truncated = false;
-    // The state at the last thermo output that passed every check.
-    let mut last_good: Option<Checkpoint> = None;
-    let snapshot = |sys: &System,
-                    progress: &checkpoint::Progress,
-                    outs: &Outputs,
-                    monitor: &Monitor|
-     -> Checkpoint {
+    let start_done = run.progress.done;
+    let result = run.segments().and_then(|()| run.final_output());
+    run.bar.finish_and_clear();
+    run.close(result, started.elapsed().as_secs_f64(), start_done)
+}
+
+/// A native run in progress: the system, its monitor, the open outputs and
+/// how far the protocol has come. Every output it writes goes through
+/// `outs` (atomic files), so a kill leaves complete frames only.
+struct Run<'a> {
+    scene: &'a Scene,
+    opts: &'a RunOptions,
+    observer: &'a mut dyn FrameObserver,
+    sys: System,
+    monitor: Monitor,
+    outs: Outputs,
+    progress: checkpoint::Progress,
+    hash: String,
+    line: String,
+    /// Steps this invocation may reach (`--steps` caps the scene's).
+    total: u64,
+    bar: indicatif::ProgressBar,
+    in_loop: std::time::Duration,
+    truncated: bool,
+    /// The state at the last thermo output that passed every check.
+    last_good: Option<Checkpoint>,
+}
+
+impl<'a> Run<'a> {
+    /// Everything that can refuse the scene runs before the directory is
+    /// made; then a fresh start or the checkpoint's state (`--resume`).
+    fn open(
+        scene: &'a Scene,
+        opts: &'a RunOptions,
+        observer: &'a mut dyn FrameObserver,
+    ) -> Result<Self> {
+        crate::scene::derived::check_memory(scene)?;
+        let mut sys = System::new(scene)?;
+        prepare_out(&opts.out)?;
+        let mut monitor = Monitor::new(scene);
+        let (progress, outs) = if opts.resume {
+            resume(scene, opts, &mut sys, &mut monitor)?
+        } else {
+            fresh(scene, opts, &sys)?
+        };
+        let total = opts
+            .max_steps
+            .map_or(scene.total_steps(), |m| m.min(scene.total_steps()));
+        let bar = progress_bar(opts.progress, total, progress.done);
+        Ok(Run {
+            scene,
+            opts,
+            observer,
+            sys,
+            monitor,
+            outs,
+            progress,
+            hash: checkpoint::scene_hash(scene),
+            line: String::new(),
+            total,
+            bar,
+            in_loop: std::time::Duration::ZERO,
+            truncated: false,
+            last_good: None,
+        })
+    }
+
+    /// The run's state as a checkpoint.
+    fn snapshot(&self) -> Checkpoint {
         Checkpoint {
             format: checkpoint::FORMAT,
-            scene: scene.name.clone(),
-            scene_hash: hash.clone(),
-            progress: progress.clone(),
-            dumps: outs.dumps.offsets(),
-            thermo_bytes: outs.thermo.len(),
-            monitor_energy: monitor.energy,
-            engine: sys.state(),
+            scene: self.scene.name.clone(),
+            scene_hash: self.hash.clone(),
+            progress: self.progress.clone(),
+            dumps: self.outs.dumps.offsets(),
+            thermo_bytes: self.outs.thermo.len(),
+            monitor_energy: self.monitor.energy,
+            engine: self.sys.state(),
         }
-    };
-    let result = (|| -> Result<()> {
-        while progress.segment < scene.segments.len() {
-            let seg_index = progress.segment;
-            let seg = &scene.segments[seg_index];
-            if progress.steps_in_segment > 0 && progress.steps_in_segment >= seg.steps {
+    }
+
+    /// The monitor's finding as the run's error.
+    fn check(&self, p: Option<crate::monitor::Problem>) -> Result<()> {
+        match p {
+            Some(p) => Err(self.monitor.error(&self.sys, &p, "")),
+            None => Ok(()),
+        }
+    }
+
+    /// One thermo line at the current step.
+    fn thermo(&mut self) -> Result<()> {
+        self.line.clear();
+        thermo_line(&self.sys, &mut self.line);
+        self.outs.thermo.write_all(self.line.as_bytes())?;
+        Ok(())
+    }
+
+    /// The protocol's segments from where the run stands, until the end or
+    /// the step cap.
+    fn segments(&mut self) -> Result<()> {
+        let scene = self.scene;
+        while self.progress.segment < scene.segments.len() {
+            let k = self.progress.segment;
+            let seg = &scene.segments[k];
+            if self.progress.steps_in_segment > 0 && self.progress.steps_in_segment >= seg.steps {
                 // resumed from a checkpoint at the end of this segment
-                progress.records.push(DoneSegment {
-                    segment: seg_index,
-                    start_step: progress.segment_start,
-                    end_step: sys.step,
-                });
-                progress.segment += 1;
-                progress.steps_in_segment = 0;
+                self.end_segment(k);
                 continue;
             }
-            if progress.done >= total {
-                truncated = true;
-                break;
+            if self.progress.done >= self.total {
+                self.truncated = true;
+                return Ok(());
             }
-            if progress.steps_in_segment == 0 {
-                // LAMMPS semantics: a setup force call at each segment start
-                // only (never when resuming inside a segment).
-                sys.setup(seg.delta);
-                progress.segment_start = sys.step;
-                if let Some(p) = monitor.scan(&sys) {
-                    return Err(monitor.error(&sys, &p, ""));
-                }
-                if seg.dumps_at(sys.step) && outs.dumps.last_step != Some(sys.step) {
-                    outs.dumps.frame(&sys)?;
-                    observer.frame(&sys, seg_index);
-                }
-                if progress.done == 0 {
-                    line.clear();
-                    thermo_line(&sys, &mut line);
-                    outs.thermo.write_all(line.as_bytes())?;
-                    outs.thermo.flush()?;
-                    if let Some(p) = monitor.energy_check(&sys) {
-                        return Err(monitor.error(&sys, &p, ""));
-                    }
-                }
+            if self.progress.steps_in_segment == 0 {
+                self.begin_segment(k, seg)?;
             }
-            let n = (seg.steps - progress.steps_in_segment).min(total - progress.done);
+            let n =
+                (seg.steps - self.progress.steps_in_segment).min(self.total - self.progress.done);
             let loop_start = Instant::now();
             for _ in 0..n {
-                sys.step();
-                progress.done += 1;
-                progress.steps_in_segment += 1;
-                if let Some(p) = monitor.scan(&sys) {
-                    return Err(monitor.error(&sys, &p, ""));
-                }
-                let mut thermo_step = false;
-                let dump_step = seg.dumps_at(sys.step);
-                let output_step = dump_step || sys.step % seg.thermo_every == 0;
-                if output_step {
-                    if let Some(p) = monitor.full_scan(&sys) {
-                        return Err(monitor.error(&sys, &p, ""));
-                    }
-                }
-                if dump_step {
-                    outs.dumps.frame(&sys)?;
-                    observer.frame(&sys, seg_index);
-                }
-                if sys.step % seg.thermo_every == 0 {
-                    line.clear();
-                    thermo_line(&sys, &mut line);
-                    outs.thermo.write_all(line.as_bytes())?;
-                    outs.thermo.flush()?;
-                    if let Some(p) = monitor.energy_check(&sys) {
-                        return Err(monitor.error(&sys, &p, ""));
-                    }
-                    thermo_step = true;
-                }
-                if thermo_step {
-                    last_good = Some(snapshot(&sys, &progress, &outs, &monitor));
-                }
-                if opts
-                    .checkpoint_every
-                    .is_some_and(|c| c > 0 && sys.step % c == 0)
-                {
-                    outs.dumps.sync()?;
-                    outs.thermo.sync()?;
-                    snapshot(&sys, &progress, &outs, &monitor)
-                        .save(&checkpoint::path_in(&opts.out))?;
-                }
-                if opts.abort_at_step == Some(sys.step) {
-                    std::process::abort();
-                }
-                if progress.done % 256 == 0 {
-                    bar.set_position(progress.done);
-                }
+                self.step(k, seg)?;
             }
-            in_loop += loop_start.elapsed();
-            if progress.steps_in_segment < seg.steps {
-                progress.records.push(DoneSegment {
-                    segment: seg_index,
-                    start_step: progress.segment_start,
-                    end_step: sys.step,
-                });
-                truncated = true;
-                break;
+            self.in_loop += loop_start.elapsed();
+            if self.progress.steps_in_segment < seg.steps {
+                self.progress.records.push(self.done_segment(k));
+                self.truncated = true;
+                return Ok(());
             }
-            progress.records.push(DoneSegment {
-                segment: seg_index,
-                start_step: progress.segment_start,
-                end_step: sys.step,
-            });
-            progress.segment += 1;
-            progress.steps_in_segment = 0;
-        }
-        if let Some(p) = monitor.full_scan(&sys) {
-            return Err(monitor.error(&sys, &p, ""));
-        }
-        if outs.dumps.last_step != Some(sys.step) {
-            outs.dumps.frame(&sys)?;
-        }
-        if sys.step % scene.segments.last().map_or(1, |s| s.thermo_every) != 0 {
-            line.clear();
-            thermo_line(&sys, &mut line);
-            outs.thermo.write_all(line.as_bytes())?;
+            self.end_segment(k);
         }
         Ok(())
-    })();
-    bar.finish_and_clear();
-    let wall_s = started.elapsed().as_secs_f64();
-    // Keep what was written, also on failure.
-    let frames = outs.dumps.frames;
-    let last_frame = outs.dumps.last_step;
-    outs.dumps.finish()?;
-    outs.thermo.finish()?;
+    }
+
+    fn done_segment(&self, k: usize) -> DoneSegment {
+        DoneSegment {
+            segment: k,
+            start_step: self.progress.segment_start,
+            end_step: self.sys.step,
+        }
+    }
+
+    fn end_segment(&mut self, k: usize) {
+        self.progress.records.push(self.done_segment(k));
+        self.progress.segment += 1;
+        self.progress.steps_in_segment = 0;
+    }
+
+    /// LAMMPS semantics: a setup force call at each segment start only
+    /// (never when resuming inside a segment), then its first frame and, at
+    /// the very start, the first thermo line.
+    fn begin_segment(&mut self, k: usize, seg: &Segment) -> Result<()> {
+        self.sys.setup(seg.delta);
+        self.progress.segment_start = self.sys.step;
+        self.check(self.monitor.scan(&self.sys))?;
+        if seg.dumps_at(self.sys.step) && self.outs.dumps.last_step != Some(self.sys.step) {
+            self.outs.dumps.frame(&self.sys)?;
+            self.observer.frame(&self.sys, k);
+        }
+        if self.progress.done == 0 {
+            self.thermo()?;
+            self.outs.thermo.flush()?;
+            let p = self.monitor.energy_check(&self.sys);
+            self.check(p)?;
+        }
+        Ok(())
+    }
+
+    /// One step with its checks and outputs.
+    fn step(&mut self, k: usize, seg: &Segment) -> Result<()> {
+        self.sys.step();
+        self.progress.done += 1;
+        self.progress.steps_in_segment += 1;
+        self.check(self.monitor.scan(&self.sys))?;
+        let step = self.sys.step;
+        let dump_step = seg.dumps_at(step);
+        let thermo_step = step.is_multiple_of(seg.thermo_every);
+        if dump_step || thermo_step {
+            self.check(self.monitor.full_scan(&self.sys))?;
+        }
+        if dump_step {
+            self.outs.dumps.frame(&self.sys)?;
+            self.observer.frame(&self.sys, k);
+        }
+        if thermo_step {
+            self.thermo()?;
+            self.outs.thermo.flush()?;
+            let p = self.monitor.energy_check(&self.sys);
+            self.check(p)?;
+            self.last_good = Some(self.snapshot());
+        }
+        if self
+            .opts
+            .checkpoint_every
+            .is_some_and(|c| c > 0 && step.is_multiple_of(c))
+        {
+            self.outs.dumps.sync()?;
+            self.outs.thermo.sync()?;
+            self.snapshot().save(&checkpoint::path_in(&self.opts.out))?;
+        }
+        if self.opts.abort_at_step == Some(step) {
+            std::process::abort();
+        }
+        if self.progress.done.is_multiple_of(256) {
+            self.bar.set_position(self.progress.done);
+        }
+        Ok(())
+    }
+
+    /// The last state's checks, frame and thermo line, unless already written.
+    fn final_output(&mut self) -> Result<()> {
+        self.check(self.monitor.full_scan(&self.sys))?;
+        if self.outs.dumps.last_step != Some(self.sys.step) {
+            self.outs.dumps.frame(&self.sys)?;
+        }
+        let every = self.scene.segments.last().map_or(1, |s| s.thermo_every);
+        if !self.sys.step.is_multiple_of(every) {
+            self.thermo()?;
+        }
+        Ok(())
+    }
+
+    /// Close the outputs (kept also on failure), write protocol.json and,
+    /// on success, summary.json; an unstable run's error says what was kept.
+    fn close(self, result: Result<()>, wall_s: f64, start_done: u64) -> Result<RunSummary> {
+        let frames = self.outs.dumps.frames;
+        let last_frame = self.outs.dumps.last_step;
+        self.outs.dumps.finish()?;
+        self.outs.thermo.finish()?;
+        write_protocol(self.scene, &self.progress, &self.opts.out)?;
+        if let Err(Error::Unstable {
+            file,
+            step,
+            message,
+        }) = result
+        {
+            let kept = kept_after_failure(&self.opts.out, frames, last_frame, &self.last_good)?;
+            return Err(Error::Unstable {
+                file,
+                step,
+                message: format!("{message}{kept}"),
+            });
+        }
+        result?;
+        // A finished run needs no checkpoint; --resume then says it completed.
+        let _ = std::fs::remove_file(checkpoint::path_in(&self.opts.out));
+        let sys = &self.sys;
+        let stepped = self.progress.done - start_done;
+        let summary = RunSummary {
+            scene: self.scene.name.clone(),
+            engine: "granflow-native".into(),
+            steps: sys.step,
+            time: sys.time(),
+            grains: sys.grains.len(),
+            wall_s,
+            loop_s: self.in_loop.as_secs_f64(),
+            steps_per_s: stepped as f64 / wall_s.max(1e-12),
+            particle_steps_per_s: (stepped as f64 * sys.grains.len() as f64) / wall_s.max(1e-12),
+            threads: rayon::current_num_threads(),
+            frames,
+            rebuilds: sys.stats.rebuilds,
+            final_contacts: sys.contacts.touching(),
+            final_pairs: sys.contacts.pairs().len(),
+            truncated: self.truncated,
+        };
+        let mut json = serde_json::to_vec_pretty(&summary).expect("serializable");
+        json.push(b'\n');
+        write_atomic(&self.opts.out.join("summary.json"), &json)?;
+        Ok(summary)
+    }
+}
+
+/// The outputs and progress of a run resumed from its checkpoint.
+fn resume(
+    scene: &Scene,
+    opts: &RunOptions,
+    sys: &mut System,
+    monitor: &mut Monitor,
+) -> Result<(checkpoint::Progress, Outputs)> {
+    let cp = Checkpoint::load(&opts.out, scene)?;
+    sys.restore(&cp.engine)
+        .map_err(|message| Error::Checkpoint {
+            file: checkpoint::path_in(&opts.out),
+            message,
+        })?;
+    monitor.energy = cp.monitor_energy;
+    let outs = Outputs {
+        dumps: DumpWriter::resume(&opts.out, scene.domain, &cp.dumps)?
+            .with_contact_values(scene.contact_values)
+            .in_background(background()),
+        thermo: AtomicFile::resume(&opts.out.join("thermo.txt"), cp.thermo_bytes)?,
+    };
+    Ok((cp.progress, outs))
+}
+
+/// The outputs and progress of a fresh run (a checkpoint left by an earlier
+/// run in the directory is stale and removed).
+fn fresh(
+    scene: &Scene,
+    opts: &RunOptions,
+    sys: &System,
+) -> Result<(checkpoint::Progress, Outputs)> {
+    for stale in [checkpoint::CHECKPOINT_FILE, checkpoint::LAST_GOOD_FILE] {
+        let _ = std::fs::remove_file(opts.out.join(stale));
+    }
+    let mut outs = Outputs {
+        dumps: if opts.no_dumps {
+            DumpWriter::disabled(scene.domain)
+        } else {
+            DumpWriter::create(&opts.out, scene.domain, scene.dump_contacts)?
+                .with_contact_values(scene.contact_values)
+                .in_background(background())
+        },
+        thermo: AtomicFile::create(&opts.out.join("thermo.txt"))?,
+    };
+    let mut head = thermo_header(sys);
+    head.push('\n');
+    outs.thermo.write_all(head.as_bytes())?;
+    let progress = checkpoint::Progress {
+        segment: 0,
+        steps_in_segment: 0,
+        segment_start: 0,
+        done: 0,
+        records: Vec::new(),
+    };
+    Ok((progress, outs))
+}
+
+/// With a second core, the frames of a system that steps on one thread are
+/// written while it steps on (DumpWriter).
+fn background() -> bool {
+    rayon::current_num_threads() > 1
+}
+
+fn progress_bar(show: bool, total: u64, done: u64) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(total);
+    b.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{spinner} [{elapsed_precise}] {bar:40} {pos}/{len} steps ({per_sec}, ETA {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b.set_position(done);
+    b
+}
+
+/// protocol.json: each finished (or cut) segment with its steps.
+fn write_protocol(scene: &Scene, progress: &checkpoint::Progress, out: &Path) -> Result<()> {
     let records: Vec<SegmentRecord> = progress
         .records
         .iter()
@@ -459,60 +590,33 @@ pub fn run_scene_with(
         })
         .collect();
     let protocol = serde_json::to_vec_pretty(&records).expect("serializable");
-    write_atomic(&opts.out.join("protocol.json"), &protocol)?;
-    if let Err(Error::Unstable {
-        file,
-        step,
-        message,
-    }) = result
-    {
-        let mut kept = format!(
-            "Kept in {}: dumps with {frames} complete frames{} and thermo.txt up to the failure.",
-            opts.out.display(),
-            last_frame.map_or(String::new(), |s| format!(" (last at step {s})"))
+    write_atomic(&out.join("protocol.json"), &protocol)
+}
+
+/// What an unstable run left: its complete frames, thermo.txt, and the last
+/// state that passed every check (saved as the last-good checkpoint).
+fn kept_after_failure(
+    out: &Path,
+    frames: u64,
+    last_frame: Option<u64>,
+    last_good: &Option<Checkpoint>,
+) -> Result<String> {
+    let mut kept = format!(
+        "Kept in {}: dumps with {frames} complete frames{} and thermo.txt up to the failure.",
+        out.display(),
+        last_frame.map_or(String::new(), |s| format!(" (last at step {s})"))
+    );
+    if let Some(cp) = last_good {
+        let path = out.join(checkpoint::LAST_GOOD_FILE);
+        cp.save(&path)?;
+        let _ = write!(
+            kept,
+            " The last state that passed every check (step {}) is in {}.",
+            cp.engine.step,
+            path.display()
         );
-        if let Some(cp) = &last_good {
-            let path = opts.out.join(checkpoint::LAST_GOOD_FILE);
-            cp.save(&path)?;
-            let _ = write!(
-                kept,
-                " The last state that passed every check (step {}) is in {}.",
-                cp.engine.step,
-                path.display()
-            );
-        }
-        return Err(Error::Unstable {
-            file,
-            step,
-            message: format!("{message}{kept}"),
-        });
     }
-    result?;
-    // A finished run needs no checkpoint; --resume then says it completed.
-    let _ = std::fs::remove_file(checkpoint::path_in(&opts.out));
-    let steps = sys.step;
-    let stepped = progress.done - start_done;
-    let summary = RunSummary {
-        scene: scene.name.clone(),
-        engine: "granflow-native".into(),
-        steps,
-        time: sys.time(),
-        grains: sys.grains.len(),
-        wall_s,
-        loop_s: in_loop.as_secs_f64(),
-        steps_per_s: stepped as f64 / wall_s.max(1e-12),
-        particle_steps_per_s: (stepped as f64 * sys.grains.len() as f64) / wall_s.max(1e-12),
-        threads: rayon::current_num_threads(),
-        frames,
-        rebuilds: sys.stats.rebuilds,
-        final_contacts: sys.contacts.touching(),
-        final_pairs: sys.contacts.pairs().len(),
-        truncated,
-    };
-    let mut json = serde_json::to_vec_pretty(&summary).expect("serializable");
-    json.push(b'\n');
-    write_atomic(&opts.out.join("summary.json"), &json)?;
-    Ok(summary)
+    Ok(kept)
 }
 
 pub use crate::reference::datafile::write_data_file;
