@@ -7,14 +7,20 @@ use super::Constant;
 use crate::compare::analysis::Check;
 use crate::compare::ensemble::Z_TOL;
 
-fn key(c: &Constant) -> (String, Option<u64>) {
-    (c.name.clone(), c.p_ext.map(f64::to_bits))
+/// A constant pairs with the other engine's of the same name, pressure and
+/// thick-layer case (two layer scenes share P_ext = 50).
+fn key(c: &Constant) -> (String, Option<u64>, Option<String>) {
+    (c.name.clone(), c.p_ext.map(f64::to_bits), c.case.clone())
 }
 
 fn quantity(c: &Constant) -> String {
-    match c.p_ext {
+    let base = match c.p_ext {
         Some(p) => format!("{} @ P_ext = {p}", c.name),
         None => format!("{} (pooled)", c.name),
+    };
+    match &c.case {
+        Some(case) => format!("{base}, {case}"),
+        None => base,
     }
 }
 
@@ -87,6 +93,7 @@ mod tests {
             name: "a".into(),
             engine: engine.into(),
             p_ext: Some(20.0),
+            case: None,
             mean,
             err,
             chi2: 1.0,
@@ -122,5 +129,32 @@ mod tests {
             .reason
             .as_deref()
             .is_some_and(|r| r.contains("lammps: singular")));
+    }
+
+    /// Two thick-layer cases at one P_ext: each engine's constant of a case
+    /// is checked against the other engine's of the same case only.
+    #[test]
+    fn layer_constants_pair_within_their_case() {
+        let at = |engine: &str, case: &str, mean: f64| Constant {
+            case: Some(case.into()),
+            p_ext: Some(50.0),
+            ..c(engine, mean, 1.0, true)
+        };
+        let v = checks(&[
+            at("native", "thick-a", 10.0),
+            at("native", "thick-a-20k", 20.0),
+            at("lammps", "thick-a", 10.5),
+            at("lammps", "thick-a-20k", 20.5),
+        ]);
+        assert_eq!(
+            v.len(),
+            2,
+            "{:?}",
+            v.iter().map(|c| &c.quantity).collect::<Vec<_>>()
+        );
+        assert!(v
+            .iter()
+            .all(|c| (c.native_mean - c.reference_mean).abs() == 0.5));
+        assert!(v[0].quantity.ends_with(", thick-a") && v[1].quantity.ends_with(", thick-a-20k"));
     }
 }

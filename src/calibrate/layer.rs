@@ -468,6 +468,7 @@ pub fn constants(preds: &[Prediction]) -> Vec<Constant> {
             name: String::new(),
             engine: p.engine.clone(),
             p_ext: Some(p.p_ext),
+            case: Some(p.case.clone()),
             mean: f64::NAN,
             err: f64::NAN,
             chi2: f64::NAN,

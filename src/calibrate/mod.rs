@@ -63,6 +63,10 @@ pub struct Constant {
     pub engine: String,
     /// Pressure of the group (None when pooled over pressures).
     pub p_ext: Option<f64>,
+    /// The thick-layer case (scene) of a prediction's constant; none for
+    /// the Couette relations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub case: Option<String>,
     /// Value (NaN/null when no fit).
     pub mean: f64,
     /// Its error (see `err_method`).
@@ -278,6 +282,7 @@ fn constant_of(rd: &Reader, g: &Group, leave_one_out: &[Relations], seeds: &[u64
         name: rd.name.into(),
         engine: g.engine.clone(),
         p_ext: g.p_ext,
+        case: None,
         mean: f64::NAN,
         err: f64::NAN,
         chi2: f64::NAN,
@@ -440,6 +445,7 @@ fn law_constant(
         name: name.into(),
         engine: engine.into(),
         p_ext: None,
+        case: None,
         mean,
         err,
         chi2,

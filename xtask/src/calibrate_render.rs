@@ -45,10 +45,11 @@ fn find<'a>(
     name: &str,
     engine: &str,
     p: Option<f64>,
+    case: &Option<String>,
 ) -> Option<&'a Constant> {
     cal.constants
         .iter()
-        .find(|c| c.name == name && c.engine == engine && c.p_ext == p)
+        .find(|c| c.name == name && c.engine == engine && c.p_ext == p && &c.case == case)
 }
 
 fn constants_table(s: &mut String, cal: &Calibration) {
@@ -56,27 +57,30 @@ fn constants_table(s: &mut String, cal: &Calibration) {
         s,
         "| constant | P_ext | native | LAMMPS | z | pass |\n|---|---|---|---|---|---|"
     );
-    let mut keys: Vec<(String, Option<f64>)> = Vec::new();
+    let mut keys: Vec<(String, Option<f64>, Option<String>)> = Vec::new();
     for c in &cal.constants {
-        let k = (c.name.clone(), c.p_ext);
+        let k = (c.name.clone(), c.p_ext, c.case.clone());
         if !keys.contains(&k) {
             keys.push(k);
         }
     }
-    for (name, p) in keys {
-        let check = cal.checks.iter().find(|c| {
-            c.quantity
-                == match p {
-                    Some(p) => format!("{name} @ P_ext = {p}"),
-                    None => format!("{name} (pooled)"),
-                }
-        });
+    for (name, p, case) in keys {
+        let at = match p {
+            Some(p) => format!("{name} @ P_ext = {p}"),
+            None => format!("{name} (pooled)"),
+        };
+        let quantity = match &case {
+            Some(case) => format!("{at}, {case}"),
+            None => at,
+        };
+        let check = cal.checks.iter().find(|c| c.quantity == quantity);
         let _ = writeln!(
             s,
-            "| {name} | {} | {} | {} | {} | {} |",
+            "| {name} | {}{} | {} | {} | {} | {} |",
             p.map_or("pooled".into(), |p| format!("{p}")),
-            cell(find(cal, &name, "native", p)),
-            cell(find(cal, &name, "lammps", p)),
+            case.as_ref().map_or(String::new(), |c| format!(" ({c})")),
+            cell(find(cal, &name, "native", p, &case)),
+            cell(find(cal, &name, "lammps", p, &case)),
             check.map_or("–".into(), |c| {
                 if c.z.is_finite() {
                     format!("{:.2}", c.z)
