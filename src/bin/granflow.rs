@@ -32,38 +32,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Run a scene natively and write a run directory.
-    Run {
-        /// Scene file (TOML).
-        scene: PathBuf,
-        /// Output directory.
-        #[arg(long)]
-        out: PathBuf,
-        /// Stop after N protocol steps (output stays complete, with a final frame).
-        #[arg(long, value_parser = positive::<u64>, allow_hyphen_values = true, value_name = "N")]
-        steps: Option<u64>,
-        /// No progress bar.
-        #[arg(long)]
-        quiet: bool,
-        /// Measure every recorded stop in memory and write stops.json.
-        #[arg(long)]
-        measure: bool,
-        /// Do not write dumps (with --measure: measure in memory only).
-        #[arg(long)]
-        no_dumps: bool,
-        /// Write DIR/checkpoint.json every N steps (global steps that are multiples of N).
-        #[arg(long, value_parser = positive::<u64>, allow_hyphen_values = true, value_name = "N")]
-        checkpoint_every: Option<u64>,
-        /// Continue the interrupted run in DIR from its checkpoint (byte-identical output).
-        #[arg(long)]
-        resume: bool,
-        /// Start afresh in a directory that holds an interrupted run (its
-        /// checkpoint and partial files are overwritten).
-        #[arg(long, conflicts_with = "resume")]
-        force: bool,
-        /// Test hook: abort the process right after step N (simulates a crash).
-        #[arg(long, hide = true, value_name = "N")]
-        abort_at_step: Option<u64>,
-    },
+    Run(RunArgs),
     /// Measure a run directory of either engine (grains.dump + contacts.dump)
     /// stop by stop; writes stops.json.
     Measure {
@@ -93,27 +62,7 @@ enum Cmd {
         cmd: granflow::theory::cli::TheoryCommand,
     },
     /// Write a LAMMPS or LIGGGHTS input deck and data file reproducing the native run.
-    Deck {
-        /// Scene file (TOML).
-        scene: PathBuf,
-        /// Reference engine: lammps or liggghts.
-        #[arg(long, default_value = "lammps")]
-        engine: String,
-        /// Output directory (created): in.deck, data.grains; dumps when run.
-        #[arg(long)]
-        out: PathBuf,
-        /// Run the engine on the deck (in --out) and stream its output.
-        #[arg(long)]
-        run: bool,
-        /// With --run: do not echo the engine's output.
-        #[arg(long)]
-        quiet: bool,
-        /// With --run: the command that starts the engine, e.g. "mpirun -np 8
-        /// lmp" (default: $GRANFLOW_LMP / $GRANFLOW_LIGGGHTS, else the serial
-        /// binary on PATH).
-        #[arg(long)]
-        lmp: Option<String>,
-    },
+    Deck(DeckArgs),
     /// Write the initial state of a scene as a LAMMPS data file.
     Data {
         /// Scene file (TOML).
@@ -122,6 +71,65 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+/// The options of `granflow run`.
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Scene file (TOML).
+    scene: PathBuf,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// Stop after N protocol steps (output stays complete, with a final frame).
+    #[arg(long, value_parser = positive::<u64>, allow_hyphen_values = true, value_name = "N")]
+    steps: Option<u64>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Measure every recorded stop in memory and write stops.json.
+    #[arg(long)]
+    measure: bool,
+    /// Do not write dumps (with --measure: measure in memory only).
+    #[arg(long)]
+    no_dumps: bool,
+    /// Write DIR/checkpoint.json every N steps (global steps that are multiples of N).
+    #[arg(long, value_parser = positive::<u64>, allow_hyphen_values = true, value_name = "N")]
+    checkpoint_every: Option<u64>,
+    /// Continue the interrupted run in DIR from its checkpoint (byte-identical output).
+    #[arg(long)]
+    resume: bool,
+    /// Start afresh in a directory that holds an interrupted run (its
+    /// checkpoint and partial files are overwritten).
+    #[arg(long, conflicts_with = "resume")]
+    force: bool,
+    /// Test hook: abort the process right after step N (simulates a crash).
+    #[arg(long, hide = true, value_name = "N")]
+    abort_at_step: Option<u64>,
+}
+
+/// The options of `granflow deck`.
+#[derive(clap::Args, Debug)]
+struct DeckArgs {
+    /// Scene file (TOML).
+    scene: PathBuf,
+    /// Reference engine: lammps or liggghts.
+    #[arg(long, default_value = "lammps")]
+    engine: String,
+    /// Output directory (created): in.deck, data.grains; dumps when run.
+    #[arg(long)]
+    out: PathBuf,
+    /// Run the engine on the deck (in --out) and stream its output.
+    #[arg(long)]
+    run: bool,
+    /// With --run: do not echo the engine's output.
+    #[arg(long)]
+    quiet: bool,
+    /// With --run: the command that starts the engine, e.g. "mpirun -np 8
+    /// lmp" (default: $GRANFLOW_LMP / $GRANFLOW_LIGGGHTS, else the serial
+    /// binary on PATH).
+    #[arg(long)]
+    lmp: Option<String>,
 }
 
 /// A positive integer option (`--steps`, `--threads`, ...), with a message
@@ -179,70 +187,7 @@ fn run() -> Result<()> {
 
 fn command(cli: Cli) -> Result<()> {
     match cli.cmd {
-        Cmd::Run {
-            scene,
-            out,
-            steps,
-            quiet,
-            measure,
-            no_dumps,
-            checkpoint_every,
-            resume,
-            force,
-            abort_at_step,
-        } => {
-            let sc = Scene::load(&scene)?;
-            if !resume && !force {
-                granflow::run::refuse_interrupted(&out)?;
-            }
-            if measure && resume {
-                anyhow::bail!(
-                    "--measure with --resume: the in-memory measurement would miss the frames \
-                     written before the checkpoint; measure a fresh run (drop --resume)"
-                );
-            }
-            for w in derived::timestep_warnings(&sc) {
-                eprintln!("warning: {w}");
-            }
-            let opts = RunOptions {
-                out: out.clone(),
-                max_steps: steps,
-                progress: !quiet,
-                no_dumps,
-                checkpoint_every,
-                resume,
-                abort_at_step,
-            };
-            let mut meas = RunMeasure::new(&sc, settings_for(&sc));
-            let s = if measure {
-                run_scene_with(&sc, &opts, &mut meas)?
-            } else {
-                run_scene(&sc, &opts)?
-            };
-            // a self-contained copy of the scene, for `granflow measure DIR`
-            granflow::dump::writer::write_atomic(
-                &out.join("scene.toml"),
-                Scene::resolved_text(&scene)?.as_bytes(),
-            )?;
-            if measure {
-                let rows = meas.finish();
-                print!("{}", granflow::measure::pipeline::table(&rows));
-                granflow::measure::pipeline::write_outputs(&rows, &out.join("stops.json"))?;
-            }
-            println!(
-                "{}: {} steps ({:.4} τ) of {} grains in {:.2} s: {:.0} steps/s, {:.3e} particle-steps/s, {} threads{}",
-                s.scene,
-                s.steps,
-                s.time,
-                s.grains,
-                s.wall_s,
-                s.steps_per_s,
-                s.particle_steps_per_s,
-                s.threads,
-                if s.truncated { " (stopped early by --steps)" } else { "" }
-            );
-            println!("output in {}", out.display());
-        }
+        Cmd::Run(a) => run_cmd(a)?,
         Cmd::Measure { dir, scene, out } => {
             granflow::measure::files::require_dumps(&dir)?;
             let path = scene.unwrap_or_else(|| dir.join("scene.toml"));
@@ -256,47 +201,7 @@ fn command(cli: Cli) -> Result<()> {
                 println!("wrote {}", p.display());
             }
         }
-        Cmd::Check { scene } => {
-            let sc = Scene::load(&scene)?;
-            // what `run` refuses before its first step: memory, then placement
-            derived::check_memory(&sc)?;
-            granflow::engine::System::new(&sc)?;
-            println!("scene {} ({}): valid", sc.name, scene.display());
-            println!(
-                "grains: {} flowing + {} plate = {}",
-                sc.grain_count(),
-                sc.total_grains() - sc.grain_count(),
-                sc.total_grains()
-            );
-            println!(
-                "dt = {:e}; protocol: {} segments, {} steps",
-                sc.dt,
-                sc.segments.len(),
-                sc.total_steps()
-            );
-            println!(
-                "{:<24} {:>12} {:>14} {:>12} {:>14} {:>14}",
-                "contact kind", "meff", "t_c", "e", "steps/contact", "t_tangential"
-            );
-            for c in derived::contact_report(&sc) {
-                println!(
-                    "{:<24} {:>12.6} {:>14.6e} {:>12.6} {:>14.1} {:>14.6e}",
-                    c.kind,
-                    c.meff,
-                    c.collision.contact_time,
-                    c.collision.restitution,
-                    c.steps_per_contact,
-                    c.tangential_time
-                );
-            }
-            for w in derived::timestep_warnings(&sc) {
-                println!("warning: {w}");
-            }
-            println!(
-                "memory estimate: {:.1} MiB",
-                derived::memory_estimate(&sc) as f64 / (1u64 << 20) as f64
-            );
-        }
+        Cmd::Check { scene } => check_cmd(&scene)?,
         Cmd::Salvage { dir } => {
             let s = granflow::run::salvage(&dir)?;
             println!(
@@ -310,51 +215,169 @@ fn command(cli: Cli) -> Result<()> {
             );
         }
         Cmd::Theory { cmd } => granflow::theory::cli::run(cmd)?,
-        Cmd::Deck {
-            scene,
-            engine,
-            out,
-            run,
-            quiet,
-            lmp,
-        } => {
-            let eng = Engine::parse(&engine).with_context(|| {
-                format!("unknown engine {engine:?}: use `--engine lammps` or `--engine liggghts`")
-            })?;
-            let sc = Scene::load(&scene)?;
-            let files = write_deck(&sc, eng, &out, &scene.display().to_string())?;
-            granflow::dump::writer::write_atomic(
-                &out.join("scene.toml"),
-                Scene::resolved_text(&scene)?.as_bytes(),
-            )?;
-            println!(
-                "wrote {} and {}",
-                files.deck.display(),
-                files.data.display()
-            );
-            if run {
-                let launcher = Launcher::choose(eng, lmp.as_deref())?;
-                let run = run_deck_with(eng, &launcher, &out, |line| {
-                    if !quiet {
-                        eprintln!("{}: {line}", eng.binary());
-                    }
-                });
-                // lost atoms, or NaN / deep overlaps / energy growth in what
-                // the run wrote (LAMMPS does not stop on NaN by itself)
-                let report = granflow::reference::check::check_run(&sc, eng, &out, run)?;
-                println!(
-                    "{} finished in {:.2} s; dumps in {}",
-                    eng.binary(),
-                    report.wall_s,
-                    out.display()
-                );
-            }
-        }
+        Cmd::Deck(a) => deck_cmd(a)?,
         Cmd::Data { scene, out } => {
             let sc = Scene::load(&scene)?;
             write_data_file(&sc, &out)?;
             println!("wrote {}", out.display());
         }
+    }
+    Ok(())
+}
+
+/// `granflow run`: a scene natively into a run directory (with --measure,
+/// measured in memory).
+fn run_cmd(a: RunArgs) -> Result<()> {
+    let RunArgs {
+        scene,
+        out,
+        steps,
+        quiet,
+        measure,
+        no_dumps,
+        checkpoint_every,
+        resume,
+        force,
+        abort_at_step,
+    } = a;
+    let sc = Scene::load(&scene)?;
+    if !resume && !force {
+        granflow::run::refuse_interrupted(&out)?;
+    }
+    if measure && resume {
+        anyhow::bail!(
+            "--measure with --resume: the in-memory measurement would miss the frames \
+             written before the checkpoint; measure a fresh run (drop --resume)"
+        );
+    }
+    for w in derived::timestep_warnings(&sc) {
+        eprintln!("warning: {w}");
+    }
+    let opts = RunOptions {
+        out: out.clone(),
+        max_steps: steps,
+        progress: !quiet,
+        no_dumps,
+        checkpoint_every,
+        resume,
+        abort_at_step,
+    };
+    let mut meas = RunMeasure::new(&sc, settings_for(&sc));
+    let s = if measure {
+        run_scene_with(&sc, &opts, &mut meas)?
+    } else {
+        run_scene(&sc, &opts)?
+    };
+    // a self-contained copy of the scene, for `granflow measure DIR`
+    granflow::dump::writer::write_atomic(
+        &out.join("scene.toml"),
+        Scene::resolved_text(&scene)?.as_bytes(),
+    )?;
+    if measure {
+        let rows = meas.finish();
+        print!("{}", granflow::measure::pipeline::table(&rows));
+        granflow::measure::pipeline::write_outputs(&rows, &out.join("stops.json"))?;
+    }
+    println!(
+        "{}: {} steps ({:.4} τ) of {} grains in {:.2} s: {:.0} steps/s, {:.3e} particle-steps/s, {} threads{}",
+        s.scene,
+        s.steps,
+        s.time,
+        s.grains,
+        s.wall_s,
+        s.steps_per_s,
+        s.particle_steps_per_s,
+        s.threads,
+        if s.truncated { " (stopped early by --steps)" } else { "" }
+    );
+    println!("output in {}", out.display());
+    Ok(())
+}
+
+/// `granflow check`: validate a scene as `run` would and print its derived numbers.
+fn check_cmd(scene: &std::path::Path) -> Result<()> {
+    let sc = Scene::load(scene)?;
+    // what `run` refuses before its first step: memory, then placement
+    derived::check_memory(&sc)?;
+    granflow::engine::System::new(&sc)?;
+    println!("scene {} ({}): valid", sc.name, scene.display());
+    println!(
+        "grains: {} flowing + {} plate = {}",
+        sc.grain_count(),
+        sc.total_grains() - sc.grain_count(),
+        sc.total_grains()
+    );
+    println!(
+        "dt = {:e}; protocol: {} segments, {} steps",
+        sc.dt,
+        sc.segments.len(),
+        sc.total_steps()
+    );
+    println!(
+        "{:<24} {:>12} {:>14} {:>12} {:>14} {:>14}",
+        "contact kind", "meff", "t_c", "e", "steps/contact", "t_tangential"
+    );
+    for c in derived::contact_report(&sc) {
+        println!(
+            "{:<24} {:>12.6} {:>14.6e} {:>12.6} {:>14.1} {:>14.6e}",
+            c.kind,
+            c.meff,
+            c.collision.contact_time,
+            c.collision.restitution,
+            c.steps_per_contact,
+            c.tangential_time
+        );
+    }
+    for w in derived::timestep_warnings(&sc) {
+        println!("warning: {w}");
+    }
+    println!(
+        "memory estimate: {:.1} MiB",
+        derived::memory_estimate(&sc) as f64 / (1u64 << 20) as f64
+    );
+    Ok(())
+}
+
+/// `granflow deck`: a reference engine's deck of a scene, and with --run its run.
+fn deck_cmd(a: DeckArgs) -> Result<()> {
+    let DeckArgs {
+        scene,
+        engine,
+        out,
+        run,
+        quiet,
+        lmp,
+    } = a;
+    let eng = Engine::parse(&engine).with_context(|| {
+        format!("unknown engine {engine:?}: use `--engine lammps` or `--engine liggghts`")
+    })?;
+    let sc = Scene::load(&scene)?;
+    let files = write_deck(&sc, eng, &out, &scene.display().to_string())?;
+    granflow::dump::writer::write_atomic(
+        &out.join("scene.toml"),
+        Scene::resolved_text(&scene)?.as_bytes(),
+    )?;
+    println!(
+        "wrote {} and {}",
+        files.deck.display(),
+        files.data.display()
+    );
+    if run {
+        let launcher = Launcher::choose(eng, lmp.as_deref())?;
+        let run = run_deck_with(eng, &launcher, &out, |line| {
+            if !quiet {
+                eprintln!("{}: {line}", eng.binary());
+            }
+        });
+        // lost atoms, or NaN / deep overlaps / energy growth in what
+        // the run wrote (LAMMPS does not stop on NaN by itself)
+        let report = granflow::reference::check::check_run(&sc, eng, &out, run)?;
+        println!(
+            "{} finished in {:.2} s; dumps in {}",
+            eng.binary(),
+            report.wall_s,
+            out.display()
+        );
     }
     Ok(())
 }
