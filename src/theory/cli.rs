@@ -25,51 +25,59 @@ use crate::plot;
 #[derive(clap::Subcommand, Debug)]
 pub enum TheoryCommand {
     /// Homogeneous (thin Couette) bifurcation diagram, thresholds, hysteresis ramp and its sensitivity.
-    Bifurcation {
-        /// Params file (TOML, or JSON if it ends in .json); defaults are the Letter's values.
-        #[arg(long)]
-        params: Option<PathBuf>,
-        /// Output directory (created if missing).
-        #[arg(long)]
-        out: PathBuf,
-        /// Number of δ points of the branch table.
-        #[arg(long, default_value_t = 401)]
-        points: usize,
-        /// Skip the (slower) sensitivity table.
-        #[arg(long)]
-        no_sensitivity: bool,
-    },
+    Bifurcation(BifurcationArgs),
     /// Thick layer under gravity: steady ρ(y), Vx(y) for a velocity- or force-driven plate.
     #[command(group(clap::ArgGroup::new("drive").required(true).args(["v", "force", "tau"])))]
-    Layer {
-        /// Plate weight per length P_ext.
-        #[arg(long)]
-        p_ext: f64,
-        /// Plate velocity V (velocity-driven plate; τ is solved for).
-        #[arg(long)]
-        v: Option<f64>,
-        /// Total plate force F (force-driven plate; τ = F/Lx).
-        #[arg(long)]
-        force: Option<f64>,
-        /// Shear stress τ directly (force-driven plate).
-        #[arg(long)]
-        tau: Option<f64>,
-        /// OP diffusion coefficient D.
-        #[arg(long)]
-        d: f64,
-        /// Params file (TOML, or JSON if it ends in .json).
-        #[arg(long)]
-        params: Option<PathBuf>,
-        /// Grid points (overrides layer.n of the params file).
-        #[arg(long)]
-        n: Option<usize>,
-        /// Output directory (created if missing).
-        #[arg(long)]
-        out: PathBuf,
-        /// Also trace the fluid branch τ(V) and write layer_branch.csv.
-        #[arg(long)]
-        branch: bool,
-    },
+    Layer(LayerArgs),
+}
+
+/// The options of `theory bifurcation`.
+#[derive(clap::Args, Debug)]
+pub struct BifurcationArgs {
+    /// Params file (TOML, or JSON if it ends in .json); defaults are the Letter's values.
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of δ points of the branch table.
+    #[arg(long, default_value_t = 401)]
+    pub points: usize,
+    /// Skip the (slower) sensitivity table.
+    #[arg(long)]
+    pub no_sensitivity: bool,
+}
+
+/// The options of `theory layer`.
+#[derive(clap::Args, Debug)]
+pub struct LayerArgs {
+    /// Plate weight per length P_ext.
+    #[arg(long)]
+    pub p_ext: f64,
+    /// Plate velocity V (velocity-driven plate; τ is solved for).
+    #[arg(long)]
+    pub v: Option<f64>,
+    /// Total plate force F (force-driven plate; τ = F/Lx).
+    #[arg(long)]
+    pub force: Option<f64>,
+    /// Shear stress τ directly (force-driven plate).
+    #[arg(long)]
+    pub tau: Option<f64>,
+    /// OP diffusion coefficient D.
+    #[arg(long)]
+    pub d: f64,
+    /// Params file (TOML, or JSON if it ends in .json).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Grid points (overrides layer.n of the params file).
+    #[arg(long)]
+    pub n: Option<usize>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Also trace the fluid branch τ(V) and write layer_branch.csv.
+    #[arg(long)]
+    pub branch: bool,
 }
 
 /// Write `bytes` to `path` atomically: temporary file in the same directory,
@@ -344,190 +352,211 @@ fn layer_plots(out: &Path, sols: &[&LayerSolution]) -> anyhow::Result<()> {
 /// Run a `theory` subcommand.
 pub fn run(cmd: TheoryCommand) -> anyhow::Result<()> {
     match cmd {
-        TheoryCommand::Bifurcation {
-            params,
-            out,
-            points,
-            no_sensitivity,
-        } => {
-            let p = TheoryParams::load_or_default(params.as_deref())?;
-            if points > MAX_BRANCH_POINTS {
-                anyhow::bail!(
-                    "--points {points} exceeds the limit of {MAX_BRANCH_POINTS} δ points of the \
-                     branch table; use fewer"
-                );
-            }
-            let m = &p.model;
-            let th = homogeneous::thresholds(m)?;
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let (d0, d1) = (p.ramp.delta_min, p.ramp.delta_max);
-            let k = points.max(2);
-            let deltas: Vec<f64> = (0..k)
-                .map(|i| d0 + (d1 - d0) * i as f64 / (k - 1) as f64)
-                .collect();
-            let br = homogeneous::branches(m, &deltas);
-            let mut csv = String::from(
-                "delta,rate_solid,solid_stability,rho_minus,rate_minus,rho_plus,rate_plus\n",
-            );
-            for b in &br {
-                csv.push_str(&format!(
-                    "{:.10e},{:.10e},{:?},{},{},{},{}\n",
-                    b.delta,
-                    b.rate_solid,
-                    b.solid,
-                    opt(b.rho_minus),
-                    opt(b.rate_minus),
-                    opt(b.rho_plus),
-                    opt(b.rate_plus)
-                ));
-            }
-            write_atomic(&out.join("branches.csv"), csv.as_bytes())?;
-            let ramp = homogeneous::ramp(m, &p.ramp)?;
-            let mut csv = String::from("delta,rho,up\n");
-            for s in &ramp.samples {
-                csv.push_str(&format!("{:.10e},{:.12e},{}\n", s.delta, s.rho, s.up));
-            }
-            write_atomic(&out.join("hysteresis.csv"), csv.as_bytes())?;
-            let sensitivity = if no_sensitivity {
-                None
-            } else {
-                let rows = homogeneous::ramp_sensitivity(m, &p.ramp)?;
-                let mut csv = String::from(
-                    "kind,level,rate,delta_up,delta_up_std,delta_up_predicted,delta_down,delta_down_std,delta_down_predicted,jumped,runs\n",
-                );
-                for r in &rows {
-                    csv.push_str(&format!(
-                        "{:?},{:e},{:e},{},{:.3e},{},{},{:.3e},{:.10e},{},{}\n",
-                        r.kind,
-                        r.level,
-                        r.rate,
-                        opt(r.delta_up),
-                        r.delta_up_std,
-                        opt(r.delta_up_predicted),
-                        opt(r.delta_down),
-                        r.delta_down_std,
-                        r.delta_down_predicted,
-                        r.jumped.0,
-                        r.jumped.1
-                    ));
-                }
-                write_atomic(&out.join("sensitivity.csv"), csv.as_bytes())?;
-                Some(rows)
-            };
-            let relaxation = [0.2, 0.25, 0.27, 0.28, 0.29, 0.3, 0.32, 0.35, 0.4]
-                .iter()
-                .map(|&d| homogeneous::relaxation_rates(m, d))
-                .collect();
-            let report = BifurcationReport {
-                params: &p,
-                op_equation: "d rho/dt = D lap rho + F(rho, delta)",
-                thresholds: th.clone(),
-                ramp: RampSummary {
-                    delta_up: ramp.delta_up,
-                    delta_down: ramp.delta_down,
-                    mark: ramp.mark,
-                    steps: ramp.steps,
-                },
-                relaxation,
-                sensitivity,
-            };
-            write_json(&out.join("bifurcation.json"), &report)?;
-            bifurcation_plot(&out.join("bifurcation.png"), &br, &ramp.samples, &th)?;
-            Ok(())
-        }
-        TheoryCommand::Layer {
-            p_ext,
-            v,
-            force,
-            tau,
-            d,
-            params,
-            n,
-            out,
-            branch,
-        } => {
-            let mut p = TheoryParams::load_or_default(params.as_deref())?;
-            if let Some(n) = n {
-                p.layer.n = n;
-            }
-            check_layer_args(
-                p_ext,
-                d,
-                p.layer.n,
-                [("--v", v), ("--force", force), ("--tau", tau)],
-            )?;
-            let layer = Layer::new(p.model.clone(), p.layer.clone(), p_ext, d)?;
-            check_front_resolved(&layer, d)?;
-            // every refusal above leaves no output directory
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let tau_c = layer.tau_solid_threshold().ok();
-            let (drive, owned): (String, Vec<(LayerSolution, &'static str)>) = if let Some(v) = v {
-                let sol = layer.solve_velocity(v)?;
-                let note = if sol.stability == Stability::Stable {
-                    "velocity-driven: the unique fluid-branch solution with Vx(H) = V (force-stable)"
-                } else {
-                    "velocity-driven: unique solution with Vx(H) = V, on the force-unstable part of the branch (below the fold); stable under rigid velocity control"
-                };
-                (format!("velocity V = {v}"), vec![(sol, note)])
-            } else {
-                let t = match (tau, force) {
-                    (Some(t), _) => t,
-                    (None, Some(f)) => layer.tau_from_force(f),
-                    (None, None) => anyhow::bail!("one of --v, --tau, --force is required"),
-                };
-                let fs = layer.solve_force(t)?;
-                let mut v = Vec::new();
-                if let Some(f) = fs.fluid {
-                    v.push((f, "force-driven: most fluid steady state"));
-                }
-                v.push((
-                    fs.solid,
-                    "force-driven: solid state rho = 1 (exact solution)",
-                ));
-                // report stable ones; keep an unstable solid only if it is the only one
-                let any_stable = v.iter().any(|(s, _)| s.stability != Stability::Unstable);
-                if any_stable {
-                    v.retain(|(s, _)| s.stability != Stability::Unstable);
-                }
-                (format!("force tau = {t}"), v)
-            };
-            let refs: Vec<&LayerSolution> = owned.iter().map(|(s, _)| s).collect();
-            write_atomic(
-                &out.join("layer_profile.csv"),
-                profile_csv(&layer, &refs).as_bytes(),
-            )?;
-            if branch {
-                let v_ref = owned.first().map_or(1.0, |(s, _)| s.v_top.max(1e-3));
-                let vs: Vec<f64> = (0..=40)
-                    .map(|i| v_ref * 10f64.powf(-3.0 + 5.0 * i as f64 / 40.0))
-                    .collect();
-                let pts = layer.trace_branch(&vs)?;
-                let mut csv = String::from("v,tau,lambda_max,stability,front_y,rho_top\n");
-                for b in &pts {
-                    csv.push_str(&format!(
-                        "{:.10e},{:.10e},{:.6e},{:?},{},{:.10e}\n",
-                        b.v,
-                        b.tau,
-                        b.lambda_max,
-                        b.stability,
-                        opt(b.front_y),
-                        b.rho_top
-                    ));
-                }
-                write_atomic(&out.join("layer_branch.csv"), csv.as_bytes())?;
-            }
-            let report = LayerReport {
-                params: &p,
-                p_ext,
-                d,
-                n: layer.n(),
-                drive,
-                tau_solid_threshold: tau_c,
-                solutions: owned.iter().map(|(s, note)| summary(s, note)).collect(),
-            };
-            write_json(&out.join("layer.json"), &report)?;
-            layer_plots(&out, &refs)?;
-            Ok(())
-        }
+        TheoryCommand::Bifurcation(a) => bifurcation(a),
+        TheoryCommand::Layer(a) => layer(a),
     }
+}
+
+/// branches.csv: the homogeneous branches at each δ.
+fn branches_csv(br: &[homogeneous::BranchPoint]) -> String {
+    let mut csv =
+        String::from("delta,rate_solid,solid_stability,rho_minus,rate_minus,rho_plus,rate_plus\n");
+    for b in br {
+        csv.push_str(&format!(
+            "{:.10e},{:.10e},{:?},{},{},{},{}\n",
+            b.delta,
+            b.rate_solid,
+            b.solid,
+            opt(b.rho_minus),
+            opt(b.rate_minus),
+            opt(b.rho_plus),
+            opt(b.rate_plus)
+        ));
+    }
+    csv
+}
+
+/// sensitivity.csv: the ramp's jump points against noise and ramp rate.
+fn sensitivity_csv(rows: &[homogeneous::SensitivityRow]) -> String {
+    let mut csv = String::from(
+        "kind,level,rate,delta_up,delta_up_std,delta_up_predicted,delta_down,delta_down_std,delta_down_predicted,jumped,runs\n",
+    );
+    for r in rows {
+        csv.push_str(&format!(
+            "{:?},{:e},{:e},{},{:.3e},{},{},{:.3e},{:.10e},{},{}\n",
+            r.kind,
+            r.level,
+            r.rate,
+            opt(r.delta_up),
+            r.delta_up_std,
+            opt(r.delta_up_predicted),
+            opt(r.delta_down),
+            r.delta_down_std,
+            r.delta_down_predicted,
+            r.jumped.0,
+            r.jumped.1
+        ));
+    }
+    csv
+}
+
+/// `theory bifurcation`: branches, thresholds, the hysteresis ramp and its
+/// sensitivity, as CSV, JSON and a plot.
+fn bifurcation(a: BifurcationArgs) -> anyhow::Result<()> {
+    let BifurcationArgs {
+        params,
+        out,
+        points,
+        no_sensitivity,
+    } = a;
+    let p = TheoryParams::load_or_default(params.as_deref())?;
+    if points > MAX_BRANCH_POINTS {
+        anyhow::bail!(
+            "--points {points} exceeds the limit of {MAX_BRANCH_POINTS} δ points of the \
+             branch table; use fewer"
+        );
+    }
+    let m = &p.model;
+    let th = homogeneous::thresholds(m)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let (d0, d1) = (p.ramp.delta_min, p.ramp.delta_max);
+    let k = points.max(2);
+    let deltas: Vec<f64> = (0..k)
+        .map(|i| d0 + (d1 - d0) * i as f64 / (k - 1) as f64)
+        .collect();
+    let br = homogeneous::branches(m, &deltas);
+    write_atomic(&out.join("branches.csv"), branches_csv(&br).as_bytes())?;
+    let ramp = homogeneous::ramp(m, &p.ramp)?;
+    let mut csv = String::from("delta,rho,up\n");
+    for s in &ramp.samples {
+        csv.push_str(&format!("{:.10e},{:.12e},{}\n", s.delta, s.rho, s.up));
+    }
+    write_atomic(&out.join("hysteresis.csv"), csv.as_bytes())?;
+    let sensitivity = if no_sensitivity {
+        None
+    } else {
+        let rows = homogeneous::ramp_sensitivity(m, &p.ramp)?;
+        write_atomic(
+            &out.join("sensitivity.csv"),
+            sensitivity_csv(&rows).as_bytes(),
+        )?;
+        Some(rows)
+    };
+    let relaxation = [0.2, 0.25, 0.27, 0.28, 0.29, 0.3, 0.32, 0.35, 0.4]
+        .iter()
+        .map(|&d| homogeneous::relaxation_rates(m, d))
+        .collect();
+    let report = BifurcationReport {
+        params: &p,
+        op_equation: "d rho/dt = D lap rho + F(rho, delta)",
+        thresholds: th.clone(),
+        ramp: RampSummary {
+            delta_up: ramp.delta_up,
+            delta_down: ramp.delta_down,
+            mark: ramp.mark,
+            steps: ramp.steps,
+        },
+        relaxation,
+        sensitivity,
+    };
+    write_json(&out.join("bifurcation.json"), &report)?;
+    bifurcation_plot(&out.join("bifurcation.png"), &br, &ramp.samples, &th)?;
+    Ok(())
+}
+
+/// `theory layer`: the thick-layer profiles at a plate speed or force.
+fn layer(a: LayerArgs) -> anyhow::Result<()> {
+    let LayerArgs {
+        p_ext,
+        v,
+        force,
+        tau,
+        d,
+        params,
+        n,
+        out,
+        branch,
+    } = a;
+    let mut p = TheoryParams::load_or_default(params.as_deref())?;
+    if let Some(n) = n {
+        p.layer.n = n;
+    }
+    check_layer_args(
+        p_ext,
+        d,
+        p.layer.n,
+        [("--v", v), ("--force", force), ("--tau", tau)],
+    )?;
+    let layer = Layer::new(p.model.clone(), p.layer.clone(), p_ext, d)?;
+    check_front_resolved(&layer, d)?;
+    // every refusal above leaves no output directory
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let tau_c = layer.tau_solid_threshold().ok();
+    let (drive, owned): (String, Vec<(LayerSolution, &'static str)>) = if let Some(v) = v {
+        let sol = layer.solve_velocity(v)?;
+        let note = if sol.stability == Stability::Stable {
+            "velocity-driven: the unique fluid-branch solution with Vx(H) = V (force-stable)"
+        } else {
+            "velocity-driven: unique solution with Vx(H) = V, on the force-unstable part of the branch (below the fold); stable under rigid velocity control"
+        };
+        (format!("velocity V = {v}"), vec![(sol, note)])
+    } else {
+        let t = match (tau, force) {
+            (Some(t), _) => t,
+            (None, Some(f)) => layer.tau_from_force(f),
+            (None, None) => anyhow::bail!("one of --v, --tau, --force is required"),
+        };
+        let fs = layer.solve_force(t)?;
+        let mut v = Vec::new();
+        if let Some(f) = fs.fluid {
+            v.push((f, "force-driven: most fluid steady state"));
+        }
+        v.push((
+            fs.solid,
+            "force-driven: solid state rho = 1 (exact solution)",
+        ));
+        // report stable ones; keep an unstable solid only if it is the only one
+        let any_stable = v.iter().any(|(s, _)| s.stability != Stability::Unstable);
+        if any_stable {
+            v.retain(|(s, _)| s.stability != Stability::Unstable);
+        }
+        (format!("force tau = {t}"), v)
+    };
+    let refs: Vec<&LayerSolution> = owned.iter().map(|(s, _)| s).collect();
+    write_atomic(
+        &out.join("layer_profile.csv"),
+        profile_csv(&layer, &refs).as_bytes(),
+    )?;
+    if branch {
+        let v_ref = owned.first().map_or(1.0, |(s, _)| s.v_top.max(1e-3));
+        let vs: Vec<f64> = (0..=40)
+            .map(|i| v_ref * 10f64.powf(-3.0 + 5.0 * i as f64 / 40.0))
+            .collect();
+        let pts = layer.trace_branch(&vs)?;
+        let mut csv = String::from("v,tau,lambda_max,stability,front_y,rho_top\n");
+        for b in &pts {
+            csv.push_str(&format!(
+                "{:.10e},{:.10e},{:.6e},{:?},{},{:.10e}\n",
+                b.v,
+                b.tau,
+                b.lambda_max,
+                b.stability,
+                opt(b.front_y),
+                b.rho_top
+            ));
+        }
+        write_atomic(&out.join("layer_branch.csv"), csv.as_bytes())?;
+    }
+    let report = LayerReport {
+        params: &p,
+        p_ext,
+        d,
+        n: layer.n(),
+        drive,
+        tau_solid_threshold: tau_c,
+        solutions: owned.iter().map(|(s, note)| summary(s, note)).collect(),
+    };
+    write_json(&out.join("layer.json"), &report)?;
+    layer_plots(&out, &refs)?;
+    Ok(())
 }
