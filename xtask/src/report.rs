@@ -47,6 +47,7 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
         root,
         out,
         o,
+        &layer_plots,
         &mut extra_plots,
     )?);
     let _ = writeln!(s, "\n## Plots\n");

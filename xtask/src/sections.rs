@@ -23,6 +23,8 @@ use granflow::theory::model::{ModelParams, ShearThinning};
 
 use granflow::compare::validation::{Side, Validation};
 
+use crate::plots::LayerPlot;
+
 fn ens(e: &Option<EnsembleEstimate>) -> String {
     e.as_ref().map_or("–".into(), |e| {
         format!("{:.3} ± {:.3} (n = {})", e.mean, e.err, e.n)
@@ -373,6 +375,7 @@ pub fn shear_thinning(
     root: &Path,
     out: &Path,
     o: &Validation,
+    layers: &[LayerPlot],
     plots: &mut Vec<String>,
 ) -> Result<String> {
     let mut s = String::new();
@@ -409,10 +412,20 @@ pub fn shear_thinning(
             continue;
         };
         let case = LayerCase::of(&scene);
-        for (engine, recs) in [("native", native), ("LAMMPS", reference)] {
+        let plot = layers.iter().find(|l| l.name == sc.name);
+        for (engine, recs, letter_fit) in [
+            ("native", native, plot.map(|p| p.native_fit)),
+            ("LAMMPS", reference, plot.map(|p| p.reference_fit)),
+        ] {
             let Some(r) = recs.first() else { continue };
-            for (label, m) in &models {
-                match layer_run::fit_d_unit(m, r, case) {
+            for (k, (label, m)) in models.iter().enumerate() {
+                // the Letter's law (first) was fitted to this record for the
+                // layer section already (LayerPlot::new)
+                let fit = match (k, letter_fit) {
+                    (0, Some(f)) => f,
+                    _ => layer_run::fit_d_unit(m, r, case),
+                };
+                match fit {
                     Some(UnitDFit { d, err: e, .. }) => {
                         let (rr, rv) =
                             layer_run::rms(m, r, case, d).unwrap_or((f64::NAN, f64::NAN));
