@@ -179,12 +179,17 @@ impl System {
 
     /// Advance one step.
     pub fn step(&mut self) {
+        // the team's governor compares step times on the team and alone
+        let timed = self.parallel_worth_it().then(std::time::Instant::now);
         self.step += 1;
         self.initial_integrate();
         if self.needs_rebuild() {
             self.rebuild_neighbors();
         }
         self.compute_forces_kick(true, true);
+        if let Some(t0) = timed {
+            team::step_done(threads(), t0.elapsed());
+        }
     }
 
     /// Whether the steps run on the engine's team of threads (the dump
@@ -193,10 +198,17 @@ impl System {
         self.parallel()
     }
 
-    /// Whether this step runs the parallel paths (more than one thread and
-    /// enough pairs to pay for the fork-joins). Both paths give the same
-    /// bits.
+    /// Whether this step runs the parallel paths: they pay
+    /// ([`System::parallel_worth_it`]) and the team's governor has not
+    /// found the serial step faster on this host (team.rs; it changes its
+    /// mind only between steps). Both paths give the same bits, so a run
+    /// may switch between them at any step.
     fn parallel(&self) -> bool {
+        self.parallel_worth_it() && !team::runs_inline(threads())
+    }
+
+    /// More than one thread and enough pairs to pay for the fork-joins.
+    fn parallel_worth_it(&self) -> bool {
         self.contacts.pairs().len() >= PARALLEL_PAIRS && threads() > 1
     }
 
@@ -447,5 +459,48 @@ fn max_nan(a: f64, b: f64) -> f64 {
         }
     } else {
         a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The positions and velocities of `scene` after `steps` steps on a
+    /// pool of `threads`, the team's governor switching between the team
+    /// and the serial paths after every step if `flip`.
+    fn bits_after(threads: usize, steps: usize, flip: bool) -> Vec<u64> {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/thick-layer.toml");
+        let scene = crate::scene::Scene::load(&path).expect("scene");
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .expect("pool");
+        pool.install(|| {
+            team::FLIP_EVERY_STEP.set(flip);
+            let mut sys = System::new(&scene).expect("system");
+            sys.setup(0.0);
+            assert!(threads == 1 || sys.parallel_worth_it());
+            for _ in 0..steps {
+                sys.step();
+            }
+            team::FLIP_EVERY_STEP.set(false);
+            let g = &sys.grains;
+            g.x.iter()
+                .chain(&g.v)
+                .flat_map(|p| p.iter().map(|c| c.to_bits()).collect::<Vec<_>>())
+                .chain(g.omega.iter().map(|w| w.to_bits()))
+                .collect()
+        })
+    }
+
+    #[test]
+    fn switching_between_the_team_and_the_serial_paths_keeps_every_bit() {
+        let serial = bits_after(1, 300, false);
+        assert!(serial == bits_after(2, 300, true), "flipping changed bits");
+        assert!(
+            serial == bits_after(2, 300, false),
+            "2 threads changed bits"
+        );
     }
 }

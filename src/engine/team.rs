@@ -22,8 +22,15 @@
 //!   the caller run the next regions alone, [`SOLO_FIRST`] of them, doubling
 //!   up to [`SOLO_MAX`] while the helpers stay late and halving when they
 //!   are on time; before the region that tries them again the caller wakes
-//!   the parked helpers, so that they spin when it starts;
-//! - waits spin for at most [`SPIN`], then park.
+//!   the parked helpers, so that they spin (for [`WARM_SPIN`]) when it
+//!   starts;
+//! - waits spin for at most [`SPIN`], then park;
+//! - a [`Governor`] fed the engine's step times ([`step_done`]) decides
+//!   window by window whether the regions run on the team at all: while
+//!   helpers are late it measures a window of steps on the caller alone
+//!   against one on the team and keeps the faster for a while (a host with
+//!   one core taken runs one thread faster than a team of two that keeps
+//!   waiting).
 //!
 //! The team only schedules: [`Team::map`] runs item t of a list on thread
 //! t mod size, or on the caller, and returns the results in item order, so
@@ -46,6 +53,13 @@ use std::time::{Duration, Instant};
 /// processes from 1.96 to 0.76 s (docs/performance.md).
 const SPIN: Duration = Duration::from_micros(50);
 
+/// How long a helper woken by a warm-up spins for the region that tries
+/// the team again: longer than the caller's solo regions before it (a
+/// region of the 20k layer alone takes ≈ 120 µs, more than [`SPIN`], which
+/// parked the warmed helper again, so that every try was late and the solo
+/// runs grew to their maximum on an idle host).
+const WARM_SPIN: Duration = Duration::from_millis(2);
+
 /// A region counts as late also when the caller waited for a helper's part
 /// longer than its own part took, plus this: a helper descheduled in the
 /// middle of its part (parts are cut for equal work).
@@ -58,6 +72,24 @@ const SOLO_FIRST: u32 = 4;
 /// (≈ 700 steps, 30–100 ms of the bench layers at one thread): a host
 /// that becomes quiet gets its second thread back within that time.
 const SOLO_MAX: u32 = 2048;
+
+/// A governor's window lasts at least this many steps and this much step
+/// time: long enough that a neighbour build and the host's time slices
+/// (a few ms) average out, short enough that probing the slower mode costs
+/// little.
+const WINDOW_STEPS: u32 = 16;
+const WINDOW_TIME: Duration = Duration::from_millis(10);
+
+/// Steps not measured after the governor changed mode (helpers wake up, the
+/// caches refill) and, four times as many, at the start of a team's life
+/// (the first steps of a run are slow in any mode).
+const SETTLE_STEPS: u32 = 4;
+
+/// Windows the governor keeps a mode after a comparison: the first time,
+/// and at most, growing fourfold while the same mode keeps winning. A probe of the
+/// slower mode then costs at most one window in [`EXPLOIT_MAX`].
+const EXPLOIT_FIRST: u32 = 8;
+const EXPLOIT_MAX: u32 = 256;
 
 /// Lock `m`. A thread that panicked while holding it left the data as it
 /// was (each use writes whole values), so the lock is taken as it stands.
@@ -100,14 +132,15 @@ struct Shared {
 }
 
 impl Shared {
-    /// Wait until `done()`: spin, then park (woken by [`Shared::notify`]).
-    fn wait_until(&self, done: impl Fn() -> bool) {
+    /// Wait until `done()`: spin for `spin`, then park (woken by
+    /// [`Shared::notify`]).
+    fn wait_until(&self, spin: Duration, done: impl Fn() -> bool) {
         let start = Instant::now();
         let mut spins = 0u32;
         while !done() {
             std::hint::spin_loop();
             spins = spins.wrapping_add(1);
-            if spins.is_multiple_of(1024) && start.elapsed() > SPIN {
+            if spins.is_multiple_of(1024) && start.elapsed() > spin {
                 // count ourselves before the last check, so that a notifier
                 // that changed the state either sees us or we see the change
                 self.sleepers.fetch_add(1, Ordering::SeqCst);
@@ -132,6 +165,116 @@ impl Shared {
     }
 }
 
+/// Where a region runs: on the team, or on the caller alone.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Mode {
+    Team,
+    Inline,
+}
+
+impl Mode {
+    fn other(self) -> Mode {
+        match self {
+            Mode::Team => Mode::Inline,
+            Mode::Inline => Mode::Team,
+        }
+    }
+}
+
+/// What the governor is doing in the current window.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Phase {
+    /// On the team, with no comparison pending: a window with a late
+    /// region starts one.
+    Steady,
+    /// Measuring `mode`, to compare with the other mode's `then` (seconds
+    /// per step of the window before).
+    Probe { then: f64 },
+    /// Keeping the mode that won for `left` more windows.
+    Keep { left: u32 },
+}
+
+/// Chooses, window by window of measured steps, whether the regions run on
+/// the team or on the caller alone: the choice of the faster of the two as
+/// measured back to back, kept [`EXPLOIT_FIRST`]..[`EXPLOIT_MAX`] windows,
+/// and made only while the team's helpers are late (an idle host never
+/// pays for a probe). A pure state machine: [`Governor::window`] takes the
+/// window's seconds per step and whether a region of it was late.
+#[derive(Clone, Copy, Debug)]
+struct Governor {
+    mode: Mode,
+    phase: Phase,
+    /// Windows the last winner was kept, and which mode it was.
+    keep: u32,
+    last_winner: Mode,
+}
+
+impl Governor {
+    fn new() -> Governor {
+        Governor {
+            mode: Mode::Team,
+            phase: Phase::Steady,
+            keep: EXPLOIT_FIRST,
+            last_winner: Mode::Team,
+        }
+    }
+
+    /// The window just measured took `per_step` seconds per step in
+    /// `self.mode`, with a late region or not; sets the next window's mode.
+    fn window(&mut self, per_step: f64, late: bool) {
+        self.phase = match self.phase {
+            Phase::Steady if late => {
+                self.mode = Mode::Inline;
+                Phase::Probe { then: per_step }
+            }
+            Phase::Steady => Phase::Steady,
+            Phase::Probe { then } => {
+                // `then` was measured in the other mode
+                let winner = if per_step <= then {
+                    self.mode
+                } else {
+                    self.mode.other()
+                };
+                self.keep = if winner == self.last_winner {
+                    (self.keep * 4).min(EXPLOIT_MAX)
+                } else {
+                    EXPLOIT_FIRST
+                };
+                self.last_winner = winner;
+                self.mode = winner;
+                Phase::Keep { left: self.keep }
+            }
+            Phase::Keep { left } if left > 1 => Phase::Keep { left: left - 1 },
+            Phase::Keep { .. } => match self.mode {
+                Mode::Team => Phase::Steady,
+                Mode::Inline => {
+                    self.mode = Mode::Team;
+                    Phase::Probe { then: per_step }
+                }
+            },
+        };
+    }
+}
+
+/// The governor's current window: steps, their time, and whether a region
+/// in it was late, after `skip` more steps not measured.
+#[derive(Clone, Copy, Debug, Default)]
+struct Window {
+    skip: u32,
+    steps: u32,
+    time: Duration,
+    late: bool,
+}
+
+impl Window {
+    fn after(skip: u32) -> Window {
+        Window {
+            skip,
+            ..Window::default()
+        }
+    }
+}
+
 /// A team of `size` threads: the caller of [`Team::map`] and `size − 1`
 /// helpers.
 pub struct Team {
@@ -142,6 +285,8 @@ pub struct Team {
     solo: Cell<u32>,
     /// The length of the next solo run if the helpers are late again.
     backoff: Cell<u32>,
+    governor: Cell<Governor>,
+    window: Cell<Window>,
 }
 
 impl std::fmt::Debug for Team {
@@ -185,6 +330,8 @@ impl Team {
             helpers,
             solo: Cell::new(0),
             backoff: Cell::new(SOLO_FIRST),
+            governor: Cell::new(Governor::new()),
+            window: Cell::new(Window::after(4 * SETTLE_STEPS)),
         }
     }
 
@@ -192,7 +339,7 @@ impl Team {
     /// caller) unless the caller gets to it first; the results in item
     /// order. A panic in any is re-raised here once all have finished.
     pub fn map<T: Send, R: Send>(&self, items: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
-        if self.size == 1 || items.len() <= 1 || self.alone() {
+        if self.size == 1 || items.len() <= 1 || self.inline() || self.alone() {
             return items.into_iter().map(f).collect();
         }
         let (n, size) = (items.len(), self.size);
@@ -222,6 +369,50 @@ impl Team {
             .collect()
     }
 
+    /// Whether the governor runs the regions on the caller alone.
+    fn inline(&self) -> bool {
+        self.governor.get().mode == Mode::Inline
+    }
+
+    /// One engine step took `dt`: at the end of a window the governor picks
+    /// the next window's mode (waking the parked helpers if it is the team).
+    fn step_done(&self, dt: Duration) {
+        #[cfg(test)]
+        if FLIP_EVERY_STEP.get() {
+            let mut g = self.governor.get();
+            g.mode = g.mode.other();
+            self.governor.set(g);
+            return;
+        }
+        let mut w = self.window.get();
+        if w.skip > 0 {
+            self.window.set(Window::after(w.skip - 1));
+            return;
+        }
+        w.steps += 1;
+        w.time += dt;
+        if w.steps < WINDOW_STEPS || w.time < WINDOW_TIME {
+            self.window.set(w);
+            return;
+        }
+        let mut g = self.governor.get();
+        let was = g.mode;
+        g.window(w.time.as_secs_f64() / f64::from(w.steps), w.late);
+        self.governor.set(g);
+        if was == g.mode {
+            self.window.set(Window::default());
+            return;
+        }
+        self.window.set(Window::after(SETTLE_STEPS));
+        if g.mode == Mode::Team {
+            // a fresh start: the solo rule's backoff was about another host
+            self.solo.set(0);
+            self.backoff.set(SOLO_FIRST);
+            self.shared.warm.fetch_add(1, Ordering::AcqRel);
+            self.shared.notify();
+        }
+    }
+
     /// Whether the caller runs this region alone (counting it); before the
     /// last solo region the parked helpers are woken to spin.
     fn alone(&self) -> bool {
@@ -241,6 +432,9 @@ impl Team {
     fn after_region(&self, late: bool) {
         let b = self.backoff.get();
         if late {
+            let mut w = self.window.get();
+            w.late = true;
+            self.window.set(w);
             self.solo.set(b);
             self.backoff.set((b * 2).min(SOLO_MAX));
         } else {
@@ -271,7 +465,7 @@ impl Team {
         let stolen = catch_unwind(AssertUnwindSafe(steal));
         *lock(&sh.job) = None;
         let own = start.elapsed();
-        sh.wait_until(|| sh.active.load(Ordering::Acquire) == 0);
+        sh.wait_until(SPIN, || sh.active.load(Ordering::Acquire) == 0);
         let waited = start.elapsed() - own;
         let slow = waited > own + SLOW_SLACK;
         let theirs = lock(&sh.panicked).take();
@@ -285,8 +479,11 @@ impl Team {
 
 fn helper(t: usize, sh: &Shared) {
     let (mut seen, mut warm) = (0, 0);
+    // woken to spin for the region that tries the team again
+    let mut warmed = false;
     loop {
-        sh.wait_until(|| {
+        let spin = if warmed { WARM_SPIN } else { SPIN };
+        sh.wait_until(spin, || {
             sh.epoch.load(Ordering::Acquire) != seen
                 || sh.warm.load(Ordering::Acquire) != warm
                 || sh.stop.load(Ordering::Acquire)
@@ -294,8 +491,10 @@ fn helper(t: usize, sh: &Shared) {
         if sh.stop.load(Ordering::Acquire) {
             return;
         }
-        warm = sh.warm.load(Ordering::Acquire);
-        seen = sh.epoch.load(Ordering::Acquire);
+        let now = sh.warm.load(Ordering::Acquire);
+        let epoch = sh.epoch.load(Ordering::Acquire);
+        warmed = now != warm && epoch == seen;
+        (warm, seen) = (now, epoch);
         #[cfg(test)]
         while sh.hold.load(Ordering::Acquire) {
             std::thread::yield_now();
@@ -347,6 +546,24 @@ pub fn with<R>(size: usize, f: impl FnOnce(&Team) -> R) -> R {
         let (_, team) = slot.get_or_insert_with(|| (size, Team::new(size)));
         f(team)
     })
+}
+
+/// One engine step on this thread's team of `size` threads took `dt` (the
+/// governor's measure; see [`Governor`]).
+pub fn step_done(size: usize, dt: Duration) {
+    with(size, |team| team.step_done(dt));
+}
+
+/// Whether the governor of this thread's team of `size` threads runs the
+/// steps on the caller alone (the engine then takes its serial paths).
+pub fn runs_inline(size: usize) -> bool {
+    size > 1 && with(size, |team| team.inline())
+}
+
+#[cfg(test)]
+thread_local! {
+    /// Tests make the governor switch mode after every step.
+    pub(crate) static FLIP_EVERY_STEP: Cell<bool> = const { Cell::new(false) };
 }
 
 #[cfg(test)]
@@ -490,6 +707,79 @@ mod tests {
             }
             assert!(tries < 5, "the helper never came back: {got:?}");
         }
+    }
+
+    /// Feed `g` windows of `team` / `inline` seconds per step (late when
+    /// on the team if `late`); the modes it chose for the windows.
+    fn drive(g: &mut Governor, n: usize, team: f64, inline: f64, late: bool) -> Vec<Mode> {
+        (0..n)
+            .map(|_| {
+                let m = g.mode;
+                let t = if m == Mode::Team { team } else { inline };
+                g.window(t, late && m == Mode::Team);
+                m
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_governor_never_probes_while_the_helpers_are_on_time() {
+        let mut g = Governor::new();
+        // even if one thread would be faster: with no late region the team
+        // is not doubted (an idle host pays nothing)
+        assert!(drive(&mut g, 1000, 2.0, 1.0, false)
+            .iter()
+            .all(|&m| m == Mode::Team));
+        assert_eq!(g.phase, Phase::Steady);
+    }
+
+    #[test]
+    fn late_helpers_and_a_faster_caller_alone_make_the_governor_run_inline() {
+        let mut g = Governor::new();
+        let modes = drive(&mut g, 2000, 1.3, 1.0, true);
+        // one late team window, then the probe alone wins
+        assert_eq!(&modes[..3], &[Mode::Team, Mode::Inline, Mode::Inline]);
+        let team = modes.iter().filter(|&&m| m == Mode::Team).count();
+        // re-probes of the team grow rarer: keeps grow up to EXPLOIT_MAX
+        assert!(
+            team < 2000 / EXPLOIT_MAX as usize + 8,
+            "{team} team windows"
+        );
+        assert_eq!(g.keep, EXPLOIT_MAX);
+        // the host gets quiet: the next probe of the team wins and stays
+        let modes = drive(&mut g, 2 * EXPLOIT_MAX as usize, 0.6, 1.0, false);
+        assert_eq!(*modes.last().unwrap(), Mode::Team);
+        assert_eq!(g.phase, Phase::Steady);
+    }
+
+    #[test]
+    fn late_helpers_on_a_team_that_is_still_faster_keep_the_team() {
+        let mut g = Governor::new();
+        let modes = drive(&mut g, 1000, 0.9, 1.0, true);
+        let alone = modes.iter().filter(|&&m| m == Mode::Inline).count();
+        // one probe window alone per keep, the keeps growing
+        assert!(
+            alone <= 1000 / EXPLOIT_MAX as usize + 6,
+            "{alone} windows alone"
+        );
+        assert_eq!(g.mode, Mode::Team);
+    }
+
+    #[test]
+    fn a_governor_that_chose_inline_runs_every_item_on_the_caller() {
+        let team = Team::new(2);
+        let caller = std::thread::current().name().map(str::to_owned);
+        let mut g = Governor::new();
+        g.window(1.0, true);
+        assert_eq!(g.mode, Mode::Inline);
+        team.governor.set(g);
+        assert_eq!(names(&team, Duration::from_millis(20)), vec![caller; 2]);
+        // windows of steps end, the keep runs out and the team is probed
+        team.window.set(Window::default());
+        for _ in 0..(EXPLOIT_FIRST + 2) * (WINDOW_STEPS + SETTLE_STEPS) {
+            team.step_done(WINDOW_TIME / WINDOW_STEPS);
+        }
+        assert_eq!(team.governor.get().mode, Mode::Team);
     }
 
     #[test]
