@@ -427,6 +427,194 @@ pub fn profile_interval<M: Model>(
     (side(lo), side(hi))
 }
 
+/// The profile likelihood of one parameter scanned over a grid of its
+/// bounds (the χ² surface may have several minima, which the bisection of
+/// [`profile_interval`] would not see).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ProfileScan {
+    /// (value, profile χ²) at each grid value (the best fit's among them);
+    /// the χ² is infinite where no
+    /// fit of the other parameters converged inside their bounds.
+    pub grid: Vec<(f64, f64)>,
+    /// The χ² level of the interval: the smallest χ² (of the fit or the
+    /// grid) plus s², s the fit's error scale.
+    pub level: f64,
+    /// The hull of the values under `level`: its ends found by bisection
+    /// between the outermost grid values under the level and the next ones
+    /// (a bound where the level is not crossed inside the bounds).
+    pub interval: (f64, f64),
+    /// Separate runs of grid values under `level`: more than one means
+    /// minima that the data do not tell apart.
+    pub runs: usize,
+    /// All parameters at the grid value of smallest χ² when that is below
+    /// the fit's (the fit missed a better minimum; a refit can start here).
+    pub lower: Option<Vec<f64>>,
+}
+
+/// [`ProfileScan`] of parameter `k` of `fit` over `n` values spanning
+/// `bounds[k]` (logarithmically when it spans more than two decades) and
+/// the best value, the
+/// other parameters re-minimised inside their `bounds` at each value: from
+/// the neighbouring grid value's solution outwards from the best fit, and
+/// with a parameter that leaves its bounds held on the bound it crossed.
+pub fn profile_scan<M: Model>(
+    model: &M,
+    points: &[Point],
+    fit: &Fitted,
+    k: usize,
+    bounds: &[(f64, f64)],
+    n: usize,
+) -> ProfileScan {
+    let (lo, hi) = bounds[k];
+    let log = lo > 0.0 && hi / lo > 100.0;
+    let mut values: Vec<f64> = (0..n)
+        .map(|i| {
+            let t = i as f64 / (n - 1).max(1) as f64;
+            if log {
+                lo * (hi / lo).powf(t)
+            } else {
+                lo + t * (hi - lo)
+            }
+        })
+        .collect();
+    let best: Vec<f64> = fit.params.iter().map(|e| e.mean).collect();
+    let rest = |p: &[f64]| -> Vec<f64> {
+        p.iter()
+            .enumerate()
+            .filter(|&(i, _)| i != k)
+            .map(|(_, x)| *x)
+            .collect()
+    };
+    // the best value is a grid value: a minimum narrower than the grid's
+    // step still has its run
+    let start = values.partition_point(|&v| v < best[k]);
+    values.insert(start, best[k]);
+    let n = values.len();
+    let mut chi = vec![f64::INFINITY; n];
+    let mut sol: Vec<Option<Vec<f64>>> = vec![None; n];
+    chi[start] = fit.chi2;
+    sol[start] = Some(rest(&best));
+    let at = |v: f64, p0: &[f64]| {
+        [p0.to_vec(), rest(&best)]
+            .iter()
+            .filter_map(|p0| bounded_held(model, points, k, v, bounds, p0))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    };
+    for dir in [-1i64, 1] {
+        let mut prev = rest(&best);
+        let mut i = start as i64 + dir;
+        while (0..n as i64).contains(&i) {
+            if let Some((c, p)) = at(values[i as usize], &prev) {
+                chi[i as usize] = c;
+                prev = p.clone();
+                sol[i as usize] = Some(p);
+            }
+            i += dir;
+        }
+    }
+    let floor = chi.iter().copied().fold(fit.chi2, f64::min);
+    let level = floor + fit.scale().powi(2);
+    let lower = (floor < fit.chi2 - 1e-9 * fit.chi2.max(1.0))
+        .then(|| chi.iter().position(|&c| c == floor))
+        .flatten()
+        .and_then(|i| {
+            let mut p = sol[i].clone()?;
+            p.insert(k, values[i]);
+            Some(p)
+        });
+    let under: Vec<usize> = (0..n).filter(|&i| chi[i] <= level).collect();
+    let runs =
+        under.windows(2).filter(|w| w[1] != w[0] + 1).count() + usize::from(!under.is_empty());
+    // each end of the hull refined by bisection towards the grid value
+    // beyond it (from the solution at the end)
+    let edge = |inner: usize, outer: Option<usize>| -> f64 {
+        let (Some(o), Some(p0)) = (outer, sol[inner].as_ref()) else {
+            return values[inner];
+        };
+        let (mut a, mut b) = (values[inner], values[o]);
+        for _ in 0..24 {
+            let m = 0.5 * (a + b);
+            let c = bounded_held(model, points, k, m, bounds, p0);
+            if c.is_some_and(|(c, _)| c <= level) {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        0.5 * (a + b)
+    };
+    let interval = match (under.first(), under.last()) {
+        (Some(&f), Some(&l)) => (
+            edge(f, f.checked_sub(1)),
+            edge(l, (l + 1 < n).then_some(l + 1)),
+        ),
+        _ => (best[k], best[k]),
+    };
+    ProfileScan {
+        grid: values.into_iter().zip(chi).collect(),
+        level,
+        interval,
+        runs,
+        lower,
+    }
+}
+
+/// χ² and the other parameters (in order, `k` left out) of the best fit
+/// with parameter `k` held at `v`, from `p0`, inside `bounds`: a parameter
+/// that the free fit takes out of its bounds is held on the bound it
+/// crossed and the rest refitted; `None` if that fails too.
+fn bounded_held<M: Model>(
+    model: &M,
+    points: &[Point],
+    k: usize,
+    v: f64,
+    bounds: &[(f64, f64)],
+    p0: &[f64],
+) -> Option<(f64, Vec<f64>)> {
+    let held = Held { model, k, value: v };
+    let others: Vec<usize> = (0..bounds.len()).filter(|&i| i != k).collect();
+    let inside = |p: &[f64]| {
+        p.iter()
+            .zip(&others)
+            .all(|(x, &i)| *x >= bounds[i].0 && *x <= bounds[i].1)
+    };
+    let f = least_squares(&held, points, p0).ok()?;
+    let p: Vec<f64> = f.params.iter().map(|e| e.mean).collect();
+    if inside(&p) {
+        return Some((f.chi2, p));
+    }
+    let mut best: Option<(f64, Vec<f64>)> = None;
+    for (j, (&x, &i)) in p.iter().zip(&others).enumerate() {
+        let edge = if x < bounds[i].0 {
+            bounds[i].0
+        } else if x > bounds[i].1 {
+            bounds[i].1
+        } else {
+            continue;
+        };
+        let twice = Held {
+            model: &held,
+            k: j,
+            value: edge,
+        };
+        let q0: Vec<f64> = p0
+            .iter()
+            .enumerate()
+            .filter(|&(m, _)| m != j)
+            .map(|(_, x)| *x)
+            .collect();
+        let Some(g) = least_squares(&twice, points, &q0).ok() else {
+            continue;
+        };
+        let mut q: Vec<f64> = g.params.iter().map(|e| e.mean).collect();
+        q.insert(j, edge);
+        if inside(&q) && best.as_ref().is_none_or(|b| g.chi2 < b.0) {
+            best = Some((g.chi2, q));
+        }
+    }
+    best
+}
+
 /// A model with parameter `k` held at `value` (the profile likelihood, and
 /// fits with a parameter on its bound); its parameters are the others.
 pub struct Held<'a, M: Model> {
@@ -726,6 +914,42 @@ mod tests {
         );
         let line = FnModel::new(&["mu"], |x: f64, p: &[f64]| p[0] * x);
         assert!(least_squares_1d(&line, &pts, 1.0, 20.0, true).is_err());
+    }
+
+    #[test]
+    fn profile_scan_sees_two_minima_and_a_single_one() {
+        // y = p0² x + p1: p0 = ±1 fit equally well
+        let m = FnModel::new(&["p0", "p1"], |x: f64, p: &[f64]| p[0] * p[0] * x + p[1]);
+        let pts: Vec<Point> = (0..12)
+            .map(|i| {
+                let x = i as f64;
+                let noise = [0.03, -0.02, 0.01, -0.04, 0.02, 0.0][i % 6];
+                Point {
+                    x: Estimate { mean: x, err: 0.0 },
+                    y: Estimate {
+                        mean: x + 0.5 + noise,
+                        err: 0.05,
+                    },
+                }
+            })
+            .collect();
+        let f = least_squares(&m, &pts, &[0.8, 0.0]).expect("fit");
+        let bounds = [(-2.0, 2.0), (-10.0, 10.0)];
+        let s = profile_scan(&m, &pts, &f, 0, &bounds, 41);
+        assert_eq!(s.runs, 2, "{s:?}");
+        assert!(s.interval.0 < -0.9 && s.interval.1 > 0.9, "{s:?}");
+        // p1 has one minimum; its interval matches the bisection's
+        let s = profile_scan(&m, &pts, &f, 1, &bounds, 41);
+        assert_eq!(s.runs, 1, "{s:?}");
+        let ((lo, _), (hi, _)) = profile_interval(&m, &pts, &f, 1, -10.0, 10.0);
+        assert!(
+            (s.interval.0 - lo).abs() < 1e-6 && (s.interval.1 - hi).abs() < 1e-6,
+            "{s:?} {lo} {hi}"
+        );
+        // a bound the profile does not cross is the interval's end
+        let tight = [(-2.0, 2.0), (0.5, 10.0)];
+        let s = profile_scan(&m, &pts, &f, 1, &tight, 41);
+        assert_eq!(s.interval.0, 0.5, "{s:?}");
     }
 
     #[test]

@@ -15,6 +15,7 @@ use crate::measure::stats::Estimate;
 use crate::theory::fit::{fit_d, Drive, FitOptions, ProfileData};
 use crate::theory::layer::Layer;
 use crate::theory::model::{ModelParams, MuPressure};
+use rayon::prelude::*;
 
 /// Bins whose centre lies within this distance (grain diameters) of the
 /// top plate's centre line are "top bins": there the plate slips (case (a)
@@ -426,16 +427,21 @@ pub fn predict_all(
             .copied()
             .filter(|b| b[0] < height - TOP_EXCLUDE)
             .collect();
+        // the six D fits are independent: on the cores in parallel (each
+        // result is the same as in sequence)
+        let jobs: Vec<(bool, &Vec<[f64; 5]>, &str)> = [(false, &below), (true, &all)]
+            .into_iter()
+            .flat_map(|(t, b)| ["rho", "vx", "joint"].map(|s| (t, b, s)))
+            .collect();
+        let mut done = jobs
+            .par_iter()
+            .map(|&(_, bins, series)| d_fit(&model.params, runs[0], height, nu, bins, series))
+            .collect::<Vec<_>>()
+            .into_iter();
         for (top_bins, bins) in [(false, &below), (true, &all)] {
-            let mut fits = Vec::new();
-            let mut theory = Vec::new();
-            for series in ["rho", "vx", "joint"] {
-                let (f, prof) = d_fit(&model.params, runs[0], height, nu, bins, series);
-                if series == "joint" {
-                    theory = prof;
-                }
-                fits.push(f);
-            }
+            let fits: Vec<_> = done.by_ref().take(3).collect();
+            let theory = fits[2].1.clone();
+            let fits = fits.into_iter().map(|(f, _)| f).collect();
             out.push(Prediction {
                 case: case.into(),
                 engine: engine.into(),

@@ -167,101 +167,170 @@ struct Reader {
     name: &'static str,
     form: &'static str,
     fit: fn(&Relations) -> &FitResult,
-    k: usize,
+    pick: Pick,
 }
 
-const READERS: [Reader; 15] = [
+/// What a [`Reader`] takes from its fit.
+#[derive(Clone, Copy)]
+enum Pick {
+    /// Parameter k.
+    Param(usize),
+    /// A function of the parameters (error propagated through the
+    /// covariance).
+    Of(fn(&[f64]) -> f64),
+}
+
+/// F's far tail: ρ−(δ) → (ρ*/2) e^{−A(δ² − δ*²)} far above δ*, so
+/// ln ρ− → L − Aδ² with L = ln(ρ*/2) + Aδ*²: the combination of ρ* and δ*
+/// that the stops far above δ* fix when ρ* and δ* trade off
+/// (docs/calibration.md §3.3).
+fn tail_intercept(p: &[f64]) -> f64 {
+    (0.5 * p[0]).ln() + p[1] * p[2] * p[2]
+}
+
+const READERS: [Reader; 16] = [
     Reader {
         name: "a",
         form: "q = (1 − ρ)^a",
         fit: |r| &r.q_power,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "q_c",
         form: "q = (1 − ρ^c)^b",
         fit: |r| &r.q_two,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "q_b",
         form: "q = (1 − ρ^c)^b",
         fit: |r| &r.q_two,
-        k: 1,
+        pick: Pick::Param(1),
     },
     Reader {
         name: "b",
         form: "q_x = (1 − ρ)^b",
         fit: |r| &r.qx_power,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "qx_c",
         form: "q_x = (1 − ρ^c)^b",
         fit: |r| &r.qx_two,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "qx_b",
         form: "q_x = (1 − ρ^c)^b",
         fit: |r| &r.qx_two,
-        k: 1,
+        pick: Pick::Param(1),
     },
     Reader {
         name: "c",
         form: "q_y = (1 − ρ^c)^b'",
         fit: |r| &r.qy_two,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "b_prime",
         form: "q_y = (1 − ρ^c)^b'",
         fit: |r| &r.qy_two,
-        k: 1,
+        pick: Pick::Param(1),
     },
     Reader {
         name: "mu_f",
         form: "−σ^f_yx = μ_f γ̇ (lower half of the stops in γ̇)",
         fit: |r| &r.mu_f,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "mu_0",
         form: "Cross: −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇c)",
         fit: |r| &r.cross,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "mu_inf",
         form: "Cross: −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇c)",
         fit: |r| &r.cross,
-        k: 1,
+        pick: Pick::Param(1),
     },
     Reader {
         name: "gdot_c",
         form: "Cross: −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇c)",
         fit: |r| &r.cross,
-        k: 2,
+        pick: Pick::Param(2),
     },
     Reader {
         name: "rho_star",
         form: "F fluid branch ρ−(δ), δ* in the jam bracket",
         fit: |r| &r.branch,
-        k: 0,
+        pick: Pick::Param(0),
     },
     Reader {
         name: "A",
         form: "F fluid branch ρ−(δ), δ* in the jam bracket",
         fit: |r| &r.branch,
-        k: 1,
+        pick: Pick::Param(1),
     },
     Reader {
         name: "delta_star",
         form: "F fluid branch ρ−(δ), δ* in the jam bracket",
         fit: |r| &r.branch,
-        k: 2,
+        pick: Pick::Param(2),
+    },
+    Reader {
+        name: "F_tail",
+        form: "F fluid branch far above δ*: ln ρ− → L − Aδ², L = ln(ρ*/2) + Aδ*²",
+        fit: |r| &r.branch,
+        pick: Pick::Of(tail_intercept),
     },
 ];
+
+impl Pick {
+    /// The picked value of `f`, with its error (the parameter's; for a
+    /// function, the covariance propagated by central differences and
+    /// scaled like the parameters', NaN without a covariance).
+    fn of(self, f: &Fitted) -> Estimate {
+        match self {
+            Pick::Param(k) => f.params[k],
+            Pick::Of(g) => {
+                let p: Vec<f64> = f.params.iter().map(|e| e.mean).collect();
+                Estimate {
+                    mean: g(&p),
+                    err: propagated(g, &p, &f.covariance) * f.scale(),
+                }
+            }
+        }
+    }
+
+    /// The picked value's mean.
+    fn mean(self, f: &Fitted) -> f64 {
+        self.of(f).mean
+    }
+}
+
+/// sqrt(∇gᵀ C ∇g) at `p`, the gradient by central differences; NaN
+/// without a covariance.
+fn propagated(g: fn(&[f64]) -> f64, p: &[f64], cov: &[Vec<f64>]) -> f64 {
+    if cov.len() != p.len() {
+        return f64::NAN;
+    }
+    let grad: Vec<f64> = (0..p.len())
+        .map(|i| {
+            let h = 1e-6 * p[i].abs().max(1e-3);
+            let (mut a, mut b) = (p.to_vec(), p.to_vec());
+            a[i] += h;
+            b[i] -= h;
+            (g(&a) - g(&b)) / (2.0 * h)
+        })
+        .collect();
+    let var: f64 = (0..p.len())
+        .flat_map(|i| (0..p.len()).map(move |j| (i, j)))
+        .map(|(i, j)| grad[i] * cov[i][j] * grad[j])
+        .sum();
+    var.max(0.0).sqrt()
+}
 
 /// Jackknife error over seeds of parameter values θ_{−s}.
 fn jackknife(values: &[f64]) -> Option<f64> {
@@ -304,32 +373,38 @@ fn constant_of(rd: &Reader, g: &Group, leave_one_out: &[Relations], seeds: &[u64
             }
         }
     };
-    let p = f.params[rd.k];
+    let p = rd.pick.of(f);
     let mut err = p.err;
     let mut method = if f.chi2_red() > 1.0 {
         "covariance × sqrt(χ²/ν)".to_string()
     } else {
         "covariance".to_string()
     };
-    let interval = if rd.name == "rho_star" || rd.name == "A" || rd.name == "delta_star" {
-        g.relations.branch_intervals.get(rd.k).copied().flatten()
-    } else {
-        None
+    let profile = match rd.pick {
+        Pick::Param(k) => g
+            .relations
+            .branch_profiles
+            .get(k)
+            .filter(|_| std::ptr::eq((rd.fit)(&g.relations), &g.relations.branch)),
+        _ => None,
     };
-    if let Some((lo, hi)) = interval {
-        let half = 0.5 * (hi - lo);
+    let interval = profile.map(|p| p.interval);
+    if let Some(prof) = profile {
+        let half = 0.5 * (prof.interval.1 - prof.interval.0);
         if err.is_nan() || err < half {
             err = half;
             method = "profile likelihood (Δχ² = s²)".into();
         }
+        if prof.runs > 1 {
+            method.push_str(&format!(
+                "; the profile χ² has {} separate minima within Δχ² = s² (not determined)",
+                prof.runs
+            ));
+        }
     }
     let loo: Vec<f64> = leave_one_out
         .iter()
-        .map(|r| {
-            (rd.fit)(r)
-                .as_ref()
-                .map_or(f64::NAN, |f| f.params[rd.k].mean)
-        })
+        .map(|r| (rd.fit)(r).as_ref().map_or(f64::NAN, |f| rd.pick.mean(f)))
         .collect();
     match jackknife(&loo) {
         Some(jk) if jk > err || !err.is_finite() => {
@@ -360,12 +435,18 @@ fn group_constants(g: &Group, bracket: Option<(f64, f64)>) -> Vec<Constant> {
     let mut seeds: Vec<u64> = g.points.iter().map(|p| p.seed).collect();
     seeds.sort_unstable();
     seeds.dedup();
+    let start: Option<Vec<f64>> = g
+        .relations
+        .branch
+        .as_ref()
+        .ok()
+        .map(|f| f.params.iter().map(|e| e.mean).collect());
     let loo: Vec<Relations> = if seeds.len() >= 2 {
         seeds
             .iter()
             .map(|&s| {
                 let pts: Vec<_> = g.points.iter().filter(|p| p.seed != s).cloned().collect();
-                relations::fit_all_fast(&pts, bracket)
+                relations::fit_all_fast(&pts, bracket, start.as_deref())
             })
             .collect()
     } else {
@@ -461,7 +542,7 @@ fn law_constant(
 }
 
 /// Names whose collapse across pressures is tested.
-const COLLAPSE_NAMES: [&str; 8] = [
+const COLLAPSE_NAMES: [&str; 9] = [
     "a",
     "b",
     "c",
@@ -470,6 +551,7 @@ const COLLAPSE_NAMES: [&str; 8] = [
     "rho_star",
     "A",
     "delta_star",
+    "F_tail",
 ];
 
 /// The calibration of one engine: per-pressure groups, the pooled group,
@@ -619,4 +701,22 @@ pub fn calibrate(couette: &[Run], layers: &[layer::LayerRun]) -> Calibration {
     cal.constants.extend(layer::constants(&cal.layers));
     cal.checks = checks::checks(&cal.constants);
     cal
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_function_of_the_parameters_carries_the_propagated_covariance() {
+        // g = p0 + 2 p1: var = C00 + 4 C01 + 4 C11 exactly
+        let cov = vec![vec![1.0, 0.5], vec![0.5, 4.0]];
+        let g: fn(&[f64]) -> f64 = |p| p[0] + 2.0 * p[1];
+        let e = propagated(g, &[3.0, -1.0], &cov);
+        assert!((e - 19f64.sqrt()).abs() < 1e-6, "{e}");
+        assert!(propagated(g, &[3.0, -1.0], &[]).is_nan());
+        // F's tail intercept: ln(ρ*/2) + Aδ*²
+        let l = tail_intercept(&[0.8, 20.0, 0.3]);
+        assert!((l - (0.4f64.ln() + 1.8)).abs() < 1e-12);
+    }
 }

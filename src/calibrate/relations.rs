@@ -9,8 +9,8 @@
 
 use super::select::{branch_points, q_points, viscosity_points, CalPoint};
 use crate::fit::{
-    least_squares, least_squares_1d, profile_interval, FitResult, Fitted, FnModel, Held, Model,
-    NoFit, Point,
+    least_squares, least_squares_1d, profile_scan, FitResult, Fitted, FnModel, Held, Model, NoFit,
+    Point, ProfileScan,
 };
 use crate::measure::stats::Estimate;
 
@@ -189,6 +189,13 @@ fn inside(p: &[Estimate], bounds: &[(f64, f64); 3]) -> bool {
 /// (an active bound), and the best constrained fit is returned with the held
 /// parameter's error NaN.
 pub fn fit_branch(points: &[Point], bracket: (f64, f64)) -> FitResult {
+    fit_branch_from(points, bracket, None)
+}
+
+/// [`fit_branch`] with one more start (where a profile scan found a lower
+/// χ² than the fit from the grid of starts, or the full data's minimum for
+/// a leave-one-seed-out refit).
+fn fit_branch_from(points: &[Point], bracket: (f64, f64), extra: Option<&[f64]>) -> FitResult {
     let m = branch_model();
     let bounds = branch_bounds(bracket);
     let w = bracket.1 - bracket.0;
@@ -200,6 +207,9 @@ pub fn fit_branch(points: &[Point], bracket: (f64, f64)) -> FitResult {
             }
         }
     }
+    if let Some(p0) = extra {
+        fits.push(least_squares(&m, points, p0));
+    }
     let interior: Vec<FitResult> = fits
         .into_iter()
         .filter(|f| f.as_ref().is_ok_and(|f| inside(&f.params, &bounds)))
@@ -209,7 +219,7 @@ pub fn fit_branch(points: &[Point], bracket: (f64, f64)) -> FitResult {
     }
     let mut held = Vec::new();
     for (k, v) in [(2, bracket.0), (2, bracket.1), (0, 1.0)] {
-        held.push(fit_held(&m, points, k, v, &bounds));
+        held.push(fit_held(&m, points, k, v, &bounds, extra));
     }
     best_of(held).map_err(|e| NoFit::new(format!("no fit inside the bounds: {}", e.reason)))
 }
@@ -221,9 +231,13 @@ fn fit_held<M: Model>(
     k: usize,
     value: f64,
     bounds: &[(f64, f64); 3],
+    extra: Option<&[f64]>,
 ) -> FitResult {
     let held = Held { model: m, k, value };
-    let starts = [[0.6, 25.0, value], [0.9, 10.0, value], [0.5, 60.0, value]];
+    let mut starts = vec![[0.6, 25.0, value], [0.9, 10.0, value], [0.5, 60.0, value]];
+    if let Some(&[r, a, d]) = extra {
+        starts.push([r, a, d]);
+    }
     let fits = starts
         .iter()
         .map(|s| {
@@ -257,41 +271,40 @@ fn fit_held<M: Model>(
     })
 }
 
-/// Profile-likelihood intervals of F's parameters within their bounds. A
-/// parameter held at a bound gets the one-sided interval from the bound
-/// inwards; the others are then not profiled (None).
-pub fn branch_intervals(
-    points: &[Point],
-    fit: &Fitted,
-    bracket: (f64, f64),
-) -> Vec<Option<(f64, f64)>> {
+/// Grid values of the profile scans of F's parameters (their ends are then
+/// refined by bisection, so the grid sets only which minima are seen).
+const PROFILE_GRID: usize = 25;
+
+/// The profile likelihood of each of F's parameters scanned over its bounds
+/// (the others re-minimised inside theirs): the fluid branch can leave ρ*
+/// and δ* trading off between separate minima (docs/calibration.md §3.3).
+pub fn branch_profiles(points: &[Point], fit: &Fitted, bracket: (f64, f64)) -> Vec<ProfileScan> {
     let bounds = branch_bounds(bracket);
     let m = branch_model();
-    if fit.covariance.is_empty() {
-        return (0..3)
-            .map(|k| {
-                let v = fit.params[k].mean;
-                if fit.params[k].err.is_finite() {
-                    return None;
-                }
-                let (lo, hi) = bounds[k];
-                let inward = if (v - lo).abs() <= (hi - v).abs() {
-                    hi
-                } else {
-                    lo
-                };
-                let ((a, _), (b, _)) =
-                    profile_interval(&m, points, fit, k, inward.min(v), inward.max(v));
-                Some((a.min(b), a.max(b)))
-            })
-            .collect();
-    }
     (0..3)
-        .map(|k| {
-            let ((lo, _), (hi, _)) = profile_interval(&m, points, fit, k, bounds[k].0, bounds[k].1);
-            Some((lo, hi))
-        })
+        .map(|k| profile_scan(&m, points, fit, k, &bounds, PROFILE_GRID))
         .collect()
+}
+
+/// The profiles of `fit`; if one finds a lower χ² than the fit's, the fit
+/// is redone from there (once; the grid of starts missed that minimum) and
+/// profiled again.
+fn profiled_branch(
+    points: &[Point],
+    fit: Fitted,
+    bracket: (f64, f64),
+) -> (FitResult, Vec<ProfileScan>) {
+    let prof = branch_profiles(points, &fit, bracket);
+    let Some(lower) = prof.iter().find_map(|p| p.lower.clone()) else {
+        return (Ok(fit), prof);
+    };
+    match fit_branch_from(points, bracket, Some(&lower)) {
+        Ok(better) if better.chi2 < fit.chi2 => {
+            let prof = branch_profiles(points, &better, bracket);
+            (Ok(better), prof)
+        }
+        _ => (Ok(fit), prof),
+    }
 }
 
 /// Every relation fitted to one group of calibration points.
@@ -321,8 +334,9 @@ pub struct Relations {
     pub cross: FitResult,
     /// F's fluid branch.
     pub branch: FitResult,
-    /// Profile-likelihood intervals of (ρ*, A, δ*).
-    pub branch_intervals: Vec<Option<(f64, f64)>>,
+    /// Profile likelihoods of (ρ*, A, δ*) over their bounds (empty when
+    /// not computed).
+    pub branch_profiles: Vec<ProfileScan>,
     /// The jam bracket bounding δ*.
     pub bracket: Option<(f64, f64)>,
 }
@@ -330,15 +344,28 @@ pub struct Relations {
 /// Fit every relation to `points`; δ* bounded by `bracket`; with the
 /// profile-likelihood intervals of F's parameters.
 pub fn fit_all(points: &[CalPoint], bracket: Option<(f64, f64)>) -> Relations {
-    fit_with(points, bracket, true)
+    fit_with(points, bracket, Profiles::Scan)
 }
 
 /// [`fit_all`] without the profile intervals (for the jackknife refits).
-pub fn fit_all_fast(points: &[CalPoint], bracket: Option<(f64, f64)>) -> Relations {
-    fit_with(points, bracket, false)
+pub fn fit_all_fast(
+    points: &[CalPoint],
+    bracket: Option<(f64, f64)>,
+    branch_start: Option<&[f64]>,
+) -> Relations {
+    fit_with(points, bracket, Profiles::Skip(branch_start))
 }
 
-fn fit_with(points: &[CalPoint], bracket: Option<(f64, f64)>, intervals: bool) -> Relations {
+/// Whether [`fit_with`] scans F's profiles, or skips them and starts F's
+/// fit also from the given parameters (a leave-one-seed-out refit starts
+/// from the full data's minimum, which the grid of starts may miss).
+#[derive(Clone, Copy)]
+enum Profiles<'a> {
+    Scan,
+    Skip(Option<&'a [f64]>),
+}
+
+fn fit_with(points: &[CalPoint], bracket: Option<(f64, f64)>, profiles: Profiles) -> Relations {
     let q = q_points(points, 0);
     let qx = q_points(points, 1);
     let qy = q_points(points, 2);
@@ -346,13 +373,17 @@ fn fit_with(points: &[CalPoint], bracket: Option<(f64, f64)>, intervals: bool) -
     let mu_f = fit_mu_f(&visc);
     let mu0 = mu_f.as_ref().map_or(10.0, |f| f.params[0].mean);
     let bp = branch_points(points);
+    let start = match profiles {
+        Profiles::Skip(start) => start,
+        Profiles::Scan => None,
+    };
     let branch = match bracket {
-        Some(b) => fit_branch(&bp, b),
+        Some(b) => fit_branch_from(&bp, b, start),
         None => Err(NoFit::new("no jam bracket: no down ramp re-jammed")),
     };
-    let branch_intervals = match (&branch, bracket) {
-        (Ok(f), Some(b)) if intervals => branch_intervals(&bp, f, b),
-        _ => vec![None; 3],
+    let (branch, branch_profiles) = match (branch, bracket, profiles) {
+        (Ok(f), Some(b), Profiles::Scan) => profiled_branch(&bp, f, b),
+        (branch, _, _) => (branch, Vec::new()),
     };
     Relations {
         n: points.len(),
@@ -367,7 +398,7 @@ fn fit_with(points: &[CalPoint], bracket: Option<(f64, f64)>, intervals: bool) -
         mu_f,
         cross: fit_cross(&visc, mu0),
         branch,
-        branch_intervals,
+        branch_profiles,
         bracket,
     }
 }
@@ -414,9 +445,19 @@ mod tests {
                 f.names[k]
             );
         }
-        let iv = branch_intervals(&pts, &f, (0.24, 0.28));
-        let (lo, hi) = iv[2].expect("interval");
-        assert!(lo >= 0.24 && hi <= 0.28 && lo < 0.26 + 1e-9 || hi > 0.26 - 1e-9);
+        let prof = branch_profiles(&pts, &f, (0.24, 0.28));
+        for (k, truth) in [0.6, 25.0, 0.26].iter().enumerate() {
+            let (lo, hi) = prof[k].interval;
+            assert!(
+                lo <= *truth && *truth <= hi,
+                "{}: {:?}",
+                f.names[k],
+                prof[k]
+            );
+            assert_eq!(prof[k].runs, 1, "{}: one minimum", f.names[k]);
+        }
+        let (lo, hi) = prof[2].interval;
+        assert!(lo >= 0.24 && hi <= 0.28, "δ* inside the bracket: {lo} {hi}");
     }
 
     #[test]
