@@ -42,6 +42,10 @@ struct Job {
     name: String,
     /// Tier line of the summary it counts for.
     what: String,
+    /// Jobs whose estimates come from the same kind of record (a scene in
+    /// one engine): the progress line scales each family's estimates by
+    /// how its own finished jobs compared with theirs.
+    family: String,
     estimate_s: f64,
     run: Box<dyn FnOnce() -> Result<Out> + Send>,
 }
@@ -70,12 +74,38 @@ fn eta(pending: f64, running: &[(f64, f64)], speed: f64, workers: usize) -> f64 
 /// Progress shared by the workers.
 #[derive(Default)]
 struct Progress {
-    /// (estimate, start) of the running jobs, by queue index.
-    running: Vec<(usize, f64, f64)>,
-    pending_s: f64,
+    /// (queue index, family, estimate, start) of the running jobs.
+    running: Vec<(usize, String, f64, f64)>,
+    /// (family, estimate) of the jobs not started.
+    pending: Vec<(String, f64)>,
     done: usize,
-    est_done: f64,
-    wall_done: f64,
+    /// Per family: (estimates, wall seconds) of its finished jobs.
+    finished: std::collections::BTreeMap<String, (f64, f64)>,
+}
+
+impl Progress {
+    /// Wall seconds per estimated second of `family`: its own finished
+    /// jobs', else 1. Not another family's: an estimate is a record's wall
+    /// time, off by 20× when that record was timed on a loaded host, and
+    /// one family's error must not scale the others'.
+    fn speed(&self, family: &str) -> f64 {
+        self.finished
+            .get(family)
+            .and_then(|&(est, wall)| (est > 1e-3).then(|| wall / est))
+            .unwrap_or(1.0)
+    }
+
+    /// Expected seconds left at `now` on `workers` ([`eta`] with each job's
+    /// estimate scaled by its family's speed).
+    fn left(&self, now: f64, workers: usize) -> f64 {
+        let pending: f64 = self.pending.iter().map(|(f, e)| e * self.speed(f)).sum();
+        let running: Vec<(f64, f64)> = self
+            .running
+            .iter()
+            .map(|(_, f, e, t0)| (e * self.speed(f), now - t0))
+            .collect();
+        eta(pending, &running, 1.0, workers)
+    }
 }
 
 /// Run `jobs` on `workers` threads, longest estimate first, printing a
@@ -84,7 +114,10 @@ fn run_jobs(mut jobs: Vec<Job>, workers: usize) -> Vec<Done> {
     let n = jobs.len();
     jobs.sort_by(|a, b| b.estimate_s.total_cmp(&a.estimate_s));
     let progress = Mutex::new(Progress {
-        pending_s: jobs.iter().map(|j| j.estimate_s).sum(),
+        pending: jobs
+            .iter()
+            .map(|j| (j.family.clone(), j.estimate_s))
+            .collect(),
         ..Default::default()
     });
     let queue = Mutex::new(jobs.into_iter().enumerate().rev().collect::<Vec<_>>());
@@ -97,8 +130,12 @@ fn run_jobs(mut jobs: Vec<Job>, workers: usize) -> Vec<Done> {
                 let Some((k, job)) = job else { break };
                 let t0 = started.elapsed().as_secs_f64();
                 if let Ok(mut p) = progress.lock() {
-                    p.pending_s -= job.estimate_s;
-                    p.running.push((k, job.estimate_s, t0));
+                    if let Some(i) = p.pending.iter().position(|(f, e)| {
+                        *f == job.family && e.to_bits() == job.estimate_s.to_bits()
+                    }) {
+                        p.pending.swap_remove(i);
+                    }
+                    p.running.push((k, job.family.clone(), job.estimate_s, t0));
                 }
                 let result = (job.run)();
                 let end_s = started.elapsed().as_secs_f64();
@@ -106,21 +143,15 @@ fn run_jobs(mut jobs: Vec<Job>, workers: usize) -> Vec<Done> {
                 if let Ok(mut p) = progress.lock() {
                     p.running.retain(|r| r.0 != k);
                     p.done += 1;
-                    p.est_done += job.estimate_s;
-                    p.wall_done += wall_s;
-                    let speed = if p.est_done > 1.0 {
-                        p.wall_done / p.est_done
-                    } else {
-                        1.0
-                    };
-                    let running: Vec<(f64, f64)> =
-                        p.running.iter().map(|r| (r.1, end_s - r.2)).collect();
+                    let f = p.finished.entry(job.family.clone()).or_default();
+                    f.0 += job.estimate_s;
+                    f.1 += wall_s;
                     eprintln!(
                         "  [{:>2}/{n}] {}: {} in {wall_s:.1} s; elapsed {end_s:.0} s, about {:.0} s left",
                         p.done,
                         job.name,
                         if result.is_ok() { "done" } else { "FAILED" },
-                        eta(p.pending_s, &running, speed, workers)
+                        p.left(end_s, workers)
                     );
                 }
                 if let Ok(mut v) = results.lock() {
@@ -287,6 +318,7 @@ fn det_jobs(ctx: &StatCtx, o: &Opts, live: bool) -> Vec<Job> {
             Job {
                 name: format!("{} ({})", d.name, d.engine.name()),
                 what: "deterministic".into(),
+                family: "deterministic".into(),
                 estimate_s: det_estimate(&d),
                 run: Box::new(move || {
                     let r = in_pool(threads, || {
@@ -312,6 +344,7 @@ fn stat_job(ctx: &StatCtx, o: &Opts, s: &StatScene, seed: u64, e: &'static str) 
     Job {
         name: format!("{} seed {seed} {e}", s.name),
         what: format!("statistical {e}"),
+        family: format!("{} {e}", s.name),
         estimate_s,
         run: Box::new(move || stat_record(&ctx, &s, seed, e).map(Out::Stat)),
     }
@@ -610,6 +643,26 @@ mod tests {
     }
 
     #[test]
+    fn each_family_of_jobs_is_scaled_by_its_own_finished_jobs() {
+        // records timed on a loaded host: the Couette family ran 20× faster
+        // than its estimate; the layer family has not finished a job yet
+        let mut p = Progress::default();
+        p.finished.insert("couette lammps".into(), (600.0, 30.0));
+        p.pending = vec![
+            ("couette lammps".into(), 600.0),
+            ("thick lammps".into(), 70.0),
+            ("thick lammps".into(), 70.0),
+        ];
+        assert_eq!(p.speed("couette lammps"), 0.05);
+        assert_eq!(p.speed("thick lammps"), 1.0);
+        // (30 + 70 + 70) s on 2 workers
+        assert_eq!(p.left(0.0, 2), 85.0);
+        // a running layer job 50 s in leaves 20 s of its estimate
+        p.running.push((0, "thick lammps".into(), 70.0, 10.0));
+        assert_eq!(p.left(60.0, 2), 95.0);
+    }
+
+    #[test]
     fn jobs_run_longest_estimate_first() {
         let order = std::sync::Arc::new(Mutex::new(Vec::new()));
         let jobs: Vec<Job> = [3.0, 10.0, 1.0, 5.0]
@@ -619,6 +672,7 @@ mod tests {
                 Job {
                     name: format!("{est}"),
                     what: "t".into(),
+                    family: "t".into(),
                     estimate_s: est,
                     run: Box::new(move || {
                         if let Ok(mut o) = order.lock() {
