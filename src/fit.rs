@@ -400,13 +400,7 @@ pub fn profile_interval<M: Model>(
             return chi2(model, points, &p);
         }
         let fixed = Held { model, k, value: v };
-        let rest: Vec<f64> = best
-            .iter()
-            .enumerate()
-            .filter(|&(i, _)| i != k)
-            .map(|(_, x)| *x)
-            .collect();
-        least_squares(&fixed, points, &rest).map_or(f64::INFINITY, |f| f.chi2)
+        least_squares(&fixed, points, &fixed.others(&best)).map_or(f64::INFINITY, |f| f.chi2)
     };
     let side = |end: f64| -> (f64, bool) {
         let c = profile(end);
@@ -478,12 +472,13 @@ pub fn profile_scan<M: Model>(
         })
         .collect();
     let best: Vec<f64> = fit.params.iter().map(|e| e.mean).collect();
-    let rest = |p: &[f64]| -> Vec<f64> {
-        p.iter()
-            .enumerate()
-            .filter(|&(i, _)| i != k)
-            .map(|(_, x)| *x)
-            .collect()
+    let rest = |p: &[f64]| {
+        Held {
+            model,
+            k,
+            value: 0.0,
+        }
+        .others(p)
     };
     // the best value is a grid value: a minimum narrower than the grid's
     // step still has its run
@@ -597,13 +592,7 @@ fn bounded_held<M: Model>(
             k: j,
             value: edge,
         };
-        let q0: Vec<f64> = p0
-            .iter()
-            .enumerate()
-            .filter(|&(m, _)| m != j)
-            .map(|(_, x)| *x)
-            .collect();
-        let Some(g) = least_squares(&twice, points, &q0).ok() else {
+        let Some(g) = least_squares(&twice, points, &twice.others(p0)).ok() else {
             continue;
         };
         let mut q: Vec<f64> = g.params.iter().map(|e| e.mean).collect();
@@ -624,6 +613,18 @@ pub struct Held<'a, M: Model> {
     pub k: usize,
     /// Its value.
     pub value: f64,
+}
+
+impl<M: Model> Held<'_, M> {
+    /// A full parameter vector `p` without the held one: this model's
+    /// parameters.
+    pub fn others(&self, p: &[f64]) -> Vec<f64> {
+        p.iter()
+            .enumerate()
+            .filter(|&(i, _)| i != self.k)
+            .map(|(_, x)| *x)
+            .collect()
+    }
 }
 
 impl<M: Model> Model for Held<'_, M> {

@@ -427,19 +427,20 @@ pub fn predict_all(
             .copied()
             .filter(|b| b[0] < height - TOP_EXCLUDE)
             .collect();
-        // the six D fits are independent: on the cores in parallel (each
-        // result is the same as in sequence)
-        let jobs: Vec<(bool, &Vec<[f64; 5]>, &str)> = [(false, &below), (true, &all)]
-            .into_iter()
-            .flat_map(|(t, b)| ["rho", "vx", "joint"].map(|s| (t, b, s)))
-            .collect();
-        let mut done = jobs
+        // the six D fits (two bin sets, three series) are independent: on
+        // the cores in parallel (each result is the same as in sequence)
+        let sets = [(false, &below), (true, &all)];
+        let done: Vec<Vec<_>> = sets
             .par_iter()
-            .map(|&(_, bins, series)| d_fit(&model.params, runs[0], height, nu, bins, series))
-            .collect::<Vec<_>>()
-            .into_iter();
-        for (top_bins, bins) in [(false, &below), (true, &all)] {
-            let fits: Vec<_> = done.by_ref().take(3).collect();
+            .map(|&(_, bins)| {
+                ["rho", "vx", "joint"]
+                    .par_iter()
+                    .map(|s| d_fit(&model.params, runs[0], height, nu, bins, s))
+                    .collect()
+            })
+            .collect();
+        for ((top_bins, bins), fits) in sets.into_iter().zip(done) {
+            // the theory profile drawn is the joint fit's
             let theory = fits[2].1.clone();
             let fits = fits.into_iter().map(|(f, _)| f).collect();
             out.push(Prediction {

@@ -380,6 +380,8 @@ fn constant_of(rd: &Reader, g: &Group, leave_one_out: &[Relations], seeds: &[u64
     } else {
         "covariance".to_string()
     };
+    // profiles exist for F's fit only: a reader of parameter k of that fit
+    // (the same field of the relations) takes profile k
     let profile = match rd.pick {
         Pick::Param(k) => g
             .relations

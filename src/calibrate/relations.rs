@@ -240,10 +240,7 @@ fn fit_held<M: Model>(
     }
     let fits = starts
         .iter()
-        .map(|s| {
-            let p0: Vec<f64> = (0..3).filter(|&i| i != k).map(|i| s[i]).collect();
-            least_squares(&held, points, &p0)
-        })
+        .map(|s| least_squares(&held, points, &held.others(s)))
         .collect();
     let f = best_of(fits)?;
     let mut params = f.params.clone();

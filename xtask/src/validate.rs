@@ -76,8 +76,8 @@ fn eta(pending: f64, running: &[(f64, f64)], speed: f64, workers: usize) -> f64 
 struct Progress {
     /// (queue index, family, estimate, start) of the running jobs.
     running: Vec<(usize, String, f64, f64)>,
-    /// (family, estimate) of the jobs not started.
-    pending: Vec<(String, f64)>,
+    /// (family, estimate) of the jobs not started, by queue index.
+    pending: std::collections::BTreeMap<usize, (String, f64)>,
     done: usize,
     /// Per family: (estimates, wall seconds) of its finished jobs.
     finished: std::collections::BTreeMap<String, (f64, f64)>,
@@ -98,7 +98,7 @@ impl Progress {
     /// Expected seconds left at `now` on `workers` ([`eta`] with each job's
     /// estimate scaled by its family's speed).
     fn left(&self, now: f64, workers: usize) -> f64 {
-        let pending: f64 = self.pending.iter().map(|(f, e)| e * self.speed(f)).sum();
+        let pending: f64 = self.pending.values().map(|(f, e)| e * self.speed(f)).sum();
         let running: Vec<(f64, f64)> = self
             .running
             .iter()
@@ -116,7 +116,8 @@ fn run_jobs(mut jobs: Vec<Job>, workers: usize) -> Vec<Done> {
     let progress = Mutex::new(Progress {
         pending: jobs
             .iter()
-            .map(|j| (j.family.clone(), j.estimate_s))
+            .enumerate()
+            .map(|(k, j)| (k, (j.family.clone(), j.estimate_s)))
             .collect(),
         ..Default::default()
     });
@@ -130,11 +131,7 @@ fn run_jobs(mut jobs: Vec<Job>, workers: usize) -> Vec<Done> {
                 let Some((k, job)) = job else { break };
                 let t0 = started.elapsed().as_secs_f64();
                 if let Ok(mut p) = progress.lock() {
-                    if let Some(i) = p.pending.iter().position(|(f, e)| {
-                        *f == job.family && e.to_bits() == job.estimate_s.to_bits()
-                    }) {
-                        p.pending.swap_remove(i);
-                    }
+                    p.pending.remove(&k);
                     p.running.push((k, job.family.clone(), job.estimate_s, t0));
                 }
                 let result = (job.run)();
@@ -648,11 +645,15 @@ mod tests {
         // than its estimate; the layer family has not finished a job yet
         let mut p = Progress::default();
         p.finished.insert("couette lammps".into(), (600.0, 30.0));
-        p.pending = vec![
-            ("couette lammps".into(), 600.0),
-            ("thick lammps".into(), 70.0),
-            ("thick lammps".into(), 70.0),
-        ];
+        p.pending = [
+            ("couette lammps", 600.0),
+            ("thick lammps", 70.0),
+            ("thick lammps", 70.0),
+        ]
+        .into_iter()
+        .enumerate()
+        .map(|(k, (f, e))| (k, (f.to_string(), e)))
+        .collect();
         assert_eq!(p.speed("couette lammps"), 0.05);
         assert_eq!(p.speed("thick lammps"), 1.0);
         // (30 + 70 + 70) s on 2 workers
