@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use granflow::calibrate::{calibrate, records};
+use granflow::calibrate::{calibrate, records, relations, select};
 use granflow::measure::pipeline::StopRow;
 
 fn root() -> &'static Path {
@@ -135,6 +135,7 @@ fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
         8,
         "2 engines × (3 pressures + pooled)"
     );
+    delta_star_error_carries_the_brackets_seed_spread(&couette, &cal);
     for ch in &cal.checks {
         assert_eq!(ch.tier, "calibration");
         assert!(
@@ -142,4 +143,66 @@ fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
             "{ch:?}"
         );
     }
+}
+
+/// δ*'s bound, the jam bracket, is read off the seeds' down ramps like any
+/// other datum: where the seeds' brackets differ, δ*'s error is at least the
+/// jackknife over refits that each take the remaining seeds' own bracket
+/// (docs/calibration.md §3.3). Refits start from the full fit, as the
+/// calibration's own jackknife does, so they land on the same minimum.
+fn delta_star_error_carries_the_brackets_seed_spread(
+    couette: &[granflow::calibrate::Run],
+    cal: &granflow::calibrate::Calibration,
+) {
+    let mut groups_with_spread = 0;
+    for engine in ["native", "lammps"] {
+        for p_ext in [20.0, 30.0, 40.0] {
+            let runs: Vec<_> = couette
+                .iter()
+                .filter(|r| r.engine == engine && r.p_ext == p_ext)
+                .collect();
+            let own: Vec<_> = runs
+                .iter()
+                .map(|r| select::select(&[*r]).bracket())
+                .collect();
+            if own.windows(2).all(|w| w[0] == w[1]) {
+                continue;
+            }
+            groups_with_spread += 1;
+            let of = |name: &str| {
+                cal.constants
+                    .iter()
+                    .find(|c| c.engine == engine && c.p_ext == Some(p_ext) && c.name == name)
+                    .unwrap_or_else(|| panic!("{engine} {name} at {p_ext}"))
+            };
+            let star = of("delta_star");
+            let start = [of("rho_star").mean, of("A").mean, star.mean];
+            let loo: Vec<f64> = runs
+                .iter()
+                .map(|left| {
+                    let others: Vec<_> = runs
+                        .iter()
+                        .copied()
+                        .filter(|r| r.seed != left.seed)
+                        .collect();
+                    let sel = select::select(&others);
+                    let rel = relations::fit_all_fast(&sel.points, sel.bracket(), Some(&start));
+                    rel.branch.expect("leave-one-seed-out F fit").params[2].mean
+                })
+                .collect();
+            let n = loo.len() as f64;
+            let m = loo.iter().sum::<f64>() / n;
+            let jk = ((n - 1.0) / n * loo.iter().map(|v| (v - m).powi(2)).sum::<f64>()).sqrt();
+            assert!(
+                star.err >= jk * (1.0 - 1e-9),
+                "{engine} P_ext {p_ext}: δ* = {} ± {} below the bracket-aware jackknife {jk} ({loo:?})",
+                star.mean,
+                star.err
+            );
+        }
+    }
+    assert!(
+        groups_with_spread > 0,
+        "no group's seeds differ in their jam bracket"
+    );
 }

@@ -432,8 +432,11 @@ fn constant_of(rd: &Reader, g: &Group, leave_one_out: &[Relations], seeds: &[u64
     }
 }
 
-/// The constants of one group, with jackknife fits over its seeds.
-fn group_constants(g: &Group, bracket: Option<(f64, f64)>) -> Vec<Constant> {
+/// The constants of one group, with jackknife fits over its seeds. Each
+/// leave-one-seed-out refit selects its data afresh from the other seeds'
+/// runs, so its jam bracket (δ*'s bound) is theirs too: the bracket is read
+/// off the seeds like every other datum, and its spread belongs in the error.
+fn group_constants(g: &Group, runs: &[&Run]) -> Vec<Constant> {
     let mut seeds: Vec<u64> = g.points.iter().map(|p| p.seed).collect();
     seeds.sort_unstable();
     seeds.dedup();
@@ -447,8 +450,9 @@ fn group_constants(g: &Group, bracket: Option<(f64, f64)>) -> Vec<Constant> {
         seeds
             .iter()
             .map(|&s| {
-                let pts: Vec<_> = g.points.iter().filter(|p| p.seed != s).cloned().collect();
-                relations::fit_all_fast(&pts, bracket, start.as_deref())
+                let others: Vec<&Run> = runs.iter().copied().filter(|r| r.seed != s).collect();
+                let sel = select::select(&others);
+                relations::fit_all_fast(&sel.points, sel.bracket(), start.as_deref())
             })
             .collect()
     } else {
@@ -611,7 +615,7 @@ impl EngineCal {
             relations: relations::fit_all(&sel.points, bracket),
             points: sel.points.clone(),
         };
-        self.constants.extend(group_constants(&g, bracket));
+        self.constants.extend(group_constants(&g, runs));
         self.thresholds.push(thresholds::thresholds(
             engine,
             p_ext,
