@@ -311,11 +311,11 @@ pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
             ),
             s("thick-a", "scenes/letter/thick-a.toml", vec![1, 2], Layer),
             s("thick-b", "scenes/letter/thick-b.toml", vec![1, 2], Layer),
-            // the 20,000-grain variant: one seed per engine (≈ 1 h of LAMMPS)
+            // the 20,000-grain variant: two seeds per engine (≈ 1.3 h of LAMMPS each)
             s(
                 "thick-a-20k",
                 "scenes/letter/thick-a-20k.toml",
-                vec![1],
+                vec![1, 2],
                 Layer,
             ),
             s(
