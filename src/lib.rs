@@ -25,6 +25,7 @@
 //! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, their runners and output checks.
 //! - [`compare`]: agreement between engines (trajectories, ensembles, golden records, outcomes).
 //! - [`plot`]: PNG charts for the theory CLI and the validation report.
+//! - [`table`]: typed column tables written as CSV and (feature `parquet`) Parquet.
 //!
 //! The binary, `src/bin/granflow.rs`, is the command line (clap).
 //! `tests/architecture.rs` checks that this list names every module.
@@ -44,6 +45,7 @@ pub mod reference;
 pub mod rng;
 pub mod run;
 pub mod scene;
+pub mod table;
 pub mod theory;
 
 pub use error::{Error, Result};

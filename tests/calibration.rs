@@ -136,6 +136,7 @@ fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
         "2 engines × (3 pressures + pooled)"
     );
     delta_star_error_carries_the_brackets_seed_spread(&couette, &cal);
+    tables_hold_one_row_per_constant_and_check(&cal);
     for ch in &cal.checks {
         assert_eq!(ch.tier, "calibration");
         assert!(
@@ -205,4 +206,28 @@ fn delta_star_error_carries_the_brackets_seed_spread(
         groups_with_spread > 0,
         "no group's seeds differ in their jam bracket"
     );
+}
+
+/// constants.csv and checks.csv (and their Parquet twins with the `parquet`
+/// feature) hold one row per constant / check, with the JSON's values.
+fn tables_hold_one_row_per_constant_and_check(cal: &granflow::calibrate::Calibration) {
+    use granflow::table::Cells;
+    let t = granflow::calibrate::constants_table(&cal.constants);
+    assert_eq!(t.rows(), cal.constants.len());
+    match t.column("mean") {
+        Some(Cells::Float(v)) => {
+            for (x, c) in v.iter().zip(&cal.constants) {
+                assert!(x.to_bits() == c.mean.to_bits(), "{c:?}");
+            }
+        }
+        other => panic!("mean column: {other:?}"),
+    }
+    let checks = granflow::compare::analysis::checks_table(&cal.checks);
+    assert_eq!(checks.rows(), cal.checks.len());
+    #[cfg(feature = "parquet")]
+    for table in [&t, &checks] {
+        let back =
+            granflow::table::Table::from_parquet(&table.parquet().expect("write")).expect("read");
+        assert_eq!(back.csv(), table.csv());
+    }
 }

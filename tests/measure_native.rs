@@ -172,6 +172,15 @@ fn in_memory_and_dump_measurements_are_identical() {
         let tb = std::fs::read_to_string(out.join(b)).expect(b);
         assert_eq!(ta, tb, "{a} differs from {b}");
         assert_eq!(ta.lines().next(), Some(header));
+        // with the `parquet` feature each table has a Parquet twin holding
+        // the same values (its CSV rendering is the CSV file, floats exact)
+        #[cfg(feature = "parquet")]
+        {
+            let pq = out.join(a.replace(".csv", ".parquet"));
+            let bytes = std::fs::read(&pq).expect("parquet twin");
+            let back = granflow::table::Table::from_parquet(&bytes).expect("parquet reads");
+            assert_eq!(back.csv(), ta, "{} differs from {a}", pq.display());
+        }
     }
     let stops = std::fs::read_to_string(out.join("stops.csv")).expect("csv");
     let cols: Vec<&str> = STOPS_CSV_HEADER.split(',').collect();

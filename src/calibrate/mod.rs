@@ -91,6 +91,51 @@ pub struct Constant {
     pub reason: Option<String>,
 }
 
+/// The constants as a table, one row per constant (docs/calibration.md §6);
+/// `seeds` as text like `1 2 3`, the interval as two columns.
+pub fn constants_table(constants: &[Constant]) -> crate::table::Table {
+    let mut t = crate::table::Table::default();
+    let text = |f: fn(&Constant) -> Option<String>| constants.iter().map(f);
+    let float = |f: fn(&Constant) -> f64| constants.iter().map(f);
+    t.texts("name", text(|c| Some(c.name.clone())))
+        .texts("engine", text(|c| Some(c.engine.clone())))
+        .floats("p_ext", float(|c| c.p_ext.unwrap_or(f64::NAN)))
+        .texts("case", text(|c| c.case.clone()))
+        .floats("mean", float(|c| c.mean))
+        .floats("err", float(|c| c.err))
+        .floats("chi2", float(|c| c.chi2))
+        .ints("dof", constants.iter().map(|c| Some(c.dof as i64)))
+        .bools("converged", constants.iter().map(|c| c.converged))
+        .ints(
+            "stops_used",
+            constants.iter().map(|c| Some(c.stops_used as i64)),
+        )
+        .texts(
+            "seeds",
+            text(|c| {
+                Some(
+                    c.seeds
+                        .iter()
+                        .map(u64::to_string)
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                )
+            }),
+        )
+        .texts("form", text(|c| Some(c.form.clone())))
+        .texts("err_method", text(|c| Some(c.err_method.clone())))
+        .floats(
+            "interval_lo",
+            float(|c| c.interval.map_or(f64::NAN, |i| i.0)),
+        )
+        .floats(
+            "interval_hi",
+            float(|c| c.interval.map_or(f64::NAN, |i| i.1)),
+        )
+        .texts("reason", text(|c| c.reason.clone()));
+    t
+}
+
 /// Test of one common value across pressures for a constant of one engine.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
 pub struct Collapse {

@@ -47,6 +47,32 @@ pub struct Check {
     pub reason: Option<String>,
 }
 
+/// The checks as a table, one row per check, columns as summary.json's keys.
+pub fn checks_table(checks: &[Check]) -> crate::table::Table {
+    let mut t = crate::table::Table::default();
+    let text = |f: fn(&Check) -> Option<String>| checks.iter().map(f);
+    let float = |f: fn(&Check) -> f64| checks.iter().map(f);
+    t.texts("scene", text(|c| Some(c.scene.clone())))
+        .texts("tier", text(|c| Some(c.tier.clone())))
+        .texts("quantity", text(|c| Some(c.quantity.clone())))
+        .floats("native_mean", float(|c| c.native_mean))
+        .floats("native_err", float(|c| c.native_err))
+        .texts(
+            "reference_engine",
+            text(|c| Some(c.reference_engine.clone())),
+        )
+        .floats("reference_mean", float(|c| c.reference_mean))
+        .floats("reference_err", float(|c| c.reference_err))
+        .floats("z", float(|c| c.z))
+        .floats("rel_diff", float(|c| c.rel_diff))
+        .texts("tolerance", text(|c| Some(c.tolerance.clone())))
+        .bools("pass", checks.iter().map(|c| c.pass))
+        .floats("native_wall_s", float(|c| c.native_wall_s))
+        .floats("reference_wall_s", float(|c| c.reference_wall_s))
+        .texts("reason", text(|c| c.reason.clone()));
+    t
+}
+
 /// Absolute floors of the engine-vs-engine checks, measured (golden/README.md):
 /// three times the largest engine difference seen in the first quick
 /// validation among checks where both errors were below 0.002 (jammed or

@@ -8,7 +8,9 @@ use crate::scene::{Drive, Scene, Segment, SegmentKind};
 
 use super::contacts::Classifier;
 use super::snapshot::Snapshot;
-use super::stop::{Region, StopAccumulator, StopResult, StopSettings};
+use super::stats::Estimate;
+use super::stop::{ProfileBin, Region, RhoWindow, StopAccumulator, StopResult, StopSettings};
+use crate::table::Table;
 
 /// Relative tolerance of the Coulomb-cap test |Ft| ≥ μ|Fn|(1 − tol) when a
 /// dump has no sliding flag (LAMMPS). LAMMPS' per-contact output comes from
@@ -226,103 +228,122 @@ pub const PROFILES_CSV_HEADER: &str =
 /// The columns of the ρ(t) table, one row per stop and window.
 pub const RHO_T_CSV_HEADER: &str = "segment,window,t,rho,rho_err";
 
-fn opt_stop(s: Option<usize>) -> String {
-    s.map_or(String::new(), |k| k.to_string())
+/// The stops table: every stop's means and errors (columns
+/// [`STOPS_CSV_HEADER`]).
+pub fn stops_table(rows: &[StopRow]) -> Table {
+    let mut t = Table::default();
+    let int = |f: fn(&StopRow) -> usize| rows.iter().map(move |r| Some(f(r) as i64));
+    t.ints("segment", int(|r| r.segment))
+        .ints("stage", int(|r| r.stage))
+        .ints("stop", rows.iter().map(|r| r.stop.map(|k| k as i64)))
+        .floats("delta_set", rows.iter().map(|r| r.delta_set))
+        .ints("frames", int(|r| r.result.frames));
+    let mut est = |name: &str, e: &dyn Fn(&StopResult) -> &Estimate| {
+        t.floats(name, rows.iter().map(|r| e(&r.result).mean));
+        t.floats(
+            &format!("{name}_err"),
+            rows.iter().map(|r| e(&r.result).err),
+        );
+    };
+    est("delta", &|x| &x.delta);
+    est("rho", &|x| &x.rho);
+    est("z", &|x| &x.z);
+    for (k, c) in ["xx", "yy", "xy", "yx"].iter().enumerate() {
+        est(&format!("sigma_{c}"), &|x| &x.sigma[k]);
+    }
+    for (k, c) in ["xx", "yy", "xy", "yx"].iter().enumerate() {
+        est(&format!("sigma_f_{c}"), &|x| &x.sigma_fluid[k]);
+    }
+    est("q", &|x| &x.q);
+    est("q_x", &|x| &x.q_x);
+    est("q_y", &|x| &x.q_y);
+    est("gamma_dot", &|x| &x.gamma_dot);
+    est("nu", &|x| &x.nu);
+    est("height", &|x| &x.height);
+    est("plate_vx_bottom", &|x| &x.plate_vx[0]);
+    est("plate_vx_top", &|x| &x.plate_vx[1]);
+    let drift = |d: &super::stats::Drift| d.z_halves.max(d.z_trend);
+    t.floats(
+        "drift_rho_z",
+        rows.iter().map(|r| drift(&r.result.drift_rho)),
+    )
+    .floats(
+        "drift_gamma_dot_z",
+        rows.iter().map(|r| drift(&r.result.drift_gamma_dot)),
+    )
+    .bools("stationary", rows.iter().map(|r| r.result.stationary));
+    t
 }
 
-/// `stops.csv`: every stop's means and errors (NaN written as `NaN`).
+/// `stops.csv`: the stops table (NaN written as `NaN`).
 pub fn stops_csv(rows: &[StopRow]) -> String {
-    let mut s = String::from(STOPS_CSV_HEADER);
-    s.push('\n');
-    for r in rows {
-        let x = &r.result;
-        let mut f: Vec<String> = vec![
-            r.segment.to_string(),
-            r.stage.to_string(),
-            opt_stop(r.stop),
-            format!("{:e}", r.delta_set),
-            x.frames.to_string(),
-        ];
-        let mut est = |e: &super::stats::Estimate| {
-            f.push(format!("{:e}", e.mean));
-            f.push(format!("{:e}", e.err));
-        };
-        est(&x.delta);
-        est(&x.rho);
-        est(&x.z);
-        for e in x.sigma.iter().chain(&x.sigma_fluid) {
-            est(e);
-        }
-        for e in [
-            &x.q,
-            &x.q_x,
-            &x.q_y,
-            &x.gamma_dot,
-            &x.nu,
-            &x.height,
-            &x.plate_vx[0],
-            &x.plate_vx[1],
-        ] {
-            est(e);
-        }
-        f.push(format!(
-            "{:e}",
-            x.drift_rho.z_halves.max(x.drift_rho.z_trend)
-        ));
-        f.push(format!(
-            "{:e}",
-            x.drift_gamma_dot.z_halves.max(x.drift_gamma_dot.z_trend)
-        ));
-        f.push(x.stationary.to_string());
-        s.push_str(&f.join(","));
-        s.push('\n');
-    }
-    s
+    stops_table(rows).csv()
 }
 
-/// The profiles table: every stop's y-bins.
+/// The profiles table: every stop's y-bins (columns [`PROFILES_CSV_HEADER`]).
+pub fn profiles_table(rows: &[StopRow]) -> Table {
+    let bins: Vec<(usize, usize, &ProfileBin)> = rows
+        .iter()
+        .flat_map(|r| {
+            r.result
+                .profile
+                .iter()
+                .enumerate()
+                .map(move |(k, b)| (r.segment, k, b))
+        })
+        .collect();
+    let mut t = Table::default();
+    let float = |f: fn(&ProfileBin) -> f64| bins.iter().map(move |(_, _, b)| f(b));
+    t.ints("segment", bins.iter().map(|(s, _, _)| Some(*s as i64)))
+        .ints("bin", bins.iter().map(|(_, k, _)| Some(*k as i64)))
+        .floats("y", float(|b| b.y))
+        .floats("rho", float(|b| b.rho.mean))
+        .floats("rho_err", float(|b| b.rho.err))
+        .floats("vx", float(|b| b.vx.mean))
+        .floats("vx_err", float(|b| b.vx.err))
+        .floats("nu", float(|b| b.nu.mean))
+        .floats("nu_err", float(|b| b.nu.err))
+        .floats("z", float(|b| b.z))
+        .floats("rho_drift", float(|b| b.rho_drift))
+        .floats("vx_drift", float(|b| b.vx_drift));
+    t
+}
+
+/// The profiles table as CSV.
 pub fn profiles_csv(rows: &[StopRow]) -> String {
-    let mut s = String::from(PROFILES_CSV_HEADER);
-    s.push('\n');
-    for r in rows {
-        for (k, b) in r.result.profile.iter().enumerate() {
-            s.push_str(&format!(
-                "{},{k},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}\n",
-                r.segment,
-                b.y,
-                b.rho.mean,
-                b.rho.err,
-                b.vx.mean,
-                b.vx.err,
-                b.nu.mean,
-                b.nu.err,
-                b.z,
-                b.rho_drift,
-                b.vx_drift
-            ));
-        }
-    }
-    s
+    profiles_table(rows).csv()
 }
 
-/// The ρ(t) table: every stop's windows.
+/// The ρ(t) table: every stop's windows (columns [`RHO_T_CSV_HEADER`]).
+pub fn rho_t_table(rows: &[StopRow]) -> Table {
+    let wins: Vec<(usize, usize, &RhoWindow)> = rows
+        .iter()
+        .flat_map(|r| {
+            r.result
+                .rho_t
+                .iter()
+                .enumerate()
+                .map(move |(k, w)| (r.segment, k, w))
+        })
+        .collect();
+    let mut t = Table::default();
+    t.ints("segment", wins.iter().map(|(s, _, _)| Some(*s as i64)))
+        .ints("window", wins.iter().map(|(_, k, _)| Some(*k as i64)))
+        .floats("t", wins.iter().map(|(_, _, w)| w.t))
+        .floats("rho", wins.iter().map(|(_, _, w)| w.rho))
+        .floats("rho_err", wins.iter().map(|(_, _, w)| w.err));
+    t
+}
+
+/// The ρ(t) table as CSV.
 pub fn rho_t_csv(rows: &[StopRow]) -> String {
-    let mut s = String::from(RHO_T_CSV_HEADER);
-    s.push('\n');
-    for r in rows {
-        for (k, w) in r.result.rho_t.iter().enumerate() {
-            s.push_str(&format!(
-                "{},{k},{:e},{:e},{:e}\n",
-                r.segment, w.t, w.rho, w.err
-            ));
-        }
-    }
-    s
+    rho_t_table(rows).csv()
 }
 
 /// Write the measurement of a run: the JSON summary at `json` and beside it
-/// `<stem>.csv` (stops), `<stem>-profiles.csv` and `<stem>-rho-t.csv`, each
-/// atomically. Returns the paths written.
+/// `<stem>.csv` (stops), `<stem>-profiles.csv` and `<stem>-rho-t.csv` (and
+/// `.parquet` twins with the `parquet` feature), each atomically. Returns the
+/// paths written.
 pub fn write_outputs(
     rows: &[StopRow],
     json: &std::path::Path,
@@ -338,14 +359,16 @@ pub fn write_outputs(
         .map_or("stops".into(), |s| s.to_string_lossy().into_owned());
     let dir = json.parent().unwrap_or(std::path::Path::new("."));
     let mut out = vec![json.to_path_buf()];
-    for (suffix, body) in [
-        ("", stops_csv(rows)),
-        ("-profiles", profiles_csv(rows)),
-        ("-rho-t", rho_t_csv(rows)),
+    for (suffix, table) in [
+        ("", stops_table(rows)),
+        ("-profiles", profiles_table(rows)),
+        ("-rho-t", rho_t_table(rows)),
     ] {
-        let p = dir.join(format!("{stem}{suffix}.csv"));
-        write_atomic(&p, body.as_bytes())?;
-        out.push(p);
+        out.extend(crate::table::write_table(
+            dir,
+            &format!("{stem}{suffix}"),
+            &table,
+        )?);
     }
     Ok(out)
 }

@@ -9,8 +9,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use granflow::calibrate::layer::LayerRun;
 use granflow::calibrate::{self, Calibration, Run};
+use granflow::compare::analysis::checks_table;
 use granflow::compare::suite::{RunRecord, StatScene};
 use granflow::dump::writer::write_atomic;
+use granflow::table::write_table;
 
 use crate::calibrate_render as render;
 
@@ -83,6 +85,12 @@ fn write(out: &Path, couette: &[Run], layers: &[LayerRun]) -> Result<Calibration
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let json = serde_json::to_vec_pretty(&cal)?;
     write_atomic(&out.join("calibration.json"), &json)?;
+    write_table(
+        out,
+        "constants",
+        &calibrate::constants_table(&cal.constants),
+    )?;
+    write_table(out, "checks", &checks_table(&cal.checks))?;
     let plots = render::plots(out, &cal)?;
     write_atomic(
         &out.join("calibration.md"),

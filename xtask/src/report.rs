@@ -59,6 +59,11 @@ pub fn write(root: &Path, out: &Path, o: &Validation) -> Result<()> {
     write_atomic(&out.join("report.md"), s.as_bytes())?;
     let summary = serde_json::to_vec_pretty(&o.checks)?;
     write_atomic(&out.join("summary.json"), &summary)?;
+    granflow::table::write_table(
+        out,
+        "checks",
+        &granflow::compare::analysis::checks_table(&o.checks),
+    )?;
     Ok(())
 }
 
