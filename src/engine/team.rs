@@ -28,9 +28,9 @@
 //! - a [`Governor`] fed the engine's step times ([`step_done`]) decides
 //!   window by window whether the regions run on the team at all: while
 //!   helpers are late it measures a window of steps on the caller alone
-//!   against one on the team and keeps the faster for a while (a host with
-//!   one core taken runs one thread faster than a team of two that keeps
-//!   waiting).
+//!   against one on the team and keeps the winner for a while, the team
+//!   only if faster by more than [`TEAM_MARGIN`] (a host with one core
+//!   taken runs one thread faster than a team of two that keeps waiting).
 //!
 //! The team only schedules: [`Team::map`] runs item t of a list on thread
 //! t mod size, or on the caller, and returns the results in item order, so
@@ -75,10 +75,21 @@ const SOLO_MAX: u32 = 2048;
 
 /// A governor's window lasts at least this many steps and this much step
 /// time: long enough that a neighbour build and the host's time slices
-/// (a few ms) average out, short enough that probing the slower mode costs
-/// little.
+/// average out, short enough that probing the slower mode costs little.
+/// With four runnable threads on two cores a 10 ms window's time per step
+/// varied 100–360 µs from window to window (the scheduler's slices are
+/// 3–24 ms), so one window compared with the next was close to a coin toss;
+/// 40 ms spans more than one slice of every thread.
 const WINDOW_STEPS: u32 = 16;
-const WINDOW_TIME: Duration = Duration::from_millis(10);
+const WINDOW_TIME: Duration = Duration::from_millis(40);
+
+/// The team wins a comparison only when its window was faster than the
+/// caller's alone by more than this fraction. On a busy host the team can
+/// gain little (its threads share the cores with the other processes and
+/// wait for each other), while a team chosen on noise costs a whole keep
+/// of slower windows: a small gain is not worth that risk. On an idle host
+/// nothing is compared, so this costs nothing there.
+const TEAM_MARGIN: f64 = 0.05;
 
 /// Steps not measured after the governor changed mode (helpers wake up, the
 /// caches refill) and, four times as many, at the start of a team's life
@@ -195,8 +206,8 @@ enum Phase {
 }
 
 /// Chooses, window by window of measured steps, whether the regions run on
-/// the team or on the caller alone: the choice of the faster of the two as
-/// measured back to back, kept [`EXPLOIT_FIRST`]..[`EXPLOIT_MAX`] windows,
+/// the team or on the caller alone: measured back to back, the team wins
+/// only when faster by more than [`TEAM_MARGIN`]; the winner is kept [`EXPLOIT_FIRST`]..[`EXPLOIT_MAX`] windows,
 /// and made only while the team's helpers are late (an idle host never
 /// pays for a probe). A pure state machine: [`Governor::window`] takes the
 /// window's seconds per step and whether a region of it was late.
@@ -230,10 +241,14 @@ impl Governor {
             Phase::Steady => Phase::Steady,
             Phase::Probe { then } => {
                 // `then` was measured in the other mode
-                let winner = if per_step <= then {
-                    self.mode
+                let (team, inline) = match self.mode {
+                    Mode::Team => (per_step, then),
+                    Mode::Inline => (then, per_step),
+                };
+                let winner = if team < inline * (1.0 - TEAM_MARGIN) {
+                    Mode::Team
                 } else {
-                    self.mode.other()
+                    Mode::Inline
                 };
                 self.keep = if winner == self.last_winner {
                     (self.keep * 4).min(EXPLOIT_MAX)
@@ -766,6 +781,20 @@ mod tests {
     }
 
     #[test]
+    fn a_team_faster_by_less_than_the_margin_loses_to_the_caller_alone() {
+        let mut g = Governor::new();
+        let gain = 1.0 - TEAM_MARGIN / 2.0;
+        let modes = drive(&mut g, 1000, gain, 1.0, true);
+        let team = modes.iter().filter(|&&m| m == Mode::Team).count();
+        // after the first late window only the re-probes run on the team
+        assert!(
+            team < 1000 / EXPLOIT_MAX as usize + 8,
+            "{team} team windows"
+        );
+        assert_eq!(g.mode, Mode::Inline);
+    }
+
+    #[test]
     fn a_governor_that_chose_inline_runs_every_item_on_the_caller() {
         let team = Team::new(2);
         let caller = std::thread::current().name().map(str::to_owned);
@@ -776,10 +805,12 @@ mod tests {
         assert_eq!(names(&team, Duration::from_millis(20)), vec![caller; 2]);
         // windows of steps end, the keep runs out and the team is probed
         team.window.set(Window::default());
+        let mut probed = false;
         for _ in 0..(EXPLOIT_FIRST + 2) * (WINDOW_STEPS + SETTLE_STEPS) {
             team.step_done(WINDOW_TIME / WINDOW_STEPS);
+            probed |= team.governor.get().mode == Mode::Team;
         }
-        assert_eq!(team.governor.get().mode, Mode::Team);
+        assert!(probed, "the team was never tried again");
     }
 
     #[test]
