@@ -184,6 +184,8 @@ enum Mode {
 }
 
 impl Mode {
+    /// The other mode (the tests' every-step flip).
+    #[cfg(test)]
     fn other(self) -> Mode {
         match self {
             Mode::Team => Mode::Inline,
