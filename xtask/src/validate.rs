@@ -221,6 +221,37 @@ pub fn validate(root: &Path, o: &Opts, live: bool) -> Result<Validation> {
     validate_scenes(root, o, live, &scenes)
 }
 
+/// The statistical scenes of a `--from-golden` validation: each keeps the
+/// seeds that golden/ holds for both engines (the full tier's records land
+/// seed by seed), saying which it left out; a scene with none is dropped.
+fn golden_scenes(root: &Path, o: &Opts) -> Vec<StatScene> {
+    let has = |s: &StatScene, seed: u64| {
+        ["native", "lammps"]
+            .iter()
+            .all(|e| suite::golden_record_path(root, o.tier, &s.name, e, seed).is_file())
+    };
+    o.stat_scenes()
+        .into_iter()
+        .filter_map(|mut s| {
+            let (kept, left): (Vec<u64>, Vec<u64>) = s.seeds.iter().partition(|&&k| has(&s, k));
+            if !left.is_empty() {
+                println!(
+                    "{}: golden/{} has no records of both engines for seed(s) {left:?}; {}",
+                    s.name,
+                    o.tier.name(),
+                    if kept.is_empty() {
+                        "scene left out".to_string()
+                    } else {
+                        format!("using seed(s) {kept:?}")
+                    }
+                );
+            }
+            s.seeds = kept;
+            (!s.seeds.is_empty()).then_some(s)
+        })
+        .collect()
+}
+
 /// What every statistical job of one validation shares.
 #[derive(Clone)]
 struct StatCtx {
@@ -547,7 +578,7 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         }
         Mode::Golden => {
             live = true; // both engines' records exist
-            o.stat_scenes()
+            golden_scenes(root, &o)
         }
         Mode::Run => o.stat_scenes(),
     };
