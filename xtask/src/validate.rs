@@ -661,6 +661,26 @@ mod tests {
     use super::*;
 
     #[test]
+    fn from_golden_uses_the_seeds_both_engines_have_and_drops_a_scene_with_none() {
+        let root = tempfile::tempdir().expect("tempdir");
+        let mut o = Opts::new(root.path(), Tier::Full);
+        o.scene = Some("relax".into());
+        assert!(
+            golden_scenes(root.path(), &o).is_empty(),
+            "no records: left out"
+        );
+        for (e, seed) in [("native", 1), ("lammps", 1), ("native", 3)] {
+            let p = suite::golden_record_path(root.path(), Tier::Full, "relax-p20", e, seed);
+            std::fs::create_dir_all(p.parent().expect("dir")).expect("mkdir");
+            std::fs::write(&p, "{}").expect("write");
+        }
+        let got = golden_scenes(root.path(), &o);
+        assert_eq!(got.len(), 1);
+        // seed 3 has only native's record, seed 2 none
+        assert_eq!(got[0].seeds, vec![1]);
+    }
+
+    #[test]
     fn time_left_scales_estimates_by_the_observed_speed() {
         // 100 s pending, runs twice as slow as estimated, 2 workers: 100 s
         assert_eq!(eta(100.0, &[], 2.0, 2), 100.0);
