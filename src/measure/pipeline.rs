@@ -9,7 +9,7 @@ use crate::scene::{Drive, Scene, Segment, SegmentKind};
 use super::contacts::Classifier;
 use super::snapshot::Snapshot;
 use super::stats::Estimate;
-use super::stop::{ProfileBin, Region, RhoWindow, StopAccumulator, StopResult, StopSettings};
+use super::stop::{ProfileBin, Region, StopAccumulator, StopResult, StopSettings};
 use crate::table::Table;
 
 /// Relative tolerance of the Coulomb-cap test |Ft| ≥ μ|Fn|(1 − tol) when a
@@ -280,18 +280,22 @@ pub fn stops_csv(rows: &[StopRow]) -> String {
     stops_table(rows).csv()
 }
 
-/// The profiles table: every stop's y-bins (columns [`PROFILES_CSV_HEADER`]).
-pub fn profiles_table(rows: &[StopRow]) -> Table {
-    let bins: Vec<(usize, usize, &ProfileBin)> = rows
-        .iter()
+/// Every stop's items (y-bins, ρ(t) windows) in order, each with its stop's
+/// segment and its index within the stop: the rows of a per-item table.
+fn per_stop<T>(rows: &[StopRow], items: fn(&StopResult) -> &[T]) -> Vec<(usize, usize, &T)> {
+    rows.iter()
         .flat_map(|r| {
-            r.result
-                .profile
+            items(&r.result)
                 .iter()
                 .enumerate()
-                .map(move |(k, b)| (r.segment, k, b))
+                .map(move |(k, x)| (r.segment, k, x))
         })
-        .collect();
+        .collect()
+}
+
+/// The profiles table: every stop's y-bins (columns [`PROFILES_CSV_HEADER`]).
+pub fn profiles_table(rows: &[StopRow]) -> Table {
+    let bins = per_stop(rows, |x| &x.profile);
     let mut t = Table::default();
     let float = |f: fn(&ProfileBin) -> f64| bins.iter().map(move |(_, _, b)| f(b));
     t.ints("segment", bins.iter().map(|(s, _, _)| Some(*s as i64)))
@@ -316,16 +320,7 @@ pub fn profiles_csv(rows: &[StopRow]) -> String {
 
 /// The ρ(t) table: every stop's windows (columns [`RHO_T_CSV_HEADER`]).
 pub fn rho_t_table(rows: &[StopRow]) -> Table {
-    let wins: Vec<(usize, usize, &RhoWindow)> = rows
-        .iter()
-        .flat_map(|r| {
-            r.result
-                .rho_t
-                .iter()
-                .enumerate()
-                .map(move |(k, w)| (r.segment, k, w))
-        })
-        .collect();
+    let wins = per_stop(rows, |x| &x.rho_t);
     let mut t = Table::default();
     t.ints("segment", wins.iter().map(|(s, _, _)| Some(*s as i64)))
         .ints("window", wins.iter().map(|(_, k, _)| Some(*k as i64)))
