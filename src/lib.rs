@@ -28,7 +28,7 @@
 //! - [`table`]: typed column tables written as CSV and (feature `parquet`) Parquet.
 //!
 //! The binary, `src/bin/granflow.rs`, is the command line (clap).
-//! `tests/architecture.rs` checks that this list names every module.
+//! `tests/suite/architecture.rs` checks that this list names every module.
 
 pub mod calibrate;
 pub mod checkpoint;

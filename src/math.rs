@@ -22,7 +22,7 @@
 //!   mass per area, `reference::liggghts::disc_mass`).
 //!
 //! Every other `[f64; 2]` in the crate is a (lo, hi) pair, not a vector
-//! (placement bands, `region_y`, the dump box bounds). `tests/architecture.rs`
+//! (placement bands, `region_y`, the dump box bounds). `tests/suite/architecture.rs`
 //! checks that no other module defines a vector type or a cross product.
 //!
 //! In 2D a rotation is a scalar (the z component of the angular velocity);

@@ -4,7 +4,7 @@
 //! atoms, or non-finite values / deep overlaps / energy growth found in the
 //! reference run's output by [`crate::reference::check`]), or it was
 //! **refused** before any run (scene validation, or a deck the engine cannot
-//! express). `tests/lammps_extreme.rs` asserts that both engines land in the
+//! express). `tests/suite/lammps_extreme.rs` asserts that both engines land in the
 //! same class.
 
 use std::path::Path;

@@ -20,7 +20,7 @@ use crate::table::Table;
 /// dump also carries the exact flag; 16,476 contacts), a tolerance of 1e-9
 /// missed 76% of the sliding contacts (ρ biased high), 0.018 balances missed
 /// and false sliding contacts (205 vs 203, 2.5% misclassified).
-/// tests/measure_native.rs checks the ρ this gives against the exact flags.
+/// tests/suite/measure_native.rs checks the ρ this gives against the exact flags.
 pub const SLIDE_TOL: f64 = 0.018;
 
 /// Measurement settings for a scene: t_c of a pair of mean grains

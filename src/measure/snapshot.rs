@@ -25,7 +25,7 @@ impl BoxGeom {
     /// period and keeps +L/2 where this one (round half away from zero) gives
     /// −L/2. Sharing one function would change measured bits, so both stay.
     /// Measurements from memory and from dumps both use this one, so they
-    /// agree with each other (`tests/measure_native.rs`).
+    /// agree with each other (`tests/suite/measure_native.rs`).
     pub fn delta(&self, a: [f64; 2], b: [f64; 2]) -> [f64; 2] {
         let mut dx = a[0] - b[0];
         dx -= self.lx * (dx / self.lx).round();

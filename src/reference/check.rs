@@ -2,7 +2,7 @@
 //! native run (docs/stability.md). LAMMPS does not stop on NaN: a NaN force
 //! makes NaN velocities and positions, the neighbour check never triggers
 //! (NaN comparisons are false) and the run completes with `-nan` in the
-//! thermo output and the dumps (`tests/lammps_extreme.rs` confirms it). It
+//! thermo output and the dumps (`tests/suite/lammps_extreme.rs` confirms it). It
 //! stops only on lost atoms (`thermo_modify lost error`, the default our
 //! decks keep), at the first thermo output after the loss. So after every
 //! run the harness reads what the run wrote:

@@ -2,7 +2,7 @@
 //! native run: same initial state (data file with bit-exact masses), same
 //! contact law, plates, walls, gravity, protocol segments and dump cadence.
 //! Semantics: docs/reference.md; each detail relied upon is confirmed by a
-//! deck in `tests/lammps_details.rs`.
+//! deck in `tests/suite/lammps_details.rs`.
 
 use std::fmt::Write as _;
 
@@ -233,7 +233,7 @@ pub(crate) struct Common<'a> {
 /// The per-grain force LAMMPS' `fix aveforce` adds for a plate component
 /// driven by a total `force + per_delta·δ` over `n` grains, in the
 /// operation order of the equal-style variable `(F+P*v_delta)/N` that
-/// [`PlateForces::Variables`] writes (same bits; tests/lammps_details.rs).
+/// [`PlateForces::Variables`] writes (same bits; tests/suite/lammps_details.rs).
 pub fn plate_force(force: f64, per_delta: f64, delta: f64, n: usize) -> f64 {
     (force + per_delta * delta) / n as f64
 }

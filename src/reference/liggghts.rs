@@ -51,7 +51,7 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
         exact_density_for(m, r, disc_mass)
     });
     // δ as a variable: the in-place redefinition of `fix aveforce` is
-    // confirmed for LAMMPS only (tests/lammps_details.rs)
+    // confirmed for LAMMPS only (tests/suite/lammps_details.rs)
     let c = Common {
         scene,
         forces: PlateForces::Variables,

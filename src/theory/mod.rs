@@ -28,7 +28,7 @@
 //! fluctuations of [`numeric`]). It uses nothing of the engines, the
 //! measurement, the fitting core or the calibration (the last two use the
 //! theory, not the reverse).
-//! `tests/architecture.rs` checks this.
+//! `tests/suite/architecture.rs` checks this.
 
 #![warn(missing_docs)]
 // Numerical kernels index several arrays in lockstep; index loops are clearer there.

@@ -126,7 +126,7 @@ fn deterministic(s: &mut String, o: &Validation) {
             if d.pass { "yes" } else { "**NO**" }
         );
     }
-    let _ = writeln!(s, "\nRelative to the mean diameter (positions, modulo the periodic box), the largest speed, speed/radius and force of the run. Chaotic scenes (settle-200, shear-200) are compared until the first frame above the tolerance; tests/lammps_chaotic.rs shows that this divergence is round-off amplification.\n");
+    let _ = writeln!(s, "\nRelative to the mean diameter (positions, modulo the periodic box), the largest speed, speed/radius and force of the run. Chaotic scenes (settle-200, shear-200) are compared until the first frame above the tolerance; tests/suite/lammps_chaotic.rs shows that this divergence is round-off amplification.\n");
 }
 
 /// Error against time step of the native integrator alone.

@@ -4,7 +4,7 @@
 //! the same scene (same deck, same binary). `cargo xtask golden --check`
 //! runs the whole quick set; `cargo xtask golden --bless` rewrites it.
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 

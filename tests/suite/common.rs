@@ -149,8 +149,8 @@ pub fn run_both_text(text: &str, engine: &str, dir: &Path) -> PathBuf {
     p
 }
 
-/// The stiff/extreme suite's sheared cell (tests/stability.rs and
-/// tests/lammps_extreme.rs): 120 grains between two plates 10.5 d apart
+/// The stiff/extreme suite's sheared cell (tests/suite/stability.rs and
+/// tests/suite/lammps_extreme.rs): 120 grains between two plates 10.5 d apart
 /// under `p_ext`, settled `settle` τ and sheared at δ = 0.3 for `hold` τ,
 /// with `frames` dumps and thermo lines over the run and `grains` /
 /// `contact` keys spliced in.

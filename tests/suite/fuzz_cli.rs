@@ -3,7 +3,7 @@
 //! swapped or removed header columns, removed or duplicated rows and lines.
 //! Each case must exit 0 (a result) or 1 with a message naming the file;
 //! never a panic (101), an abort or a signal, and never past the timeout (a
-//! hang). The library-level fuzzers (tests/fuzz_scene.rs, tests/fuzz_dump.rs)
+//! hang). The library-level fuzzers (tests/suite/fuzz_scene.rs, tests/suite/fuzz_dump.rs)
 //! run thousands of cases in-process; these few cases check what the user
 //! sees: the exit code and the message of the CLI.
 
@@ -20,9 +20,9 @@ use proptest::prelude::*;
 const TIMEOUT: Duration = Duration::from_secs(30);
 
 const SCENES: &[&str] = &[
-    include_str!("../scenes/couette.toml"),
-    include_str!("../scenes/verify/head-on.toml"),
-    include_str!("../scenes/verify/wall-bounce.toml"),
+    include_str!("../../scenes/couette.toml"),
+    include_str!("../../scenes/verify/head-on.toml"),
+    include_str!("../../scenes/verify/wall-bounce.toml"),
 ];
 
 const EXTREMES: &[&str] = &[

@@ -1,9 +1,7 @@
 //! The dump reader on real output of both engines, and on truncated or
 //! corrupted files (an error naming the file and line, never a panic).
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use granflow::dump::reader::{read_all, DumpReader, FrameKind};
 use granflow::reference::dump_steps;
 use granflow::scene::Scene;

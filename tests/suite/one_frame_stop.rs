@@ -6,7 +6,7 @@ use std::path::Path;
 
 use assert_cmd::Command;
 
-const COUETTE: &str = include_str!("../scenes/couette.toml");
+const COUETTE: &str = include_str!("../../scenes/couette.toml");
 
 fn granflow() -> Command {
     Command::cargo_bin("granflow").expect("binary built")

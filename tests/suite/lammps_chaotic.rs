@@ -5,9 +5,7 @@
 //! one on the same time scale, which shows that the divergence is round-off
 //! amplification and not a modelling difference.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use granflow::engine::System;
 use granflow::reference::dump_steps;
 use granflow::scene::Scene;

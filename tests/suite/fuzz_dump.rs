@@ -1,4 +1,4 @@
-//! Fuzzing of the dump reader with proptest, as tests/fuzz_scene.rs
+//! Fuzzing of the dump reader with proptest, as tests/suite/fuzz_scene.rs
 //! does for the scene parser: random bytes, valid grain and contact dumps
 //! (native and LAMMPS column names) cut at every byte, and random line and
 //! token mutations (deleted, duplicated or swapped lines, swapped tokens,

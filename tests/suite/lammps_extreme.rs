@@ -9,11 +9,9 @@
 //! `cargo test --release --test lammps_extreme -- --nocapture` prints the
 //! table of docs/stability.md.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 
-use common::*;
+use crate::common::*;
 use granflow::compare::outcome::{self, Outcome, OutcomeClass};
 use granflow::reference::{check, run_deck, Engine};
 use granflow::scene::Scene;
@@ -177,7 +175,7 @@ thermo_every = 50
 
 /// Deterministic runs: the two engines' grain dumps agree frame by frame.
 /// 1e-10 relative is the deterministic tier's tolerance
-/// (tests/lammps_verify.rs): both engines do the same floating-point
+/// (tests/suite/lammps_verify.rs): both engines do the same floating-point
 /// operations in the same order, differences are round-off in the last
 /// digits of `%.17g` output.
 fn assert_same_trajectory(name: &str, p: &Pair, lx: f64) {

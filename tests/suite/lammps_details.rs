@@ -2,11 +2,9 @@
 //! against the installed `lmp` with a tiny deck or scene, each kept as a test
 //! (the facts: docs/physics.md §2).
 
-mod common;
-
 use std::collections::HashMap;
 
-use common::*;
+use crate::common::*;
 use granflow::dump::reader::read_all;
 use granflow::engine::System;
 use granflow::reference::dump_steps;
@@ -215,7 +213,7 @@ fn positions_are_not_wrapped_between_reneighbourings() {
 /// every pair as i < j and never needs the flip). In the settling 200-grain
 /// scene the trajectories agree to ≤ 1e-10 over the first 0.6 τ of the run
 /// (round-off amplification passes 1e-10 at ≈ 0.78 τ with the triangular
-/// initial lattice; tests/lammps_chaotic.rs shows that divergence is on the
+/// initial lattice; tests/suite/lammps_chaotic.rs shows that divergence is on the
 /// round-off time scale), which spans many neighbour rebuilds with contacts
 /// carried over; the number of pairs seen in both orientations is printed.
 #[test]

@@ -10,7 +10,7 @@ use granflow::run::{run_scene_with, RunOptions, RunSummary};
 use granflow::scene::Scene;
 use granflow::Error;
 
-mod common;
+use crate::common;
 
 /// A scene from text; `extends` paths are resolved against the repository.
 fn scene(text: &str) -> granflow::Result<Scene> {

@@ -4,9 +4,7 @@
 //! velocities, spins and forces, relative to the diameter / speed / force
 //! scales of the run.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 
 fn agree(rel: &str, tol: f64) {
     assert_agreement(rel, "lammps", tol);

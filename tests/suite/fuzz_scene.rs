@@ -12,12 +12,12 @@ use granflow::scene::{derived, GrainSet, Placement, Scene};
 use proptest::prelude::*;
 
 const SHIPPED: &[&str] = &[
-    include_str!("../scenes/couette.toml"),
-    include_str!("../scenes/thick-layer.toml"),
-    include_str!("../scenes/verify/head-on.toml"),
-    include_str!("../scenes/verify/wall-bounce.toml"),
-    include_str!("../scenes/verify/rolling.toml"),
-    include_str!("../scenes/verify/oblique.toml"),
+    include_str!("../../scenes/couette.toml"),
+    include_str!("../../scenes/thick-layer.toml"),
+    include_str!("../../scenes/verify/head-on.toml"),
+    include_str!("../../scenes/verify/wall-bounce.toml"),
+    include_str!("../../scenes/verify/rolling.toml"),
+    include_str!("../../scenes/verify/oblique.toml"),
 ];
 
 /// Values that tend to break validation: signs, zero, extremes, non-finite.

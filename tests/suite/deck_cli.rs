@@ -1,9 +1,7 @@
 //! `granflow deck`: files written, a missing reference binary named with its
 //! install command, and the engine's own ERROR line surfaced on failure.
 
-mod common;
-
-use common::*;
+use crate::common::*;
 use granflow::reference::{run_deck, Engine};
 
 #[test]

@@ -2,9 +2,7 @@
 //! with real LIGGGHTS 3.8 (head-on and oblique impacts, LIGGGHTS parameter
 //! set: Young's modulus, Poisson ratio, restitution, characteristic velocity).
 
-mod common;
-
-use common::*;
+use crate::common::*;
 
 fn agree(rel: &str, tol: f64) {
     assert_agreement(rel, "liggghts", tol);
