@@ -489,11 +489,22 @@ impl Layer {
         Ok((gdot, vx))
     }
 
-    /// Vx(H), ∂Vx(H)/∂ρ_i (into `dv_drho`) and ∂Vx(H)/∂τ.
+    /// The viscosity factor μ_f(σ_yy)/μ_f of each cell ([`ModelParams::mu_factor`]):
+    /// fixed for a layer, so a solve takes it once for all its evaluations.
+    pub(super) fn mu_factors(&self) -> Vec<f64> {
+        self.sigma_yy
+            .iter()
+            .map(|&sy| self.model.mu_factor(sy))
+            .collect()
+    }
+
+    /// Vx(H), ∂Vx(H)/∂ρ_i (into `dv_drho`) and ∂Vx(H)/∂τ; `mu_k` is
+    /// [`Layer::mu_factors`].
     pub(super) fn v_top_derivs(
         &self,
         tau: f64,
         rho: &[f64],
+        mu_k: &[f64],
         dv_drho: &mut [f64],
     ) -> TheoryResult<(f64, f64)> {
         let n = rho.len();
@@ -504,11 +515,11 @@ impl Layer {
             } else {
                 self.h
             };
-            let q = self.model.q(rho[i]);
-            let (g, dg) = self.model.strain_rate_at(q * tau, self.sigma_yy[i])?;
+            let (q, dq) = self.model.q_and_dq(rho[i]);
+            let (g, dg) = self.model.strain_rate_scaled(q * tau, mu_k[i])?;
             v += wgt * g;
             dvt += wgt * dg * q;
-            dv_drho[i] = wgt * dg * self.model.dq(rho[i]) * tau;
+            dv_drho[i] = wgt * dg * dq * tau;
         }
         Ok((v, dvt))
     }
@@ -757,6 +768,7 @@ impl Layer {
         let vtol = 1e-12;
         let mut dvdr = vec![0.0; n];
         let mut b = vec![0.0; n];
+        let mu_k = self.mu_factors();
         let eval = |rho: &[f64],
                     tau: f64,
                     w: &mut Work,
@@ -773,7 +785,7 @@ impl Layer {
             } = w;
             self.residual_jacobian(rho, &s, res, sub, diag, sup);
             self.dres_dtau(tau, rho, &s, b);
-            let (vt, dvt) = self.v_top_derivs(tau, rho, dvdr)?;
+            let (vt, dvt) = self.v_top_derivs(tau, rho, &mu_k, dvdr)?;
             let g = (vt - v) / v;
             Ok((max_abs(res).max(g.abs() * tol / vtol), g, dvt))
         };

@@ -317,6 +317,23 @@ impl ModelParams {
         }
     }
 
+    /// (q(ρ), dq/dρ) together: the inner power ρ^c is taken once. Each is
+    /// the same arithmetic as [`ModelParams::q`] and [`ModelParams::dq`], so
+    /// bit for bit the same values.
+    #[inline]
+    pub fn q_and_dq(&self, rho: f64) -> (f64, f64) {
+        match self.q_inner_exp {
+            None => (self.q(rho), self.dq(rho)),
+            Some(c) => {
+                let r = rho.clamp(0.0, 1.0);
+                let u = (1.0 - r.powf(c)).clamp(0.0, 1.0);
+                let q = u.powf(self.q_exp);
+                let dq = -self.q_exp * c * r.powf(c - 1.0) * u.powf(self.q_exp - 1.0);
+                (q, dq)
+            }
+        }
+    }
+
     /// The factor μ_f(σ_yy)/μ_f of [`MuPressure`] (1 without it).
     pub fn mu_factor(&self, sigma_yy: f64) -> f64 {
         self.mu_f_pressure
@@ -326,7 +343,13 @@ impl ModelParams {
     /// [`ModelParams::strain_rate`] at normal stress σ_yy: every viscosity
     /// scaled by [`ModelParams::mu_factor`], so γ̇ solves σ_f(γ̇) = σ / factor.
     pub fn strain_rate_at(&self, sigma: f64, sigma_yy: f64) -> TheoryResult<(f64, f64)> {
-        let k = self.mu_factor(sigma_yy);
+        self.strain_rate_scaled(sigma, self.mu_factor(sigma_yy))
+    }
+
+    /// [`ModelParams::strain_rate_at`] with its factor `k` =
+    /// [`ModelParams::mu_factor`] already known (a layer's is fixed per cell).
+    #[inline]
+    pub fn strain_rate_scaled(&self, sigma: f64, k: f64) -> TheoryResult<(f64, f64)> {
         let (g, dg) = self.strain_rate(sigma / k)?;
         Ok((g, dg / k))
     }

@@ -184,6 +184,7 @@ fn run(
     );
     let mut hist = vec![0.0; n];
     let mut trial = vec![0.0; n];
+    let mu_k = layer.mu_factors();
     let mut t = 0.0;
     let mut dt = opts.dt;
     let mut dt_prev: Option<f64> = None;
@@ -245,7 +246,7 @@ fn run(
                     }
                 }
                 Drive::Velocity(v) => {
-                    let (vt, dvt) = layer.v_top_derivs(tau_t, &trial, &mut dvdr)?;
+                    let (vt, dvt) = layer.v_top_derivs(tau_t, &trial, &mu_k, &mut dvdr)?;
                     let g = vt - v;
                     if rn <= tol && g.abs() <= 1e-12 * v {
                         converged = true;
