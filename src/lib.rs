@@ -16,6 +16,7 @@
 //! - [`engine`]: the native DEM (state, neighbour grid, contact law, integrator, plates).
 //! - [`dump`]: LAMMPS-format dump writer and the one streaming reader.
 //! - [`run`]: executes a scene's protocol and writes a run directory.
+//! - [`host`]: whether other processes take the host's cores (the thread team's start).
 //! - [`monitor`]: per-step instability detection of a native run.
 //! - [`checkpoint`]: checkpoints and restart of a native run.
 //! - [`measure`]: order parameter, stress split, strain rate, error bars.
@@ -37,6 +38,7 @@ pub mod dump;
 pub mod engine;
 pub mod error;
 pub mod fit;
+pub mod host;
 pub mod math;
 pub mod measure;
 pub mod monitor;

@@ -229,6 +229,7 @@ pub fn run_scene_with(
     observer: &mut dyn FrameObserver,
 ) -> Result<RunSummary> {
     let mut run = Run::open(scene, opts, observer)?;
+    crate::engine::start_run(crate::host::busy_for(rayon::current_num_threads()));
     let started = Instant::now();
     let start_done = run.progress.done;
     let result = run.segments().and_then(|()| run.final_output());

@@ -411,6 +411,14 @@ pub(crate) fn vector_kernels(simd: Simd) -> bool {
     }
 }
 
+/// A run begins on this thread: the thread team's governor starts afresh,
+/// on this thread alone when `host_busy` (other processes take the cores
+/// the team would use; the caller finds it, `host::busy_for`), trying the
+/// team after a while. Steps give the same bits either way.
+pub fn start_run(host_busy: bool) {
+    team::start(threads(), host_busy);
+}
+
 /// Threads of the parallel passes: those of the current rayon pool
 /// (`--threads`).
 pub(crate) fn threads() -> usize {

@@ -101,6 +101,13 @@ const SETTLE_STEPS: u32 = 4;
 /// slower mode then costs at most one window in [`EXPLOIT_MAX`].
 const EXPLOIT_FIRST: u32 = 8;
 const EXPLOIT_MAX: u32 = 256;
+/// Windows a run on a busy host ([`start`]) stays on the caller alone before
+/// it first tries the team (≈ 1.3 s at [`WINDOW_TIME`]). Beside two busy
+/// processes on two cores, the 5k layer's 2-thread median went from 0.974 s
+/// (starting on the team) to 0.895 s with 8 and 0.889 s with 32, against
+/// 0.894 s on one thread; beside one, 32 also gave the lowest median
+/// (docs/performance.md).
+const BUSY_START_KEEP: u32 = 32;
 
 /// Lock `m`. A thread that panicked while holding it left the data as it
 /// was (each use writes whole values), so the lock is taken as it stands.
@@ -229,6 +236,19 @@ impl Governor {
             phase: Phase::Steady,
             keep: EXPLOIT_FIRST,
             last_winner: Mode::Team,
+        }
+    }
+
+    /// A governor for a host whose cores are already taken: the caller
+    /// alone, kept [`BUSY_START_KEEP`] windows, then a probe of the team.
+    fn on_busy_host() -> Governor {
+        Governor {
+            mode: Mode::Inline,
+            phase: Phase::Keep {
+                left: BUSY_START_KEEP,
+            },
+            keep: BUSY_START_KEEP,
+            last_winner: Mode::Inline,
         }
     }
 
@@ -384,6 +404,18 @@ impl Team {
                     .expect("every item ran")
             })
             .collect()
+    }
+
+    /// A fresh governor and window for a new run (see [`start`]).
+    fn restart(&self, host_busy: bool) {
+        self.governor.set(if host_busy {
+            Governor::on_busy_host()
+        } else {
+            Governor::new()
+        });
+        self.window.set(Window::after(4 * SETTLE_STEPS));
+        self.solo.set(0);
+        self.backoff.set(SOLO_FIRST);
     }
 
     /// Whether the governor runs the regions on the caller alone.
@@ -563,6 +595,15 @@ pub fn with<R>(size: usize, f: impl FnOnce(&Team) -> R) -> R {
         let (_, team) = slot.get_or_insert_with(|| (size, Team::new(size)));
         f(team)
     })
+}
+
+/// A run starts on this thread's team of `size` threads: its governor
+/// starts afresh, on the caller alone if the host's cores are taken
+/// (`host_busy`, found by the caller: the engine reads nothing of the host).
+pub fn start(size: usize, host_busy: bool) {
+    if size > 1 {
+        with(size, |team| team.restart(host_busy));
+    }
 }
 
 /// One engine step on this thread's team of `size` threads took `dt` (the
@@ -794,6 +835,31 @@ mod tests {
             "{team} team windows"
         );
         assert_eq!(g.mode, Mode::Inline);
+    }
+
+    #[test]
+    fn on_a_busy_host_the_caller_runs_alone_then_tries_the_team_and_keeps_it_if_faster() {
+        let mut g = Governor::on_busy_host();
+        let keep = BUSY_START_KEEP as usize;
+        // a team twice as fast (the other processes have gone)
+        let modes = drive(&mut g, keep + 4, 0.5, 1.0, false);
+        assert!(modes[..keep].iter().all(|&m| m == Mode::Inline));
+        assert_eq!(modes[keep], Mode::Team, "the probe after the busy start");
+        assert!(modes[keep + 1..].iter().all(|&m| m == Mode::Team));
+        // a team that stays slower is dropped after its probe
+        let mut g = Governor::on_busy_host();
+        let modes = drive(&mut g, keep + 4, 2.0, 1.0, true);
+        assert_eq!(modes[keep], Mode::Team);
+        assert!(modes[keep + 1..].iter().all(|&m| m == Mode::Inline));
+    }
+
+    #[test]
+    fn a_restarted_team_forgets_the_last_runs_choice() {
+        let team = Team::new(2);
+        team.restart(true);
+        assert!(team.inline());
+        team.restart(false);
+        assert!(!team.inline());
     }
 
     #[test]
