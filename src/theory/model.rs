@@ -317,21 +317,32 @@ impl ModelParams {
         }
     }
 
-    /// (q(ρ), dq/dρ) together: the inner power ρ^c is taken once. Each is
-    /// the same arithmetic as [`ModelParams::q`] and [`ModelParams::dq`], so
-    /// bit for bit the same values.
+    /// (q(ρ), dq/dρ) together, with two powers instead of five: q is
+    /// [`ModelParams::q`] bit for bit, and dq reuses them (r^(c−1) = r^c / r,
+    /// u^(a−1) = q / u where r, u > 0), so it differs from
+    /// [`ModelParams::dq`] by rounding only (a few ulp; tested). The layer
+    /// solves take it in every cell of every Newton evaluation.
     #[inline]
     pub fn q_and_dq(&self, rho: f64) -> (f64, f64) {
-        match self.q_inner_exp {
-            None => (self.q(rho), self.dq(rho)),
+        let a = self.q_exp;
+        let (r, rc) = match self.q_inner_exp {
+            None => (rho, rho),
             Some(c) => {
                 let r = rho.clamp(0.0, 1.0);
-                let u = (1.0 - r.powf(c)).clamp(0.0, 1.0);
-                let q = u.powf(self.q_exp);
-                let dq = -self.q_exp * c * r.powf(c - 1.0) * u.powf(self.q_exp - 1.0);
-                (q, dq)
+                (r, r.powf(c))
             }
-        }
+        };
+        let u = (1.0 - rc).clamp(0.0, 1.0);
+        let q = u.powf(a);
+        let u_am1 = if u > 0.0 { q / u } else { u.powf(a - 1.0) };
+        let dq = match self.q_inner_exp {
+            None => -a * u_am1,
+            Some(c) => {
+                let r_cm1 = if r > 0.0 { rc / r } else { r.powf(c - 1.0) };
+                -a * c * r_cm1 * u_am1
+            }
+        };
+        (q, dq)
     }
 
     /// The factor μ_f(σ_yy)/μ_f of [`MuPressure`] (1 without it).
@@ -474,6 +485,35 @@ mod tests {
             assert!((fd - m.df_ddelta(rho, d)).abs() < 1e-7);
         }
         assert!(m.roots(0.25).plus.is_none());
+    }
+
+    #[test]
+    fn q_and_dq_give_q_exactly_and_dq_to_rounding() {
+        // the Letter's power law and the calibrated (1 − ρ^c)^a forms,
+        // exponents below and above 1 (docs/calibration.md)
+        for (a, c) in [
+            (1.5, None),
+            (0.8, None),
+            (2.85, Some(1.316)),
+            (2.2, Some(0.9)),
+        ] {
+            let m = ModelParams {
+                q_exp: a,
+                q_inner_exp: c,
+                ..Default::default()
+            };
+            for k in 0..=1000 {
+                let rho = k as f64 / 1000.0;
+                let (q, dq) = m.q_and_dq(rho);
+                assert_eq!(q.to_bits(), m.q(rho).to_bits(), "q at ρ = {rho}");
+                let want = m.dq(rho);
+                let tol = 1e-14 * want.abs().max(f64::MIN_POSITIVE);
+                assert!(
+                    (dq - want).abs() <= tol || dq == want,
+                    "dq at ρ = {rho}, a = {a}, c = {c:?}: {dq} against {want}"
+                );
+            }
+        }
     }
 
     #[test]
