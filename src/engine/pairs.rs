@@ -21,9 +21,15 @@ use crate::math::Vector;
 use crate::scene::{ContactModel, ContactParams};
 
 /// The cost of a touching pair in the pair passes and the gather, in units
-/// of a candidate's distance test (perf on the 5k layer: ≈ 7 for the law,
-/// ≈ 2 for the gather and the came-apart merge).
-const TOUCH_COST: usize = 8;
+/// of a candidate's distance test, as the two threads of a parallel pass see
+/// it: one thread alone measures ≈ 7 for the law and ≈ 2 for the gather
+/// (perf, 5k layer), but side by side the memory-bound distance test slows
+/// more than the law. With 8 the caller's part took 30 perf points of the
+/// pair pass against the helper's 20; 4 was 3.8 % faster at 2 threads on the
+/// 5k layer (median of 21 interleaved runs, 0.282 against 0.293 s), equal on
+/// the 20k layer, and 2 no better (docs/performance.md). Only the cut
+/// changes, not a bit of the results.
+const TOUCH_COST: usize = 4;
 
 /// Cut `chunks` pair chunks into `parts` runs of about equal cost (run t:
 /// chunks `cb[t]..cb[t + 1]`), by their candidates and last touching pairs.
@@ -424,9 +430,17 @@ mod tests {
             assert_eq!((cb[0], cb[parts]), (0, 10));
             assert!(cb.windows(2).all(|w| w[0] <= w[1]), "{cb:?}");
         }
-        // two parts: the dense chunks weigh ≈ 5,000 each against ≈ 1,200,
-        // so the first run ends after the second chunk
-        assert_eq!(chunk_bounds(&c, 10, 2), [0, 2, 10]);
+        // two parts: the cut is the chunk boundary that balances the runs'
+        // costs best (the dense chunks weigh several sparse ones)
+        let cost = |ci: usize| (PAIR_CHUNK + TOUCH_COST * if ci < 3 { 500 } else { 20 }) as i64;
+        let imbalance =
+            |q: usize| ((0..q).map(cost).sum::<i64>() - (q..10).map(cost).sum::<i64>()).abs();
+        let cb = chunk_bounds(&c, 10, 2);
+        assert!((0..=10).all(|q| imbalance(cb[1]) <= imbalance(q)), "{cb:?}");
+        assert!(
+            (1..=3).contains(&cb[1]),
+            "the first run ends within the dense chunks: {cb:?}"
+        );
     }
 
     #[test]
