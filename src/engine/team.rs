@@ -361,15 +361,18 @@ impl Team {
                 Err(_) => break,
             }
         }
-        Team {
+        let team = Team {
             size: helpers.len() + 1,
             shared,
             helpers,
-            solo: Cell::new(0),
-            backoff: Cell::new(SOLO_FIRST),
+            solo: Cell::default(),
+            backoff: Cell::default(),
             governor: Cell::new(Governor::new()),
-            window: Cell::new(Window::after(4 * SETTLE_STEPS)),
-        }
+            window: Cell::default(),
+        };
+        // the scheduling state of a run's start is defined once, there
+        team.restart(false);
+        team
     }
 
     /// `f(item)` for every item, item t on thread t mod size (t = 0 on the
@@ -406,7 +409,8 @@ impl Team {
             .collect()
     }
 
-    /// A fresh governor and window for a new run (see [`start`]).
+    /// A fresh governor, window and solo rule for a new run (see [`start`];
+    /// also a new team's state).
     fn restart(&self, host_busy: bool) {
         self.governor.set(if host_busy {
             Governor::on_busy_host()

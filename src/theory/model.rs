@@ -325,24 +325,20 @@ impl ModelParams {
     #[inline]
     pub fn q_and_dq(&self, rho: f64) -> (f64, f64) {
         let a = self.q_exp;
-        let (r, rc) = match self.q_inner_exp {
-            None => (rho, rho),
+        // the inner term (ρ or ρ^c) and −a times its derivative
+        let (rc, k) = match self.q_inner_exp {
+            None => (rho, -a),
             Some(c) => {
                 let r = rho.clamp(0.0, 1.0);
-                (r, r.powf(c))
+                let rc = r.powf(c);
+                let r_cm1 = if r > 0.0 { rc / r } else { r.powf(c - 1.0) };
+                (rc, -a * c * r_cm1)
             }
         };
         let u = (1.0 - rc).clamp(0.0, 1.0);
         let q = u.powf(a);
         let u_am1 = if u > 0.0 { q / u } else { u.powf(a - 1.0) };
-        let dq = match self.q_inner_exp {
-            None => -a * u_am1,
-            Some(c) => {
-                let r_cm1 = if r > 0.0 { rc / r } else { r.powf(c - 1.0) };
-                -a * c * r_cm1 * u_am1
-            }
-        };
-        (q, dq)
+        (q, k * u_am1)
     }
 
     /// The factor μ_f(σ_yy)/μ_f of [`MuPressure`] (1 without it).
