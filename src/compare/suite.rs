@@ -539,7 +539,13 @@ pub fn run_stat_with(
             })?;
             let serial = Launcher::serial(eng);
             // only the columns the measurement and the output check read
-            write_deck_with(scene, eng, out, &s.path, DeckOptions::measurement())?;
+            write_deck_with(
+                scene,
+                eng,
+                out,
+                &s.path,
+                DeckOptions::measurement_for(scene),
+            )?;
             // lost atoms / NaN / deep overlaps in the output stop the tier
             // here, with step and grains, instead of as NaN means later
             let run = run_deck_with(eng, launcher.unwrap_or(&serial), out, |_| {});

@@ -60,7 +60,7 @@ pub fn expected(root: &Path) -> Result<Vec<ExpectedFile>> {
         let stem = rel.strip_prefix("scenes").unwrap_or(rel).with_extension("");
         let dir = Path::new(INPUTS_DIR).join(engine.name()).join(stem);
         let opts = if rel_str.starts_with(STATISTICAL_SCENES) {
-            DeckOptions::measurement()
+            DeckOptions::measurement_for(&scene)
         } else {
             DeckOptions::default()
         };

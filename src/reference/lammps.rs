@@ -55,15 +55,51 @@ pub struct DeckOptions {
     /// the formatting cost of `%.17g` in LAMMPS, docs/reference.md) instead
     /// of 17 significant digits (LAMMPS decks).
     pub hex_floats: bool,
+    /// Leave out the fixes that change no bit of the trajectory (LAMMPS
+    /// decks): `fix enforce2d` (in 2D every z component of position,
+    /// velocity, force and the x, y components of spin and torque stay
+    /// exactly 0 without it) and the integrator and `fix setforce` of a
+    /// plate held in x and y at rest (it never moves, as in the native
+    /// engine). The same trajectory bit for bit: the measured columns'
+    /// dumps are byte-identical (tests/suite/lammps_details.rs); only a held
+    /// plate's dumped force becomes its contact force instead of 0, which
+    /// [`Columns::Measured`] does not hold. 7–10 % of LAMMPS' loop on the
+    /// thick layer (docs/reference.md).
+    pub trim_fixes: bool,
+    /// LAMMPS' default spatial sorting of atoms (every 1000 steps) instead
+    /// of `sort 0 0.0`. Sorting reorders local indices, so force sums run
+    /// in another order than the native engine's: trajectories part from
+    /// it at round-off and then chaotically, which a statistical run does
+    /// not need (its records stay bit-reproducible run to run with the same
+    /// binary and rank count). Faster on large layers (docs/reference.md).
+    pub atom_sort: bool,
 }
 
+/// Grains from which a statistical deck sorts atoms: sorting took 6 % off
+/// LAMMPS' loop on the 5,100-atom thick layer and nothing on the 550-atom
+/// Couette cell, whose per-atom arrays stay in cache in any order
+/// (docs/reference.md). Below it, a statistical run keeps the unsorted
+/// trajectory (and so the records it had).
+pub const SORT_MIN_GRAINS: usize = 2000;
+
 impl DeckOptions {
-    /// The options of a statistical run: measured columns only, hex floats.
+    /// The options of a statistical run: measured columns only, hex floats,
+    /// no fix that changes no bit (atoms unsorted: see [`Self::measurement_for`]).
     pub fn measurement() -> Self {
         DeckOptions {
             columns: Columns::Measured,
             hex_floats: true,
+            trim_fixes: true,
             ..Self::default()
+        }
+    }
+
+    /// [`Self::measurement`] for `scene`, with atom sorting on from
+    /// [`SORT_MIN_GRAINS`] grains, where it pays.
+    pub fn measurement_for(scene: &Scene) -> Self {
+        DeckOptions {
+            atom_sort: scene.total_grains() >= SORT_MIN_GRAINS,
+            ..Self::measurement()
         }
     }
 }
@@ -210,6 +246,21 @@ pub fn hooke_args(p: &ContactParams) -> String {
     s
 }
 
+/// Per plate of `sys`: held in x and y with every grain at rest. Such a
+/// plate never moves in either engine (a held component keeps its
+/// velocity), so LAMMPS needs no integrator or `fix setforce` for it.
+fn still_plates(sys: &System) -> Vec<bool> {
+    sys.plates
+        .iter()
+        .map(|b| {
+            b.spec.drive.iter().all(|d| *d == Drive::Fixed)
+                && sys.grains.v[b.range.clone()]
+                    .iter()
+                    .all(|v| v[0] == 0.0 && v[1] == 0.0)
+        })
+        .collect()
+}
+
 /// Group name of plate `p`.
 pub fn plate_group(scene: &Scene, p: usize) -> String {
     format!("plate_{}", sanitize(&scene.plates[p].name))
@@ -228,6 +279,9 @@ fn sanitize(name: &str) -> String {
 pub(crate) struct Common<'a> {
     pub scene: &'a Scene,
     pub forces: PlateForces,
+    /// Per plate: held in x and y and at rest, so it needs no fix at all
+    /// (only when the deck trims fixes, [`DeckOptions::trim_fixes`]).
+    pub still: Vec<bool>,
 }
 
 /// The per-grain force LAMMPS' `fix aveforce` adds for a plate component
@@ -258,6 +312,9 @@ impl Common<'_> {
     /// ones integrated as `fix nve`), else `fix nve` (plates never spin).
     pub fn plate_integrators(&self, s: &mut String) {
         for (p, plate) in self.scene.plates.iter().enumerate() {
+            if self.is_still(p) {
+                continue;
+            }
             let grp = plate_group(self.scene, p);
             let vel = |c: usize| match plate.drive[c] {
                 Drive::Velocity(v) => Some(v),
@@ -306,7 +363,7 @@ impl Common<'_> {
                 .iter()
                 .map(|d| if *d == Drive::Fixed { "0.0" } else { "NULL" })
                 .collect();
-            if plate.drive.contains(&Drive::Fixed) {
+            if plate.drive.contains(&Drive::Fixed) && !self.is_still(p) {
                 let _ = writeln!(
                     s,
                     "fix {grp}_hold {grp} setforce {} {} NULL",
@@ -361,6 +418,11 @@ impl Common<'_> {
             }
             PlateForces::Constants => {}
         }
+    }
+
+    /// Whether plate `p` gets no fix (see [`Common::still`]).
+    fn is_still(&self, p: usize) -> bool {
+        self.still.get(p).copied().unwrap_or(false)
     }
 
     fn first_delta(&self) -> f64 {
@@ -464,6 +526,11 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
     let c = Common {
         scene,
         forces: opts.plate_forces,
+        still: if opts.trim_fixes {
+            still_plates(&sys)
+        } else {
+            Vec::new()
+        },
     };
     let mut s = String::new();
     let _ = writeln!(
@@ -486,8 +553,12 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
     let _ = writeln!(s, "units lj\ndimension 2");
     let _ = writeln!(s, "boundary p {} p", if d.periodic_y { "p" } else { "f" });
     let _ = writeln!(s, "atom_style sphere");
-    // no spatial sorting: local index = id − 1 = native index (summation order)
-    let _ = writeln!(s, "atom_modify map array sort 0 0.0");
+    if opts.atom_sort {
+        let _ = writeln!(s, "atom_modify map array");
+    } else {
+        // no spatial sorting: local index = id − 1 = native index (summation order)
+        let _ = writeln!(s, "atom_modify map array sort 0 0.0");
+    }
     let _ = writeln!(s, "comm_modify vel yes");
     let _ = writeln!(s, "read_data {DATA_FILE}");
     let fixes = mass_fixes(&sys, sphere_mass);
@@ -518,7 +589,9 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
         );
     }
     c.plate_forces(&mut s);
-    let _ = writeln!(s, "fix gf_2d all enforce2d");
+    if !opts.trim_fixes {
+        let _ = writeln!(s, "fix gf_2d all enforce2d");
+    }
     let _ = writeln!(
         s,
         "\n# per-contact output (single(): see docs/reference.md)"

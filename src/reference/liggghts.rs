@@ -55,6 +55,7 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
     let c = Common {
         scene,
         forces: PlateForces::Variables,
+        still: Vec::new(),
     };
     let ntypes = 1 + scene.plates.len();
     let mut s = String::new();

@@ -768,9 +768,11 @@ fn delta_variables_round_delta_to_15_digits_and_plate_force_numbers_do_not() {
     assert_eq!(first, Some(12000));
 }
 
-/// The statistical decks' dumps (`%a` floats, only the measured columns)
-/// hold the same bits as the full `%.17g` dumps of the same run in every
-/// column they keep, and measure to the same stops.
+/// The statistical decks' dumps (`%a` floats, only the measured columns,
+/// no `fix enforce2d`) hold the same bits as the full `%.17g` dumps of the
+/// same run in every column they keep, and measure to the same stops
+/// (unsorted atoms; sorting changes the summation order, see
+/// `sorted_statistical_deck_measures_the_same_stops`).
 #[test]
 fn hex_float_dumps_of_measured_columns_read_back_exactly() {
     use granflow::reference::DeckOptions;
@@ -781,6 +783,8 @@ fn hex_float_dumps_of_measured_columns_read_back_exactly() {
     let sc = tiny_ramp();
     let full = run_generated(&sc, DeckOptions::default(), tmp.path(), "full");
     let meas = run_generated(&sc, DeckOptions::measurement(), tmp.path(), "measured");
+    let deck = std::fs::read_to_string(meas.join("in.deck")).expect("deck");
+    assert!(!deck.contains("enforce2d"), "trimmed deck");
     let text = std::fs::read_to_string(meas.join("grains.dump")).expect("dump");
     assert!(text.contains(" 0x1."), "floats in hex");
     for f in ["grains.dump", "contacts.dump"] {
@@ -818,4 +822,92 @@ fn hex_float_dumps_of_measured_columns_read_back_exactly() {
         serde_json::to_string(&y).expect("json")
     );
     assert!(x.len() == 3, "three stops measured");
+}
+
+/// The fixes a statistical deck leaves out change no bit of the trajectory:
+/// `fix enforce2d` (every z component is already 0 in 2D) and the
+/// integrator and `fix setforce` of a plate held in x and y at rest.
+/// settle-200 (gravity, a held rough plate) gives the same bytes of the
+/// measured columns with and without them. (Without `fix setforce` a held
+/// plate's dumped force is its contact force rather than 0; the measured
+/// columns hold no forces.)
+#[test]
+fn trimmed_fixes_change_no_bit() {
+    use granflow::reference::DeckOptions;
+    if !require("lmp", "trimmed fixes") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let sc = Scene::load(&scene("verify/settle-200.toml")).expect("scene");
+    let all = DeckOptions {
+        columns: granflow::reference::Columns::Measured,
+        ..DeckOptions::default()
+    };
+    let trimmed = DeckOptions {
+        trim_fixes: true,
+        ..all
+    };
+    let a = run_generated(&sc, all, tmp.path(), "all-fixes");
+    let b = run_generated(&sc, trimmed, tmp.path(), "trimmed");
+    let deck = |d: &std::path::Path| std::fs::read_to_string(d.join("in.deck")).expect("deck");
+    let (da, db) = (deck(&a), deck(&b));
+    for fix in ["enforce2d", "plate_bottom_nve", "setforce"] {
+        assert!(da.contains(fix) && !db.contains(fix), "{fix}");
+    }
+    for f in ["grains.dump", "contacts.dump"] {
+        let read = |d: &std::path::Path| std::fs::read(d.join(f)).expect(f);
+        assert!(read(&a) == read(&b), "{f}: trimmed deck differs");
+    }
+}
+
+/// A statistical deck of a large scene sorts atoms (LAMMPS' default, every
+/// 1000 steps; `DeckOptions::measurement_for`): its dump rows leave id
+/// order, the reader takes grains by id, and the run measures to the same
+/// stops as the unsorted deck within their errors (the two trajectories
+/// part at round-off, so not bit for bit). Shown on the small tiny ramp
+/// with sorting forced on.
+#[test]
+fn sorted_statistical_deck_measures_the_same_stops() {
+    use granflow::reference::DeckOptions;
+    if !require("lmp", "sorted statistical deck") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let sc = tiny_ramp();
+    let sorted = DeckOptions {
+        atom_sort: true,
+        ..DeckOptions::measurement()
+    };
+    assert!(
+        !DeckOptions::measurement_for(&sc).atom_sort,
+        "550 grains: unsorted"
+    );
+    let a = run_generated(&sc, DeckOptions::measurement(), tmp.path(), "unsorted");
+    let b = run_generated(&sc, sorted, tmp.path(), "sorted");
+    let deck = std::fs::read_to_string(b.join("in.deck")).expect("deck");
+    assert!(deck.contains("atom_modify map array\n"), "default sorting");
+    let frames = read_all(&b.join("grains.dump")).expect("dump");
+    let last = frames.last().expect("frame");
+    let id = last.col("id").expect("id");
+    let ids: Vec<f64> = (0..last.rows).map(|r| last.get(r, id)).collect();
+    assert!(ids.windows(2).any(|w| w[0] > w[1]), "rows sorted in space");
+    let (x, y) = (
+        granflow::measure::files::measure_dir(&sc, &a).expect("measure unsorted"),
+        granflow::measure::files::measure_dir(&sc, &b).expect("measure sorted"),
+    );
+    assert_eq!(x.len(), 3);
+    assert_eq!(y.len(), 3);
+    for (u, v) in x.iter().zip(&y) {
+        let (ru, rv) = (&u.result.rho, &v.result.rho);
+        let e = (ru.err * ru.err + rv.err * rv.err).sqrt();
+        // 4σ as the statistical tier (golden/README.md), floor 0.005 on ρ
+        assert!(
+            (ru.mean - rv.mean).abs() <= (4.0 * e).max(0.005),
+            "ρ {} ± {} unsorted, {} ± {} sorted",
+            ru.mean,
+            ru.err,
+            rv.mean,
+            rv.err
+        );
+    }
 }
