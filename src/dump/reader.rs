@@ -330,40 +330,80 @@ impl<R: BufRead> DumpReader<R> {
 
 /// A dump value: decimal (Rust's `f64` syntax, also `nan`, `inf`) or a C99
 /// hexadecimal float as printed by `%a` (`-0x1.8p+3`, `0x0p+0`, subnormals
-/// `0x0.8p-1022`), read exactly.
+/// `0x0.8p-1022`), read exactly. Integers of up to 15 digits (ids, types)
+/// and hex floats are read in one pass over the bytes; everything else goes
+/// to Rust's parser. The measurement of a LAMMPS run spends most of its time
+/// here (docs/performance.md, "Reading the reference engine's dumps").
 pub fn parse_value(tok: &str) -> Option<f64> {
     let b = tok.as_bytes();
-    let hex = b.len() > 2 && (b[1] == b'x' || (b[0] == b'-' && b[2] == b'x'));
-    if hex {
-        parse_hex(tok)
+    let (neg, body) = match b.first() {
+        Some(b'-') => (true, &b[1..]),
+        _ => (false, b),
+    };
+    let x = if body.len() > 1 && body[0] == b'0' && body[1] == b'x' {
+        parse_hex(&body[2..])?
+    } else if !body.is_empty() && body.len() <= 15 && body.iter().all(u8::is_ascii_digit) {
+        // < 10^15 < 2^53: the integer is exact as a double
+        body.iter().fold(0u64, |m, &c| m * 10 + u64::from(c - b'0')) as f64
     } else {
-        tok.parse().ok()
-    }
+        return tok.parse().ok();
+    };
+    Some(if neg { -x } else { x })
 }
 
-/// `[-]0xH[.HHH]p±D` exactly (at most 15 hex digits: `%a` prints 14 for a
-/// double).
-fn parse_hex(tok: &str) -> Option<f64> {
-    let (neg, rest) = match tok.strip_prefix('-') {
-        Some(r) => (true, r),
-        None => (false, tok),
-    };
-    let rest = rest.strip_prefix("0x")?;
-    let (mant, exp) = rest.split_once('p')?;
-    let exp: i32 = exp.parse().ok()?;
-    let (int, frac) = mant.split_once('.').unwrap_or((mant, ""));
-    if int.is_empty() || int.len() + frac.len() > 15 {
-        return None;
+/// The value of each byte as a hex digit; 16 for every other byte.
+const HEX_DIGIT: [u8; 256] = {
+    let mut t = [16u8; 256];
+    let mut c = 0;
+    while c < 10 {
+        t[b'0' as usize + c] = c as u8;
+        c += 1;
     }
+    let mut c = 0;
+    while c < 6 {
+        t[b'a' as usize + c] = 10 + c as u8;
+        t[b'A' as usize + c] = 10 + c as u8;
+        c += 1;
+    }
+    t
+};
+
+/// Hex digits of `s` from `k` on into `m`; returns where they end.
+fn hex_digits(s: &[u8], mut k: usize, m: &mut u64) -> usize {
+    while let Some(&c) = s.get(k) {
+        let d = HEX_DIGIT[c as usize];
+        if d == 16 {
+            break;
+        }
+        *m = (*m << 4) | u64::from(d);
+        k += 1;
+    }
+    k
+}
+
+/// The value of `H[.HHH]p±D` (what follows `[-]0x`), exactly: at most 15 hex
+/// digits (`%a` prints 14 for a double), a mantissa below 2^53.
+fn parse_hex(s: &[u8]) -> Option<f64> {
     let mut m: u64 = 0;
-    for c in int.bytes().chain(frac.bytes()) {
-        m = (m << 4) | u64::from((c as char).to_digit(16)?);
-    }
-    if m >= 1 << 53 {
+    let int_end = hex_digits(s, 0, &mut m);
+    if int_end == 0 {
         return None;
     }
-    // m · 2^(exp − 4·frac digits), scaled in exact power-of-two steps
-    let mut e = exp - 4 * frac.len() as i32;
+    let (frac, k) = match s.get(int_end) {
+        Some(b'.') => {
+            let end = hex_digits(s, int_end + 1, &mut m);
+            ((end - int_end - 1) as i32, end)
+        }
+        _ => (0, int_end),
+    };
+    let digits = int_end + frac as usize;
+    if digits > 15 || m >= 1 << 53 || s.get(k) != Some(&b'p') {
+        return None;
+    }
+    let exp = parse_exponent(&s[k + 1..])?;
+    // m · 2^(exp − 4·frac digits), scaled in exact power-of-two steps; past
+    // ±5000 a nonzero m is inf or 0 whatever the exponent, and 0 stays 0
+    let mut e = (exp - 4 * i64::from(frac)).clamp(-5000, 5000) as i32;
     let mut x = m as f64;
     let pow2 = |k: i32| f64::from_bits(((k + 1023) as u64) << 52);
     while e > 1000 {
@@ -374,8 +414,35 @@ fn parse_hex(tok: &str) -> Option<f64> {
         x *= pow2(-1000);
         e += 1000;
     }
-    x *= pow2(e);
-    Some(if neg { -x } else { x })
+    Some(x * pow2(e))
+}
+
+/// A decimal exponent `[+-]D+` in the range of an `i32`, as
+/// `str::parse::<i32>` reads it (leading zeros allowed).
+fn parse_exponent(s: &[u8]) -> Option<i64> {
+    let (neg, digits) = match s.first() {
+        Some(b'-') => (true, &s[1..]),
+        Some(b'+') => (false, &s[1..]),
+        _ => (false, s),
+    };
+    if digits.is_empty() || !digits.iter().all(u8::is_ascii_digit) {
+        return None;
+    }
+    let first = digits
+        .iter()
+        .position(|&c| c != b'0')
+        .unwrap_or(digits.len());
+    let digits = &digits[first..];
+    if digits.len() > 10 {
+        return None;
+    }
+    let e = digits
+        .iter()
+        .fold(0i64, |e, &c| e * 10 + i64::from(c - b'0'));
+    let e = if neg { -e } else { e };
+    (i64::from(i32::MIN)..=i64::from(i32::MAX))
+        .contains(&e)
+        .then_some(e)
 }
 
 fn shorten(s: &str) -> String {
@@ -437,6 +504,21 @@ mod tests {
             Some((-0.0f64).to_bits())
         );
         assert!(parse_value("-nan").is_some_and(f64::is_nan));
+        // exponents as `str::parse::<i32>` reads them; beyond a double's
+        // range a nonzero mantissa is inf or 0
+        assert_eq!(parse_value("0x1.8p+00000000003"), Some(12.0));
+        assert_eq!(parse_value("0x1p+2147483647"), Some(f64::INFINITY));
+        assert_eq!(
+            parse_value("-0x1p-2147483648").map(f64::to_bits),
+            Some((-0.0f64).to_bits())
+        );
+        assert_eq!(parse_value("0x0p+99999"), Some(0.0));
+        assert_eq!(parse_value("0x1p+2147483648"), None);
+        assert_eq!(parse_value("123456789012345"), Some(123456789012345.0));
+        assert_eq!(
+            parse_value("-0").map(f64::to_bits),
+            Some((-0.0f64).to_bits())
+        );
         for bad in ["0x", "0xp+1", "0x1.g", "0x1.0", "0x1.0000000000000000p+0"] {
             assert_eq!(parse_value(bad), None, "{bad}");
         }
@@ -457,6 +539,95 @@ mod tests {
         let digits = digits.trim_end_matches('0');
         let dot = if digits.is_empty() { "" } else { "." };
         format!("{sign}0x{lead}{dot}{digits}p{exp:+}")
+    }
+
+    /// The reader's former parser (split on `p` and `.`, then `str`
+    /// parsing), kept as the reference the one-pass parser must equal.
+    fn reference_parse(tok: &str) -> Option<f64> {
+        let b = tok.as_bytes();
+        if !(b.len() > 2 && (b[1] == b'x' || (b[0] == b'-' && b[2] == b'x'))) {
+            return tok.parse().ok();
+        }
+        let (neg, rest) = match tok.strip_prefix('-') {
+            Some(r) => (true, r),
+            None => (false, tok),
+        };
+        let (mant, exp) = rest.strip_prefix("0x")?.split_once('p')?;
+        let exp: i32 = exp.parse().ok()?;
+        let (int, frac) = mant.split_once('.').unwrap_or((mant, ""));
+        if int.is_empty() || int.len() + frac.len() > 15 {
+            return None;
+        }
+        let mut m: u64 = 0;
+        for c in int.bytes().chain(frac.bytes()) {
+            m = (m << 4) | u64::from((c as char).to_digit(16)?);
+        }
+        if m >= 1 << 53 {
+            return None;
+        }
+        let mut e = exp - 4 * frac.len() as i32;
+        let mut x = m as f64;
+        let pow2 = |k: i32| f64::from_bits(((k + 1023) as u64) << 52);
+        while e > 1000 {
+            x *= pow2(1000);
+            e -= 1000;
+        }
+        while e < -1000 {
+            x *= pow2(-1000);
+            e += 1000;
+        }
+        x *= pow2(e);
+        Some(if neg { -x } else { x })
+    }
+
+    /// The one-pass parser accepts and refuses what the former one did and
+    /// gives the same bits: tokens built from the pieces of dump values
+    /// (signs, `0x`, hex and decimal digits, dots, `p`, exponents, junk).
+    #[test]
+    fn one_pass_parser_equals_the_former_one() {
+        let pieces = [
+            "-",
+            "+",
+            "0",
+            "0x",
+            "1",
+            "9",
+            "a",
+            "F",
+            "g",
+            ".",
+            "p",
+            "p+",
+            "p-",
+            "3",
+            "10",
+            "1022",
+            "00",
+            "e",
+            "e-5",
+            "x",
+            "nan",
+            "inf",
+            " ",
+            "123456789",
+        ];
+        let mut s = 0x2545_F491_4F6C_DD1Du64;
+        let mut seen = 0;
+        for _ in 0..400_000 {
+            let mut tok = String::new();
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let n = 1 + (s >> 60) as usize;
+            for k in 0..n {
+                tok.push_str(pieces[((s >> (4 * k)) as usize) % pieces.len()]);
+            }
+            let tok = tok.trim();
+            let (a, b) = (super::parse_value(tok), reference_parse(tok));
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "{tok}");
+            seen += usize::from(a.is_some());
+        }
+        assert!(seen > 10_000, "only {seen} tokens parsed");
     }
 
     #[test]
