@@ -63,18 +63,40 @@ pub fn chart(
         y1 += dy;
     }
     register_font()?;
-    // drawn under a temporary name and renamed: never a half-written PNG
-    let tmp = path.with_extension("partial.png");
-    draw(&tmp, title, xl, yl, series, log, (x0, x1, y0, y1))?;
-    std::fs::rename(&tmp, path)
-        .map_err(|e| anyhow!("renaming {} to {}: {e}", tmp.display(), path.display()))
+    let mut rgb = vec![0u8; 3 * SIZE.0 as usize * SIZE.1 as usize];
+    draw(&mut rgb, title, xl, yl, series, log, (x0, x1, y0, y1))?;
+    // written under a temporary name and renamed: never a half-written PNG
+    crate::dump::writer::write_atomic(path, &encode_png(&rgb)?)
+        .map_err(|e| anyhow!("writing {}: {e}", path.display()))
+}
+
+/// Chart size in pixels.
+const SIZE: (u32, u32) = (800, 560);
+
+/// 8-bit RGB pixels of [`SIZE`] as PNG, with the settings of the `image`
+/// crate's encoder that plotters used before (default compression,
+/// adaptive filtering): the `png` crate alone builds in a fraction of
+/// `image`'s time (docs/performance.md, "The test command's build").
+fn encode_png(rgb: &[u8]) -> Result<Vec<u8>> {
+    let mut out = Vec::new();
+    let mut enc = png::Encoder::new(&mut out, SIZE.0, SIZE.1);
+    enc.set_color(png::ColorType::Rgb);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_compression(png::Compression::Default);
+    enc.set_filter(png::FilterType::Sub);
+    enc.set_adaptive_filter(png::AdaptiveFilterType::Adaptive);
+    let mut w = enc.write_header().map_err(|e| anyhow!("PNG header: {e}"))?;
+    w.write_image_data(rgb)
+        .map_err(|e| anyhow!("PNG data: {e}"))?;
+    w.finish().map_err(|e| anyhow!("PNG end: {e}"))?;
+    Ok(out)
 }
 
 type Bounds = (f64, f64, f64, f64);
 
 #[allow(clippy::too_many_arguments)]
 fn draw(
-    path: &Path,
+    rgb: &mut [u8],
     title: &str,
     xl: &str,
     yl: &str,
@@ -83,7 +105,7 @@ fn draw(
     (x0, x1, y0, y1): Bounds,
 ) -> Result<()> {
     let tr = |v: f64| if log { v.log10() } else { v };
-    let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
+    let root = BitMapBackend::with_buffer(rgb, SIZE).into_drawing_area();
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
     let mut c = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
