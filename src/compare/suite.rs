@@ -8,6 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::dump::reader::Frame;
 use crate::dump::writer::write_atomic;
 use crate::error::{Error, Result};
 use crate::measure::pipeline::{settings_for, RunMeasure, StopRow};
@@ -549,9 +550,19 @@ pub fn run_stat_with(
             // lost atoms / NaN / deep overlaps in the output stop the tier
             // here, with step and grains, instead of as NaN means later
             let run = run_deck_with(eng, launcher.unwrap_or(&serial), out, |_| {});
-            let report = crate::reference::check::check_run(scene, eng, out, run)?;
-            let (rows, partial) =
-                crate::measure::files::measure_dir_fractions(scene, out, &FRACTIONS)?;
+            let report = crate::reference::check::check_run_log(scene, eng, out, run)?;
+            // the dumps' check rides on the measurement's one read of them
+            let mut scan = crate::reference::check::FrameScan::new(scene, out, true);
+            let mut inspect = |g: &Frame, c: &Frame| match scan.frame(g, Some(c))? {
+                None => Ok(()),
+                Some(f) => Err(f.into_error(eng, out)),
+            };
+            let (rows, partial) = crate::measure::files::measure_dir_inspected(
+                scene,
+                out,
+                &FRACTIONS,
+                Some(&mut inspect),
+            )?;
             // the dumps are large and fully summarised by the record
             for f in ["grains.dump", "contacts.dump"] {
                 let _ = std::fs::remove_file(out.join(f));

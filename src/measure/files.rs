@@ -433,10 +433,35 @@ pub fn measure_dir_fractions(
     dir: &Path,
     fractions: &[f64],
 ) -> Result<(Vec<StopRow>, Vec<Vec<StopRow>>)> {
+    measure_dir_inspected(scene, dir, fractions, None)
+}
+
+/// A check of each (grain, contact) frame pair before it is measured.
+pub type Inspect<'a> = &'a mut dyn FnMut(&Frame, &Frame) -> Result<()>;
+
+/// [`measure_dir_fractions`] with `inspect` called on every frame pair
+/// first (the output check of a reference run, `reference::check::FrameScan`:
+/// one parse of the dumps for both). With an inspector the readers accept
+/// non-finite values, which it is there to report with the grains they
+/// belong to; without one they refuse them.
+pub fn measure_dir_inspected(
+    scene: &Scene,
+    dir: &Path,
+    fractions: &[f64],
+    mut inspect: Option<Inspect>,
+) -> Result<(Vec<StopRow>, Vec<Vec<StopRow>>)> {
     let gpath = dir.join("grains.dump");
     let cpath = dir.join("contacts.dump");
-    let mut grains = DumpReader::open(&gpath)?.finite_only();
-    let mut contacts = DumpReader::open(&cpath)?.finite_only();
+    let open = |p: &Path| -> Result<_> {
+        let r = DumpReader::open(p)?;
+        Ok(if inspect.is_some() {
+            r
+        } else {
+            r.finite_only()
+        })
+    };
+    let mut grains = open(&gpath)?;
+    let mut contacts = open(&cpath)?;
     let mut meas = RunMeasure::new(scene, settings_for(scene)).with_fractions(fractions);
     let rules = FrameRules::new(scene);
     let (mut frames, mut measured) = (0usize, 0usize);
@@ -462,6 +487,9 @@ pub fn measure_dir_fractions(
                     g.step, c.step
                 ),
             });
+        }
+        if let Some(f) = inspect.as_mut() {
+            f(&g, &c)?;
         }
         if frames == 0 {
             rules.check_first(&g, &gpath)?;

@@ -389,32 +389,104 @@ fn wall_energy(scene: &Scene, g: &Grains) -> f64 {
     e
 }
 
+/// The thermo block of the log: the first non-finite value.
+fn scan_log(engine: Engine, dir: &Path) -> Option<Finding> {
+    let log = log_path(engine, dir);
+    let text = std::fs::read_to_string(&log).ok()?;
+    thermo_rows(&text).into_iter().find_map(|r| {
+        let k = r.values.iter().position(|v| !v.is_finite())?;
+        Some(Finding {
+            step: r.step,
+            grains: Vec::new(),
+            what: format!(
+                "thermo output at step {} ({}, line {}): {} = {}",
+                r.step,
+                log.display(),
+                r.line,
+                r.names[k],
+                r.values[k]
+            ),
+            kind: Some(ProblemKind::NonFinite),
+        })
+    })
+}
+
+/// The dump checks of a reference run, one grain frame (with the contact
+/// frame of its step) at a time: [`scan`] reads the dumps for it, and the
+/// measurement of a statistical run feeds it the frames it reads anyway
+/// (`compare::suite`), so that the dumps are parsed once.
+pub struct FrameScan<'a> {
+    scene: &'a Scene,
+    gpath: std::path::PathBuf,
+    cpath: std::path::PathBuf,
+    /// The energy-growth test applies (see [`scan`]).
+    check_energy: bool,
+    /// (step, total energy) of the last frame.
+    energy: Option<(u64, f64)>,
+}
+
+impl<'a> FrameScan<'a> {
+    /// Checks of the dumps in `dir`; `contacts`: a contact dump exists.
+    pub fn new(scene: &'a Scene, dir: &Path, contacts: bool) -> Self {
+        // the elastic energy needs the contact frames and the scene's kn
+        // being the engine's (gran/hooke/history); kinetic energy alone
+        // drops in every collision and comes back, which a growth test
+        // would flag
+        let check_energy =
+            undriven(scene) && contacts && scene.contact.model == ContactModel::LammpsHooke;
+        FrameScan {
+            scene,
+            gpath: dir.join(GRAIN_DUMP),
+            cpath: dir.join(CONTACT_DUMP),
+            check_energy,
+            energy: None,
+        }
+    }
+
+    /// Check grain frame `gf` and, if given, the contact frame of its step.
+    pub fn frame(&mut self, gf: &Frame, cf: Option<&Frame>) -> Result<Option<Finding>> {
+        let (g, bad) = grain_frame(self.scene, gf, &self.gpath, gf.line)?;
+        if bad.is_some() {
+            return Ok(bad);
+        }
+        let mut elastic = wall_energy(self.scene, &g);
+        if let Some(cf) = cf {
+            let (e, bad) = contact_frame(self.scene, &g, cf, &self.cpath, cf.line)?;
+            if bad.is_some() {
+                return Ok(bad);
+            }
+            elastic += e;
+        }
+        let now = g.kinetic + elastic;
+        if !self.check_energy {
+            return Ok(None);
+        }
+        if let Some((s0, before)) = self.energy {
+            if now > ENERGY_GROWTH_LIMIT * before.max(ENERGY_FLOOR) {
+                return Ok(Some(Finding {
+                    step: gf.step,
+                    grains: Vec::new(),
+                    what: format!(
+                        "total energy grew from {before:.6e} (step {s0}) to {now:.6e} \
+                         (step {}, {}) (more than ×{ENERGY_GROWTH_LIMIT}) between dump \
+                         frames although nothing drives the system",
+                        gf.step,
+                        self.gpath.display()
+                    ),
+                    kind: Some(ProblemKind::EnergyGrowth),
+                }));
+            }
+        }
+        self.energy = Some((gf.step, now));
+        Ok(None)
+    }
+}
+
 /// Check what a reference run wrote in `dir` (log, grain and contact
 /// dumps). `Ok(None)`: nothing the native monitor would have stopped on, at
 /// the steps the run wrote. Malformed dumps are an [`Error::Dump`].
 pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>> {
-    let mut found: Vec<Finding> = Vec::new();
-    let log = log_path(engine, dir);
-    if let Ok(text) = std::fs::read_to_string(&log) {
-        for r in thermo_rows(&text) {
-            if let Some(k) = r.values.iter().position(|v| !v.is_finite()) {
-                found.push(Finding {
-                    step: r.step,
-                    grains: Vec::new(),
-                    what: format!(
-                        "thermo output at step {} ({}, line {}): {} = {}",
-                        r.step,
-                        log.display(),
-                        r.line,
-                        r.names[k],
-                        r.values[k]
-                    ),
-                    kind: Some(ProblemKind::NonFinite),
-                });
-                break;
-            }
-        }
-    }
+    let mut found: Vec<Finding> = scan_log(engine, dir).into_iter().collect();
     let gpath = dir.join(GRAIN_DUMP);
     let cpath = dir.join(CONTACT_DUMP);
     if gpath.exists() {
@@ -424,58 +496,21 @@ pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>
         } else {
             None
         };
-        // the elastic energy needs the contact frames and the scene's kn
-        // being the engine's (gran/hooke/history); kinetic energy alone
-        // drops in every collision and comes back, which a growth test
-        // would flag
-        let check_energy = undriven(scene)
-            && contacts.is_some()
-            && scene.contact.model == ContactModel::LammpsHooke;
-        let mut energy: Option<(u64, f64)> = None;
+        let mut frames = FrameScan::new(scene, dir, contacts.is_some());
         for gf in grains {
             let gf = gf?;
-            let (g, bad) = grain_frame(scene, &gf, &gpath, gf.line)?;
-            if let Some(b) = bad {
+            let cf = match contacts.as_mut().map(Iterator::next) {
+                Some(Some(cf)) => Some(cf?),
+                Some(None) => {
+                    contacts = None;
+                    None
+                }
+                None => None,
+            };
+            let cf = cf.filter(|c| c.step == gf.step);
+            if let Some(b) = frames.frame(&gf, cf.as_ref())? {
                 found.push(b);
                 break;
-            }
-            let mut elastic = wall_energy(scene, &g);
-            if let Some(c) = contacts.as_mut() {
-                match c.next() {
-                    Some(cf) => {
-                        let cf = cf?;
-                        if cf.step == gf.step {
-                            let (e, bad) = contact_frame(scene, &g, &cf, &cpath, cf.line)?;
-                            elastic += e;
-                            if let Some(b) = bad {
-                                found.push(b);
-                                break;
-                            }
-                        }
-                    }
-                    None => contacts = None,
-                }
-            }
-            let now = g.kinetic + elastic;
-            if check_energy {
-                if let Some((s0, before)) = energy {
-                    if now > ENERGY_GROWTH_LIMIT * before.max(ENERGY_FLOOR) {
-                        found.push(Finding {
-                            step: gf.step,
-                            grains: Vec::new(),
-                            what: format!(
-                                "total energy grew from {before:.6e} (step {s0}) to {now:.6e} \
-                                 (step {}, {}) (more than ×{ENERGY_GROWTH_LIMIT}) between dump \
-                                 frames although nothing drives the system",
-                                gf.step,
-                                gpath.display()
-                            ),
-                            kind: Some(ProblemKind::EnergyGrowth),
-                        });
-                        break;
-                    }
-                }
-                energy = Some((gf.step, now));
             }
         }
     }
@@ -491,7 +526,26 @@ pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>
 /// [`Error::ReferenceUnstable`] naming the step, the grains and a likely
 /// cause; any other failure is returned unchanged.
 pub fn check_run<T>(scene: &Scene, engine: Engine, dir: &Path, run: Result<T>) -> Result<T> {
+    check_run_with(scene, engine, dir, run, true)
+}
+
+/// [`check_run`] without reading the dumps of a run that finished with a
+/// clean log: the caller feeds the frames it reads to a [`FrameScan`]
+/// (a finding in the log, or a failed run, still reads them here, for the
+/// earliest finding).
+pub fn check_run_log<T>(scene: &Scene, engine: Engine, dir: &Path, run: Result<T>) -> Result<T> {
+    check_run_with(scene, engine, dir, run, false)
+}
+
+fn check_run_with<T>(
+    scene: &Scene,
+    engine: Engine,
+    dir: &Path,
+    run: Result<T>,
+    dumps: bool,
+) -> Result<T> {
     match run {
+        Ok(v) if !dumps && scan_log(engine, dir).is_none() => Ok(v),
         Ok(v) => match scan(scene, engine, dir)? {
             None => Ok(v),
             Some(f) => Err(f.into_error(engine, dir)),
@@ -564,6 +618,58 @@ mod tests {
 
     const G: &str = "id type x y vx vy omegaz radius mass fx fy tqz";
     const C: &str = "id1 id2 dist fn ftx fty ft";
+
+    /// The measurement's one read of the dumps, with a [`FrameScan`] as its
+    /// inspector, stops on the finding [`scan`] reports (a deep overlap;
+    /// NaN in a grain row, which the inspector sees before a reader would
+    /// refuse it, so the report names the grain).
+    #[test]
+    fn frame_scan_in_the_measurement_reports_what_scan_does() {
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let sc = pair_scene(tmp.path());
+        let g1 = "1 1 4.5 5 0 0 0 0.5 0.785 0 0 0";
+        let g2 = "2 1 5.6 5 0 0 0 0.5 0.785 0 0 0";
+        let nan2 = "2 1 5.6 5 -nan 0 0 0.5 0.785 0 0 0";
+        // at step 0: the inspector sees a frame before the measurement's own
+        // rules do (these rows' masses would not pass them)
+        let cases = [
+            (
+                frame(0, "ATOMS", G, &[g1, g2]) + &frame(10, "ATOMS", G, &[g1, g2]),
+                frame(0, "ENTRIES", C, &["1 2 0.7 1 0 0 0"]) + &frame(10, "ENTRIES", C, &[]),
+            ),
+            (
+                frame(0, "ATOMS", G, &[g1, nan2]) + &frame(10, "ATOMS", G, &[g1, g2]),
+                frame(0, "ENTRIES", C, &[]) + &frame(10, "ENTRIES", C, &[]),
+            ),
+        ];
+        for (g, c) in cases {
+            std::fs::write(tmp.path().join(GRAIN_DUMP), g).expect("write");
+            std::fs::write(tmp.path().join(CONTACT_DUMP), c).expect("write");
+            let expected = scan(&sc, Engine::Lammps, tmp.path())
+                .expect("read")
+                .expect("found")
+                .into_error(Engine::Lammps, tmp.path())
+                .to_string();
+            let mut frames = FrameScan::new(&sc, tmp.path(), true);
+            let mut inspect = |g: &Frame, c: &Frame| match frames.frame(g, Some(c))? {
+                None => Ok(()),
+                Some(f) => Err(f.into_error(Engine::Lammps, tmp.path())),
+            };
+            let e = crate::measure::files::measure_dir_inspected(
+                &sc,
+                tmp.path(),
+                &[],
+                Some(&mut inspect),
+            )
+            .expect_err("found")
+            .to_string();
+            assert_eq!(e, expected);
+            assert!(
+                e.contains("unstable at step 0") && e.contains("grain 2"),
+                "{e}"
+            );
+        }
+    }
 
     /// Scan synthetic dumps (no engine needed): lost grain, deep overlap, NaN.
     #[test]
