@@ -76,7 +76,8 @@ const SIZE: (u32, u32) = (800, 560);
 /// 8-bit RGB pixels of [`SIZE`] as PNG, with the settings of the `image`
 /// crate's encoder that plotters used before (default compression,
 /// adaptive filtering): the `png` crate alone builds in a fraction of
-/// `image`'s time (docs/performance.md, "The test command's build").
+/// `image`'s time (docs/performance.md, "The charts without the `image`
+/// crate").
 fn encode_png(rgb: &[u8]) -> Result<Vec<u8>> {
     let mut out = Vec::new();
     let mut enc = png::Encoder::new(&mut out, SIZE.0, SIZE.1);

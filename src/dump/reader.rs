@@ -403,8 +403,13 @@ fn parse_hex(s: &[u8]) -> Option<f64> {
     let exp = parse_exponent(&s[k + 1..])?;
     // m · 2^(exp − 4·frac digits), scaled in exact power-of-two steps; past
     // ±5000 a nonzero m is inf or 0 whatever the exponent, and 0 stays 0
-    let mut e = (exp - 4 * i64::from(frac)).clamp(-5000, 5000) as i32;
-    let mut x = m as f64;
+    let e = (exp - 4 * i64::from(frac)).clamp(-5000, 5000) as i32;
+    Some(times_pow2(m as f64, e))
+}
+
+/// x · 2^e in exact power-of-two steps (each factor a normal double), so
+/// that only the last step can round, as a subnormal or an overflow.
+fn times_pow2(mut x: f64, mut e: i32) -> f64 {
     let pow2 = |k: i32| f64::from_bits(((k + 1023) as u64) << 52);
     while e > 1000 {
         x *= pow2(1000);
@@ -414,7 +419,7 @@ fn parse_hex(s: &[u8]) -> Option<f64> {
         x *= pow2(-1000);
         e += 1000;
     }
-    Some(x * pow2(e))
+    x * pow2(e)
 }
 
 /// A decimal exponent `[+-]D+` in the range of an `i32`, as
@@ -542,7 +547,8 @@ mod tests {
     }
 
     /// The reader's former parser (split on `p` and `.`, then `str`
-    /// parsing), kept as the reference the one-pass parser must equal.
+    /// parsing), kept as the reference the one-pass parser must equal; the
+    /// power-of-two scaling, which did not change, is the reader's.
     fn reference_parse(tok: &str) -> Option<f64> {
         let b = tok.as_bytes();
         if !(b.len() > 2 && (b[1] == b'x' || (b[0] == b'-' && b[2] == b'x'))) {
@@ -565,18 +571,7 @@ mod tests {
         if m >= 1 << 53 {
             return None;
         }
-        let mut e = exp - 4 * frac.len() as i32;
-        let mut x = m as f64;
-        let pow2 = |k: i32| f64::from_bits(((k + 1023) as u64) << 52);
-        while e > 1000 {
-            x *= pow2(1000);
-            e -= 1000;
-        }
-        while e < -1000 {
-            x *= pow2(-1000);
-            e += 1000;
-        }
-        x *= pow2(e);
+        let x = super::times_pow2(m as f64, exp - 4 * frac.len() as i32);
         Some(if neg { -x } else { x })
     }
 

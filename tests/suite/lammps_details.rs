@@ -297,14 +297,19 @@ fn atom_sorting_is_switched_off_in_decks() {
     std::fs::write(tmp.path().join("data.grains"), data).expect("data");
     granflow::reference::run_deck(granflow::reference::Engine::Lammps, tmp.path(), |_| {})
         .expect("lmp");
-    let frames = read_all(&tmp.path().join("grains.dump")).expect("dump");
+    assert!(
+        last_frame_leaves_id_order(&tmp.path().join("grains.dump")),
+        "with sorting on, rows leave id order"
+    );
+}
+
+/// Whether the rows of the last frame of a grain dump are out of id order.
+fn last_frame_leaves_id_order(dump: &std::path::Path) -> bool {
+    let frames = read_all(dump).expect("dump");
     let last = frames.last().expect("frame");
     let id = last.col("id").expect("id");
     let ids: Vec<f64> = (0..last.rows).map(|r| last.get(r, id)).collect();
-    assert!(
-        ids.windows(2).any(|w| w[0] > w[1]),
-        "with sorting on, rows leave id order"
-    );
+    ids.windows(2).any(|w| w[0] > w[1])
 }
 
 /// Every committed LAMMPS deck is accepted by `lmp` (`-skiprun`: parse,
@@ -886,11 +891,10 @@ fn sorted_statistical_deck_measures_the_same_stops() {
     let b = run_generated(&sc, sorted, tmp.path(), "sorted");
     let deck = std::fs::read_to_string(b.join("in.deck")).expect("deck");
     assert!(deck.contains("atom_modify map array\n"), "default sorting");
-    let frames = read_all(&b.join("grains.dump")).expect("dump");
-    let last = frames.last().expect("frame");
-    let id = last.col("id").expect("id");
-    let ids: Vec<f64> = (0..last.rows).map(|r| last.get(r, id)).collect();
-    assert!(ids.windows(2).any(|w| w[0] > w[1]), "rows sorted in space");
+    assert!(
+        last_frame_leaves_id_order(&b.join("grains.dump")),
+        "rows sorted in space"
+    );
     let (x, y) = (
         granflow::measure::files::measure_dir(&sc, &a).expect("measure unsorted"),
         granflow::measure::files::measure_dir(&sc, &b).expect("measure sorted"),
