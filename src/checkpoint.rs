@@ -74,7 +74,7 @@ pub struct Checkpoint {
 }
 
 /// FNV-1a 64 (owned so that hashes never change with a dependency).
-fn fnv1a(bytes: &[u8]) -> u64 {
+pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
     let mut h: u64 = 0xcbf2_9ce4_8422_2325;
     for &b in bytes {
         h ^= b as u64;

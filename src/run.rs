@@ -34,6 +34,9 @@ pub struct RunOptions {
     /// Do not write grains.dump / contacts.dump (frames go to the observer
     /// only: runs measured in memory).
     pub no_dumps: bool,
+    /// Write the final state here (a LAMMPS data file of every atom, for a
+    /// scene's `grains.state`) when the run completes.
+    pub state_out: Option<PathBuf>,
 }
 
 impl RunOptions {
@@ -477,6 +480,9 @@ impl<'a> Run<'a> {
         // A finished run needs no checkpoint; --resume then says it completed.
         let _ = std::fs::remove_file(checkpoint::path_in(&self.opts.out));
         let sys = &self.sys;
+        if let Some(path) = &self.opts.state_out {
+            crate::reference::datafile::write_state(self.scene, sys, path)?;
+        }
         let stepped = self.progress.done - start_done;
         let summary = RunSummary {
             scene: self.scene.name.clone(),

@@ -106,6 +106,10 @@ struct RunArgs {
     /// Test hook: abort the process right after step N (simulates a crash).
     #[arg(long, hide = true, value_name = "N")]
     abort_at_step: Option<u64>,
+    /// Write the final state to FILE when the run completes: a LAMMPS data
+    /// file of every atom, which a scene starts from with `grains.state`.
+    #[arg(long, value_name = "FILE")]
+    state_out: Option<PathBuf>,
 }
 
 /// The options of `granflow deck`.
@@ -239,6 +243,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         resume,
         force,
         abort_at_step,
+        state_out,
     } = a;
     let sc = Scene::load(&scene)?;
     if !resume && !force {
@@ -261,6 +266,7 @@ fn run_cmd(a: RunArgs) -> Result<()> {
         checkpoint_every,
         resume,
         abort_at_step,
+        state_out,
     };
     let mut meas = RunMeasure::new(&sc, settings_for(&sc));
     let s = if measure {

@@ -8,6 +8,7 @@ pub mod error_time;
 pub mod golden;
 pub mod layer_run;
 pub mod outcome;
+pub mod prepared;
 pub mod quantity;
 pub mod relax;
 pub mod suite;

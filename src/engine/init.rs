@@ -54,11 +54,11 @@ pub fn initial_grains(scene: &Scene) -> Result<Grains> {
         }
     }
     for (p, plate) in scene.plates.iter().enumerate() {
-        for k in 0..plate.count {
+        for e in plate.start_grains() {
             g.push(
                 Group::Plate(p as u16),
-                vector((k as f64 + 0.5) * plate.spacing, plate.y),
-                Vector::zeros(),
+                vector(e.x[0], e.x[1]),
+                vector(e.v[0], e.v[1]),
                 0.0,
                 plate.radius,
                 plate.grain_mass,

@@ -102,6 +102,12 @@ pub struct GrainsFile {
     /// `granflow data` writes it): its type-1 atoms in id order, relative to
     /// the scene file. Large states (a settled packing) load with little memory.
     pub data: Option<String>,
+    /// A whole state to start from: a LAMMPS data file with every atom (free
+    /// grains type 1, plate p type 2 + p), as `granflow run --state-out`
+    /// writes it, relative to the scene file; `{seed}` in the path is
+    /// replaced by the scene's seed. The free grains are listed grains; each
+    /// plate's grains start where the file puts them, with its velocities.
+    pub state: Option<String>,
 }
 
 /// One explicitly placed grain.

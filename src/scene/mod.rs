@@ -27,6 +27,7 @@ fn resolve(text: &str, path: &Path, depth: usize) -> Result<(toml::Value, Vec<Pa
             e.to_string().trim_end()
         ))
     })?;
+    anchor_data_paths(&mut value, path);
     let parent = match value.as_table_mut().and_then(|t| t.remove("extends")) {
         None => return Ok((value, vec![path.to_path_buf()])),
         Some(toml::Value::String(p)) => p,
@@ -53,6 +54,25 @@ fn resolve(text: &str, path: &Path, depth: usize) -> Result<(toml::Value, Vec<Pa
     merge(&mut base, value);
     chain.insert(0, path.to_path_buf());
     Ok((base, chain))
+}
+
+/// Make `grains.data` and `grains.state` absolute, relative to the file that
+/// names them: a scene that `extends` it (a seeded copy in a run directory)
+/// or its resolved text then loads the same files from anywhere.
+fn anchor_data_paths(value: &mut toml::Value, path: &Path) {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let Some(g) = value.get_mut("grains").and_then(|g| g.as_table_mut()) else {
+        return;
+    };
+    for key in ["data", "state"] {
+        if let Some(toml::Value::String(d)) = g.get_mut(key) {
+            let abs = dir.join(&*d);
+            *d = std::path::absolute(&abs)
+                .unwrap_or(abs)
+                .to_string_lossy()
+                .into_owned();
+        }
+    }
 }
 
 /// Deep-merge `over` into `base`: tables key by key, anything else replaced.
@@ -318,6 +338,27 @@ pub struct Plate {
     pub grain_mass: f64,
     /// x and y driving.
     pub drive: [Drive; 2],
+    /// Where its grains start, in order, when the scene starts from a state
+    /// (`grains.state`); otherwise a row at `y` with centres at
+    /// (k + 1/2)·spacing, at rest but for prescribed velocities.
+    pub start: Option<Vec<GrainInit>>,
+}
+
+impl Plate {
+    /// The plate's grains at the start: the state's, else the row at `y`.
+    pub fn start_grains(&self) -> Vec<GrainInit> {
+        match &self.start {
+            Some(s) => s.clone(),
+            None => (0..self.count)
+                .map(|k| GrainInit {
+                    x: [(k as f64 + 0.5) * self.spacing, self.y],
+                    radius: self.radius,
+                    v: [0.0; 2],
+                    omega: 0.0,
+                })
+                .collect(),
+        }
+    }
 }
 
 /// Flat walls (LAMMPS `fix wall/gran hooke/history ... yplane lo hi`).
@@ -466,21 +507,8 @@ impl Scene {
         let scene = Scene::from_toml(&text, path)?;
         let (mut value, _) = resolve(&text, path, 0)?;
         if let Some(t) = value.as_table_mut() {
+            // data paths are absolute already (`anchor_data_paths`)
             t.insert("name".into(), toml::Value::String(scene.name.clone()));
-            // a data file named relative to this scene: absolute, so that the
-            // resolved text loads from anywhere (a run directory)
-            let dir = path.parent().unwrap_or(Path::new("."));
-            if let Some(toml::Value::String(d)) = t
-                .get_mut("grains")
-                .and_then(|g| g.as_table_mut())
-                .and_then(|g| g.get_mut("data"))
-            {
-                let abs = dir.join(&*d);
-                *d = std::path::absolute(&abs)
-                    .unwrap_or(abs)
-                    .to_string_lossy()
-                    .into_owned();
-            }
         }
         toml::to_string(&value).map_err(|e| Error::SceneParse {
             file: path.to_path_buf(),

@@ -4,8 +4,8 @@
 use std::path::Path;
 
 use super::file::{
-    BoxFile, ContactFile, DriveFile, GrainsFile, ModelName, PlateFile, SceneFile, StageFile,
-    StageKind, WallsFile,
+    BoxFile, ContactFile, DriveFile, GrainListFile, GrainsFile, ModelName, PlateFile, SceneFile,
+    StageFile, StageKind, WallsFile,
 };
 use super::*;
 
@@ -479,9 +479,14 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
     };
     let (mean_d, density) = density(&ctx, raw.grains.as_ref())?;
     let walls = walls(&ctx, raw.walls.as_ref(), &domain, contact)?;
-    let plates = plates(&ctx, &raw.plates, &domain, density, p_ext)?;
+    let mut plates = plates(&ctx, &raw.plates, &domain, density, p_ext)?;
     let band = placement_band(&domain, walls.as_ref(), &plates);
-    let grains = grains(&ctx, raw.grains.as_ref(), &domain, mean_d, band)?;
+    let grains = match raw.grains.as_ref() {
+        Some(g) if g.state.is_some() => {
+            state_grains(&ctx, g, raw.seed, &domain, mean_d, &mut plates)?
+        }
+        g => grains(&ctx, g, &domain, mean_d, band)?,
+    };
     let skin = ctx.positive("neighbor.skin", raw.neighbor.skin.unwrap_or(0.3 * mean_d))?;
     let segments = segments(&ctx, &raw.protocol, dt)?;
     let total_steps = segments.iter().fold(0u64, |a, s| a.saturating_add(s.steps));
@@ -692,6 +697,7 @@ fn plate(
             drive(ctx, &format!("{f}.drive_x"), &p.drive_x, p_ext, lx)?,
             drive(ctx, &format!("{f}.drive_y"), &p.drive_y, p_ext, lx)?,
         ],
+        start: None,
     })
 }
 
@@ -735,6 +741,129 @@ fn grains(
     }
 }
 
+/// `grains.state`: free grains and every plate's grains from one data file
+/// (`{seed}` in its path replaced by the seed). The file must be of this
+/// scene: its box, `count`, the diameters' range and every plate's count and
+/// diameter are checked, so that a state written for another scene is
+/// refused rather than run.
+fn state_grains(
+    ctx: &Ctx,
+    g: &GrainsFile,
+    seed: u64,
+    domain: &Domain,
+    mean_d: f64,
+    plates: &mut [Plate],
+) -> Result<GrainSet> {
+    let name = g.state.as_deref().unwrap_or_default();
+    if !g.list.is_empty() || g.data.is_some() || g.packing.is_some() {
+        return Err(ctx.err(
+            "grains.state",
+            "a state gives every grain: drop [[grains.list]], `grains.data` and `grains.packing`",
+        ));
+    }
+    let file = ctx
+        .file
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join(name.replace("{seed}", &seed.to_string()));
+    let bad = |m: String| ctx.err("grains.state", format!("{}: {m}", file.display()));
+    let data = crate::reference::datafile::read_atoms(&file).map_err(|m| {
+        bad(format!(
+            "{m} (write a state with `granflow run SCENE --out DIR --state-out FILE`)"
+        ))
+    })?;
+    for (axis, got, want) in [
+        ("x", data.x, [0.0, domain.lx]),
+        ("y", data.y, [domain.ylo, domain.yhi]),
+    ] {
+        if got.is_some_and(|b| b != want) {
+            return Err(bad(format!(
+                "its box along {axis} is {:?}, the scene's {want:?}: the state was written for \
+                 another scene",
+                got.unwrap_or_default()
+            )));
+        }
+    }
+    if let Some(a) = data
+        .atoms
+        .iter()
+        .find(|a| a.kind == 0 || a.kind > 1 + plates.len() as u64)
+    {
+        return Err(bad(format!(
+            "atom {} has type {}; this scene has types 1 (free) to {} (its plates)",
+            a.id,
+            a.kind,
+            1 + plates.len()
+        )));
+    }
+    let free: Vec<GrainListFile> = data
+        .atoms
+        .iter()
+        .filter(|a| a.kind == 1)
+        .map(crate::reference::datafile::grain_entry)
+        .collect();
+    if let Some(n) = g.count.filter(|&n| n != free.len()) {
+        return Err(bad(format!(
+            "it holds {} free grains (type 1), `grains.count` says {n}",
+            free.len()
+        )));
+    }
+    let width = g.width.unwrap_or(0.2);
+    let (lo, hi) = (mean_d * (1.0 - width / 2.0), mean_d * (1.0 + width / 2.0));
+    let tol = 1e-12 * mean_d;
+    if let Some((i, e)) = free.iter().enumerate().find(|(_, e)| {
+        let d = e.diameter.unwrap_or(mean_d);
+        !(lo - tol..=hi + tol).contains(&d)
+    }) {
+        return Err(bad(format!(
+            "free grain {} has diameter {:?}, outside the scene's d(1 ± Δr/2) = [{lo}, {hi}]",
+            i + 1,
+            e.diameter.unwrap_or(mean_d)
+        )));
+    }
+    for (k, p) in plates.iter_mut().enumerate() {
+        let kind = 2 + k as u64;
+        let atoms: Vec<_> = data.atoms.iter().filter(|a| a.kind == kind).collect();
+        if atoms.len() != p.count {
+            return Err(bad(format!(
+                "it holds {} atoms of type {kind}, plate {:?} has {} grains",
+                atoms.len(),
+                p.name,
+                p.count
+            )));
+        }
+        let mut start = Vec::with_capacity(atoms.len());
+        for a in atoms {
+            if (a.diameter - 2.0 * p.radius).abs() > tol {
+                return Err(bad(format!(
+                    "atom {} (plate {:?}) has diameter {:?}, the plate's grains {:?}",
+                    a.id,
+                    p.name,
+                    a.diameter,
+                    2.0 * p.radius
+                )));
+            }
+            let f = format!("plates[{k}] grain {}", a.id);
+            start.push(GrainInit {
+                x: [
+                    ctx.finite(&format!("{f}.x"), a.x[0])?,
+                    ctx.finite(&format!("{f}.y"), a.x[1])?,
+                ],
+                radius: p.radius,
+                v: [
+                    ctx.finite(&format!("{f}.vx"), a.v[0])?,
+                    ctx.finite(&format!("{f}.vy"), a.v[1])?,
+                ],
+                omega: 0.0,
+            });
+        }
+        p.start = Some(start);
+    }
+    Ok(GrainSet::Listed(listed_entries(
+        ctx, &free, domain, mean_d,
+    )?))
+}
+
 fn listed_grains(ctx: &Ctx, g: &GrainsFile, domain: &Domain, mean_d: f64) -> Result<GrainSet> {
     if g.count.is_some() || g.packing.is_some() {
         return Err(ctx.err(
@@ -759,6 +888,19 @@ fn listed_grains(ctx: &Ctx, g: &GrainsFile, domain: &Domain, mean_d: f64) -> Res
         }
         None => &g.list,
     };
+    Ok(GrainSet::Listed(listed_entries(
+        ctx, entries, domain, mean_d,
+    )?))
+}
+
+/// Listed grains, each checked: a positive diameter, finite values, the
+/// centre in the box.
+fn listed_entries(
+    ctx: &Ctx,
+    entries: &[GrainListFile],
+    domain: &Domain,
+    mean_d: f64,
+) -> Result<Vec<GrainInit>> {
     let lx = domain.lx;
     let mut list = Vec::with_capacity(entries.len());
     for (i, e) in entries.iter().enumerate() {
@@ -788,7 +930,7 @@ fn listed_grains(ctx: &Ctx, g: &GrainsFile, domain: &Domain, mean_d: f64) -> Res
             omega: ctx.finite(&format!("{f}.omega"), e.omega)?,
         });
     }
-    Ok(GrainSet::Listed(list))
+    Ok(list)
 }
 
 fn generated_grains(
@@ -1113,14 +1255,45 @@ fn check_listed_overlaps(ctx: &Ctx, scene: &Scene, list: &[GrainInit]) -> Result
             1.0,
         );
     }
+    // plates that start from a state: their grains join the pair search
+    let mut plate_of = Vec::new();
+    for (k, p) in scene.plates.iter().enumerate() {
+        for (m, e) in p.start.iter().flatten().enumerate() {
+            let x = crate::math::vector(e.x[0], e.x[1]);
+            grains.push(
+                crate::engine::Group::Plate(k as u16),
+                x,
+                x * 0.0,
+                0.0,
+                e.radius,
+                1.0,
+            );
+            plate_of.push((k, m));
+        }
+    }
+    let n = list.len();
     let mut pairs = Vec::new();
     crate::engine::neighbor::build_pairs(&grains, &geo, 0.0, &mut pairs);
     for (i, j) in pairs {
-        let (i, j) = (i as usize, j as usize);
-        let (ri, rj) = (list[i].radius, list[j].radius);
+        let (i, j) = (i.min(j) as usize, i.max(j) as usize);
+        let (ri, rj) = (grains.radius[i], grains.radius[j]);
         let d = geo.delta(&grains.x[i], &grains.x[j]).norm();
         let overlap = ri + rj - d;
-        if overlap > lim * ri.min(rj) {
+        if i >= n || overlap <= lim * ri.min(rj) {
+            continue;
+        }
+        if j >= n {
+            let (k, m) = plate_of[j - n];
+            return Err(ctx.err(
+                format!("grains.list[{i}]"),
+                format!(
+                    "overlaps grain {m} of plate {:?} by {overlap:.4} (more than {lim} of the \
+                     smaller radius); the state is not a settled one",
+                    scene.plates[k].name
+                ),
+            ));
+        }
+        {
             return Err(ctx.err(
                 format!("grains.list[{j}]"),
                 format!(
@@ -1133,7 +1306,7 @@ fn check_listed_overlaps(ctx: &Ctx, scene: &Scene, list: &[GrainInit]) -> Result
         }
     }
     for (i, (e, pos)) in list.iter().zip(&grains.x).enumerate() {
-        for p in &scene.plates {
+        for p in scene.plates.iter().filter(|p| p.start.is_none()) {
             let dy = (pos.y - p.y).abs();
             // nearest plate grain along x (centres at (k + 1/2) spacing)
             let u = (pos.x / p.spacing - 0.5).rem_euclid(1.0);

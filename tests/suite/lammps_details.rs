@@ -915,3 +915,59 @@ fn sorted_statistical_deck_measures_the_same_stops() {
         );
     }
 }
+
+/// A scene that starts from a state (`grains.state`): LAMMPS reads the data
+/// file's plate atoms where the native run left them, with their
+/// velocities (the force-driven y of the top plate moving, its x off the
+/// initial row), and `fix move linear` starts from those positions. The
+/// trajectory of both engines from the state agrees to round-off.
+#[test]
+fn both_engines_start_from_a_written_state_alike() {
+    if !require("lmp", "start from a state") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let base = "dt = 1e-4\nseed = 5\n[box]\nlx = 8.0\nly = 6.0\n\
+[grains]\ncount = 12\ndiameter = 1.0\nwidth = 0.2\nmass = 1.0\nregion_y = [1.05, 4.95]\nvelocity = 0.5\n\
+[[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\ndrive_x = { mode = \"fixed\" }\ndrive_y = { mode = \"fixed\" }\n\
+[[plates]]\nname = \"top\"\ny = 5.5\ndiameter = 1.0\ndrive_x = { mode = \"velocity\", value = 2.3 }\n\
+drive_y = { mode = \"force\", force = -40.0 }\n";
+    let first = tmp.path().join("first.toml");
+    std::fs::write(
+        &first,
+        format!("{base}[[protocol]]\nkind = \"settle\"\nduration = 0.0437\n"),
+    )
+    .expect("write");
+    let state = tmp.path().join("s.data");
+    granflow()
+        .args(["run", "--quiet", "--no-dumps", "--out"])
+        .arg(tmp.path().join("first"))
+        .arg("--state-out")
+        .arg(&state)
+        .arg(&first)
+        .assert()
+        .success();
+    let text = format!(
+        "{}[[protocol]]\nkind = \"hold\"\nduration = 0.03\ndump_every = 50\n",
+        base.replace("velocity = 0.5\n", "velocity = 0.5\nstate = \"s.data\"\n")
+    );
+    let p = run_both_text(&text, "lammps", tmp.path());
+    let sc = Scene::load(&p).expect("scene");
+    let top = sc.plates[1]
+        .start
+        .as_ref()
+        .expect("the top plate starts from the state");
+    assert!(top[0].v[1] != 0.0 && top[0].x[0] != 0.5, "{:?}", top[0]);
+    let c = compare_dir(tmp.path(), "lammps", sc.domain.lx);
+    eprintln!(
+        "from a state: {} frames; max difference {:.2e}",
+        c.frames.len(),
+        c.max.kinematic().max(c.max.force)
+    );
+    assert!(c.frames.len() >= 6);
+    assert!(
+        c.max.kinematic() <= 1e-10 && c.max.force <= 1e-10,
+        "{:?}",
+        c.max
+    );
+}

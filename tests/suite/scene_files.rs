@@ -151,3 +151,159 @@ fn grains_from_a_data_file_match_the_scene_that_wrote_it() {
     let resolved = Scene::resolved_text(&path).expect("resolved");
     assert!(resolved.contains(&*data.to_string_lossy()), "{resolved}");
 }
+
+/// shear-200 with `grains.state` = `state` (a sibling file of the scene).
+/// `extra`: top-level keys; `grains`: more keys of `[grains]`.
+fn scene_from_state(dir: &Path, state: &str, extra: &str, grains: &str) -> std::path::PathBuf {
+    let path = dir.join("from-state.toml");
+    let parent = std::path::absolute("scenes/verify/shear-200.toml").expect("absolute");
+    let text = format!(
+        "extends = {:?}\n{extra}\n[grains]\nstate = {state:?}\n{grains}",
+        parent.display().to_string()
+    );
+    std::fs::write(&path, text).expect("write");
+    path
+}
+
+#[test]
+fn a_scene_from_a_state_starts_where_the_state_was_written() {
+    // a sheared state (plates driven by forces in x and y, so they move):
+    // every atom's position, velocity and spin, the plates' included, is the
+    // written system's to the bit
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = Scene::load(Path::new("scenes/verify/shear-200.toml")).expect("scene");
+    let mut a = granflow::engine::System::new(&src).expect("system");
+    a.setup(0.3);
+    for _ in 0..800 {
+        a.step();
+    }
+    let top = &a.plates[1];
+    assert!(
+        a.grains.v[top.range.start].norm() > 0.0,
+        "the top plate moves"
+    );
+    granflow::reference::datafile::write_state(&src, &a, &dir.path().join("s.data"))
+        .expect("state");
+    let scene = Scene::load(&scene_from_state(dir.path(), "s.data", "", "")).expect("state scene");
+    let b = granflow::engine::System::new(&scene).expect("system");
+    assert_eq!(a.grains.x, b.grains.x);
+    assert_eq!(a.grains.v, b.grains.v);
+    assert_eq!(a.grains.omega, b.grains.omega);
+    assert_eq!(a.grains.radius, b.grains.radius);
+    assert_eq!(a.grains.mass, b.grains.mass);
+    assert_eq!(a.grains.group, b.grains.group);
+}
+
+#[test]
+fn a_state_of_another_scene_is_refused_naming_the_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = Scene::load(Path::new("scenes/verify/shear-200.toml")).expect("scene");
+    let sys = granflow::engine::System::new(&src).expect("system");
+    let state = dir.path().join("s.data");
+    granflow::reference::datafile::write_state(&src, &sys, &state).expect("state");
+    let text = std::fs::read_to_string(&state).expect("read");
+    let refused = |file: &str, body: &str, grains: &str, want: &str| {
+        std::fs::write(dir.path().join(file), body).expect("write");
+        let e = match Scene::load(&scene_from_state(dir.path(), file, "", grains)) {
+            Ok(_) => panic!("{file}: accepted, expected an error naming {want}"),
+            Err(e) => e.to_string(),
+        };
+        assert!(e.contains("grains.state") && e.contains(file), "{e}");
+        assert!(e.contains(want), "{want}: {e}");
+    };
+    refused(
+        "box.data",
+        &text.replace("0.0 20.0 xlo xhi", "0.0 21.0 xlo xhi"),
+        "",
+        "its box along x",
+    );
+    refused("count.data", &text, "count = 199", "grains.count");
+    // one atom of the top plate (type 3) moved to the bottom plate (type 2)
+    let moved = text.replacen("\n221 3 ", "\n221 2 ", 1);
+    assert_ne!(moved, text);
+    refused("plate.data", &moved, "", "atoms of type 2");
+    refused(
+        "type.data",
+        &text.replacen("\n1 1 ", "\n1 7 ", 1),
+        "",
+        "has type 7",
+    );
+    let lines: Vec<&str> = text.lines().collect();
+    let head = |n: usize| {
+        lines[..n]
+            .iter()
+            .map(|l| format!("{l}\n"))
+            .collect::<String>()
+    };
+    refused("cut.data", &head(120), "", "grains.count");
+    refused(
+        "cut-v.data",
+        &head(lines.len() - 5),
+        "",
+        "no `Velocities` line",
+    );
+    refused("cut-mid.data", &text[..text.len() - 7], "", "no newline");
+    let e = Scene::load(&scene_from_state(dir.path(), "missing.data", "", ""))
+        .err()
+        .map(|e| e.to_string())
+        .unwrap_or_default();
+    assert!(
+        e.contains("missing.data") && e.contains("--state-out"),
+        "{e}"
+    );
+    // a seed in the path selects the file
+    std::fs::write(dir.path().join("s-3.data"), &text).expect("write");
+    Scene::load(&scene_from_state(
+        dir.path(),
+        "s-{seed}.data",
+        "seed = 3",
+        "",
+    ))
+    .expect("seed 3");
+}
+
+#[test]
+fn the_committed_prepared_states_are_what_their_manifest_says() {
+    // every quick scene that starts from a prepared state: the file is the
+    // one its preparation scene wrote, and the seeded scene loads it
+    let work = tempfile::tempdir().expect("tempdir");
+    let root = Path::new(".");
+    let problems = granflow::compare::prepared::check_states(root, work.path()).expect("manifest");
+    assert!(
+        problems.is_empty(),
+        "rerun `cargo xtask golden --states`: {problems:?}"
+    );
+    let set = granflow::compare::suite::statistical_set(granflow::compare::suite::Tier::Quick);
+    for p in granflow::compare::prepared::prepared_states() {
+        let s = set
+            .iter()
+            .find(|s| s.name == p.scene)
+            .expect("a quick scene");
+        assert_eq!(s.seeds, p.seeds, "{}", p.scene);
+        for &seed in p.seeds {
+            let dir = work.path().join(format!("{}-{seed}", p.scene));
+            let path =
+                granflow::compare::suite::seeded_scene(root, &s.path, seed, &dir).expect("seeded");
+            let scene = Scene::load(&path).expect("the seeded scene loads its state");
+            assert!(
+                scene.plates.iter().all(|pl| pl.start.is_some()),
+                "{}",
+                p.scene
+            );
+            let top = scene
+                .plates
+                .last()
+                .and_then(|pl| pl.start.as_ref())
+                .expect("top");
+            let state = granflow::reference::datafile::read_atoms(&root.join(p.state_file(seed)))
+                .expect("state");
+            let last = state.atoms.last().expect("atoms");
+            assert_eq!(
+                top.last().map(|g| g.x),
+                Some(last.x),
+                "{} seed {seed}",
+                p.scene
+            );
+        }
+    }
+}

@@ -7,6 +7,9 @@
 //!   golden records from a fresh quick validation (native always, LAMMPS
 //!   when `lmp` is present; only the matching scenes / engine) and print
 //!   what changed.
+//! - `golden --states`: rerun the quick tier's preparations natively and
+//!   rewrite the states the quick thick layers start from
+//!   (scenes/letter/quick/states/, with their manifest).
 //! - `golden --adopt DIR`: the finished records of an emitted jobs
 //!   directory (`validate --emit-jobs DIR`, run here or on a cluster) into
 //!   golden/ of the jobs' tier, compacted as `--bless` writes them.
@@ -112,11 +115,28 @@ fn adopt(root: &Path, dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// `golden --states`: run the quick tier's preparations natively and
+/// rewrite the states both engines start from, and their manifest
+/// (`granflow::compare::prepared`). The LAMMPS records of the scenes that
+/// start from them are then stale: bless them next.
+fn states(root: &Path) -> Result<()> {
+    let work = root.join("target/validate/states");
+    for r in granflow::compare::prepared::write_states(root, &work)? {
+        println!(
+            "wrote {} ({} seed {}, {} steps, {:.1} s)",
+            r.file, r.prepare, r.seed, r.steps, r.wall_s
+        );
+    }
+    println!("now bless the scenes that start from them: cargo xtask golden --bless --scene NAME");
+    Ok(())
+}
+
 /// Entry point of `cargo xtask golden`.
 pub fn run(root: &Path, args: &[String]) -> Result<()> {
     match args {
         [a] if a == "--check" => check(root),
         [a, d] if a == "--adopt" => adopt(root, Path::new(d)),
+        [a] if a == "--states" => states(root),
         [a, rest @ ..] if a == "--bless" => {
             let live = available(Engine::Lammps);
             let mut o = Opts::new(root, Tier::Quick);
@@ -146,7 +166,7 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
             Ok(())
         }
         _ => bail!(
-            "usage: cargo xtask golden --check | --bless [--scene NAME] [--engine native|lammps]"
+            "usage: cargo xtask golden --check | --bless [--scene NAME] [--engine native|lammps] | --states | --adopt DIR"
         ),
     }
 }

@@ -4,8 +4,9 @@
 //!   the main job (both engines, one analysis, agreement checks, theory,
 //!   report); `--emit-jobs DIR`, `--run-job DIR K`, `--collect DIR` run the
 //!   statistical tier as independent jobs (a Slurm job array).
-//! - `golden [--check | --bless]`: compare a fresh quick run with the golden
-//!   results, or rewrite them.
+//! - `golden [--check | --bless | --states]`: compare a fresh quick run with
+//!   the golden results, or rewrite them; `--states` rewrites the prepared
+//!   states the quick thick layers start from.
 //! - `reference [--full] [--lmp CMD]`: regenerate the LAMMPS reference data in golden/.
 //! - `decks [--check]`: regenerate `reference-inputs/` from `scenes/`
 //!   (with `--check`: fail if they are stale).
@@ -42,7 +43,7 @@ const TASKS: [(&str, &str); 7] = [
     ),
     (
         "golden",
-        "[--check | --bless [--scene NAME] [--engine native|lammps] | --adopt DIR]",
+        "[--check | --bless [--scene NAME] [--engine native|lammps] | --states | --adopt DIR]",
     ),
     ("reference", "[--full] [--lmp CMD]"),
     ("decks", "[--check]"),
