@@ -60,11 +60,12 @@ pub enum Error {
         message: String,
     },
     /// A dump file is malformed or truncated.
-    #[error("{file}:{line}: {message}")]
+    #[error("{file}{}: {message}", line_suffix(*.line))]
     Dump {
         /// The dump file.
         file: PathBuf,
-        /// 1-based line number.
+        /// 1-based line number; 0 where there is none (a binary dump, whose
+        /// messages name the byte, or the file as a whole).
         line: u64,
         /// What is wrong.
         message: String,
@@ -118,5 +119,14 @@ impl Error {
             file: file.into(),
             source,
         }
+    }
+}
+
+/// `:line` of a dump error, nothing for line 0.
+fn line_suffix(line: u64) -> String {
+    if line == 0 {
+        String::new()
+    } else {
+        format!(":{line}")
     }
 }

@@ -553,7 +553,7 @@ pub fn run_stat_with(
             let report = crate::reference::check::check_run_log(scene, eng, out, run)?;
             // the dumps' check rides on the measurement's one read of them
             let mut scan = crate::reference::check::FrameScan::new(scene, out, true);
-            let mut inspect = |g: &Frame, c: &Frame| match scan.frame(g, Some(c))? {
+            let mut inspect = |p: &Path, g: &Frame, c: &Frame| match scan.frame(p, g, Some(c))? {
                 None => Ok(()),
                 Some(f) => Err(f.into_error(eng, out)),
             };
@@ -564,9 +564,7 @@ pub fn run_stat_with(
                 Some(&mut inspect),
             )?;
             // the dumps are large and fully summarised by the record
-            for f in ["grains.dump", "contacts.dump"] {
-                let _ = std::fs::remove_file(out.join(f));
-            }
+            let _ = crate::reference::remove_dumps(out);
             (rows, partial, Some(report.ranks))
         }
     };

@@ -1,5 +1,6 @@
-//! Streaming reader of LAMMPS-format text dumps from either engine: per-grain
-//! `dump custom` (`ITEM: ATOMS`) and per-contact `dump local`
+//! Streaming reader of LAMMPS-format dumps from either engine: per-grain
+//! `dump custom` (`ITEM: ATOMS`), text or LAMMPS' binary format (sniffed
+//! from the first bytes, [`super::binary`]), and per-contact `dump local`
 //! (`ITEM: ENTRIES`). Columns are found by header name; LAMMPS compute
 //! columns (`c_gf_pair[2]`, …) are mapped to the native names by an alias
 //! table. Values are decimal or C99 hexadecimal floats (`%a`, which the
@@ -35,7 +36,8 @@ pub enum FrameKind {
 /// One dump frame: a table of `rows × columns` numbers.
 #[derive(Debug, Clone)]
 pub struct Frame {
-    /// 1-based line of its `ITEM: TIMESTEP` in the file.
+    /// 1-based line of its `ITEM: TIMESTEP` in the file (0 in a binary
+    /// dump, which has no lines).
     pub line: u64,
     /// Time step.
     pub step: u64,
@@ -86,6 +88,11 @@ pub struct DumpReader<R> {
     aliases: Vec<(String, String)>,
     done: bool,
     finite: bool,
+    /// Binary (`*.bin`, sniffed from the first bytes) or text; `None`
+    /// until the first frame is read.
+    binary: Option<bool>,
+    /// Bytes consumed by the binary reader.
+    byte: u64,
 }
 
 impl DumpReader<BufReader<File>> {
@@ -107,6 +114,8 @@ impl<R: BufRead> DumpReader<R> {
             aliases: default_aliases(),
             done: false,
             finite: false,
+            binary: None,
+            byte: 0,
         }
     }
 
@@ -203,6 +212,72 @@ impl<R: BufRead> DumpReader<R> {
             .map_err(|_| self.err(format!("{what}: not an integer: `{}`", shorten(&self.line))))
     }
 
+    /// The next frame of either format (sniffed once, at the first frame).
+    fn read_any(&mut self) -> Result<Option<Frame>> {
+        let binary = match self.binary {
+            Some(b) => b,
+            None => {
+                let head = self
+                    .input
+                    .fill_buf()
+                    .map_err(|e| Error::io(&self.path, e))?;
+                let b = super::binary::is_binary(head);
+                self.binary = Some(b);
+                b
+            }
+        };
+        if binary {
+            self.read_binary_frame()
+        } else {
+            self.read_frame()
+        }
+    }
+
+    /// A frame of a binary dump ([`super::binary`]): its `line` is 0 and
+    /// errors name the byte.
+    fn read_binary_frame(&mut self) -> Result<Option<Frame>> {
+        let mut frames = super::binary::BinaryFrames {
+            input: &mut self.input,
+            at: self.byte,
+        };
+        let raw = frames.next_frame();
+        self.byte = frames.at;
+        let Some(raw) = raw.map_err(|m| self.err(m))? else {
+            return Ok(None);
+        };
+        let columns: Vec<String> = raw.columns.iter().map(|c| self.alias(c)).collect();
+        if self.finite {
+            if let Some(k) = raw.values.iter().position(|v| !v.is_finite()) {
+                let c = k % columns.len();
+                return Err(self.err(format!(
+                    "non-finite value {} in column {} (`{}`) of the frame at step {}: the run \
+                     that wrote it was unstable; measure only finite output",
+                    raw.values[k],
+                    c + 1,
+                    columns[c],
+                    raw.step
+                )));
+            }
+        }
+        Ok(Some(Frame {
+            line: 0,
+            step: raw.step,
+            kind: FrameKind::Atoms,
+            bounds: raw.bounds,
+            columns,
+            values: raw.values,
+            rows: raw.rows,
+        }))
+    }
+
+    /// The native name of a header column.
+    fn alias(&self, c: &str) -> String {
+        self.aliases
+            .iter()
+            .find(|(a, _)| a == c)
+            .map_or_else(|| c.to_string(), |(_, n)| n.clone())
+    }
+
     fn read_frame(&mut self) -> Result<Option<Frame>> {
         // skip blank lines between frames
         loop {
@@ -252,12 +327,7 @@ impl<R: BufRead> DumpReader<R> {
         self.expect_item(header)?;
         let columns: Vec<String> = self.line[header.len()..]
             .split_ascii_whitespace()
-            .map(|c| {
-                self.aliases
-                    .iter()
-                    .find(|(a, _)| a == c)
-                    .map_or_else(|| c.to_string(), |(_, n)| n.clone())
-            })
+            .map(|c| self.alias(c))
             .collect();
         if columns.is_empty() {
             return Err(self.err("the column header names no columns"));
@@ -466,7 +536,7 @@ impl<R: BufRead> Iterator for DumpReader<R> {
         if self.done {
             return None;
         }
-        match self.read_frame() {
+        match self.read_any() {
             Ok(Some(f)) => Some(Ok(f)),
             Ok(None) => {
                 self.done = true;
@@ -476,6 +546,65 @@ impl<R: BufRead> Iterator for DumpReader<R> {
                 self.done = true;
                 Some(Err(e))
             }
+        }
+    }
+}
+
+/// The frames of one dump stored as a series of files, file after file (a
+/// statistical deck's binary grain dumps, one per recorded segment:
+/// `reference::grain_dump_files`); a single file is a series of one.
+#[derive(Debug)]
+pub struct DumpSeries {
+    files: std::vec::IntoIter<PathBuf>,
+    cur: Option<DumpReader<BufReader<File>>>,
+    path: PathBuf,
+    finite: bool,
+}
+
+impl DumpSeries {
+    /// The series of `files` (opened one at a time, as they are reached).
+    pub fn new(files: Vec<PathBuf>) -> Self {
+        let path = files.first().cloned().unwrap_or_default();
+        DumpSeries {
+            files: files.into_iter(),
+            cur: None,
+            path,
+            finite: false,
+        }
+    }
+
+    /// Refuse NaN and infinite values ([`DumpReader::finite_only`]).
+    pub fn finite_only(mut self) -> Self {
+        self.finite = true;
+        self
+    }
+
+    /// The file of the frame read last (the first file before any).
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+}
+
+impl Iterator for DumpSeries {
+    type Item = Result<Frame>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        loop {
+            if let Some(r) = self.cur.as_mut() {
+                match r.next() {
+                    Some(f) => return Some(f),
+                    None => self.cur = None,
+                }
+            }
+            let p = self.files.next()?;
+            match DumpReader::open(&p) {
+                Ok(r) => self.cur = Some(if self.finite { r.finite_only() } else { r }),
+                Err(e) => {
+                    self.files = Vec::new().into_iter();
+                    return Some(Err(e));
+                }
+            }
+            self.path = p;
         }
     }
 }

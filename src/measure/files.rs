@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::dump::reader::{DumpReader, Frame};
+use crate::dump::reader::{DumpReader, DumpSeries, Frame};
 use crate::error::{Error, Result};
 use crate::scene::{Scene, SegmentKind};
 
@@ -286,7 +286,7 @@ impl<'a> FrameRules<'a> {
 /// none, or that it holds an interrupted run and how to finish it.
 pub fn require_dumps(dir: &Path) -> Result<()> {
     let gpath = dir.join("grains.dump");
-    if gpath.exists() {
+    if !crate::dump::grain_dump_files(dir).is_empty() {
         return Ok(());
     }
     let how = if crate::checkpoint::path_in(dir).exists() {
@@ -437,7 +437,7 @@ pub fn measure_dir_fractions(
 }
 
 /// A check of each (grain, contact) frame pair before it is measured.
-pub type Inspect<'a> = &'a mut dyn FnMut(&Frame, &Frame) -> Result<()>;
+pub type Inspect<'a> = &'a mut dyn FnMut(&Path, &Frame, &Frame) -> Result<()>;
 
 /// [`measure_dir_fractions`] with `inspect` called on every frame pair
 /// first (the output check of a reference run, `reference::check::FrameScan`:
@@ -450,18 +450,15 @@ pub fn measure_dir_inspected(
     fractions: &[f64],
     mut inspect: Option<Inspect>,
 ) -> Result<(Vec<StopRow>, Vec<Vec<StopRow>>)> {
-    let gpath = dir.join("grains.dump");
     let cpath = dir.join("contacts.dump");
-    let open = |p: &Path| -> Result<_> {
-        let r = DumpReader::open(p)?;
-        Ok(if inspect.is_some() {
-            r
-        } else {
-            r.finite_only()
-        })
+    require_dumps(dir)?;
+    let series = DumpSeries::new(crate::dump::grain_dump_files(dir));
+    let contacts = DumpReader::open(&cpath)?;
+    // with an inspector the readers accept non-finite values (see above)
+    let (mut grains, mut contacts) = match inspect {
+        Some(_) => (series, contacts),
+        None => (series.finite_only(), contacts.finite_only()),
     };
-    let mut grains = open(&gpath)?;
-    let mut contacts = open(&cpath)?;
     let mut meas = RunMeasure::new(scene, settings_for(scene)).with_fractions(fractions);
     let rules = FrameRules::new(scene);
     let (mut frames, mut measured) = (0usize, 0usize);
@@ -488,8 +485,9 @@ pub fn measure_dir_inspected(
                 ),
             });
         }
+        let gpath = grains.path().to_path_buf();
         if let Some(f) = inspect.as_mut() {
-            f(&g, &c)?;
+            f(&gpath, &g, &c)?;
         }
         if frames == 0 {
             rules.check_first(&g, &gpath)?;
@@ -523,7 +521,7 @@ pub fn measure_dir_inspected(
             .any(|s| s.kind == SegmentKind::Record && s.dump_every > 0)
     {
         return Err(Error::Dump {
-            file: gpath,
+            file: grains.path().to_path_buf(),
             line: 0,
             message: format!(
                 "none of its {frames} frames falls on a recorded stop of the scene {}: the run \

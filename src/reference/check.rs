@@ -26,7 +26,7 @@
 
 use std::path::Path;
 
-use crate::dump::reader::{DumpReader, Frame};
+use crate::dump::reader::{DumpReader, DumpSeries, Frame};
 use crate::error::{Error, Result};
 use crate::math::INERTIA_FACTOR;
 use crate::monitor::{
@@ -34,7 +34,7 @@ use crate::monitor::{
 };
 use crate::scene::{ContactModel, Scene};
 
-use super::{Engine, CONTACT_DUMP, GRAIN_DUMP};
+use super::{Engine, CONTACT_DUMP};
 
 /// How many grains or pairs a message lists (as the native monitor).
 const SHOW: usize = 8;
@@ -417,7 +417,6 @@ fn scan_log(engine: Engine, dir: &Path) -> Option<Finding> {
 /// (`compare::suite`), so that the dumps are parsed once.
 pub struct FrameScan<'a> {
     scene: &'a Scene,
-    gpath: std::path::PathBuf,
     cpath: std::path::PathBuf,
     /// The energy-growth test applies (see [`scan`]).
     check_energy: bool,
@@ -436,16 +435,21 @@ impl<'a> FrameScan<'a> {
             undriven(scene) && contacts && scene.contact.model == ContactModel::LammpsHooke;
         FrameScan {
             scene,
-            gpath: dir.join(GRAIN_DUMP),
             cpath: dir.join(CONTACT_DUMP),
             check_energy,
             energy: None,
         }
     }
 
-    /// Check grain frame `gf` and, if given, the contact frame of its step.
-    pub fn frame(&mut self, gf: &Frame, cf: Option<&Frame>) -> Result<Option<Finding>> {
-        let (g, bad) = grain_frame(self.scene, gf, &self.gpath, gf.line)?;
+    /// Check grain frame `gf` (read from `gpath`) and, if given, the
+    /// contact frame of its step.
+    pub fn frame(
+        &mut self,
+        gpath: &Path,
+        gf: &Frame,
+        cf: Option<&Frame>,
+    ) -> Result<Option<Finding>> {
+        let (g, bad) = grain_frame(self.scene, gf, gpath, gf.line)?;
         if bad.is_some() {
             return Ok(bad);
         }
@@ -471,7 +475,7 @@ impl<'a> FrameScan<'a> {
                          (step {}, {}) (more than ×{ENERGY_GROWTH_LIMIT}) between dump \
                          frames although nothing drives the system",
                         gf.step,
-                        self.gpath.display()
+                        gpath.display()
                     ),
                     kind: Some(ProblemKind::EnergyGrowth),
                 }));
@@ -487,17 +491,17 @@ impl<'a> FrameScan<'a> {
 /// the steps the run wrote. Malformed dumps are an [`Error::Dump`].
 pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>> {
     let mut found: Vec<Finding> = scan_log(engine, dir).into_iter().collect();
-    let gpath = dir.join(GRAIN_DUMP);
+    let gfiles = super::grain_dump_files(dir);
     let cpath = dir.join(CONTACT_DUMP);
-    if gpath.exists() {
-        let grains = DumpReader::open(&gpath)?;
+    if !gfiles.is_empty() {
+        let mut grains = DumpSeries::new(gfiles);
         let mut contacts = if cpath.exists() {
             Some(DumpReader::open(&cpath)?)
         } else {
             None
         };
         let mut frames = FrameScan::new(scene, dir, contacts.is_some());
-        for gf in grains {
+        while let Some(gf) = grains.next() {
             let gf = gf?;
             let cf = match contacts.as_mut().map(Iterator::next) {
                 Some(Some(cf)) => Some(cf?),
@@ -508,7 +512,7 @@ pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>
                 None => None,
             };
             let cf = cf.filter(|c| c.step == gf.step);
-            if let Some(b) = frames.frame(&gf, cf.as_ref())? {
+            if let Some(b) = frames.frame(grains.path(), &gf, cf.as_ref())? {
                 found.push(b);
                 break;
             }
@@ -599,6 +603,7 @@ fn check_run_with<T>(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::reference::GRAIN_DUMP;
 
     fn pair_scene(dir: &Path) -> Scene {
         let text = "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[[grains.list]]\nx = 4.5\ny = 5.0\n\
@@ -651,7 +656,7 @@ mod tests {
                 .into_error(Engine::Lammps, tmp.path())
                 .to_string();
             let mut frames = FrameScan::new(&sc, tmp.path(), true);
-            let mut inspect = |g: &Frame, c: &Frame| match frames.frame(g, Some(c))? {
+            let mut inspect = |p: &Path, g: &Frame, c: &Frame| match frames.frame(p, g, Some(c))? {
                 None => Ok(()),
                 Some(f) => Err(f.into_error(Engine::Lammps, tmp.path())),
             };

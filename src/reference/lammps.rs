@@ -73,6 +73,12 @@ pub struct DeckOptions {
     /// not need (its records stay bit-reproducible run to run with the same
     /// binary and rank count). Faster on large layers (docs/reference.md).
     pub atom_sort: bool,
+    /// The grain dump in LAMMPS' binary format, one file per recorded
+    /// segment ([`super::binary_grain_dump`]): the doubles themselves, so
+    /// exact like `%a`, and no formatting at all. 62 % of the relaxation
+    /// run's Output section (docs/reference.md). `dump local` has no binary
+    /// form: the contact dump stays text.
+    pub binary_grains: bool,
 }
 
 /// Grains from which a statistical deck sorts atoms: sorting took 6 % off
@@ -83,13 +89,14 @@ pub struct DeckOptions {
 pub const SORT_MIN_GRAINS: usize = 2000;
 
 impl DeckOptions {
-    /// The options of a statistical run: measured columns only, hex floats,
-    /// no fix that changes no bit (atoms unsorted: see [`Self::measurement_for`]).
+    /// The options of a statistical run: measured columns only, binary grain
+    /// dumps and hex floats in the contact dump, no fix that changes no bit (atoms unsorted: see [`Self::measurement_for`]).
     pub fn measurement() -> Self {
         DeckOptions {
             columns: Columns::Measured,
             hex_floats: true,
             trim_fixes: true,
+            binary_grains: true,
             ..Self::default()
         }
     }
@@ -450,6 +457,9 @@ pub(crate) struct DumpStyle {
     pub grain_format: String,
     /// `dump custom` keywords of the grain dump.
     pub grain_keywords: &'static str,
+    /// The grain dump binary, a file per recorded segment (then without
+    /// `grain_format`, which binary dumps do not take).
+    pub binary_grains: bool,
     /// Contact dump definition after `dump ID all local N file` (columns), if any.
     pub contact_columns: Option<String>,
     /// `dump_modify` precision arguments for the contact dump.
@@ -489,15 +499,22 @@ pub(crate) fn protocol(c: &Common, style: &DumpStyle, s: &mut String) {
                 next_dump_formula(out)
             );
             let first = if out.at_setup { "yes" } else { "no" };
+            let (file, format) = if style.binary_grains {
+                (super::binary_grain_dump(k), String::new())
+            } else {
+                (
+                    GRAIN_DUMP.to_string(),
+                    format!(" {}{append}", style.grain_format),
+                )
+            };
             let _ = writeln!(
                 s,
-                "dump gf_grains all custom 1 {GRAIN_DUMP} {}",
+                "dump gf_grains all custom 1 {file} {}",
                 style.grain_keywords
             );
             let _ = writeln!(
                 s,
-                "dump_modify gf_grains every v_gf_next{k} first {first} {}{append}",
-                style.grain_format
+                "dump_modify gf_grains every v_gf_next{k} first {first}{format}"
             );
             if let Some(cols) = &style.contact_columns {
                 let _ = writeln!(s, "dump gf_contacts all local 1 {CONTACT_DUMP} {cols}");
@@ -619,6 +636,7 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
             GRAIN_DUMP_KEYWORDS
         },
         grain_format: float_format.into(),
+        binary_grains: opts.binary_grains,
         contact_columns: scene.dump_contacts.then(|| {
             CONTACT_ALIASES
                 .iter()

@@ -138,6 +138,7 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
     let style = DumpStyle {
         grain_keywords,
         grain_format: format!("format \"%d %d{}\"", " %.17g".repeat(floats)),
+        binary_grains: false,
         contact_columns: None,
         contact_format: String::new(),
     };

@@ -31,10 +31,9 @@ pub use runner::{run_deck, RunReport};
 pub const DECK_FILE: &str = "in.deck";
 /// Name of the data file inside a deck directory.
 pub const DATA_FILE: &str = "data.grains";
-/// Per-grain dump written by a deck (same name as the native run).
-pub const GRAIN_DUMP: &str = "grains.dump";
-/// Per-contact dump written by a deck (same name as the native run).
-pub const CONTACT_DUMP: &str = "contacts.dump";
+pub use crate::dump::{
+    binary_grain_dump, grain_dump_files, remove_dumps, CONTACT_DUMP, GRAIN_DUMP,
+};
 
 /// A reference engine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]

@@ -10,7 +10,7 @@ use std::process::{Command, Stdio};
 
 use crate::error::{Error, Result};
 
-use super::{Engine, CONTACT_DUMP, DECK_FILE, GRAIN_DUMP};
+use super::{Engine, DECK_FILE};
 
 /// Command that installs the reference engines (Debian packages).
 pub const INSTALL_HINT: &str = "apt-get install -y lammps liggghts";
@@ -150,7 +150,8 @@ pub fn run_deck_with(
             install,
         });
     };
-    for f in [GRAIN_DUMP, CONTACT_DUMP, "log.lammps", "log.liggghts"] {
+    super::remove_dumps(dir)?;
+    for f in ["log.lammps", "log.liggghts"] {
         let p = dir.join(f);
         if p.exists() {
             std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;

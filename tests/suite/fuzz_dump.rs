@@ -444,3 +444,159 @@ fn corpus_dumps_fail_cleanly() {
     }
     assert!(n >= 3, "corpus has {n} dumps");
 }
+
+/// A LAMMPS binary custom dump (format revision 2, docs in src/dump/binary.rs):
+/// three frames of three grains with the statistical decks' columns, the
+/// second frame's values in two chunks (as two MPI ranks write them), and
+/// the byte offsets where frames end.
+fn binary_dump() -> (Vec<u8>, Vec<usize>) {
+    let cols = "id type x y vx vy omegaz radius mass";
+    let mut b = Vec::new();
+    let mut ends = Vec::new();
+    for (k, step) in [0i64, 100, 200].iter().enumerate() {
+        b.extend((-10i64).to_le_bytes());
+        b.extend(b"DUMPCUSTOM");
+        b.extend(1i32.to_le_bytes());
+        b.extend(2i32.to_le_bytes());
+        b.extend(step.to_le_bytes());
+        b.extend(3i64.to_le_bytes());
+        b.extend(0i32.to_le_bytes());
+        b.extend([0u8; 24]);
+        for v in [0.0f64, 10.0, 0.0, 10.0, -0.5, 0.5] {
+            b.extend(v.to_le_bytes());
+        }
+        b.extend(9i32.to_le_bytes());
+        b.extend(0i32.to_le_bytes());
+        b.push(0);
+        b.extend((cols.len() as i32).to_le_bytes());
+        b.extend(cols.as_bytes());
+        let rows: Vec<[f64; 9]> = (1..=3)
+            .map(|i| {
+                let x = 2.5 * i as f64 + 0.01 * k as f64;
+                [
+                    i as f64,
+                    1.0,
+                    x,
+                    5.0,
+                    0.1,
+                    -0.25,
+                    1.5,
+                    0.5,
+                    std::f64::consts::FRAC_PI_4,
+                ]
+            })
+            .collect();
+        let chunks: Vec<&[[f64; 9]]> = if k == 1 {
+            vec![&rows[..1], &rows[1..]]
+        } else {
+            vec![&rows[..]]
+        };
+        b.extend((chunks.len() as i32).to_le_bytes());
+        for c in chunks {
+            b.extend(((c.len() * 9) as i32).to_le_bytes());
+            for v in c.iter().flatten() {
+                b.extend(v.to_le_bytes());
+            }
+        }
+        ends.push(b.len());
+    }
+    (b, ends)
+}
+
+/// A binary dump's error: a dump error naming the file, no line (a binary
+/// file has none), and the byte; or, where the first frame's header is too
+/// cut or corrupted to be recognised as binary, the text reader's refusal
+/// of a binary file.
+fn check_binary_error(e: &Error) -> Result<(), String> {
+    match e {
+        Error::Dump {
+            file,
+            line,
+            message,
+        } if file == Path::new(PATH)
+            && ((*line == 0 && message.contains("byte"))
+                || message.contains("a binary or corrupted file")) =>
+        {
+            Ok(())
+        }
+        other => Err(format!(
+            "not a binary dump error naming file and byte: {other}"
+        )),
+    }
+}
+
+/// Parse a binary dump: no panic, errors well-formed, frames rectangular.
+fn exercise_binary(bytes: &[u8]) -> Result<Vec<Frame>, String> {
+    let res = catch_unwind(AssertUnwindSafe(|| read(bytes)))
+        .map_err(|_| format!("panic on {} bytes", bytes.len()))?;
+    let mut frames = Vec::new();
+    for r in res {
+        match r {
+            Ok(f) if f.values.len() == f.rows * f.columns.len() => frames.push(f),
+            Ok(f) => return Err(format!("ragged frame at step {}", f.step)),
+            Err(e) => check_binary_error(&e)?,
+        }
+    }
+    Ok(frames)
+}
+
+/// The binary dump reads back to its values, and every prefix parses to
+/// the complete frames before the cut (identical) or fails naming the byte;
+/// a cut exactly between frames is a shorter, valid dump.
+#[test]
+fn cut_binary_dumps_parse_to_complete_frames_only() {
+    let (bytes, ends) = binary_dump();
+    let full = exercise_binary(&bytes).expect("valid");
+    assert_eq!(full.len(), 3);
+    assert_eq!(full[1].get(2, 2), 7.51);
+    assert_eq!(
+        full[0].columns.join(" "),
+        "id type x y vx vy omegaz radius mass"
+    );
+    for cut in 0..bytes.len() {
+        let res = read(&bytes[..cut]);
+        let boundary = cut == 0 || ends.contains(&cut);
+        let ok: Vec<&Frame> = res.iter().filter_map(|r| r.as_ref().ok()).collect();
+        for (a, b) in ok.iter().zip(&full) {
+            assert!(a.values == b.values && a.step == b.step, "cut at {cut}");
+        }
+        match res.iter().find_map(|r| r.as_ref().err()) {
+            None => assert!(
+                boundary,
+                "cut at byte {cut} accepted with {} frames",
+                ok.len()
+            ),
+            Some(e) => {
+                assert!(!boundary, "cut at a frame boundary ({cut}) refused: {e}");
+                if let Err(m) = check_binary_error(e) {
+                    panic!("cut at byte {cut}: {m}");
+                }
+                let m = e.to_string();
+                assert!(
+                    m.contains("truncated") || m.contains("binary"),
+                    "cut at {cut}: {m}"
+                );
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    /// Bytes of a binary dump overwritten at random: no panic, no
+    /// allocation from a corrupted count, errors that name the file and
+    /// byte, frames that parse are rectangular.
+    #[test]
+    fn corrupted_binary_dumps_fail_naming_the_byte(
+        hits in proptest::collection::vec((any::<usize>(), any::<u8>()), 1..6),
+    ) {
+        let mut bytes = binary_dump().0;
+        let n = bytes.len();
+        for (at, v) in hits {
+            bytes[at % n] = v;
+        }
+        let r = exercise_binary(&bytes);
+        prop_assert!(r.is_ok(), "{}", r.unwrap_err());
+    }
+}

@@ -298,14 +298,15 @@ fn atom_sorting_is_switched_off_in_decks() {
     granflow::reference::run_deck(granflow::reference::Engine::Lammps, tmp.path(), |_| {})
         .expect("lmp");
     assert!(
-        last_frame_leaves_id_order(&tmp.path().join("grains.dump")),
+        last_frame_leaves_id_order(tmp.path()),
         "with sorting on, rows leave id order"
     );
 }
 
-/// Whether the rows of the last frame of a grain dump are out of id order.
-fn last_frame_leaves_id_order(dump: &std::path::Path) -> bool {
-    let frames = read_all(dump).expect("dump");
+/// Whether the rows of the last frame of a run directory's grain dump are
+/// out of id order.
+fn last_frame_leaves_id_order(dir: &std::path::Path) -> bool {
+    let frames = grain_frames(dir);
     let last = frames.last().expect("frame");
     let id = last.col("id").expect("id");
     let ids: Vec<f64> = (0..last.rows).map(|r| last.get(r, id)).collect();
@@ -778,55 +779,98 @@ fn delta_variables_round_delta_to_15_digits_and_plate_force_numbers_do_not() {
 /// same run in every column they keep, and measure to the same stops
 /// (unsorted atoms; sorting changes the summation order, see
 /// `sorted_statistical_deck_measures_the_same_stops`).
+/// The frames of a run directory's grain dumps (text, or a statistical
+/// deck's binary series), in order.
+fn grain_frames(dir: &std::path::Path) -> Vec<granflow::dump::Frame> {
+    let files = granflow::reference::grain_dump_files(dir);
+    assert!(!files.is_empty(), "no grain dump in {}", dir.display());
+    granflow::dump::DumpSeries::new(files)
+        .collect::<Result<_, _>>()
+        .expect("grain dump")
+}
+
+/// Frames `b` hold the same steps, rows and, column by column, the same
+/// bits as `a` (whose columns may be more).
+fn same_bits(a: &[granflow::dump::Frame], b: &[granflow::dump::Frame], what: &str) {
+    assert_eq!(a.len(), b.len(), "{what}: frames");
+    for (fa, fb) in a.iter().zip(b) {
+        assert_eq!(
+            (fa.step, fa.rows, fa.bounds),
+            (fb.step, fb.rows, fb.bounds),
+            "{what}"
+        );
+        for (cb, name) in fb.columns.iter().enumerate() {
+            let ca = fa.col(name).expect("column of the full dump");
+            for r in 0..fb.rows {
+                assert_eq!(
+                    fa.get(r, ca).to_bits(),
+                    fb.get(r, cb).to_bits(),
+                    "{what} step {} row {r} column {name}",
+                    fa.step
+                );
+            }
+        }
+    }
+}
+
+/// The statistical decks' dumps hold the trajectory's values exactly: the
+/// measured columns in `%a` (text) and in LAMMPS' binary format (the grain
+/// dump of `DeckOptions::measurement`, one `grains.NNNN.bin` per recorded
+/// segment because a binary dump cannot append) read back to the bits of
+/// the full `%.17g` dump, and all three measure to the same stops.
 #[test]
-fn hex_float_dumps_of_measured_columns_read_back_exactly() {
+fn hex_and_binary_dumps_of_measured_columns_read_back_exactly() {
     use granflow::reference::DeckOptions;
-    if !require("lmp", "hex float dumps") {
+    if !require("lmp", "hex float and binary dumps") {
         return;
     }
     let tmp = tempfile::tempdir().expect("tempdir");
     let sc = tiny_ramp();
+    let hex_opts = DeckOptions {
+        binary_grains: false,
+        ..DeckOptions::measurement()
+    };
     let full = run_generated(&sc, DeckOptions::default(), tmp.path(), "full");
-    let meas = run_generated(&sc, DeckOptions::measurement(), tmp.path(), "measured");
-    let deck = std::fs::read_to_string(meas.join("in.deck")).expect("deck");
+    let hex = run_generated(&sc, hex_opts, tmp.path(), "hex");
+    let bin = run_generated(&sc, DeckOptions::measurement(), tmp.path(), "binary");
+    let deck = std::fs::read_to_string(hex.join("in.deck")).expect("deck");
     assert!(!deck.contains("enforce2d"), "trimmed deck");
-    let text = std::fs::read_to_string(meas.join("grains.dump")).expect("dump");
+    let text = std::fs::read_to_string(hex.join("grains.dump")).expect("dump");
     assert!(text.contains(" 0x1."), "floats in hex");
-    for f in ["grains.dump", "contacts.dump"] {
-        let (a, b) = (
-            read_all(&full.join(f)).expect(f),
-            read_all(&meas.join(f)).expect(f),
+    let files = granflow::reference::grain_dump_files(&bin);
+    assert!(
+        !bin.join("grains.dump").exists() && files.len() == 3,
+        "{files:?}"
+    );
+    let reference = grain_frames(&full);
+    same_bits(&reference, &grain_frames(&hex), "hex grains");
+    same_bits(&reference, &grain_frames(&bin), "binary grains");
+    for d in [&hex, &bin] {
+        let c = "contacts.dump";
+        same_bits(
+            &read_all(&full.join(c)).expect(c),
+            &read_all(&d.join(c)).expect(c),
+            c,
         );
-        assert_eq!(a.len(), b.len(), "{f}: frames");
-        for (fa, fb) in a.iter().zip(&b) {
-            assert_eq!((fa.step, fa.rows), (fb.step, fb.rows), "{f}");
-            for (cb, name) in fb.columns.iter().enumerate() {
-                let ca = fa.col(name).expect("column of the full dump");
-                for r in 0..fb.rows {
-                    assert_eq!(
-                        fa.get(r, ca).to_bits(),
-                        fb.get(r, cb).to_bits(),
-                        "{f} step {} row {r} column {name}",
-                        fa.step
-                    );
-                }
-            }
-        }
     }
-    let grains = read_all(&meas.join("grains.dump")).expect("grains");
     assert_eq!(
-        grains[0].columns.join(" "),
+        grain_frames(&bin)[0].columns.join(" "),
         granflow::reference::lammps::MEASURED_GRAIN_KEYWORDS
     );
-    let (x, y) = (
-        granflow::measure::files::measure_dir(&sc, &full).expect("measure full"),
-        granflow::measure::files::measure_dir(&sc, &meas).expect("measure hex"),
-    );
+    let stops = |d: &std::path::Path| {
+        let rows = granflow::measure::files::measure_dir(&sc, d).expect("measure");
+        serde_json::to_string(&rows).expect("json")
+    };
+    let x = stops(&full);
+    assert_eq!(x, stops(&hex));
+    assert_eq!(x, stops(&bin));
     assert_eq!(
-        serde_json::to_string(&x).expect("json"),
-        serde_json::to_string(&y).expect("json")
+        granflow::measure::files::measure_dir(&sc, &full)
+            .expect("measure")
+            .len(),
+        3,
+        "three stops measured"
     );
-    assert!(x.len() == 3, "three stops measured");
 }
 
 /// The fixes a statistical deck leaves out change no bit of the trajectory:
@@ -891,10 +935,7 @@ fn sorted_statistical_deck_measures_the_same_stops() {
     let b = run_generated(&sc, sorted, tmp.path(), "sorted");
     let deck = std::fs::read_to_string(b.join("in.deck")).expect("deck");
     assert!(deck.contains("atom_modify map array\n"), "default sorting");
-    assert!(
-        last_frame_leaves_id_order(&b.join("grains.dump")),
-        "rows sorted in space"
-    );
+    assert!(last_frame_leaves_id_order(&b), "rows sorted in space");
     let (x, y) = (
         granflow::measure::files::measure_dir(&sc, &a).expect("measure unsorted"),
         granflow::measure::files::measure_dir(&sc, &b).expect("measure sorted"),
