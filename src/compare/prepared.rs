@@ -1,7 +1,9 @@
-//! Prepared states of the quick tier: the thick layers' first 9.5 τ of
-//! shear (the settle from the lattice, which no check reads) run once,
-//! natively, per seed, and committed as data files that both engines start
-//! the recorded part from (docs/letter-scenes.md, "Prepared states").
+//! Prepared states of the quick tier: the stages before the first one a
+//! check reads (the thick layers' first 9.5 τ of shear from the lattice,
+//! the Couette cells' compression, the relaxation cell's compression and
+//! fluidization) run once, natively, per seed, and committed as data files
+//! that both engines start from, 0.5 τ before the first recorded stage
+//! (docs/letter-scenes.md, "Prepared states").
 //!
 //! Invariant: every state file listed in the manifest is the final state of
 //! its seeded preparation scene as the manifest records it (the file's hash
@@ -44,6 +46,30 @@ impl Prepared {
 /// The quick tier's prepared scenes.
 pub fn prepared_states() -> Vec<Prepared> {
     vec![
+        Prepared {
+            scene: "couette-p20-quick",
+            prepare: "scenes/letter/quick/prepare/couette-p20.toml",
+            state: "scenes/letter/quick/states/couette-p20-s{seed}.data",
+            seeds: &[1, 2, 3],
+        },
+        Prepared {
+            scene: "couette-p30-quick",
+            prepare: "scenes/letter/quick/prepare/couette-p30.toml",
+            state: "scenes/letter/quick/states/couette-p30-s{seed}.data",
+            seeds: &[1, 2, 3],
+        },
+        Prepared {
+            scene: "couette-p40-quick",
+            prepare: "scenes/letter/quick/prepare/couette-p40.toml",
+            state: "scenes/letter/quick/states/couette-p40-s{seed}.data",
+            seeds: &[1, 2, 3],
+        },
+        Prepared {
+            scene: "relax-p20-quick",
+            prepare: "scenes/letter/quick/prepare/relax-p20.toml",
+            state: "scenes/letter/quick/states/relax-p20-s{seed}.data",
+            seeds: &[1, 2, 3],
+        },
         Prepared {
             scene: "thick-a-quick",
             prepare: "scenes/letter/quick/prepare/thick-a.toml",

@@ -8,7 +8,7 @@
 //!   when `lmp` is present; only the matching scenes / engine) and print
 //!   what changed.
 //! - `golden --states`: rerun the quick tier's preparations natively and
-//!   rewrite the states the quick thick layers start from
+//!   rewrite the states the quick statistical scenes start from
 //!   (scenes/letter/quick/states/, with their manifest).
 //! - `golden --adopt DIR`: the finished records of an emitted jobs
 //!   directory (`validate --emit-jobs DIR`, run here or on a cluster) into
