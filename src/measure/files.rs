@@ -134,6 +134,9 @@ struct FrameRules<'a> {
     /// |v| · dt below the smallest radius: a grain moving farther in a step
     /// passes through its neighbours (the native run stops long before).
     v_max: f64,
+    /// The scene's range of flowing-grain radii (computed once: for listed
+    /// grains it is a pass over all of them).
+    radii: (f64, f64),
 }
 
 /// Relative tolerance of radii, masses and box bounds read back from a dump:
@@ -146,13 +149,14 @@ fn close(a: f64, b: f64) -> bool {
 
 impl<'a> FrameRules<'a> {
     fn new(scene: &'a Scene) -> Self {
-        let (rmin, rmax) = scene.radius_range();
-        let rmin = scene.plates.iter().map(|p| p.radius).fold(rmin, f64::min);
-        let rmax = scene.plates.iter().map(|p| p.radius).fold(rmax, f64::max);
+        let radii = scene.radius_range();
+        let rmin = scene.plates.iter().map(|p| p.radius).fold(radii.0, f64::min);
+        let rmax = scene.plates.iter().map(|p| p.radius).fold(radii.1, f64::max);
         Self {
             scene,
             reach: scene.skin + 2.0 * rmax,
             v_max: rmin / scene.dt,
+            radii,
         }
     }
 
@@ -161,7 +165,7 @@ impl<'a> FrameRules<'a> {
     fn type_ok(&self, kind: f64, radius: f64, mass: f64) -> Option<&'static str> {
         let s = self.scene;
         if kind == 1.0 {
-            let (lo, hi) = s.radius_range();
+            let (lo, hi) = self.radii;
             if !(radius >= lo * (1.0 - REL_TOL) && radius <= hi * (1.0 + REL_TOL)) {
                 return Some("radius outside the scene's range of grain radii");
             }

@@ -573,7 +573,8 @@ impl Scene {
         self.grain_count() + self.plates.iter().map(|p| p.count).sum::<usize>()
     }
 
-    /// Smallest and largest flowing-grain radius.
+    /// Smallest and largest flowing-grain radius. For listed grains (a
+    /// state) a pass over all of them: call it once, not per grain.
     pub fn radius_range(&self) -> (f64, f64) {
         match &self.grains {
             GrainSet::Generated {
