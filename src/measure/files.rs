@@ -150,8 +150,8 @@ fn close(a: f64, b: f64) -> bool {
 impl<'a> FrameRules<'a> {
     fn new(scene: &'a Scene) -> Self {
         let radii = scene.radius_range();
-        let rmin = scene.plates.iter().map(|p| p.radius).fold(radii.0, f64::min);
-        let rmax = scene.plates.iter().map(|p| p.radius).fold(radii.1, f64::max);
+        let (rmin, rmax) =
+            (scene.plates.iter()).fold(radii, |(lo, hi), p| (lo.min(p.radius), hi.max(p.radius)));
         Self {
             scene,
             reach: scene.skin + 2.0 * rmax,
