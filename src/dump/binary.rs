@@ -85,22 +85,23 @@ impl<R: BufRead> BinaryFrames<'_, R> {
         Ok(())
     }
 
-    fn i32(&mut self, what: &str) -> Result<i32, String> {
-        let mut b = [0; 4];
+    /// The next `N` bytes (a little-endian number).
+    fn le<const N: usize>(&mut self, what: &str) -> Result<[u8; N], String> {
+        let mut b = [0; N];
         self.fill(&mut b, what)?;
-        Ok(i32::from_le_bytes(b))
+        Ok(b)
+    }
+
+    fn i32(&mut self, what: &str) -> Result<i32, String> {
+        self.le(what).map(i32::from_le_bytes)
     }
 
     fn i64(&mut self, what: &str) -> Result<i64, String> {
-        let mut b = [0; 8];
-        self.fill(&mut b, what)?;
-        Ok(i64::from_le_bytes(b))
+        self.le(what).map(i64::from_le_bytes)
     }
 
     fn f64(&mut self, what: &str) -> Result<f64, String> {
-        let mut b = [0; 8];
-        self.fill(&mut b, what)?;
-        Ok(f64::from_le_bytes(b))
+        self.le(what).map(f64::from_le_bytes)
     }
 
     /// A length-prefixed string of at most `max` bytes.

@@ -58,6 +58,11 @@ pub fn grain_dump_files(dir: &Path) -> Vec<PathBuf> {
     if text.exists() {
         return vec![text];
     }
+    binary_grain_dumps(dir)
+}
+
+/// The [`binary_grain_dump`]s in `dir`, in segment order.
+fn binary_grain_dumps(dir: &Path) -> Vec<PathBuf> {
     let mut bin: Vec<PathBuf> = std::fs::read_dir(dir)
         .into_iter()
         .flatten()
@@ -80,14 +85,8 @@ fn is_binary_grain_dump(p: &Path) -> bool {
 
 /// Remove a run directory's dumps (text and binary; absent ones are fine).
 pub fn remove_dumps(dir: &Path) -> Result<()> {
-    let binary = std::fs::read_dir(dir)
-        .into_iter()
-        .flatten()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| is_binary_grain_dump(p));
     let text = [GRAIN_DUMP, CONTACT_DUMP].map(|f| dir.join(f));
-    for p in binary.chain(text) {
+    for p in binary_grain_dumps(dir).into_iter().chain(text) {
         if p.exists() {
             std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
         }

@@ -552,7 +552,7 @@ impl<R: BufRead> Iterator for DumpReader<R> {
 
 /// The frames of one dump stored as a series of files, file after file (a
 /// statistical deck's binary grain dumps, one per recorded segment:
-/// `reference::grain_dump_files`); a single file is a series of one.
+/// [`super::grain_dump_files`]); a single file is a series of one.
 #[derive(Debug)]
 pub struct DumpSeries {
     files: std::vec::IntoIter<PathBuf>,
