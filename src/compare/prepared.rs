@@ -13,7 +13,7 @@
 use std::path::Path;
 
 use crate::checkpoint::fnv1a;
-use crate::compare::suite::seeded_scene;
+use crate::compare::suite::{seeded_scene, statistical_set, Tier};
 use crate::dump::writer::write_atomic;
 use crate::error::{Error, Result};
 use crate::run::{run_scene, RunOptions};
@@ -26,14 +26,14 @@ pub const MANIFEST: &str = "scenes/letter/quick/states/manifest.json";
 #[derive(Debug, Clone)]
 pub struct Prepared {
     /// The statistical scene (as in `suite::statistical_set`).
-    pub scene: &'static str,
+    pub scene: String,
     /// The preparation scene, relative to the repository.
-    pub prepare: &'static str,
+    pub prepare: String,
     /// The state file per seed (`{seed}`), relative to the repository; the
     /// statistical scene's `grains.state` names the same files.
-    pub state: &'static str,
+    pub state: String,
     /// Seeds prepared (the statistical scene's seeds).
-    pub seeds: &'static [u64],
+    pub seeds: Vec<u64>,
 }
 
 impl Prepared {
@@ -43,46 +43,22 @@ impl Prepared {
     }
 }
 
-/// The quick tier's prepared scenes.
+/// The quick tier's prepared scenes: every scene of the quick set, each
+/// `<base>-quick` prepared by `scenes/letter/quick/prepare/<base>.toml`
+/// into `scenes/letter/quick/states/<base>-s<seed>.data`, for its seeds.
 pub fn prepared_states() -> Vec<Prepared> {
-    vec![
-        Prepared {
-            scene: "couette-p20-quick",
-            prepare: "scenes/letter/quick/prepare/couette-p20.toml",
-            state: "scenes/letter/quick/states/couette-p20-s{seed}.data",
-            seeds: &[1, 2, 3],
-        },
-        Prepared {
-            scene: "couette-p30-quick",
-            prepare: "scenes/letter/quick/prepare/couette-p30.toml",
-            state: "scenes/letter/quick/states/couette-p30-s{seed}.data",
-            seeds: &[1, 2, 3],
-        },
-        Prepared {
-            scene: "couette-p40-quick",
-            prepare: "scenes/letter/quick/prepare/couette-p40.toml",
-            state: "scenes/letter/quick/states/couette-p40-s{seed}.data",
-            seeds: &[1, 2, 3],
-        },
-        Prepared {
-            scene: "relax-p20-quick",
-            prepare: "scenes/letter/quick/prepare/relax-p20.toml",
-            state: "scenes/letter/quick/states/relax-p20-s{seed}.data",
-            seeds: &[1, 2, 3],
-        },
-        Prepared {
-            scene: "thick-a-quick",
-            prepare: "scenes/letter/quick/prepare/thick-a.toml",
-            state: "scenes/letter/quick/states/thick-a-s{seed}.data",
-            seeds: &[1, 2],
-        },
-        Prepared {
-            scene: "thick-b-quick",
-            prepare: "scenes/letter/quick/prepare/thick-b.toml",
-            state: "scenes/letter/quick/states/thick-b-s{seed}.data",
-            seeds: &[1, 2],
-        },
-    ]
+    statistical_set(Tier::Quick)
+        .into_iter()
+        .map(|s| {
+            let base = s.name.trim_end_matches("-quick").to_string();
+            Prepared {
+                prepare: format!("scenes/letter/quick/prepare/{base}.toml"),
+                state: format!("scenes/letter/quick/states/{base}-s{{seed}}.data"),
+                scene: s.name,
+                seeds: s.seeds,
+            }
+        })
+        .collect()
 }
 
 /// One committed state, as the manifest records it.
@@ -117,7 +93,7 @@ fn file_hash(path: &Path) -> Result<String> {
 /// resolved text (the TOML of its `extends` chain: what a user edits; not
 /// the validated struct, whose layout may change with the code).
 fn prepare_scene(root: &Path, p: &Prepared, seed: u64, dir: &Path) -> Result<(Scene, String)> {
-    let path = seeded_scene(root, p.prepare, seed, dir)?;
+    let path = seeded_scene(root, &p.prepare, seed, dir)?;
     let text = Scene::resolved_text(&path)?;
     Ok((Scene::load(&path)?, hex(fnv1a(text.as_bytes()))))
 }
@@ -127,8 +103,8 @@ fn prepare_scene(root: &Path, p: &Prepared, seed: u64, dir: &Path) -> Result<(Sc
 pub fn write_states(root: &Path, work: &Path) -> Result<Vec<StateRecord>> {
     let mut records = Vec::new();
     for p in prepared_states() {
-        for &seed in p.seeds {
-            let dir = work.join(p.scene).join(format!("s{seed}"));
+        for &seed in &p.seeds {
+            let dir = work.join(&p.scene).join(format!("s{seed}"));
             let (scene, prepare_hash) = prepare_scene(root, &p, seed, &dir)?;
             let file = root.join(p.state_file(seed));
             if let Some(parent) = file.parent() {
@@ -142,7 +118,7 @@ pub fn write_states(root: &Path, work: &Path) -> Result<Vec<StateRecord>> {
             let summary = run_scene(&scene, &opts)?;
             records.push(StateRecord {
                 file: p.state_file(seed),
-                prepare: p.prepare.into(),
+                prepare: p.prepare.clone(),
                 seed,
                 prepare_hash,
                 file_hash: file_hash(&file)?,
@@ -175,15 +151,15 @@ pub fn check_states(root: &Path, work: &Path) -> Result<Vec<String>> {
     let manifest = read_manifest(root)?;
     let mut problems = Vec::new();
     for p in prepared_states() {
-        for &seed in p.seeds {
+        for &seed in &p.seeds {
             let file = p.state_file(seed);
             let Some(r) = manifest.iter().find(|r| r.file == file) else {
                 problems.push(format!("{file}: not in {MANIFEST}"));
                 continue;
             };
-            let dir = work.join(p.scene).join(format!("s{seed}"));
+            let dir = work.join(&p.scene).join(format!("s{seed}"));
             let (_, prepare_hash) = prepare_scene(root, &p, seed, &dir)?;
-            if (r.prepare.as_str(), r.seed) != (p.prepare, seed) {
+            if (r.prepare.as_str(), r.seed) != (p.prepare.as_str(), seed) {
                 problems.push(format!(
                     "{file}: the manifest names {} seed {}",
                     r.prepare, r.seed

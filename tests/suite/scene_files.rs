@@ -280,7 +280,7 @@ fn the_committed_prepared_states_are_what_their_manifest_says() {
             .find(|s| s.name == p.scene)
             .expect("a quick scene");
         assert_eq!(s.seeds, p.seeds, "{}", p.scene);
-        for &seed in p.seeds {
+        for &seed in &p.seeds {
             let dir = work.path().join(format!("{}-{seed}", p.scene));
             let path =
                 granflow::compare::suite::seeded_scene(root, &s.path, seed, &dir).expect("seeded");
