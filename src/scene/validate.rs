@@ -1255,15 +1255,17 @@ fn check_listed_overlaps(ctx: &Ctx, scene: &Scene, list: &[GrainInit]) -> Result
             1.0,
         );
     }
-    // plates that start from a state: their grains join the pair search
+    // every plate's grains (a row, or where a state puts them) join the
+    // pair search
     let mut plate_of = Vec::new();
     for (k, p) in scene.plates.iter().enumerate() {
-        for (m, e) in p.start.iter().flatten().enumerate() {
+        for (m, e) in p.start_grains().iter().enumerate() {
             let x = crate::math::vector(e.x[0], e.x[1]);
+            let zero = crate::math::Vector::zeros();
             grains.push(
                 crate::engine::Group::Plate(k as u16),
                 x,
-                x * 0.0,
+                zero,
                 0.0,
                 e.radius,
                 1.0,
@@ -1274,6 +1276,9 @@ fn check_listed_overlaps(ctx: &Ctx, scene: &Scene, list: &[GrainInit]) -> Result
     let n = list.len();
     let mut pairs = Vec::new();
     crate::engine::neighbor::build_pairs(&grains, &geo, 0.0, &mut pairs);
+    // grain–plate overlaps are reported after grain–grain ones, the lowest
+    // grain first, then the first plate
+    let mut on_plate: Option<(usize, usize, usize, f64)> = None;
     for (i, j) in pairs {
         let (i, j) = (i.min(j) as usize, i.max(j) as usize);
         let (ri, rj) = (grains.radius[i], grains.radius[j]);
@@ -1284,46 +1289,30 @@ fn check_listed_overlaps(ctx: &Ctx, scene: &Scene, list: &[GrainInit]) -> Result
         }
         if j >= n {
             let (k, m) = plate_of[j - n];
-            return Err(ctx.err(
-                format!("grains.list[{i}]"),
-                format!(
-                    "overlaps grain {m} of plate {:?} by {overlap:.4} (more than {lim} of the \
-                     smaller radius); the state is not a settled one",
-                    scene.plates[k].name
-                ),
-            ));
-        }
-        {
-            return Err(ctx.err(
-                format!("grains.list[{j}]"),
-                format!(
-                    "overlaps grains.list[{i}] by {overlap:.4} = {:.2} of the smaller radius \
-                     (centres {d:.4} apart); more than {lim} r is refused (a run stops \
-                     there as unstable); move the grains apart",
-                    overlap / ri.min(rj)
-                ),
-            ));
-        }
-    }
-    for (i, (e, pos)) in list.iter().zip(&grains.x).enumerate() {
-        for p in scene.plates.iter().filter(|p| p.start.is_none()) {
-            let dy = (pos.y - p.y).abs();
-            // nearest plate grain along x (centres at (k + 1/2) spacing)
-            let u = (pos.x / p.spacing - 0.5).rem_euclid(1.0);
-            let dx = u.min(1.0 - u) * p.spacing;
-            let d = (dx * dx + dy * dy).sqrt();
-            let overlap = e.radius + p.radius - d;
-            if overlap > lim * e.radius.min(p.radius) {
-                return Err(ctx.err(
-                    format!("grains.list[{i}]"),
-                    format!(
-                        "overlaps plate {:?} by {overlap:.4} (more than {lim} of the smaller \
-                         radius); move the grain or the plate",
-                        p.name
-                    ),
-                ));
+            if on_plate.is_none_or(|(i0, k0, m0, _)| (i, k, m) < (i0, k0, m0)) {
+                on_plate = Some((i, k, m, overlap));
             }
+            continue;
         }
+        return Err(ctx.err(
+            format!("grains.list[{j}]"),
+            format!(
+                "overlaps grains.list[{i}] by {overlap:.4} = {:.2} of the smaller radius \
+                 (centres {d:.4} apart); more than {lim} r is refused (a run stops \
+                 there as unstable); move the grains apart",
+                overlap / ri.min(rj)
+            ),
+        ));
+    }
+    if let Some((i, k, m, overlap)) = on_plate {
+        return Err(ctx.err(
+            format!("grains.list[{i}]"),
+            format!(
+                "overlaps grain {m} of plate {:?} by {overlap:.4} (more than {lim} of the \
+                 smaller radius); move the grain or the plate",
+                scene.plates[k].name
+            ),
+        ));
     }
     Ok(())
 }

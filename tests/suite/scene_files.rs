@@ -307,3 +307,24 @@ fn the_committed_prepared_states_are_what_their_manifest_says() {
         }
     }
 }
+
+#[test]
+fn a_listed_grain_inside_a_plate_row_is_refused() {
+    // the plate's row (no state): its grains join the same pair search as a
+    // state's plate grains, and the lowest offending grain is named
+    let text = "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[grains]\ndiameter = 1.0\n\
+[[grains.list]]\nx = 5.0\ny = 5.0\n\
+[[grains.list]]\nx = 2.6\ny = 1.0\n\
+[[plates]]\nname = \"bottom\"\ny = 0.5\ndiameter = 1.0\ndrive_x = { mode = \"fixed\" }\ndrive_y = { mode = \"fixed\" }\n\
+[[protocol]]\nkind = \"hold\"\nduration = 0.01\n";
+    let e = match Scene::from_toml(text, Path::new("row.toml")) {
+        Ok(_) => panic!("a grain 0.5 d above a plate grain is accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        e.contains("grains.list[1]") && e.contains("grain 2 of plate \"bottom\""),
+        "{e}"
+    );
+    let fine = text.replace("y = 1.0\n", "y = 1.5\n");
+    Scene::from_toml(&fine, Path::new("row.toml")).expect("resting on the plate");
+}
