@@ -83,18 +83,16 @@ pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
-/// Identity of the running build: the FNV-1a hash of the executable's bytes
-/// (the engine, the deck writer and the measurement are all compiled into
-/// it), computed once per process; "unknown" if the executable cannot be
-/// read. A run record made by another build is not reused.
+include!("../build/record_sources.rs");
+
+/// Identity of the code that makes a run record: the hash build.rs writes
+/// of every source file under src/ but [`NOT_IN_RECORDS`], Cargo.lock, the
+/// compiler's version and the profile (docs/performance.md, "Reuse of
+/// finished runs"). A record made by other such code is not reused; a
+/// change to the analysis, the calibration, the theory, the charts or
+/// xtask keeps the finished runs.
 pub fn build_id() -> &'static str {
-    static ID: std::sync::OnceLock<String> = std::sync::OnceLock::new();
-    ID.get_or_init(|| {
-        std::env::current_exe()
-            .and_then(std::fs::read)
-            .map(|b| format!("{:016x}", fnv1a(&b)))
-            .unwrap_or_else(|_| "unknown".into())
-    })
+    env!("GRANFLOW_RECORD_BUILD")
 }
 
 /// Hash of a validated scene: every field except the path it was read from

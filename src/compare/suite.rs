@@ -450,8 +450,8 @@ impl RunDir {
         let scene_path = seeded_scene(root, &s.path, seed, &out)?;
         let scene = Scene::load(&scene_path)?;
         // a finished run is reused only for the same scene (the hash of the
-        // resolved scene with its seed) and the same build (engine, decks and
-        // measurement): editing a scene file or the code reruns it
+        // resolved scene with its seed) and the same record-making code
+        // (engine, decks and measurement): editing either reruns it
         let hash = format!(
             "{} {}",
             crate::checkpoint::scene_hash(&scene),
@@ -465,10 +465,26 @@ impl RunDir {
         })
     }
 
-    fn finished(&self) -> Option<RunRecord> {
+    /// The key written beside a record: [`RunDir::hash`], then for a
+    /// reference engine its identity as started (runner::engine_id).
+    fn key(&self, engine_id: Option<&str>) -> String {
+        match engine_id {
+            Some(id) => format!("{} {id}", self.hash),
+            None => self.hash.clone(),
+        }
+    }
+
+    /// The record of a finished run with this scene and code; with
+    /// `engine_id`, also by that reference engine (a run collected from
+    /// jobs may have run on another host's engine, so `None` accepts any).
+    fn finished(&self, engine_id: Option<&str>) -> Option<RunRecord> {
         let h = std::fs::read_to_string(self.out.join("scene.hash")).ok()?;
-        (h.trim() == self.hash)
-            .then(|| load_record(&self.out.join("record.json")))
+        let h = h.trim();
+        let same = match engine_id {
+            Some(_) => h == self.key(engine_id),
+            None => h == self.hash || h.rsplit_once(' ').is_some_and(|(k, _)| k == self.hash),
+        };
+        same.then(|| load_record(&self.out.join("record.json")))
             .flatten()
     }
 }
@@ -482,7 +498,7 @@ pub fn finished_record(
     engine: &str,
     work: &Path,
 ) -> Result<Option<RunRecord>> {
-    Ok(RunDir::new(root, s, seed, engine, work)?.finished())
+    Ok(RunDir::new(root, s, seed, engine, work)?.finished(None))
 }
 
 /// Run (or resume) one seed of a statistical scene in one engine
@@ -510,7 +526,12 @@ pub fn run_stat_with(
     launcher: Option<&Launcher>,
 ) -> Result<RunRecord> {
     let dir = RunDir::new(root, s, seed, engine, work)?;
-    if let Some(r) = dir.finished() {
+    let reference = Engine::parse(engine);
+    let serial = reference.map(Launcher::serial);
+    let engine_id = reference
+        .zip(launcher.or(serial.as_ref()))
+        .map(|(e, l)| crate::reference::runner::engine_id(e, l));
+    if let Some(r) = dir.finished(engine_id.as_deref()) {
         return Ok(r);
     }
     let (out, scene) = (&dir.out, &dir.scene);
@@ -585,7 +606,7 @@ pub fn run_stat_with(
     write_atomic(&record_path, &json)?;
     write_atomic(
         &out.join("scene.hash"),
-        format!("{}\n", dir.hash).as_bytes(),
+        format!("{}\n", dir.key(engine_id.as_deref())).as_bytes(),
     )?;
     Ok(record)
 }

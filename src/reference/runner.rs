@@ -104,6 +104,43 @@ pub fn ranks_in_log(log: &str) -> Option<u32> {
     })
 }
 
+/// Identity of a reference engine as `launcher` starts it, for the reuse of
+/// its finished runs: a hash of the launcher's command line and of the
+/// engine binary's `-h` text (its version, packages and build settings;
+/// the Debian `lmp` is a stub over `liblammps.so`, so its own bytes would
+/// miss an upgrade), once per process, engine and command line; "absent" when the
+/// binary cannot be started.
+pub fn engine_id(engine: Engine, launcher: &Launcher) -> String {
+    use std::collections::HashMap;
+    use std::sync::{Mutex, OnceLock};
+    static IDS: OnceLock<Mutex<HashMap<String, String>>> = OnceLock::new();
+    let line = launcher.command_line();
+    let key = format!("{} {line}", engine.name());
+    let ids = IDS.get_or_init(Default::default);
+    let lock = || ids.lock().unwrap_or_else(|e| e.into_inner());
+    if let Some(id) = lock().get(&key) {
+        return id.clone();
+    }
+    let help = find_binary(engine.binary()).and_then(|bin| {
+        let out = Command::new(bin)
+            .arg("-h")
+            .stdin(Stdio::null())
+            .output()
+            .ok()?;
+        Some(out.stdout)
+    });
+    let id = match help {
+        Some(mut text) => {
+            text.push(0);
+            text.extend_from_slice(line.as_bytes());
+            format!("{:016x}", crate::checkpoint::fnv1a(&text))
+        }
+        None => "absent".into(),
+    };
+    lock().insert(key, id.clone());
+    id
+}
+
 /// Is the engine's binary on PATH?
 pub fn available(engine: Engine) -> bool {
     find_binary(engine.binary()).is_some()

@@ -181,3 +181,151 @@ fn measurement_never_names_a_reference_engine() {
         }
     }
 }
+
+include!("../../build/record_sources.rs");
+
+/// The modules of [`NOT_IN_RECORDS`] as (parent, name): `src/compare/golden.rs`
+/// is ("compare", "golden"), `src/calibrate/` ("crate", "calibrate").
+fn modules_not_in_records() -> Vec<(String, String)> {
+    NOT_IN_RECORDS
+        .iter()
+        .filter_map(|p| {
+            let p = p
+                .strip_prefix("src/")?
+                .trim_end_matches('/')
+                .trim_end_matches(".rs");
+            match p.rsplit_once('/') {
+                Some((parent, name)) => Some((parent.to_string(), name.to_string())),
+                None => (p != "bin").then(|| ("crate".to_string(), p.to_string())),
+            }
+        })
+        .collect()
+}
+
+/// The (parent, child) module pairs a file's code names in paths
+/// (`crate::plot`, `super::golden` (parent: the file's directory),
+/// `compare::{analysis, suite}`, `golden::load` in compare/mod.rs), with
+/// `granflow` and `crate` alike. Glob imports are not followed.
+fn named_modules(f: &Path) -> Vec<(String, String)> {
+    let code: String = code_lines(f).into_iter().map(|(_, l)| l + " ").collect();
+    let dir = f
+        .parent()
+        .and_then(|d| d.file_name())
+        .map_or(String::new(), |d| d.to_string_lossy().to_string());
+    // the module this file is: `crate` for lib.rs, its directory for a mod.rs
+    let here = match f.file_stem().map(|s| s.to_string_lossy().to_string()) {
+        Some(s) if s == "lib" => "crate".to_string(),
+        Some(s) if s == "mod" => dir.clone(),
+        Some(s) => s,
+        None => String::new(),
+    };
+    let ident = |s: &str| {
+        s.trim_start()
+            .split(|c: char| !(c.is_alphanumeric() || c == '_'))
+            .next()
+            .unwrap_or("")
+            .to_string()
+    };
+    let mut out = Vec::new();
+    let mut rest = code.as_str();
+    while let Some(at) = rest.find("::") {
+        let before = &rest[..at];
+        let parent = before
+            .rsplit(|c: char| !(c.is_alphanumeric() || c == '_'))
+            .next()
+            .unwrap_or("");
+        // a path's first segment (not after `::`) may be a child module of
+        // this file's module (`golden::load` in compare/mod.rs)
+        if !before[..before.len() - parent.len()].ends_with("::") {
+            out.push((here.clone(), parent.to_string()));
+        }
+        let parent = match parent {
+            "granflow" => "crate".to_string(),
+            "super" if here == dir => f
+                .parent()
+                .and_then(Path::parent)
+                .and_then(Path::file_name)
+                .map_or("crate".into(), |d| {
+                    if d == "src" {
+                        "crate".into()
+                    } else {
+                        d.to_string_lossy().to_string()
+                    }
+                }),
+            "super" => dir.clone(),
+            "self" => here.clone(),
+            p => p.to_string(),
+        };
+        let after = &rest[at + 2..];
+        if let Some(group) = after.strip_prefix('{') {
+            let inner = group.split('}').next().unwrap_or("");
+            out.extend(inner.split(',').map(|item| (parent.clone(), ident(item))));
+        } else {
+            out.push((parent, ident(after)));
+        }
+        rest = after;
+    }
+    out
+}
+
+#[test]
+fn every_record_source_leaves_the_excluded_modules_alone() {
+    let root = src().parent().unwrap().to_path_buf();
+    let excluded = modules_not_in_records();
+    assert!(
+        excluded.contains(&("compare".into(), "analysis".into())),
+        "{excluded:?}"
+    );
+    let skipped = |f: &Path| {
+        let r = rel(f);
+        NOT_IN_RECORDS.iter().any(|x| {
+            if x.ends_with('/') {
+                r.starts_with(x)
+            } else {
+                r == *x
+            }
+        })
+    };
+    let mut checked = 0;
+    for f in rust_files(&src()).into_iter().filter(|f| !skipped(f)) {
+        for m in named_modules(&f) {
+            assert!(
+                !excluded.contains(&m),
+                "{} names `{}::{}`, which build/record_sources.rs lists as never \
+                 making a run record: the record build id would miss a change \
+                 to it (list fewer files there, or move the code)",
+                f.strip_prefix(&root).unwrap_or(&f).display(),
+                m.0,
+                m.1
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked > 40, "only {checked} record sources found");
+    // the check sees the ways a path names a module
+    let probe = tempfile::tempdir().expect("tempdir");
+    let compare = probe.path().join("compare");
+    fs::create_dir(&compare).expect("dir");
+    let f = compare.join("x.rs");
+    fs::write(
+        &f,
+        "use super::{golden, suite};\nuse granflow::plot::Chart;\n// crate::calibrate\n",
+    )
+    .expect("write");
+    let named = named_modules(&f);
+    let m = compare.join("mod.rs");
+    fs::write(&m, "pub use relax::fit_step;\n").expect("write");
+    assert!(named_modules(&m).contains(&("compare".into(), "relax".into())));
+    assert!(
+        named.contains(&("compare".into(), "golden".into())),
+        "{named:?}"
+    );
+    assert!(
+        named.contains(&("crate".into(), "plot".into())),
+        "{named:?}"
+    );
+    assert!(
+        !named.contains(&("crate".into(), "calibrate".into())),
+        "comments are not code: {named:?}"
+    );
+}

@@ -92,6 +92,51 @@ fn a_run_record_is_reused_only_for_the_same_scene_and_build() {
     );
 }
 
+/// A reference engine's record is reused only by the same engine as
+/// started (the `-h` text of its binary and the launcher's command line:
+/// runner::engine_id), while `--collect` accepts one from any engine's host.
+#[test]
+fn a_lammps_record_is_reused_only_by_the_same_engine() {
+    use granflow::compare::suite::{self, StatKind, StatScene};
+    if !common::require("lmp", "reuse of a LAMMPS record") {
+        return;
+    }
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let text = format!(
+        "extends = {:?}\nname = \"cache\"\n\n[[protocol]]\nkind = \"settle\"\nduration = 0.02\ndelta = 0.0\n\n[[protocol]]\nkind = \"ramp\"\nfrom = 0.1\nto = 0.1\nstep = 0.1\nsettle = 0.0\nrecord = 0.05\ndump_every = 100\n",
+        root.join("scenes/couette.toml").display().to_string()
+    );
+    std::fs::write(dir.path().join("cache.toml"), text).expect("write scene");
+    let s = StatScene {
+        name: "cache".into(),
+        path: "cache.toml".into(),
+        seeds: vec![1],
+        kind: StatKind::Ramp,
+    };
+    let work = dir.path().join("runs");
+    let first = suite::run_stat(dir.path(), &s, 1, "lammps", &work).expect("first run");
+    let key = work.join("cache/s1/lammps/scene.hash");
+    let text = std::fs::read_to_string(&key).expect("scene.hash");
+    let words: Vec<&str> = text.split_whitespace().collect();
+    assert_eq!(words.len(), 3, "scene, build and engine: {text:?}");
+    let again = suite::run_stat(dir.path(), &s, 1, "lammps", &work).expect("cached run");
+    assert_eq!(
+        first.wall_s, again.wall_s,
+        "the same engine reuses its record"
+    );
+    std::fs::write(&key, format!("{} {} another-engine\n", words[0], words[1])).expect("key");
+    let collected = suite::finished_record(dir.path(), &s, 1, "lammps", &work).expect("scene");
+    assert_eq!(
+        collected.map(|r| r.wall_s),
+        Some(first.wall_s),
+        "collecting jobs accepts a record of another host's engine"
+    );
+    let rerun = suite::run_stat(dir.path(), &s, 1, "lammps", &work).expect("rerun");
+    assert_ne!(first.wall_s, rerun.wall_s, "another engine reruns");
+    assert_eq!(rerun.stops.len(), first.stops.len());
+}
+
 /// `old` is contained in `new`: every key of `old` present in `new` with an
 /// equal value (numbers compared as f64, bit for bit), arrays of equal length.
 fn contained(old: &serde_json::Value, new: &serde_json::Value, at: &str) -> Result<(), String> {

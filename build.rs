@@ -1,0 +1,75 @@
+//! The record build id (docs/performance.md, "Reuse of finished runs"): an
+//! FNV-1a hash of every source file under src/ that can change a run record
+//! (all but those build/record_sources.rs lists), Cargo.lock, the compiler's
+//! version and the build profile, passed to the library as
+//! `GRANFLOW_RECORD_BUILD`. A validation reuses a finished run only when
+//! this id is the one that made it.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+include!("build/record_sources.rs");
+
+/// FNV-1a 64, as `checkpoint::fnv1a`, fed in pieces.
+struct Fnv(u64);
+
+impl Fnv {
+    fn feed(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0100_0000_01b3);
+        }
+        // a separator, so that ("ab", "c") and ("a", "bc") differ
+        self.0 = (self.0 ^ 0xff).wrapping_mul(0x0100_0000_01b3);
+    }
+}
+
+/// Every file under `dir`, as paths with `/` separators.
+fn files(dir: &Path, out: &mut Vec<String>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p: PathBuf = e.path();
+        if p.is_dir() {
+            files(&p, out);
+        } else {
+            out.push(p.to_string_lossy().replace('\\', "/"));
+        }
+    }
+}
+
+fn excluded(path: &str) -> bool {
+    NOT_IN_RECORDS.iter().any(|x| {
+        if x.ends_with('/') {
+            path.starts_with(x)
+        } else {
+            path == *x
+        }
+    })
+}
+
+fn main() {
+    println!("cargo:rerun-if-changed=src");
+    println!("cargo:rerun-if-changed=Cargo.lock");
+    println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo:rerun-if-changed=build/record_sources.rs");
+    let mut h = Fnv(0xcbf2_9ce4_8422_2325);
+    let mut sources = Vec::new();
+    files(Path::new("src"), &mut sources);
+    sources.sort();
+    NOT_IN_RECORDS.iter().for_each(|x| h.feed(x.as_bytes()));
+    for s in sources.iter().filter(|s| !excluded(s)) {
+        h.feed(s.as_bytes());
+        h.feed(&std::fs::read(s).unwrap_or_default());
+    }
+    // the dependencies' versions (Cargo.lock sits beside Cargo.toml)
+    h.feed(&std::fs::read("Cargo.lock").unwrap_or_default());
+    let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
+    let version = Command::new(rustc).arg("-V").output().map(|o| o.stdout);
+    h.feed(&version.unwrap_or_default());
+    for var in ["PROFILE", "OPT_LEVEL", "TARGET", "CARGO_CFG_TARGET_FEATURE"] {
+        h.feed(std::env::var(var).unwrap_or_default().as_bytes());
+    }
+    println!("cargo:rustc-env=GRANFLOW_RECORD_BUILD={:016x}", h.0);
+}
