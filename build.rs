@@ -50,7 +50,6 @@ fn excluded(path: &str) -> bool {
 }
 
 fn main() {
-    println!("cargo:rerun-if-changed=src");
     println!("cargo:rerun-if-changed=Cargo.lock");
     println!("cargo:rerun-if-changed=build.rs");
     println!("cargo:rerun-if-changed=build/record_sources.rs");
@@ -60,6 +59,10 @@ fn main() {
     sources.sort();
     NOT_IN_RECORDS.iter().for_each(|x| h.feed(x.as_bytes()));
     for s in sources.iter().filter(|s| !excluded(s)) {
+        // each file, not the directory: an edit of an excluded file (the
+        // CLI in src/bin) must not rerun this script, since a rerun
+        // rebuilds the library (a new module needs an edit of its parent)
+        println!("cargo:rerun-if-changed={s}");
         h.feed(s.as_bytes());
         h.feed(&std::fs::read(s).unwrap_or_default());
     }
