@@ -104,6 +104,28 @@ pub fn ranks_in_log(log: &str) -> Option<u32> {
     })
 }
 
+/// Open MPI settings for an engine started alone (one rank, no `mpirun`),
+/// each set only where the environment has none: `ess_singleton_isolated`
+/// (no `orted` daemon for a singleton) and `pml ob1` (no probe of the
+/// network transports). The Debian `lmp` and `liggghts` link Open MPI 4.1;
+/// their start took 0.40 s with the defaults and 0.06 s with these, the
+/// run itself unchanged (docs/reference.md, "Launching LAMMPS (MPI)").
+/// Never for a launcher: a cluster's `mpirun` picks its own transports.
+pub const SERIAL_MPI_ENV: [(&str, &str); 2] = [
+    ("OMPI_MCA_ess_singleton_isolated", "1"),
+    ("OMPI_MCA_pml", "ob1"),
+];
+
+/// Apply [`SERIAL_MPI_ENV`] to a serial engine's command.
+pub fn serial_mpi_start(cmd: &mut Command) -> &mut Command {
+    for (k, v) in SERIAL_MPI_ENV {
+        if std::env::var_os(k).is_none() {
+            cmd.env(k, v);
+        }
+    }
+    cmd
+}
+
 /// Identity of a reference engine as `launcher` starts it, for the reuse of
 /// its finished runs: a hash of the launcher's command line and of the
 /// engine binary's `-h` text (its version, packages and build settings;
@@ -122,7 +144,7 @@ pub fn engine_id(engine: Engine, launcher: &Launcher) -> String {
         return id.clone();
     }
     let help = find_binary(engine.binary()).and_then(|bin| {
-        let out = Command::new(bin)
+        let out = serial_mpi_start(&mut Command::new(bin))
             .arg("-h")
             .stdin(Stdio::null())
             .output()
@@ -196,7 +218,11 @@ pub fn run_deck_with(
     }
     let log = format!("log.{}", engine.name());
     let started = std::time::Instant::now();
-    let mut child = Command::new(&exe)
+    let mut cmd = Command::new(&exe);
+    if launcher.words == [engine.binary()] {
+        serial_mpi_start(&mut cmd);
+    }
+    let mut child = cmd
         .current_dir(dir)
         .args(&launcher.words[1..])
         .args(["-in", DECK_FILE, "-log", &log])

@@ -340,13 +340,14 @@ fn committed_lammps_decks_parse() {
         for f in ["in.deck", "data.grains"] {
             std::fs::copy(src.join(f), tmp.path().join(f)).expect("copy");
         }
-        let out = std::process::Command::new("lmp")
-            .current_dir(tmp.path())
-            .args([
-                "-in", "in.deck", "-skiprun", "-log", "none", "-screen", "none",
-            ])
-            .output()
-            .expect("lmp");
+        let out =
+            granflow::reference::runner::serial_mpi_start(&mut std::process::Command::new("lmp"))
+                .current_dir(tmp.path())
+                .args([
+                    "-in", "in.deck", "-skiprun", "-log", "none", "-screen", "none",
+                ])
+                .output()
+                .expect("lmp");
         assert!(out.status.success(), "{}: lmp failed", deck.display());
     }
 }
