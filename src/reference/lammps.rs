@@ -299,6 +299,21 @@ pub fn plate_force(force: f64, per_delta: f64, delta: f64, n: usize) -> f64 {
     (force + per_delta * delta) / n as f64
 }
 
+/// `fix nve` of the plate groups `groups`: the group's own fix for one,
+/// one fix on their union (`plates_nve`) for several.
+fn write_plates_nve(s: &mut String, groups: &[String]) {
+    match groups {
+        [] => {}
+        [one] => {
+            let _ = writeln!(s, "fix {one}_nve {one} nve");
+        }
+        many => {
+            let _ = writeln!(s, "group plates_nve union {}", many.join(" "));
+            let _ = writeln!(s, "fix plates_nve plates_nve nve");
+        }
+    }
+}
+
 impl Common<'_> {
     /// Groups by type.
     pub fn groups(&self, s: &mut String) {
@@ -317,27 +332,43 @@ impl Common<'_> {
 
     /// Plate integrators: `fix move linear` for prescribed components (NULL
     /// ones integrated as `fix nve`), else `fix nve` (plates never spin).
+    /// Two or more `fix nve` plates share one fix on their union group, at
+    /// the first one's place: each fix loops over every atom, and the
+    /// plates' atoms are disjoint, so one fix gives the same bits for less
+    /// (docs/reference.md, "What the decks cost LAMMPS").
     pub fn plate_integrators(&self, s: &mut String) {
-        for (p, plate) in self.scene.plates.iter().enumerate() {
-            if self.is_still(p) {
+        let moves = |p: usize| {
+            let d = &self.scene.plates[p].drive;
+            (0..2).any(|c| matches!(d[c], Drive::Velocity(_)))
+        };
+        let live: Vec<usize> = (0..self.scene.plates.len())
+            .filter(|&p| !self.is_still(p))
+            .collect();
+        let nve: Vec<String> = live
+            .iter()
+            .filter(|&&p| !moves(p))
+            .map(|&p| plate_group(self.scene, p))
+            .collect();
+        let mut nve_written = false;
+        for &p in &live {
+            let grp = plate_group(self.scene, p);
+            if !moves(p) {
+                if !nve_written {
+                    write_plates_nve(s, &nve);
+                    nve_written = true;
+                }
                 continue;
             }
-            let grp = plate_group(self.scene, p);
-            let vel = |c: usize| match plate.drive[c] {
-                Drive::Velocity(v) => Some(v),
-                _ => None,
+            let f = |c: usize| match self.scene.plates[p].drive[c] {
+                Drive::Velocity(v) => num(v),
+                _ => "NULL".to_string(),
             };
-            if vel(0).is_some() || vel(1).is_some() {
-                let f = |c: usize| vel(c).map_or("NULL".to_string(), num);
-                let _ = writeln!(
-                    s,
-                    "fix {grp}_move {grp} move linear {} {} 0.0 units box",
-                    f(0),
-                    f(1)
-                );
-            } else {
-                let _ = writeln!(s, "fix {grp}_nve {grp} nve");
-            }
+            let _ = writeln!(
+                s,
+                "fix {grp}_move {grp} move linear {} {} 0.0 units box",
+                f(0),
+                f(1)
+            );
         }
     }
 
