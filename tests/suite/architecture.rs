@@ -3,7 +3,9 @@
 //! the rest of the crate only through the three items `src/theory/mod.rs`
 //! lists; only `src/math.rs` defines vector types and cross products; the
 //! engine does no I/O and never sees TOML; the measurement never names a
-//! reference engine's module (ARCHITECTURE.md, "Invariants").
+//! reference engine's module; no source that makes run records names a
+//! module build/record_sources.rs leaves out of the record build id
+//! (ARCHITECTURE.md, "Invariants").
 
 use std::fs;
 use std::path::{Path, PathBuf};
