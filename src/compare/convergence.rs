@@ -74,16 +74,27 @@ fn max_diff(a: &[[f64; 2]], b: &[[f64; 2]], lx: f64) -> f64 {
 }
 
 /// Run `scene` at every dt of [`DTS`] and at [`DT_REF`] (scene variants are
-/// written into `dir`), returning the errors of the final state.
+/// written into `dir`), returning the errors of the final state. The runs
+/// are independent and run in parallel (rayon); an error is the first in
+/// the order DT_REF, DTS.
 pub fn dt_sweep(scene: &Path, dir: &Path) -> Result<Vec<DtRow>> {
+    use rayon::prelude::*;
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let reference = at_dt(scene, DT_REF, dir)?;
+    let dts: Vec<f64> = std::iter::once(DT_REF).chain(DTS).collect();
+    let runs: Vec<Result<(Scene, FinalState)>> = dts
+        .par_iter()
+        .map(|&dt| {
+            let sc = at_dt(scene, dt, dir)?;
+            let state = final_state(&sc)?;
+            Ok((sc, state))
+        })
+        .collect();
+    let mut runs = runs.into_iter();
+    let (reference, (xr, vr, tr)) = runs.next().expect("the reference run")?;
     let lx = reference.domain.lx;
-    let (xr, vr, tr) = final_state(&reference)?;
     let mut rows = Vec::new();
-    for dt in DTS {
-        let sc = at_dt(scene, dt, dir)?;
-        let (x, v, t) = final_state(&sc)?;
+    for (dt, run) in DTS.into_iter().zip(runs) {
+        let (_, (x, v, t)) = run?;
         if (t - tr).abs() > 1e-9 {
             return Err(Error::SceneInvalid {
                 file: scene.to_path_buf(),

@@ -13,6 +13,7 @@ use granflow::dump::writer::write_atomic;
 use granflow::measure::fit::Fit;
 use granflow::measure::stats::Estimate;
 use granflow::theory::homogeneous::thresholds;
+use rayon::prelude::*;
 
 use crate::plots;
 use granflow::compare::validation::Validation;
@@ -133,9 +134,17 @@ fn deterministic(s: &mut String, o: &Validation) {
 fn dt_sweep(s: &mut String, root: &Path, out: &Path) {
     let _ = writeln!(s, "## Error against time step (deterministic scenes, native)\n\nFinal state at dt against a run at dt = {:e} (src/compare/convergence.rs): max position and velocity error over grains, and the fitted order. Contacts begin and end between steps and the Hooke force and Coulomb cap have kinks, so the scheme is first order overall (docs/stability.md).\n", granflow::compare::convergence::DT_REF);
     let _ = writeln!(s, "| scene | dt = 1e-4 | 5e-5 | 2.5e-5 | 1.25e-5 | order (x) | order (v) |\n|---|---|---|---|---|---|---|");
-    for name in ["head-on", "oblique", "wall-bounce", "rolling"] {
-        let scene = root.join(format!("scenes/verify/{name}.toml"));
-        match granflow::compare::convergence::dt_sweep(&scene, &out.join("runs/dt").join(name)) {
+    // the scenes' sweeps in parallel, the table in this order
+    let names = ["head-on", "oblique", "wall-bounce", "rolling"];
+    let sweeps: Vec<_> = names
+        .par_iter()
+        .map(|name| {
+            let scene = root.join(format!("scenes/verify/{name}.toml"));
+            granflow::compare::convergence::dt_sweep(&scene, &out.join("runs/dt").join(name))
+        })
+        .collect();
+    for (name, sweep) in names.iter().zip(sweeps) {
+        match sweep {
             Ok(rows) => {
                 let cells: Vec<String> = rows
                     .iter()
