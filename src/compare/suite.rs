@@ -526,11 +526,12 @@ pub fn run_stat_with(
     launcher: Option<&Launcher>,
 ) -> Result<RunRecord> {
     let dir = RunDir::new(root, s, seed, engine, work)?;
-    let reference = Engine::parse(engine);
-    let serial = reference.map(Launcher::serial);
-    let engine_id = reference
-        .zip(launcher.or(serial.as_ref()))
-        .map(|(e, l)| crate::reference::runner::engine_id(e, l));
+    // a reference engine and how it starts (serial unless given a launcher)
+    let started = Engine::parse(engine)
+        .map(|e| (e, launcher.cloned().unwrap_or_else(|| Launcher::serial(e))));
+    let engine_id = started
+        .as_ref()
+        .map(|(e, l)| crate::reference::runner::engine_id(*e, l));
     if let Some(r) = dir.finished(engine_id.as_deref()) {
         return Ok(r);
     }
@@ -554,12 +555,12 @@ pub fn run_stat_with(
             (rows, partial, None)
         }
         name => {
-            let eng = Engine::parse(name).ok_or_else(|| Error::SceneInvalid {
+            let (eng, started) = started.as_ref().ok_or_else(|| Error::SceneInvalid {
                 file: dir.scene_path.clone(),
                 field: "engine".into(),
                 message: format!("unknown engine {name:?}"),
             })?;
-            let serial = Launcher::serial(eng);
+            let eng = *eng;
             // only the columns the measurement and the output check read
             write_deck_with(
                 scene,
@@ -570,7 +571,7 @@ pub fn run_stat_with(
             )?;
             // lost atoms / NaN / deep overlaps in the output stop the tier
             // here, with step and grains, instead of as NaN means later
-            let run = run_deck_with(eng, launcher.unwrap_or(&serial), out, |_| {});
+            let run = run_deck_with(eng, started, out, |_| {});
             let report = crate::reference::check::check_run_log(scene, eng, out, run)?;
             // the dumps' check rides on the measurement's one read of them
             let mut scan = crate::reference::check::FrameScan::new(scene, out, true);
