@@ -339,23 +339,19 @@ impl Common<'_> {
     pub fn plate_integrators(&self, s: &mut String) {
         let moves = |p: usize| {
             let d = &self.scene.plates[p].drive;
-            (0..2).any(|c| matches!(d[c], Drive::Velocity(_)))
+            d.iter().any(|c| matches!(c, Drive::Velocity(_)))
         };
-        let live: Vec<usize> = (0..self.scene.plates.len())
-            .filter(|&p| !self.is_still(p))
+        let live = || (0..self.scene.plates.len()).filter(|&p| !self.is_still(p));
+        let nve: Vec<String> = live()
+            .filter(|&p| !moves(p))
+            .map(|p| plate_group(self.scene, p))
             .collect();
-        let nve: Vec<String> = live
-            .iter()
-            .filter(|&&p| !moves(p))
-            .map(|&p| plate_group(self.scene, p))
-            .collect();
-        let mut nve_written = false;
-        for &p in &live {
+        for p in live() {
             let grp = plate_group(self.scene, p);
             if !moves(p) {
-                if !nve_written {
+                // the nve plates' one fix, where the first of them stands
+                if nve.first() == Some(&grp) {
                     write_plates_nve(s, &nve);
-                    nve_written = true;
                 }
                 continue;
             }
