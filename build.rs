@@ -39,16 +39,6 @@ fn files(dir: &Path, out: &mut Vec<String>) {
     }
 }
 
-fn excluded(path: &str) -> bool {
-    NOT_IN_RECORDS.iter().any(|x| {
-        if x.ends_with('/') {
-            path.starts_with(x)
-        } else {
-            path == *x
-        }
-    })
-}
-
 fn main() {
     println!("cargo:rerun-if-changed=Cargo.lock");
     println!("cargo:rerun-if-changed=build.rs");
@@ -58,7 +48,7 @@ fn main() {
     files(Path::new("src"), &mut sources);
     sources.sort();
     NOT_IN_RECORDS.iter().for_each(|x| h.feed(x.as_bytes()));
-    for s in sources.iter().filter(|s| !excluded(s)) {
+    for s in sources.iter().filter(|s| !not_in_records(s)) {
         // each file, not the directory: an edit of an excluded file (the
         // CLI in src/bin) must not rerun this script, since a rerun
         // rebuilds the library (a new module needs an edit of its parent)

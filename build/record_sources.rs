@@ -35,3 +35,15 @@ pub const NOT_IN_RECORDS: &[&str] = &[
     "src/theory/params.rs",
     "src/theory/transient.rs",
 ];
+
+/// Is `path` (from the package root, `/`-separated) one of
+/// [`NOT_IN_RECORDS`] or inside one of its directories?
+pub fn not_in_records(path: &str) -> bool {
+    NOT_IN_RECORDS.iter().any(|x| {
+        if x.ends_with('/') {
+            path.starts_with(x)
+        } else {
+            path == *x
+        }
+    })
+}

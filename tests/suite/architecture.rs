@@ -278,16 +278,7 @@ fn every_record_source_leaves_the_excluded_modules_alone() {
         excluded.contains(&("compare".into(), "analysis".into())),
         "{excluded:?}"
     );
-    let skipped = |f: &Path| {
-        let r = rel(f);
-        NOT_IN_RECORDS.iter().any(|x| {
-            if x.ends_with('/') {
-                r.starts_with(x)
-            } else {
-                r == *x
-            }
-        })
-    };
+    let skipped = |f: &Path| not_in_records(&rel(f));
     let mut checked = 0;
     for f in rust_files(&src()).into_iter().filter(|f| !skipped(f)) {
         for m in named_modules(&f) {
