@@ -44,27 +44,30 @@ fn lammps_quick_couette_reproduces_its_golden_record() {
     check("lammps");
 }
 
-/// A finished run is reused only for the same resolved scene: editing the
-/// scene file reruns it (the cache once kept a record of the old protocol).
-#[test]
-fn a_run_record_is_reused_only_for_the_same_scene_and_build() {
+/// `dir/cache.toml`: the Couette cell, `settle` τ at δ = 0, then one stop at
+/// δ = 0.1 recorded for `record` τ; and its one-seed statistical scene.
+fn cache_scene(dir: &Path, settle: f64, record: f64) -> granflow::compare::suite::StatScene {
     use granflow::compare::suite::{StatKind, StatScene};
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let dir = tempfile::tempdir().expect("tempdir");
-    let base = root.join("scenes/couette.toml");
-    let scene_text = |record: f64| {
-        format!(
-            "extends = {:?}\nname = \"cache\"\n\n[[protocol]]\nkind = \"settle\"\nduration = 0.05\ndelta = 0.0\n\n[[protocol]]\nkind = \"ramp\"\nfrom = 0.1\nto = 0.1\nstep = 0.1\nsettle = 0.0\nrecord = {record}\ndump_every = 100\n",
-            base.display().to_string()
-        )
-    };
-    std::fs::write(dir.path().join("cache.toml"), scene_text(0.1)).expect("write scene");
-    let s = StatScene {
+    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/couette.toml");
+    let text = format!(
+        "extends = {:?}\nname = \"cache\"\n\n[[protocol]]\nkind = \"settle\"\nduration = {settle}\ndelta = 0.0\n\n[[protocol]]\nkind = \"ramp\"\nfrom = 0.1\nto = 0.1\nstep = 0.1\nsettle = 0.0\nrecord = {record}\ndump_every = 100\n",
+        base.display().to_string()
+    );
+    std::fs::write(dir.join("cache.toml"), text).expect("write scene");
+    StatScene {
         name: "cache".into(),
         path: "cache.toml".into(),
         seeds: vec![1],
         kind: StatKind::Ramp,
-    };
+    }
+}
+
+/// A finished run is reused only for the same resolved scene: editing the
+/// scene file reruns it (the cache once kept a record of the old protocol).
+#[test]
+fn a_run_record_is_reused_only_for_the_same_scene_and_build() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = cache_scene(dir.path(), 0.05, 0.1);
     let work = dir.path().join("runs");
     let first = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("first run");
     let again = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("cached run");
@@ -80,7 +83,7 @@ fn a_run_record_is_reused_only_for_the_same_scene_and_build() {
     std::fs::write(&key, format!("{scene_hash} another-build\n")).expect("write key");
     let rebuilt = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("rerun");
     assert_ne!(first.wall_s, rebuilt.wall_s, "another build reruns");
-    std::fs::write(dir.path().join("cache.toml"), scene_text(0.2)).expect("edit scene");
+    cache_scene(dir.path(), 0.05, 0.2);
     let edited = suite::run_stat(dir.path(), &s, 1, "native", &work).expect("edited run");
     assert_ne!(first.wall_s, edited.wall_s, "an edited scene reruns");
     let frames = |r: &suite::RunRecord| r.stops[0].result.frames;
@@ -97,23 +100,11 @@ fn a_run_record_is_reused_only_for_the_same_scene_and_build() {
 /// runner::engine_id), while `--collect` accepts one from any engine's host.
 #[test]
 fn a_lammps_record_is_reused_only_by_the_same_engine() {
-    use granflow::compare::suite::{self, StatKind, StatScene};
     if !common::require("lmp", "reuse of a LAMMPS record") {
         return;
     }
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = tempfile::tempdir().expect("tempdir");
-    let text = format!(
-        "extends = {:?}\nname = \"cache\"\n\n[[protocol]]\nkind = \"settle\"\nduration = 0.02\ndelta = 0.0\n\n[[protocol]]\nkind = \"ramp\"\nfrom = 0.1\nto = 0.1\nstep = 0.1\nsettle = 0.0\nrecord = 0.05\ndump_every = 100\n",
-        root.join("scenes/couette.toml").display().to_string()
-    );
-    std::fs::write(dir.path().join("cache.toml"), text).expect("write scene");
-    let s = StatScene {
-        name: "cache".into(),
-        path: "cache.toml".into(),
-        seeds: vec![1],
-        kind: StatKind::Ramp,
-    };
+    let s = cache_scene(dir.path(), 0.02, 0.05);
     let work = dir.path().join("runs");
     let first = suite::run_stat(dir.path(), &s, 1, "lammps", &work).expect("first run");
     let key = work.join("cache/s1/lammps/scene.hash");
