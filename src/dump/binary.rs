@@ -116,7 +116,21 @@ impl<R: BufRead> BinaryFrames<'_, R> {
             .map_err(|_| format!("byte {at}: {what} is not UTF-8 (corrupted)"))
     }
 
-    /// A count in `0..=max` (as i64 or i32 in the file).
+    /// A count in `0..=max`, stored as an i64.
+    fn count_i64(&mut self, max: u64, what: &str) -> Result<u64, String> {
+        let at = self.at;
+        let v = self.i64(what)?;
+        Self::count(v, max, at, what)
+    }
+
+    /// A count in `0..=max`, stored as an i32.
+    fn count_i32(&mut self, max: u64, what: &str) -> Result<u64, String> {
+        let at = self.at;
+        let v = self.i32(what)?;
+        Self::count(v.into(), max, at, what)
+    }
+
+    /// `v`, read at byte `at`, as a count in `0..=max`.
     fn count(v: i64, max: u64, at: u64, what: &str) -> Result<u64, String> {
         u64::try_from(v)
             .ok()
@@ -151,20 +165,8 @@ impl<R: BufRead> BinaryFrames<'_, R> {
                  (LAMMPS 29 Sep 2021)"
             ));
         }
-        let at = self.at;
-        let step = Self::count(
-            self.i64("the time step")?,
-            i64::MAX as u64,
-            at,
-            "the time step",
-        )?;
-        let at = self.at;
-        let rows = Self::count(
-            self.i64("the atom count")?,
-            u32::MAX as u64,
-            at,
-            "the atom count",
-        )?;
+        let step = self.count_i64(i64::MAX as u64, "the time step")?;
+        let rows = self.count_i64(u32::MAX as u64, "the atom count")?;
         if self.i32("the triclinic flag")? != 0 {
             return Err(format!("byte {start}: a triclinic box (not read)"));
         }
@@ -175,13 +177,7 @@ impl<R: BufRead> BinaryFrames<'_, R> {
         for b in bounds.iter_mut().flatten() {
             *b = self.f64("the box bounds")?;
         }
-        let at = self.at;
-        let size_one = Self::count(
-            self.i32("the column count")?.into(),
-            256,
-            at,
-            "the column count",
-        )?;
+        let size_one = self.count_i32(256, "the column count")?;
         self.string(256, "the unit style")?;
         if self.bytes(1, "the time flag")?[0] != 0 {
             self.f64("the time")?;
@@ -214,23 +210,12 @@ impl<R: BufRead> BinaryFrames<'_, R> {
         start: u64,
     ) -> Result<Vec<f64>, String> {
         let want = rows * size_one;
-        let at = self.at;
-        let chunks = Self::count(
-            self.i32("the chunk count")?.into(),
-            1 << 20,
-            at,
-            "the chunk count",
-        )?;
+        let chunks = self.count_i32(1 << 20, "the chunk count")?;
         let mut values = Vec::with_capacity((want as usize).min(BLOCK));
         let mut buf = vec![0u8; 8 * (want as usize).min(BLOCK)];
         for _ in 0..chunks {
             let at = self.at;
-            let n = Self::count(
-                self.i32("a chunk's size")?.into(),
-                want,
-                at,
-                "a chunk's size",
-            )?;
+            let n = self.count_i32(want, "a chunk's size")?;
             if n % size_one != 0 || values.len() as u64 + n > want {
                 return Err(format!(
                     "byte {at}: a chunk of {n} values in the frame at step {step}, which holds \
