@@ -128,10 +128,12 @@ pub fn serial_mpi_start(cmd: &mut Command) -> &mut Command {
 
 /// Identity of a reference engine as `launcher` starts it, for the reuse of
 /// its finished runs: a hash of the launcher's command line and of the
-/// engine binary's `-h` text (its version, packages and build settings;
-/// the Debian `lmp` is a stub over `liblammps.so`, so its own bytes would
-/// miss an upgrade), once per process, engine and command line; "absent" when the
-/// binary cannot be started.
+/// `-h` text of the engine's binary on PATH (its version, packages and
+/// build settings; the Debian `lmp` is a stub over `liblammps.so`, so its
+/// own bytes would miss an upgrade), once per process, engine and command
+/// line; "absent" when the binary cannot be started. A launcher is not run
+/// with `-h` (it may submit a job), so a binary it names elsewhere than on
+/// PATH counts only through its command line.
 pub fn engine_id(engine: Engine, launcher: &Launcher) -> String {
     use std::collections::HashMap;
     use std::sync::{Mutex, OnceLock};
