@@ -39,25 +39,43 @@ fn files(dir: &Path, out: &mut Vec<String>) {
     }
 }
 
+/// The repository root, relative to the package being built: granflow's
+/// manifest sits there, granflow-unit-tests' (which compiles the same
+/// ../src/lib.rs with its unit tests) one directory below.
+fn root() -> &'static Path {
+    match std::env::var("CARGO_PKG_NAME").as_deref() {
+        Ok("granflow-unit-tests") => Path::new(".."),
+        _ => Path::new("."),
+    }
+}
+
 fn main() {
-    println!("cargo:rerun-if-changed=Cargo.lock");
-    println!("cargo:rerun-if-changed=build.rs");
-    println!("cargo:rerun-if-changed=build/record_sources.rs");
+    let root = root();
+    let at = |p: &str| root.join(p).to_string_lossy().replace('\\', "/");
+    println!("cargo:rerun-if-changed={}", at("Cargo.lock"));
+    println!("cargo:rerun-if-changed={}", at("build.rs"));
+    println!("cargo:rerun-if-changed={}", at("build/record_sources.rs"));
     let mut h = Fnv(0xcbf2_9ce4_8422_2325);
-    let mut sources = Vec::new();
-    files(Path::new("src"), &mut sources);
+    let mut found = Vec::new();
+    files(&root.join("src"), &mut found);
+    // the sources as named from the root ("src/..."), whichever package builds
+    let prefix = at("");
+    let mut sources: Vec<&str> = found
+        .iter()
+        .map(|s| s.strip_prefix(&prefix).unwrap_or(s))
+        .collect();
     sources.sort();
     NOT_IN_RECORDS.iter().for_each(|x| h.feed(x.as_bytes()));
-    for s in sources.iter().filter(|s| !not_in_records(s)) {
+    for s in sources.into_iter().filter(|s| !not_in_records(s)) {
         // each file, not the directory: an edit of an excluded file (the
         // CLI in src/bin) must not rerun this script, since a rerun
         // rebuilds the library (a new module needs an edit of its parent)
-        println!("cargo:rerun-if-changed={s}");
+        println!("cargo:rerun-if-changed={}", at(s));
         h.feed(s.as_bytes());
-        h.feed(&std::fs::read(s).unwrap_or_default());
+        h.feed(&std::fs::read(at(s)).unwrap_or_default());
     }
     // the dependencies' versions (Cargo.lock sits beside Cargo.toml)
-    h.feed(&std::fs::read("Cargo.lock").unwrap_or_default());
+    h.feed(&std::fs::read(at("Cargo.lock")).unwrap_or_default());
     let rustc = std::env::var("RUSTC").unwrap_or_else(|_| "rustc".into());
     let version = Command::new(rustc).arg("-V").output().map(|o| o.stdout);
     h.feed(&version.unwrap_or_default());
@@ -65,4 +83,7 @@ fn main() {
         h.feed(std::env::var(var).unwrap_or_default().as_bytes());
     }
     println!("cargo:rustc-env=GRANFLOW_RECORD_BUILD={:016x}", h.0);
+    // where the unit tests find the repository's scenes, from either package
+    let abs = std::fs::canonicalize(root).unwrap_or_else(|_| root.to_path_buf());
+    println!("cargo:rustc-env=GRANFLOW_REPO_ROOT={}", abs.display());
 }

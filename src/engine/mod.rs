@@ -478,7 +478,7 @@ mod tests {
     /// pool of `threads`, the team's governor switching between the team
     /// and the serial paths after every step if `flip`.
     fn bits_after(threads: usize, steps: usize, flip: bool) -> Vec<u64> {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/thick-layer.toml");
+        let path = std::path::Path::new(env!("GRANFLOW_REPO_ROOT")).join("scenes/thick-layer.toml");
         let scene = crate::scene::Scene::load(&path).expect("scene");
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)

@@ -322,3 +322,41 @@ fn every_record_source_leaves_the_excluded_modules_alone() {
         "comments are not code: {named:?}"
     );
 }
+
+/// A manifest's `[dependencies]` and `[features]` tables.
+fn dependency_tables(manifest: &str) -> (toml::Value, toml::Value) {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(manifest);
+    let text = fs::read_to_string(&path).expect("manifest");
+    let doc: toml::Table = toml::from_str(&text).expect("manifest parses");
+    let table = |k: &str| {
+        doc.get(k)
+            .cloned()
+            .unwrap_or(toml::Value::Table(Default::default()))
+    };
+    (table("dependencies"), table("features"))
+}
+
+/// unit-tests/ compiles src/lib.rs with its unit tests: it must depend on
+/// the library's crates with the library's versions and features, or the
+/// tests would run against other code than the library's (and cargo
+/// would build those crates twice).
+#[test]
+fn unit_test_package_has_the_library_dependencies() {
+    let lib = dependency_tables("Cargo.toml");
+    let unit = dependency_tables("unit-tests/Cargo.toml");
+    assert_eq!(
+        unit.0, lib.0,
+        "unit-tests/Cargo.toml [dependencies] must equal Cargo.toml's"
+    );
+    assert_eq!(
+        unit.1, lib.1,
+        "unit-tests/Cargo.toml [features] must equal Cargo.toml's"
+    );
+    let text =
+        fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("unit-tests/Cargo.toml"))
+            .expect("manifest");
+    assert!(
+        text.contains("path = \"../src/lib.rs\""),
+        "unit-tests must compile the library's own source"
+    );
+}
