@@ -8,6 +8,9 @@
 //! with the scalar pass's operations ([`MinImage`]), and the touching ones
 //! are packed to the front of a register and stored in one go. The same
 //! bits as the scalar pass (`tests::eight_lanes_find_the_scalar_hits`).
+//! With AVX2 and no AVX-512, four candidates share a register the same way,
+//! and a table of lane permutations packs the touching ones
+//! (`tests::four_lanes_find_the_scalar_hits`).
 
 use super::neighbor::{MinImage, Periodic};
 use crate::math::Vector;
@@ -141,6 +144,9 @@ pub(super) fn distance_pass(
     if super::vector_kernels(super::Simd::Avx512f) {
         // SAFETY: AVX-512 F is present; the bounds are those asserted above
         (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, hits) };
+    } else if super::vector_kernels(super::Simd::Avx2) {
+        // SAFETY: AVX2 is present; the bounds are those asserted above
+        (from, n) = unsafe { four_lanes(x, geo, pairs, cut_sq, hits) };
     }
     let image = MinImage::new(geo);
     for k in from..m {
@@ -249,6 +255,135 @@ unsafe fn eight_lanes(
     (8 * blocks, n)
 }
 
+/// For each 4-bit touching mask, the 32-bit lanes that move the touching
+/// doubles of a 4-double register to its front, in lane order
+/// (`DOUBLES`), and the touching 32-bit indices of a 4-index register
+/// likewise (`INDICES`); the lanes after them are don't-cares.
+#[cfg(target_arch = "x86_64")]
+struct PackTables {
+    doubles: [[i32; 8]; 16],
+    indices: [[i32; 8]; 16],
+}
+
+#[cfg(target_arch = "x86_64")]
+const PACK: PackTables = {
+    let mut t = PackTables {
+        doubles: [[0; 8]; 16],
+        indices: [[0; 8]; 16],
+    };
+    let mut mask = 0;
+    while mask < 16 {
+        let (mut lane, mut slot): (i32, usize) = (0, 0);
+        while lane < 4 {
+            if mask & (1 << lane) != 0 {
+                t.doubles[mask][2 * slot] = 2 * lane;
+                t.doubles[mask][2 * slot + 1] = 2 * lane + 1;
+                t.indices[mask][slot] = lane;
+                slot += 1;
+            }
+            lane += 1;
+        }
+        mask += 1;
+    }
+    t
+};
+
+/// Candidates `0..4 q` of [`distance_pass`] (q = pairs.len() / 4), four
+/// at a time with AVX2; returns `(4 q, hits written)`.
+///
+/// # Safety
+///
+/// AVX2 is present; every index in `pairs` is below `x.len()`; `cut_sq`
+/// has one entry per pair and each hit column more rows than there are
+/// pairs.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn four_lanes(
+    x: &[Vector],
+    geo: &Periodic,
+    pairs: &[(u32, u32)],
+    cut_sq: &[f64],
+    hits: &mut HitCols,
+) -> (usize, usize) {
+    use std::arch::x86_64::*;
+    let blocks = pairs.len() / 4;
+    let xp = x.as_ptr() as *const f64;
+    let (hx, lx) = (_mm256_set1_pd(0.5 * geo.lx), _mm256_set1_pd(geo.lx));
+    let (hy, ly) = if geo.periodic_y {
+        (_mm256_set1_pd(0.5 * geo.ly), _mm256_set1_pd(geo.ly))
+    } else {
+        (_mm256_set1_pd(f64::INFINITY), _mm256_setzero_pd())
+    };
+    let (kp, dxp, dyp, rp) = (
+        hits.k.as_mut_ptr(),
+        hits.dx.as_mut_ptr(),
+        hits.dy.as_mut_ptr(),
+        hits.rsq.as_mut_ptr(),
+    );
+    let lane = _mm256_setr_epi32(0, 1, 2, 3, 0, 0, 0, 0);
+    let mut n = 0;
+    for b in 0..blocks {
+        let k0 = 4 * b;
+        // SAFETY: k0 + 3 < pairs.len(); the indices are below x.len(); the
+        // packed stores write 4 rows from n ≤ k0, so below k0 + 4 ≤ the
+        // number of pairs < each column's length; the tables have 16 rows
+        unsafe {
+            // four branch vectors x_i − x_j, each as the scalar pass forms it
+            let d = |l: usize| {
+                let &(i, j) = pairs.get_unchecked(k0 + l);
+                _mm_sub_pd(
+                    _mm_loadu_pd(xp.add(2 * i as usize)),
+                    _mm_loadu_pd(xp.add(2 * j as usize)),
+                )
+            };
+            // (x0 y0 | x2 y2), (x1 y1 | x3 y3) -> (x0 x1 | x2 x3), (y0 y1 | y2 y3)
+            let lo = _mm256_set_m128d(d(2), d(0));
+            let hi = _mm256_set_m128d(d(3), d(1));
+            let dx = image_four(_mm256_unpacklo_pd(lo, hi), hx, lx);
+            let dy = image_four(_mm256_unpackhi_pd(lo, hi), hy, ly);
+            let rsq = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
+            // touching: not rsq ≥ cut (NaN counts)
+            let cut = _mm256_loadu_pd(cut_sq.as_ptr().add(k0));
+            let t = _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NGE_UQ>(rsq, cut)) as usize;
+            let pd = _mm256_loadu_si256(PACK.doubles.get_unchecked(t).as_ptr() as *const __m256i);
+            let pack =
+                |v: __m256d| _mm256_castps_pd(_mm256_permutevar8x32_ps(_mm256_castpd_ps(v), pd));
+            _mm256_storeu_pd(dxp.add(n), pack(dx));
+            _mm256_storeu_pd(dyp.add(n), pack(dy));
+            _mm256_storeu_pd(rp.add(n), pack(rsq));
+            let pk = _mm256_loadu_si256(PACK.indices.get_unchecked(t).as_ptr() as *const __m256i);
+            let ks = _mm256_add_epi32(lane, _mm256_set1_epi32(k0 as i32));
+            _mm_storeu_si128(
+                kp.add(n) as *mut __m128i,
+                _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(ks, pk)),
+            );
+            n += t.count_ones() as usize;
+        }
+    }
+    (4 * blocks, n)
+}
+
+/// The minimum image of one axis on four lanes: d − (L where d > L/2,
+/// −L where d < −L/2, +0 elsewhere), with [`MinImage`]'s operations.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn image_four(
+    d: std::arch::x86_64::__m256d,
+    l_half: std::arch::x86_64::__m256d,
+    l: std::arch::x86_64::__m256d,
+) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    let neg = _mm256_set1_pd(-0.0);
+    let over = _mm256_cmp_pd::<_CMP_GT_OQ>(d, l_half);
+    let under = _mm256_cmp_pd::<_CMP_LT_OQ>(d, _mm256_xor_pd(l_half, neg));
+    let shift = _mm256_or_pd(
+        _mm256_and_pd(over, l),
+        _mm256_and_pd(under, _mm256_xor_pd(l, neg)),
+    );
+    _mm256_sub_pd(d, shift)
+}
+
 /// The minimum image of one axis on eight lanes: d − (L where d > L/2,
 /// −L where d < −L/2, +0 elsewhere), as [`MinImage`].
 #[cfg(target_arch = "x86_64")]
@@ -274,10 +409,46 @@ mod tests {
     use crate::math::vector;
     use crate::rng::SplitMix64;
 
-    /// Random candidates across the periodic seams, some touching, one NaN:
-    /// the eight-lane pass finds the scalar pass's hits, with the same bits.
-    #[test]
-    fn eight_lanes_find_the_scalar_hits() {
+    /// The hits of [`distance_pass`] over `pairs` with `lanes` candidates
+    /// per register (1: the scalar loop alone), the rest in the scalar loop.
+    fn hits_with(
+        lanes: usize,
+        x: &[Vector],
+        geo: &Periodic,
+        pairs: &[(u32, u32)],
+        cut_sq: &[f64],
+    ) -> (Vec<u32>, Vec<u64>, Vec<u64>, Vec<u64>) {
+        let mut h = HitList::default();
+        h.reserve_rows(pairs.len() + 1);
+        let mut cols = h.cols();
+        let (from, mut m) = match lanes {
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: the caller checked the instruction set; indices < x.len()
+            4 => unsafe { four_lanes(x, geo, pairs, cut_sq, &mut cols) },
+            #[cfg(target_arch = "x86_64")]
+            // SAFETY: as above
+            8 => unsafe { eight_lanes(x, geo, pairs, cut_sq, &mut cols) },
+            _ => (0, 0),
+        };
+        let image = MinImage::new(geo);
+        for (k, &(i, j)) in pairs.iter().enumerate().skip(from) {
+            let (del, rsq) = image.delta_sq(&x[i as usize], &x[j as usize]);
+            if rsq < cut_sq[k] || rsq.is_nan() {
+                cols.k[m] = k as u32;
+                cols.dx[m] = del.x;
+                cols.dy[m] = del.y;
+                cols.rsq[m] = rsq;
+                m += 1;
+            }
+        }
+        let r = cols.rows(m);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        (r.k.to_vec(), bits(r.dx), bits(r.dy), bits(r.rsq))
+    }
+
+    /// Random candidates across the periodic seams, some touching, one NaN,
+    /// with and without a periodic y.
+    fn random_case() -> (Vec<Vector>, Vec<(u32, u32)>, Vec<f64>) {
         let mut rng = SplitMix64::new(3);
         let n = 400;
         let mut x: Vec<Vector> = (0..n)
@@ -294,6 +465,13 @@ mod tests {
             })
             .collect();
         let cut_sq: Vec<f64> = pairs.iter().map(|_| rng.range(1.0, 30.0)).collect();
+        (x, pairs, cut_sq)
+    }
+
+    /// The `lanes`-wide pass finds the scalar loop's hits, with the same
+    /// bits, and the case has hits, misses and the NaN grain's pairs.
+    fn lanes_find_the_scalar_hits(lanes: usize) {
+        let (x, pairs, cut_sq) = random_case();
         for periodic_y in [false, true] {
             let geo = Periodic {
                 lx: 12.0,
@@ -301,33 +479,8 @@ mod tests {
                 ylo: 0.0,
                 periodic_y,
             };
-            let run = |vector: bool| {
-                let mut h = HitList::default();
-                h.reserve_rows(pairs.len() + 1);
-                let got = if vector {
-                    distance_pass(&x, &geo, &pairs, Some(n), &cut_sq, &mut h.cols())
-                } else {
-                    // the scalar loop alone
-                    let image = MinImage::new(&geo);
-                    let mut m = 0;
-                    for (k, &(i, j)) in pairs.iter().enumerate() {
-                        let (del, rsq) = image.delta_sq(&x[i as usize], &x[j as usize]);
-                        if rsq < cut_sq[k] || rsq.is_nan() {
-                            h.k[m] = k as u32;
-                            h.dx[m] = del.x;
-                            h.dy[m] = del.y;
-                            h.rsq[m] = rsq;
-                            m += 1;
-                        }
-                    }
-                    m
-                };
-                let cols = h.cols();
-                let r = cols.rows(got);
-                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                (r.k.to_vec(), bits(r.dx), bits(r.dy), bits(r.rsq))
-            };
-            let (a, b) = (run(false), run(true));
+            let a = hits_with(1, &x, &geo, &pairs, &cut_sq);
+            let b = hits_with(lanes, &x, &geo, &pairs, &cut_sq);
             assert!(
                 a.0.len() > 100 && a.0.len() < pairs.len() / 2,
                 "{} hits",
@@ -337,7 +490,48 @@ mod tests {
                 .0
                 .iter()
                 .any(|&k| pairs[k as usize].0 == 17 || pairs[k as usize].1 == 17));
-            assert_eq!(a, b, "periodic y {periodic_y}");
+            assert_eq!(a, b, "{lanes} lanes, periodic y {periodic_y}");
         }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn eight_lanes_find_the_scalar_hits() {
+        if !std::is_x86_feature_detected!("avx512f") {
+            eprintln!("skipped: no AVX-512 F on this CPU");
+            return;
+        }
+        lanes_find_the_scalar_hits(8);
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn four_lanes_find_the_scalar_hits() {
+        if !std::is_x86_feature_detected!("avx2") {
+            eprintln!("skipped: no AVX2 on this CPU");
+            return;
+        }
+        lanes_find_the_scalar_hits(4);
+    }
+
+    /// The pass as the engine calls it (whichever kernel this CPU runs)
+    /// finds the scalar loop's hits.
+    #[test]
+    fn distance_pass_finds_the_scalar_hits() {
+        let (x, pairs, cut_sq) = random_case();
+        let geo = Periodic {
+            lx: 12.0,
+            ly: 9.0,
+            ylo: 0.0,
+            periodic_y: true,
+        };
+        let mut h = HitList::default();
+        h.reserve_rows(pairs.len() + 1);
+        let got = distance_pass(&x, &geo, &pairs, Some(x.len()), &cut_sq, &mut h.cols());
+        let cols = h.cols();
+        let r = cols.rows(got);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let b = (r.k.to_vec(), bits(r.dx), bits(r.dy), bits(r.rsq));
+        assert_eq!(hits_with(1, &x, &geo, &pairs, &cut_sq), b);
     }
 }

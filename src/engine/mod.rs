@@ -386,7 +386,7 @@ pub const PARALLEL_PAIRS: usize = 2048;
 #[cfg(target_arch = "x86_64")]
 #[derive(Debug, Clone, Copy)]
 pub(crate) enum Simd {
-    /// The four-lane law and the two-grain passes.
+    /// The four-lane law and distance pass, and the two-grain passes.
     Avx2,
     /// The eight-lane distance pass.
     Avx512f,
