@@ -17,7 +17,7 @@ use std::path::{Path, PathBuf};
 
 use crate::error::{Error, Result};
 
-pub use reader::{DumpReader, DumpSeries, Frame, FrameKind};
+pub use reader::{ContactFrames, DumpReader, DumpSeries, Frame, FrameKind};
 pub use writer::{AtomicFile, DumpWriter};
 
 /// Columns of the per-grain dump (LAMMPS `dump custom` keyword names).
@@ -40,6 +40,11 @@ pub const CONTACT_COLUMNS: &[&str] = &[
 pub const GRAIN_DUMP: &str = "grains.dump";
 /// The per-contact dump of a run directory (either engine).
 pub const CONTACT_DUMP: &str = "contacts.dump";
+/// The ids-only contact frames of a statistical LAMMPS deck's age bursts
+/// (`id1 id2`: the age reconstruction reads nothing else of a frame that is
+/// not a sample); `reader::ContactFrames` merges them into
+/// [`CONTACT_DUMP`]'s frames by step.
+pub const CONTACT_IDS_DUMP: &str = "contact_ids.dump";
 
 /// The binary per-grain dump of segment `k` of a statistical deck: LAMMPS
 /// writes binary dumps only to a name ending in `.bin` and cannot append to
@@ -85,7 +90,7 @@ fn is_binary_grain_dump(p: &Path) -> bool {
 
 /// Remove a run directory's dumps (text and binary; absent ones are fine).
 pub fn remove_dumps(dir: &Path) -> Result<()> {
-    let text = [GRAIN_DUMP, CONTACT_DUMP].map(|f| dir.join(f));
+    let text = [GRAIN_DUMP, CONTACT_DUMP, CONTACT_IDS_DUMP].map(|f| dir.join(f));
     for p in binary_grain_dumps(dir).into_iter().chain(text) {
         if p.exists() {
             std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;

@@ -609,6 +609,84 @@ impl Iterator for DumpSeries {
     }
 }
 
+/// The contact frames of a run directory in step order: `contacts.dump`
+/// and, for a statistical deck with age bursts, the ids-only burst frames
+/// of `contact_ids.dump` ([`super::CONTACT_IDS_DUMP`]) merged into it by
+/// step. Each frame is returned with the file it came from.
+#[derive(Debug)]
+pub struct ContactFrames {
+    main: std::iter::Peekable<DumpReader<BufReader<File>>>,
+    ids: Option<std::iter::Peekable<DumpReader<BufReader<File>>>>,
+    paths: (PathBuf, PathBuf),
+    /// The file of the frame read last.
+    from_ids: bool,
+}
+
+impl ContactFrames {
+    /// The contact frames of `dir`; `finite`: refuse NaN and infinite
+    /// values ([`DumpReader::finite_only`]).
+    pub fn open(dir: &Path, finite: bool) -> Result<Self> {
+        let open = |p: &Path| -> Result<_> {
+            let r = DumpReader::open(p)?;
+            Ok(if finite { r.finite_only() } else { r }.peekable())
+        };
+        let main_path = dir.join(super::CONTACT_DUMP);
+        let ids_path = dir.join(super::CONTACT_IDS_DUMP);
+        let ids = if ids_path.exists() {
+            Some(open(&ids_path)?)
+        } else {
+            None
+        };
+        Ok(ContactFrames {
+            main: open(&main_path)?,
+            ids,
+            paths: (main_path, ids_path),
+            from_ids: false,
+        })
+    }
+
+    /// The file of the frame read last (`contacts.dump` before any).
+    pub fn path(&self) -> &Path {
+        if self.from_ids {
+            &self.paths.1
+        } else {
+            &self.paths.0
+        }
+    }
+}
+
+impl Iterator for ContactFrames {
+    type Item = Result<Frame>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        // Some(None): the next item is an error, which comes out first
+        let step = |f: Option<&Result<Frame>>| f.map(|f| f.as_ref().ok().map(|f| f.step));
+        let ids = self.ids.as_mut().and_then(|r| step(r.peek()));
+        self.from_ids = match (step(self.main.peek()), ids) {
+            (_, None) | (Some(None), _) => false,
+            (None, Some(_)) | (_, Some(None)) => true,
+            (Some(Some(m)), Some(Some(b))) if m == b => {
+                return Some(Err(Error::Dump {
+                    file: self.paths.1.clone(),
+                    line: 0,
+                    message: format!(
+                        "step {m} has a frame in both {} and {}: a burst frame is written to \
+                         one of them only (docs/reference.md)",
+                        super::CONTACT_DUMP,
+                        super::CONTACT_IDS_DUMP
+                    ),
+                }))
+            }
+            (Some(Some(m)), Some(Some(b))) => b < m,
+        };
+        if self.from_ids {
+            self.ids.as_mut()?.next()
+        } else {
+            self.main.next()
+        }
+    }
+}
+
 /// Read every frame of a small dump into memory.
 pub fn read_all(path: &Path) -> Result<Vec<Frame>> {
     DumpReader::open(path)?.collect()
@@ -822,5 +900,50 @@ ITEM: ENTRIES c_gf_ids[1] c_gf_ids[2] c_gf_pair[1] c_gf_pair[2] \n2 1 0.99 12.5\
         assert_eq!(f.kind, FrameKind::Entries);
         assert_eq!(f.columns, ["id1", "id2", "dist", "fn"]);
         assert_eq!(f.get(0, f.col("fn").unwrap()), 12.5);
+    }
+
+    /// `contacts.dump` and `contact_ids.dump` come out as one series in
+    /// step order, each frame with its file; a step in both is an error.
+    #[test]
+    fn contact_frames_merge_the_burst_ids_by_step() {
+        let frame = |step: u64, cols: &str, row: &str| {
+            format!(
+                "ITEM: TIMESTEP\n{step}\nITEM: NUMBER OF ENTRIES\n1\nITEM: BOX BOUNDS pp ff pp\n\
+                 0 1\n0 1\n0 1\nITEM: ENTRIES {cols}\n{row}\n"
+            )
+        };
+        let full = "c_gf_ids[1] c_gf_ids[2] c_gf_pair[1] c_gf_pair[2]";
+        let ids = "c_gf_ids[1] c_gf_ids[2]";
+        let tmp = tempfile::tempdir().expect("tempdir");
+        let write =
+            |name: &str, text: String| std::fs::write(tmp.path().join(name), text).expect("write");
+        write(
+            super::super::CONTACT_DUMP,
+            frame(0, full, "2 1 0.99 1.5") + &frame(30, full, "2 1 0.98 1.6"),
+        );
+        write(
+            super::super::CONTACT_IDS_DUMP,
+            frame(10, ids, "2 1") + &frame(20, ids, "1 2"),
+        );
+        let mut c = super::ContactFrames::open(tmp.path(), true).expect("open");
+        let mut got = Vec::new();
+        while let Some(f) = c.next() {
+            let f = f.expect("frame");
+            let file = c.path().file_name().unwrap().to_string_lossy().into_owned();
+            got.push((f.step, f.columns.len(), file));
+        }
+        let want = [
+            (0, 4, "contacts.dump"),
+            (10, 2, "contact_ids.dump"),
+            (20, 2, "contact_ids.dump"),
+            (30, 4, "contacts.dump"),
+        ];
+        assert_eq!(got, want.map(|(s, n, f)| (s, n, f.to_string())));
+        write(super::super::CONTACT_IDS_DUMP, frame(30, ids, "2 1"));
+        let e = super::ContactFrames::open(tmp.path(), true)
+            .expect("open")
+            .find_map(|f| f.err())
+            .expect("a step in both files is refused");
+        assert!(e.to_string().contains("step 30 has a frame in both"), "{e}");
     }
 }

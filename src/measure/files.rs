@@ -5,7 +5,7 @@
 
 use std::path::Path;
 
-use crate::dump::reader::{DumpReader, DumpSeries, Frame};
+use crate::dump::reader::{ContactFrames, DumpSeries, Frame};
 use crate::error::{Error, Result};
 use crate::scene::{Scene, SegmentKind};
 
@@ -26,11 +26,15 @@ fn column(frame: &Frame, name: &str, file: &Path) -> Result<usize> {
 }
 
 /// A snapshot from one per-grain and one per-contact frame of the same step.
+/// With `ids_may_do` (a frame the measurement reads only for the contact
+/// ages, docs/physics.md §3.1), a contact frame of ids alone is accepted,
+/// and its contacts' forces are NaN.
 pub fn snapshot(
     grains: &Frame,
     contacts: &Frame,
     periodic_y: bool,
     files: (&Path, &Path),
+    ids_may_do: bool,
 ) -> Result<Snapshot> {
     let c = |n| column(grains, n, files.0);
     let (id, ty, x, y, vx, vy, r, m) = (
@@ -65,7 +69,13 @@ pub fn snapshot(
         });
     }
     let cc = |n| column(contacts, n, files.1);
-    let (i1, i2, fnn, ftx, fty) = (cc("id1")?, cc("id2")?, cc("fn")?, cc("ftx")?, cc("fty")?);
+    let (i1, i2) = (cc("id1")?, cc("id2")?);
+    let forces = if ids_may_do && contacts.columns.len() == 2 {
+        None
+    } else {
+        Some((cc("fn")?, cc("ftx")?, cc("fty")?))
+    };
+    let force = |k: usize, c: Option<usize>| c.map_or(f64::NAN, |c| contacts.get(k, c));
     let (age, sliding) = (contacts.col("age"), contacts.col("sliding"));
     let n = rows.len() as u32;
     let mut list = Vec::with_capacity(contacts.rows);
@@ -84,8 +94,8 @@ pub fn snapshot(
         list.push(ContactRow {
             id1: a,
             id2: b,
-            normal: contacts.get(k, fnn),
-            ft: [contacts.get(k, ftx), contacts.get(k, fty)],
+            normal: force(k, forces.map(|f| f.0)),
+            ft: [force(k, forces.map(|f| f.1)), force(k, forces.map(|f| f.2))],
             age: age.map(|c| contacts.get(k, c)),
             sliding: sliding.map(|c| contacts.get(k, c) != 0.0),
         });
@@ -454,14 +464,13 @@ pub fn measure_dir_inspected(
     fractions: &[f64],
     mut inspect: Option<Inspect>,
 ) -> Result<(Vec<StopRow>, Vec<Vec<StopRow>>)> {
-    let cpath = dir.join("contacts.dump");
     require_dumps(dir)?;
     let series = DumpSeries::new(crate::dump::grain_dump_files(dir));
-    let contacts = DumpReader::open(&cpath)?;
     // with an inspector the readers accept non-finite values (see above)
-    let (mut grains, mut contacts) = match inspect {
-        Some(_) => (series, contacts),
-        None => (series.finite_only(), contacts.finite_only()),
+    let mut contacts = ContactFrames::open(dir, inspect.is_none())?;
+    let mut grains = match inspect {
+        Some(_) => series,
+        None => series.finite_only(),
     };
     let mut meas = RunMeasure::new(scene, settings_for(scene)).with_fractions(fractions);
     let rules = FrameRules::new(scene);
@@ -473,12 +482,13 @@ pub fn measure_dir_inspected(
             (Some(g), Some(c)) => (g?, c?),
             (Some(_), None) | (None, Some(_)) => {
                 return Err(Error::Dump {
-                    file: cpath.clone(),
+                    file: contacts.path().to_path_buf(),
                     line: 0,
-                    message: "grains.dump and contacts.dump hold different numbers of frames (a truncated run?)".into(),
+                    message: "the grain and contact dumps hold different numbers of frames (a truncated run?)".into(),
                 })
             }
         };
+        let cpath = contacts.path().to_path_buf();
         if g.step != c.step {
             return Err(Error::Dump {
                 file: cpath.clone(),
@@ -512,7 +522,9 @@ pub fn measure_dir_inspected(
         }
         frames += 1;
         if let Some(seg) = segment_of(scene, g.step) {
-            let snap = snapshot(&g, &c, scene.domain.periodic_y, (&gpath, &cpath))?;
+            // a burst frame that is no sample may hold only the contact ids
+            let ids_only = !scene.segments[seg].samples_at(g.step);
+            let snap = snapshot(&g, &c, scene.domain.periodic_y, (&gpath, &cpath), ids_only)?;
             meas.push(seg, &snap);
             measured += 1;
         }

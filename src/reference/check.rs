@@ -26,7 +26,7 @@
 
 use std::path::Path;
 
-use crate::dump::reader::{DumpReader, DumpSeries, Frame};
+use crate::dump::reader::{ContactFrames, DumpSeries, Frame};
 use crate::error::{Error, Result};
 use crate::math::INERTIA_FACTOR;
 use crate::monitor::{
@@ -454,6 +454,13 @@ impl<'a> FrameScan<'a> {
             return Ok(bad);
         }
         let mut elastic = wall_energy(self.scene, &g);
+        // an ids-only burst frame (`contact_ids.dump`) has no distances:
+        // its overlaps are checked at the samples around it, and it is not
+        // an energy point
+        let ids_only = cf.is_some_and(|c| c.col("dist").is_none() && c.columns.len() == 2);
+        if ids_only {
+            return Ok(None);
+        }
         if let Some(cf) = cf {
             let (e, bad) = contact_frame(self.scene, &g, cf, &self.cpath, cf.line)?;
             if bad.is_some() {
@@ -496,22 +503,22 @@ pub fn scan(scene: &Scene, engine: Engine, dir: &Path) -> Result<Option<Finding>
     if !gfiles.is_empty() {
         let mut grains = DumpSeries::new(gfiles);
         let mut contacts = if cpath.exists() {
-            Some(DumpReader::open(&cpath)?)
+            Some(ContactFrames::open(dir, false)?.peekable())
         } else {
             None
         };
         let mut frames = FrameScan::new(scene, dir, contacts.is_some());
         while let Some(gf) = grains.next() {
             let gf = gf?;
-            let cf = match contacts.as_mut().map(Iterator::next) {
-                Some(Some(cf)) => Some(cf?),
-                Some(None) => {
-                    contacts = None;
-                    None
-                }
-                None => None,
-            };
-            let cf = cf.filter(|c| c.step == gf.step);
+            // the contact frame of this step, if there is one; a frame of
+            // an earlier step (no grain frame of its own) is passed over
+            let mut cf = None;
+            while let Some(c) = contacts
+                .as_mut()
+                .and_then(|c| c.next_if(|f| f.as_ref().map_or(true, |f| f.step <= gf.step)))
+            {
+                cf = Some(c?).filter(|c| c.step == gf.step);
+            }
             if let Some(b) = frames.frame(grains.path(), &gf, cf.as_ref())? {
                 found.push(b);
                 break;

@@ -10,7 +10,11 @@ use crate::engine::System;
 use crate::error::Result;
 use crate::scene::{ContactModel, ContactParams, Drive, Scene, SegmentKind};
 
-use super::{next_dump_formula, num, output_plan, CONTACT_DUMP, DATA_FILE, GRAIN_DUMP};
+use super::{
+    burst_at_setup, burst_only_formula, next_dump_formula, num, output_plan, samples_only,
+    SegmentOutput, CONTACT_DUMP, DATA_FILE, GRAIN_DUMP,
+};
+use crate::dump::CONTACT_IDS_DUMP;
 
 /// `dump custom` keywords, in the order of [`crate::dump::GRAIN_COLUMNS`].
 pub const GRAIN_DUMP_KEYWORDS: &str = "id type x y vx vy omegaz radius mass fx fy tqz";
@@ -499,7 +503,7 @@ pub(crate) struct DumpStyle {
 pub(crate) fn protocol(c: &Common, style: &DumpStyle, s: &mut String) {
     let scene = c.scene;
     let plan = output_plan(scene);
-    let mut created = false;
+    let (mut created, mut ids_created) = (false, false);
     let mut delta = c.first_delta();
     for (k, (seg, out)) in scene.segments.iter().zip(&plan).enumerate() {
         let kind = match seg.kind {
@@ -544,12 +548,7 @@ pub(crate) fn protocol(c: &Common, style: &DumpStyle, s: &mut String) {
                 "dump_modify gf_grains every v_gf_next{k} first {first}{format}"
             );
             if let Some(cols) = &style.contact_columns {
-                let _ = writeln!(s, "dump gf_contacts all local 1 {CONTACT_DUMP} {cols}");
-                let _ = writeln!(
-                    s,
-                    "dump_modify gf_contacts every v_gf_next{k} first {first} {}{append}",
-                    style.contact_format
-                );
+                contact_dumps(k, out, (cols, style), append, &mut ids_created, s);
             }
             created = true;
         }
@@ -559,8 +558,64 @@ pub(crate) fn protocol(c: &Common, style: &DumpStyle, s: &mut String) {
             if style.contact_columns.is_some() {
                 let _ = writeln!(s, "undump gf_contacts");
             }
+            if style.contact_columns.is_some() && out.burst.is_some() {
+                let _ = writeln!(s, "undump gf_contact_ids");
+            }
         }
     }
+}
+
+/// The contact dump of segment `k` (whose grain dump is defined, after
+/// the first segment appended, with cadence `v_gf_next{k}`). With age
+/// bursts the full columns go to [`CONTACT_DUMP`] at the samples only and
+/// the burst frames' ids to [`CONTACT_IDS_DUMP`] (the age reconstruction
+/// reads nothing else of them): `pair/local` evaluates the contact law
+/// again for every pair it writes, and the hex floats are most of the
+/// dump's text (docs/reference.md, "What the decks cost LAMMPS").
+fn contact_dumps(
+    k: usize,
+    out: &SegmentOutput,
+    (cols, style): (&str, &DumpStyle),
+    append: &str,
+    ids_created: &mut bool,
+    s: &mut String,
+) {
+    let yes = |b: bool| if b { "yes" } else { "no" };
+    let _ = writeln!(s, "dump gf_contacts all local 1 {CONTACT_DUMP} {cols}");
+    let Some(_) = out.burst else {
+        let _ = writeln!(
+            s,
+            "dump_modify gf_contacts every v_gf_next{k} first {} {}{append}",
+            yes(out.at_setup),
+            style.contact_format
+        );
+        return;
+    };
+    let samples = samples_only(out);
+    let _ = writeln!(
+        s,
+        "variable gf_sample{k} equal \"{}\"\nvariable gf_burst{k} equal \"{}\"",
+        next_dump_formula(&samples),
+        burst_only_formula(out)
+    );
+    let _ = writeln!(
+        s,
+        "dump_modify gf_contacts every v_gf_sample{k} first {} {}{append}",
+        yes(samples.at_setup),
+        style.contact_format
+    );
+    let ids = format!("c_{PROP_COMPUTE}[1] c_{PROP_COMPUTE}[2]");
+    let _ = writeln!(
+        s,
+        "dump gf_contact_ids all local 1 {CONTACT_IDS_DUMP} {ids}"
+    );
+    let ids_append = if *ids_created { " append yes" } else { "" };
+    let _ = writeln!(
+        s,
+        "dump_modify gf_contact_ids every v_gf_burst{k} first {}{ids_append}",
+        yes(burst_at_setup(out))
+    );
+    *ids_created = true;
 }
 
 /// The LAMMPS deck and data file of a scene.

@@ -192,6 +192,45 @@ pub fn next_dump_formula(o: &SegmentOutput) -> String {
     }
 }
 
+/// The sample frames of a segment with age bursts, without the bursts:
+/// what its full contact dump writes (the ids-only burst frames go to
+/// [`crate::dump::CONTACT_IDS_DUMP`], [`burst_only_formula`]).
+pub fn samples_only(o: &SegmentOutput) -> SegmentOutput {
+    SegmentOutput {
+        burst: None,
+        at_setup: o.at_setup && o.every > 0 && o.start.is_multiple_of(o.every),
+        ..*o
+    }
+}
+
+/// The setup step of a segment with age bursts is a burst frame, not a
+/// sample (the ids-only dump writes it).
+pub fn burst_at_setup(o: &SegmentOutput) -> bool {
+    o.at_setup && !samples_only(o).at_setup
+}
+
+/// A LAMMPS equal-style formula giving the next burst frame after `step`
+/// that is not a sample (`dump_modify every v_name` of the ids-only
+/// contact dump): with q = S − (step mod S) steps to the next sample and
+/// j = min(floor((q−1)/b), frames−1), the frame j spacings before that
+/// sample if j ≥ 1, else the first burst frame before the sample after it.
+/// Steps past the segment's end are never reached. Empty without a burst.
+pub fn burst_only_formula(o: &SegmentOutput) -> String {
+    let Some((f, b)) = o.burst.filter(|_| o.every > 0) else {
+        return String::new();
+    };
+    let e = o.every;
+    let q = format!("({e}-(step%{e}))");
+    let j = format!(
+        "((floor(({q}-1)/{b})<{m})*floor(({q}-1)/{b})+(floor(({q}-1)/{b})>={m})*{m})",
+        m = f - 1
+    );
+    format!(
+        "({j}>=1)*(step+{q}-{j}*{b})+({j}<1)*(step+{q}+{})",
+        e - (f - 1) * b
+    )
+}
+
 /// Format a float so that it reads back bit-identically (Rust's shortest
 /// round-trip form; LAMMPS parses it with `atof`).
 pub fn num(x: f64) -> String {

@@ -130,7 +130,7 @@ fn exercise(bytes: &[u8]) -> Result<Vec<Frame>, String> {
 fn snapshot_ok(grains: &[Frame], contacts: &[Frame], lines: usize) -> Result<(), String> {
     for (g, c) in grains.iter().zip(contacts) {
         let r = catch_unwind(AssertUnwindSafe(|| {
-            snapshot(g, c, false, (Path::new(PATH), Path::new(PATH)))
+            snapshot(g, c, false, (Path::new(PATH), Path::new(PATH)), false)
         }))
         .map_err(|_| format!("snapshot panicked at step {}", g.step))?;
         if let Err(e) = r {

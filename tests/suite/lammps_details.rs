@@ -579,8 +579,71 @@ fn burst_dump_schedule_matches_native() {
     let lammps = steps(&dir.join("lammps/grains.dump"));
     assert_eq!(native[..6], [0, 190, 210, 230, 250, 440]);
     assert_eq!(native, lammps);
+    // the contact frames: the samples with every column in contacts.dump,
+    // the burst frames' ids alone in contact_ids.dump, together the
+    // native frames (granflow::dump::ContactFrames merges them)
+    let samples = steps(&dir.join("lammps/contacts.dump"));
+    let bursts = steps(&dir.join("lammps/contact_ids.dump"));
+    assert_eq!(samples[..3], [0, 250, 500]);
+    assert_eq!(bursts[..4], [190, 210, 230, 440]);
+    let ids = read_all(&dir.join("lammps/contact_ids.dump")).expect("dump");
+    assert!(ids.iter().all(|f| f.columns == ["id1", "id2"]));
+    let merged: Vec<u64> = granflow::dump::ContactFrames::open(&dir.join("lammps"), true)
+        .expect("contact frames")
+        .map(|f| f.expect("frame").step)
+        .collect();
+    assert_eq!(merged, native);
     let c = compare_dir(dir, "lammps", 10.0);
     assert!(c.max.kinematic() <= 1e-10, "{:?}", c.max);
+}
+
+/// The ids-only burst frames of a LAMMPS deck (`contact_ids.dump`) name
+/// the contacts a full contact frame names: on a resting stack, whose
+/// trajectory agrees with the native one to round-off (3 grains on a
+/// plate, 3 or more contacts once landed), each burst frame's
+/// pairs are the native frame's of that step.
+#[test]
+fn burst_contact_ids_are_the_contacts_of_the_step() {
+    if !require("lmp", "burst contact ids") {
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    let text = std::fs::read_to_string(scene("verify/stack.toml"))
+        .expect("scene")
+        .replace("dump_every = 200", "dump_every = 2000\nburst = [3, 100]");
+    run_both_text(&text, "lammps", tmp.path());
+    let pairs = |f: &granflow::dump::Frame| {
+        let (a, b) = (f.col("id1").expect("id1"), f.col("id2").expect("id2"));
+        let mut v: Vec<(u64, u64)> = (0..f.rows)
+            .map(|k| {
+                let (i, j) = (f.get(k, a) as u64, f.get(k, b) as u64);
+                (i.min(j), i.max(j))
+            })
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    let native = read_all(&tmp.path().join("native/contacts.dump")).expect("dump");
+    let bursts = read_all(&tmp.path().join("lammps/contact_ids.dump")).expect("dump");
+    assert_eq!(
+        bursts.len(),
+        60,
+        "two burst frames before each of 30 samples"
+    );
+    for b in &bursts {
+        let n = native
+            .iter()
+            .find(|f| f.step == b.step)
+            .expect("native frame");
+        assert_eq!(pairs(b), pairs(n), "step {}", b.step);
+    }
+    // not a vacuous comparison: the grains land and bounce, and 36 of the
+    // 60 burst frames hold 3 or more contacts (2026-12-23)
+    let touching = bursts.iter().filter(|f| f.rows >= 3).count();
+    assert!(
+        touching >= 30,
+        "{touching} of 60 burst frames with 3 or more contacts"
+    );
 }
 
 /// This LAMMPS version has no `dump_modify colname` (added in later
@@ -672,6 +735,7 @@ fn measured_stress_matches_lammps_compute_pressure() {
             &tmp.path().join("grains.dump"),
             &tmp.path().join("contacts.dump"),
         ),
+        false,
     )
     .expect("snapshot");
     let p = granflow::measure::frame::box_pressure(&snap);

@@ -242,8 +242,8 @@ fn coulomb_test_on_single_values_reproduces_exact_sliding_flags() {
         settings.classifier.slide_tol = tol;
         let mut acc = StopAccumulator::new(settings);
         for (g, c) in grains.iter().zip(&contacts) {
-            let mut s =
-                granflow::measure::files::snapshot(g, c, false, (&out, &out)).expect("snapshot");
+            let mut s = granflow::measure::files::snapshot(g, c, false, (&out, &out), false)
+                .expect("snapshot");
             if !exact {
                 for row in &mut s.contacts {
                     row.sliding = None;
