@@ -19,6 +19,7 @@ use crate::error::{Error, Result};
 pub fn default_aliases() -> Vec<(String, String)> {
     crate::reference::lammps::CONTACT_ALIASES
         .iter()
+        .chain(crate::reference::lammps::BURST_ALIASES)
         .chain(crate::reference::liggghts::CONTACT_ALIASES)
         .map(|(a, b)| (a.to_string(), b.to_string()))
         .collect()
@@ -913,7 +914,7 @@ ITEM: ENTRIES c_gf_ids[1] c_gf_ids[2] c_gf_pair[1] c_gf_pair[2] \n2 1 0.99 12.5\
             )
         };
         let full = "c_gf_ids[1] c_gf_ids[2] c_gf_pair[1] c_gf_pair[2]";
-        let ids = "c_gf_ids[1] c_gf_ids[2]";
+        let ids = "c_gf_burst_ids[1] c_gf_burst_ids[2]";
         let tmp = tempfile::tempdir().expect("tempdir");
         let write =
             |name: &str, text: String| std::fs::write(tmp.path().join(name), text).expect("write");

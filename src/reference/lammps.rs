@@ -119,6 +119,14 @@ impl DeckOptions {
 pub const PAIR_COMPUTE: &str = "gf_pair";
 /// ID of the `compute property/local` of the contact dump.
 pub const PROP_COMPUTE: &str = "gf_ids";
+/// ID of the `compute property/local` of the ids-only burst frames: its
+/// own compute, so that the contact dump's two computes are invoked at the
+/// same steps, as `dump local` needs. A compute's occasional neighbour
+/// list is built at its first invocation after a reneighbouring; with
+/// `gf_ids` shared, its list dated from a burst frame and `gf_pair`'s from
+/// the sample, and the counts could differ ("Dump local count is not
+/// consistent across input fields", relax-p20-quick seeds 2 and 3).
+pub const BURST_COMPUTE: &str = "gf_burst_ids";
 
 /// LAMMPS column names of the contact dump and the native names they map to
 /// (`dump local` has no `colname` in this LAMMPS version).
@@ -131,6 +139,11 @@ pub const CONTACT_ALIASES: &[(&str, &str)] = &[
     ("c_gf_pair[4]", "fty"),
     ("c_gf_pair[5]", "ft"),
 ];
+
+/// Column names of the ids-only burst frames ([`BURST_COMPUTE`]) and the
+/// native names they map to.
+pub const BURST_ALIASES: &[(&str, &str)] =
+    &[("c_gf_burst_ids[1]", "id1"), ("c_gf_burst_ids[2]", "id2")];
 
 /// The mass LAMMPS assigns to a grain read from an `atom_style sphere` data
 /// file: density · (4π/3 · r · r · r), in that operation order
@@ -604,7 +617,11 @@ fn contact_dumps(
         yes(samples.at_setup),
         style.contact_format
     );
-    let ids = format!("c_{PROP_COMPUTE}[1] c_{PROP_COMPUTE}[2]");
+    let ids = BURST_ALIASES
+        .iter()
+        .map(|(l, _)| *l)
+        .collect::<Vec<_>>()
+        .join(" ");
     let _ = writeln!(
         s,
         "dump gf_contact_ids all local 1 {CONTACT_IDS_DUMP} {ids}"
@@ -703,6 +720,12 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
         s,
         "compute {PROP_COMPUTE} all property/local patom1 patom2 cutoff radius"
     );
+    if scene.dump_contacts && output_plan(scene).iter().any(|o| o.burst.is_some()) {
+        let _ = writeln!(
+            s,
+            "compute {BURST_COMPUTE} all property/local patom1 patom2 cutoff radius"
+        );
+    }
     let _ = writeln!(s, "thermo_style custom step time ke atoms");
     let _ = writeln!(s, "thermo_modify norm no");
     let measured = opts.columns == Columns::Measured;
