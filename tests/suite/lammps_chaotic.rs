@@ -3,7 +3,8 @@
 //! where the engines agree to ≤ 1e-8 until round-off differences are
 //! amplified; a native run perturbed by 1e-15 diverges from the unperturbed
 //! one on the same time scale, which shows that the divergence is round-off
-//! amplification and not a modelling difference.
+//! amplification and not a modelling difference. Until that divergence
+//! LAMMPS' contact dump lists, frame by frame, exactly the native contacts.
 
 use crate::common::*;
 use granflow::engine::System;
@@ -67,19 +68,47 @@ fn divergence_after(scene: &Scene, tol: f64, perturb: impl Fn(&mut System)) -> O
     None
 }
 
-fn compare(rel: &str) -> Option<(Comparison, Scene)> {
+/// Contact pairs (lower id first, sorted) of each frame of a contact dump.
+type PairsByStep = Vec<(u64, Vec<(u64, u64)>)>;
+
+fn contact_pairs(path: &std::path::Path) -> PairsByStep {
+    let frames = granflow::dump::reader::read_all(path).expect("contact dump");
+    frames
+        .iter()
+        .map(|f| {
+            let (a, b) = (f.col("id1").expect("id1"), f.col("id2").expect("id2"));
+            let mut v: Vec<(u64, u64)> = (0..f.rows)
+                .map(|k| {
+                    let (i, j) = (f.get(k, a) as u64, f.get(k, b) as u64);
+                    (i.min(j), i.max(j))
+                })
+                .collect();
+            v.sort_unstable();
+            (f.step, v)
+        })
+        .collect()
+}
+
+/// Both engines' runs of `rel`, compared, with each engine's contact pairs
+/// per frame (native, LAMMPS).
+fn compare(rel: &str) -> Option<(Comparison, Scene, (PairsByStep, PairsByStep))> {
     if !require("lmp", rel) {
         return None;
     }
     let tmp = tempfile::tempdir().expect("tempdir");
     let path = scene(rel);
     let c = run_both(&path, "lammps", tmp.path());
-    Some((c, Scene::load(&path).expect("scene")))
+    let pairs = |e: &str| contact_pairs(&tmp.path().join(e).join("contacts.dump"));
+    Some((
+        c,
+        Scene::load(&path).expect("scene"),
+        (pairs("native"), pairs("lammps")),
+    ))
 }
 
 #[test]
 fn stack_on_rough_plate_agrees_with_lammps() {
-    let Some((c, _)) = compare("verify/stack.toml") else {
+    let Some((c, _, _)) = compare("verify/stack.toml") else {
         return;
     };
     let m = c.max;
@@ -91,9 +120,31 @@ fn stack_on_rough_plate_agrees_with_lammps() {
 }
 
 fn chaotic(rel: &str) {
-    let Some((c, sc)) = compare(rel) else { return };
+    let Some((c, sc, (native, lammps))) = compare(rel) else {
+        return;
+    };
     let tol = 1e-8;
     let (m, div) = c.until_divergence(tol);
+    // LAMMPS lists the native contacts at every frame before the
+    // divergence (its local computes' neighbour lists miss none there)
+    let before = |s: u64| div.is_none_or(|d| s < d);
+    let (mut frames, mut contacts) = (0, 0);
+    for ((s, n), (t, l)) in native
+        .iter()
+        .zip(&lammps)
+        .take_while(|((s, _), _)| before(*s))
+    {
+        assert_eq!(s, t, "{rel}: frame steps");
+        assert_eq!(n, l, "{rel}: contacts at step {s}");
+        frames += 1;
+        contacts += n.len();
+    }
+    // not vacuous: shear-200 compares 75 frames with 720 contacts,
+    // settle-200 49 frames with 117 (2026-12-23)
+    assert!(
+        frames > 10 && contacts > frames,
+        "{rel}: {frames} frames, {contacts} contacts"
+    );
     let dt = sc.dt;
     let pert = perturbed_divergence(&sc, 1e-15, tol);
     let ulp = one_ulp_divergence(&sc, tol);
