@@ -79,6 +79,16 @@ impl<'a> HitCols<'a> {
         (HitCols { k, dx, dy, rsq }, rest)
     }
 
+    /// The columns' first elements, for a vector kernel's stores.
+    pub fn ptrs(&mut self) -> (*mut u32, *mut f64, *mut f64, *mut f64) {
+        (
+            self.k.as_mut_ptr(),
+            self.dx.as_mut_ptr(),
+            self.dy.as_mut_ptr(),
+            self.rsq.as_mut_ptr(),
+        )
+    }
+
     /// The first `n` rows, read.
     pub fn rows(&self, n: usize) -> Hits<'_> {
         Hits {
@@ -189,22 +199,14 @@ unsafe fn eight_lanes(
     use std::arch::x86_64::*;
     let blocks = pairs.len() / 8;
     let xp = x.as_ptr() as *const f64;
-    let (hx, lx) = (_mm512_set1_pd(0.5 * geo.lx), _mm512_set1_pd(geo.lx));
-    let (hy, ly) = if geo.periodic_y {
-        (_mm512_set1_pd(0.5 * geo.ly), _mm512_set1_pd(geo.ly))
-    } else {
-        (_mm512_set1_pd(f64::INFINITY), _mm512_setzero_pd())
-    };
+    let [(hx, lx), (hy, ly)] = geo
+        .image_axes()
+        .map(|(h, l)| (_mm512_set1_pd(h), _mm512_set1_pd(l)));
     let sign = _mm512_set1_pd(-0.0);
     let (nhx, nhy) = (_mm512_xor_pd(hx, sign), _mm512_xor_pd(hy, sign));
     let (nlx, nly) = (_mm512_xor_pd(lx, sign), _mm512_xor_pd(ly, sign));
     let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-    let (kp, dxp, dyp, rp) = (
-        hits.k.as_mut_ptr(),
-        hits.dx.as_mut_ptr(),
-        hits.dy.as_mut_ptr(),
-        hits.rsq.as_mut_ptr(),
-    );
+    let (kp, dxp, dyp, rp) = hits.ptrs();
     let mut n = 0;
     for b in 0..blocks {
         let k0 = 8 * b;
@@ -257,8 +259,8 @@ unsafe fn eight_lanes(
 
 /// For each 4-bit touching mask, the 32-bit lanes that move the touching
 /// doubles of a 4-double register to its front, in lane order
-/// (`DOUBLES`), and the touching 32-bit indices of a 4-index register
-/// likewise (`INDICES`); the lanes after them are don't-cares.
+/// (`doubles`), and the touching 32-bit indices of a 4-index register
+/// likewise (`indices`); the lanes after them are don't-cares.
 #[cfg(target_arch = "x86_64")]
 struct PackTables {
     doubles: [[i32; 8]; 16],
@@ -308,18 +310,10 @@ unsafe fn four_lanes(
     use std::arch::x86_64::*;
     let blocks = pairs.len() / 4;
     let xp = x.as_ptr() as *const f64;
-    let (hx, lx) = (_mm256_set1_pd(0.5 * geo.lx), _mm256_set1_pd(geo.lx));
-    let (hy, ly) = if geo.periodic_y {
-        (_mm256_set1_pd(0.5 * geo.ly), _mm256_set1_pd(geo.ly))
-    } else {
-        (_mm256_set1_pd(f64::INFINITY), _mm256_setzero_pd())
-    };
-    let (kp, dxp, dyp, rp) = (
-        hits.k.as_mut_ptr(),
-        hits.dx.as_mut_ptr(),
-        hits.dy.as_mut_ptr(),
-        hits.rsq.as_mut_ptr(),
-    );
+    let [(hx, lx), (hy, ly)] = geo
+        .image_axes()
+        .map(|(h, l)| (_mm256_set1_pd(h), _mm256_set1_pd(l)));
+    let (kp, dxp, dyp, rp) = hits.ptrs();
     let lane = _mm256_setr_epi32(0, 1, 2, 3, 0, 0, 0, 0);
     let mut n = 0;
     for b in 0..blocks {

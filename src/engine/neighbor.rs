@@ -20,6 +20,18 @@ pub struct Periodic {
 }
 
 impl Periodic {
+    /// The minimum image's (half length, length) of the x and the y axis:
+    /// a non-periodic y never wraps (half length +∞, length +0), so every
+    /// minimum-image kernel subtracts +0 there.
+    pub fn image_axes(&self) -> [(f64, f64); 2] {
+        let y = if self.periodic_y {
+            (0.5 * self.ly, self.ly)
+        } else {
+            (f64::INFINITY, 0.0)
+        };
+        [(0.5 * self.lx, self.lx), y]
+    }
+
     /// From a scene domain.
     pub fn new(d: &Domain) -> Self {
         Self {
@@ -84,16 +96,12 @@ impl MinImage {
     #[cfg(target_arch = "x86_64")]
     pub fn new(geo: &Periodic) -> Self {
         use std::arch::x86_64::_mm_set_pd;
-        let (hy, ly) = if geo.periodic_y {
-            (0.5 * geo.ly, geo.ly)
-        } else {
-            (f64::INFINITY, 0.0)
-        };
+        let [(hx, lx), (hy, ly)] = geo.image_axes();
         // SAFETY: SSE2 is part of the x86-64 baseline, always present
         unsafe {
             Self {
-                half: _mm_set_pd(hy, 0.5 * geo.lx),
-                len: _mm_set_pd(ly, geo.lx),
+                half: _mm_set_pd(hy, hx),
+                len: _mm_set_pd(ly, lx),
             }
         }
     }
