@@ -60,6 +60,12 @@ impl Frame {
         self.columns.iter().position(|c| c == name)
     }
 
+    /// A contact frame of the two ids alone: an age burst's frame of a
+    /// statistical LAMMPS deck ([`super::CONTACT_IDS_DUMP`]).
+    pub fn ids_only(&self) -> bool {
+        self.columns.len() == 2 && self.col("id1").is_some() && self.col("id2").is_some()
+    }
+
     /// Value at `row`, column index `col`.
     #[inline]
     pub fn get(&self, row: usize, col: usize) -> f64 {

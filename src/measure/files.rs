@@ -70,12 +70,13 @@ pub fn snapshot(
     }
     let cc = |n| column(contacts, n, files.1);
     let (i1, i2) = (cc("id1")?, cc("id2")?);
-    let forces = if ids_may_do && contacts.columns.len() == 2 {
+    let forces = if ids_may_do && contacts.ids_only() {
         None
     } else {
-        Some((cc("fn")?, cc("ftx")?, cc("fty")?))
+        Some([cc("fn")?, cc("ftx")?, cc("fty")?])
     };
-    let force = |k: usize, c: Option<usize>| c.map_or(f64::NAN, |c| contacts.get(k, c));
+    // force component `c` (normal, tangential x, y) of row `k`
+    let force = |k: usize, c: usize| forces.map_or(f64::NAN, |f| contacts.get(k, f[c]));
     let (age, sliding) = (contacts.col("age"), contacts.col("sliding"));
     let n = rows.len() as u32;
     let mut list = Vec::with_capacity(contacts.rows);
@@ -94,8 +95,8 @@ pub fn snapshot(
         list.push(ContactRow {
             id1: a,
             id2: b,
-            normal: force(k, forces.map(|f| f.0)),
-            ft: [force(k, forces.map(|f| f.1)), force(k, forces.map(|f| f.2))],
+            normal: force(k, 0),
+            ft: [force(k, 1), force(k, 2)],
             age: age.map(|c| contacts.get(k, c)),
             sliding: sliding.map(|c| contacts.get(k, c) != 0.0),
         });

@@ -457,8 +457,7 @@ impl<'a> FrameScan<'a> {
         // an ids-only burst frame (`contact_ids.dump`) has no distances:
         // its overlaps are checked at the samples around it, and it is not
         // an energy point
-        let ids_only = cf.is_some_and(|c| c.col("dist").is_none() && c.columns.len() == 2);
-        if ids_only {
+        if cf.is_some_and(Frame::ids_only) {
             return Ok(None);
         }
         if let Some(cf) = cf {

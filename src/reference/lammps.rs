@@ -595,7 +595,7 @@ fn contact_dumps(
 ) {
     let yes = |b: bool| if b { "yes" } else { "no" };
     let _ = writeln!(s, "dump gf_contacts all local 1 {CONTACT_DUMP} {cols}");
-    let Some(_) = out.burst else {
+    if out.burst.is_none() {
         let _ = writeln!(
             s,
             "dump_modify gf_contacts every v_gf_next{k} first {} {}{append}",
@@ -603,7 +603,7 @@ fn contact_dumps(
             style.contact_format
         );
         return;
-    };
+    }
     let samples = samples_only(out);
     let _ = writeln!(
         s,
