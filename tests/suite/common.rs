@@ -201,3 +201,17 @@ thermo_every = {every}
 "#
     )
 }
+
+/// The contact pairs of a contact frame, each with the lower id first,
+/// sorted: the set of contacts, whatever order an engine lists them in.
+pub fn contact_pairs(f: &granflow::dump::Frame) -> Vec<(u64, u64)> {
+    let (a, b) = (f.col("id1").expect("id1"), f.col("id2").expect("id2"));
+    let mut v: Vec<(u64, u64)> = (0..f.rows)
+        .map(|k| {
+            let (i, j) = (f.get(k, a) as u64, f.get(k, b) as u64);
+            (i.min(j), i.max(j))
+        })
+        .collect();
+    v.sort_unstable();
+    v
+}

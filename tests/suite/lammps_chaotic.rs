@@ -71,22 +71,9 @@ fn divergence_after(scene: &Scene, tol: f64, perturb: impl Fn(&mut System)) -> O
 /// Contact pairs (lower id first, sorted) of each frame of a contact dump.
 type PairsByStep = Vec<(u64, Vec<(u64, u64)>)>;
 
-fn contact_pairs(path: &std::path::Path) -> PairsByStep {
+fn pairs_by_step(path: &std::path::Path) -> PairsByStep {
     let frames = granflow::dump::reader::read_all(path).expect("contact dump");
-    frames
-        .iter()
-        .map(|f| {
-            let (a, b) = (f.col("id1").expect("id1"), f.col("id2").expect("id2"));
-            let mut v: Vec<(u64, u64)> = (0..f.rows)
-                .map(|k| {
-                    let (i, j) = (f.get(k, a) as u64, f.get(k, b) as u64);
-                    (i.min(j), i.max(j))
-                })
-                .collect();
-            v.sort_unstable();
-            (f.step, v)
-        })
-        .collect()
+    frames.iter().map(|f| (f.step, contact_pairs(f))).collect()
 }
 
 /// Both engines' runs of `rel`, compared, with each engine's contact pairs
@@ -98,7 +85,7 @@ fn compare(rel: &str) -> Option<(Comparison, Scene, (PairsByStep, PairsByStep))>
     let tmp = tempfile::tempdir().expect("tempdir");
     let path = scene(rel);
     let c = run_both(&path, "lammps", tmp.path());
-    let pairs = |e: &str| contact_pairs(&tmp.path().join(e).join("contacts.dump"));
+    let pairs = |e: &str| pairs_by_step(&tmp.path().join(e).join("contacts.dump"));
     Some((
         c,
         Scene::load(&path).expect("scene"),

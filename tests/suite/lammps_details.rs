@@ -612,17 +612,6 @@ fn burst_contact_ids_are_the_contacts_of_the_step() {
         .expect("scene")
         .replace("dump_every = 200", "dump_every = 2000\nburst = [3, 100]");
     run_both_text(&text, "lammps", tmp.path());
-    let pairs = |f: &granflow::dump::Frame| {
-        let (a, b) = (f.col("id1").expect("id1"), f.col("id2").expect("id2"));
-        let mut v: Vec<(u64, u64)> = (0..f.rows)
-            .map(|k| {
-                let (i, j) = (f.get(k, a) as u64, f.get(k, b) as u64);
-                (i.min(j), i.max(j))
-            })
-            .collect();
-        v.sort_unstable();
-        v
-    };
     let native = read_all(&tmp.path().join("native/contacts.dump")).expect("dump");
     let bursts = read_all(&tmp.path().join("lammps/contact_ids.dump")).expect("dump");
     assert_eq!(
@@ -635,7 +624,7 @@ fn burst_contact_ids_are_the_contacts_of_the_step() {
             .iter()
             .find(|f| f.step == b.step)
             .expect("native frame");
-        assert_eq!(pairs(b), pairs(n), "step {}", b.step);
+        assert_eq!(contact_pairs(b), contact_pairs(n), "step {}", b.step);
     }
     // not a vacuous comparison: the grains land and bounce, and 36 of the
     // 60 burst frames hold 3 or more contacts (2026-12-23)
