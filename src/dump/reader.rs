@@ -699,6 +699,19 @@ pub fn read_all(path: &Path) -> Result<Vec<Frame>> {
     DumpReader::open(path)?.collect()
 }
 
+/// Stream every frame of a dump and count (frames, rows), keeping none:
+/// the reader's whole pass, for its benchmark (`cargo xtask bench-reader`).
+/// It lives here so that the pass is compiled with the library, at the
+/// release opt-level, whatever the caller's (xtask builds at opt-level 0).
+pub fn count_frames(path: &Path) -> Result<(u64, u64)> {
+    let (mut frames, mut rows) = (0u64, 0u64);
+    for f in DumpReader::open(path)? {
+        frames += 1;
+        rows += f?.rows as u64;
+    }
+    Ok((frames, rows))
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

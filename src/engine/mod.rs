@@ -396,7 +396,7 @@ pub(crate) enum Simd {
 /// time, never with `GRANFLOW_SCALAR` set in the environment (the scalar
 /// code throughout), and not the AVX-512 ones with `GRANFLOW_NO_AVX512`
 /// set (the AVX2 path of an AVX-512 host); both read once. Every path
-/// gives the same bits (tests/suite/cli.rs compares them).
+/// gives the same bits (tests/cli.rs compares them).
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn vector_kernels(simd: Simd) -> bool {
     static OFF: std::sync::OnceLock<(bool, bool)> = std::sync::OnceLock::new();

@@ -52,7 +52,9 @@ pub fn expected(root: &Path) -> Result<Vec<ExpectedFile>> {
         let rel = path.strip_prefix(root).unwrap_or(&path);
         let rel_str = rel.to_string_lossy().replace('\\', "/");
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let scene = Scene::from_toml(&text, rel)?;
+        // the file's own path, so that `extends` resolves from it and not
+        // from the working directory; `rel` only names it in the deck
+        let scene = Scene::from_toml(&text, &path)?;
         let engine = match scene.contact.model {
             ContactModel::LammpsHooke => Engine::Lammps,
             ContactModel::LiggghtsHooke(_) => Engine::Liggghts,

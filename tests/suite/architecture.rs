@@ -11,7 +11,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 
 fn src() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("src")
+    crate::common::root().join("src")
 }
 
 /// The `.rs` files under `dir`, recursively, sorted.
@@ -325,7 +325,7 @@ fn every_record_source_leaves_the_excluded_modules_alone() {
 
 /// A manifest's `[dependencies]` and `[features]` tables.
 fn dependency_tables(manifest: &str) -> (toml::Value, toml::Value) {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(manifest);
+    let path = crate::common::root().join(manifest);
     let text = fs::read_to_string(&path).expect("manifest");
     let doc: toml::Table = toml::from_str(&text).expect("manifest parses");
     let table = |k: &str| {
@@ -353,8 +353,7 @@ fn unit_test_package_has_the_library_dependencies() {
         "unit-tests/Cargo.toml [features] must equal Cargo.toml's"
     );
     let text =
-        fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("unit-tests/Cargo.toml"))
-            .expect("manifest");
+        fs::read_to_string(crate::common::root().join("unit-tests/Cargo.toml")).expect("manifest");
     assert!(
         text.contains("path = \"../src/lib.rs\""),
         "unit-tests must compile the library's own source"

@@ -4,17 +4,13 @@
 
 use std::path::{Path, PathBuf};
 
-use assert_cmd::Command;
+use crate::common::granflow;
 use predicates::prelude::*;
-
-fn granflow() -> Command {
-    Command::cargo_bin("granflow").expect("binary built")
-}
 
 const HEAD_ON: &str = "scenes/verify/head-on.toml";
 
 fn variant(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(HEAD_ON).expect("scene");
+    let text = std::fs::read_to_string(crate::common::repo(HEAD_ON)).expect("scene");
     assert!(text.contains(from), "{from:?} not in the head-on scene");
     let p = dir.join(name);
     std::fs::write(&p, text.replacen(from, to, 1)).expect("write");
@@ -146,7 +142,7 @@ fn box_smaller_than_a_grain_is_refused() {
 fn overlapping_plates_are_refused() {
     let dir = tempfile::tempdir().expect("tempdir");
     let p = dir.path().join("plates.toml");
-    let text = std::fs::read_to_string("scenes/couette.toml")
+    let text = std::fs::read_to_string(crate::common::repo("scenes/couette.toml"))
         .expect("scene")
         .replace("y = 17.4", "y = 1.0");
     std::fs::write(&p, text).expect("write");
@@ -257,7 +253,7 @@ const COUETTE: &str = "scenes/couette.toml";
 /// A 100-grain Couette cell with one short recorded hold (700 steps, 11
 /// frames): fast enough to run in every test that needs a run directory.
 fn small_couette(dir: &Path, name: &str, p_ext: &str) -> PathBuf {
-    let text = std::fs::read_to_string(COUETTE).expect("scene");
+    let text = std::fs::read_to_string(crate::common::repo(COUETTE)).expect("scene");
     let head = &text[..text.find("[[protocol]]").expect("protocol")];
     let scene = head
         .replace("count = 450", "count = 100")
@@ -280,7 +276,7 @@ fn run_into(scene: &Path, out: &Path) {
 }
 
 fn couette_variant(dir: &Path, name: &str, from: &str, to: &str) -> PathBuf {
-    let text = std::fs::read_to_string(COUETTE).expect("scene");
+    let text = std::fs::read_to_string(crate::common::repo(COUETTE)).expect("scene");
     assert!(text.contains(from), "{from:?} not in the Couette scene");
     let p = dir.join(name);
     std::fs::write(&p, text.replacen(from, to, 1)).expect("write");
@@ -344,7 +340,7 @@ fn check_runs_the_placement_that_run_does() {
 #[test]
 fn listed_grains_must_fit_the_box_with_their_radius() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let text = std::fs::read_to_string(HEAD_ON).expect("scene");
+    let text = std::fs::read_to_string(crate::common::repo(HEAD_ON)).expect("scene");
     let p = dir.path().join("flat.toml");
     std::fs::write(
         &p,
@@ -850,7 +846,7 @@ fn scene_too_large_for_the_memory_is_refused_before_allocation() {
         .replace("lx = 50.0", "lx = 3000.0")
         .replace("ly = 18.0", "ly = 2000.0");
     std::fs::write(&p, text).expect("write");
-    let bin = assert_cmd::cargo::cargo_bin("granflow");
+    let bin = crate::common::bin();
     let out = dir.path().join("out");
     for cmd in ["run --quiet", "check", "data"] {
         let target = match cmd {

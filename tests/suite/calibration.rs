@@ -3,14 +3,10 @@
 //! either a converged fit with χ², dof and an error, or a "no fit" with its
 //! reason, for both engines (docs/calibration.md).
 
-use std::path::Path;
-
 use granflow::calibrate::{calibrate, records, relations, select};
 use granflow::measure::pipeline::StopRow;
 
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
+use crate::common::root;
 
 /// Every key of `a` is in `b` with the same value (null = NaN on both sides).
 fn same_fields(a: &serde_json::Value, b: &serde_json::Value, at: &str) {
@@ -57,7 +53,7 @@ fn typed_stop_rows_read_back_every_field_of_the_golden_records() {
 #[test]
 fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
     let (couette, layers) =
-        records::load(root(), &root().join("golden/full")).expect("records load");
+        records::load(&root(), &root().join("golden/full")).expect("records load");
     assert!(!couette.is_empty() && !layers.is_empty());
     let cal = calibrate(&couette, &layers);
     let names = [

@@ -1,12 +1,11 @@
-//! Shared helpers of the integration tests: reference-engine availability
-//! (skip or fail), running both engines through the CLI, and per-frame
-//! trajectory comparison of two dumps.
-#![allow(dead_code)]
+//! Shared helpers of the integration tests (the library of the suite's
+//! package, tests/Cargo.toml): the repository's paths, the binary,
+//! reference-engine availability (skip or fail), running both engines
+//! through the CLI, and per-frame trajectory comparison of two dumps.
 
 use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
-#[allow(unused_imports)]
 pub use granflow::dump::reader::{read_all, Frame};
 
 /// Environment variable that turns a missing reference engine into a failure (CI).
@@ -33,9 +32,37 @@ pub fn require(binary: &str, test: &str) -> bool {
     false
 }
 
-/// Repository root.
+/// Repository root: the parent of this package's directory (tests/).
 pub fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ has a parent")
+        .to_path_buf()
+}
+
+/// `rel`, a path relative to the repository root.
+pub fn repo(rel: &str) -> PathBuf {
+    root().join(rel)
+}
+
+/// target/release/granflow, beside the directory of this test binary
+/// (target/release/deps/). `cargo test --release` from the workspace builds
+/// it, for the root package's tests/cli.rs; the suite alone (`-p
+/// granflow-suite`) does not, hence the hint.
+pub fn bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("path of the test binary");
+    let path = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("the test binary is in target/<profile>/deps/")
+        .join(format!("granflow{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        path.is_file(),
+        "{} is not built: run `cargo test --release` from the repository root, \
+         which builds it, or `cargo build --release` before `-p granflow-suite`",
+        path.display()
+    );
+    path
 }
 
 /// Path of a scene under `scenes/`.
@@ -43,9 +70,11 @@ pub fn scene(rel: &str) -> PathBuf {
     root().join("scenes").join(rel)
 }
 
-/// The CLI.
+/// The CLI, run in the repository root (scene paths are relative to it).
 pub fn granflow() -> Command {
-    Command::cargo_bin("granflow").expect("granflow binary")
+    let mut c = Command::new(bin());
+    c.current_dir(root());
+    c
 }
 
 /// Native run of `scene` into `out`.

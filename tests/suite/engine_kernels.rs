@@ -4,8 +4,6 @@
 //! first two are the same path, and the test still compares it with the
 //! scalar code.
 
-use assert_cmd::Command;
-
 /// A sheared layer of 3,000 grains: above the parallel pair threshold, so
 /// the parallel passes and their vector kernels run.
 const SHEARED_3000: &str = r#"
@@ -38,7 +36,7 @@ dump_every = 100
 "#;
 
 fn run(scene: &std::path::Path, out: &std::path::Path, threads: usize, env: Option<&str>) {
-    let mut cmd = Command::cargo_bin("granflow").expect("binary built");
+    let mut cmd = crate::common::granflow();
     if let Some(k) = env {
         cmd.env(k, "1");
     }

@@ -12,6 +12,8 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use assert_cmd::Command;
+
+use crate::common::granflow;
 use proptest::prelude::*;
 
 /// Longest a refused or measured case may take: a 200-grain, 11-frame run
@@ -172,10 +174,6 @@ fn clean_exit(cmd: &mut Command, name: &str) -> Result<(), TestCaseError> {
     }
 }
 
-fn granflow() -> Command {
-    Command::cargo_bin("granflow").expect("binary built")
-}
-
 /// A finished run of a 100-grain Couette cell (one recorded hold, 11 frames),
 /// made once per test process under the target's temporary directory; each
 /// case measures a copy of it.
@@ -233,7 +231,7 @@ proptest! {
         std::fs::write(&path, &bytes).expect("write");
         // under an address-space limit, so that a mutated count that passes
         // validation is refused by the memory check instead of allocating
-        let bin = assert_cmd::cargo::cargo_bin("granflow");
+        let bin = crate::common::bin();
         let script = format!("ulimit -v 4000000; exec {} check {}", bin.display(), path.display());
         let mut cmd = Command::new("sh");
         cmd.args(["-c", &script]);

@@ -423,7 +423,7 @@ fn cut_dumps_parse_to_complete_frames_only() {
 #[test]
 fn corpus_dumps_fail_cleanly() {
     let mut n = 0;
-    for e in std::fs::read_dir("tests/corpus").expect("tests/corpus") {
+    for e in std::fs::read_dir(crate::common::repo("tests/corpus")).expect("tests/corpus") {
         let p = e.expect("entry").path();
         if p.extension().is_some_and(|x| x == "dump") {
             let bytes = std::fs::read(&p).expect("corpus file");

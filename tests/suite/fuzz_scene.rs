@@ -230,7 +230,7 @@ proptest! {
 
 #[test]
 fn corpus_inputs_do_not_panic() {
-    let dir = Path::new("tests/corpus");
+    let dir = &crate::common::repo("tests/corpus");
     let mut n = 0;
     for e in std::fs::read_dir(dir).expect("tests/corpus") {
         let p = e.expect("entry").path();

@@ -12,7 +12,7 @@ use granflow::compare::golden::{diff_records, NATIVE_REL_TOL};
 use granflow::compare::suite::{self, load_golden, Tier};
 
 fn check(engine: &str) {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = &crate::common::root();
     let scene = suite::statistical_set(Tier::Quick)
         .into_iter()
         .find(|s| s.name == "couette-p20-quick")
@@ -48,7 +48,7 @@ fn lammps_quick_couette_reproduces_its_golden_record() {
 /// δ = 0.1 recorded for `record` τ; and its one-seed statistical scene.
 fn cache_scene(dir: &Path, settle: f64, record: f64) -> granflow::compare::suite::StatScene {
     use granflow::compare::suite::{StatKind, StatScene};
-    let base = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/couette.toml");
+    let base = crate::common::root().join("scenes/couette.toml");
     let text = format!(
         "extends = {:?}\nname = \"cache\"\n\n[[protocol]]\nkind = \"settle\"\nduration = {settle}\ndelta = 0.0\n\n[[protocol]]\nkind = \"ramp\"\nfrom = 0.1\nto = 0.1\nstep = 0.1\nsettle = 0.0\nrecord = {record}\ndump_every = 100\n",
         base.display().to_string()
@@ -155,7 +155,7 @@ fn contained(old: &serde_json::Value, new: &serde_json::Value, at: &str) -> Resu
 /// and empty on the way (their only difference).
 #[test]
 fn every_golden_record_round_trips_through_the_typed_record() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("golden");
+    let root = crate::common::root().join("golden");
     let (mut n, mut exact) = (0, 0);
     for tier in ["quick", "full"] {
         for scene in std::fs::read_dir(root.join(tier)).expect("golden tier") {

@@ -24,7 +24,7 @@ fn integrator_order_on_the_verification_scenes() {
             .expect("stem")
             .to_string_lossy()
             .to_string();
-        let rows = dt_sweep(Path::new(scene), &dir.path().join(&name)).expect("sweep");
+        let rows = dt_sweep(&crate::common::repo(scene), &dir.path().join(&name)).expect("sweep");
         let mut prev: Option<(f64, f64)> = None;
         for r in &rows {
             let order = |now: f64, before: Option<f64>| {

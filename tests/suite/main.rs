@@ -2,12 +2,11 @@
 //! here. One binary links once (the separate binaries were a quarter of the
 //! test command's build) and its tests share the harness's threads, so a
 //! long test runs beside the short ones instead of after them.
-mod common;
+use granflow_suite as common;
 
 mod architecture;
 mod bad_input;
 mod calibration;
-mod cli;
 mod deck_cli;
 mod dump_reader;
 mod engine_kernels;

@@ -1,8 +1,6 @@
 //! The measurement pipeline on native runs: age reconstruction from dump
 //! frames against the engine's exact ages.
 
-use std::path::Path;
-
 use granflow::engine::System;
 use granflow::measure::pipeline::settings_for;
 use granflow::measure::snapshot::Snapshot;
@@ -22,7 +20,7 @@ fn without_ages(mut s: Snapshot) -> Snapshot {
 
 #[test]
 fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
-    let sc = Scene::load(Path::new("scenes/couette.toml")).expect("scene");
+    let sc = Scene::load(&crate::common::repo("scenes/couette.toml")).expect("scene");
     let settings = settings_for(&sc);
     let mut sys = System::new(&sc).expect("state");
     // compress, then shear in the flowing range
@@ -120,7 +118,7 @@ fn in_memory_and_dump_measurements_are_identical() {
     // for bit. A short Couette ramp with bursts.
     let dir = tempfile::tempdir().expect("tempdir");
     let scene = dir.path().join("short.toml");
-    let parent = std::fs::canonicalize("scenes/couette.toml").expect("path");
+    let parent = std::fs::canonicalize(crate::common::repo("scenes/couette.toml")).expect("path");
     std::fs::write(
         &scene,
         format!(
@@ -131,8 +129,7 @@ fn in_memory_and_dump_measurements_are_identical() {
     )
     .expect("write");
     let out = dir.path().join("run");
-    assert_cmd::Command::cargo_bin("granflow")
-        .expect("bin")
+    crate::common::granflow()
         .args(["run", "--quiet", "--measure"])
         .arg(&scene)
         .arg("--out")
@@ -143,8 +140,7 @@ fn in_memory_and_dump_measurements_are_identical() {
         serde_json::from_str(&std::fs::read_to_string(out.join("stops.json")).expect("read"))
             .expect("json");
     let from_dumps = out.join("from-dumps.json");
-    assert_cmd::Command::cargo_bin("granflow")
-        .expect("bin")
+    crate::common::granflow()
         .arg("measure")
         .arg(&out)
         .arg("--out")
@@ -224,7 +220,7 @@ fn coulomb_test_on_single_values_reproduces_exact_sliding_flags() {
     // the one with exact flags; with a vanishing tolerance it is biased high.
     use granflow::measure::pipeline::SLIDE_TOL;
     let dir = tempfile::tempdir().expect("tempdir");
-    let base = std::fs::read_to_string("scenes/couette.toml").expect("scene");
+    let base = std::fs::read_to_string(crate::common::repo("scenes/couette.toml")).expect("scene");
     let text = base[..base.find("[[protocol]]").expect("protocol")].to_string()
         + "[output]\ncontact_values = \"single\"\n\n[[protocol]]\nkind = \"settle\"\nduration = 2.0\n\n\
            [[protocol]]\nkind = \"settle\"\nduration = 2.0\ndelta = 0.4\n\n\
@@ -271,7 +267,8 @@ fn plate_velocities_are_measured_per_stop() {
     // zero spread; a short hold of a small cell keeps it fast.
     let dir = tempfile::tempdir().expect("tempdir");
     let scene = dir.path().join("plates.toml");
-    let parent = std::fs::canonicalize("scenes/verify/shear-200.toml").expect("path");
+    let parent =
+        std::fs::canonicalize(crate::common::repo("scenes/verify/shear-200.toml")).expect("path");
     std::fs::write(
         &scene,
         format!(
@@ -288,8 +285,7 @@ fn plate_velocities_are_measured_per_stop() {
     let sc = Scene::load(&scene).expect("scene");
     let rows = granflow::measure::files::measure_dir(&sc, &{
         let out = dir.path().join("run");
-        assert_cmd::Command::cargo_bin("granflow")
-            .expect("bin")
+        crate::common::granflow()
             .args(["run", "--quiet"])
             .arg(&scene)
             .arg("--out")

@@ -4,13 +4,9 @@
 
 use std::path::Path;
 
-use assert_cmd::Command;
+use crate::common::granflow;
 
 const COUETTE: &str = include_str!("../../scenes/couette.toml");
-
-fn granflow() -> Command {
-    Command::cargo_bin("granflow").expect("binary built")
-}
 
 fn stops(path: &Path) -> Vec<serde_json::Value> {
     let text = std::fs::read_to_string(path).expect("stops.json");

@@ -3,7 +3,7 @@
 
 #[test]
 fn reference_inputs_are_up_to_date() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = &crate::common::root();
     let problems = granflow::reference::inputs::check(root).expect("generate decks");
     assert!(
         problems.is_empty(),

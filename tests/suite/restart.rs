@@ -5,12 +5,8 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use assert_cmd::Command;
+use crate::common::granflow;
 use predicates::prelude::*;
-
-fn granflow() -> Command {
-    Command::cargo_bin("granflow").expect("binary built")
-}
 
 /// A small sheared cell: settle 500 steps, then two ramp stops of
 /// 300 settle + 300 record steps (segments end at 500, 800, 1100, 1400, 1700).
@@ -226,7 +222,7 @@ fn sigkilled_run_leaves_complete_indexed_frames_and_resumes_identically() {
         .replace("dump_every = 50", "dump_every = 200");
     let scene = write_scene(dir.path(), "long.toml", &long);
     let out = dir.path().join("killed");
-    let bin = assert_cmd::cargo::cargo_bin("granflow");
+    let bin = crate::common::bin();
     let mut child = std::process::Command::new(&bin)
         .args(["run", "--quiet"])
         .arg(&scene)

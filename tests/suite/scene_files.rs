@@ -6,7 +6,7 @@ use granflow::scene::{Drive, Scene};
 
 #[test]
 fn couette_plate_forces_follow_p_ext() {
-    let sc = Scene::load(Path::new("scenes/couette.toml")).expect("scene");
+    let sc = Scene::load(&crate::common::repo("scenes/couette.toml")).expect("scene");
     let top = sc
         .plates
         .iter()
@@ -35,7 +35,7 @@ fn couette_plate_forces_follow_p_ext() {
 fn extends_overrides_key_by_key() {
     let dir = tempfile::tempdir().expect("tempdir");
     let child = dir.path().join("p40.toml");
-    let parent = std::fs::canonicalize("scenes/couette.toml").expect("path");
+    let parent = std::fs::canonicalize(crate::common::repo("scenes/couette.toml")).expect("path");
     std::fs::write(
         &child,
         format!("extends = {:?}\nname = \"couette-p40\"\np_ext = 40.0\n[grains]\nseed_unused_key_is_an_error = 1\n", parent.display().to_string()),
@@ -76,7 +76,7 @@ fn extends_overrides_key_by_key() {
     assert_eq!(sc.dt, 1e-4);
     assert_eq!(
         sc.segments.len(),
-        Scene::load(Path::new("scenes/couette.toml"))
+        Scene::load(&crate::common::repo("scenes/couette.toml"))
             .expect("parent")
             .segments
             .len()
@@ -96,7 +96,7 @@ fn extends_cycle_is_an_error() {
 
 #[test]
 fn pressure_without_p_ext_is_refused() {
-    let text = std::fs::read_to_string("scenes/couette.toml")
+    let text = std::fs::read_to_string(crate::common::repo("scenes/couette.toml"))
         .expect("scene")
         .replace("p_ext = 20.0\n", "");
     let msg = Scene::from_toml(&text, Path::new("no-p.toml"))
@@ -107,7 +107,7 @@ fn pressure_without_p_ext_is_refused() {
 
 #[test]
 fn bursts_dump_before_each_sample() {
-    let text = std::fs::read_to_string("scenes/verify/head-on.toml")
+    let text = std::fs::read_to_string(crate::common::repo("scenes/verify/head-on.toml"))
         .expect("scene")
         .replace("dump_every = 10", "dump_every = 100\nburst = [3, 10]");
     let sc = Scene::from_toml(&text, Path::new("burst.toml")).expect("scene");
@@ -127,10 +127,11 @@ fn grains_from_a_data_file_match_the_scene_that_wrote_it() {
     // `granflow data` of a generated scene, read back through `grains.data`:
     // the same free grains (positions, radii, velocities, spins, masses).
     let dir = tempfile::tempdir().expect("tempdir");
-    let src = Scene::load(Path::new("scenes/verify/shear-200.toml")).expect("scene");
+    let src = Scene::load(&crate::common::repo("scenes/verify/shear-200.toml")).expect("scene");
     let data = dir.path().join("state.data");
     granflow::run::write_data_file(&src, &data).expect("data file");
-    let text = Scene::resolved_text(Path::new("scenes/verify/shear-200.toml")).expect("resolved");
+    let text = Scene::resolved_text(&crate::common::repo("scenes/verify/shear-200.toml"))
+        .expect("resolved");
     let mut v: toml::Value = toml::from_str(&text).expect("toml");
     let g = v["grains"].as_table_mut().expect("grains");
     for k in ["count", "packing", "placement", "region_y", "velocity"] {
@@ -156,7 +157,8 @@ fn grains_from_a_data_file_match_the_scene_that_wrote_it() {
 /// `extra`: top-level keys; `grains`: more keys of `[grains]`.
 fn scene_from_state(dir: &Path, state: &str, extra: &str, grains: &str) -> std::path::PathBuf {
     let path = dir.join("from-state.toml");
-    let parent = std::path::absolute("scenes/verify/shear-200.toml").expect("absolute");
+    let parent =
+        std::path::absolute(crate::common::repo("scenes/verify/shear-200.toml")).expect("absolute");
     let text = format!(
         "extends = {:?}\n{extra}\n[grains]\nstate = {state:?}\n{grains}",
         parent.display().to_string()
@@ -171,7 +173,7 @@ fn a_scene_from_a_state_starts_where_the_state_was_written() {
     // every atom's position, velocity and spin, the plates' included, is the
     // written system's to the bit
     let dir = tempfile::tempdir().expect("tempdir");
-    let src = Scene::load(Path::new("scenes/verify/shear-200.toml")).expect("scene");
+    let src = Scene::load(&crate::common::repo("scenes/verify/shear-200.toml")).expect("scene");
     let mut a = granflow::engine::System::new(&src).expect("system");
     a.setup(0.3);
     for _ in 0..800 {
@@ -197,7 +199,7 @@ fn a_scene_from_a_state_starts_where_the_state_was_written() {
 #[test]
 fn a_state_of_another_scene_is_refused_naming_the_file() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let src = Scene::load(Path::new("scenes/verify/shear-200.toml")).expect("scene");
+    let src = Scene::load(&crate::common::repo("scenes/verify/shear-200.toml")).expect("scene");
     let sys = granflow::engine::System::new(&src).expect("system");
     let state = dir.path().join("s.data");
     granflow::reference::datafile::write_state(&src, &sys, &state).expect("state");
@@ -267,7 +269,7 @@ fn the_committed_prepared_states_are_what_their_manifest_says() {
     // every quick scene that starts from a prepared state: the file is the
     // one its preparation scene wrote, and the seeded scene loads it
     let work = tempfile::tempdir().expect("tempdir");
-    let root = Path::new(".");
+    let root = &crate::common::root();
     let problems = granflow::compare::prepared::check_states(root, work.path()).expect("manifest");
     assert!(
         problems.is_empty(),

@@ -18,7 +18,7 @@ fn scene(text: &str) -> granflow::Result<Scene> {
 }
 
 fn couette() -> String {
-    std::fs::canonicalize("scenes/couette.toml")
+    std::fs::canonicalize(crate::common::repo("scenes/couette.toml"))
         .expect("couette scene")
         .display()
         .to_string()
@@ -212,7 +212,7 @@ fn couette_from_p_ext_1_to_1000() {
 #[test]
 fn single_grain_and_empty_layer() {
     // one grain bouncing on a wall, measured
-    let sc = Scene::load(Path::new("scenes/verify/wall-bounce.toml")).expect("scene");
+    let sc = Scene::load(&crate::common::repo("scenes/verify/wall-bounce.toml")).expect("scene");
     let o = run(&sc);
     report("single grain on a wall", &o);
     assert!(o.error.is_none(), "{:?}", o.error.map(|e| e.to_string()));

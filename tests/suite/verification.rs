@@ -309,7 +309,7 @@ fn oblique_impact_gross_sliding() {
 #[test]
 fn rolling_on_a_wall_ends_at_two_thirds() {
     // scenes/verify/rolling.toml: sliding → rolling, v_final = v0/(1+κ) = 2/3 v0.
-    let sc = Scene::load(Path::new("scenes/verify/rolling.toml")).expect("scene");
+    let sc = Scene::load(&crate::common::repo("scenes/verify/rolling.toml")).expect("scene");
     let mut sys = System::new(&sc).expect("initial state");
     let v0 = sys.grains.v[0].x;
     sys.setup(0.0);

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
-use granflow::dump::DumpReader;
+use granflow::dump::reader::count_frames;
 use granflow::run::{run_scene, RunOptions};
 use granflow::scene::Scene;
 
@@ -54,12 +54,7 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     };
     let bytes = std::fs::metadata(&path)?.len();
     let t = Instant::now();
-    let (mut frames, mut rows) = (0u64, 0u64);
-    for f in DumpReader::open(&path)? {
-        let f = f?;
-        frames += 1;
-        rows += f.rows as u64;
-    }
+    let (frames, rows) = count_frames(&path)?;
     let s = t.elapsed().as_secs_f64();
     println!(
         "{}: {:.1} MB, {frames} frames, {rows} rows in {s:.2} s: {:.0} MB/s, {:.2e} rows/s",
