@@ -131,6 +131,48 @@ pub fn model_at(template: &Layer, drive: Drive, d: f64) -> TheoryResult<LayerSol
     }
 }
 
+/// The last fluid solution of a velocity-driven D fit, the start of the
+/// next solve: the fit's evaluations are at neighbouring D on one grid
+/// (the scan's, then Brent's closing in), where Newton from the
+/// neighbour's (ρ, τ) converges in a few iterations, while a start from
+/// the Maxwell-front guess falls back to continuation in V for the
+/// calibrated q(ρ) about one time in four (≈ 100× the cost). The
+/// velocity-driven fluid state is unique ([`Layer::solve_velocity`]), so
+/// the start changes the solution only within Newton's tolerance; a start
+/// that fails, or converges to a solid layer, is retried from scratch.
+/// A force-driven fit takes "the most fluid" of several states, which a
+/// warm start could miss: it always solves from scratch.
+#[derive(Default)]
+struct WarmStart {
+    last: std::cell::RefCell<Option<LayerSolution>>,
+}
+
+impl WarmStart {
+    fn model_at(&self, template: &Layer, drive: Drive, d: f64) -> TheoryResult<LayerSolution> {
+        let Drive::Velocity(v) = drive else {
+            return model_at(template, drive, d);
+        };
+        let l = Layer::new(
+            template.model.clone(),
+            template.geom.clone(),
+            template.p_ext,
+            d,
+        )?;
+        let start = self.last.borrow().clone();
+        let warm = start
+            .and_then(|s| l.solve_velocity_from(v, s.rho, s.tau).ok())
+            .filter(|s| s.branch == Branch::Fluid);
+        let sol = match warm {
+            Some(s) => s,
+            None => l.solve_velocity(v)?,
+        };
+        if sol.branch == Branch::Fluid {
+            *self.last.borrow_mut() = Some(sol.clone());
+        }
+        Ok(sol)
+    }
+}
+
 /// Weighted residuals of the data against the model at D.
 pub fn residuals(
     template: &Layer,
@@ -178,9 +220,10 @@ pub fn fit_d(
         });
     }
     let evals = std::cell::Cell::new(0usize);
+    let warm = WarmStart::default();
     let chi2 = |d: f64| -> f64 {
         evals.set(evals.get() + 1);
-        match model_at(template, drive, d) {
+        match warm.model_at(template, drive, d) {
             Ok(sol) if sol.branch == Branch::Fluid => {
                 residuals_of(&sol, data).iter().map(|x| x * x).sum()
             }
@@ -227,12 +270,12 @@ pub fn fit_d(
             opts.d_min, opts.d_max
         )));
     }
-    let sol = model_at(template, drive, d)?;
+    let sol = warm.model_at(template, drive, d)?;
     let r0 = residuals_of(&sol, data);
     let c0: f64 = r0.iter().map(|x| x * x).sum();
     let hd = opts.rel_step * d;
-    let rp = residuals(template, drive, data, d + hd)?;
-    let rm = residuals(template, drive, data, d - hd)?;
+    let rp = residuals_of(&warm.model_at(template, drive, d + hd)?, data);
+    let rm = residuals_of(&warm.model_at(template, drive, d - hd)?, data);
     evals.set(evals.get() + 3);
     let jtj: f64 = rp
         .iter()
@@ -279,6 +322,33 @@ mod tests {
     use super::super::model::ModelParams;
     use super::super::numeric::Rng;
     use super::*;
+
+    /// A warm-started solve is the cold one, near and far along D: both
+    /// stop at a residual below 1e-10 (LayerParams::tol), so two converged
+    /// solutions of the one state agree to about that; 1e-9 allows the
+    /// layer's conditioning (seen: 3e-14 in ρ, 6e-14 in τ).
+    #[test]
+    fn warm_started_solves_are_the_cold_ones() {
+        let model = ModelParams {
+            q_exp: 2.85,
+            q_inner_exp: Some(1.316),
+            ..Default::default()
+        };
+        let geom = LayerParams::default();
+        let template = Layer::new(model, geom, 50.0, 1.0).unwrap();
+        let drive = Drive::Velocity(5.0);
+        for path in [[5.0, 6.0, 5.5], [0.01, 1000.0, 30.0]] {
+            let warm = WarmStart::default();
+            for d in path {
+                let w = warm.model_at(&template, drive, d).unwrap();
+                let c = model_at(&template, drive, d).unwrap();
+                assert_eq!(w.branch, c.branch, "D = {d}");
+                let drho = w.rho.iter().zip(&c.rho).map(|(a, b)| (a - b).abs());
+                assert!(drho.fold(0.0, f64::max) < 1e-9, "ρ at D = {d}");
+                assert!((w.tau - c.tau).abs() < 1e-9 * c.tau, "τ at D = {d}");
+            }
+        }
+    }
 
     #[test]
     fn recovers_d_from_noisy_synthetic_profiles() {
