@@ -6,7 +6,6 @@
 //! `Atoms` lines `id type diameter density x y z`, `Velocities` lines
 //! `id vx vy vz wx wy wz`; the z components are 0 in 2D.
 
-use std::fmt::Write as _;
 use std::path::Path;
 
 use crate::dump::writer::write_atomic;
@@ -15,52 +14,16 @@ use crate::error::Result;
 use crate::scene::file::GrainListFile;
 use crate::scene::Scene;
 
-/// Write the initial state of a scene as a LAMMPS data file (`atom_style
-/// sphere`: id type diameter density x y z; masses reproduced with
-/// `density` = m / (4π/3 r³), LAMMPS' sphere convention).
+/// Write the initial state of a scene as a LAMMPS data file: the decks'
+/// own ([`crate::reference::lammps::data_file`]: `atom_style sphere`, id
+/// type diameter density x y z, each density the one whose LAMMPS mass,
+/// density · 4π/3 r³, is the grain's mass where a double gives it exactly).
 pub fn write_data_file(scene: &Scene, path: &Path) -> Result<()> {
     crate::scene::derived::check_memory(scene)?;
     let sys = System::new(scene)?;
-    let g = &sys.grains;
-    let d = &scene.domain;
-    let mut s = String::new();
-    let ntypes = 1 + scene.plates.len();
-    let _ = writeln!(
-        s,
-        "LAMMPS data file written by granflow from {}\n",
-        scene.source.display()
-    );
-    let _ = writeln!(s, "{} atoms\n{} atom types\n", g.len(), ntypes);
-    let _ = writeln!(s, "{:?} {:?} xlo xhi", 0.0f64, d.lx);
-    let _ = writeln!(s, "{:?} {:?} ylo yhi", d.ylo, d.yhi);
-    let _ = writeln!(s, "{:?} {:?} zlo zhi\n", -0.5f64, 0.5f64);
-    let _ = writeln!(s, "Atoms # sphere\n");
-    for i in 0..g.len() {
-        let r = g.radius[i];
-        let density = g.mass[i] / (4.0 / 3.0 * std::f64::consts::PI * r * r * r);
-        let _ = writeln!(
-            s,
-            "{} {} {:?} {:?} {:?} {:?} 0.0",
-            i + 1,
-            g.group[i].atom_type(),
-            2.0 * r,
-            density,
-            g.x[i].x,
-            g.x[i].y
-        );
-    }
-    let _ = writeln!(s, "\nVelocities\n");
-    for i in 0..g.len() {
-        let _ = writeln!(
-            s,
-            "{} {:?} {:?} 0.0 0.0 0.0 {:?}",
-            i + 1,
-            g.v[i].x,
-            g.v[i].y,
-            g.omega[i]
-        );
-    }
-    write_atomic(path, s.as_bytes())
+    let source = scene.source.display().to_string();
+    let text = crate::reference::lammps::data_file(scene, &sys, &source);
+    write_atomic(path, text.as_bytes())
 }
 
 /// Write a system's present state (every atom: positions, velocities and
