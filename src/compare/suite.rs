@@ -374,6 +374,17 @@ impl RunRecord {
     pub fn stop(&self, segment: usize) -> Option<&StopRow> {
         self.stops.iter().find(|s| s.segment == segment)
     }
+
+    /// The record's JSON text as `record.json` and golden/ hold it (pretty,
+    /// keys in the struct's order; golden/ adds a final newline).
+    pub fn to_json(&self) -> Vec<u8> {
+        serde_json::to_vec_pretty(self).expect("a run record serialises")
+    }
+
+    /// A record from its JSON text.
+    pub fn from_json(text: &str) -> std::result::Result<Self, serde_json::Error> {
+        serde_json::from_str(text)
+    }
 }
 
 /// A stop as a JSON object with its keys in sorted order: the layout of
@@ -431,7 +442,7 @@ pub fn seeded_scene(root: &Path, path: &str, seed: u64, dir: &Path) -> Result<Pa
 
 fn load_record(path: &Path) -> Option<RunRecord> {
     let text = std::fs::read_to_string(path).ok()?;
-    serde_json::from_str(&text).ok()
+    RunRecord::from_json(&text).ok()
 }
 
 /// Where one seed of a statistical scene runs in one engine:
@@ -600,11 +611,7 @@ pub fn run_stat_with(
         ranks,
     };
     record.compact_partial();
-    let json = serde_json::to_vec_pretty(&record).map_err(|e| Error::SceneParse {
-        file: record_path.clone(),
-        message: e.to_string(),
-    })?;
-    write_atomic(&record_path, &json)?;
+    write_atomic(&record_path, &record.to_json())?;
     write_atomic(
         &out.join("scene.hash"),
         format!("{}\n", dir.key(engine_id.as_deref())).as_bytes(),
@@ -636,7 +643,7 @@ pub fn load_golden(
 ) -> Result<RunRecord> {
     let p = golden_record_path(root, tier, scene, engine, seed);
     let text = std::fs::read_to_string(&p).map_err(|e| Error::io(&p, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::SceneParse {
+    RunRecord::from_json(&text).map_err(|e| Error::SceneParse {
         file: p.clone(),
         message: format!("not a golden run record: {e}; regenerate with `cargo xtask reference`"),
     })

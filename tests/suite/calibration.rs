@@ -36,7 +36,7 @@ fn typed_stop_rows_read_back_every_field_of_the_golden_records() {
             for f in std::fs::read_dir(scene.expect("entry").path()).expect("scene dir") {
                 let path = f.expect("entry").path();
                 let text = std::fs::read_to_string(&path).expect("read");
-                let v: serde_json::Value = serde_json::from_str(&text).expect("json");
+                let v: serde_json::Value = text.parse().expect("json");
                 for (k, stop) in v["stops"].as_array().expect("stops").iter().enumerate() {
                     let row: StopRow = serde_json::from_value(stop.clone())
                         .unwrap_or_else(|e| panic!("{}: stop {k}: {e}", path.display()));

@@ -162,12 +162,18 @@ fn every_golden_record_round_trips_through_the_typed_record() {
             for file in std::fs::read_dir(scene.expect("entry").path()).expect("scene dir") {
                 let path = file.expect("entry").path();
                 let text = std::fs::read_to_string(&path).expect("read record");
-                let record: suite::RunRecord = serde_json::from_str(&text)
+                // the library's parse and text, and serde_json's own FromStr
+                // for the values: compiled at opt-level 3, not in this
+                // opt-level-0 package (docs/performance.md)
+                let record = suite::RunRecord::from_json(&text)
                     .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-                let mut json = serde_json::to_vec_pretty(&record).expect("serialize");
+                let mut json = record.to_json();
                 json.push(b'\n');
-                let old: serde_json::Value = serde_json::from_str(&text).expect("json");
-                let new: serde_json::Value = serde_json::from_slice(&json).expect("json");
+                let old: serde_json::Value = text.parse().expect("json");
+                let new: serde_json::Value = std::str::from_utf8(&json)
+                    .expect("utf-8")
+                    .parse()
+                    .expect("json");
                 if let Err(e) = contained(&old, &new, "") {
                     panic!("{}: {e}", path.display());
                 }

@@ -38,10 +38,10 @@ fn save_record(root: &Path, tier: Tier, scene: &str, r: &RunRecord) -> Result<Pa
     }
     let mut r = r.clone();
     r.compact_partial();
-    let mut json = serde_json::to_vec_pretty(&r)?;
+    let mut json = r.to_json();
     json.push(b'\n');
     if let Ok(old) = std::fs::read_to_string(&p) {
-        if let Ok(old) = serde_json::from_str(&old) {
+        if let Ok(old) = RunRecord::from_json(&old) {
             for line in diff_records(&r, &old, 0.0).iter().take(10) {
                 println!("  changed: {line}");
             }
@@ -81,7 +81,7 @@ fn adopt(root: &Path, dir: &Path) -> Result<()> {
             missing.push(format!("{} seed {} {}", j.scene, j.seed, j.engine));
             continue;
         };
-        let r: RunRecord = serde_json::from_str(&text)
+        let r = RunRecord::from_json(&text)
             .with_context(|| format!("{}: not a run record", path.display()))?;
         if r.scene != j.scene || r.seed != j.seed || r.engine != j.engine {
             bail!(
@@ -192,7 +192,7 @@ fn check(root: &Path) -> Result<()> {
                         golden_path.display()
                     )
                 })?;
-                let golden = serde_json::from_str(&text)?;
+                let golden = RunRecord::from_json(&text)?;
                 eprintln!("  {} seed {seed} {e} ...", sc.name);
                 let fresh = suite::run_stat(root, &sc, seed, e, &work)?;
                 problems.extend(diff_records(&fresh, &golden, NATIVE_REL_TOL));
@@ -293,10 +293,13 @@ mod tests {
         std::fs::copy(&golden, run.join("record.json")).expect("record");
         adopt(root.path(), &dir).expect("adopt");
         let to = golden_record_path(root.path(), Tier::Quick, "relax-p20-quick", "native", 2);
-        let a: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&golden).expect("read")).expect("json");
-        let b: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(&to).expect("read")).expect("json");
+        let read = |p: &Path| -> serde_json::Value {
+            std::fs::read_to_string(p)
+                .expect("read")
+                .parse()
+                .expect("json")
+        };
+        let (a, b) = (read(&golden), read(&to));
         assert_eq!(a, b);
         let wrong = dir.join("runs/relax-p20-quick/s3/native");
         std::fs::create_dir_all(&wrong).expect("mkdir");
