@@ -46,23 +46,52 @@ pub fn repo(rel: &str) -> PathBuf {
 }
 
 /// target/release/granflow, beside the directory of this test binary
-/// (target/release/deps/). `cargo test --release` from the workspace builds
-/// it, for the root package's tests/cli.rs; the suite alone (`-p
-/// granflow-suite`) does not, hence the hint.
+/// (target/release/deps/). `cargo test --release` from the workspace
+/// builds it, for the root package's tests/cli.rs; the suite alone (`-p
+/// granflow-suite`) neither builds nor rebuilds it, so a binary missing or
+/// older than a file under src/ stops the test with the command to run.
 pub fn bin() -> PathBuf {
-    let exe = std::env::current_exe().expect("path of the test binary");
-    let path = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("the test binary is in target/<profile>/deps/")
-        .join(format!("granflow{}", std::env::consts::EXE_SUFFIX));
-    assert!(
-        path.is_file(),
-        "{} is not built: run `cargo test --release` from the repository root, \
-         which builds it, or `cargo build --release` before `-p granflow-suite`",
-        path.display()
-    );
-    path
+    static CHECKED: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    CHECKED
+        .get_or_init(|| {
+            let exe = std::env::current_exe().expect("path of the test binary");
+            let path = exe
+                .parent()
+                .and_then(Path::parent)
+                .expect("the test binary is in target/<profile>/deps/")
+                .join(format!("granflow{}", std::env::consts::EXE_SUFFIX));
+            let hint = "run `cargo test --release` from the repository root, which builds \
+                        it, or `cargo build --release` before `-p granflow-suite`";
+            let built = std::fs::metadata(&path)
+                .and_then(|m| m.modified())
+                .unwrap_or_else(|_| panic!("{} is not built: {hint}", path.display()));
+            if let Some(src) = newest_under(&root().join("src")).filter(|(t, _)| *t > built) {
+                panic!(
+                    "{} is older than {}: {hint}",
+                    path.display(),
+                    src.1.display()
+                );
+            }
+            path
+        })
+        .clone()
+}
+
+/// The most recently modified file under `dir`, with its time.
+fn newest_under(dir: &Path) -> Option<(std::time::SystemTime, PathBuf)> {
+    let mut newest: Option<(std::time::SystemTime, PathBuf)> = None;
+    for e in std::fs::read_dir(dir).ok()?.flatten() {
+        let p = e.path();
+        let found = if p.is_dir() {
+            newest_under(&p)
+        } else {
+            e.metadata().and_then(|m| m.modified()).ok().map(|t| (t, p))
+        };
+        if let Some(f) = found.filter(|f| newest.as_ref().is_none_or(|n| f.0 > n.0)) {
+            newest = Some(f);
+        }
+    }
+    newest
 }
 
 /// Path of a scene under `scenes/`.
