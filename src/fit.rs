@@ -633,12 +633,30 @@ impl<M: Model> Model for Held<'_, M> {
         n.remove(self.k);
         n
     }
+    /// The full model at `p` with the held value inserted at `k`: on the
+    /// stack up to [`HELD_STACK`] parameters (an allocation per point and
+    /// iteration was a fifth of `cargo xtask calibrate`'s time).
     fn eval(&self, x: f64, p: &[f64]) -> f64 {
-        let mut full = p.to_vec();
-        full.insert(self.k, self.value);
-        self.model.eval(x, &full)
+        let n = p.len() + 1;
+        let fill = |full: &mut [f64]| {
+            full[..self.k].copy_from_slice(&p[..self.k]);
+            full[self.k] = self.value;
+            full[self.k + 1..].copy_from_slice(&p[self.k..]);
+        };
+        if n <= HELD_STACK {
+            let mut full = [0.0; HELD_STACK];
+            fill(&mut full[..n]);
+            self.model.eval(x, &full[..n])
+        } else {
+            let mut full = vec![0.0; n];
+            fill(&mut full);
+            self.model.eval(x, &full)
+        }
     }
 }
+
+/// Parameters of a [`Held`] model's full vector kept on the stack.
+const HELD_STACK: usize = 16;
 
 /// Survival function of the χ² distribution with `dof` degrees of freedom,
 /// P(X ≥ x), by the regularised upper incomplete gamma function Q(ν/2, x/2)
@@ -718,6 +736,34 @@ fn ln_gamma(x: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::rng::SplitMix64;
+
+    /// A held model passes the full vector, the held value at its index,
+    /// on the stack and beyond it (a weighted sum tells every position).
+    #[test]
+    fn held_model_inserts_the_held_value_at_its_index() {
+        for n in [1, 3, HELD_STACK, HELD_STACK + 5] {
+            let names: Vec<String> = (0..n).map(|i| format!("p{i}")).collect();
+            let names: Vec<&str> = names.iter().map(String::as_str).collect();
+            let full = FnModel::new(&names, |x, p: &[f64]| {
+                p.iter().enumerate().map(|(i, v)| v * (i as f64 + x)).sum()
+            });
+            let p: Vec<f64> = (0..n).map(|i| 1.5 + i as f64 * 0.25).collect();
+            for k in 0..n {
+                let held = Held {
+                    model: &full,
+                    k,
+                    value: p[k],
+                };
+                let others = held.others(&p);
+                assert_eq!(
+                    held.eval(0.5, &others),
+                    full.eval(0.5, &p),
+                    "n = {n}, k = {k}"
+                );
+                assert_eq!(held.names().len(), n - 1);
+            }
+        }
+    }
 
     fn gauss(rng: &mut SplitMix64) -> f64 {
         // Box–Muller
