@@ -2,7 +2,7 @@
 //! the final state at dt = 1e-4 … 1.25e-5 against a run at dt = 2.5e-7
 //! (src/compare/convergence.rs; docs/stability.md and the validation report
 //! have the table; print it with
-//! `cargo test --release --test integrator_order -- --nocapture`).
+//! `cargo test --release -p granflow-suite -- integrator_order --nocapture`).
 
 use std::path::Path;
 

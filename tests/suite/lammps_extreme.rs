@@ -6,7 +6,7 @@
 //! too. The first two tests confirm, with tiny decks, the LAMMPS behaviour
 //! the classification relies on (lost atoms, NaN).
 //!
-//! `cargo test --release --test lammps_extreme -- --nocapture` prints the
+//! `cargo test --release -p granflow-suite -- lammps_extreme --nocapture` prints the
 //! table of docs/stability.md.
 
 use std::path::{Path, PathBuf};

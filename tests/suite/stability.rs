@@ -60,7 +60,7 @@ struct Outcome {
 }
 
 /// One line of the suite's table (docs/stability.md): printed with
-/// `cargo test --release --test stability -- --nocapture`.
+/// `cargo test --release -p granflow-suite -- stability --nocapture`.
 fn report(name: &str, o: &Outcome) {
     match (&o.error, o.rows.last()) {
         (Some(e), _) => {
