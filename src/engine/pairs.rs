@@ -212,6 +212,12 @@ where
         if par {
             return self.parallel(c);
         }
+        // no candidate pair (a lone grain, nothing within the skin): no hit
+        // and nothing touching, now or before (a touching pair is always a
+        // candidate), so the passes would only walk empty lists
+        if c.pairs().is_empty() {
+            return 0.0;
+        }
         // serial: one chunk of every pair
         c.hits.reserve_rows(c.pairs().len() + 1);
         if c.n_touch != 1 {
