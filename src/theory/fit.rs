@@ -116,12 +116,7 @@ fn check_series(name: &str, y: &[f64], v: &[f64], e: &Option<Vec<f64>>) -> Theor
 
 /// Solve the layer model at diffusion coefficient D for the given drive.
 pub fn model_at(template: &Layer, drive: Drive, d: f64) -> TheoryResult<LayerSolution> {
-    let l = Layer::new(
-        template.model.clone(),
-        template.geom.clone(),
-        template.p_ext,
-        d,
-    )?;
+    let l = layer_at(template, d)?;
     match drive {
         Drive::Velocity(v) => l.solve_velocity(v),
         Drive::Force(tau) => {
@@ -131,7 +126,17 @@ pub fn model_at(template: &Layer, drive: Drive, d: f64) -> TheoryResult<LayerSol
     }
 }
 
-/// The last fluid solution of a velocity-driven D fit, the start of the
+/// `template` with diffusion coefficient D.
+fn layer_at(template: &Layer, d: f64) -> TheoryResult<Layer> {
+    Layer::new(
+        template.model.clone(),
+        template.geom.clone(),
+        template.p_ext,
+        d,
+    )
+}
+
+/// The (ρ, τ) of the last fluid solution of a velocity-driven D fit, the start of the
 /// next solve: the fit's evaluations are at neighbouring D on one grid
 /// (the scan's, then Brent's closing in), where Newton from the
 /// neighbour's (ρ, τ) converges in a few iterations, while a start from
@@ -144,7 +149,7 @@ pub fn model_at(template: &Layer, drive: Drive, d: f64) -> TheoryResult<LayerSol
 /// warm start could miss: it always solves from scratch.
 #[derive(Default)]
 struct WarmStart {
-    last: std::cell::RefCell<Option<LayerSolution>>,
+    last: std::cell::RefCell<Option<(Vec<f64>, f64)>>,
 }
 
 impl WarmStart {
@@ -152,38 +157,23 @@ impl WarmStart {
         let Drive::Velocity(v) = drive else {
             return model_at(template, drive, d);
         };
-        let l = Layer::new(
-            template.model.clone(),
-            template.geom.clone(),
-            template.p_ext,
-            d,
-        )?;
+        let l = layer_at(template, d)?;
         let start = self.last.borrow().clone();
         let warm = start
-            .and_then(|s| l.solve_velocity_from(v, s.rho, s.tau).ok())
+            .and_then(|(rho, tau)| l.solve_velocity_from(v, rho, tau).ok())
             .filter(|s| s.branch == Branch::Fluid);
         let sol = match warm {
             Some(s) => s,
             None => l.solve_velocity(v)?,
         };
         if sol.branch == Branch::Fluid {
-            *self.last.borrow_mut() = Some(sol.clone());
+            *self.last.borrow_mut() = Some((sol.rho.clone(), sol.tau));
         }
         Ok(sol)
     }
 }
 
-/// Weighted residuals of the data against the model at D.
-pub fn residuals(
-    template: &Layer,
-    drive: Drive,
-    data: &ProfileData,
-    d: f64,
-) -> TheoryResult<Vec<f64>> {
-    let sol = model_at(template, drive, d)?;
-    Ok(residuals_of(&sol, data))
-}
-
+/// Weighted residuals of the data against the model solution `sol`.
 fn residuals_of(sol: &LayerSolution, data: &ProfileData) -> Vec<f64> {
     let mut r = Vec::with_capacity(data.rho.len() + data.vx.len());
     for (k, (&y, &v)) in data.y_rho.iter().zip(&data.rho).enumerate() {
