@@ -6,6 +6,7 @@
 //! the bound the unchecked kernels rely on (`indexed`); it computes no
 //! force and writes no grain.
 
+use super::balance::PartClock;
 use super::columns::PairCols;
 use super::contact::ContactForce;
 use super::distance::{HitCols, HitList};
@@ -64,6 +65,8 @@ pub struct Contacts {
     /// The runs of chunks of those parts (part t: chunks
     /// `part_chunks[t]..part_chunks[t + 1]`).
     pub(super) part_chunks: Vec<usize>,
+    /// The parts' measured times and speeds, which weigh the next cut.
+    pub(super) clock: PartClock,
     /// Scratch of the distance pass: the touching pairs of this step (per
     /// parallel chunk: `PAIR_CHUNK + 1` each).
     pub(super) hits: HitList,

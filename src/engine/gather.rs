@@ -18,6 +18,7 @@ use super::{drift, vector_kernels, Simd};
 use super::{max_nan, par_map};
 use crate::math::Vector;
 use crate::scene::Walls;
+use std::time::Instant;
 
 /// The walls of a force evaluation (`fix wall/gran hooke/history`): the
 /// planes and law, dt, the step and whether the history is updated (false
@@ -174,11 +175,13 @@ pub(super) fn parallel(cols: GrainCols, c: &Contacts, finish: &Finish) -> f64 {
         rest = tail;
     }
     par_map(work, |(part, mut cols)| {
+        let start = Instant::now();
         sum_part(&mut cols, c, part);
         let deepest = finish.apply(&mut cols);
         if let Some(drive) = finish.plates.filter(|_| part == parts - 1 && own_plates) {
             drive.finish(finish.kick, &mut cols);
         }
+        c.clock.add(part, start.elapsed());
         deepest
     })
     .into_iter()

@@ -5,12 +5,14 @@
 //! the first half step into parts; it reads no pair and no contact
 //! history.
 
+use super::balance::PartClock;
 use super::columns::{GrainCols, Integration};
 use super::drift::{DriftPass, Part};
 use super::par_map;
 use super::plates::{self, PlateBody};
 use super::state::{Grains, Group};
 use crate::math::INERTIA_FACTOR;
+use std::time::Instant;
 
 impl Integration {
     /// The constants of `g` for time step `dt`, computed with the
@@ -55,13 +57,14 @@ impl Initial<'_> {
     /// grains by the drift pass and the plates by their drives. With
     /// `bounds` (the parts of the parallel passes, [`super::part_bounds`])
     /// part t runs on thread t, the plates with the last part, whose range
-    /// holds their grains (its gather sums their pairs and finishes them).
-    /// Returns the largest squared displacement from the build positions
-    /// and whether a grain escaped.
-    pub fn run(&self, cols: GrainCols, bounds: Option<&[usize]>) -> (f64, bool) {
+    /// holds their grains (its gather sums their pairs and finishes them),
+    /// and each part's time goes to `clock` (balance.rs). Returns the
+    /// largest squared displacement from the build positions and whether a
+    /// grain escaped.
+    pub fn run(&self, cols: GrainCols, bounds: Option<(&[usize], &PartClock)>) -> (f64, bool) {
         let nf = self.n_free;
         let (free, plate_cols) = cols.split_at(nf);
-        let Some(bounds) = bounds else {
+        let Some((bounds, clock)) = bounds else {
             return keep_larger(self.free(free), self.plates(plate_cols));
         };
         let last = bounds.len() - 2;
@@ -69,15 +72,18 @@ impl Initial<'_> {
         let (mut rest, mut pl) = (free, Some(plate_cols));
         for (t, p) in bounds.windows(2).enumerate() {
             let (part, tail) = rest.split_at(p[1].min(nf) - p[0].min(nf));
-            work.push((part, if t == last { pl.take() } else { None }));
+            work.push((t, part, if t == last { pl.take() } else { None }));
             rest = tail;
         }
-        par_map(work, |(free, pl)| {
+        par_map(work, |(t, free, pl)| {
+            let start = Instant::now();
             let moved = self.free(free);
-            match pl {
+            let moved = match pl {
                 Some(pl) => keep_larger(moved, self.plates(pl)),
                 None => moved,
-            }
+            };
+            clock.add(t, start.elapsed());
+            moved
         })
         .into_iter()
         .fold((0.0, false), keep_larger)

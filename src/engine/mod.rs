@@ -11,6 +11,7 @@
 //! (the plates' drives), `columns.rs` (the views a parallel pass splits).
 //! The engine does no I/O and never sees a scene file.
 
+mod balance;
 pub mod checkpoint;
 mod columns;
 pub mod contact;
@@ -272,7 +273,8 @@ impl System {
             .parallel()
             .then(|| part_bounds(&self.contacts, self.grains.len()));
         let cols = GrainCols::new(&mut self.grains, &self.consts, &self.x_at_build, &mut []);
-        (self.moved_sq, self.stats.escaped) = pass.run(cols, bounds.as_deref());
+        let parts = bounds.as_deref().map(|b| (b, &self.contacts.clock));
+        (self.moved_sq, self.stats.escaped) = pass.run(cols, parts);
         self.zeroed = true;
     }
 

@@ -19,6 +19,7 @@ use super::{hooke_x4, vector_kernels, Simd};
 use super::{max_nan, par_map, threads, Params};
 use crate::math::Vector;
 use crate::scene::{ContactModel, ContactParams};
+use std::time::Instant;
 
 /// The cost of a touching pair in the pair passes and the gather, in units
 /// of a candidate's distance test, as the two threads of a parallel pass see
@@ -31,24 +32,34 @@ use crate::scene::{ContactModel, ContactParams};
 /// changes, not a bit of the results.
 const TOUCH_COST: usize = 4;
 
-/// Cut `chunks` pair chunks into `parts` runs of about equal cost (run t:
-/// chunks `cb[t]..cb[t + 1]`), by their candidates and last touching pairs.
-fn chunk_bounds(c: &Contacts, chunks: usize, parts: usize) -> Vec<usize> {
+/// Cut `chunks` pair chunks into one run per share (`shares` sum to 1; run
+/// t: chunks `cb[t]..cb[t + 1]`) holding about that share of their cost, by
+/// their candidates and last touching pairs; also each run's cost.
+fn chunk_bounds(c: &Contacts, chunks: usize, shares: &[f64]) -> (Vec<usize>, Vec<f64>) {
+    let parts = shares.len();
     let cost = |ci: usize| {
         let len = (c.pairs().len() - ci * PAIR_CHUNK).min(PAIR_CHUNK);
         len + TOUCH_COST * c.touch.get(ci).map_or(0, |t| t.k.len())
     };
     let total: usize = (0..chunks).map(cost).sum();
+    // the cost at which run t ends
+    let ends: Vec<f64> = shares
+        .iter()
+        .scan(0.0, |cum, s| {
+            *cum += s;
+            Some(total as f64 * *cum)
+        })
+        .collect();
     let mut cb = Vec::with_capacity(parts + 1);
     cb.push(0);
     let mut acc = 0;
     for ci in 0..chunks {
-        let before = acc;
+        let before = acc as f64;
         acc += cost(ci);
-        // close run t at the chunk boundary nearest its share
-        while cb.len() < parts && acc * parts >= total * cb.len() {
-            let target = total * cb.len() / parts;
-            let cut = if target - before < acc - target {
+        // close run t at the chunk boundary nearest its end
+        while cb.len() < parts && acc as f64 >= ends[cb.len() - 1] {
+            let target = ends[cb.len() - 1];
+            let cut = if target - before < acc as f64 - target {
                 ci
             } else {
                 ci + 1
@@ -60,7 +71,11 @@ fn chunk_bounds(c: &Contacts, chunks: usize, parts: usize) -> Vec<usize> {
         cb.push(chunks);
     }
     cb[parts] = chunks;
-    cb
+    let run_cost = cb
+        .windows(2)
+        .map(|w| (w[0]..w[1]).map(cost).sum::<usize>() as f64)
+        .collect();
+    (cb, run_cost)
 }
 
 /// The LAMMPS law's parameters, dt and step when the law pass may run it
@@ -246,7 +261,11 @@ where
             c.split_touching(chunks);
         }
         let parts = threads().clamp(1, chunks.max(1));
-        let cb = chunk_bounds(c, chunks, parts);
+        // the parts' shares from their measured speeds (balance.rs); the
+        // clock leaves the contacts while their columns are lent out
+        let mut clock = std::mem::take(&mut c.clock);
+        let (cb, cost) = chunk_bounds(c, chunks, &clock.shares(parts));
+        clock.cut(cost);
         let n = self.g.len();
         c.parts = cb
             .iter()
@@ -266,12 +285,19 @@ where
         for t in 0..parts {
             let (mut part, tail) = rest.split_at(cb[t + 1] - cb[t], per);
             part.end = Some(ends[t]);
-            work.push(part);
+            work.push((t, part));
             rest = tail;
         }
-        par_map(work, |part| self.chunks(part, per))
-            .into_iter()
-            .fold(0.0, max_nan)
+        let deepest = par_map(work, |(t, part)| {
+            let start = Instant::now();
+            let deepest = self.chunks(part, per);
+            clock.add(t, start.elapsed());
+            deepest
+        })
+        .into_iter()
+        .fold(0.0, max_nan);
+        c.clock = clock;
+        deepest
     }
 
     /// The chunks of one part in turn (`per` hit rows each).
@@ -430,19 +456,30 @@ mod tests {
             })
             .collect();
         c.n_touch = 10;
+        let even = |parts: usize| vec![1.0 / parts as f64; parts];
         for parts in 1..=4 {
-            let cb = chunk_bounds(&c, 10, parts);
+            let (cb, cost) = chunk_bounds(&c, 10, &even(parts));
+            assert_eq!(cost.len(), parts);
             assert_eq!(cb.len(), parts + 1);
             assert_eq!((cb[0], cb[parts]), (0, 10));
             assert!(cb.windows(2).all(|w| w[0] <= w[1]), "{cb:?}");
         }
         // two parts: the cut is the chunk boundary that balances the runs'
         // costs best (the dense chunks weigh several sparse ones)
-        let cost = |ci: usize| (PAIR_CHUNK + TOUCH_COST * if ci < 3 { 500 } else { 20 }) as i64;
+        let cost_of = |ci: usize| (PAIR_CHUNK + TOUCH_COST * if ci < 3 { 500 } else { 20 }) as i64;
         let imbalance =
-            |q: usize| ((0..q).map(cost).sum::<i64>() - (q..10).map(cost).sum::<i64>()).abs();
-        let cb = chunk_bounds(&c, 10, 2);
+            |q: usize| ((0..q).map(cost_of).sum::<i64>() - (q..10).map(cost_of).sum::<i64>()).abs();
+        let (cb, cost) = chunk_bounds(&c, 10, &even(2));
         assert!((0..=10).all(|q| imbalance(cb[1]) <= imbalance(q)), "{cb:?}");
+        assert_eq!(cost[0] as i64, (0..cb[1]).map(cost_of).sum::<i64>());
+        // uneven shares (balance.rs): the first run ends nearest its share
+        let total: i64 = (0..10).map(cost_of).sum();
+        for share in [0.2, 0.35, 0.6, 0.8] {
+            let (cb, _) = chunk_bounds(&c, 10, &[share, 1.0 - share]);
+            let off =
+                |q: usize| ((0..q).map(cost_of).sum::<i64>() as f64 - share * total as f64).abs();
+            assert!((0..=10).all(|q| off(cb[1]) <= off(q)), "{share}: {cb:?}");
+        }
         assert!(
             (1..=3).contains(&cb[1]),
             "the first run ends within the dense chunks: {cb:?}"
