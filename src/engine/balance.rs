@@ -28,11 +28,17 @@ const SAMPLE_RANGE: f64 = 1.5;
 /// a part stalled for many steps still gets work and is measured again.
 const SHARE_RANGE: (f64, f64) = (0.5, 1.5);
 
+/// A part's nanoseconds on a cache line of its own: the threads add to
+/// their parts' counters at the end of every region.
+#[derive(Debug, Default)]
+#[repr(align(64))]
+struct Counter(AtomicU64);
+
 /// Per part of the cut in effect: the nanoseconds its passes took (added by
 /// the threads that ran them), its model cost, and the running speed.
 #[derive(Debug, Default)]
 pub(super) struct PartClock {
-    ns: Vec<AtomicU64>,
+    ns: Vec<Counter>,
     cost: Vec<f64>,
     /// Model cost per nanosecond; 0 until the part's first measurement.
     speed: Vec<f64>,
@@ -46,7 +52,7 @@ impl Clone for PartClock {
             ns: self
                 .ns
                 .iter()
-                .map(|a| AtomicU64::new(a.load(Ordering::Relaxed)))
+                .map(|a| Counter(AtomicU64::new(a.0.load(Ordering::Relaxed))))
                 .collect(),
             cost: self.cost.clone(),
             speed: self.speed.clone(),
@@ -60,7 +66,7 @@ impl PartClock {
     pub fn add(&self, t: usize, d: Duration) {
         if let Some(a) = self.ns.get(t) {
             let ns = u64::try_from(d.as_nanos()).unwrap_or(u64::MAX);
-            a.fetch_add(ns, Ordering::Relaxed);
+            a.0.fetch_add(ns, Ordering::Relaxed);
         }
     }
 
@@ -70,7 +76,7 @@ impl PartClock {
     pub fn shares(&mut self, parts: usize) -> Vec<f64> {
         if self.speed.len() != parts {
             *self = PartClock {
-                ns: (0..parts).map(|_| AtomicU64::new(0)).collect(),
+                ns: (0..parts).map(|_| Counter::default()).collect(),
                 cost: vec![0.0; parts],
                 speed: vec![0.0; parts],
                 cuts: 0,
@@ -80,7 +86,7 @@ impl PartClock {
         let ns: Vec<u64> = self
             .ns
             .iter()
-            .map(|a| a.swap(0, Ordering::Relaxed))
+            .map(|a| a.0.swap(0, Ordering::Relaxed))
             .collect();
         self.cuts = self.cuts.saturating_add(1);
         // a cut whose parts did not all run (serial steps in between) or
