@@ -17,13 +17,8 @@ use crate::error::Error;
 use crate::scene::{Drive, Scene};
 
 /// Largest accepted overlap as a fraction of the smaller radius of a pair
-/// (of the grain radius at a wall). A linear contact pressed to half a
-/// radius stores ½ kn (r/2)², i.e. it was hit at v ≈ (r/2) sqrt(kn/meff)
-/// (≈ 316 d/τ for unit grains at kn = 2e5); a discrete-element model whose
-/// grains sink that far into each other no longer describes rigid grains,
-/// and the branch vector of the pair has turned by a large angle within one
-/// contact. Physical overlaps of the Letter's scenes are ≤ 1e-2 r.
-pub const OVERLAP_LIMIT: f64 = 0.5;
+/// (the engine's, which does not begin the next step beyond it).
+pub use crate::engine::OVERLAP_LIMIT;
 
 /// Largest accepted growth factor of the total mechanical energy (kinetic +
 /// elastic in contacts) between two thermo outputs when nothing drives the

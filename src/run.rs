@@ -353,8 +353,8 @@ impl<'a> Run<'a> {
             let n =
                 (seg.steps - self.progress.steps_in_segment).min(self.total - self.progress.done);
             let loop_start = Instant::now();
-            for _ in 0..n {
-                self.step(k, seg)?;
+            for i in 0..n {
+                self.step(k, seg, i + 1 == n)?;
             }
             self.in_loop += loop_start.elapsed();
             if self.progress.steps_in_segment < seg.steps {
@@ -401,8 +401,14 @@ impl<'a> Run<'a> {
         Ok(())
     }
 
-    /// One step with its checks and outputs.
-    fn step(&mut self, k: usize, seg: &Segment) -> Result<()> {
+    /// One step with its checks and outputs; `last` of this loop over the
+    /// segment (a segment end, the step cap or a resume point follows).
+    fn step(&mut self, k: usize, seg: &Segment, last: bool) -> Result<()> {
+        if !last && self.quiet_after(seg, self.sys.step + 1) {
+            // nothing reads the state after this step: the engine may begin
+            // the next one in the same pass (System::fuse_next_drift)
+            self.sys.fuse_next_drift();
+        }
         self.sys.step();
         self.progress.done += 1;
         self.progress.steps_in_segment += 1;
@@ -440,6 +446,20 @@ impl<'a> Run<'a> {
             self.bar.set_position(self.progress.done);
         }
         Ok(())
+    }
+
+    /// Whether nothing reads the system after step `step` of segment `seg`:
+    /// no frame, thermo line, checkpoint or test abort there (the checks of
+    /// [`Run::step`] read only the engine's per-step flags).
+    fn quiet_after(&self, seg: &Segment, step: u64) -> bool {
+        let checkpoint = self
+            .opts
+            .checkpoint_every
+            .is_some_and(|c| c > 0 && step.is_multiple_of(c));
+        !(seg.dumps_at(step)
+            || step.is_multiple_of(seg.thermo_every)
+            || checkpoint
+            || self.opts.abort_at_step == Some(step))
     }
 
     /// The last state's checks, frame and thermo line, unless already written.

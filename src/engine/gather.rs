@@ -11,6 +11,7 @@ use super::columns::GrainCols;
 use super::contact::{hooke_history, ContactForce, Kinematics};
 use super::contacts::Contacts;
 use super::drift::half_kick;
+use super::integrate::{keep_larger, Initial};
 use super::plates::{self, PlateDrive};
 use super::slots::{PairSlot, NOT_TOUCHING};
 #[cfg(target_arch = "x86_64")]
@@ -44,6 +45,10 @@ pub(super) struct Finish<'a> {
     /// The plates, for a parallel gather whose last part holds all their
     /// grains ([`plates::in_gather`]).
     pub plates: Option<PlateDrive<'a>>,
+    /// The next step's first half, done for each free grain after its
+    /// kick (and for the plates after theirs, where this gather finishes
+    /// them): `System::fuse_next_drift`.
+    pub next: Option<&'a Initial<'a>>,
 }
 
 impl Finish<'_> {
@@ -121,7 +126,11 @@ impl WallPass<'_> {
 /// The serial gather: the touching pairs of the one chunk in pair order,
 /// from the forces the integration zeroed, then the free grains' finish.
 /// Returns the deepest wall overlap / radius.
-pub(super) fn serial(mut cols: GrainCols, c: &Contacts, finish: &Finish) -> f64 {
+pub(super) fn serial(
+    mut cols: GrainCols,
+    c: &Contacts,
+    finish: &Finish,
+) -> (f64, Option<(f64, bool)>) {
     let touch = &c.touch[0];
     let (f, torque) = (&mut *cols.f, &mut *cols.torque);
     for (&k, o) in touch.k.iter().zip(&touch.out) {
@@ -132,7 +141,10 @@ pub(super) fn serial(mut cols: GrainCols, c: &Contacts, finish: &Finish) -> f64 
         torque[i] -= o.lever_i * o.n_cross_fs;
         torque[j] -= o.lever_j * o.n_cross_fs;
     }
-    finish.apply(&mut cols)
+    let deepest = finish.apply(&mut cols);
+    // the plates' part of the next step's first half follows their finish
+    // (System::compute_forces_kick)
+    (deepest, finish.next.map(|next| next.part(cols, false)))
 }
 
 /// Add the force of a touching pair to those of its grains `i`, `j` that
@@ -158,7 +170,11 @@ fn add(cols: &mut GrainCols, o: &ContactForce, i: Option<usize>, j: Option<usize
 /// gather does, to the bit. Each force starts from the zero the
 /// integration left (no second zeroing pass); then the free grains'
 /// [`Finish`]. Returns the deepest wall overlap / radius.
-pub(super) fn parallel(cols: GrainCols, c: &Contacts, finish: &Finish) -> f64 {
+pub(super) fn parallel(
+    cols: GrainCols,
+    c: &Contacts,
+    finish: &Finish,
+) -> (f64, Option<(f64, bool)>) {
     // the split of the pair pass of this evaluation
     let bounds = &c.parts;
     let parts = bounds.len() - 1;
@@ -174,18 +190,25 @@ pub(super) fn parallel(cols: GrainCols, c: &Contacts, finish: &Finish) -> f64 {
         work.push((t, part));
         rest = tail;
     }
-    par_map(work, |(part, mut cols)| {
+    let done = par_map(work, |(part, mut cols)| {
         let start = Instant::now();
         sum_part(&mut cols, c, part);
         let deepest = finish.apply(&mut cols);
-        if let Some(drive) = finish.plates.filter(|_| part == parts - 1 && own_plates) {
+        let plates_here = part == parts - 1 && own_plates;
+        if let Some(drive) = finish.plates.filter(|_| plates_here) {
             drive.finish(finish.kick, &mut cols);
         }
+        let moved = finish.next.map(|next| next.part(cols, plates_here));
         c.clock.add(part, start.elapsed());
-        deepest
-    })
-    .into_iter()
-    .fold(0.0, max_nan)
+        (deepest, moved)
+    });
+    let deepest = done.iter().map(|d| d.0).fold(0.0, max_nan);
+    let moved = finish.next.map(|_| {
+        done.iter()
+            .filter_map(|d| d.1)
+            .fold((0.0, false), keep_larger)
+    });
+    (deepest, moved)
 }
 
 /// The pair sums of the grains of part `part` (`cols`), in pair order.
@@ -300,6 +323,7 @@ mod tests {
                 walls: None,
                 kick: false,
                 plates: None,
+                next: None,
             };
             let pool = rayon::ThreadPoolBuilder::new()
                 .num_threads(parts)

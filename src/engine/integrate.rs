@@ -35,6 +35,7 @@ impl Integration {
 }
 
 /// The constants of one initial integration.
+#[derive(Debug)]
 pub(super) struct Initial<'a> {
     /// The free grains' pass (drift.rs).
     pub drift: DriftPass,
@@ -47,7 +48,7 @@ pub(super) struct Initial<'a> {
 
 /// The larger displacement (the first unless the second is larger, so a
 /// NaN never wins) and either escape flag.
-fn keep_larger(a: (f64, bool), d: (f64, bool)) -> (f64, bool) {
+pub(super) fn keep_larger(a: (f64, bool), d: (f64, bool)) -> (f64, bool) {
     (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1)
 }
 
@@ -103,8 +104,23 @@ impl Initial<'_> {
         })
     }
 
+    /// The free grains of `cols` (a part of the grains, free ones first)
+    /// and, with `plates`, the plates' grains that follow them: a part's
+    /// share of [`Initial::run`] (the gather's, when it does the next
+    /// step's first half).
+    pub(super) fn part(&self, cols: GrainCols, plates: bool) -> (f64, bool) {
+        let free = self.n_free.clamp(cols.lo, cols.lo + cols.len()) - cols.lo;
+        let (free, rest) = cols.split_at(free);
+        let moved = self.free(free);
+        if plates && rest.len() > 0 {
+            keep_larger(moved, self.plates(rest))
+        } else {
+            moved
+        }
+    }
+
     /// The plates' grains `cols`.
-    fn plates(&self, cols: GrainCols) -> (f64, bool) {
+    pub(super) fn plates(&self, cols: GrainCols) -> (f64, bool) {
         plates::initial(self.plates, self.step, &self.drift, cols)
     }
 }

@@ -77,6 +77,16 @@ pub struct Stats {
     pub escaped: bool,
 }
 
+/// Largest accepted overlap as a fraction of the smaller radius of a pair
+/// (of the grain radius at a wall). A linear contact pressed to half a
+/// radius stores ½ kn (r/2)², i.e. it was hit at v ≈ (r/2) sqrt(kn/meff)
+/// (≈ 316 d/τ for unit grains at kn = 2e5); a discrete-element model whose
+/// grains sink that far into each other no longer describes rigid grains,
+/// and the branch vector of the pair has turned by a large angle within one
+/// contact. Physical overlaps of the Letter's scenes are ≤ 1e-2 r. The
+/// monitor (monitor.rs) stops a run beyond it.
+pub const OVERLAP_LIMIT: f64 = 0.5;
+
 /// Everything the engine integrates.
 #[derive(Debug, Clone)]
 pub struct System {
@@ -105,6 +115,12 @@ pub struct System {
     moved_sq: f64,
     /// Forces and torques are zero (the initial integrate spent them).
     zeroed: bool,
+    /// The next step may do the first half of the step after it
+    /// ([`System::fuse_next_drift`]); cleared by every force evaluation.
+    fuse_next: bool,
+    /// The first half of step `step + 1` is done (by the last step's
+    /// gather): its largest squared displacement and escape flag.
+    drifted: Option<(f64, bool)>,
 }
 impl System {
     /// Build the initial state of a scene (deterministic from its seed).
@@ -155,6 +171,8 @@ impl System {
             x_at_build: Vec::new(),
             moved_sq: 0.0,
             zeroed: false,
+            fuse_next: false,
+            drifted: None,
         };
         debug_assert!(sys.grains.group[sys.consts.n_free..]
             .iter()
@@ -173,6 +191,10 @@ impl System {
     /// of LAMMPS' setup at the start of every `run` (neighbour build, forces
     /// with full-step velocities and no history increment).
     pub fn setup(&mut self, delta: f64) {
+        assert!(
+            self.drifted.is_none(),
+            "setup after a step that began the next one (fuse_next_drift)"
+        );
         self.delta = delta;
         self.rebuild_neighbors();
         self.compute_forces(false);
@@ -183,7 +205,11 @@ impl System {
         // the team's governor compares step times on the team and alone
         let timed = self.parallel_worth_it().then(std::time::Instant::now);
         self.step += 1;
-        self.initial_integrate();
+        match self.drifted.take() {
+            // the last step's gather did this step's first half
+            Some((moved, escaped)) => (self.moved_sq, self.stats.escaped) = (moved, escaped),
+            None => self.initial_integrate(),
+        }
         if self.needs_rebuild() {
             self.rebuild_neighbors();
         }
@@ -191,6 +217,21 @@ impl System {
         if let Some(t0) = timed {
             team::step_done(threads(), t0.elapsed());
         }
+    }
+
+    /// Let the next [`System::step`] also do the first half of the step
+    /// after it (half kick, drift, wrap and the rebuild and escape tests of
+    /// each grain), right after that grain's final half kick, in the same
+    /// pass over the grains: one pass and one parallel region fewer per
+    /// step, to the same bits. After such a step the positions, velocities
+    /// and forces are those of the following step's first half, so call
+    /// this only when nothing reads or changes the system before the next
+    /// `step()` (no frame, thermo line, checkpoint or segment end). The
+    /// step does it only without walls and when its pair pass found no
+    /// escaped grain and no overlap beyond [`OVERLAP_LIMIT`] (the monitor
+    /// then diagnoses this step's state).
+    pub fn fuse_next_drift(&mut self) {
+        self.fuse_next = true;
     }
 
     /// Whether the steps run on the engine's team of threads (the dump
@@ -254,21 +295,7 @@ impl System {
     /// rebuild test's displacement and the monitor's position test; in
     /// parallel on the grain parts of the last force evaluation.
     fn initial_integrate(&mut self) {
-        let (ylo, yhi) = self
-            .params
-            .bounds_y
-            .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
-        let pass = integrate::Initial {
-            drift: drift::DriftPass {
-                geo: self.params.geo,
-                dt: self.params.dt,
-                ylo,
-                yhi,
-            },
-            n_free: self.consts.n_free,
-            plates: &self.plates,
-            step: self.step,
-        };
+        let pass = first_half(&self.params, self.consts.n_free, &self.plates, self.step);
         let bounds = self
             .parallel()
             .then(|| part_bounds(&self.contacts, self.grains.len()));
@@ -300,6 +327,15 @@ impl System {
         self.zeroed = false;
         let (g, c) = (&self.grains, &mut self.contacts);
         let pairs = pairs::pair_forces(g, c, &self.params, self.step, update, par);
+        // the next step's first half in this pass (System::fuse_next_drift):
+        // not where the monitor will diagnose this step's state
+        let fuse = std::mem::take(&mut self.fuse_next)
+            && kick
+            && self.params.walls.is_none()
+            && !self.stats.escaped
+            && !(pairs.is_nan() || pairs > OVERLAP_LIMIT);
+        let n_free = self.consts.n_free;
+        let next = fuse.then(|| first_half(&self.params, n_free, &self.plates, self.step + 1));
         let drive = PlateDrive {
             plates: &self.plates,
             delta: self.delta,
@@ -315,10 +351,11 @@ impl System {
             }),
             kick,
             plates: (par && !self.plates.is_empty()).then_some(drive),
+            next: next.as_ref(),
         };
         let wall = &mut self.walls.slots;
         let mut cols = GrainCols::new(&mut self.grains, &self.consts, &self.x_at_build, wall);
-        let walls = if par {
+        let (walls, moved) = if par {
             gather::parallel(cols.reborrow(), &self.contacts, &finish)
         } else {
             gather::serial(cols.reborrow(), &self.contacts, &finish)
@@ -326,9 +363,19 @@ impl System {
         self.stats.max_overlap_ratio = max_nan(pairs, walls);
         // the plates' forces and, in a step, their final half kick: done by
         // the parallel gather's last part when it holds their grains (the
-        // core that sums their pairs), else here
+        // core that sums their pairs), else here, and then their part of
+        // the next step's first half
+        let mut moved = moved;
         if !(par && plates::in_gather(&self.contacts, finish.n_free)) {
             drive.finish(kick, &mut cols);
+            if let (Some(next), Some(m)) = (&next, moved) {
+                let (_, plate_cols) = cols.split_at(n_free);
+                moved = Some(integrate::keep_larger(m, next.plates(plate_cols)));
+            }
+        }
+        if let Some(m) = moved {
+            self.drifted = Some(m);
+            self.zeroed = true;
         }
     }
 
@@ -427,6 +474,30 @@ pub(crate) fn threads() -> usize {
     rayon::current_num_threads()
 }
 
+/// The first half of step `step` (integrate.rs) of a system of these
+/// parameters, free grains and plates.
+fn first_half<'a>(
+    params: &Params,
+    n_free: usize,
+    plates: &'a [PlateBody],
+    step: u64,
+) -> integrate::Initial<'a> {
+    let (ylo, yhi) = params
+        .bounds_y
+        .unwrap_or((f64::NEG_INFINITY, f64::INFINITY));
+    integrate::Initial {
+        drift: drift::DriftPass {
+            geo: params.geo,
+            dt: params.dt,
+            ylo,
+            yhi,
+        },
+        n_free,
+        plates,
+        step,
+    }
+}
+
 /// `f` over the parts of a parallel pass, part t on thread t of this
 /// thread's [`team::Team`] (of [`threads`] threads); the results in part
 /// order.
@@ -478,8 +549,9 @@ mod tests {
 
     /// The positions and velocities of `scene` after `steps` steps on a
     /// pool of `threads`, the team's governor switching between the team
-    /// and the serial paths after every step if `flip`.
-    fn bits_after(threads: usize, steps: usize, flip: bool) -> Vec<u64> {
+    /// and the serial paths after every step if `flip`, and with `fuse`
+    /// every step but the last beginning the next (`fuse_next_drift`).
+    fn bits_after(threads: usize, steps: usize, flip: bool, fuse: bool) -> Vec<u64> {
         let path = std::path::Path::new(env!("GRANFLOW_REPO_ROOT")).join("scenes/thick-layer.toml");
         let scene = crate::scene::Scene::load(&path).expect("scene");
         let pool = rayon::ThreadPoolBuilder::new()
@@ -491,8 +563,12 @@ mod tests {
             let mut sys = System::new(&scene).expect("system");
             sys.setup(0.0);
             assert!(threads == 1 || sys.parallel_worth_it());
-            for _ in 0..steps {
+            for k in 0..steps {
+                if fuse && k + 1 < steps {
+                    sys.fuse_next_drift();
+                }
                 sys.step();
+                assert_eq!(sys.drifted.is_some(), fuse && k + 1 < steps, "step {k}");
             }
             team::FLIP_EVERY_STEP.set(false);
             let g = &sys.grains;
@@ -506,11 +582,25 @@ mod tests {
 
     #[test]
     fn switching_between_the_team_and_the_serial_paths_keeps_every_bit() {
-        let serial = bits_after(1, 300, false);
-        assert!(serial == bits_after(2, 300, true), "flipping changed bits");
+        let serial = bits_after(1, 300, false, false);
         assert!(
-            serial == bits_after(2, 300, false),
+            serial == bits_after(2, 300, true, false),
+            "flipping changed bits"
+        );
+        assert!(
+            serial == bits_after(2, 300, false, false),
             "2 threads changed bits"
         );
+    }
+
+    /// The next step's first half done in the gather (serially, on the
+    /// team, and switching between them: the plates then take both of
+    /// their paths) gives the bits of the separate pass.
+    #[test]
+    fn beginning_the_next_step_in_the_gather_keeps_every_bit() {
+        let plain = bits_after(1, 300, false, false);
+        assert!(plain == bits_after(1, 300, false, true), "serial");
+        assert!(plain == bits_after(2, 300, false, true), "2 threads");
+        assert!(plain == bits_after(2, 300, true, true), "flipping");
     }
 }
