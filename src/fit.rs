@@ -634,7 +634,7 @@ impl<M: Model> Model for Held<'_, M> {
         n
     }
     /// The full model at `p` with the held value inserted at `k`: on the
-    /// stack up to [`HELD_STACK`] parameters (an allocation per point and
+    /// stack up to `HELD_STACK` parameters (an allocation per point and
     /// iteration was a fifth of `cargo xtask calibrate`'s time).
     fn eval(&self, x: f64, p: &[f64]) -> f64 {
         let n = p.len() + 1;

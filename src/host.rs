@@ -14,7 +14,7 @@ const SAMPLE_GAP: Duration = Duration::from_millis(2);
 /// Runnable threads of other processes now, or `None` where procfs is not
 /// readable: the kernel's count of runnable threads (`/proc/loadavg`, the
 /// first number of its fourth field) less this process's own runnable ones
-/// (`/proc/self/task/*/stat`, state `R`), the smallest of [`SAMPLES`].
+/// (`/proc/self/task/*/stat`, state `R`), the smallest of `SAMPLES`.
 pub fn others_running() -> Option<usize> {
     (0..SAMPLES)
         .map(|k| {

@@ -23,7 +23,7 @@
 //! - [`fit`]: the fitting core (least squares that report convergence, χ², dof, covariance).
 //! - [`calibrate`]: the Letter's constitutive relations fitted per engine, and the thick-layer prediction.
 //! - [`theory`]: the continuum order-parameter theory.
-//! - [`reference`]: LAMMPS / LIGGGHTS decks from a scene, their runners and output checks.
+//! - [`reference`](mod@reference): LAMMPS / LIGGGHTS decks from a scene, their runners and output checks.
 //! - [`compare`]: agreement between engines (trajectories, ensembles, golden records, outcomes).
 //! - [`plot`]: PNG charts for the theory CLI and the validation report.
 //! - [`table`]: typed column tables written as CSV and (feature `parquet`) Parquet.

@@ -214,7 +214,7 @@ pub struct DumpOffsets {
 /// whose frames up to the last index line are complete; anything after it
 /// (at most one frame cut by the kill) is discarded by `--resume`.
 ///
-/// A frame is first copied out of the system ([`Frame`]), then written. With
+/// A frame is first copied out of the system (`Frame`), then written. With
 /// [`DumpWriter::in_background`] and a system that steps on one thread, a
 /// writer thread formats and writes it while the system steps on (the
 /// second core is otherwise idle); a system that steps in parallel has its

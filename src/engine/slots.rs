@@ -11,7 +11,7 @@ use crate::math::Vector;
 pub const NOT_TOUCHING: u64 = u64::MAX;
 
 /// History of one candidate pair (its forces of the last evaluation are in
-/// the touching list, [`Contacts::touching_forces`]).
+/// the touching list, `Contacts::touching_forces`).
 #[derive(Debug, Clone, Copy)]
 pub struct PairSlot {
     /// Accumulated tangential displacement (LAMMPS `shear[3]`), in i−j orientation.

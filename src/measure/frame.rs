@@ -16,7 +16,7 @@
 use super::contacts::Classifier;
 use super::snapshot::{ContactRow, Snapshot};
 
-/// A symmetric-or-not 2×2 tensor t[a][b].
+/// A symmetric-or-not 2×2 tensor `t[a][b]`.
 pub type Tensor = [[f64; 2]; 2];
 
 /// Bins of a layer in one frame: `nbins` equal bins spanning [y0, y1] (the

@@ -6,7 +6,7 @@ use super::{Collision, ContactParams, Scene};
 /// The analytic collision of one kind of contact.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct ContactKind {
-    /// "grain–grain", "grain–plate <name>", "grain–wall", "plate–plate".
+    /// `"grain–grain"`, `"grain–plate <name>"`, `"grain–wall"`, `"plate–plate"`.
     pub kind: String,
     /// Effective mass used (lightest case: shortest contact time).
     pub meff: f64,
