@@ -430,11 +430,7 @@ impl<'a> Run<'a> {
             self.check(p)?;
             self.last_good = Some(self.snapshot());
         }
-        if self
-            .opts
-            .checkpoint_every
-            .is_some_and(|c| c > 0 && step.is_multiple_of(c))
-        {
+        if self.checkpoint_at(step) {
             self.outs.dumps.sync()?;
             self.outs.thermo.sync()?;
             self.snapshot().save(&checkpoint::path_in(&self.opts.out))?;
@@ -452,14 +448,17 @@ impl<'a> Run<'a> {
     /// no frame, thermo line, checkpoint or test abort there (the checks of
     /// [`Run::step`] read only the engine's per-step flags).
     fn quiet_after(&self, seg: &Segment, step: u64) -> bool {
-        let checkpoint = self
-            .opts
-            .checkpoint_every
-            .is_some_and(|c| c > 0 && step.is_multiple_of(c));
         !(seg.dumps_at(step)
             || step.is_multiple_of(seg.thermo_every)
-            || checkpoint
+            || self.checkpoint_at(step)
             || self.opts.abort_at_step == Some(step))
+    }
+
+    /// Whether a checkpoint is written after step `step` (`--checkpoint-every`).
+    fn checkpoint_at(&self, step: u64) -> bool {
+        self.opts
+            .checkpoint_every
+            .is_some_and(|c| c > 0 && step.is_multiple_of(c))
     }
 
     /// The last state's checks, frame and thermo line, unless already written.

@@ -355,7 +355,7 @@ impl System {
         };
         let wall = &mut self.walls.slots;
         let mut cols = GrainCols::new(&mut self.grains, &self.consts, &self.x_at_build, wall);
-        let (walls, moved) = if par {
+        let (walls, mut moved) = if par {
             gather::parallel(cols.reborrow(), &self.contacts, &finish)
         } else {
             gather::serial(cols.reborrow(), &self.contacts, &finish)
@@ -365,7 +365,6 @@ impl System {
         // the parallel gather's last part when it holds their grains (the
         // core that sums their pairs), else here, and then their part of
         // the next step's first half
-        let mut moved = moved;
         if !(par && plates::in_gather(&self.contacts, finish.n_free)) {
             drive.finish(kick, &mut cols);
             if let (Some(next), Some(m)) = (&next, moved) {
