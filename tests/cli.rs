@@ -53,7 +53,13 @@ fn check_prints_contact_times() {
 
 #[test]
 fn every_shipped_scene_validates() {
-    for entry in ["scenes", "scenes/verify"] {
+    for entry in [
+        "scenes",
+        "scenes/verify",
+        "scenes/bench",
+        "scenes/letter",
+        "scenes/letter/quick",
+    ] {
         for f in std::fs::read_dir(entry).expect("scenes dir") {
             let p = f.expect("entry").path();
             if p.extension().is_some_and(|e| e == "toml") {

@@ -6,8 +6,9 @@
 //! (docs/performance.md).
 //!
 //! Cases:
-//! - `couette`: scenes/bench/couette.toml (550 grains: a short compression,
-//!   then the flowing stop at δ = 0.4);
+//! - `couette`: scenes/bench/couette.toml (550 grains from the quick tier's
+//!   prepared packing of couette-p20 seed 1: the last 0.5 τ of its
+//!   compression, then the flowing stop at δ = 0.4);
 //! - `thick-5k`: the 5,100-grain thick layer after its 20 τ settle
 //!   (scenes/bench/thick-settle.toml, settled once natively; the final state is
 //!   written as a data file read by a scene (`grains.data`,
