@@ -59,11 +59,12 @@ fn wrap_exact(x: f64, l: f64) -> f64 {
 }
 
 /// The first half of the step on the plates' grains `cols` (every plate's
-/// range lies in it), one axis at a time over a plate's grains (a grain's
-/// operations are those of a loop per grain, in its order); then the wrap,
-/// the rebuild test's displacement, the monitor's position test, and the
-/// forces and torques zeroed. Returns the largest squared displacement and
-/// whether a grain escaped.
+/// range lies in it), in one pass over a plate's grains: per axis the
+/// prescribed velocity and position or the `fix nve` half kick and drift,
+/// then the wrap, the rebuild test's displacement, the monitor's position
+/// test, and the forces and torques zeroed (a grain's operations are those
+/// of a loop per axis, in its order; grains are independent). Returns the
+/// largest squared displacement and whether a grain escaped.
 pub(super) fn initial(
     plates: &[PlateBody],
     step: u64,
@@ -71,38 +72,44 @@ pub(super) fn initial(
     cols: GrainCols,
 ) -> (f64, bool) {
     let (mut moved, mut bad) = (0.0, false);
-    let geo = drift.geo;
+    let (geo, dt) = (drift.geo, drift.dt);
     for plate in plates {
-        let elapsed = (step - plate.origin_step) as f64 * drift.dt;
+        let elapsed = (step - plate.origin_step) as f64 * dt;
         let r = plate.range.start - cols.lo..plate.range.end - cols.lo;
-        for c in 0..2 {
-            match plate.spec.drive[c] {
-                // fix move linear: x = x_origin + V·(t − t_origin)
-                Drive::Velocity(vc) => {
-                    for (k, l) in r.clone().enumerate() {
-                        cols.v[l][c] = vc;
-                        let xc = plate.origin[k][c] + vc * elapsed;
-                        // the prescribed position can be many periods
-                        // away: wrap it fully (fmod is exact)
-                        cols.x[l][c] = if c == 0 { wrap_exact(xc, geo.lx) } else { xc };
+        let prescribed = plate.spec.drive.map(|d| match d {
+            Drive::Velocity(vc) => Some(vc),
+            _ => None,
+        });
+        let n = r.len();
+        let (x, v) = (&mut cols.x[r.clone()], &mut cols.v[r.clone()]);
+        let (f, torque) = (&mut cols.f[r.clone()], &mut cols.torque[r.clone()]);
+        let (dtfm, x0, origin) = (&cols.dtfm[r.clone()], &cols.x0[r], &plate.origin[..n]);
+        for k in 0..n {
+            let (mut xk, mut vk) = (x[k], v[k]);
+            for (c, drive) in prescribed.iter().enumerate() {
+                match *drive {
+                    // fix move linear: x = x_origin + V·(t − t_origin); the
+                    // prescribed position can be many periods away: wrap
+                    // it fully (fmod is exact)
+                    Some(vc) => {
+                        vk[c] = vc;
+                        let xc = origin[k][c] + vc * elapsed;
+                        xk[c] = if c == 0 { wrap_exact(xc, geo.lx) } else { xc };
                     }
-                }
-                // fix nve
-                _ => {
-                    for l in r.clone() {
-                        cols.v[l][c] += cols.dtfm[l] * cols.f[l][c];
-                        cols.x[l][c] += drift.dt * cols.v[l][c];
+                    // fix nve
+                    None => {
+                        vk[c] += dtfm[k] * f[k][c];
+                        xk[c] += dt * vk[c];
                     }
                 }
             }
-        }
-        for l in r {
-            geo.wrap(&mut cols.x[l]);
-            let d = geo.delta(&cols.x[l], &cols.x0[l]).norm_squared();
+            geo.wrap(&mut xk);
+            let d = geo.delta(&xk, &x0[k]).norm_squared();
             moved = if d > moved { d } else { moved };
-            bad |= drift.escaped(&cols.x[l]);
-            cols.f[l] = Vector::zeros();
-            cols.torque[l] = 0.0;
+            bad |= drift.escaped(&xk);
+            (x[k], v[k]) = (xk, vk);
+            f[k] = Vector::zeros();
+            torque[k] = 0.0;
         }
     }
     (moved, bad)
@@ -133,33 +140,33 @@ impl PlateDrive<'_> {
         for plate in self.plates {
             let r = plate.range.start - base..plate.range.end - base;
             let n = r.len() as f64;
-            for c in 0..2 {
-                match plate.spec.drive[c] {
-                    Drive::Force { .. } => {
-                        let sum: f64 = cols.f[r.clone()].iter().map(|f| f[c]).sum();
-                        let fave = sum / n + plate.spec.drive[c].applied_force(self.delta) / n;
-                        for fi in &mut cols.f[r.clone()] {
-                            fi[c] = fave;
-                        }
-                    }
-                    Drive::Fixed => {
-                        for fi in &mut cols.f[r.clone()] {
-                            fi[c] = 0.0;
-                        }
-                    }
-                    Drive::Velocity(_) => {}
+            let (f, v, dtfm) = (
+                &mut cols.f[r.clone()],
+                &mut cols.v[r.clone()],
+                &cols.dtfm[r],
+            );
+            // the group sums of both axes, each in grain order from −0.0
+            // (as `Iterator::sum` of f64: the sum of −0.0 forces stays −0.0)
+            let mut sum = [-0.0; 2];
+            for fk in f.iter() {
+                for (c, s) in sum.iter_mut().enumerate() {
+                    *s += fk[c];
                 }
             }
-        }
-        if !kick {
-            return;
-        }
-        for plate in self.plates {
-            for i in plate.range.clone() {
-                let dtfm = cols.dtfm[i - base];
+            let drive = &plate.spec.drive;
+            let set = [0, 1].map(|c| match drive[c] {
+                Drive::Force { .. } => Some(sum[c] / n + drive[c].applied_force(self.delta) / n),
+                Drive::Fixed => Some(0.0),
+                Drive::Velocity(_) => None,
+            });
+            let kicked = [0, 1].map(|c| kick && !matches!(drive[c], Drive::Velocity(_)));
+            for k in 0..f.len() {
                 for c in 0..2 {
-                    if !matches!(plate.spec.drive[c], Drive::Velocity(_)) {
-                        cols.v[i - base][c] += dtfm * cols.f[i - base][c];
+                    if let Some(fc) = set[c] {
+                        f[k][c] = fc;
+                    }
+                    if kicked[c] {
+                        v[k][c] += dtfm[k] * f[k][c];
                     }
                 }
             }
