@@ -480,14 +480,64 @@ fn best_and_median(ms: &[Measured]) -> Result<(Measured, f64)> {
         .iter()
         .min_by(|a, b| a.loop_s.total_cmp(&b.loop_s))
         .context("no measurement")?;
-    let mut t: Vec<f64> = ms.iter().map(|m| m.loop_s).collect();
-    t.sort_by(f64::total_cmp);
-    let median = if t.len() % 2 == 1 {
-        t[t.len() / 2]
-    } else {
-        0.5 * (t[t.len() / 2 - 1] + t[t.len() / 2])
-    };
-    Ok((best.clone(), median))
+    let t: Vec<f64> = ms.iter().map(|m| m.loop_s).collect();
+    Ok((best.clone(), median(t).context("no measurement")?))
+}
+
+/// The median of `v` (`None` if empty).
+fn median(mut v: Vec<f64>) -> Option<f64> {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    match n {
+        0 => None,
+        _ if n % 2 == 1 => Some(v[n / 2]),
+        _ => Some(0.5 * (v[n / 2 - 1] + v[n / 2])),
+    }
+}
+
+/// The speed ratio of each round: LAMMPS' loop over the native loop of the
+/// same round. The configurations of a round run back to back, so a slow
+/// phase of the host slows both sides of a round's ratio, where the
+/// best-of ratio pairs two runs that may be minutes apart; their spread
+/// is the error bar of the ratio.
+#[derive(Debug, Clone)]
+struct RoundRatios {
+    rounds: Vec<f64>,
+    median: f64,
+    min: f64,
+    max: f64,
+}
+
+impl RoundRatios {
+    fn of(lammps: &[Measured], native: &[Measured]) -> Option<RoundRatios> {
+        let rounds: Vec<f64> = lammps
+            .iter()
+            .zip(native)
+            .map(|(l, n)| l.loop_s / n.loop_s)
+            .collect();
+        Some(RoundRatios {
+            median: median(rounds.clone())?,
+            min: rounds.iter().copied().fold(f64::INFINITY, f64::min),
+            max: rounds.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            rounds,
+        })
+    }
+
+    fn json(&self) -> serde_json::Value {
+        json!({
+            "rounds": self.rounds,
+            "median": self.median,
+            "min": self.min,
+            "max": self.max,
+        })
+    }
+
+    /// "median (min–max)".
+    fn cell(r: &Option<RoundRatios>) -> String {
+        r.as_ref().map_or("–".to_string(), |r| {
+            format!("{:.2} ({:.2}–{:.2})", r.median, r.min, r.max)
+        })
+    }
 }
 
 /// 1-minute load average (other work on the cores skews the numbers).
@@ -662,7 +712,7 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     let load_before = load_average();
     let mut records = Vec::new();
     let mut table = String::from(
-        "| case | grains | steps | engine | loop s (best) | loop s (median) | spread | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | native/LAMMPS tuned | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+        "| case | grains | steps | engine | loop s (best) | loop s (median) | spread | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | native/LAMMPS tuned | per round: median (min–max) | tuned, per round | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
     );
     for c in &cases {
         let dir = out.join(c.name);
@@ -688,27 +738,29 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
             let (m, median) = best_and_median(ms)?;
             runs.push((cf, m, median));
         }
-        for (cf, m, median) in &runs {
+        for (k, (cf, m, median)) in runs.iter().enumerate() {
             let sps = c.steps as f64 / m.loop_s;
             // LAMMPS with as many processes as this native run has threads,
             // under the same contention
             let partner = |tuned: bool| {
                 runs.iter()
-                    .find(|(l, _, _)| {
+                    .position(|(l, _, _)| {
                         matches!(l.kind, Kind::Lammps(t) if t == tuned)
                             && l.workers == cf.workers
                             && l.busy == cf.busy
                     })
                     .filter(|_| cf.is_native())
-                    .map(|(_, l, _)| l)
             };
-            let speed = partner(false).map(|l| l.loop_s / m.loop_s);
-            let speed_tuned = partner(true).map(|l| l.loop_s / m.loop_s);
-            let mem = partner(false).map(|l| m.peak_kb as f64 / l.peak_kb as f64);
+            let best = |l: Option<usize>| l.map(|l| &runs[l].1);
+            let speed = best(partner(false)).map(|l| l.loop_s / m.loop_s);
+            let speed_tuned = best(partner(true)).map(|l| l.loop_s / m.loop_s);
+            let rounds = |tuned| partner(tuned).and_then(|l| RoundRatios::of(&all[l], &all[k]));
+            let (per_round, per_round_tuned) = (rounds(false), rounds(true));
+            let mem = best(partner(false)).map(|l| m.peak_kb as f64 / l.peak_kb as f64);
             let spread = median / m.loop_s;
             let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2}"));
             table.push_str(&format!(
-                "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.3e} | {:.1} | {} | {} | {} |\n",
+                "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.3e} | {:.1} | {} | {} | {} | {} | {} |\n",
                 c.name,
                 c.grains,
                 c.steps,
@@ -721,6 +773,8 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
                 m.peak_kb as f64 / 1024.0,
                 f(speed),
                 f(speed_tuned),
+                RoundRatios::cell(&per_round),
+                RoundRatios::cell(&per_round_tuned),
                 f(mem)
             ));
             let (kern, deck) = match &cf.kind {
@@ -747,6 +801,8 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
                 "peak_rss_kb": m.peak_kb,
                 "speed_ratio_native_over_lammps": speed,
                 "speed_ratio_native_over_lammps_tuned": speed_tuned,
+                "speed_ratio_per_round": per_round.as_ref().map(RoundRatios::json),
+                "speed_ratio_tuned_per_round": per_round_tuned.as_ref().map(RoundRatios::json),
                 "memory_ratio_native_over_lammps": mem,
             }));
         }
@@ -809,6 +865,27 @@ mod tests {
         let deck = "variable plate_x equal v_a*2\nfix a b aveforce v_plate_x NULL NULL\n";
         // the variable stays, so the fix cannot be made constant: an error
         assert!(tuned_deck(deck, 0.3).is_err());
+    }
+
+    fn m(loop_s: f64) -> Measured {
+        Measured {
+            loop_s,
+            process_s: loop_s,
+            peak_kb: 0,
+        }
+    }
+
+    #[test]
+    fn the_ratio_of_each_round_pairs_the_runs_of_that_round() {
+        let lmp = [m(2.0), m(8.0), m(3.0), m(2.2)];
+        let native = [m(1.0), m(2.0), m(1.0), m(1.1)];
+        let r = RoundRatios::of(&lmp, &native).unwrap();
+        assert_eq!(r.rounds, vec![2.0, 4.0, 3.0, 2.0]);
+        // even count: the mean of the middle two
+        assert_eq!((r.median, r.min, r.max), (2.5, 2.0, 4.0));
+        assert_eq!(RoundRatios::cell(&Some(r)), "2.50 (2.00–4.00)");
+        assert!(RoundRatios::of(&[], &[]).is_none());
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), Some(2.0));
     }
 
     #[test]
