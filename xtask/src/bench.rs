@@ -645,33 +645,50 @@ fn configs(have_lmp: bool, contended: bool, cores: usize) -> Vec<Config> {
 const USAGE: &str =
     "cargo xtask bench [--prepare] [--contended] [--repeat N] [--case NAME]... [--out DIR]";
 
-/// Entry point of the subcommand.
-pub fn run(root: &Path, args: &[String]) -> Result<()> {
-    let mut force_prepare = false;
-    let mut contended = false;
-    let mut repeat = REPEAT;
-    let mut only: Vec<String> = Vec::new();
-    let mut out = root.join("target/bench");
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--prepare" => force_prepare = true,
-            "--contended" => contended = true,
-            "--repeat" => {
-                let n = it.next().context("--repeat needs a count")?;
-                repeat = n
-                    .parse()
-                    .ok()
-                    .filter(|&n: &usize| n > 0)
-                    .with_context(|| format!("--repeat {n}: give a positive integer"))?;
-            }
-            "--case" => only.push(it.next().context("--case needs a name")?.clone()),
-            "--out" => out = PathBuf::from(it.next().context("--out needs a directory")?),
-            other => {
-                bail!("unknown option {other}; usage: {USAGE}")
+/// The options of `cargo xtask bench`.
+struct Options {
+    force_prepare: bool,
+    contended: bool,
+    repeat: usize,
+    only: Vec<String>,
+    out: PathBuf,
+}
+
+impl Options {
+    fn parse(root: &Path, args: &[String]) -> Result<Options> {
+        let mut o = Options {
+            force_prepare: false,
+            contended: false,
+            repeat: REPEAT,
+            only: Vec::new(),
+            out: root.join("target/bench"),
+        };
+        let mut it = args.iter();
+        while let Some(a) = it.next() {
+            match a.as_str() {
+                "--prepare" => o.force_prepare = true,
+                "--contended" => o.contended = true,
+                "--repeat" => {
+                    let n = it.next().context("--repeat needs a count")?;
+                    o.repeat = n
+                        .parse()
+                        .ok()
+                        .filter(|&n: &usize| n > 0)
+                        .with_context(|| format!("--repeat {n}: give a positive integer"))?;
+                }
+                "--case" => o
+                    .only
+                    .push(it.next().context("--case needs a name")?.clone()),
+                "--out" => o.out = PathBuf::from(it.next().context("--out needs a directory")?),
+                other => bail!("unknown option {other}; usage: {USAGE}"),
             }
         }
+        Ok(o)
     }
+}
+
+/// `cargo build --release --bin granflow` in `root`; the binary.
+fn build_native(root: &Path) -> Result<PathBuf> {
     let st = Command::new("cargo")
         .args(["build", "--release", "--bin", "granflow"])
         .current_dir(root)
@@ -679,10 +696,14 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     if !st.success() {
         bail!("cargo build --release --bin granflow failed");
     }
-    let bin = root.join("target/release/granflow");
-    let have_lmp = granflow::reference::runner::available(Engine::Lammps);
+    Ok(root.join("target/release/granflow"))
+}
+
+/// The cases `o` asks for (all without `--case`), the thick layers' scenes
+/// prepared first if absent or with `--prepare`.
+fn cases(root: &Path, o: &Options) -> Result<Vec<Case>> {
     let scenes = root.join("target/bench/scenes");
-    if force_prepare || !scenes.join("thick-20k.toml").exists() {
+    if o.force_prepare || !scenes.join("thick-20k.toml").exists() {
         prepare(root, &scenes)?;
     }
     let all_cases = [
@@ -690,12 +711,16 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         ("thick-5k", scenes.join("thick-5k.toml")),
         ("thick-20k", scenes.join("thick-20k.toml")),
     ];
-    if let Some(bad) = only.iter().find(|n| all_cases.iter().all(|(c, _)| c != n)) {
+    if let Some(bad) = o
+        .only
+        .iter()
+        .find(|n| all_cases.iter().all(|(c, _)| c != n))
+    {
         bail!("--case {bad}: no such case; the cases are couette, thick-5k, thick-20k");
     }
     let mut cases = Vec::new();
     for (name, path) in all_cases {
-        if !only.is_empty() && !only.iter().any(|n| n == name) {
+        if !o.only.is_empty() && !o.only.iter().any(|n| n == name) {
             continue;
         }
         let sc = Scene::load(&path)?;
@@ -706,121 +731,186 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
             scene: path,
         });
     }
+    Ok(cases)
+}
+
+/// Every configuration of case `c`, `repeat` rounds of them in turn (one
+/// contention mode at a time, its busy processes alive only while its
+/// configurations run): per configuration its measurements in round order.
+fn measure_case(
+    c: &Case,
+    configs: &[Config],
+    repeat: usize,
+    bin: &Path,
+    dir: &Path,
+) -> Result<Vec<Vec<Measured>>> {
+    let mut all: Vec<Vec<Measured>> = vec![Vec::new(); configs.len()];
+    for rep in 0..repeat {
+        let mut k = 0;
+        while k < configs.len() {
+            let busy = configs[k].busy;
+            let _busy = Busy::start(busy)?;
+            while k < configs.len() && configs[k].busy == busy {
+                let cf = &configs[k];
+                eprintln!("bench: {} {} ({}/{repeat})", c.name, cf.label, rep + 1);
+                all[k].push(cf.run(bin, &c.scene, dir)?);
+                k += 1;
+            }
+        }
+    }
+    Ok(all)
+}
+
+/// One configuration's result: its best and median, and for a native one
+/// its ratios against LAMMPS with as many processes as it has threads,
+/// under the same contention (validation deck and tuned).
+struct Row<'a> {
+    cf: &'a Config,
+    best: Measured,
+    median: f64,
+    speed: Option<f64>,
+    speed_tuned: Option<f64>,
+    per_round: Option<RoundRatios>,
+    per_round_tuned: Option<RoundRatios>,
+    mem: Option<f64>,
+}
+
+/// The rows of configurations `configs` measured as `all`.
+fn rows<'a>(configs: &'a [Config], all: &[Vec<Measured>]) -> Result<Vec<Row<'a>>> {
+    let best: Vec<(Measured, f64)> = all
+        .iter()
+        .map(|ms| best_and_median(ms))
+        .collect::<Result<_>>()?;
+    let partner = |cf: &Config, tuned: bool| {
+        configs
+            .iter()
+            .position(|l| {
+                matches!(l.kind, Kind::Lammps(t) if t == tuned)
+                    && l.workers == cf.workers
+                    && l.busy == cf.busy
+            })
+            .filter(|_| cf.is_native())
+    };
+    Ok(configs
+        .iter()
+        .enumerate()
+        .map(|(k, cf)| {
+            let m = &best[k].0;
+            let ratio = |tuned| partner(cf, tuned).map(|l| best[l].0.loop_s / m.loop_s);
+            let rounds = |tuned| partner(cf, tuned).and_then(|l| RoundRatios::of(&all[l], &all[k]));
+            Row {
+                cf,
+                best: m.clone(),
+                median: best[k].1,
+                speed: ratio(false),
+                speed_tuned: ratio(true),
+                per_round: rounds(false),
+                per_round_tuned: rounds(true),
+                mem: partner(cf, false).map(|l| m.peak_kb as f64 / best[l].0.peak_kb as f64),
+            }
+        })
+        .collect())
+}
+
+/// The header of the printed table.
+const TABLE_HEAD: &str = "| case | grains | steps | engine | loop s (best) | loop s (median) | spread | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | native/LAMMPS tuned | per round: median (min–max) | tuned, per round | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+
+impl Row<'_> {
+    fn steps_per_s(&self, c: &Case) -> f64 {
+        c.steps as f64 / self.best.loop_s
+    }
+
+    /// The row's line of the printed table.
+    fn line(&self, c: &Case) -> String {
+        let (m, sps) = (&self.best, self.steps_per_s(c));
+        let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2}"));
+        format!(
+            "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.3e} | {:.1} | {} | {} | {} | {} | {} |\n",
+            c.name,
+            c.grains,
+            c.steps,
+            self.cf.label,
+            m.loop_s,
+            self.median,
+            self.median / m.loop_s,
+            sps,
+            sps * c.grains as f64,
+            m.peak_kb as f64 / 1024.0,
+            f(self.speed),
+            f(self.speed_tuned),
+            RoundRatios::cell(&self.per_round),
+            RoundRatios::cell(&self.per_round_tuned),
+            f(self.mem)
+        )
+    }
+
+    /// The row's record in bench.json.
+    fn json(&self, c: &Case, root: &Path) -> serde_json::Value {
+        let (cf, m, sps) = (self.cf, &self.best, self.steps_per_s(c));
+        let (kern, deck) = match &cf.kind {
+            Kind::Native(env) => (Some(kernels(env)), None),
+            Kind::Lammps(t) => (None, Some(if *t { "tuned" } else { "validation" })),
+        };
+        json!({
+            "case": c.name,
+            "scene": c.scene.strip_prefix(root).unwrap_or(&c.scene).display().to_string(),
+            "grains": c.grains,
+            "steps": c.steps,
+            "engine": cf.label,
+            "threads_or_ranks": cf.workers,
+            "contended": cf.busy > 0,
+            "busy_processes": cf.busy,
+            "kernels": kern,
+            "lammps_deck": deck,
+            "loop_s": m.loop_s,
+            "loop_s_median": self.median,
+            "spread_median_over_best": self.median / m.loop_s,
+            "process_s": m.process_s,
+            "steps_per_s": sps,
+            "particle_steps_per_s": sps * c.grains as f64,
+            "peak_rss_kb": m.peak_kb,
+            "speed_ratio_native_over_lammps": self.speed,
+            "speed_ratio_native_over_lammps_tuned": self.speed_tuned,
+            "speed_ratio_per_round": self.per_round.as_ref().map(RoundRatios::json),
+            "speed_ratio_tuned_per_round": self.per_round_tuned.as_ref().map(RoundRatios::json),
+            "memory_ratio_native_over_lammps": self.mem,
+        })
+    }
+}
+
+/// Entry point of the subcommand.
+pub fn run(root: &Path, args: &[String]) -> Result<()> {
+    let o = Options::parse(root, args)?;
+    let bin = build_native(root)?;
+    let have_lmp = granflow::reference::runner::available(Engine::Lammps);
+    let cases = cases(root, &o)?;
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
     let load_before = load_average();
-    let mut records = Vec::new();
-    let mut table = String::from(
-        "| case | grains | steps | engine | loop s (best) | loop s (median) | spread | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | native/LAMMPS tuned | per round: median (min–max) | tuned, per round | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-    );
+    let (mut records, mut table) = (Vec::new(), String::from(TABLE_HEAD));
+    let configs = configs(have_lmp, o.contended, cores);
     for c in &cases {
-        let dir = out.join(c.name);
-        let configs = configs(have_lmp, contended, cores);
-        let mut all: Vec<Vec<Measured>> = vec![Vec::new(); configs.len()];
-        for rep in 0..repeat {
-            // one contention mode at a time, its busy processes alive only
-            // while its configurations run
-            let mut k = 0;
-            while k < configs.len() {
-                let busy = configs[k].busy;
-                let _busy = Busy::start(busy)?;
-                while k < configs.len() && configs[k].busy == busy {
-                    let cf = &configs[k];
-                    eprintln!("bench: {} {} ({}/{repeat})", c.name, cf.label, rep + 1);
-                    all[k].push(cf.run(&bin, &c.scene, &dir)?);
-                    k += 1;
-                }
-            }
-        }
-        let mut runs: Vec<(&Config, Measured, f64)> = Vec::new();
-        for (cf, ms) in configs.iter().zip(&all) {
-            let (m, median) = best_and_median(ms)?;
-            runs.push((cf, m, median));
-        }
-        for (k, (cf, m, median)) in runs.iter().enumerate() {
-            let sps = c.steps as f64 / m.loop_s;
-            // LAMMPS with as many processes as this native run has threads,
-            // under the same contention
-            let partner = |tuned: bool| {
-                runs.iter()
-                    .position(|(l, _, _)| {
-                        matches!(l.kind, Kind::Lammps(t) if t == tuned)
-                            && l.workers == cf.workers
-                            && l.busy == cf.busy
-                    })
-                    .filter(|_| cf.is_native())
-            };
-            let best = |l: Option<usize>| l.map(|l| &runs[l].1);
-            let speed = best(partner(false)).map(|l| l.loop_s / m.loop_s);
-            let speed_tuned = best(partner(true)).map(|l| l.loop_s / m.loop_s);
-            let rounds = |tuned| partner(tuned).and_then(|l| RoundRatios::of(&all[l], &all[k]));
-            let (per_round, per_round_tuned) = (rounds(false), rounds(true));
-            let mem = best(partner(false)).map(|l| m.peak_kb as f64 / l.peak_kb as f64);
-            let spread = median / m.loop_s;
-            let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2}"));
-            table.push_str(&format!(
-                "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.3e} | {:.1} | {} | {} | {} | {} | {} |\n",
-                c.name,
-                c.grains,
-                c.steps,
-                cf.label,
-                m.loop_s,
-                median,
-                spread,
-                sps,
-                sps * c.grains as f64,
-                m.peak_kb as f64 / 1024.0,
-                f(speed),
-                f(speed_tuned),
-                RoundRatios::cell(&per_round),
-                RoundRatios::cell(&per_round_tuned),
-                f(mem)
-            ));
-            let (kern, deck) = match &cf.kind {
-                Kind::Native(env) => (Some(kernels(env)), None),
-                Kind::Lammps(t) => (None, Some(if *t { "tuned" } else { "validation" })),
-            };
-            records.push(json!({
-                "case": c.name,
-                "scene": c.scene.strip_prefix(root).unwrap_or(&c.scene).display().to_string(),
-                "grains": c.grains,
-                "steps": c.steps,
-                "engine": cf.label,
-                "threads_or_ranks": cf.workers,
-                "contended": cf.busy > 0,
-                "busy_processes": cf.busy,
-                "kernels": kern,
-                "lammps_deck": deck,
-                "loop_s": m.loop_s,
-                "loop_s_median": median,
-                "spread_median_over_best": spread,
-                "process_s": m.process_s,
-                "steps_per_s": sps,
-                "particle_steps_per_s": sps * c.grains as f64,
-                "peak_rss_kb": m.peak_kb,
-                "speed_ratio_native_over_lammps": speed,
-                "speed_ratio_native_over_lammps_tuned": speed_tuned,
-                "speed_ratio_per_round": per_round.as_ref().map(RoundRatios::json),
-                "speed_ratio_tuned_per_round": per_round_tuned.as_ref().map(RoundRatios::json),
-                "memory_ratio_native_over_lammps": mem,
-            }));
+        let all = measure_case(c, &configs, o.repeat, &bin, &o.out.join(c.name))?;
+        for row in rows(&configs, &all)? {
+            table.push_str(&row.line(c));
+            records.push(row.json(c, root));
         }
     }
-    std::fs::create_dir_all(&out)?;
+    std::fs::create_dir_all(&o.out)?;
     let doc = json!({
         "lammps": if have_lmp { "lmp (live)" } else { "not installed: native only" },
         "host_cores": cores,
         "host_kernels": kernels(&[]),
         "lammps_tuned_skin": TUNED_SKIN,
-        "repeat_best_of": repeat,
+        "repeat_best_of": o.repeat,
         "load_average_1min_before": load_before,
         "load_average_1min_after": load_average(),
         "records": records,
     });
-    std::fs::write(out.join("bench.json"), serde_json::to_vec_pretty(&doc)?)?;
+    std::fs::write(o.out.join("bench.json"), serde_json::to_vec_pretty(&doc)?)?;
     println!("{table}");
-    println!("wrote {}", out.join("bench.json").display());
+    println!("wrote {}", o.out.join("bench.json").display());
     Ok(())
 }
 
