@@ -146,14 +146,8 @@ fn validate(opts: &TransientOptions) -> TheoryResult<()> {
     Ok(())
 }
 
-fn run(
-    layer: &Layer,
-    drive: Drive,
-    tau0: f64,
-    rho0: &[f64],
-    opts: &TransientOptions,
-) -> TheoryResult<TransientResult> {
-    validate(opts)?;
+/// The initial profile and τ of a run: ρ0 on the grid, τ finite and ≥ 0.
+fn check_start(layer: &Layer, tau0: f64, rho0: &[f64]) -> TheoryResult<()> {
     let n = layer.n();
     if rho0.len() != n {
         return Err(TheoryError::InvalidInput(format!(
@@ -168,138 +162,239 @@ fn run(
             reason: "must be finite and ≥ 0",
         });
     }
-    let tol = layer.tol_eff();
+    Ok(())
+}
+
+/// The columns of a step's Newton solve, each of the grid's length: the
+/// residual and its tridiagonal Jacobian, the solves' right-hand sides and
+/// scratch, ∂R/∂τ and ∂Vx(H)/∂ρ (velocity drive), the BDF2 history term
+/// and the trial profile.
+struct Scratch {
+    res: Vec<f64>,
+    sub: Vec<f64>,
+    diag: Vec<f64>,
+    sup: Vec<f64>,
+    x1: Vec<f64>,
+    x2: Vec<f64>,
+    tmp: Vec<f64>,
+    b: Vec<f64>,
+    dvdr: Vec<f64>,
+    hist: Vec<f64>,
+    trial: Vec<f64>,
+}
+
+impl Scratch {
+    fn new(n: usize) -> Scratch {
+        let z = || vec![0.0; n];
+        Scratch {
+            res: z(),
+            sub: z(),
+            diag: z(),
+            sup: z(),
+            x1: z(),
+            x2: z(),
+            tmp: z(),
+            b: z(),
+            dvdr: z(),
+            hist: z(),
+            trial: z(),
+        }
+    }
+}
+
+/// The variable-step BDF2 weights of a step of `dt_n` after one of
+/// `dt_prev` (none: backward Euler): writes the history term
+/// [(1+ω)² ρ^n − ω² ρ^{n−1}]/(1+2ω) to `hist` and returns β = Δt_n (1+ω)/(1+2ω).
+fn bdf2(dt_n: f64, dt_prev: Option<f64>, rho: &[f64], prev: &[f64], hist: &mut [f64]) -> f64 {
+    let (beta, omega) = match dt_prev {
+        None => (dt_n, 0.0),
+        Some(dp) => {
+            let w = dt_n / dp;
+            (dt_n * (1.0 + w) / (1.0 + 2.0 * w), w)
+        }
+    };
+    for i in 0..hist.len() {
+        hist[i] = if dt_prev.is_none() {
+            rho[i]
+        } else {
+            ((1.0 + omega).powi(2) * rho[i] - omega * omega * prev[i]) / (1.0 + 2.0 * omega)
+        };
+    }
+    beta
+}
+
+/// What a run holds between steps.
+struct Stepper<'a> {
+    layer: &'a Layer,
+    drive: Drive,
+    opts: &'a TransientOptions,
+    tol: f64,
+    mu_k: Vec<f64>,
+    /// The source profile s(y) (recomputed from τ each iteration under the velocity drive).
+    s: Vec<f64>,
+    sc: Scratch,
+}
+
+impl Stepper<'_> {
+    /// Newton for the implicit step of weight `beta` from `rho` at τ = `tau`:
+    /// `Some((iterations, τ))` with the new profile in `sc.trial`, or `None`
+    /// if it did not converge within `max_newton` iterations.
+    fn newton(&mut self, rho: &[f64], tau: f64, beta: f64) -> TheoryResult<Option<(usize, f64)>> {
+        self.sc.trial.copy_from_slice(rho);
+        let mut tau_t = tau;
+        for it in 0..self.opts.max_newton {
+            if let Drive::Velocity(_) = self.drive {
+                self.s = self.layer.s_profile(tau_t);
+            }
+            let rn = self.residual(beta)?;
+            let done = match self.drive {
+                Drive::Force => self.force_update(rn)?,
+                Drive::Velocity(v) => self.velocity_update(v, &mut tau_t, rn)?,
+            };
+            if done {
+                return Ok(Some((it + 1, tau_t)));
+            }
+        }
+        Ok(None)
+    }
+
+    /// The step's residual R(trial) − (trial − hist)/β and its Jacobian
+    /// J_F − I/β in `sc`; returns max|residual|.
+    fn residual(&mut self, beta: f64) -> TheoryResult<f64> {
+        let sc = &mut self.sc;
+        self.layer.residual_jacobian(
+            &sc.trial,
+            &self.s,
+            &mut sc.res,
+            &mut sc.sub,
+            &mut sc.diag,
+            &mut sc.sup,
+        );
+        for i in 0..sc.res.len() {
+            sc.res[i] -= (sc.trial[i] - sc.hist[i]) / beta;
+            sc.diag[i] -= 1.0 / beta;
+        }
+        let rn = max_abs(&sc.res);
+        if !rn.is_finite() {
+            return Err(TheoryError::NonFinite("transient residual"));
+        }
+        Ok(rn)
+    }
+
+    /// One Newton update at fixed τ; true when converged (residual `rn`
+    /// within the tolerance, or a vanishing update).
+    fn force_update(&mut self, rn: f64) -> TheoryResult<bool> {
+        if rn <= self.tol {
+            return Ok(true);
+        }
+        let sc = &mut self.sc;
+        for i in 0..sc.res.len() {
+            sc.x1[i] = -sc.res[i];
+        }
+        solve_tridiagonal(&sc.sub, &sc.diag, &sc.sup, &mut sc.x1, &mut sc.tmp)?;
+        for i in 0..sc.trial.len() {
+            sc.trial[i] = (sc.trial[i] + sc.x1[i]).clamp(0.0, 1.0);
+        }
+        Ok(max_abs(&sc.x1) < 1e-15)
+    }
+
+    /// One bordered Newton update of (ρ, τ) that keeps the plate at `v`;
+    /// true when converged (residual within the tolerance and Vx(H)
+    /// within 1e-12 v).
+    fn velocity_update(&mut self, v: f64, tau: &mut f64, rn: f64) -> TheoryResult<bool> {
+        let (layer, sc) = (self.layer, &mut self.sc);
+        let (vt, dvt) = layer.v_top_derivs(*tau, &sc.trial, &self.mu_k, &mut sc.dvdr)?;
+        let g = vt - v;
+        if rn <= self.tol && g.abs() <= 1e-12 * v {
+            return Ok(true);
+        }
+        layer.dres_dtau(*tau, &sc.trial, &self.s, &mut sc.b);
+        for i in 0..sc.res.len() {
+            sc.x1[i] = -sc.res[i];
+            sc.x2[i] = sc.b[i];
+        }
+        solve_tridiagonal(&sc.sub, &sc.diag, &sc.sup, &mut sc.x1, &mut sc.tmp)?;
+        solve_tridiagonal(&sc.sub, &sc.diag, &sc.sup, &mut sc.x2, &mut sc.tmp)?;
+        let (mut c1, mut c2) = (0.0, 0.0);
+        for i in 0..sc.dvdr.len() {
+            c1 += sc.dvdr[i] * sc.x1[i];
+            c2 += sc.dvdr[i] * sc.x2[i];
+        }
+        let den = dvt - c2;
+        if den.abs() < 1e-300 || !den.is_finite() {
+            return Err(TheoryError::Singular("velocity-driven transient step"));
+        }
+        let dtau = (-g - c1) / den;
+        let mut tn = *tau + dtau;
+        if tn <= 0.0 {
+            tn = 0.5 * *tau;
+        }
+        for i in 0..sc.trial.len() {
+            sc.trial[i] = (sc.trial[i] + sc.x1[i] - sc.x2[i] * dtau).clamp(0.0, 1.0);
+        }
+        *tau = tn;
+        Ok(false)
+    }
+}
+
+fn run(
+    layer: &Layer,
+    drive: Drive,
+    tau0: f64,
+    rho0: &[f64],
+    opts: &TransientOptions,
+) -> TheoryResult<TransientResult> {
+    validate(opts)?;
+    check_start(layer, tau0, rho0)?;
+    let n = layer.n();
     let mut rho: Vec<f64> = rho0.iter().map(|r| r.clamp(0.0, 1.0)).collect();
     let mut prev = rho.clone();
     let mut tau = tau0;
-    let mut s = layer.s_profile(tau);
-    let (mut res, mut sub, mut diag, mut sup) =
-        (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-    let (mut x1, mut x2, mut tmp, mut b, mut dvdr) = (
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-        vec![0.0; n],
-    );
-    let mut hist = vec![0.0; n];
-    let mut trial = vec![0.0; n];
-    let mu_k = layer.mu_factors();
-    let mut t = 0.0;
-    let mut dt = opts.dt;
-    let mut dt_prev: Option<f64> = None;
-    let mut steps = 0usize;
+    let mut st = Stepper {
+        layer,
+        drive,
+        opts,
+        tol: layer.tol_eff(),
+        mu_k: layer.mu_factors(),
+        s: layer.s_profile(tau),
+        sc: Scratch::new(n),
+    };
+    let (mut t, mut dt, mut dt_prev) = (0.0, opts.dt, None);
+    let (mut steps, mut fails, mut rate) = (0usize, 0usize, f64::INFINITY);
     let mut history = Vec::new();
-    let mut rate = f64::INFINITY;
-    let mut fails = 0usize;
+    let result = |t, rho, tau, steps, rate, steady, history| TransientResult {
+        t,
+        rho,
+        tau,
+        steps,
+        rate,
+        steady,
+        history,
+    };
     while t < opts.t_end {
         let dt_n = dt.min(opts.t_end - t);
-        let (beta, omega) = match dt_prev {
-            None => (dt_n, 0.0),
-            Some(dp) => {
-                let w = dt_n / dp;
-                (dt_n * (1.0 + w) / (1.0 + 2.0 * w), w)
-            }
-        };
-        for i in 0..n {
-            hist[i] = if dt_prev.is_none() {
-                rho[i]
-            } else {
-                ((1.0 + omega).powi(2) * rho[i] - omega * omega * prev[i]) / (1.0 + 2.0 * omega)
-            };
-        }
-        // Newton for the implicit step
-        trial.copy_from_slice(&rho);
-        let mut tau_t = tau;
-        let mut converged = false;
-        let mut iters = 0;
-        for it in 0..opts.max_newton {
-            iters = it + 1;
-            if let Drive::Velocity(_) = drive {
-                s = layer.s_profile(tau_t);
-            }
-            layer.residual_jacobian(&trial, &s, &mut res, &mut sub, &mut diag, &mut sup);
-            for i in 0..n {
-                res[i] -= (trial[i] - hist[i]) / beta;
-                diag[i] -= 1.0 / beta;
-            }
-            let rn = max_abs(&res);
-            if !rn.is_finite() {
-                return Err(TheoryError::NonFinite("transient residual"));
-            }
-            match drive {
-                Drive::Force => {
-                    if rn <= tol {
-                        converged = true;
-                        break;
-                    }
-                    for i in 0..n {
-                        x1[i] = -res[i];
-                    }
-                    solve_tridiagonal(&sub, &diag, &sup, &mut x1, &mut tmp)?;
-                    for i in 0..n {
-                        trial[i] = (trial[i] + x1[i]).clamp(0.0, 1.0);
-                    }
-                    if max_abs(&x1) < 1e-15 {
-                        converged = true;
-                        break;
-                    }
-                }
-                Drive::Velocity(v) => {
-                    let (vt, dvt) = layer.v_top_derivs(tau_t, &trial, &mu_k, &mut dvdr)?;
-                    let g = vt - v;
-                    if rn <= tol && g.abs() <= 1e-12 * v {
-                        converged = true;
-                        break;
-                    }
-                    layer.dres_dtau(tau_t, &trial, &s, &mut b);
-                    for i in 0..n {
-                        x1[i] = -res[i];
-                        x2[i] = b[i];
-                    }
-                    solve_tridiagonal(&sub, &diag, &sup, &mut x1, &mut tmp)?;
-                    solve_tridiagonal(&sub, &diag, &sup, &mut x2, &mut tmp)?;
-                    let (mut c1, mut c2) = (0.0, 0.0);
-                    for i in 0..n {
-                        c1 += dvdr[i] * x1[i];
-                        c2 += dvdr[i] * x2[i];
-                    }
-                    let den = dvt - c2;
-                    if den.abs() < 1e-300 || !den.is_finite() {
-                        return Err(TheoryError::Singular("velocity-driven transient step"));
-                    }
-                    let dtau = (-g - c1) / den;
-                    let mut tn = tau_t + dtau;
-                    if tn <= 0.0 {
-                        tn = 0.5 * tau_t;
-                    }
-                    for i in 0..n {
-                        trial[i] = (trial[i] + x1[i] - x2[i] * dtau).clamp(0.0, 1.0);
-                    }
-                    tau_t = tn;
-                }
-            }
-        }
-        if !converged {
+        let beta = bdf2(dt_n, dt_prev, &rho, &prev, &mut st.sc.hist);
+        let Some((iters, tau_t)) = st.newton(&rho, tau, beta)? else {
             fails += 1;
             dt *= 0.5;
             if fails > 60 || dt < 1e-14 {
                 return Err(TheoryError::NoConvergence {
                     what: "transient step",
                     iterations: opts.max_newton,
-                    residual: max_abs(&res),
+                    residual: max_abs(&st.sc.res),
                 });
             }
             continue;
-        }
+        };
         fails = 0;
+        let trial = &st.sc.trial;
         rate = trial
             .iter()
             .zip(&rho)
             .fold(0.0_f64, |m, (a, b)| m.max((a - b).abs()))
             / dt_n;
         prev.copy_from_slice(&rho);
-        rho.copy_from_slice(&trial);
+        rho.copy_from_slice(trial);
         tau = tau_t;
         t += dt_n;
         steps += 1;
@@ -317,26 +412,10 @@ fn run(
             });
         }
         if opts.steady_tol > 0.0 && rate < opts.steady_tol {
-            return Ok(TransientResult {
-                t,
-                rho,
-                tau,
-                steps,
-                rate,
-                steady: true,
-                history,
-            });
+            return Ok(result(t, rho, tau, steps, rate, true, history));
         }
     }
-    Ok(TransientResult {
-        t,
-        rho,
-        tau,
-        steps,
-        rate,
-        steady: false,
-        history,
-    })
+    Ok(result(t, rho, tau, steps, rate, false, history))
 }
 
 #[cfg(test)]
