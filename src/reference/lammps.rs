@@ -665,7 +665,18 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
                 .into(),
         });
     }
-    let d = &scene.domain;
+    atoms(&mut s, &c, &sys, opts);
+    interactions(&mut s, &c);
+    fixes(&mut s, &c, opts);
+    computes(&mut s, scene);
+    protocol(&c, &dump_style(scene, opts), &mut s);
+    Ok((s, data))
+}
+
+/// The box, the atoms (read from the data file, unsorted unless
+/// `atom_sort`), the masses the data file cannot give, the groups.
+fn atoms(s: &mut String, c: &Common, sys: &System, opts: DeckOptions) {
+    let d = &c.scene.domain;
     let _ = writeln!(s, "units lj\ndimension 2");
     let _ = writeln!(s, "boundary p {} p", if d.periodic_y { "p" } else { "f" });
     let _ = writeln!(s, "atom_style sphere");
@@ -677,12 +688,17 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
     }
     let _ = writeln!(s, "comm_modify vel yes");
     let _ = writeln!(s, "read_data {DATA_FILE}");
-    let fixes = mass_fixes(&sys, sphere_mass);
+    let fixes = mass_fixes(sys, sphere_mass);
     if !fixes.is_empty() {
         let _ = writeln!(s, "# masses no data-file density gives exactly");
         s.push_str(&fixes);
     }
-    c.groups(&mut s);
+    c.groups(s);
+}
+
+/// The contact law, the neighbour list and the time step.
+fn interactions(s: &mut String, c: &Common) {
+    let scene = c.scene;
     let _ = writeln!(
         s,
         "\npair_style gran/hooke/history {}",
@@ -692,22 +708,31 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
     let _ = writeln!(s, "neighbor {} bin", num(scene.skin));
     let _ = writeln!(s, "neigh_modify delay 0 every 1 check yes{}", c.excludes());
     let _ = writeln!(s, "timestep {}", num(scene.dt));
+}
+
+/// The integrators, then the post-force fixes in the native engine's order
+/// (gravity, walls, plates), then `enforce2d` unless trimmed.
+fn fixes(s: &mut String, c: &Common, opts: DeckOptions) {
     let _ = writeln!(s, "\n# integrators");
     let _ = writeln!(s, "fix gf_nve free nve/sphere disc");
-    c.plate_integrators(&mut s);
+    c.plate_integrators(s);
     let _ = writeln!(s, "\n# post_force in native order: gravity, walls, plates");
-    c.gravity(&mut s);
-    if let (Some(w), Some(plane)) = (scene.walls, c.wall_plane()) {
+    c.gravity(s);
+    if let (Some(w), Some(plane)) = (c.scene.walls, c.wall_plane()) {
         let _ = writeln!(
             s,
             "fix gf_walls free wall/gran hooke/history {} {plane}",
             hooke_args(&w.contact)
         );
     }
-    c.plate_forces(&mut s);
+    c.plate_forces(s);
     if !opts.trim_fixes {
         let _ = writeln!(s, "fix gf_2d all enforce2d");
     }
+}
+
+/// The per-contact computes the contact dumps read, and the thermo line.
+fn computes(s: &mut String, scene: &Scene) {
     let _ = writeln!(
         s,
         "\n# per-contact output (single(): see docs/reference.md)"
@@ -728,13 +753,17 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
     }
     let _ = writeln!(s, "thermo_style custom step time ke atoms");
     let _ = writeln!(s, "thermo_modify norm no");
+}
+
+/// The dumps' columns and formats for `opts`.
+fn dump_style(scene: &Scene, opts: DeckOptions) -> DumpStyle {
     let measured = opts.columns == Columns::Measured;
     let float_format = if opts.hex_floats {
         "format float %a"
     } else {
         "format float %.17g"
     };
-    let style = DumpStyle {
+    DumpStyle {
         grain_keywords: if measured {
             MEASURED_GRAIN_KEYWORDS
         } else {
@@ -752,9 +781,7 @@ pub fn generate(scene: &Scene, source: &str, opts: DeckOptions) -> Result<(Strin
                 .join(" ")
         }),
         contact_format: float_format.into(),
-    };
-    protocol(&c, &style, &mut s);
-    Ok((s, data))
+    }
 }
 
 #[cfg(test)]
