@@ -10,7 +10,7 @@ use std::fmt::Write as _;
 
 use crate::engine::System;
 use crate::error::{Error, Result};
-use crate::scene::{ContactModel, Scene};
+use crate::scene::{ContactModel, LiggghtsMaterial, Scene};
 
 use super::lammps::{
     data_file_with, exact_density_for, protocol, Columns, Common, DumpStyle, PlateForces,
@@ -57,7 +57,6 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
         forces: PlateForces::Variables,
         still: Vec::new(),
     };
-    let ntypes = 1 + scene.plates.len();
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -66,7 +65,26 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
          # Same initial state, contact law, plates, gravity, protocol and grain-dump\n\
          # cadence as the native liggghts-hooke model (docs/reference.md)."
     );
-    let d = &scene.domain;
+    atoms(&mut s, &c, &sys);
+    material(&mut s, scene, &mat);
+    interactions(&mut s, &c, &mat);
+    let _ = writeln!(s, "\n# integrators (2D: nve/sphere uses I = m r²/2)");
+    let _ = writeln!(s, "fix gf_nve free nve/sphere");
+    c.plate_integrators(&mut s);
+    let _ = writeln!(s, "\n# post_force in native order: gravity, plates");
+    c.gravity(&mut s);
+    c.plate_forces(&mut s);
+    let _ = writeln!(s, "fix gf_2d all enforce2d");
+    let _ = writeln!(s, "thermo_style custom step time ke atoms");
+    let _ = writeln!(s, "thermo_modify norm no");
+    protocol(&c, &dump_style(columns), &mut s);
+    Ok((s, data))
+}
+
+/// The box, the atoms (unsorted: local index = id − 1), `newton off`, the
+/// masses the data file cannot give, the groups.
+fn atoms(s: &mut String, c: &Common, sys: &System) {
+    let d = &c.scene.domain;
     let _ = writeln!(s, "units lj\ndimension 2");
     let _ = writeln!(s, "boundary p {} p", if d.periodic_y { "p" } else { "f" });
     let _ = writeln!(s, "atom_style sphere");
@@ -75,12 +93,18 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
     // LIGGGHTS granular pairs with history require newton pair off
     let _ = writeln!(s, "newton off");
     let _ = writeln!(s, "read_data {DATA_FILE}");
-    let fixes = super::lammps::mass_fixes(&sys, disc_mass);
+    let fixes = super::lammps::mass_fixes(sys, disc_mass);
     if !fixes.is_empty() {
         let _ = writeln!(s, "# masses no data-file density gives exactly");
         s.push_str(&fixes);
     }
-    c.groups(&mut s);
+    c.groups(s);
+}
+
+/// One material for grains and plates: the per-type and per-type-pair
+/// properties of LIGGGHTS' Hooke model.
+fn material(s: &mut String, scene: &Scene, mat: &LiggghtsMaterial) {
+    let ntypes = 1 + scene.plates.len();
     let per_type = |v: f64| vec![num(v); ntypes].join(" ");
     let per_pair = |v: f64| vec![num(v); ntypes * ntypes].join(" ");
     let _ = writeln!(s, "\n# one material for grains and plates");
@@ -109,6 +133,11 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
         "fix gf_m5 all property/global characteristicVelocity scalar {}",
         num(mat.characteristic_velocity)
     );
+}
+
+/// The contact model with its options, the neighbour list, the time step.
+fn interactions(s: &mut String, c: &Common, mat: &LiggghtsMaterial) {
+    let scene = c.scene;
     let mut opts = String::new();
     if scene.contact.limit_damping {
         opts.push_str(" limitForce on");
@@ -121,27 +150,20 @@ pub fn generate(scene: &Scene, source: &str, columns: Columns) -> Result<(String
     let _ = writeln!(s, "neighbor {} bin", num(scene.skin));
     let _ = writeln!(s, "neigh_modify delay 0 every 1 check yes{}", c.excludes());
     let _ = writeln!(s, "timestep {}", num(scene.dt));
-    let _ = writeln!(s, "\n# integrators (2D: nve/sphere uses I = m r²/2)");
-    let _ = writeln!(s, "fix gf_nve free nve/sphere");
-    c.plate_integrators(&mut s);
-    let _ = writeln!(s, "\n# post_force in native order: gravity, plates");
-    c.gravity(&mut s);
-    c.plate_forces(&mut s);
-    let _ = writeln!(s, "fix gf_2d all enforce2d");
-    let _ = writeln!(s, "thermo_style custom step time ke atoms");
-    let _ = writeln!(s, "thermo_modify norm no");
-    // old dump_modify syntax: one format string for the whole line
+}
+
+/// The grain dump's columns and format (LIGGGHTS' old `dump_modify`
+/// syntax: one format string for the whole line); no contact dump.
+fn dump_style(columns: Columns) -> DumpStyle {
     let (grain_keywords, floats) = match columns {
         Columns::All => (super::lammps::GRAIN_DUMP_KEYWORDS, 10),
         Columns::Measured => (MEASURED_GRAIN_KEYWORDS, 7),
     };
-    let style = DumpStyle {
+    DumpStyle {
         grain_keywords,
         grain_format: format!("format \"%d %d{}\"", " %.17g".repeat(floats)),
         binary_grains: false,
         contact_columns: None,
         contact_format: String::new(),
-    };
-    protocol(&c, &style, &mut s);
-    Ok((s, data))
+    }
 }
