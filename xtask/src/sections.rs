@@ -389,18 +389,7 @@ pub fn shear_thinning(
     let _ = writeln!(s, "Fitted to the flowing stops (ρ < 0.95) of every native Couette ramp ({} points): Newtonian μ_f (low-γ̇ points) {}; Cross law −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇_c): {}.\n",
         pts.len(),
         newton.as_ref().map_or("no fit".into(), |(f, g)| format!("{:.2} ± {:.2} (γ̇ ≤ {g:.2})", f.params[0].mean, f.params[0].err)),
-        thin.as_ref().map_or("no fit".into(), |f| {
-            let (m0, mi) = (f.params[0], f.params[1]);
-            let z = (mi.mean - m0.mean) / (m0.err.powi(2) + mi.err.powi(2)).sqrt();
-            let trend = if z > 2.0 {
-                "shear-thickening (μ∞ > μ0 beyond 2σ)"
-            } else if z < -2.0 {
-                "shear-thinning (μ∞ < μ0 beyond 2σ)"
-            } else {
-                "no significant rate dependence (|μ∞ − μ0| within 2σ)"
-            };
-            format!("μ0 = {:.2} ± {:.2}, μ∞ = {:.2} ± {:.2}, γ̇_c = {:.3} ± {:.3} (χ²/ν = {:.2}): {trend}", m0.mean, m0.err, mi.mean, mi.err, f.params[2].mean, f.params[2].err, f.chi2_red)
-        }));
+        thin.as_ref().map_or("no fit".into(), cross_law));
     let models = mu_f_laws(newton.as_ref().map(|(f, _)| f), thin.as_ref());
     let _ = writeln!(s, "Thick layers fitted with each law (the Letter's F and q otherwise; D free): RMS residual of ρ(y) and Vx(y) at the best D. A law improves a case when both residuals drop.\n\n| scene | engine | μ_f law | D | RMS ρ | RMS Vx |\n|---|---|---|---|---|---|");
     for (sc, native, reference) in o
@@ -411,38 +400,90 @@ pub fn shear_thinning(
         let Ok(scene) = Scene::load(&root.join(&sc.path)) else {
             continue;
         };
-        let case = LayerCase::of(&scene);
         let plot = layers.iter().find(|l| l.name == sc.name);
         for (engine, recs, letter_fit) in [
             ("native", native, plot.map(|p| p.native_fit)),
             ("LAMMPS", reference, plot.map(|p| p.reference_fit)),
         ] {
-            let Some(r) = recs.first() else { continue };
-            for (k, (label, m)) in models.iter().enumerate() {
-                // the Letter's law (first) was fitted to this record for the
-                // layer section already (LayerPlot::new)
-                let fit = match (k, letter_fit) {
-                    (0, Some(f)) => f,
-                    _ => layer_run::fit_d_unit(m, r, case),
+            if let Some(r) = recs.first() {
+                let row = LawRow {
+                    name: &sc.name,
+                    engine,
+                    case: LayerCase::of(&scene),
                 };
-                match fit {
-                    Some(UnitDFit { d, err: e, .. }) => {
-                        let (rr, rv) =
-                            layer_run::rms(m, r, case, d).unwrap_or((f64::NAN, f64::NAN));
-                        let _ = writeln!(
-                            s,
-                            "| {} | {engine} | {label} | {d:.2} ± {e:.2} | {rr:.4} | {rv:.3} |",
-                            sc.name
-                        );
-                    }
-                    None => {
-                        let _ =
-                            writeln!(s, "| {} | {engine} | {label} | no fit | – | – |", sc.name);
-                    }
+                row.write(&mut s, r, &models, letter_fit);
+            }
+        }
+    }
+    law_plot(out, &pts, &models, plots)?;
+    Ok(s)
+}
+
+/// The fitted Cross law and what it says about the rate dependence.
+fn cross_law(f: &Fit) -> String {
+    let (m0, mi) = (f.params[0], f.params[1]);
+    let z = (mi.mean - m0.mean) / (m0.err.powi(2) + mi.err.powi(2)).sqrt();
+    let trend = if z > 2.0 {
+        "shear-thickening (μ∞ > μ0 beyond 2σ)"
+    } else if z < -2.0 {
+        "shear-thinning (μ∞ < μ0 beyond 2σ)"
+    } else {
+        "no significant rate dependence (|μ∞ − μ0| within 2σ)"
+    };
+    format!(
+        "μ0 = {:.2} ± {:.2}, μ∞ = {:.2} ± {:.2}, γ̇_c = {:.3} ± {:.3} (χ²/ν = {:.2}): {trend}",
+        m0.mean, m0.err, mi.mean, mi.err, f.params[2].mean, f.params[2].err, f.chi2_red
+    )
+}
+
+/// The rows of one thick-layer record in the μ_f-law table.
+struct LawRow<'a> {
+    name: &'a str,
+    engine: &'a str,
+    case: LayerCase,
+}
+
+impl LawRow<'_> {
+    /// One row per law: D fitted with that law (the Letter's, first, was
+    /// fitted to this record for the layer section already: `letter_fit`)
+    /// and the RMS residuals at that D.
+    fn write(
+        &self,
+        s: &mut String,
+        r: &RunRecord,
+        models: &[(String, ModelParams)],
+        letter_fit: Option<Option<UnitDFit>>,
+    ) {
+        let (name, engine) = (self.name, self.engine);
+        for (k, (label, m)) in models.iter().enumerate() {
+            let fit = match (k, letter_fit) {
+                (0, Some(f)) => f,
+                _ => layer_run::fit_d_unit(m, r, self.case),
+            };
+            match fit {
+                Some(UnitDFit { d, err: e, .. }) => {
+                    let (rr, rv) =
+                        layer_run::rms(m, r, self.case, d).unwrap_or((f64::NAN, f64::NAN));
+                    let _ = writeln!(
+                        s,
+                        "| {name} | {engine} | {label} | {d:.2} ± {e:.2} | {rr:.4} | {rv:.3} |"
+                    );
+                }
+                None => {
+                    let _ = writeln!(s, "| {name} | {engine} | {label} | no fit | – | – |");
                 }
             }
         }
     }
+}
+
+/// The native stops' −σ^f_yx against γ̇ with each law's curve.
+fn law_plot(
+    out: &Path,
+    pts: &[Point],
+    models: &[(String, ModelParams)],
+    plots: &mut Vec<String>,
+) -> Result<()> {
     let mut series = vec![Series {
         label: "−σ^f_yx native stops".into(),
         color: NATIVE,
@@ -474,8 +515,7 @@ pub fn shear_thinning(
         "−σ^f_yx",
         &series,
         plots,
-    )?;
-    Ok(s)
+    )
 }
 
 /// The μ_f laws tried on the thick layers: the Letter's, the fitted
