@@ -70,87 +70,107 @@ pub fn relaxation(out: &Path, o: &Validation, plots: &mut Vec<String>) -> Result
     }
     let _ = writeln!(s, "\n## OP relaxation after a step in δ\n");
     let _ = writeln!(s, "Each stop after a step is recorded from the step on; ρ(t) in {} windows per stop is fitted as ρ∞ + (ρ0 − ρ∞) e^(−t/τ) (src/measure/fit.rs) for every seed with a change |ρ0 − ρ∞| ≥ {MIN_CHANGE} (twice the window error); τ is pooled over seeds (mean ± error with the seed spread). Theory: 1/λ, λ = |∂F/∂ρ| at the δ after the step, with the Letter's F (ρ* = 0.6, A = 25, δ* = 0.26), on the fluid branch ρ− and on the solid state where each is stable (\"none\": not a stable state at that δ). The Letter finds τ = O(1).\n", granflow::measure::stop::RHO_WINDOWS);
-    let letter = ModelParams::default();
     for (sc, native, reference) in scenes {
         let nr: Vec<&RunRecord> = native.iter().collect();
         let rr: Vec<&RunRecord> = reference.iter().collect();
         let (a, b) = (relax_steps(&nr), relax_steps(&rr));
-        let _ = writeln!(s, "### {}\n\n| stop | δ before → after | ρ after native | ρ after LAMMPS | τ native (fits/seeds) | τ LAMMPS (fits/seeds) | theory 1/λ |\n|---|---|---|---|---|---|---|", sc.name);
-        for (sa, sb) in a.iter().zip(&b) {
-            let _ = writeln!(
-                s,
-                "| {} | {:.2} → {:.2} | {} | {} | {} ({}) | {} ({}) | {} |",
-                sa.segment,
-                sa.delta_from,
-                sa.delta_to,
-                ens(&sa.rho_after),
-                ens(&sb.rho_after),
-                ens(&sa.tau),
-                fits_count(sa),
-                ens(&sb.tau),
-                fits_count(sb),
-                theory_tau(&letter, sa.delta_to)
-            );
-        }
-        let _ = writeln!(
-            s,
-            "\nPooled over every step and seed: τ native {}, LAMMPS {}.\n",
-            ens(&pooled_tau(&a)),
-            ens(&pooled_tau(&b))
-        );
-        // the step with the largest mean change that both engines fitted
-        let best = a
-            .iter()
-            .zip(&b)
-            .enumerate()
-            .filter(|(_, (x, y))| x.tau.is_some() && y.tau.is_some())
-            .max_by(|(_, (x, _)), (_, (y, _))| {
-                let ch = |s: &RelaxStep| match (s.rho_before, s.rho_after) {
-                    (Some(p), Some(q)) => (p.mean - q.mean).abs(),
-                    _ => 0.0,
-                };
-                ch(x).total_cmp(&ch(y))
-            });
-        if let Some((k, (sa, _))) = best {
-            let mut series = Vec::new();
-            for (label, recs, color, fitc) in [
-                ("native", &nr, NATIVE, THEORY),
-                ("LAMMPS", &rr, LAMMPS, OTHER),
-            ] {
-                if let Some(stop) = recs.first().and_then(|r| r.stops.get(k + 1)) {
-                    let pts = rho_t_points(stop);
-                    let t_end = pts.last().map_or(1.0, |p| p.x.mean);
-                    series.push(Series {
-                        label: format!("{label} seed {}", recs[0].seed),
-                        color,
-                        points: pts.iter().map(|p| (p.x.mean, p.y.mean, p.y.err)).collect(),
-                        line: false,
-                    });
-                    if let Some(f) = fit::fit_relaxation(&pts, MIN_CHANGE) {
-                        series.push(Series {
-                            label: format!(
-                                "{label} fit τ = {:.2} ± {:.2}",
-                                f.params[2].mean, f.params[2].err
-                            ),
-                            color: fitc,
-                            points: fitted_curve(&f, t_end),
-                            line: true,
-                        });
-                    }
-                }
-            }
-            save(
-                out,
-                format!("{}-rho-t.png", sc.name),
-                &format!("ρ(t) after δ {:.2} → {:.2}", sa.delta_from, sa.delta_to),
-                "t since the step",
-                "ρ",
-                &series,
-                plots,
-            )?;
+        relax_table(&mut s, &sc.name, &a, &b);
+        if let Some((k, sa)) = largest_fitted_step(&a, &b) {
+            relax_plot(out, &sc.name, sa, k, [&nr, &rr], plots)?;
         }
     }
     Ok(s)
+}
+
+/// One relaxation scene's table of steps and its pooled τ.
+fn relax_table(s: &mut String, name: &str, a: &[RelaxStep], b: &[RelaxStep]) {
+    let letter = ModelParams::default();
+    let _ = writeln!(s, "### {name}\n\n| stop | δ before → after | ρ after native | ρ after LAMMPS | τ native (fits/seeds) | τ LAMMPS (fits/seeds) | theory 1/λ |\n|---|---|---|---|---|---|---|");
+    for (sa, sb) in a.iter().zip(b) {
+        let _ = writeln!(
+            s,
+            "| {} | {:.2} → {:.2} | {} | {} | {} ({}) | {} ({}) | {} |",
+            sa.segment,
+            sa.delta_from,
+            sa.delta_to,
+            ens(&sa.rho_after),
+            ens(&sb.rho_after),
+            ens(&sa.tau),
+            fits_count(sa),
+            ens(&sb.tau),
+            fits_count(sb),
+            theory_tau(&letter, sa.delta_to)
+        );
+    }
+    let _ = writeln!(
+        s,
+        "\nPooled over every step and seed: τ native {}, LAMMPS {}.\n",
+        ens(&pooled_tau(a)),
+        ens(&pooled_tau(b))
+    );
+}
+
+/// The step with the largest mean change that both engines fitted, and
+/// its index.
+fn largest_fitted_step<'a>(a: &'a [RelaxStep], b: &[RelaxStep]) -> Option<(usize, &'a RelaxStep)> {
+    let change = |s: &RelaxStep| match (s.rho_before, s.rho_after) {
+        (Some(p), Some(q)) => (p.mean - q.mean).abs(),
+        _ => 0.0,
+    };
+    a.iter()
+        .zip(b)
+        .enumerate()
+        .filter(|(_, (x, y))| x.tau.is_some() && y.tau.is_some())
+        .max_by(|(_, (x, _)), (_, (y, _))| change(x).total_cmp(&change(y)))
+        .map(|(k, (sa, _))| (k, sa))
+}
+
+/// ρ(t) after step `k` (`sa`) of each engine's first seed, with its fit.
+fn relax_plot(
+    out: &Path,
+    name: &str,
+    sa: &RelaxStep,
+    k: usize,
+    [nr, rr]: [&[&RunRecord]; 2],
+    plots: &mut Vec<String>,
+) -> Result<()> {
+    let mut series = Vec::new();
+    for (label, recs, color, fitc) in [
+        ("native", nr, NATIVE, THEORY),
+        ("LAMMPS", rr, LAMMPS, OTHER),
+    ] {
+        let Some(stop) = recs.first().and_then(|r| r.stops.get(k + 1)) else {
+            continue;
+        };
+        let pts = rho_t_points(stop);
+        let t_end = pts.last().map_or(1.0, |p| p.x.mean);
+        series.push(Series {
+            label: format!("{label} seed {}", recs[0].seed),
+            color,
+            points: pts.iter().map(|p| (p.x.mean, p.y.mean, p.y.err)).collect(),
+            line: false,
+        });
+        if let Some(f) = fit::fit_relaxation(&pts, MIN_CHANGE) {
+            series.push(Series {
+                label: format!(
+                    "{label} fit τ = {:.2} ± {:.2}",
+                    f.params[2].mean, f.params[2].err
+                ),
+                color: fitc,
+                points: fitted_curve(&f, t_end),
+                line: true,
+            });
+        }
+    }
+    save(
+        out,
+        format!("{name}-rho-t.png"),
+        &format!("ρ(t) after δ {:.2} → {:.2}", sa.delta_from, sa.delta_to),
+        "t since the step",
+        "ρ",
+        &series,
+        plots,
+    )
 }
 
 /// Draw a linear chart into `out/name` and list it for the report.
