@@ -194,21 +194,7 @@ pub fn fit_d(
     data: &ProfileData,
     opts: &FitOptions,
 ) -> TheoryResult<DFit> {
-    check_series("rho", &data.y_rho, &data.rho, &data.rho_err)?;
-    check_series("vx", &data.y_vx, &data.vx, &data.vx_err)?;
-    let npts = data.rho.len() + data.vx.len();
-    if npts < 2 {
-        return Err(TheoryError::InvalidInput(
-            "need at least 2 data points to fit D".into(),
-        ));
-    }
-    if !(opts.d_min > 0.0 && opts.d_max > opts.d_min && opts.d_max.is_finite()) {
-        return Err(TheoryError::InvalidParam {
-            name: "d_min",
-            value: opts.d_min,
-            reason: "need 0 < d_min < d_max",
-        });
-    }
+    let npts = check_fit_input(data, opts)?;
     let evals = std::cell::Cell::new(0usize);
     let warm = WarmStart::default();
     let chi2 = |d: f64| -> f64 {
@@ -220,46 +206,7 @@ pub fn fit_d(
             _ => f64::INFINITY,
         }
     };
-    let (l0, l1) = (opts.d_min.ln(), opts.d_max.ln());
-    let k = opts.scan.max(3);
-    let grid: Vec<f64> = (0..k)
-        .map(|i| l0 + (l1 - l0) * i as f64 / (k - 1) as f64)
-        .collect();
-    let vals: Vec<f64> = grid.iter().map(|&l| chi2(l.exp())).collect();
-    let (ib, best) = vals
-        .iter()
-        .enumerate()
-        .min_by(|a, b| a.1.total_cmp(b.1))
-        .ok_or(TheoryError::NoBracket("χ²(D) minimum"))?;
-    if !best.is_finite() {
-        return Err(TheoryError::NoSolution(
-            "no fluidized model solution anywhere in [d_min, d_max]".into(),
-        ));
-    }
-    let a = grid[ib.saturating_sub(1)];
-    let b = grid[(ib + 1).min(k - 1)];
-    let (ld, _) = brent_min(
-        |l| {
-            let c = chi2(l.exp());
-            if c.is_finite() {
-                c
-            } else {
-                1e300
-            }
-        },
-        a,
-        b,
-        1e-7,
-        200,
-    )?;
-    let d = ld.exp();
-    // a minimum on the edge of the range is the range, not a fit
-    if (ld - l0).abs() < 1e-6 || (l1 - ld).abs() < 1e-6 {
-        return Err(TheoryError::NoSolution(format!(
-            "χ²(D) is smallest at the edge of [{}, {}]: the data want D outside the range",
-            opts.d_min, opts.d_max
-        )));
-    }
+    let d = minimise_log_d(&chi2, opts)?;
     let sol = warm.model_at(template, drive, d)?;
     let r0 = residuals_of(&sol, data);
     let c0: f64 = r0.iter().map(|x| x * x).sum();
@@ -304,6 +251,75 @@ pub fn fit_d(
         v_top: sol.v_top,
         evaluations: evals.get(),
     })
+}
+
+/// The data and the D range of a fit: finite series with their errors, at
+/// least two points, 0 < d_min < d_max; returns the number of points.
+fn check_fit_input(data: &ProfileData, opts: &FitOptions) -> TheoryResult<usize> {
+    check_series("rho", &data.y_rho, &data.rho, &data.rho_err)?;
+    check_series("vx", &data.y_vx, &data.vx, &data.vx_err)?;
+    let npts = data.rho.len() + data.vx.len();
+    if npts < 2 {
+        return Err(TheoryError::InvalidInput(
+            "need at least 2 data points to fit D".into(),
+        ));
+    }
+    if !(opts.d_min > 0.0 && opts.d_max > opts.d_min && opts.d_max.is_finite()) {
+        return Err(TheoryError::InvalidParam {
+            name: "d_min",
+            value: opts.d_min,
+            reason: "need 0 < d_min < d_max",
+        });
+    }
+    Ok(npts)
+}
+
+/// The D of least `chi2` in [d_min, d_max]: a scan of `opts.scan` points
+/// evenly in ln D, then Brent's method in ln D between the neighbours of
+/// the scan's best (an infinite χ², no fluidized solution, counts as
+/// 1e300); an error when no D has a solution or the least lies on an edge
+/// of the range.
+fn minimise_log_d(chi2: &dyn Fn(f64) -> f64, opts: &FitOptions) -> TheoryResult<f64> {
+    let (l0, l1) = (opts.d_min.ln(), opts.d_max.ln());
+    let k = opts.scan.max(3);
+    let grid: Vec<f64> = (0..k)
+        .map(|i| l0 + (l1 - l0) * i as f64 / (k - 1) as f64)
+        .collect();
+    let vals: Vec<f64> = grid.iter().map(|&l| chi2(l.exp())).collect();
+    let (ib, best) = vals
+        .iter()
+        .enumerate()
+        .min_by(|a, b| a.1.total_cmp(b.1))
+        .ok_or(TheoryError::NoBracket("χ²(D) minimum"))?;
+    if !best.is_finite() {
+        return Err(TheoryError::NoSolution(
+            "no fluidized model solution anywhere in [d_min, d_max]".into(),
+        ));
+    }
+    let a = grid[ib.saturating_sub(1)];
+    let b = grid[(ib + 1).min(k - 1)];
+    let (ld, _) = brent_min(
+        |l| {
+            let c = chi2(l.exp());
+            if c.is_finite() {
+                c
+            } else {
+                1e300
+            }
+        },
+        a,
+        b,
+        1e-7,
+        200,
+    )?;
+    // a minimum on the edge of the range is the range, not a fit
+    if (ld - l0).abs() < 1e-6 || (l1 - ld).abs() < 1e-6 {
+        return Err(TheoryError::NoSolution(format!(
+            "χ²(D) is smallest at the edge of [{}, {}]: the data want D outside the range",
+            opts.d_min, opts.d_max
+        )));
+    }
+    Ok(ld.exp())
 }
 
 #[cfg(test)]
