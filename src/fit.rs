@@ -459,54 +459,19 @@ pub fn profile_scan<M: Model>(
     bounds: &[(f64, f64)],
     n: usize,
 ) -> ProfileScan {
-    let (lo, hi) = bounds[k];
-    let log = lo > 0.0 && hi / lo > 100.0;
-    let mut values: Vec<f64> = (0..n)
-        .map(|i| {
-            let t = i as f64 / (n - 1).max(1) as f64;
-            if log {
-                lo * (hi / lo).powf(t)
-            } else {
-                lo + t * (hi - lo)
-            }
-        })
-        .collect();
-    let best: Vec<f64> = fit.params.iter().map(|e| e.mean).collect();
-    let rest = |p: &[f64]| {
-        Held {
-            model,
-            k,
-            value: 0.0,
-        }
-        .others(p)
+    let pr = Profile {
+        model,
+        points,
+        k,
+        bounds,
     };
+    let best: Vec<f64> = fit.params.iter().map(|e| e.mean).collect();
     // the best value is a grid value: a minimum narrower than the grid's
     // step still has its run
+    let mut values = pr.grid(n);
     let start = values.partition_point(|&v| v < best[k]);
     values.insert(start, best[k]);
-    let n = values.len();
-    let mut chi = vec![f64::INFINITY; n];
-    let mut sol: Vec<Option<Vec<f64>>> = vec![None; n];
-    chi[start] = fit.chi2;
-    sol[start] = Some(rest(&best));
-    let at = |v: f64, p0: &[f64]| {
-        [p0.to_vec(), rest(&best)]
-            .iter()
-            .filter_map(|p0| bounded_held(model, points, k, v, bounds, p0))
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-    };
-    for dir in [-1i64, 1] {
-        let mut prev = rest(&best);
-        let mut i = start as i64 + dir;
-        while (0..n as i64).contains(&i) {
-            if let Some((c, p)) = at(values[i as usize], &prev) {
-                chi[i as usize] = c;
-                prev = p.clone();
-                sol[i as usize] = Some(p);
-            }
-            i += dir;
-        }
-    }
+    let (chi, sol) = pr.walk(&values, start, &best, fit.chi2);
     let floor = chi.iter().copied().fold(fit.chi2, f64::min);
     let level = floor + fit.scale().powi(2);
     let lower = (floor < fit.chi2 - 1e-9 * fit.chi2.max(1.0))
@@ -517,27 +482,11 @@ pub fn profile_scan<M: Model>(
             p.insert(k, values[i]);
             Some(p)
         });
+    let n = values.len();
     let under: Vec<usize> = (0..n).filter(|&i| chi[i] <= level).collect();
     let runs =
         under.windows(2).filter(|w| w[1] != w[0] + 1).count() + usize::from(!under.is_empty());
-    // each end of the hull refined by bisection towards the grid value
-    // beyond it (from the solution at the end)
-    let edge = |inner: usize, outer: Option<usize>| -> f64 {
-        let (Some(o), Some(p0)) = (outer, sol[inner].as_ref()) else {
-            return values[inner];
-        };
-        let (mut a, mut b) = (values[inner], values[o]);
-        for _ in 0..24 {
-            let m = 0.5 * (a + b);
-            let c = bounded_held(model, points, k, m, bounds, p0);
-            if c.is_some_and(|(c, _)| c <= level) {
-                a = m;
-            } else {
-                b = m;
-            }
-        }
-        0.5 * (a + b)
-    };
+    let edge = |inner: usize, outer: Option<usize>| pr.edge(&values, &sol, level, inner, outer);
     let interval = match (under.first(), under.last()) {
         (Some(&f), Some(&l)) => (
             edge(f, f.checked_sub(1)),
@@ -551,6 +500,107 @@ pub fn profile_scan<M: Model>(
         interval,
         runs,
         lower,
+    }
+}
+
+/// Parameter `k` of `model` profiled over `points` inside `bounds`.
+struct Profile<'a, M: Model> {
+    model: &'a M,
+    points: &'a [Point],
+    k: usize,
+    bounds: &'a [(f64, f64)],
+}
+
+impl<M: Model> Profile<'_, M> {
+    /// `n` values across parameter k's bounds: evenly in the logarithm when
+    /// they are positive and span more than a factor 100, else evenly.
+    fn grid(&self, n: usize) -> Vec<f64> {
+        let (lo, hi) = self.bounds[self.k];
+        let log = lo > 0.0 && hi / lo > 100.0;
+        (0..n)
+            .map(|i| {
+                let t = i as f64 / (n - 1).max(1) as f64;
+                if log {
+                    lo * (hi / lo).powf(t)
+                } else {
+                    lo + t * (hi - lo)
+                }
+            })
+            .collect()
+    }
+
+    /// The other parameters of `p` (parameter k left out).
+    fn rest(&self, p: &[f64]) -> Vec<f64> {
+        Held {
+            model: self.model,
+            k: self.k,
+            value: 0.0,
+        }
+        .others(p)
+    }
+
+    /// The profile χ² and the other parameters at every grid value, walking
+    /// away from the best fit's (`values[start]`, χ² `chi2`) both ways, each
+    /// fit started from its neighbour's solution or the best fit's,
+    /// whichever ends lower (infinite where neither converged).
+    fn walk(
+        &self,
+        values: &[f64],
+        start: usize,
+        best: &[f64],
+        chi2: f64,
+    ) -> (Vec<f64>, Vec<Option<Vec<f64>>>) {
+        let n = values.len();
+        let mut chi = vec![f64::INFINITY; n];
+        let mut sol: Vec<Option<Vec<f64>>> = vec![None; n];
+        chi[start] = chi2;
+        sol[start] = Some(self.rest(best));
+        let at = |v: f64, p0: &[f64]| {
+            [p0.to_vec(), self.rest(best)]
+                .iter()
+                .filter_map(|p0| bounded_held(self.model, self.points, self.k, v, self.bounds, p0))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+        };
+        for dir in [-1i64, 1] {
+            let mut prev = self.rest(best);
+            let mut i = start as i64 + dir;
+            while (0..n as i64).contains(&i) {
+                if let Some((c, p)) = at(values[i as usize], &prev) {
+                    chi[i as usize] = c;
+                    prev = p.clone();
+                    sol[i as usize] = Some(p);
+                }
+                i += dir;
+            }
+        }
+        (chi, sol)
+    }
+
+    /// An end of the hull under `level`: bisection from grid value `inner`
+    /// towards the one beyond it (`outer`; none: the bound), each fit from
+    /// the solution at `inner`.
+    fn edge(
+        &self,
+        values: &[f64],
+        sol: &[Option<Vec<f64>>],
+        level: f64,
+        inner: usize,
+        outer: Option<usize>,
+    ) -> f64 {
+        let (Some(o), Some(p0)) = (outer, sol[inner].as_ref()) else {
+            return values[inner];
+        };
+        let (mut a, mut b) = (values[inner], values[o]);
+        for _ in 0..24 {
+            let m = 0.5 * (a + b);
+            let c = bounded_held(self.model, self.points, self.k, m, self.bounds, p0);
+            if c.is_some_and(|(c, _)| c <= level) {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        0.5 * (a + b)
     }
 }
 
