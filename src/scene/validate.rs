@@ -766,66 +766,114 @@ fn state_grains(
         .parent()
         .unwrap_or(Path::new("."))
         .join(name.replace("{seed}", &seed.to_string()));
-    let bad = |m: String| ctx.err("grains.state", format!("{}: {m}", file.display()));
-    let data = crate::reference::datafile::read_atoms(&file).map_err(|m| {
-        bad(format!(
-            "{m} (write a state with `granflow run SCENE --out DIR --state-out FILE`)"
-        ))
-    })?;
-    for (axis, got, want) in [
-        ("x", data.x, [0.0, domain.lx]),
-        ("y", data.y, [domain.ylo, domain.yhi]),
-    ] {
-        if got.is_some_and(|b| b != want) {
-            return Err(bad(format!(
-                "its box along {axis} is {:?}, the scene's {want:?}: the state was written for \
-                 another scene",
-                got.unwrap_or_default()
+    let st = StateFile { ctx, file: &file };
+    let data = st.read(domain, plates.len())?;
+    let free = st.free_grains(&data, g, mean_d)?;
+    for (k, p) in plates.iter_mut().enumerate() {
+        p.start = Some(st.plate_start(&data, k, p, 1e-12 * mean_d)?);
+    }
+    Ok(GrainSet::Listed(listed_entries(
+        ctx, &free, domain, mean_d,
+    )?))
+}
+
+/// A scene's `grains.state` file: every error names it.
+struct StateFile<'a> {
+    ctx: &'a Ctx<'a>,
+    file: &'a Path,
+}
+
+impl StateFile<'_> {
+    fn bad(&self, m: String) -> Error {
+        self.ctx
+            .err("grains.state", format!("{}: {m}", self.file.display()))
+    }
+
+    /// The data file, with the scene's box and atom types 1 (free) to
+    /// 1 + `plates`.
+    fn read(&self, domain: &Domain, plates: usize) -> Result<crate::reference::datafile::DataFile> {
+        let data = crate::reference::datafile::read_atoms(self.file).map_err(|m| {
+            self.bad(format!(
+                "{m} (write a state with `granflow run SCENE --out DIR --state-out FILE`)"
+            ))
+        })?;
+        for (axis, got, want) in [
+            ("x", data.x, [0.0, domain.lx]),
+            ("y", data.y, [domain.ylo, domain.yhi]),
+        ] {
+            if got.is_some_and(|b| b != want) {
+                return Err(self.bad(format!(
+                    "its box along {axis} is {:?}, the scene's {want:?}: the state was written for \
+                     another scene",
+                    got.unwrap_or_default()
+                )));
+            }
+        }
+        if let Some(a) = data
+            .atoms
+            .iter()
+            .find(|a| a.kind == 0 || a.kind > 1 + plates as u64)
+        {
+            return Err(self.bad(format!(
+                "atom {} has type {}; this scene has types 1 (free) to {} (its plates)",
+                a.id,
+                a.kind,
+                1 + plates
             )));
         }
+        Ok(data)
     }
-    if let Some(a) = data
-        .atoms
-        .iter()
-        .find(|a| a.kind == 0 || a.kind > 1 + plates.len() as u64)
-    {
-        return Err(bad(format!(
-            "atom {} has type {}; this scene has types 1 (free) to {} (its plates)",
-            a.id,
-            a.kind,
-            1 + plates.len()
-        )));
+
+    /// The free grains (type 1): as many as `grains.count` says, if it
+    /// says, each of a diameter in the scene's d(1 ± Δr/2).
+    fn free_grains(
+        &self,
+        data: &crate::reference::datafile::DataFile,
+        g: &GrainsFile,
+        mean_d: f64,
+    ) -> Result<Vec<GrainListFile>> {
+        let free: Vec<GrainListFile> = data
+            .atoms
+            .iter()
+            .filter(|a| a.kind == 1)
+            .map(crate::reference::datafile::grain_entry)
+            .collect();
+        if let Some(n) = g.count.filter(|&n| n != free.len()) {
+            return Err(self.bad(format!(
+                "it holds {} free grains (type 1), `grains.count` says {n}",
+                free.len()
+            )));
+        }
+        let width = g.width.unwrap_or(0.2);
+        let (lo, hi) = (mean_d * (1.0 - width / 2.0), mean_d * (1.0 + width / 2.0));
+        let tol = 1e-12 * mean_d;
+        if let Some((i, e)) = free.iter().enumerate().find(|(_, e)| {
+            let d = e.diameter.unwrap_or(mean_d);
+            !(lo - tol..=hi + tol).contains(&d)
+        }) {
+            return Err(self.bad(format!(
+                "free grain {} has diameter {:?}, outside the scene's d(1 ± Δr/2) = [{lo}, {hi}]",
+                i + 1,
+                e.diameter.unwrap_or(mean_d)
+            )));
+        }
+        Ok(free)
     }
-    let free: Vec<GrainListFile> = data
-        .atoms
-        .iter()
-        .filter(|a| a.kind == 1)
-        .map(crate::reference::datafile::grain_entry)
-        .collect();
-    if let Some(n) = g.count.filter(|&n| n != free.len()) {
-        return Err(bad(format!(
-            "it holds {} free grains (type 1), `grains.count` says {n}",
-            free.len()
-        )));
-    }
-    let width = g.width.unwrap_or(0.2);
-    let (lo, hi) = (mean_d * (1.0 - width / 2.0), mean_d * (1.0 + width / 2.0));
-    let tol = 1e-12 * mean_d;
-    if let Some((i, e)) = free.iter().enumerate().find(|(_, e)| {
-        let d = e.diameter.unwrap_or(mean_d);
-        !(lo - tol..=hi + tol).contains(&d)
-    }) {
-        return Err(bad(format!(
-            "free grain {} has diameter {:?}, outside the scene's d(1 ± Δr/2) = [{lo}, {hi}]",
-            i + 1,
-            e.diameter.unwrap_or(mean_d)
-        )));
-    }
-    for (k, p) in plates.iter_mut().enumerate() {
+
+    /// Plate `k`'s grains (type 2 + k) where the state left them: as many
+    /// as the plate has, of its diameter (within `tol`), finite.
+    fn plate_start(
+        &self,
+        data: &crate::reference::datafile::DataFile,
+        k: usize,
+        p: &Plate,
+        tol: f64,
+    ) -> Result<Vec<GrainInit>> {
+        let ctx = self.ctx;
         let kind = 2 + k as u64;
         let atoms: Vec<_> = data.atoms.iter().filter(|a| a.kind == kind).collect();
         if atoms.len() != p.count {
-            return Err(bad(format!(
+            return Err(self.bad(format!(
                 "it holds {} atoms of type {kind}, plate {:?} has {} grains",
                 atoms.len(),
                 p.name,
@@ -835,7 +883,7 @@ fn state_grains(
         let mut start = Vec::with_capacity(atoms.len());
         for a in atoms {
             if (a.diameter - 2.0 * p.radius).abs() > tol {
-                return Err(bad(format!(
+                return Err(self.bad(format!(
                     "atom {} (plate {:?}) has diameter {:?}, the plate's grains {:?}",
                     a.id,
                     p.name,
@@ -857,11 +905,8 @@ fn state_grains(
                 omega: 0.0,
             });
         }
-        p.start = Some(start);
+        Ok(start)
     }
-    Ok(GrainSet::Listed(listed_entries(
-        ctx, &free, domain, mean_d,
-    )?))
 }
 
 fn listed_grains(ctx: &Ctx, g: &GrainsFile, domain: &Domain, mean_d: f64) -> Result<GrainSet> {
