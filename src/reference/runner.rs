@@ -5,8 +5,8 @@
 //! LAMMPS ran on is read back from its log.
 
 use std::io::{BufRead, BufReader};
-use std::path::Path;
-use std::process::{Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitStatus, Stdio};
 
 use crate::error::{Error, Result};
 
@@ -195,22 +195,7 @@ pub fn run_deck_with(
     dir: &Path,
     mut echo: impl FnMut(&str),
 ) -> Result<RunReport> {
-    let bin = launcher.program();
-    let Some(exe) = find_binary(bin) else {
-        let install = if launcher.words.len() == 1 && bin == engine.binary() {
-            INSTALL_HINT.to_string()
-        } else {
-            format!(
-                "correct the launcher `{}` (from --lmp or {})",
-                launcher.command_line(),
-                Launcher::env_var(engine)
-            )
-        };
-        return Err(Error::EngineMissing {
-            binary: bin.into(),
-            install,
-        });
-    };
+    let exe = binary_of(engine, launcher)?;
     super::remove_dumps(dir)?;
     for f in ["log.lammps", "log.liggghts"] {
         let p = dir.join(f);
@@ -244,51 +229,20 @@ pub fn run_deck_with(
         }
         lines
     });
-    let mut error_line: Option<String> = None;
-    let mut tail: std::collections::VecDeque<String> = Default::default();
-    let mut lines = 0usize;
-    if let Some(out) = child.stdout.take() {
-        for l in BufReader::new(out).lines().map_while(|l| l.ok()) {
-            lines += 1;
+    let mut out = Output::default();
+    if let Some(stdout) = child.stdout.take() {
+        for l in BufReader::new(stdout).lines().map_while(|l| l.ok()) {
             echo(&l);
-            if error_line.is_none() && l.contains("ERROR") {
-                error_line = Some(l.trim().to_string());
-            }
-            tail.push_back(l);
-            if tail.len() > 20 {
-                tail.pop_front();
-            }
+            out.stdout_line(l);
         }
     }
     let status = child.wait().map_err(|e| Error::io(&exe, e))?;
-    let err_lines = err_thread.join().unwrap_or_default();
-    for l in &err_lines {
+    out.stderr = err_thread.join().unwrap_or_default();
+    for l in &out.stderr {
         echo(l);
-        if error_line.is_none() && l.contains("ERROR") {
-            error_line = Some(l.trim().to_string());
-        }
     }
-    // LAMMPS sometimes exits 0 after an ERROR on some code paths
-    if !status.success() || error_line.is_some() {
-        let context = if error_line.is_some() {
-            String::new()
-        } else {
-            tail.iter()
-                .chain(err_lines.iter().rev().take(5))
-                .cloned()
-                .collect::<Vec<_>>()
-                .join("\n")
-        };
-        return Err(Error::EngineFailed {
-            binary: launcher.command_line(),
-            dir: dir.to_path_buf(),
-            status: status
-                .code()
-                .map_or("killed by a signal".into(), |c| format!("exit status {c}")),
-            error_line: error_line.unwrap_or_else(|| "(no ERROR line printed)".into()),
-            context,
-        });
-    }
+    let lines = out.lines;
+    out.check(launcher, dir, status)?;
     let wall_s = started.elapsed().as_secs_f64();
     let ranks = std::fs::read_to_string(dir.join(&log))
         .ok()
@@ -300,6 +254,87 @@ pub fn run_deck_with(
         lines,
         ranks,
     })
+}
+
+/// The executable of `launcher`'s program, or the error that says how to
+/// install the engine or correct the launcher.
+fn binary_of(engine: Engine, launcher: &Launcher) -> Result<PathBuf> {
+    let bin = launcher.program();
+    find_binary(bin).ok_or_else(|| {
+        let install = if launcher.words.len() == 1 && bin == engine.binary() {
+            INSTALL_HINT.to_string()
+        } else {
+            format!(
+                "correct the launcher `{}` (from --lmp or {})",
+                launcher.command_line(),
+                Launcher::env_var(engine)
+            )
+        };
+        Error::EngineMissing {
+            binary: bin.into(),
+            install,
+        }
+    })
+}
+
+/// What a reference run printed: its stdout lines (counted, the last 20
+/// kept), its stderr, and the first line of either with "ERROR".
+#[derive(Default)]
+struct Output {
+    lines: usize,
+    tail: std::collections::VecDeque<String>,
+    stderr: Vec<String>,
+    error_line: Option<String>,
+}
+
+impl Output {
+    fn stdout_line(&mut self, l: String) {
+        self.lines += 1;
+        if self.error_line.is_none() && l.contains("ERROR") {
+            self.error_line = Some(l.trim().to_string());
+        }
+        self.tail.push_back(l);
+        if self.tail.len() > 20 {
+            self.tail.pop_front();
+        }
+    }
+
+    /// The run failed if it exited unsuccessfully or printed an ERROR line
+    /// (LAMMPS sometimes exits 0 after an ERROR on some code paths): the
+    /// error holds that line, or without one the last lines of its output.
+    fn check(mut self, launcher: &Launcher, dir: &Path, status: ExitStatus) -> Result<()> {
+        if self.error_line.is_none() {
+            self.error_line = self
+                .stderr
+                .iter()
+                .find(|l| l.contains("ERROR"))
+                .map(|l| l.trim().to_string());
+        }
+        if status.success() && self.error_line.is_none() {
+            return Ok(());
+        }
+        let context = if self.error_line.is_some() {
+            String::new()
+        } else {
+            self.tail
+                .iter()
+                .chain(self.stderr.iter().rev().take(5))
+                .cloned()
+                .collect::<Vec<_>>()
+                .join("\n")
+        };
+        Err(Error::EngineFailed {
+            binary: launcher.command_line(),
+            dir: dir.to_path_buf(),
+            status: status
+                .code()
+                .map_or("killed by a signal".into(), |c| format!("exit status {c}")),
+            error_line: self
+                .error_line
+                .unwrap_or_else(|| "(no ERROR line printed)".into()),
+            context,
+        })
+    }
 }
 
 #[cfg(test)]
