@@ -32,7 +32,7 @@ use crate::math::INERTIA_FACTOR;
 use crate::monitor::{
     undriven, Problem, ProblemKind, ENERGY_FLOOR, ENERGY_GROWTH_LIMIT, OVERLAP_LIMIT,
 };
-use crate::scene::{ContactModel, Scene};
+use crate::scene::{ContactModel, Domain, Scene};
 
 use super::{Engine, CONTACT_DUMP};
 
@@ -159,8 +159,22 @@ fn grain_frame(
     file: &Path,
     line: u64,
 ) -> Result<(Grains, Option<Finding>)> {
-    let n = scene.total_grains();
-    let name = file.display();
+    let (g, nonfinite) = read_grains(scene.total_grains(), f, file, line)?;
+    let at = FrameAt {
+        step: f.step,
+        name: file.display().to_string(),
+        line,
+    };
+    let finding = at
+        .nonfinite(nonfinite)
+        .or_else(|| at.missing(&g, f.rows))
+        .or_else(|| at.outside(&g, &scene.domain));
+    Ok((g, finding))
+}
+
+/// The grains of a frame of a scene of `n` grains, by id, and the ids of
+/// those with a non-finite value; an id outside 1..n is an error.
+fn read_grains(n: usize, f: &Frame, file: &Path, line: u64) -> Result<(Grains, Vec<u32>)> {
     let (id, y, vx, vy, w, r, m) = (
         col(f, "id", file, line)?,
         col(f, "y", file, line)?,
@@ -200,73 +214,88 @@ fn grain_frame(
         g.kinetic += 0.5 * row[m] * (row[vx] * row[vx] + row[vy] * row[vy])
             + 0.5 * INERTIA_FACTOR * row[m] * row[r] * row[r] * row[w] * row[w];
     }
-    if !nonfinite.is_empty() {
-        let what = format!(
-            "non-finite values (NaN/Inf) in the frame at step {} of {name} (line {line}): {}",
-            f.step,
-            list(&nonfinite)
-        );
-        return Ok((
-            g,
-            Some(Finding {
-                step: f.step,
-                grains: nonfinite,
-                what,
-                kind: Some(ProblemKind::NonFinite),
-            }),
-        ));
+    Ok((g, nonfinite))
+}
+
+/// Where a grain frame lies (its step, file and line), for its findings.
+struct FrameAt {
+    step: u64,
+    name: String,
+    line: u64,
+}
+
+impl FrameAt {
+    fn finding(&self, grains: Vec<u32>, what: String, kind: ProblemKind) -> Option<Finding> {
+        Some(Finding {
+            step: self.step,
+            grains,
+            what,
+            kind: Some(kind),
+        })
     }
-    let missing: Vec<u32> = (0..n)
-        .filter(|&i| !g.present[i])
-        .map(|i| i as u32 + 1)
-        .collect();
-    if !missing.is_empty() {
+
+    /// Grains with a non-finite value.
+    fn nonfinite(&self, ids: Vec<u32>) -> Option<Finding> {
+        if ids.is_empty() {
+            return None;
+        }
         let what = format!(
-            "the frame at step {} of {name} (line {line}) holds {} of {n} grains; lost by the \
+            "non-finite values (NaN/Inf) in the frame at step {} of {} (line {}): {}",
+            self.step,
+            self.name,
+            self.line,
+            list(&ids)
+        );
+        self.finding(ids, what, ProblemKind::NonFinite)
+    }
+
+    /// Grains absent from the frame (of `rows` rows).
+    fn missing(&self, g: &Grains, rows: usize) -> Option<Finding> {
+        let n = g.present.len();
+        let missing: Vec<u32> = (0..n)
+            .filter(|&i| !g.present[i])
+            .map(|i| i as u32 + 1)
+            .collect();
+        if missing.is_empty() {
+            return None;
+        }
+        let what = format!(
+            "the frame at step {} of {} (line {}) holds {rows} of {n} grains; lost by the \
              engine: {}",
-            f.step,
-            f.rows,
+            self.step,
+            self.name,
+            self.line,
             list(&missing)
         );
-        return Ok((
-            g,
-            Some(Finding {
-                step: f.step,
-                grains: missing,
-                what,
-                kind: Some(ProblemKind::LeftBox),
-            }),
-        ));
+        self.finding(missing, what, ProblemKind::LeftBox)
     }
-    let d = &scene.domain;
-    if !d.periodic_y {
-        let out: Vec<u32> = (0..n)
+
+    /// Grains outside a box that is not periodic in y.
+    fn outside(&self, g: &Grains, d: &Domain) -> Option<Finding> {
+        if d.periodic_y {
+            return None;
+        }
+        let out: Vec<u32> = (0..g.y.len())
             .filter(|&i| !(g.y[i] >= d.ylo && g.y[i] <= d.yhi))
             .map(|i| i as u32 + 1)
             .collect();
-        if !out.is_empty() {
-            let what = format!(
-                "left the box through a non-periodic side in the frame at step {} of {name} \
-                 (line {line}): {}",
-                f.step,
-                out.iter()
-                    .take(SHOW)
-                    .map(|&i| format!("grain {i} at y = {:.6}", g.y[i as usize - 1]))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            );
-            return Ok((
-                g,
-                Some(Finding {
-                    step: f.step,
-                    grains: out,
-                    what,
-                    kind: Some(ProblemKind::LeftBox),
-                }),
-            ));
+        if out.is_empty() {
+            return None;
         }
+        let what = format!(
+            "left the box through a non-periodic side in the frame at step {} of {} \
+             (line {}): {}",
+            self.step,
+            self.name,
+            self.line,
+            out.iter()
+                .take(SHOW)
+                .map(|&i| format!("grain {i} at y = {:.6}", g.y[i as usize - 1]))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        self.finding(out, what, ProblemKind::LeftBox)
     }
-    Ok((g, None))
 }
 
 /// Checks of one contact frame; returns the elastic energy of its contacts.
