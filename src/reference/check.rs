@@ -306,7 +306,36 @@ fn contact_frame(
     file: &Path,
     line: u64,
 ) -> Result<(f64, Option<Finding>)> {
-    let name = file.display();
+    let scan = scan_contacts(scene, g, f, file, line)?;
+    let at = FrameAt {
+        step: f.step,
+        name: file.display().to_string(),
+        line,
+    };
+    let finding = at
+        .contact_nonfinite(scan.nonfinite)
+        .or_else(|| at.overlaps(scan.deep));
+    Ok((scan.elastic, finding))
+}
+
+/// What one pass over a contact frame finds: the contacts' elastic energy,
+/// the grains of contacts with a non-finite value, and the contacts
+/// pressed beyond [`OVERLAP_LIMIT`] (grain ids and overlap / smaller radius).
+struct ContactScan {
+    elastic: f64,
+    nonfinite: Vec<u32>,
+    deep: Vec<(u32, u32, f64)>,
+}
+
+/// [`ContactScan`] of frame `f`, whose grains are `g`; a grain id outside
+/// the scene's is an error.
+fn scan_contacts(
+    scene: &Scene,
+    g: &Grains,
+    f: &Frame,
+    file: &Path,
+    line: u64,
+) -> Result<ContactScan> {
     let n = g.present.len();
     let (i1, i2, dist) = (
         col(f, "id1", file, line)?,
@@ -315,9 +344,11 @@ fn contact_frame(
     );
     let (fx, fy) = (f.col("ftx"), f.col("fty"));
     let (kn, kt) = (scene.contact.kn, scene.contact.kt);
-    let mut elastic = 0.0;
-    let mut nonfinite = Vec::new();
-    let mut deep: Vec<(u32, u32, f64)> = Vec::new();
+    let mut scan = ContactScan {
+        elastic: 0.0,
+        nonfinite: Vec::new(),
+        deep: Vec::new(),
+    };
     for k in 0..f.rows {
         let row = f.row(k);
         let (a, b) = (row[i1], row[i2]);
@@ -335,51 +366,59 @@ fn contact_frame(
         }
         let (a, b) = (a as u32, b as u32);
         if row.iter().any(|v| !v.is_finite()) {
-            nonfinite.push(a);
-            nonfinite.push(b);
+            scan.nonfinite.push(a);
+            scan.nonfinite.push(b);
             continue;
         }
         let (ra, rb) = (g.radius[a as usize - 1], g.radius[b as usize - 1]);
         let overlap = ra + rb - row[dist];
         let frac = overlap / ra.min(rb);
         if frac > OVERLAP_LIMIT {
-            deep.push((a, b, frac));
+            scan.deep.push((a, b, frac));
         }
         if overlap > 0.0 {
-            elastic += 0.5 * kn * overlap * overlap;
+            scan.elastic += 0.5 * kn * overlap * overlap;
         }
         if let (Some(x), Some(y)) = (fx, fy) {
             if kt > 0.0 {
                 // ½ kt |shear|² with |ft| = kt |shear| (exact without
                 // tangential damping and sliding; an estimate otherwise)
-                elastic += 0.5 * (row[x] * row[x] + row[y] * row[y]) / kt;
+                scan.elastic += 0.5 * (row[x] * row[x] + row[y] * row[y]) / kt;
             }
         }
     }
-    if !nonfinite.is_empty() {
-        nonfinite.dedup();
+    Ok(scan)
+}
+
+impl FrameAt {
+    /// Grains of contacts with a non-finite value.
+    fn contact_nonfinite(&self, mut ids: Vec<u32>) -> Option<Finding> {
+        if ids.is_empty() {
+            return None;
+        }
+        ids.dedup();
         let what = format!(
-            "non-finite values (NaN/Inf) in the contact frame at step {} of {name} (line {line}): \
-             {}",
-            f.step,
-            list(&nonfinite)
+            "non-finite values (NaN/Inf) in the contact frame at step {} of {} (line {}): {}",
+            self.step,
+            self.name,
+            self.line,
+            list(&ids)
         );
-        return Ok((
-            elastic,
-            Some(Finding {
-                step: f.step,
-                grains: nonfinite,
-                what,
-                kind: Some(ProblemKind::NonFinite),
-            }),
-        ));
+        self.finding(ids, what, ProblemKind::NonFinite)
     }
-    if !deep.is_empty() {
+
+    /// Contacts pressed beyond [`OVERLAP_LIMIT`], deepest first.
+    fn overlaps(&self, mut deep: Vec<(u32, u32, f64)>) -> Option<Finding> {
+        if deep.is_empty() {
+            return None;
+        }
         deep.sort_by(|x, y| y.2.total_cmp(&x.2));
         let what = format!(
             "overlap beyond {OVERLAP_LIMIT} of the smaller radius in the contact frame at step {} \
-             of {name} (line {line}): {}",
-            f.step,
+             of {} (line {}): {}",
+            self.step,
+            self.name,
+            self.line,
             deep.iter()
                 .take(SHOW)
                 .map(|(a, b, r)| format!("grain {a} – grain {b} at {r:.3} r"))
@@ -387,17 +426,8 @@ fn contact_frame(
                 .join(", ")
         );
         let grains = deep.iter().flat_map(|&(a, b, _)| [a, b]).collect();
-        return Ok((
-            elastic,
-            Some(Finding {
-                step: f.step,
-                grains,
-                what,
-                kind: Some(ProblemKind::Overlap),
-            }),
-        ));
+        self.finding(grains, what, ProblemKind::Overlap)
     }
-    Ok((elastic, None))
 }
 
 /// Elastic energy of the grains pressed into the flat walls.
