@@ -667,10 +667,6 @@ pub struct Salvage {
 /// holds a checkpoint (resume it instead) or no interrupted run.
 pub fn salvage(dir: &Path) -> Result<Salvage> {
     let cp = checkpoint::path_in(dir);
-    let refuse = |file: PathBuf, message: &str| Error::Checkpoint {
-        file,
-        message: message.into(),
-    };
     if cp.exists() {
         return Err(refuse(
             cp,
@@ -678,7 +674,7 @@ pub fn salvage(dir: &Path) -> Result<Salvage> {
              (or delete checkpoint.json to salvage the frames instead)",
         ));
     }
-    let part = |name: &str| dir.join(format!("{name}.partial"));
+    let part = |name: &str| partial(dir, name);
     let idx_path = part("frames.idx");
     let index = std::fs::read_to_string(&idx_path).map_err(|e| match e.kind() {
         std::io::ErrorKind::NotFound => refuse(
@@ -687,57 +683,22 @@ pub fn salvage(dir: &Path) -> Result<Salvage> {
         ),
         _ => Error::io(&idx_path, e),
     })?;
-    // the index itself may end in a torn line: keep whole, parsable lines
-    let mut rows: Vec<(u64, u64, u64)> = Vec::new();
-    let mut index_keep = 0usize;
-    for line in index.split_inclusive('\n') {
-        if !line.ends_with('\n') {
-            break;
-        }
-        if !line.starts_with('#') {
-            let v: Vec<u64> = line
-                .split_whitespace()
-                .filter_map(|t| t.parse().ok())
-                .collect();
-            if v.len() != 3 {
-                break;
-            }
-            rows.push((v[0], v[1], v[2]));
-        }
-        index_keep += line.len();
-    }
+    let (rows, index_keep) = whole_index_rows(&index);
     let (last_step, g_end, c_end) = match rows.last() {
         Some(&(s, g, c)) => (Some(s), g, c),
         None => (None, 0, 0),
     };
-    let cut = |name: &str, len: u64| -> Result<u64> {
-        let p = part(name);
-        let f = std::fs::OpenOptions::new()
-            .write(true)
-            .open(&p)
-            .map_err(|e| Error::io(&p, e))?;
-        let have = f.metadata().map_err(|e| Error::io(&p, e))?.len();
-        if have < len {
-            return Err(refuse(
-                p,
-                "is shorter than its frame index says; the directory was changed after the run",
-            ));
-        }
-        f.set_len(len).map_err(|e| Error::io(&p, e))?;
-        f.sync_all().map_err(|e| Error::io(&p, e))?;
-        Ok(have - len)
-    };
-    let grains_bytes_cut = cut("grains.dump", g_end)?;
+    let grains_bytes_cut = cut_partial(dir, "grains.dump", g_end)?;
     if part("contacts.dump").exists() {
-        cut("contacts.dump", c_end)?;
+        cut_partial(dir, "contacts.dump", c_end)?;
     }
-    cut("frames.idx", index_keep as u64)?;
+    cut_partial(dir, "frames.idx", index_keep as u64)?;
     let thermo = part("thermo.txt");
     let mut thermo_bytes_cut = 0;
     if thermo.exists() {
         let t = std::fs::read(&thermo).map_err(|e| Error::io(&thermo, e))?;
         let keep = t.iter().rposition(|&b| b == b'\n').map_or(0, |k| k + 1);
-        thermo_bytes_cut = cut("thermo.txt", keep as u64)?;
+        thermo_bytes_cut = cut_partial(dir, "thermo.txt", keep as u64)?;
     }
     for name in ["grains.dump", "contacts.dump", "frames.idx", "thermo.txt"] {
         let p = part(name);
@@ -763,4 +724,62 @@ pub fn salvage(dir: &Path) -> Result<Salvage> {
     json.push(b'\n');
     write_atomic(&dir.join("salvage.json"), &json)?;
     Ok(report)
+}
+
+/// A salvage refused, naming `file`.
+fn refuse(file: PathBuf, message: &str) -> Error {
+    Error::Checkpoint {
+        file,
+        message: message.into(),
+    }
+}
+
+/// `DIR/NAME.partial`, a file an unfinished run writes.
+fn partial(dir: &Path, name: &str) -> PathBuf {
+    dir.join(format!("{name}.partial"))
+}
+
+/// The rows (step, grain-dump end, contact-dump end) of a frame index
+/// that may end in a torn line: the whole, parsable lines up to the first
+/// that is not, and the bytes they take.
+fn whole_index_rows(index: &str) -> (Vec<(u64, u64, u64)>, usize) {
+    let mut rows: Vec<(u64, u64, u64)> = Vec::new();
+    let mut keep = 0usize;
+    for line in index.split_inclusive('\n') {
+        if !line.ends_with('\n') {
+            break;
+        }
+        if !line.starts_with('#') {
+            let v: Vec<u64> = line
+                .split_whitespace()
+                .filter_map(|t| t.parse().ok())
+                .collect();
+            if v.len() != 3 {
+                break;
+            }
+            rows.push((v[0], v[1], v[2]));
+        }
+        keep += line.len();
+    }
+    (rows, keep)
+}
+
+/// Cut `DIR/NAME.partial` to `len` bytes (synced); returns the bytes cut.
+/// A file shorter than `len` was changed after the run: refused.
+fn cut_partial(dir: &Path, name: &str, len: u64) -> Result<u64> {
+    let p = partial(dir, name);
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&p)
+        .map_err(|e| Error::io(&p, e))?;
+    let have = f.metadata().map_err(|e| Error::io(&p, e))?.len();
+    if have < len {
+        return Err(refuse(
+            p,
+            "is shorter than its frame index says; the directory was changed after the run",
+        ));
+    }
+    f.set_len(len).map_err(|e| Error::io(&p, e))?;
+    f.sync_all().map_err(|e| Error::io(&p, e))?;
+    Ok(have - len)
 }
