@@ -149,63 +149,99 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Result<Compa
             return Err(mismatch(format!("grain count differs at step {}", x.step)));
         }
         let (ia, ib) = (sorted_by_id(x, a)?, sorted_by_id(y, b)?);
-        let cx = |n: &str| col(x, n, a);
-        let cy = |n: &str| col(y, n, b);
-        let (xid, xm, xr, xx, xy, xvx, xvy, xw) = (
-            cx("id")?,
-            cx("mass")?,
-            cx("radius")?,
-            cx("x")?,
-            cx("y")?,
-            cx("vx")?,
-            cx("vy")?,
-            cx("omegaz")?,
-        );
-        let (yid, ym, yr, yx, yy, yvx, yvy, yw) = (
-            cy("id")?,
-            cy("mass")?,
-            cy("radius")?,
-            cy("x")?,
-            cy("y")?,
-            cy("vx")?,
-            cy("vy")?,
-            cy("omegaz")?,
-        );
-        let fcols = if forces {
-            Some((
-                (cx("fx")?, cx("fy")?, cx("tqz")?),
-                (cy("fx")?, cy("fy")?, cy("tqz")?),
-            ))
-        } else {
-            None
-        };
+        let fx = Columns::of(x, a, forces)?.with_rows(x, ia);
+        let fy = Columns::of(y, b, forces)?.with_rows(y, ib);
+        let d = fx.diff(&fy, lx, &s).map_err(mismatch)?;
+        max.max_with(&d);
+        out.push(d);
+    }
+    Ok(Comparison { frames: out, max })
+}
+
+/// The columns of a grain frame that a comparison reads (forces and
+/// torque only when compared).
+struct Columns {
+    id: usize,
+    mass: usize,
+    radius: usize,
+    x: usize,
+    y: usize,
+    vx: usize,
+    vy: usize,
+    omega: usize,
+    force: Option<(usize, usize, usize)>,
+}
+
+/// A frame with its columns and its rows in id order.
+struct Sorted<'a> {
+    f: &'a Frame,
+    c: Columns,
+    rows: Vec<usize>,
+}
+
+impl Columns {
+    fn of(f: &Frame, path: &Path, forces: bool) -> Result<Columns> {
+        let c = |n: &str| col(f, n, path);
+        Ok(Columns {
+            id: c("id")?,
+            mass: c("mass")?,
+            radius: c("radius")?,
+            x: c("x")?,
+            y: c("y")?,
+            vx: c("vx")?,
+            vy: c("vy")?,
+            omega: c("omegaz")?,
+            force: if forces {
+                Some((c("fx")?, c("fy")?, c("tqz")?))
+            } else {
+                None
+            },
+        })
+    }
+
+    /// Frame `f` read through these columns, its rows in id order `rows`.
+    fn with_rows(self, f: &Frame, rows: Vec<usize>) -> Sorted<'_> {
+        Sorted { f, c: self, rows }
+    }
+}
+
+impl Sorted<'_> {
+    /// The largest differences between this frame and `o` (the same ids,
+    /// masses and radii; x periodic with length `lx`), each relative to
+    /// its scale in `s`; the message of a mismatch.
+    fn diff(&self, o: &Sorted, lx: f64, s: &Scales) -> std::result::Result<Diff, String> {
+        let (x, y, cx, cy) = (self.f, o.f, &self.c, &o.c);
         let mut d = Diff {
             step: x.step,
             ..Default::default()
         };
-        for (&ra, &rb) in ia.iter().zip(&ib) {
-            if x.get(ra, xid) != y.get(rb, yid) {
-                return Err(mismatch(format!(
+        for (&ra, &rb) in self.rows.iter().zip(&o.rows) {
+            if x.get(ra, cx.id) != y.get(rb, cy.id) {
+                return Err(format!(
                     "atom ids differ at step {} (a dump from another scene?)",
                     x.step
-                )));
+                ));
             }
-            if x.get(ra, xm) != y.get(rb, ym) || x.get(ra, xr) != y.get(rb, yr) {
-                return Err(mismatch(format!(
+            if x.get(ra, cx.mass) != y.get(rb, cy.mass)
+                || x.get(ra, cx.radius) != y.get(rb, cy.radius)
+            {
+                return Err(format!(
                     "grain {} has a different mass or radius at step {}: not the same initial state",
-                    x.get(ra, xid),
+                    x.get(ra, cx.id),
                     x.step
-                )));
+                ));
             }
-            let mut dx = x.get(ra, xx) - y.get(rb, yx);
+            let mut dx = x.get(ra, cx.x) - y.get(rb, cy.x);
             dx -= lx * (dx / lx).round();
-            let dy = x.get(ra, xy) - y.get(rb, yy);
+            let dy = x.get(ra, cx.y) - y.get(rb, cy.y);
             d.pos = d.pos.max(dx.hypot(dy) / s.length);
-            let dvx = x.get(ra, xvx) - y.get(rb, yvx);
-            let dvy = x.get(ra, xvy) - y.get(rb, yvy);
+            let dvx = x.get(ra, cx.vx) - y.get(rb, cy.vx);
+            let dvy = x.get(ra, cx.vy) - y.get(rb, cy.vy);
             d.vel = d.vel.max(dvx.hypot(dvy) / s.speed);
-            d.spin = d.spin.max((x.get(ra, xw) - y.get(rb, yw)).abs() / s.spin);
-            if let Some(((afx, afy, at), (bfx, bfy, bt))) = fcols {
+            d.spin = d
+                .spin
+                .max((x.get(ra, cx.omega) - y.get(rb, cy.omega)).abs() / s.spin);
+            if let (Some((afx, afy, at)), Some((bfx, bfy, bt))) = (cx.force, cy.force) {
                 let dfx = x.get(ra, afx) - y.get(rb, bfx);
                 let dfy = x.get(ra, afy) - y.get(rb, bfy);
                 let dt = x.get(ra, at) - y.get(rb, bt);
@@ -215,8 +251,6 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Result<Compa
                     .max(dt.abs() / (s.force * 0.5 * s.length));
             }
         }
-        max.max_with(&d);
-        out.push(d);
+        Ok(d)
     }
-    Ok(Comparison { frames: out, max })
 }
