@@ -406,16 +406,7 @@ impl StopAccumulator {
         if se.z.is_empty() {
             return None;
         }
-        let est = |x: &[f64]| {
-            if x.is_empty() {
-                Estimate {
-                    mean: f64::NAN,
-                    err: f64::NAN,
-                }
-            } else {
-                blocking(x).estimate
-            }
-        };
+        let est = estimate_of;
         let sigma: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma[k]));
         let sigma_fluid: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma_f[k]));
         let p = self.settings.p_ext;
@@ -432,36 +423,7 @@ impl StopAccumulator {
             .collect();
         let drift_rho = drift(&per_frame_rho, self.settings.rho_floor);
         let drift_gamma_dot = drift(&se.gamma_dot, 0.0);
-        let nb = bins[0].len();
-        let profile = (0..nb)
-            .map(|k| {
-                let zs: Vec<f64> = bins.iter().map(|b| b[k].z_solid).collect();
-                let z: Vec<f64> = bins.iter().map(|b| b[k].z).collect();
-                let px: Vec<f64> = bins.iter().map(|b| b[k].momentum[0]).collect();
-                let m: Vec<f64> = bins.iter().map(|b| b[k].mass).collect();
-                let nu: Vec<f64> = bins.iter().map(|b| b[k].grain_area / b[k].area).collect();
-                let y = bin_y.iter().map(|v| v[k]).sum::<f64>() / bin_y.len() as f64;
-                let h = zs.len() / 2;
-                let halves = |a: &[f64], b: &[f64]| {
-                    if h == 0 {
-                        0.0
-                    } else {
-                        (ratio_of_means(&a[..h], &b[..h]).mean
-                            - ratio_of_means(&a[h..], &b[h..]).mean)
-                            .abs()
-                    }
-                };
-                ProfileBin {
-                    rho_drift: halves(&zs, &z),
-                    vx_drift: halves(&px, &m),
-                    y,
-                    rho: ratio_of_means(&zs, &z),
-                    vx: ratio_of_means(&px, &m),
-                    nu: blocking(&nu).estimate,
-                    z: z.iter().sum::<f64>() / z.len() as f64,
-                }
-            })
-            .collect();
+        let profile = profile_of(bins, bin_y);
         let n = se.z.len();
         let few = (n < MIN_ERROR_FRAMES).then(|| {
             format!(
@@ -491,4 +453,51 @@ impl StopAccumulator {
             rho_t: self.rho_windows(se),
         })
     }
+}
+
+/// The blocking estimate of a series (NaN for an empty one).
+fn estimate_of(x: &[f64]) -> Estimate {
+    if x.is_empty() {
+        Estimate {
+            mean: f64::NAN,
+            err: f64::NAN,
+        }
+    } else {
+        blocking(x).estimate
+    }
+}
+
+/// The stop's profile: per bin its mean height, ρ and Vx as ratios of the
+/// frames' sums, their half-window drifts, the area fraction and the mean
+/// contact count.
+fn profile_of(bins: &[Vec<BinSums>], bin_y: &[Vec<f64>]) -> Vec<ProfileBin> {
+    let nb = bins[0].len();
+    (0..nb)
+        .map(|k| {
+            let zs: Vec<f64> = bins.iter().map(|b| b[k].z_solid).collect();
+            let z: Vec<f64> = bins.iter().map(|b| b[k].z).collect();
+            let px: Vec<f64> = bins.iter().map(|b| b[k].momentum[0]).collect();
+            let m: Vec<f64> = bins.iter().map(|b| b[k].mass).collect();
+            let nu: Vec<f64> = bins.iter().map(|b| b[k].grain_area / b[k].area).collect();
+            let y = bin_y.iter().map(|v| v[k]).sum::<f64>() / bin_y.len() as f64;
+            let h = zs.len() / 2;
+            let halves = |a: &[f64], b: &[f64]| {
+                if h == 0 {
+                    0.0
+                } else {
+                    (ratio_of_means(&a[..h], &b[..h]).mean - ratio_of_means(&a[h..], &b[h..]).mean)
+                        .abs()
+                }
+            };
+            ProfileBin {
+                rho_drift: halves(&zs, &z),
+                vx_drift: halves(&px, &m),
+                y,
+                rho: ratio_of_means(&zs, &z),
+                vx: ratio_of_means(&px, &m),
+                nu: blocking(&nu).estimate,
+                z: z.iter().sum::<f64>() / z.len() as f64,
+            }
+        })
+        .collect()
 }
