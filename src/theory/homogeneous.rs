@@ -370,92 +370,140 @@ pub fn ramp(m: &ModelParams, p: &RampParams) -> TheoryResult<RampResult> {
         FluctuationKind::Noise => 1.0,
     };
     let mut rng = Rng::new(fl.seed);
-    let span = p.delta_max - p.delta_min;
-    let t_half = span / p.rate;
-    let delta_at = |t: f64| {
-        if t <= t_half {
-            p.delta_min + p.rate * t
-        } else {
-            p.delta_max - p.rate * (t - t_half)
-        }
+    let sc = Schedule {
+        p,
+        t_half: (p.delta_max - p.delta_min) / p.rate,
     };
     let mut rho = ceiling;
     let mut t = 0.0;
     let mut steps = 0usize;
     let mut samples = Vec::new();
     let mut next_rec = 0.0;
-    let (mut delta_up, mut delta_down) = (None, None);
+    let mut jumps = Jumps {
+        mark,
+        up: None,
+        down: None,
+    };
     let rec_dt = p.record_step / p.rate;
-    let t_end = 2.0 * t_half;
+    let t_end = 2.0 * sc.t_half;
     while t < t_end {
-        let d0 = delta_at(t);
+        let d0 = sc.delta_at(t);
         if t >= next_rec {
             samples.push(RampSample {
                 delta: d0,
                 rho,
-                up: t <= t_half,
+                up: t <= sc.t_half,
             });
             next_rec += rec_dt;
         }
         let lam = m.df_drho(rho, d0).abs();
         let mut dt = p.dt_max.min(0.5 / (lam + 1e-12));
         // do not step over the turning point
-        if t < t_half && t + dt > t_half {
-            dt = t_half - t;
+        if t < sc.t_half && t + dt > sc.t_half {
+            dt = sc.t_half - t;
         }
         dt = dt.min(t_end - t).max(1e-12);
         let rho_old = rho;
-        match fl.kind {
-            FluctuationKind::Floor => {
-                let dm = delta_at(t + 0.5 * dt);
-                let d1 = delta_at(t + dt);
-                let k1 = m.f(rho, d0);
-                let k2 = m.f(rho + 0.5 * dt * k1, dm);
-                let k3 = m.f(rho + 0.5 * dt * k2, dm);
-                let k4 = m.f(rho + dt * k3, d1);
-                rho += dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4);
-                rho = rho.min(ceiling);
-            }
-            FluctuationKind::Noise => {
-                rho += m.f(rho, d0) * dt + fl.amplitude * dt.sqrt() * rng.normal();
-                if rho > 1.0 {
-                    rho = 2.0 - rho;
-                }
-                if rho < 0.0 {
-                    rho = -rho;
-                }
-                rho = rho.clamp(0.0, 1.0);
-            }
-        }
+        rho = match fl.kind {
+            FluctuationKind::Floor => sc.rk4(m, rho, t, dt).min(ceiling),
+            FluctuationKind::Noise => noisy_step(
+                m.f(rho, d0),
+                rho,
+                dt,
+                fl.amplitude * dt.sqrt() * rng.normal(),
+            ),
+        };
         if !rho.is_finite() {
             return Err(TheoryError::NonFinite("homogeneous ramp"));
         }
         let t_new = t + dt;
-        let up = t_new <= t_half + 1e-12;
-        // crossing detection with linear interpolation in δ
-        if up && delta_up.is_none() && rho_old >= mark && rho < mark {
-            let w = (rho_old - mark) / (rho_old - rho);
-            delta_up = Some(d0 + w * (delta_at(t_new) - d0));
-        }
-        if !up && delta_up.is_some() && delta_down.is_none() && rho_old <= mark && rho > mark {
-            let w = (mark - rho_old) / (rho - rho_old);
-            delta_down = Some(d0 + w * (delta_at(t_new) - d0));
-        }
+        jumps.cross(
+            t_new <= sc.t_half + 1e-12,
+            (rho_old, rho),
+            (d0, sc.delta_at(t_new)),
+        );
         t = t_new;
         steps += 1;
     }
     samples.push(RampSample {
-        delta: delta_at(t_end),
+        delta: sc.delta_at(t_end),
         rho,
         up: false,
     });
     Ok(RampResult {
         samples,
-        delta_up,
-        delta_down,
+        delta_up: jumps.up,
+        delta_down: jumps.down,
         mark,
         steps,
     })
+}
+
+/// The ramp's δ(t): up at `rate` from δ_min for `t_half`, then down.
+struct Schedule<'a> {
+    p: &'a RampParams,
+    t_half: f64,
+}
+
+impl Schedule<'_> {
+    fn delta_at(&self, t: f64) -> f64 {
+        let p = self.p;
+        if t <= self.t_half {
+            p.delta_min + p.rate * t
+        } else {
+            p.delta_max - p.rate * (t - self.t_half)
+        }
+    }
+
+    /// One classical Runge–Kutta step of dρ/dt = F(ρ, δ(t)) from (t, ρ).
+    fn rk4(&self, m: &ModelParams, rho: f64, t: f64, dt: f64) -> f64 {
+        let d0 = self.delta_at(t);
+        let dm = self.delta_at(t + 0.5 * dt);
+        let d1 = self.delta_at(t + dt);
+        let k1 = m.f(rho, d0);
+        let k2 = m.f(rho + 0.5 * dt * k1, dm);
+        let k3 = m.f(rho + 0.5 * dt * k2, dm);
+        let k4 = m.f(rho + dt * k3, d1);
+        rho + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    }
+}
+
+/// One Euler–Maruyama step of drift `f` and kick `noise`, reflected into
+/// [0, 1].
+fn noisy_step(f: f64, rho: f64, dt: f64, noise: f64) -> f64 {
+    // ρ += F dt + noise, as one increment
+    let mut rho = rho + (f * dt + noise);
+    if rho > 1.0 {
+        rho = 2.0 - rho;
+    }
+    if rho < 0.0 {
+        rho = -rho;
+    }
+    rho.clamp(0.0, 1.0)
+}
+
+/// The ramp's jumps: the δ where ρ first falls through `mark` on the way
+/// up, and then first rises through it on the way down (linear in δ
+/// within the step).
+struct Jumps {
+    mark: f64,
+    up: Option<f64>,
+    down: Option<f64>,
+}
+
+impl Jumps {
+    /// A step from ρ `r.0` to `r.1` while δ went from `d.0` to `d.1`.
+    fn cross(&mut self, up: bool, (rho_old, rho): (f64, f64), (d0, d1): (f64, f64)) {
+        let mark = self.mark;
+        if up && self.up.is_none() && rho_old >= mark && rho < mark {
+            let w = (rho_old - mark) / (rho_old - rho);
+            self.up = Some(d0 + w * (d1 - d0));
+        }
+        if !up && self.up.is_some() && self.down.is_none() && rho_old <= mark && rho > mark {
+            let w = (mark - rho_old) / (rho - rho_old);
+            self.down = Some(d0 + w * (d1 - d0));
+        }
+    }
 }
 
 /// One row of the jump-point sensitivity table.
