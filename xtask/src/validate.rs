@@ -582,20 +582,7 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         }
         Mode::Run => o.stat_scenes(),
     };
-    if o.mode == Mode::Golden {
-        println!("both engines: the committed golden records (golden/{}); only the deterministic tier runs", o.tier.name());
-    } else if let (Mode::Collect(dir), true) = (&o.mode, live) {
-        println!(
-            "reference engine: the LAMMPS records of the jobs in {}",
-            dir.display()
-        );
-    } else if live {
-        println!("reference engine: LAMMPS live (`lmp` found on PATH)");
-    } else {
-        println!(
-            "reference engine: `lmp` not found — using the committed LAMMPS reference results in golden/ (install the engines with `apt-get install -y lammps liggghts` to run LAMMPS live)"
-        );
-    }
+    println!("{}", reference_line(&o, live));
     std::fs::create_dir_all(&o.out).with_context(|| format!("creating {}", o.out.display()))?;
     let started = Instant::now();
     let mut outcome = validate_scenes(root, &o, live, &scenes)?;
@@ -606,25 +593,8 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
     }
     let report_started = Instant::now();
     crate::report::write(root, &o.out, &outcome)?;
+    print_tiers(&outcome, report_started.elapsed().as_secs_f64());
     let failed: Vec<&Check> = outcome.checks.iter().filter(|c| !c.pass).collect();
-    println!("wall time per tier (runs two at a time share the wall clock):");
-    for t in &outcome.tiers {
-        println!(
-            "  {:<22} {:>3} runs, {:>6.0} s of runs, last one done at {:>4.0} s",
-            t.what, t.runs, t.run_s, t.done_at_s
-        );
-    }
-    println!(
-        "  {:<22} {:.0} s (measurement analysis, theory, report and plots)",
-        "analysis and report",
-        outcome.wall_s
-            - outcome
-                .tiers
-                .iter()
-                .map(|t| t.done_at_s)
-                .fold(0.0, f64::max)
-            + report_started.elapsed().as_secs_f64()
-    );
     println!(
         "{} checks, {} failed; report: {}; wall time {:.0} s",
         outcome.checks.len(),
@@ -654,6 +624,45 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The first line of a validation: where the reference engine's results
+/// come from.
+fn reference_line(o: &Opts, live: bool) -> String {
+    match (&o.mode, live) {
+        (Mode::Golden, _) => format!(
+            "both engines: the committed golden records (golden/{}); only the deterministic tier runs",
+            o.tier.name()
+        ),
+        (Mode::Collect(dir), true) => format!(
+            "reference engine: the LAMMPS records of the jobs in {}",
+            dir.display()
+        ),
+        (_, true) => "reference engine: LAMMPS live (`lmp` found on PATH)".to_string(),
+        (_, false) => "reference engine: `lmp` not found — using the committed LAMMPS reference results in golden/ (install the engines with `apt-get install -y lammps liggghts` to run LAMMPS live)".to_string(),
+    }
+}
+
+/// The wall time per tier, and the analysis's: from the last run's end to
+/// the end of the report (`report_s` of it writing the report).
+fn print_tiers(outcome: &Validation, report_s: f64) {
+    println!("wall time per tier (runs two at a time share the wall clock):");
+    for t in &outcome.tiers {
+        println!(
+            "  {:<22} {:>3} runs, {:>6.0} s of runs, last one done at {:>4.0} s",
+            t.what, t.runs, t.run_s, t.done_at_s
+        );
+    }
+    let runs_done = outcome
+        .tiers
+        .iter()
+        .map(|t| t.done_at_s)
+        .fold(0.0, f64::max);
+    println!(
+        "  {:<22} {:.0} s (measurement analysis, theory, report and plots)",
+        "analysis and report",
+        outcome.wall_s - runs_done + report_s
+    );
 }
 
 #[cfg(test)]
