@@ -492,35 +492,16 @@ fn layer(a: LayerArgs) -> anyhow::Result<()> {
     // every refusal above leaves no output directory
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let tau_c = layer.tau_solid_threshold().ok();
-    let (drive, owned): (String, Vec<(LayerSolution, &'static str)>) = if let Some(v) = v {
-        let sol = layer.solve_velocity(v)?;
-        let note = if sol.stability == Stability::Stable {
-            "velocity-driven: the unique fluid-branch solution with Vx(H) = V (force-stable)"
-        } else {
-            "velocity-driven: unique solution with Vx(H) = V, on the force-unstable part of the branch (below the fold); stable under rigid velocity control"
-        };
-        (format!("velocity V = {v}"), vec![(sol, note)])
-    } else {
-        let t = match (tau, force) {
-            (Some(t), _) => t,
-            (None, Some(f)) => layer.tau_from_force(f),
-            (None, None) => anyhow::bail!("one of --v, --tau, --force is required"),
-        };
-        let fs = layer.solve_force(t)?;
-        let mut v = Vec::new();
-        if let Some(f) = fs.fluid {
-            v.push((f, "force-driven: most fluid steady state"));
+    let (drive, owned) = match v {
+        Some(v) => velocity_solution(&layer, v)?,
+        None => {
+            let t = match (tau, force) {
+                (Some(t), _) => t,
+                (None, Some(f)) => layer.tau_from_force(f),
+                (None, None) => anyhow::bail!("one of --v, --tau, --force is required"),
+            };
+            force_solutions(&layer, t)?
         }
-        v.push((
-            fs.solid,
-            "force-driven: solid state rho = 1 (exact solution)",
-        ));
-        // report stable ones; keep an unstable solid only if it is the only one
-        let any_stable = v.iter().any(|(s, _)| s.stability != Stability::Unstable);
-        if any_stable {
-            v.retain(|(s, _)| s.stability != Stability::Unstable);
-        }
-        (format!("force tau = {t}"), v)
     };
     let refs: Vec<&LayerSolution> = owned.iter().map(|(s, _)| s).collect();
     write_atomic(
@@ -529,23 +510,10 @@ fn layer(a: LayerArgs) -> anyhow::Result<()> {
     )?;
     if branch {
         let v_ref = owned.first().map_or(1.0, |(s, _)| s.v_top.max(1e-3));
-        let vs: Vec<f64> = (0..=40)
-            .map(|i| v_ref * 10f64.powf(-3.0 + 5.0 * i as f64 / 40.0))
-            .collect();
-        let pts = layer.trace_branch(&vs)?;
-        let mut csv = String::from("v,tau,lambda_max,stability,front_y,rho_top\n");
-        for b in &pts {
-            csv.push_str(&format!(
-                "{:.10e},{:.10e},{:.6e},{:?},{},{:.10e}\n",
-                b.v,
-                b.tau,
-                b.lambda_max,
-                b.stability,
-                opt(b.front_y),
-                b.rho_top
-            ));
-        }
-        write_atomic(&out.join("layer_branch.csv"), csv.as_bytes())?;
+        write_atomic(
+            &out.join("layer_branch.csv"),
+            branch_csv(&layer, v_ref)?.as_bytes(),
+        )?;
     }
     let report = LayerReport {
         params: &p,
@@ -559,4 +527,59 @@ fn layer(a: LayerArgs) -> anyhow::Result<()> {
     write_json(&out.join("layer.json"), &report)?;
     layer_plots(&out, &refs)?;
     Ok(())
+}
+
+/// Solutions of a layer with their notes, and how it is driven.
+type Solutions = (String, Vec<(LayerSolution, &'static str)>);
+
+/// The velocity-driven layer: its unique solution with Vx(H) = `v`.
+fn velocity_solution(layer: &Layer, v: f64) -> anyhow::Result<Solutions> {
+    let sol = layer.solve_velocity(v)?;
+    let note = if sol.stability == Stability::Stable {
+        "velocity-driven: the unique fluid-branch solution with Vx(H) = V (force-stable)"
+    } else {
+        "velocity-driven: unique solution with Vx(H) = V, on the force-unstable part of the branch (below the fold); stable under rigid velocity control"
+    };
+    Ok((format!("velocity V = {v}"), vec![(sol, note)]))
+}
+
+/// The force-driven layer at shear stress `t`: its most fluid steady state
+/// and the solid one, the stable ones only (an unstable solid only if it
+/// is the only one).
+fn force_solutions(layer: &Layer, t: f64) -> anyhow::Result<Solutions> {
+    let fs = layer.solve_force(t)?;
+    let mut v = Vec::new();
+    if let Some(f) = fs.fluid {
+        v.push((f, "force-driven: most fluid steady state"));
+    }
+    v.push((
+        fs.solid,
+        "force-driven: solid state rho = 1 (exact solution)",
+    ));
+    let any_stable = v.iter().any(|(s, _)| s.stability != Stability::Unstable);
+    if any_stable {
+        v.retain(|(s, _)| s.stability != Stability::Unstable);
+    }
+    Ok((format!("force tau = {t}"), v))
+}
+
+/// The fluid branch τ(V) over five decades of V around `v_ref`, as CSV.
+fn branch_csv(layer: &Layer, v_ref: f64) -> anyhow::Result<String> {
+    let vs: Vec<f64> = (0..=40)
+        .map(|i| v_ref * 10f64.powf(-3.0 + 5.0 * i as f64 / 40.0))
+        .collect();
+    let pts = layer.trace_branch(&vs)?;
+    let mut csv = String::from("v,tau,lambda_max,stability,front_y,rho_top\n");
+    for b in &pts {
+        csv.push_str(&format!(
+            "{:.10e},{:.10e},{:.6e},{:?},{},{:.10e}\n",
+            b.v,
+            b.tau,
+            b.lambda_max,
+            b.stability,
+            opt(b.front_y),
+            b.rho_top
+        ));
+    }
+    Ok(csv)
 }
