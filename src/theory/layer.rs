@@ -192,20 +192,23 @@ impl ForceSolutions {
     }
 }
 
-/// Workspace for Newton iterations (no allocation in the loop).
-struct Work {
-    res: Vec<f64>,
-    sub: Vec<f64>,
-    diag: Vec<f64>,
-    sup: Vec<f64>,
-    x1: Vec<f64>,
-    x2: Vec<f64>,
-    tmp: Vec<f64>,
-    trial: Vec<f64>,
+/// Workspace for Newton iterations (no allocation in the loop): the
+/// residual and its tridiagonal Jacobian, two right-hand sides, the
+/// solver's scratch and the trial profile, each of the grid's length
+/// (also the transient solver's, transient.rs).
+pub(super) struct Work {
+    pub(super) res: Vec<f64>,
+    pub(super) sub: Vec<f64>,
+    pub(super) diag: Vec<f64>,
+    pub(super) sup: Vec<f64>,
+    pub(super) x1: Vec<f64>,
+    pub(super) x2: Vec<f64>,
+    pub(super) tmp: Vec<f64>,
+    pub(super) trial: Vec<f64>,
 }
 
 impl Work {
-    fn new(n: usize) -> Self {
+    pub(super) fn new(n: usize) -> Self {
         Self {
             res: vec![0.0; n],
             sub: vec![0.0; n],

@@ -17,7 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::error::{TheoryError, TheoryResult};
-use super::layer::Layer;
+use super::layer::{Layer, Work};
 use super::numeric::solve_tridiagonal;
 
 /// Time-stepping options.
@@ -166,38 +166,23 @@ fn check_start(layer: &Layer, tau0: f64, rho0: &[f64]) -> TheoryResult<()> {
 }
 
 /// The columns of a step's Newton solve, each of the grid's length: the
-/// residual and its tridiagonal Jacobian, the solves' right-hand sides and
-/// scratch, ∂R/∂τ and ∂Vx(H)/∂ρ (velocity drive), the BDF2 history term
-/// and the trial profile.
+/// layer solver's workspace (residual, Jacobian, right-hand sides, trial
+/// profile), ∂R/∂τ and ∂Vx(H)/∂ρ (velocity drive) and the BDF2 history
+/// term.
 struct Scratch {
-    res: Vec<f64>,
-    sub: Vec<f64>,
-    diag: Vec<f64>,
-    sup: Vec<f64>,
-    x1: Vec<f64>,
-    x2: Vec<f64>,
-    tmp: Vec<f64>,
+    w: Work,
     b: Vec<f64>,
     dvdr: Vec<f64>,
     hist: Vec<f64>,
-    trial: Vec<f64>,
 }
 
 impl Scratch {
     fn new(n: usize) -> Scratch {
-        let z = || vec![0.0; n];
         Scratch {
-            res: z(),
-            sub: z(),
-            diag: z(),
-            sup: z(),
-            x1: z(),
-            x2: z(),
-            tmp: z(),
-            b: z(),
-            dvdr: z(),
-            hist: z(),
-            trial: z(),
+            w: Work::new(n),
+            b: vec![0.0; n],
+            dvdr: vec![0.0; n],
+            hist: vec![0.0; n],
         }
     }
 }
@@ -237,10 +222,10 @@ struct Stepper<'a> {
 
 impl Stepper<'_> {
     /// Newton for the implicit step of weight `beta` from `rho` at τ = `tau`:
-    /// `Some((iterations, τ))` with the new profile in `sc.trial`, or `None`
+    /// `Some((iterations, τ))` with the new profile in `sc.w.trial`, or `None`
     /// if it did not converge within `max_newton` iterations.
     fn newton(&mut self, rho: &[f64], tau: f64, beta: f64) -> TheoryResult<Option<(usize, f64)>> {
-        self.sc.trial.copy_from_slice(rho);
+        self.sc.w.trial.copy_from_slice(rho);
         let mut tau_t = tau;
         for it in 0..self.opts.max_newton {
             if let Drive::Velocity(_) = self.drive {
@@ -263,18 +248,18 @@ impl Stepper<'_> {
     fn residual(&mut self, beta: f64) -> TheoryResult<f64> {
         let sc = &mut self.sc;
         self.layer.residual_jacobian(
-            &sc.trial,
+            &sc.w.trial,
             &self.s,
-            &mut sc.res,
-            &mut sc.sub,
-            &mut sc.diag,
-            &mut sc.sup,
+            &mut sc.w.res,
+            &mut sc.w.sub,
+            &mut sc.w.diag,
+            &mut sc.w.sup,
         );
-        for i in 0..sc.res.len() {
-            sc.res[i] -= (sc.trial[i] - sc.hist[i]) / beta;
-            sc.diag[i] -= 1.0 / beta;
+        for i in 0..sc.w.res.len() {
+            sc.w.res[i] -= (sc.w.trial[i] - sc.hist[i]) / beta;
+            sc.w.diag[i] -= 1.0 / beta;
         }
-        let rn = max_abs(&sc.res);
+        let rn = max_abs(&sc.w.res);
         if !rn.is_finite() {
             return Err(TheoryError::NonFinite("transient residual"));
         }
@@ -288,14 +273,20 @@ impl Stepper<'_> {
             return Ok(true);
         }
         let sc = &mut self.sc;
-        for i in 0..sc.res.len() {
-            sc.x1[i] = -sc.res[i];
+        for i in 0..sc.w.res.len() {
+            sc.w.x1[i] = -sc.w.res[i];
         }
-        solve_tridiagonal(&sc.sub, &sc.diag, &sc.sup, &mut sc.x1, &mut sc.tmp)?;
-        for i in 0..sc.trial.len() {
-            sc.trial[i] = (sc.trial[i] + sc.x1[i]).clamp(0.0, 1.0);
+        solve_tridiagonal(
+            &sc.w.sub,
+            &sc.w.diag,
+            &sc.w.sup,
+            &mut sc.w.x1,
+            &mut sc.w.tmp,
+        )?;
+        for i in 0..sc.w.trial.len() {
+            sc.w.trial[i] = (sc.w.trial[i] + sc.w.x1[i]).clamp(0.0, 1.0);
         }
-        Ok(max_abs(&sc.x1) < 1e-15)
+        Ok(max_abs(&sc.w.x1) < 1e-15)
     }
 
     /// One bordered Newton update of (ρ, τ) that keeps the plate at `v`;
@@ -303,22 +294,34 @@ impl Stepper<'_> {
     /// within 1e-12 v).
     fn velocity_update(&mut self, v: f64, tau: &mut f64, rn: f64) -> TheoryResult<bool> {
         let (layer, sc) = (self.layer, &mut self.sc);
-        let (vt, dvt) = layer.v_top_derivs(*tau, &sc.trial, &self.mu_k, &mut sc.dvdr)?;
+        let (vt, dvt) = layer.v_top_derivs(*tau, &sc.w.trial, &self.mu_k, &mut sc.dvdr)?;
         let g = vt - v;
         if rn <= self.tol && g.abs() <= 1e-12 * v {
             return Ok(true);
         }
-        layer.dres_dtau(*tau, &sc.trial, &self.s, &mut sc.b);
-        for i in 0..sc.res.len() {
-            sc.x1[i] = -sc.res[i];
-            sc.x2[i] = sc.b[i];
+        layer.dres_dtau(*tau, &sc.w.trial, &self.s, &mut sc.b);
+        for i in 0..sc.w.res.len() {
+            sc.w.x1[i] = -sc.w.res[i];
+            sc.w.x2[i] = sc.b[i];
         }
-        solve_tridiagonal(&sc.sub, &sc.diag, &sc.sup, &mut sc.x1, &mut sc.tmp)?;
-        solve_tridiagonal(&sc.sub, &sc.diag, &sc.sup, &mut sc.x2, &mut sc.tmp)?;
+        solve_tridiagonal(
+            &sc.w.sub,
+            &sc.w.diag,
+            &sc.w.sup,
+            &mut sc.w.x1,
+            &mut sc.w.tmp,
+        )?;
+        solve_tridiagonal(
+            &sc.w.sub,
+            &sc.w.diag,
+            &sc.w.sup,
+            &mut sc.w.x2,
+            &mut sc.w.tmp,
+        )?;
         let (mut c1, mut c2) = (0.0, 0.0);
         for i in 0..sc.dvdr.len() {
-            c1 += sc.dvdr[i] * sc.x1[i];
-            c2 += sc.dvdr[i] * sc.x2[i];
+            c1 += sc.dvdr[i] * sc.w.x1[i];
+            c2 += sc.dvdr[i] * sc.w.x2[i];
         }
         let den = dvt - c2;
         if den.abs() < 1e-300 || !den.is_finite() {
@@ -329,8 +332,8 @@ impl Stepper<'_> {
         if tn <= 0.0 {
             tn = 0.5 * *tau;
         }
-        for i in 0..sc.trial.len() {
-            sc.trial[i] = (sc.trial[i] + sc.x1[i] - sc.x2[i] * dtau).clamp(0.0, 1.0);
+        for i in 0..sc.w.trial.len() {
+            sc.w.trial[i] = (sc.w.trial[i] + sc.w.x1[i] - sc.w.x2[i] * dtau).clamp(0.0, 1.0);
         }
         *tau = tn;
         Ok(false)
@@ -381,13 +384,13 @@ fn run(
                 return Err(TheoryError::NoConvergence {
                     what: "transient step",
                     iterations: opts.max_newton,
-                    residual: max_abs(&st.sc.res),
+                    residual: max_abs(&st.sc.w.res),
                 });
             }
             continue;
         };
         fails = 0;
-        let trial = &st.sc.trial;
+        let trial = &st.sc.w.trial;
         rate = trial
             .iter()
             .zip(&rho)
