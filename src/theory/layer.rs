@@ -220,6 +220,28 @@ impl Work {
             trial: vec![0.0; n],
         }
     }
+
+    /// `x1` ← J⁻¹ `x1`, J the tridiagonal (`sub`, `diag`, `sup`).
+    pub(super) fn solve_x1(&mut self) -> TheoryResult<()> {
+        solve_tridiagonal(
+            &self.sub,
+            &self.diag,
+            &self.sup,
+            &mut self.x1,
+            &mut self.tmp,
+        )
+    }
+
+    /// `x2` ← J⁻¹ `x2`.
+    pub(super) fn solve_x2(&mut self) -> TheoryResult<()> {
+        solve_tridiagonal(
+            &self.sub,
+            &self.diag,
+            &self.sup,
+            &mut self.x2,
+            &mut self.tmp,
+        )
+    }
 }
 
 fn max_abs(v: &[f64]) -> f64 {
@@ -420,7 +442,7 @@ impl Layer {
             for i in 0..rho.len() {
                 w.x1[i] = -w.res[i];
             }
-            solve_tridiagonal(&w.sub, &w.diag, &w.sup, &mut w.x1, &mut w.tmp)?;
+            w.solve_x1()?;
             let step = max_abs(&w.x1);
             let mut alpha = 1.0;
             loop {
@@ -806,8 +828,8 @@ impl Layer {
                 w.x1[i] = -w.res[i];
                 w.x2[i] = b[i];
             }
-            solve_tridiagonal(&w.sub, &w.diag, &w.sup, &mut w.x1, &mut w.tmp)?;
-            solve_tridiagonal(&w.sub, &w.diag, &w.sup, &mut w.x2, &mut w.tmp)?;
+            w.solve_x1()?;
+            w.solve_x2()?;
             // constraint row: (c·Δρ + d Δτ)/V = −g
             let (mut c1, mut c2) = (0.0, 0.0);
             for i in 0..n {

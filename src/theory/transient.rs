@@ -18,7 +18,6 @@ use serde::{Deserialize, Serialize};
 
 use super::error::{TheoryError, TheoryResult};
 use super::layer::{Layer, Work};
-use super::numeric::solve_tridiagonal;
 
 /// Time-stepping options.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -276,13 +275,7 @@ impl Stepper<'_> {
         for i in 0..sc.w.res.len() {
             sc.w.x1[i] = -sc.w.res[i];
         }
-        solve_tridiagonal(
-            &sc.w.sub,
-            &sc.w.diag,
-            &sc.w.sup,
-            &mut sc.w.x1,
-            &mut sc.w.tmp,
-        )?;
+        sc.w.solve_x1()?;
         for i in 0..sc.w.trial.len() {
             sc.w.trial[i] = (sc.w.trial[i] + sc.w.x1[i]).clamp(0.0, 1.0);
         }
@@ -304,20 +297,8 @@ impl Stepper<'_> {
             sc.w.x1[i] = -sc.w.res[i];
             sc.w.x2[i] = sc.b[i];
         }
-        solve_tridiagonal(
-            &sc.w.sub,
-            &sc.w.diag,
-            &sc.w.sup,
-            &mut sc.w.x1,
-            &mut sc.w.tmp,
-        )?;
-        solve_tridiagonal(
-            &sc.w.sub,
-            &sc.w.diag,
-            &sc.w.sup,
-            &mut sc.w.x2,
-            &mut sc.w.tmp,
-        )?;
+        sc.w.solve_x1()?;
+        sc.w.solve_x2()?;
         let (mut c1, mut c2) = (0.0, 0.0);
         for i in 0..sc.dvdr.len() {
             c1 += sc.dvdr[i] * sc.w.x1[i];
