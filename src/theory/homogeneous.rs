@@ -417,7 +417,7 @@ pub fn ramp(m: &ModelParams, p: &RampParams) -> TheoryResult<RampResult> {
             return Err(TheoryError::NonFinite("homogeneous ramp"));
         }
         let t_new = t + dt;
-        jumps.cross(
+        jumps.observe(
             t_new <= sc.t_half + 1e-12,
             (rho_old, rho),
             (d0, sc.delta_at(t_new)),
@@ -493,7 +493,7 @@ struct Jumps {
 
 impl Jumps {
     /// A step from ρ `r.0` to `r.1` while δ went from `d.0` to `d.1`.
-    fn cross(&mut self, up: bool, (rho_old, rho): (f64, f64), (d0, d1): (f64, f64)) {
+    fn observe(&mut self, up: bool, (rho_old, rho): (f64, f64), (d0, d1): (f64, f64)) {
         let mark = self.mark;
         if up && self.up.is_none() && rho_old >= mark && rho < mark {
             let w = (rho_old - mark) / (rho_old - rho);
