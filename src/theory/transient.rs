@@ -346,15 +346,7 @@ fn run(
     let (mut t, mut dt, mut dt_prev) = (0.0, opts.dt, None);
     let (mut steps, mut fails, mut rate) = (0usize, 0usize, f64::INFINITY);
     let mut history = Vec::new();
-    let result = |t, rho, tau, steps, rate, steady, history| TransientResult {
-        t,
-        rho,
-        tau,
-        steps,
-        rate,
-        steady,
-        history,
-    };
+    let mut steady = false;
     while t < opts.t_end {
         let dt_n = dt.min(opts.t_end - t);
         let beta = bdf2(dt_n, dt_prev, &rho, &prev, &mut st.sc.hist);
@@ -396,10 +388,19 @@ fn run(
             });
         }
         if opts.steady_tol > 0.0 && rate < opts.steady_tol {
-            return Ok(result(t, rho, tau, steps, rate, true, history));
+            steady = true;
+            break;
         }
     }
-    Ok(result(t, rho, tau, steps, rate, false, history))
+    Ok(TransientResult {
+        t,
+        rho,
+        tau,
+        steps,
+        rate,
+        steady,
+        history,
+    })
 }
 
 #[cfg(test)]
