@@ -62,8 +62,8 @@ pub struct SegmentRecord {
     pub end_step: u64,
 }
 
-/// What a run did.
-#[derive(Debug, Clone, serde::Serialize)]
+/// What a run did (`summary.json`).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct RunSummary {
     /// Scene name.
     pub scene: String,
@@ -92,6 +92,10 @@ pub struct RunSummary {
     pub frames: u64,
     /// Neighbour-list builds.
     pub rebuilds: u64,
+    /// Steps of this process run on the team of threads (the rest on one
+    /// thread: see `engine::Stats::team_steps`); with `threads` > 1 it
+    /// says whether the run used them.
+    pub team_steps: u64,
     /// Touching contacts at the end.
     pub final_contacts: usize,
     /// Candidate (neighbour-list) pairs at the end.
@@ -516,6 +520,7 @@ impl<'a> Run<'a> {
             threads: rayon::current_num_threads(),
             frames,
             rebuilds: sys.stats.rebuilds,
+            team_steps: sys.stats.team_steps,
             final_contacts: sys.contacts.touching(),
             final_pairs: sys.contacts.pairs().len(),
             truncated: self.truncated,

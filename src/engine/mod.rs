@@ -68,6 +68,10 @@ pub struct Params {
 pub struct Stats {
     /// Neighbour-list builds.
     pub rebuilds: u64,
+    /// Steps of this process whose passes ran on the team of threads (the
+    /// others ran on the caller alone: one thread, too few pairs, or the
+    /// team's governor chose it; team.rs). Not carried by checkpoints.
+    pub team_steps: u64,
     /// Largest overlap / smaller radius over the touching pairs and wall
     /// contacts of the last force evaluation (NaN if any was NaN); read by
     /// the run's instability monitor.
@@ -318,6 +322,9 @@ impl System {
     /// free grain's finish (gather.rs), the plates (plates.rs).
     fn compute_forces_kick(&mut self, update: bool, kick: bool) {
         let par = self.parallel();
+        if par && kick {
+            self.stats.team_steps += 1;
+        }
         // the pair sums start from zero, set by the initial integrate in a
         // step (here only for a setup call)
         if !self.zeroed {

@@ -19,7 +19,8 @@
 //!   region never waits for a helper that has not started;
 //! - a region in which the caller ran a helper's item, or waited for a
 //!   helper's part longer than its own took (a late helper), makes
-//!   the caller run the next regions alone, [`SOLO_FIRST`] of them, doubling
+//!   the caller run the next regions alone (unless the helpers had parked
+//!   by design, waiting longer than their spin since the last region), [`SOLO_FIRST`] of them, doubling
 //!   up to [`SOLO_MAX`] while the helpers stay late and halving when they
 //!   are on time; before the region that tries them again the caller wakes
 //!   the parked helpers, so that they spin (for [`WARM_SPIN`]) when it
@@ -27,7 +28,7 @@
 //! - waits spin for at most [`SPIN`], then park;
 //! - a [`Governor`] fed the engine's step times ([`step_done`]) decides
 //!   window by window whether the regions run on the team at all: while
-//!   helpers are late it measures a window of steps on the caller alone
+//!   helpers are late ([`LATE_REGIONS`] late regions in a window) it measures a window of steps on the caller alone
 //!   against one on the team and keeps the winner for a while, the team
 //!   only if faster by more than [`TEAM_MARGIN`] (a host with one core
 //!   taken runs one thread faster than a team of two that keeps waiting).
@@ -46,7 +47,8 @@ use std::time::{Duration, Instant};
 /// How long a waiting thread spins before it parks. Longer than the gaps
 /// between the regions of an ordinary step, so that helpers stay hot from
 /// region to region; a neighbour build (≈ 1 ms on the 20k layer) parks
-/// them, and costs one late region. Short, because on a busy host a spinning
+/// them, and the next region waits for their wake-up (not counted as late:
+/// [`Team::map`]). Short, because on a busy host a spinning
 /// thread uses up its fair share of the core and is then descheduled in the
 /// middle of its part: 50 µs against the former 5 ms took the median of
 /// 2,000 steps of the settling 5k layer at 2 threads beside two busy
@@ -64,6 +66,15 @@ const WARM_SPIN: Duration = Duration::from_millis(2);
 /// longer than its own part took, plus this: a helper descheduled in the
 /// middle of its part (parts are cut for equal work).
 const SLOW_SLACK: Duration = Duration::from_micros(20);
+
+/// Late regions in one of the governor's windows that make it doubt the
+/// team. One stall of a helper in a window (a vCPU the host took for a
+/// moment) is not a busy host, while a helper that shares its core with
+/// another process is late region after region. With one, every 2-thread
+/// run of the 20k bench layer on an idle host probed one window on the
+/// caller alone (≈ 90 steps at 1.6× the team's time per step, ≈ 2.5 % of
+/// the run; docs/performance.md, "Late regions").
+const LATE_REGIONS: u32 = 2;
 
 /// Regions the caller runs alone after the first late region.
 const SOLO_FIRST: u32 = 4;
@@ -300,7 +311,8 @@ struct Window {
     skip: u32,
     steps: u32,
     time: Duration,
-    late: bool,
+    /// Regions of the window in which a helper was late.
+    late: u32,
 }
 
 impl Window {
@@ -324,6 +336,10 @@ pub struct Team {
     backoff: Cell<u32>,
     governor: Cell<Governor>,
     window: Cell<Window>,
+    /// Until when the helpers spin for the next region (the end of the
+    /// last region on the team plus [`SPIN`], or of a warm-up plus
+    /// [`WARM_SPIN`]); `None` before the first.
+    hot_until: Cell<Option<Instant>>,
 }
 
 impl std::fmt::Debug for Team {
@@ -369,6 +385,7 @@ impl Team {
             backoff: Cell::default(),
             governor: Cell::new(Governor::new()),
             window: Cell::default(),
+            hot_until: Cell::new(None),
         };
         // the scheduling state of a run's start is defined once, there
         team.restart(false);
@@ -390,6 +407,9 @@ impl Team {
             let item = lock(&slots[k]).take();
             item.map(|item| *lock(&out[k]) = Some(f(item))).is_some()
         };
+        // helpers past their spin have parked by design: the wake-up makes
+        // this region late, not the host
+        let parked = self.hot_until.get().is_none_or(|t| Instant::now() > t);
         let late = self.run(
             &|t| (t..n).step_by(size).filter(|&k| claim(k)).count(),
             &|| {
@@ -399,7 +419,8 @@ impl Team {
                     .count()
             },
         );
-        self.after_region(late);
+        self.hot_until.set(Some(Instant::now() + SPIN));
+        self.after_region(late && !parked);
         out.into_iter()
             .map(|r| {
                 r.into_inner()
@@ -450,7 +471,10 @@ impl Team {
         }
         let mut g = self.governor.get();
         let was = g.mode;
-        g.window(w.time.as_secs_f64() / f64::from(w.steps), w.late);
+        g.window(
+            w.time.as_secs_f64() / f64::from(w.steps),
+            w.late >= LATE_REGIONS,
+        );
         self.governor.set(g);
         if was == g.mode {
             self.window.set(Window::default());
@@ -461,8 +485,7 @@ impl Team {
             // a fresh start: the solo rule's backoff was about another host
             self.solo.set(0);
             self.backoff.set(SOLO_FIRST);
-            self.shared.warm.fetch_add(1, Ordering::AcqRel);
-            self.shared.notify();
+            self.warm_up();
         }
     }
 
@@ -475,10 +498,17 @@ impl Team {
         }
         self.solo.set(left - 1);
         if left == 1 {
-            self.shared.warm.fetch_add(1, Ordering::AcqRel);
-            self.shared.notify();
+            self.warm_up();
         }
         true
+    }
+
+    /// Wake the parked helpers to spin (for [`WARM_SPIN`]) for the next
+    /// region.
+    fn warm_up(&self) {
+        self.shared.warm.fetch_add(1, Ordering::AcqRel);
+        self.shared.notify();
+        self.hot_until.set(Some(Instant::now() + WARM_SPIN));
     }
 
     /// The solo rule after a region in which the helpers were `late` or not.
@@ -486,7 +516,7 @@ impl Team {
         let b = self.backoff.get();
         if late {
             let mut w = self.window.get();
-            w.late = true;
+            w.late += 1;
             self.window.set(w);
             self.solo.set(b);
             self.backoff.set((b * 2).min(SOLO_MAX));
@@ -745,6 +775,9 @@ mod tests {
     fn after_a_late_helper_the_caller_runs_alone_then_tries_it_again() {
         let team = Team::new(2);
         let caller = std::thread::current().name().map(str::to_owned);
+        // the helper should be spinning (a region just ended) but is held
+        team.hot_until
+            .set(Some(Instant::now() + Duration::from_secs(60)));
         team.shared.hold.store(true, Ordering::Release);
         names(&team, Duration::ZERO);
         team.shared.hold.store(false, Ordering::Release);
@@ -769,6 +802,47 @@ mod tests {
             }
             assert!(tries < 5, "the helper never came back: {got:?}");
         }
+    }
+
+    #[test]
+    fn a_region_after_the_helpers_parked_is_not_late() {
+        let team = Team::new(2);
+        let caller = std::thread::current().name().map(str::to_owned);
+        names(&team, Duration::ZERO);
+        // past its spin the helper parks; held, it cannot wake in time
+        std::thread::sleep(SPIN * 3);
+        team.shared.hold.store(true, Ordering::Release);
+        assert_eq!(names(&team, Duration::ZERO), vec![caller.clone(); 2]);
+        team.shared.hold.store(false, Ordering::Release);
+        assert_eq!(team.solo.get(), 0, "no solo run for a parked helper");
+        assert_eq!(team.window.get().late, 0);
+        // a new team's first region is not late either
+        let team = Team::new(2);
+        team.shared.hold.store(true, Ordering::Release);
+        names(&team, Duration::ZERO);
+        team.shared.hold.store(false, Ordering::Release);
+        assert_eq!(team.solo.get(), 0);
+    }
+
+    #[test]
+    fn one_late_region_in_a_window_does_not_doubt_the_team() {
+        let team = Team::new(2);
+        // the last step of a window with `late` late regions
+        let last_step = |late: u32| {
+            team.window.set(Window {
+                skip: 0,
+                steps: WINDOW_STEPS - 1,
+                time: WINDOW_TIME,
+                late,
+            });
+            team.step_done(Duration::from_micros(100));
+            team.governor.get()
+        };
+        let g = last_step(LATE_REGIONS - 1);
+        assert_eq!((g.mode, g.phase), (Mode::Team, Phase::Steady));
+        let g = last_step(LATE_REGIONS);
+        assert_eq!(g.mode, Mode::Inline, "a probe alone: {g:?}");
+        assert!(matches!(g.phase, Phase::Probe { .. }), "{g:?}");
     }
 
     /// Feed `g` windows of `team` / `inline` seconds per step (late when
