@@ -32,6 +32,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use granflow::engine::System;
 use granflow::reference::{write_deck, Engine};
+use granflow::run::RunSummary;
 use granflow::scene::Scene;
 use serde_json::json;
 
@@ -374,6 +375,8 @@ struct Measured {
     loop_s: f64,
     process_s: f64,
     peak_kb: u64,
+    /// A native run's share of steps on its team of threads.
+    team_share: Option<f64>,
 }
 
 fn native(
@@ -408,12 +411,14 @@ fn native(
     if !st.success() {
         bail!("native run of {} failed: {st}", scene.display());
     }
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(out.join("run/summary.json"))?)?;
+    let path = out.join("run/summary.json");
+    let summary: RunSummary = serde_json::from_slice(&std::fs::read(&path)?)
+        .with_context(|| format!("{}", path.display()))?;
     Ok(Measured {
-        loop_s: summary["loop_s"].as_f64().context("loop_s")?,
+        loop_s: summary.loop_s,
         process_s,
         peak_kb: read_kb(&mem)?,
+        team_share: Some(summary.team_steps as f64 / summary.steps.max(1) as f64),
     })
 }
 
@@ -470,6 +475,7 @@ fn lammps(scene_path: &Path, out: &Path, ranks: usize, tuned: bool) -> Result<Me
         loop_s,
         process_s,
         peak_kb,
+        team_share: None,
     })
 }
 
@@ -773,6 +779,9 @@ struct Row<'a> {
     per_round: Option<RoundRatios>,
     per_round_tuned: Option<RoundRatios>,
     mem: Option<f64>,
+    /// A native multi-thread row's share of steps on the team of threads:
+    /// of its best run, and the least over its runs.
+    team: Option<(f64, f64)>,
 }
 
 /// The rows of configurations `configs` measured as `all`.
@@ -807,13 +816,26 @@ fn rows<'a>(configs: &'a [Config], all: &[Vec<Measured>]) -> Result<Vec<Row<'a>>
                 per_round: rounds(false),
                 per_round_tuned: rounds(true),
                 mem: partner(cf, false).map(|l| m.peak_kb as f64 / best[l].0.peak_kb as f64),
+                team: team_shares(cf, m, &all[k]),
             }
         })
         .collect())
 }
 
+/// For a native row with more than one thread: the share of steps its
+/// best run took on the team of threads, and the least over its runs (a
+/// run whose governor chose one thread timed one thread).
+fn team_shares(cf: &Config, best: &Measured, runs: &[Measured]) -> Option<(f64, f64)> {
+    let share = best.team_share.filter(|_| cf.workers > 1)?;
+    let least = runs
+        .iter()
+        .filter_map(|m| m.team_share)
+        .fold(f64::INFINITY, f64::min);
+    Some((share, least))
+}
+
 /// The header of the printed table.
-const TABLE_HEAD: &str = "| case | grains | steps | engine | loop s (best) | loop s (median) | spread | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | native/LAMMPS tuned | per round: median (min–max) | tuned, per round | memory native/LAMMPS |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+const TABLE_HEAD: &str = "| case | grains | steps | engine | loop s (best) | loop s (median) | spread | steps/s | particle-steps/s | peak RSS MB | speed native/LAMMPS | native/LAMMPS tuned | per round: median (min–max) | tuned, per round | memory native/LAMMPS | steps on the team: best run (least) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
 
 impl Row<'_> {
     fn steps_per_s(&self, c: &Case) -> f64 {
@@ -825,7 +847,7 @@ impl Row<'_> {
         let (m, sps) = (&self.best, self.steps_per_s(c));
         let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2}"));
         format!(
-            "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.3e} | {:.1} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} | {:.0} | {:.3e} | {:.1} | {} | {} | {} | {} | {} | {} |\n",
             c.name,
             c.grains,
             c.steps,
@@ -840,7 +862,12 @@ impl Row<'_> {
             f(self.speed_tuned),
             RoundRatios::cell(&self.per_round),
             RoundRatios::cell(&self.per_round_tuned),
-            f(self.mem)
+            f(self.mem),
+            self.team.map_or("–".to_string(), |(b, l)| format!(
+                "{:.0} % ({:.0} %)",
+                100.0 * b,
+                100.0 * l
+            ))
         )
     }
 
@@ -874,6 +901,71 @@ impl Row<'_> {
             "speed_ratio_per_round": self.per_round.as_ref().map(RoundRatios::json),
             "speed_ratio_tuned_per_round": self.per_round_tuned.as_ref().map(RoundRatios::json),
             "memory_ratio_native_over_lammps": self.mem,
+            "team_steps_share": self.team.map(|t| t.0),
+            "team_steps_share_least": self.team.map(|t| t.1),
+        })
+    }
+}
+
+/// How much faster each engine runs a case on two workers than on one
+/// (best loop at 1 over best loop at 2, uncontended): the ratio at two
+/// workers is the ratio at one times `native / lammps_tuned`, so a 2-worker
+/// ratio below the 1-worker one is the native engine scaling less than
+/// LAMMPS on this host, not a slower kernel.
+struct Scaling {
+    native: Option<f64>,
+    lammps: Option<f64>,
+    lammps_tuned: Option<f64>,
+}
+
+/// The header of the printed scaling table.
+const SCALING_HEAD: &str = "| case | native: 2 threads over 1 | LAMMPS: 2 ranks over 1 | tuned LAMMPS: 2 ranks over 1 | ratio at 2 workers over ratio at 1 (tuned) |\n|---|---|---|---|---|\n";
+
+impl Scaling {
+    fn of(rows: &[Row]) -> Scaling {
+        let best = |workers: usize, native: bool, tuned: bool| {
+            rows.iter()
+                .find(|r| {
+                    r.cf.workers == workers
+                        && r.cf.busy == 0
+                        && match &r.cf.kind {
+                            Kind::Native(env) => native && env.is_empty(),
+                            Kind::Lammps(t) => !native && *t == tuned,
+                        }
+                })
+                .map(|r| r.best.loop_s)
+        };
+        let gain = |native, tuned| Some(best(1, native, tuned)? / best(2, native, tuned)?);
+        Scaling {
+            native: gain(true, false),
+            lammps: gain(false, false),
+            lammps_tuned: gain(false, true),
+        }
+    }
+
+    fn relative(&self) -> Option<f64> {
+        Some(self.native? / self.lammps_tuned?)
+    }
+
+    fn line(&self, c: &Case) -> String {
+        let f = |x: Option<f64>| x.map_or("–".to_string(), |v| format!("{v:.2}"));
+        format!(
+            "| {} | {} | {} | {} | {} |\n",
+            c.name,
+            f(self.native),
+            f(self.lammps),
+            f(self.lammps_tuned),
+            f(self.relative())
+        )
+    }
+
+    fn json(&self, c: &Case) -> serde_json::Value {
+        json!({
+            "case": c.name,
+            "native_2_threads_over_1": self.native,
+            "lammps_2_ranks_over_1": self.lammps,
+            "lammps_tuned_2_ranks_over_1": self.lammps_tuned,
+            "ratio_at_2_over_ratio_at_1_tuned": self.relative(),
         })
     }
 }
@@ -889,13 +981,18 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         .unwrap_or(1);
     let load_before = load_average();
     let (mut records, mut table) = (Vec::new(), String::from(TABLE_HEAD));
+    let (mut scaling, mut scaling_table) = (Vec::new(), String::from(SCALING_HEAD));
     let configs = configs(have_lmp, o.contended, cores);
     for c in &cases {
         let all = measure_case(c, &configs, o.repeat, &bin, &o.out.join(c.name))?;
-        for row in rows(&configs, &all)? {
+        let rows = rows(&configs, &all)?;
+        for row in &rows {
             table.push_str(&row.line(c));
             records.push(row.json(c, root));
         }
+        let s = Scaling::of(&rows);
+        scaling_table.push_str(&s.line(c));
+        scaling.push(s.json(c));
     }
     std::fs::create_dir_all(&o.out)?;
     let doc = json!({
@@ -907,9 +1004,11 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         "load_average_1min_before": load_before,
         "load_average_1min_after": load_average(),
         "records": records,
+        "scaling": scaling,
     });
     std::fs::write(o.out.join("bench.json"), serde_json::to_vec_pretty(&doc)?)?;
     println!("{table}");
+    println!("{scaling_table}");
     println!("wrote {}", o.out.join("bench.json").display());
     Ok(())
 }
@@ -962,6 +1061,41 @@ mod tests {
             loop_s,
             process_s: loop_s,
             peak_kb: 0,
+            team_share: None,
+        }
+    }
+
+    #[test]
+    fn scaling_divides_each_engines_one_worker_time_by_its_two_worker_time() {
+        let configs = configs(true, false, 2);
+        let loop_of = |cf: &Config| match (&cf.kind, cf.workers) {
+            (Kind::Native(env), 1) if env.is_empty() => 0.4,
+            (Kind::Native(env), 2) if env.is_empty() => 0.25,
+            (Kind::Native(_), _) => 9.0,
+            (Kind::Lammps(false), w) => [2.0, 1.0][w - 1],
+            (Kind::Lammps(true), w) => [1.8, 1.2][w - 1],
+        };
+        let all: Vec<Vec<Measured>> = configs
+            .iter()
+            .map(|cf| {
+                // a slower run, half of it on one thread
+                let mut run = m(1.1 * loop_of(cf));
+                run.team_share = cf.is_native().then_some(0.5);
+                let mut best = m(loop_of(cf));
+                best.team_share = cf.is_native().then_some(1.0);
+                vec![run, best.clone(), best]
+            })
+            .collect();
+        let rows = rows(&configs, &all).unwrap();
+        let s = Scaling::of(&rows);
+        let near = |a: Option<f64>, b: f64| (a.unwrap() - b).abs() < 1e-12;
+        assert!(near(s.native, 1.6) && near(s.lammps, 2.0) && near(s.lammps_tuned, 1.5));
+        // the 2-worker ratio (1.2 / 0.25) over the 1-worker one (1.8 / 0.4)
+        assert!(near(s.relative(), (1.2 / 0.25) / (1.8 / 0.4)));
+        // team shares on the native 2-thread rows only: best run, least run
+        for r in &rows {
+            let want = (r.cf.is_native() && r.cf.workers == 2).then_some((1.0, 0.5));
+            assert_eq!(r.team, want, "{}", r.cf.label);
         }
     }
 
