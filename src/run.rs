@@ -92,9 +92,9 @@ pub struct RunSummary {
     pub frames: u64,
     /// Neighbour-list builds.
     pub rebuilds: u64,
-    /// Steps of this process run on the team of threads (the rest on one
-    /// thread: see `engine::Stats::team_steps`); with `threads` > 1 it
-    /// says whether the run used them.
+    /// Steps of this process on the team of threads' parallel paths (the
+    /// rest on one thread: `engine::Stats::team_steps`); with `threads` > 1
+    /// it says whether the run used them.
     pub team_steps: u64,
     /// Touching contacts at the end.
     pub final_contacts: usize,

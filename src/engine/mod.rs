@@ -68,9 +68,11 @@ pub struct Params {
 pub struct Stats {
     /// Neighbour-list builds.
     pub rebuilds: u64,
-    /// Steps of this process whose passes ran on the team of threads (the
-    /// others ran on the caller alone: one thread, too few pairs, or the
-    /// team's governor chose it; team.rs). Not carried by checkpoints.
+    /// Steps of this process on the parallel paths, whose regions open on
+    /// the team of threads (the caller runs them alone only in a solo
+    /// stretch after a late helper); the others took the serial paths: one
+    /// thread, too few pairs, or the team's governor chose one thread
+    /// (team.rs). Not carried by checkpoints.
     pub team_steps: u64,
     /// Largest overlap / smaller radius over the touching pairs and wall
     /// contacts of the last force evaluation (NaN if any was NaN); read by

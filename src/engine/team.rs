@@ -20,18 +20,19 @@
 //! - a region in which the caller ran a helper's item, or waited for a
 //!   helper's part longer than its own took (a late helper), makes
 //!   the caller run the next regions alone (unless the helpers had parked
-//!   by design, waiting longer than their spin since the last region), [`SOLO_FIRST`] of them, doubling
-//!   up to [`SOLO_MAX`] while the helpers stay late and halving when they
-//!   are on time; before the region that tries them again the caller wakes
-//!   the parked helpers, so that they spin (for [`WARM_SPIN`]) when it
-//!   starts;
+//!   by design, waiting longer than their spin since the last region),
+//!   [`SOLO_FIRST`] of them, doubling up to [`SOLO_MAX`] while the helpers
+//!   stay late and halving when they are on time; before the region that
+//!   tries them again the caller wakes the parked helpers, so that they
+//!   spin (for [`WARM_SPIN`]) when it starts;
 //! - waits spin for at most [`SPIN`], then park;
 //! - a [`Governor`] fed the engine's step times ([`step_done`]) decides
 //!   window by window whether the regions run on the team at all: while
-//!   helpers are late ([`LATE_REGIONS`] late regions in a window) it measures a window of steps on the caller alone
-//!   against one on the team and keeps the winner for a while, the team
-//!   only if faster by more than [`TEAM_MARGIN`] (a host with one core
-//!   taken runs one thread faster than a team of two that keeps waiting).
+//!   helpers are late ([`LATE_REGIONS`] late regions in a window) it
+//!   measures a window of steps on the caller alone against one on the
+//!   team and keeps the winner for a while, the team only if faster by more
+//!   than [`TEAM_MARGIN`] (a host with one core taken runs one thread
+//!   faster than a team of two that keeps waiting).
 //!
 //! The team only schedules: [`Team::map`] runs item t of a list on thread
 //! t mod size, or on the caller, and returns the results in item order, so
@@ -47,9 +48,9 @@ use std::time::{Duration, Instant};
 /// How long a waiting thread spins before it parks. Longer than the gaps
 /// between the regions of an ordinary step, so that helpers stay hot from
 /// region to region; a neighbour build (≈ 1 ms on the 20k layer) parks
-/// them, and the next region waits for their wake-up (not counted as late:
-/// [`Team::map`]). Short, because on a busy host a spinning
-/// thread uses up its fair share of the core and is then descheduled in the
+/// them, and the next region waits for their wake-up (not counted as
+/// late: [`Team::map`]). Short, because on a busy host a spinning thread
+/// uses up its fair share of the core and is then descheduled in the
 /// middle of its part: 50 µs against the former 5 ms took the median of
 /// 2,000 steps of the settling 5k layer at 2 threads beside two busy
 /// processes from 1.96 to 0.76 s (docs/performance.md).
