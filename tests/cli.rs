@@ -216,26 +216,23 @@ fn output_is_byte_identical_for_one_and_two_threads_and_scalar_kernels() {
             );
         }
     }
-    let a = dir.path().join("sheared-t1");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(a.join("summary.json")).expect("summary"))
-            .expect("json");
-    let pairs = summary["final_pairs"].as_u64().expect("final_pairs");
-    assert!(
-        pairs as usize >= granflow::engine::PARALLEL_PAIRS,
-        "scene too sparse to exercise the parallel force path ({pairs} pairs)"
-    );
-    // neighbour builds after the first run in parallel too
-    let rebuilds = summary["rebuilds"].as_u64().expect("rebuilds");
-    assert!(rebuilds >= 3, "only {rebuilds} neighbour builds");
-    // summary.json says how many steps took the team's paths: none on one
-    // thread; on two, all of them unless the host was busy (the governor
-    // then picks one thread; engine::tests force both paths)
     let summary_of = |d: &std::path::Path| -> granflow::run::RunSummary {
         serde_json::from_slice(&std::fs::read(d.join("summary.json")).expect("summary"))
             .expect("summary.json is a RunSummary")
     };
-    let (one, two) = (summary_of(&a), summary_of(&dir.path().join("sheared-t2")));
+    let one = summary_of(&dir.path().join("sheared-t1"));
+    let pairs = one.final_pairs;
+    assert!(
+        pairs >= granflow::engine::PARALLEL_PAIRS,
+        "scene too sparse to exercise the parallel force path ({pairs} pairs)"
+    );
+    // neighbour builds after the first run in parallel too
+    let rebuilds = one.rebuilds;
+    assert!(rebuilds >= 3, "only {rebuilds} neighbour builds");
+    // summary.json says how many steps took the team's paths: none on one
+    // thread; on two, all of them unless the host was busy (the governor
+    // then picks one thread; engine::tests force both paths)
+    let two = summary_of(&dir.path().join("sheared-t2"));
     assert_eq!(one.team_steps, 0, "a run on one thread has no team");
     assert!(two.team_steps <= two.steps, "{} team steps", two.team_steps);
     if two.team_steps == 0 {

@@ -766,11 +766,15 @@ fn state_grains(
         .parent()
         .unwrap_or(Path::new("."))
         .join(name.replace("{seed}", &seed.to_string()));
-    let st = StateFile { ctx, file: &file };
+    let st = StateFile {
+        ctx,
+        file: &file,
+        tol: 1e-12 * mean_d,
+    };
     let data = st.read(domain, plates.len())?;
     let free = st.free_grains(&data, g, mean_d)?;
     for (k, p) in plates.iter_mut().enumerate() {
-        p.start = Some(st.plate_start(&data, k, p, 1e-12 * mean_d)?);
+        p.start = Some(st.plate_start(&data, k, p)?);
     }
     Ok(GrainSet::Listed(listed_entries(
         ctx, &free, domain, mean_d,
@@ -781,6 +785,8 @@ fn state_grains(
 struct StateFile<'a> {
     ctx: &'a Ctx<'a>,
     file: &'a Path,
+    /// How far a written diameter may lie from the scene's (its rounding).
+    tol: f64,
 }
 
 impl StateFile<'_> {
@@ -846,7 +852,7 @@ impl StateFile<'_> {
         }
         let width = g.width.unwrap_or(0.2);
         let (lo, hi) = (mean_d * (1.0 - width / 2.0), mean_d * (1.0 + width / 2.0));
-        let tol = 1e-12 * mean_d;
+        let tol = self.tol;
         if let Some((i, e)) = free.iter().enumerate().find(|(_, e)| {
             let d = e.diameter.unwrap_or(mean_d);
             !(lo - tol..=hi + tol).contains(&d)
@@ -861,13 +867,12 @@ impl StateFile<'_> {
     }
 
     /// Plate `k`'s grains (type 2 + k) where the state left them: as many
-    /// as the plate has, of its diameter (within `tol`), finite.
+    /// as the plate has, of its diameter (within the file's `tol`), finite.
     fn plate_start(
         &self,
         data: &crate::reference::datafile::DataFile,
         k: usize,
         p: &Plate,
-        tol: f64,
     ) -> Result<Vec<GrainInit>> {
         let ctx = self.ctx;
         let kind = 2 + k as u64;
@@ -882,7 +887,7 @@ impl StateFile<'_> {
         }
         let mut start = Vec::with_capacity(atoms.len());
         for a in atoms {
-            if (a.diameter - 2.0 * p.radius).abs() > tol {
+            if (a.diameter - 2.0 * p.radius).abs() > self.tol {
                 return Err(self.bad(format!(
                     "atom {} (plate {:?}) has diameter {:?}, the plate's grains {:?}",
                     a.id,
