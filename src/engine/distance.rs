@@ -196,6 +196,30 @@ unsafe fn eight_lanes(
     cut_sq: &[f64],
     hits: &mut HitCols,
 ) -> (usize, usize) {
+    // SAFETY: the caller's
+    unsafe {
+        if geo.periodic_y {
+            eight_lanes_in::<true>(x, geo, pairs, cut_sq, hits)
+        } else {
+            eight_lanes_in::<false>(x, geo, pairs, cut_sq, hits)
+        }
+    }
+}
+
+/// [`eight_lanes`] with the y image or without, as [`four_lanes_in`].
+///
+/// # Safety
+///
+/// As [`eight_lanes`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn eight_lanes_in<const PY: bool>(
+    x: &[Vector],
+    geo: &Periodic,
+    pairs: &[(u32, u32)],
+    cut_sq: &[f64],
+    hits: &mut HitCols,
+) -> (usize, usize) {
     use std::arch::x86_64::*;
     let blocks = pairs.len() / 8;
     let xp = x.as_ptr() as *const f64;
@@ -235,7 +259,12 @@ unsafe fn eight_lanes(
             let even = _mm512_setr_epi64(0, 2, 4, 6, 8, 10, 12, 14);
             let odd = _mm512_setr_epi64(1, 3, 5, 7, 9, 11, 13, 15);
             let dx = image_lanes(_mm512_permutex2var_pd(lo, even, hi), hx, nhx, lx, nlx);
-            let dy = image_lanes(_mm512_permutex2var_pd(lo, odd, hi), hy, nhy, ly, nly);
+            let dy = _mm512_permutex2var_pd(lo, odd, hi);
+            let dy = if PY {
+                image_lanes(dy, hy, nhy, ly, nly)
+            } else {
+                dy
+            };
             let rsq = _mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy));
             // touching: not rsq ≥ cut (NaN counts)
             let cut = _mm512_loadu_pd(cut_sq.as_ptr().add(k0));
@@ -307,6 +336,33 @@ unsafe fn four_lanes(
     cut_sq: &[f64],
     hits: &mut HitCols,
 ) -> (usize, usize) {
+    // SAFETY: the caller's
+    unsafe {
+        if geo.periodic_y {
+            four_lanes_in::<true>(x, geo, pairs, cut_sq, hits)
+        } else {
+            four_lanes_in::<false>(x, geo, pairs, cut_sq, hits)
+        }
+    }
+}
+
+/// [`four_lanes`] with the y image (`PY`, a periodic y) or without: a
+/// non-periodic y's image subtracts +0, which leaves every dy as it is
+/// (−0 included), so skipping it gives the same bits (≈ 1–2 % of a step of
+/// the bench scenes, whose y is bounded by plates; docs/performance.md).
+///
+/// # Safety
+///
+/// As [`four_lanes`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn four_lanes_in<const PY: bool>(
+    x: &[Vector],
+    geo: &Periodic,
+    pairs: &[(u32, u32)],
+    cut_sq: &[f64],
+    hits: &mut HitCols,
+) -> (usize, usize) {
     use std::arch::x86_64::*;
     let blocks = pairs.len() / 4;
     let xp = x.as_ptr() as *const f64;
@@ -334,7 +390,8 @@ unsafe fn four_lanes(
             let lo = _mm256_set_m128d(d(2), d(0));
             let hi = _mm256_set_m128d(d(3), d(1));
             let dx = image_four(_mm256_unpacklo_pd(lo, hi), hx, lx);
-            let dy = image_four(_mm256_unpackhi_pd(lo, hi), hy, ly);
+            let dy = _mm256_unpackhi_pd(lo, hi);
+            let dy = if PY { image_four(dy, hy, ly) } else { dy };
             let rsq = _mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy));
             // touching: not rsq ≥ cut (NaN counts)
             let cut = _mm256_loadu_pd(cut_sq.as_ptr().add(k0));
