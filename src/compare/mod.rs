@@ -11,6 +11,7 @@ pub mod outcome;
 pub mod prepared;
 pub mod quantity;
 pub mod relax;
+pub mod roundoff;
 pub mod suite;
 pub mod trajectory;
 pub mod validation;

@@ -17,6 +17,7 @@ use crate::reference::{run_deck, write_deck, write_deck_with, DeckOptions, Engin
 use crate::run::{run_scene_with, RunOptions};
 use crate::scene::Scene;
 
+use super::roundoff;
 use super::trajectory::{compare_grains, Comparison, Diff};
 
 /// Size of the validation.
@@ -145,6 +146,11 @@ pub struct DetResult {
     pub max: Diff,
     /// Step of divergence (chaotic scenes).
     pub divergence_step: Option<u64>,
+    /// Step at which a native run perturbed by 1e-15 leaves the tolerance
+    /// (chaotic scenes: the round-off time scale, [`super::roundoff`]).
+    pub perturbed_divergence_step: Option<u64>,
+    /// Why it failed (None when it passes).
+    pub reason: Option<String>,
     /// Frames compared.
     pub frames: usize,
     /// Tolerance.
@@ -195,19 +201,33 @@ pub fn run_deterministic(root: &Path, d: &DetScene, live: bool, work: &Path) -> 
         scene.domain.lx,
         true,
     )?;
-    let (max, divergence_step) = if d.chaotic {
-        c.until_divergence(d.tol)
+    // forces are reported; the tolerance is on the trajectory (golden/README.md)
+    let (max, divergence_step, verdict) = if d.chaotic {
+        let (max, div) = c.until_divergence(d.tol);
+        let perturbed = roundoff::perturbed_run(&scene, roundoff::PERTURBATION)?;
+        (max, div, Some(roundoff::judge(&c, d.tol, &perturbed)))
     } else {
-        (c.max, None)
+        (c.max, None, None)
+    };
+    let (pass, reason) = match &verdict {
+        Some(v) => (v.pass, v.reason.clone()),
+        None => {
+            let pass = max.kinematic() <= d.tol;
+            (
+                pass,
+                (!pass).then(|| format!("differs by more than {:e}", d.tol)),
+            )
+        }
     };
     Ok(DetResult {
         scene: d.name.into(),
         engine: d.engine.name().into(),
         source: source.into(),
-        // forces are reported; the tolerance is on the trajectory (golden/README.md)
-        pass: max.kinematic() <= d.tol,
+        pass,
         max,
         divergence_step,
+        perturbed_divergence_step: verdict.and_then(|v| v.perturbed_step),
+        reason,
         frames: c.frames.len(),
         tol: d.tol,
         native_wall_s,

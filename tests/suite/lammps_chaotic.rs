@@ -7,66 +7,8 @@
 //! LAMMPS' contact dump lists, frame by frame, exactly the native contacts.
 
 use crate::common::*;
-use granflow::engine::System;
-use granflow::reference::dump_steps;
+use granflow::compare::roundoff;
 use granflow::scene::Scene;
-
-/// Step at which a native run with every grain's x perturbed by `eps` (relative)
-/// first differs from the unperturbed run by more than `tol` (relative to
-/// the diameter / largest speed), checked at the scene's dump steps.
-fn perturbed_divergence(scene: &Scene, eps: f64, tol: f64) -> Option<u64> {
-    divergence_after(scene, tol, |b| {
-        // round-off-sized noise on every grain (alternating sign)
-        for (i, x) in b.grains.x.iter_mut().enumerate() {
-            let s = if i % 2 == 0 { 1.0 } else { -1.0 };
-            x.x += s * eps * x.x.abs().max(1.0);
-        }
-    })
-}
-
-/// Like [`perturbed_divergence`] with one ulp added to grain 1's x only.
-fn one_ulp_divergence(scene: &Scene, tol: f64) -> Option<u64> {
-    divergence_after(scene, tol, |b| {
-        let x = &mut b.grains.x[0].x;
-        *x = f64::from_bits(x.to_bits() + 1);
-    })
-}
-
-fn divergence_after(scene: &Scene, tol: f64, perturb: impl Fn(&mut System)) -> Option<u64> {
-    let mut a = System::new(scene).expect("system");
-    let mut b = a.clone();
-    perturb(&mut b);
-    let steps = dump_steps(scene);
-    let mut k = 0;
-    for seg in &scene.segments {
-        a.setup(seg.delta);
-        b.setup(seg.delta);
-        for _ in 0..seg.steps {
-            a.step();
-            b.step();
-            while k < steps.len() && steps[k] < a.step {
-                k += 1;
-            }
-            if k < steps.len() && a.step == steps[k] {
-                k += 1;
-                let vmax = a.grains.v.iter().map(|v| v.norm()).fold(1e-300, f64::max);
-                let lx = scene.domain.lx;
-                let mut d: f64 = 0.0;
-                for i in 0..a.grains.len() {
-                    let mut dx = a.grains.x[i] - b.grains.x[i];
-                    dx.x -= lx * (dx.x / lx).round();
-                    d = d
-                        .max(dx.norm())
-                        .max((a.grains.v[i] - b.grains.v[i]).norm() / vmax);
-                }
-                if d > tol {
-                    return Some(a.step);
-                }
-            }
-        }
-    }
-    None
-}
 
 /// Contact pairs (lower id first, sorted) of each frame of a contact dump.
 type PairsByStep = Vec<(u64, Vec<(u64, u64)>)>;
@@ -133,8 +75,12 @@ fn chaotic(rel: &str) {
         "{rel}: {frames} frames, {contacts} contacts"
     );
     let dt = sc.dt;
-    let pert = perturbed_divergence(&sc, 1e-15, tol);
-    let ulp = one_ulp_divergence(&sc, tol);
+    let perturbed = roundoff::perturbed_run(&sc, roundoff::PERTURBATION).expect("perturbed run");
+    let pert = perturbed.until_divergence(tol).1;
+    let ulp = roundoff::one_ulp_run(&sc)
+        .expect("one-ulp run")
+        .until_divergence(tol)
+        .1;
     eprintln!(
         "{rel}: native vs native with one ulp on grain 1: divergence (> {tol:e}) at step {ulp:?} (t = {:?})",
         ulp.map(|s| s as f64 * sc.dt)
@@ -154,22 +100,11 @@ fn chaotic(rel: &str) {
             );
         }
     }
-    assert!(m.kinematic() <= tol, "{m:?}");
-    // the first compared frame must agree: divergence needs amplification time
-    assert!(c.frames[0].kinematic() <= 1e-12, "{:?}", c.frames[0]);
-    match (div, pert) {
-        (None, _) => {}
-        (Some(d), Some(p)) => {
-            let ratio = d as f64 / p as f64;
-            assert!(
-                (0.2..=5.0).contains(&ratio),
-                "LAMMPS divergence at step {d} is not on the round-off time scale (perturbed native: {p})"
-            );
-        }
-        (Some(d), None) => {
-            panic!("LAMMPS diverges at step {d} but a 1e-15 perturbation never does")
-        }
-    }
+    // the validation's verdict (src/compare/roundoff.rs): the first frame
+    // agrees to 1e-12, ten frames agree, and the divergence comes on the
+    // perturbed run's time scale
+    let v = roundoff::judge(&c, tol, &perturbed);
+    assert!(v.pass, "{rel}: {v:?}");
 }
 
 #[test]

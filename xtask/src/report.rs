@@ -109,11 +109,11 @@ fn header(s: &mut String, o: &Validation) {
 /// The trajectory comparison, frame by frame.
 fn deterministic(s: &mut String, o: &Validation) {
     let _ = writeln!(s, "## Deterministic tier (trajectories, frame by frame)\n");
-    let _ = writeln!(s, "| scene | engine | source | frames | position | velocity | spin | force | divergence step | tolerance | pass |\n|---|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(s, "| scene | engine | source | frames | position | velocity | spin | force | divergence step | perturbed native diverges | tolerance | pass |\n|---|---|---|---|---|---|---|---|---|---|---|---|");
     for d in &o.det {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {} | {:e} | {} |",
+            "| {} | {} | {} | {} | {:.1e} | {:.1e} | {:.1e} | {:.1e} | {} | {} | {:e} | {} |",
             d.scene,
             d.engine,
             d.source,
@@ -123,11 +123,16 @@ fn deterministic(s: &mut String, o: &Validation) {
             d.max.spin,
             d.max.force,
             d.divergence_step.map_or("–".into(), |x| x.to_string()),
+            d.perturbed_divergence_step
+                .map_or("–".into(), |x| x.to_string()),
             d.tol,
-            if d.pass { "yes" } else { "**NO**" }
+            match &d.reason {
+                None => "yes".to_string(),
+                Some(why) => format!("**NO**: {why}"),
+            }
         );
     }
-    let _ = writeln!(s, "\nRelative to the mean diameter (positions, modulo the periodic box), the largest speed, speed/radius and force of the run. Chaotic scenes (settle-200, shear-200) are compared until the first frame above the tolerance; tests/suite/lammps_chaotic.rs shows that this divergence is round-off amplification.\n");
+    let _ = writeln!(s, "\nRelative to the mean diameter (positions, modulo the periodic box), the largest speed, speed/radius and force of the run. Chaotic scenes (settle-200, shear-200) are compared until the first frame above the tolerance, and pass only if that divergence is round-off amplification (src/compare/roundoff.rs): the first frame agrees to 1e-12, at least 10 frames agree, and the divergence step is 0.2–5 times that of a native run against itself with every position perturbed by 1e-15 (the column \"perturbed native diverges\").\n");
 }
 
 /// Error against time step of the native integrator alone.

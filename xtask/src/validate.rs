@@ -430,6 +430,9 @@ fn finished(done: Vec<Done>) -> Result<(Vec<DetResult>, Vec<RunRecord>)> {
                     d.wall_s,
                     if r.pass { "pass" } else { "FAIL" }
                 );
+                if let Some(why) = &r.reason {
+                    eprintln!("    {why}");
+                }
                 det.push(r);
             }
             Ok(Out::Stat(r)) => records.push(r),
@@ -527,14 +530,17 @@ fn det_check(d: &DetResult) -> Check {
         z: f64::NAN,
         rel_diff: d.max.kinematic().max(d.max.force),
         tolerance: if d.divergence_step.is_some() || d.tol > 1e-10 {
-            format!("≤ {:e} until divergence", d.tol)
+            format!(
+                "≤ {:e} until divergence, which must come on the round-off time scale",
+                d.tol
+            )
         } else {
             format!("≤ {:e}", d.tol)
         },
         pass: d.pass,
         native_wall_s: d.native_wall_s,
         reference_wall_s: d.reference_wall_s.unwrap_or(f64::NAN),
-        reason: None,
+        reason: d.reason.clone(),
     }
 }
 
