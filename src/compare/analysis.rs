@@ -41,8 +41,9 @@ pub struct Check {
     pub native_wall_s: f64,
     /// Reference wall seconds.
     pub reference_wall_s: f64,
-    /// Why a check failed without a z (e.g. one engine could not fit a
-    /// constant); absent from the JSON when None.
+    /// Why a check has no z: one engine has no estimate (a failing check,
+    /// or one judged on the runs that have one) or could not fit a
+    /// constant; absent from the JSON when None.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
 }
@@ -151,6 +152,80 @@ pub(crate) fn push_check(
     v
 }
 
+/// What it means that one engine has no estimate of a quantity.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum Absence {
+    /// A defect: every run has it (a stop quantity, a profile bin).
+    Fails,
+    /// An outcome of the seeds (a fitted relaxation time, a jump point):
+    /// (with an estimate, runs) of native and of the reference, compared by
+    /// Fisher's exact test ([`super::ensemble::fisher_exact`]).
+    Seeds((usize, usize), (usize, usize)),
+}
+
+/// The check of one quantity that each engine may lack: both present, a
+/// [`push_check`]; neither, no check (e.g. a ramp that jams in neither);
+/// one, a check without a z whose reason names the engine that has none,
+/// failing or judged on its seeds as `absence` says.
+pub(crate) fn push_either(
+    out: &mut Vec<Check>,
+    origin: &Origin,
+    quantity: String,
+    (a, b): (Option<&EnsembleEstimate>, Option<&EnsembleEstimate>),
+    floor: f64,
+    absence: Absence,
+) {
+    let nan = (f64::NAN, f64::NAN);
+    let (missing, present, (mean, err), (ref_mean, ref_err)) = match (a, b) {
+        (Some(a), Some(b)) => {
+            push_check(out, origin, quantity, a, b, floor);
+            return;
+        }
+        (None, None) => return,
+        (None, Some(b)) => ("native", origin.reference, nan, (b.mean, b.err)),
+        (Some(a), None) => (origin.reference, "native", (a.mean, a.err), nan),
+    };
+    let (m, e) = if mean.is_nan() {
+        (ref_mean, ref_err)
+    } else {
+        (mean, err)
+    };
+    let mut reason = format!("{missing} has no estimate, {present} has {m:.4} ± {e:.4}");
+    let (pass, tolerance) = match absence {
+        Absence::Fails => (false, "both engines estimate it".to_string()),
+        Absence::Seeds(na, nb) => {
+            let p = super::ensemble::fisher_exact(na, nb);
+            reason += &format!(
+                "; runs with an estimate: native {} of {}, {} {} of {}; Fisher's exact p = {p:.3}",
+                na.0, na.1, origin.reference, nb.0, nb.1
+            );
+            let tol = format!(
+                "z ≤ {} or |Δ| ≤ {floor}; one engine alone: Fisher p ≥ {:e}",
+                super::ensemble::Z_TOL,
+                super::ensemble::P_TOL
+            );
+            (p >= super::ensemble::P_TOL, tol)
+        }
+    };
+    out.push(Check {
+        scene: origin.scene.into(),
+        tier: "statistical".into(),
+        quantity,
+        native_mean: mean,
+        native_err: err,
+        reference_engine: origin.reference.into(),
+        reference_mean: ref_mean,
+        reference_err: ref_err,
+        z: f64::NAN,
+        rel_diff: f64::NAN,
+        tolerance,
+        pass,
+        native_wall_s: origin.walls.0,
+        reference_wall_s: origin.walls.1,
+        reason: Some(reason),
+    });
+}
+
 fn segments(records: &[&RunRecord]) -> Vec<usize> {
     let mut v: Vec<usize> = records
         .iter()
@@ -204,25 +279,24 @@ fn stop_checks(
     native: &[&RunRecord],
     reference: &[&RunRecord],
 ) {
-    for seg in segments(native) {
-        let delta = native
+    let both: Vec<&RunRecord> = native.iter().chain(reference).copied().collect();
+    for seg in segments(&both) {
+        let delta = both
             .iter()
             .find_map(|r| r.stop(seg))
             .map_or(f64::NAN, |s| s.delta_set);
         for q in STOP_QUANTITIES {
-            if let (Some(a), Some(b)) = (
-                stop_ensemble(native, seg, q),
-                stop_ensemble(reference, seg, q),
-            ) {
-                push_check(
-                    out,
-                    origin,
-                    format!("{q} @ stop {seg} (δ = {delta:.2})"),
-                    &a,
-                    &b,
-                    abs_floor(q),
-                );
-            }
+            push_either(
+                out,
+                origin,
+                format!("{q} @ stop {seg} (δ = {delta:.2})"),
+                (
+                    stop_ensemble(native, seg, q).as_ref(),
+                    stop_ensemble(reference, seg, q).as_ref(),
+                ),
+                abs_floor(q),
+                Absence::Fails,
+            );
         }
     }
 }
@@ -261,9 +335,17 @@ pub fn ramp_checks(
                 .map(|j| j.delta)
                 .collect()
         };
-        if let (Some(a), Some(b)) = (ensemble(&pick(native)), ensemble(&pick(reference))) {
-            push_check(&mut out, &origin, name.into(), &a, &b, step);
-        }
+        let (pa, pb) = (pick(native), pick(reference));
+        let seeds = Absence::Seeds((pa.len(), native.len()), (pb.len(), reference.len()));
+        let (a, b) = (ensemble(&pa), ensemble(&pb));
+        push_either(
+            &mut out,
+            &origin,
+            name.into(),
+            (a.as_ref(), b.as_ref()),
+            step,
+            seeds,
+        );
     }
     out
 }
@@ -281,10 +363,17 @@ pub fn layer_checks(
         Some(&s) => s,
         None => return out,
     };
-    let first_bins = native
-        .first()
-        .and_then(|r| r.stop(seg))
-        .map_or(&[][..], |s| &s.result.profile[..]);
+    // the bins of the first record of either engine with more of them: a
+    // bin only one engine measured fails (push_either)
+    fn bins<'r>(rs: &[&'r RunRecord], seg: usize) -> &'r [crate::measure::stop::ProfileBin] {
+        rs.first()
+            .and_then(|r| r.stop(seg))
+            .map_or(&[][..], |s| &s.result.profile[..])
+    }
+    let first_bins = [bins(native, seg), bins(reference, seg)]
+        .into_iter()
+        .max_by_key(|b| b.len())
+        .unwrap_or_default();
     for (b, bin0) in first_bins.iter().enumerate() {
         for q in [BinQuantity::Rho, BinQuantity::Vx] {
             let runs = |rs: &[&RunRecord]| -> Vec<Estimate> {
@@ -294,16 +383,17 @@ pub fn layer_checks(
                     .map(|bin| q.with_drift(bin))
                     .collect()
             };
-            if let (Some(a), Some(bb)) = (ensemble(&runs(native)), ensemble(&runs(reference))) {
-                push_check(
-                    &mut out,
-                    &origin,
-                    format!("{}(y = {:.1})", q.name(), bin0.y),
-                    &a,
-                    &bb,
-                    bin_floor(q),
-                );
-            }
+            push_either(
+                &mut out,
+                &origin,
+                format!("{}(y = {:.1})", q.name(), bin0.y),
+                (
+                    ensemble(&runs(native)).as_ref(),
+                    ensemble(&runs(reference)).as_ref(),
+                ),
+                bin_floor(q),
+                Absence::Fails,
+            );
         }
     }
     out
@@ -431,20 +521,89 @@ pub fn relax_checks(
     stop_checks(&mut out, &origin, native, reference);
     let a = super::relax::relax_steps(native);
     let b = super::relax::relax_steps(reference);
-    for (sa, sb) in a.iter().zip(&b) {
-        if let (Some(ta), Some(tb)) = (&sa.tau, &sb.tau) {
-            push_check(
-                &mut out,
-                &origin,
-                format!(
-                    "OP relaxation time @ stop {} (δ {:.2} → {:.2})",
-                    sa.segment, sa.delta_from, sa.delta_to
-                ),
-                ta,
-                tb,
-                super::relax::TAU_FLOOR,
-            );
-        }
+    // the steps of the engine with more of them; a step the other lacks fails
+    for k in 0..a.len().max(b.len()) {
+        let (sa, sb) = (a.get(k), b.get(k));
+        let Some(s) = sa.or(sb) else { break };
+        push_either(
+            &mut out,
+            &origin,
+            format!(
+                "OP relaxation time @ stop {} (δ {:.2} → {:.2})",
+                s.segment, s.delta_from, s.delta_to
+            ),
+            (
+                sa.and_then(|s| s.tau.as_ref()),
+                sb.and_then(|s| s.tau.as_ref()),
+            ),
+            super::relax::TAU_FLOOR,
+            match (sa, sb) {
+                (Some(sa), Some(sb)) => Absence::Seeds(sa.fitted(), sb.fitted()),
+                _ => Absence::Fails,
+            },
+        );
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn est(mean: f64, err: f64) -> EnsembleEstimate {
+        EnsembleEstimate {
+            mean,
+            err,
+            spread: err,
+            block_err: err,
+            n: 3,
+        }
+    }
+
+    fn checks_of(
+        a: Option<EnsembleEstimate>,
+        b: Option<EnsembleEstimate>,
+        absence: Absence,
+    ) -> Vec<Check> {
+        let origin = Origin::new("scene", "lammps", &[], &[]);
+        let mut out = Vec::new();
+        let q = "tau".to_string();
+        push_either(
+            &mut out,
+            &origin,
+            q,
+            (a.as_ref(), b.as_ref()),
+            0.25,
+            absence,
+        );
+        out
+    }
+
+    #[test]
+    fn both_estimates_make_a_z_check_and_neither_none() {
+        let c = checks_of(Some(est(1.0, 0.1)), Some(est(1.2, 0.1)), Absence::Fails);
+        assert_eq!(c.len(), 1);
+        assert!((c[0].z - 0.2 / 0.02f64.sqrt()).abs() < 1e-12 && c[0].pass);
+        assert!(c[0].reason.is_none());
+        assert!(checks_of(None, None, Absence::Fails).is_empty());
+    }
+
+    #[test]
+    fn a_quantity_one_engine_lacks_fails_or_is_judged_on_its_runs() {
+        let c = checks_of(None, Some(est(2.0, 0.3)), Absence::Fails);
+        assert_eq!(c.len(), 1);
+        assert!(!c[0].pass && c[0].z.is_nan());
+        let why = c[0].reason.as_deref().unwrap();
+        assert!(
+            why.starts_with("native has no estimate, lammps has 2.0000"),
+            "{why}"
+        );
+        // 3 of 3 fits against 0 of 3: p = 0.1, no evidence
+        let c = checks_of(Some(est(2.0, 0.3)), None, Absence::Seeds((3, 3), (0, 3)));
+        assert!(c[0].pass, "{:?}", c[0]);
+        assert!(c[0].reason.as_deref().unwrap().contains("p = 0.100"));
+        // 10 of 10 against 0 of 10: p = 1.1e-5 < 6.3e-5
+        let c = checks_of(Some(est(2.0, 0.3)), None, Absence::Seeds((10, 10), (0, 10)));
+        assert!(!c[0].pass, "{:?}", c[0]);
+    }
 }

@@ -101,12 +101,59 @@ pub fn compare(a: &EnsembleEstimate, b: &EnsembleEstimate, abs_floor: f64) -> Ve
     }
 }
 
+/// Two-sided p below which two engines' seeds have an estimate at different
+/// rates: that of |z| > [`Z_TOL`] for a Gaussian (6.3e-5).
+pub const P_TOL: f64 = 6.3e-5;
+
+/// Two-sided p of Fisher's exact test that `a` = (k, n), k of n seeds with
+/// an estimate, and `b` come from one rate: the probability, given the
+/// margins, of every table at most as likely as the one observed. With three
+/// seeds a side it is at least 0.1 (0 of 3 against 3 of 3): a quantity one
+/// engine could not estimate in a few seeds is no evidence of a difference.
+pub fn fisher_exact(a: (usize, usize), b: (usize, usize)) -> f64 {
+    let ln_choose = |n: usize, k: usize| -> f64 {
+        let lf = |m: usize| (1..=m).map(|i| (i as f64).ln()).sum::<f64>();
+        lf(n) - lf(k) - lf(n - k)
+    };
+    let (k, n) = (a.0 + b.0, a.1 + b.1);
+    if a.0 > a.1 || b.0 > b.1 || n == 0 {
+        return f64::NAN;
+    }
+    let ln_p = |x: usize| ln_choose(a.1, x) + ln_choose(b.1, k - x) - ln_choose(n, k);
+    let seen = ln_p(a.0);
+    // the tables with the same margins: x of a's seeds, k − x of b's
+    let lo = k.saturating_sub(b.1);
+    let hi = k.min(a.1);
+    let p: f64 = (lo..=hi)
+        .map(ln_p)
+        .filter(|&l| l <= seen + 1e-9)
+        .map(f64::exp)
+        .sum();
+    p.min(1.0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     fn e(mean: f64, err: f64) -> Estimate {
         Estimate { mean, err }
+    }
+
+    /// Fisher's exact test against its closed forms: 0 of 3 against 3 of 3
+    /// has two tables as extreme, each 1/C(6,3) = 1/20; equal rates give 1;
+    /// 1 of 4 against 4 of 4 is (C(4,1)C(4,4) + C(4,4)C(4,1)) / C(8,5) =
+    /// 8/56 (the tables with 1 and 4 successes of the first group).
+    #[test]
+    fn fisher_exact_matches_its_closed_forms() {
+        assert!((fisher_exact((0, 3), (3, 3)) - 0.1).abs() < 1e-12);
+        assert!((fisher_exact((3, 3), (0, 3)) - 0.1).abs() < 1e-12);
+        assert!((fisher_exact((2, 4), (2, 4)) - 1.0).abs() < 1e-12);
+        assert!((fisher_exact((1, 4), (4, 4)) - 8.0 / 56.0).abs() < 1e-12);
+        // ten seeds each, none against all: 2 / C(20, 10)
+        let p = fisher_exact((0, 10), (10, 10));
+        assert!((p - 2.0 / 184_756.0).abs() < 1e-15 && p < P_TOL);
+        assert!(fisher_exact((4, 3), (0, 3)).is_nan());
     }
 
     #[test]

@@ -40,6 +40,17 @@ pub struct RelaxStep {
     pub tau: Option<EnsembleEstimate>,
 }
 
+impl RelaxStep {
+    /// (runs whose fit gave a finite τ, runs): the runs behind [`Self::tau`].
+    pub fn fitted(&self) -> (usize, usize) {
+        let k = self.fits.iter().flatten();
+        (
+            k.filter(|f| f.params[2].mean.is_finite()).count(),
+            self.fits.len(),
+        )
+    }
+}
+
 /// The ρ(t) windows of a stop as fit points.
 pub fn rho_t_points(stop: &StopRow) -> Vec<Point> {
     stop.result
