@@ -89,6 +89,9 @@ pub struct Fitted {
     pub n: usize,
     /// The minimiser that converged.
     pub method: String,
+    /// A parameter held at a bound (an active constraint), not fitted: its
+    /// value is the bound and its error NaN.
+    pub held: Option<usize>,
     /// Objective evaluations.
     pub evaluations: usize,
 }
@@ -283,6 +286,7 @@ fn fitted<M: Model>(
         dof,
         n: points.len(),
         method: method.into(),
+        held: None,
         evaluations,
     })
 }

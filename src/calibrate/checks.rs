@@ -46,7 +46,13 @@ fn verdict(a: &Constant, b: &Constant) -> (f64, bool, Option<String>) {
         return (f64::NAN, false, Some(reason));
     }
     let z = (a.mean - b.mean).abs() / s;
-    (z, z <= Z_TOL, None)
+    // a bound is compared like a value, and said to be one
+    let bound: Vec<String> = [a, b]
+        .iter()
+        .filter(|c| c.at_bound)
+        .map(|c| format!("{}: held at its bound {}", c.engine, c.mean))
+        .collect();
+    (z, z <= Z_TOL, (!bound.is_empty()).then(|| bound.join("; ")))
 }
 
 /// Checks of every constant that the native engine and a reference share
@@ -99,7 +105,9 @@ mod tests {
             chi2: 1.0,
             dof: 3,
             converged,
-            stops_used: 5,
+            points_used: 5,
+            at_bound: false,
+            fit_method: String::new(),
             seeds: vec![1],
             form: String::new(),
             err_method: String::new(),

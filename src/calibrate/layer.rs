@@ -481,7 +481,9 @@ pub fn constants(preds: &[Prediction]) -> Vec<Constant> {
             chi2: f64::NAN,
             dof: 0,
             converged: false,
-            stops_used: p.bins,
+            points_used: p.bins,
+            at_bound: false,
+            fit_method: "log-spaced scan, then Brent in ln D (src/theory/fit.rs)".into(),
             seeds: p.seeds.clone(),
             form: format!(
                 "{}: steady layer, V = {}, bins below H − {TOP_EXCLUDE}",
@@ -522,6 +524,8 @@ pub fn constants(preds: &[Prediction]) -> Vec<Constant> {
             converged: p.tau_md.mean.is_finite(),
             err_method: "ensemble over seeds (spread or block errors)".into(),
             form: format!("{}: −σ_yx of the layer", p.case),
+            fit_method: "measured, not fitted".into(),
+            points_used: p.seeds.len(),
             ..base
         });
     }

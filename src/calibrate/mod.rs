@@ -77,8 +77,16 @@ pub struct Constant {
     pub dof: usize,
     /// The fit converged.
     pub converged: bool,
-    /// Stops (data points) used.
-    pub stops_used: usize,
+    /// Data points the fit used: stops (the low-rate window's for μ_f),
+    /// pressures for μ_f(P), profile bins for D.
+    pub points_used: usize,
+    /// The constant is a bound the fit held it at (an active constraint),
+    /// not a fitted value; its error is the profile's or the jackknife's.
+    #[serde(default)]
+    pub at_bound: bool,
+    /// The minimiser of the fit behind it, and any parameter held at a bound.
+    #[serde(default)]
+    pub fit_method: String,
     /// Seeds whose stops were used.
     pub seeds: Vec<u64>,
     /// The model form.
@@ -107,9 +115,11 @@ pub fn constants_table(constants: &[Constant]) -> crate::table::Table {
         .ints("dof", constants.iter().map(|c| Some(c.dof as i64)))
         .bools("converged", constants.iter().map(|c| c.converged))
         .ints(
-            "stops_used",
-            constants.iter().map(|c| Some(c.stops_used as i64)),
+            "points_used",
+            constants.iter().map(|c| Some(c.points_used as i64)),
         )
+        .bools("at_bound", constants.iter().map(|c| c.at_bound))
+        .texts("fit_method", text(|c| Some(c.fit_method.clone())))
         .texts(
             "seeds",
             text(|c| {
@@ -402,7 +412,9 @@ fn constant_of(rd: &Reader, g: &Group, leave_one_out: &[Relations], seeds: &[u64
         chi2: f64::NAN,
         dof: 0,
         converged: false,
-        stops_used: g.points.len(),
+        points_used: 0,
+        at_bound: false,
+        fit_method: String::new(),
         seeds: seeds.to_vec(),
         form: rd.form.into(),
         err_method: String::new(),
@@ -465,12 +477,22 @@ fn constant_of(rd: &Reader, g: &Group, leave_one_out: &[Relations], seeds: &[u64
         )),
         None => method.push_str("; jackknife failed (a leave-one-seed-out fit did not converge)"),
     }
+    let at_bound = matches!(rd.pick, Pick::Param(k) if f.held == Some(k));
+    if let (Some(k), false) = (f.held, at_bound) {
+        method.push_str(&format!(
+            "; from a fit with {} held at its bound",
+            f.names[k]
+        ));
+    }
     Constant {
         mean: p.mean,
         err,
         chi2: f.chi2,
         dof: f.dof,
         converged: true,
+        points_used: f.n,
+        at_bound,
+        fit_method: f.method.clone(),
         err_method: method,
         interval,
         ..base
@@ -557,7 +579,7 @@ fn mu_law(engine: &str, per_p: &[&Constant]) -> Vec<Constant> {
     ["mu_20", "mu_beta"]
         .iter()
         .enumerate()
-        .map(|(k, name)| law_constant(name, k, engine, &f, pts.len(), &seeds))
+        .map(|(k, name)| law_constant(name, k, engine, &f, &seeds))
         .collect()
 }
 
@@ -566,7 +588,6 @@ fn law_constant(
     k: usize,
     engine: &str,
     f: &Result<Fitted, NoFit>,
-    n: usize,
     seeds: &[u64],
 ) -> Constant {
     let (mean, err, chi2, dof, reason) = match f {
@@ -583,7 +604,9 @@ fn law_constant(
         chi2,
         dof,
         converged: reason.is_none(),
-        stops_used: n,
+        points_used: f.as_ref().map_or(0, |f| f.n),
+        at_bound: f.as_ref().is_ok_and(|f| f.held == Some(k)),
+        fit_method: f.as_ref().map_or(String::new(), |f| f.method.clone()),
         seeds: seeds.to_vec(),
         form: "μ_f(P) = μ_20 (P/20)^β through the per-pressure μ_f".into(),
         err_method: "covariance × sqrt(χ²/ν) of the per-pressure errors".into(),

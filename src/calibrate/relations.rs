@@ -259,6 +259,7 @@ fn fit_held<M: Model>(
         params,
         covariance: Vec::new(),
         dof: f.dof,
+        held: Some(k),
         method: format!(
             "{} with {} held at its bound {value}",
             f.method,

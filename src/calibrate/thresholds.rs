@@ -192,6 +192,7 @@ mod tests {
             dof: 1,
             n: 4,
             method: "test".into(),
+            held: None,
             evaluations: 1,
         }
     }

@@ -86,7 +86,7 @@ fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
                     );
                     let measured = c.name == "tau_md";
                     assert!(
-                        (measured || c.chi2.is_finite()) && c.stops_used > 0,
+                        (measured || c.chi2.is_finite()) && c.points_used > 0,
                         "{c:?}"
                     );
                     assert!(c.reason.is_none(), "{c:?}");

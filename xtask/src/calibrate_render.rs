@@ -29,14 +29,24 @@ fn cell(c: Option<&Constant>) -> String {
             "no fit: {}",
             c.reason.as_deref().unwrap_or("did not converge")
         ),
-        Some(c) if c.dof > 0 && c.chi2.is_finite() => format!(
-            "{} (χ²/ν = {:.2}/{}, {} stops)",
-            pm(c.mean, c.err),
-            c.chi2,
-            c.dof,
-            c.stops_used
-        ),
-        Some(c) => format!("{} ({} stops)", pm(c.mean, c.err), c.stops_used),
+        Some(c) => {
+            let bound = if c.at_bound {
+                "at its bound, not fitted; "
+            } else {
+                ""
+            };
+            if c.dof > 0 && c.chi2.is_finite() {
+                format!(
+                    "{} ({bound}χ²/ν = {:.2}/{}, {} points)",
+                    pm(c.mean, c.err),
+                    c.chi2,
+                    c.dof,
+                    c.points_used
+                )
+            } else {
+                format!("{} ({bound}{} points)", pm(c.mean, c.err), c.points_used)
+            }
+        }
     }
 }
 
