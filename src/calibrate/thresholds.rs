@@ -56,7 +56,10 @@ pub struct Thresholds {
 
 /// Mean over runs of one jump (δ1 when `up`, else δ2), with the larger of
 /// the seed spread's standard error and the stop spacing's (uniform over
-/// the bracket, per run, averaged).
+/// the bracket: the runs' mean of their bracket errors). Every run steps
+/// through the same δ grid, so where in its bracket the jump lies is common
+/// to the runs: that error does not average down over them (until
+/// 2026-12-24 it was divided by √n).
 fn pooled_jump(runs: &[&Run], up: bool) -> Option<Estimate> {
     let per_run: Vec<Estimate> = runs
         .iter()
@@ -75,8 +78,15 @@ fn pooled_jump(runs: &[&Run], up: bool) -> Option<Estimate> {
         })
         .map(|j| j.delta)
         .collect();
-    let e = ensemble(&per_run)?;
-    let spacing = per_run.iter().map(|j| j.err).sum::<f64>() / (e.n as f64).powf(1.5);
+    pool_jumps(&per_run)
+}
+
+/// The pooling of [`pooled_jump`]: per-run jumps (bracket midpoint ± its
+/// uniform error) to their mean with the larger of the ensemble's error
+/// and the mean bracket error.
+fn pool_jumps(per_run: &[Estimate]) -> Option<Estimate> {
+    let e = ensemble(per_run)?;
+    let spacing = per_run.iter().map(|j| j.err).sum::<f64>() / e.n as f64;
     Some(Estimate {
         mean: e.mean,
         err: e.err.max(spacing),
@@ -239,6 +249,21 @@ mod tests {
             (solid.err - s2 * 0.26 / solid.mean).abs() < 1e-8,
             "{solid:?}"
         );
+    }
+
+    /// Three runs that jump in the same bracket (midpoint 0.30, uniform
+    /// error 0.0115): no spread, and the bracket's error stays whole, as
+    /// common to the runs; runs in different brackets take the spread's.
+    #[test]
+    fn a_common_bracket_error_does_not_average_down() {
+        let e = |mean, err| Estimate { mean, err };
+        let same = [e(0.30, 0.0115), e(0.30, 0.0115), e(0.30, 0.0115)];
+        let p = pool_jumps(&same).expect("pooled");
+        assert!(p.mean == 0.30 && (p.err - 0.0115).abs() < 1e-15, "{p:?}");
+        let apart = [e(0.26, 0.0115), e(0.30, 0.0115), e(0.34, 0.0115)];
+        let p = pool_jumps(&apart).expect("pooled");
+        // spread 0.04 over √3
+        assert!((p.err - 0.04 / 3f64.sqrt()).abs() < 1e-12, "{p:?}");
     }
 
     #[test]

@@ -419,27 +419,41 @@ pub struct LetterFits {
 }
 
 impl LetterFits {
-    /// The Letter's F and μ_f with ρ*, A, δ* replaced by the branch fit (when
-    /// all three are finite and positive) and μ_f by its fit (when positive).
+    /// The branch fit's ρ*, A, δ*, when all three are finite and positive.
+    pub fn branch_params(&self) -> Option<[f64; 3]> {
+        let b = self.branch.as_ref()?;
+        let p = [b.params[0].mean, b.params[1].mean, b.params[2].mean];
+        p.iter().all(|x| x.is_finite() && *x > 0.0).then_some(p)
+    }
+
+    /// The fitted μ_f, when positive.
+    pub fn mu_f_value(&self) -> Option<f64> {
+        let (mu, _) = self.mu_f.as_ref()?;
+        (mu.params[0].mean > 0.0).then_some(mu.params[0].mean)
+    }
+
+    /// The Letter's F and μ_f with ρ*, A, δ* replaced by the branch fit and
+    /// μ_f by its fit where they exist ([`Self::branch_params`],
+    /// [`Self::mu_f_value`]); whoever shows it says which (see
+    /// [`Self::model_source`]).
     pub fn model(&self) -> ModelParams {
         let mut m = ModelParams::default();
-        if let Some(b) = &self.branch {
-            if b.params.iter().all(|p| p.mean.is_finite())
-                && b.params[0].mean > 0.0
-                && b.params[1].mean > 0.0
-                && b.params[2].mean > 0.0
-            {
-                m.rho_star = b.params[0].mean;
-                m.big_a = b.params[1].mean;
-                m.delta_star = b.params[2].mean;
-            }
+        if let Some([r, a, d]) = self.branch_params() {
+            (m.rho_star, m.big_a, m.delta_star) = (r, a, d);
         }
-        if let Some((mu, _)) = &self.mu_f {
-            if mu.params[0].mean > 0.0 {
-                m.mu_f = mu.params[0].mean;
-            }
+        if let Some(mu) = self.mu_f_value() {
+            m.mu_f = mu;
         }
         m
+    }
+
+    /// Where [`Self::model`]'s F comes from: "fitted" or the Letter's.
+    pub fn model_source(&self) -> &'static str {
+        if self.branch_params().is_some() {
+            "the fitted F"
+        } else {
+            "the Letter's F (the branch fit failed)"
+        }
     }
 }
 

@@ -107,8 +107,9 @@ pub fn write_all(
     let mut files = Vec::new();
     for (sc, native, reference) in o.stat.iter().filter(|(s, _, _)| s.kind == StatKind::Ramp) {
         let fits = o.fits.iter().find(|f| f.0 == sc.name);
-        let model = fits.map(|f| f.1.model()).unwrap_or_default();
-        rho_delta_plot(out, &mut files, sc, native, reference, &model)?;
+        let model = fits.map(|f| (f.1.model(), f.1.model_source()));
+        let model = model.unwrap_or((Default::default(), "the Letter's F (no fits)"));
+        rho_delta_plot(out, &mut files, sc, native, reference, model)?;
         q_plots(out, &mut files, sc, native, reference, fits)?;
         stress_rate_plot(out, &mut files, sc, native, reference, fits)?;
         nu_plot(out, &mut files, sc, native, reference)?;
@@ -127,7 +128,7 @@ fn rho_delta_plot(
     sc: &StatScene,
     native: &[RunRecord],
     reference: &[RunRecord],
-    model: &ModelParams,
+    (model, source): (ModelParams, &str),
 ) -> Result<()> {
     let theory: Vec<(f64, f64, f64)> = (0..=200)
         .map(|k| {
@@ -153,7 +154,7 @@ fn rho_delta_plot(
             line: false,
         },
         Series {
-            label: "theory: fluid branch of the fitted F".into(),
+            label: format!("theory: fluid branch of {source} (native)"),
             color: THEORY,
             points: theory,
             line: true,
@@ -274,9 +275,11 @@ fn stress_rate_plot(
             })
             .collect()
     };
-    let mu = fits
-        .and_then(|f| f.1.mu_f.as_ref().map(|m| m.0.params[0].mean))
-        .unwrap_or(12.0);
+    let fitted = fits.and_then(|f| f.1.mu_f_value());
+    let (mu, whose) = match fitted {
+        Some(mu) => (mu, "native fit"),
+        None => (ModelParams::default().mu_f, "the Letter's: no fit"),
+    };
     let visc = vec![
         Series {
             label: "−σ^f_yx native".into(),
@@ -297,7 +300,7 @@ fn stress_rate_plot(
             line: false,
         },
         Series {
-            label: format!("μ_f γ̇, μ_f = {mu:.1}"),
+            label: format!("μ_f γ̇, μ_f = {mu:.1} ({whose})"),
             color: THEORY,
             points: (0..=20)
                 .map(|k| {

@@ -220,10 +220,15 @@ fn letter_tables(s: &mut String, o: &Validation) {
         // theory thresholds with the fitted F
         let th = |f: &LetterFits| match thresholds(&f.model()) {
             Ok(t) => format!(
-                "solid unstable above {}; no fluid branch below {:.3}",
+                "solid unstable above {}; no fluid branch below {:.3}{}",
                 t.delta_solid_closed
                     .map_or("–".into(), |x| format!("{x:.3}")),
-                t.delta_fluid_closed
+                t.delta_fluid_closed,
+                if f.branch_params().is_some() {
+                    ""
+                } else {
+                    " (the Letter's F: the branch fit failed)"
+                }
             ),
             Err(e) => format!("({e})"),
         };
