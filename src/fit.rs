@@ -378,9 +378,20 @@ pub fn least_squares_1d<M: Model>(
             "χ² is smallest at the edge of [{lo}, {hi}]: the data put the parameter outside the range"
         )));
     }
-    let (tmin, _) = crate::theory::numeric::brent_min(f, ts[ib - 1], ts[ib + 1], 1e-12, 200)
+    let mut brent_evals = 0;
+    let counted = |t: f64| {
+        brent_evals += 1;
+        f(t)
+    };
+    let (tmin, _) = crate::theory::numeric::brent_min(counted, ts[ib - 1], ts[ib + 1], 1e-12, 200)
         .map_err(|e| NoFit::new(format!("Brent: {e}")))?;
-    fitted(model, points, &[at(tmin)], "scan + brent", scan + 200)
+    fitted(
+        model,
+        points,
+        &[at(tmin)],
+        "scan + brent",
+        scan + brent_evals,
+    )
 }
 
 /// The interval of parameter `k` where χ² − χ²_min ≤ s² (s = the fit's
@@ -954,6 +965,9 @@ mod tests {
             (f.params[0].mean - g.params[0].mean).abs() < 1e-6,
             "{f:?} {g:?}"
         );
+        // the scan's 61 evaluations and Brent's own, counted (at most 200
+        // iterations, and Brent closing in on a smooth minimum takes tens)
+        assert!(g.evaluations > 61 && g.evaluations < 61 + 100, "{g:?}");
         let mu = f.params[0].mean;
         let h = 1e-5;
         let c = |m: f64| chi2(&line, &pts, &[m]);
