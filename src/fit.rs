@@ -338,6 +338,22 @@ pub fn least_squares<M: Model>(model: &M, points: &[Point], p0: &[f64]) -> FitRe
     )
 }
 
+/// The converged fit of smallest χ² (or the first failure).
+pub fn best_of(fits: Vec<FitResult>) -> FitResult {
+    let mut best: Option<Fitted> = None;
+    let mut first_err = None;
+    for f in fits {
+        match f {
+            Ok(f) if best.as_ref().is_none_or(|b| f.chi2 < b.chi2) => best = Some(f),
+            Ok(_) => {}
+            Err(e) => {
+                first_err.get_or_insert(e);
+            }
+        }
+    }
+    best.ok_or_else(|| first_err.unwrap_or_else(|| NoFit::new("no start value")))
+}
+
 /// One-parameter least squares on [lo, hi]: a scan of `scan` points (log-
 /// spaced when `log`), then Brent around the best. A minimum on the edge of
 /// the range is a failure (the data want a value outside it).

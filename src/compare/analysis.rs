@@ -410,8 +410,8 @@ pub struct LetterFits {
     pub q_y: Option<Fit>,
     /// μ_f from −σ^f_yx = μ_f γ̇ at small γ̇, and the largest γ̇ used.
     pub mu_f: Option<(Fit, f64)>,
-    /// ρ*, A, δ* of F from the fluid branch.
-    pub branch: Option<Fit>,
+    /// ρ*, A, δ* of F from the fluid branch, or why there is no fit.
+    pub branch: Result<Fit, String>,
     /// δ1 over runs.
     pub delta1: Option<EnsembleEstimate>,
     /// δ2 over runs.
@@ -421,7 +421,7 @@ pub struct LetterFits {
 impl LetterFits {
     /// The branch fit's ρ*, A, δ*, when all three are finite and positive.
     pub fn branch_params(&self) -> Option<[f64; 3]> {
-        let b = self.branch.as_ref()?;
+        let b = self.branch.as_ref().ok()?;
         let p = [b.params[0].mean, b.params[1].mean, b.params[2].mean];
         p.iter().all(|x| x.is_finite() && *x > 0.0).then_some(p)
     }

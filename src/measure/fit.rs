@@ -156,28 +156,36 @@ pub fn fit_shear_thinning(points: &[Point]) -> Option<Fit> {
     ok.then_some(fit)
 }
 
-/// The fluid branch of the Letter's F: ρ−(δ) = ρ*(1 − sqrt(1 − e^{−A(δ²−δ*²)}))
-/// for δ > δ*, fitted for (ρ*, A, δ*) to fluid-branch stops (ρ < `solid`).
-pub fn fit_fluid_branch(points: &[Point], solid: f64) -> Option<Fit> {
+/// The fluid branch of the Letter's F, ρ−(δ) = ρ*(1 − sqrt(1 − e^{−A(δ²−δ*²)}))
+/// for δ > δ*, fitted for (ρ*, A, δ*) to fluid-branch stops (ρ < `solid`) by
+/// the calibration's bounded fit ([`super::branch::fit_branch`]) with δ* below
+/// the smallest flowing δ (the branch exists at every flowing stop). Not the
+/// jam bracket, as the calibration's stationary stops have: the quick tier's
+/// short holds flow on below δ* (its δ2 is 0.15–0.19 against the full
+/// tier's 0.27), so where it jams bounds nothing. Err with the reason when
+/// no fit lies inside the bounds (a parameter held at its bound counts as
+/// none: the report then uses the Letter's F and says so).
+pub fn fit_fluid_branch(points: &[Point], solid: f64) -> Result<Fit, String> {
     let pts: Vec<Point> = points
         .iter()
         .copied()
         .filter(|p| p.y.mean < solid)
         .collect();
-    levenberg_marquardt(
-        vec!["rho_star", "A", "delta_star"],
-        &pts,
-        &[0.6, 25.0, 0.26],
-        |d, p| {
-            let s = (-p[1] * (d * d - p[2] * p[2])).exp();
-            if s > 1.0 {
-                // below δ*: no fluid branch; continue smoothly towards ρ*
-                p[0]
-            } else {
-                p[0] * (1.0 - (1.0 - s).sqrt())
-            }
-        },
-    )
+    let lowest = pts
+        .iter()
+        .map(|p| p.x.mean)
+        .reduce(f64::min)
+        .ok_or("no flowing stop")?;
+    let f = super::branch::fit_branch(&pts, (1e-6, lowest)).map_err(|e| e.reason)?;
+    if let Some(k) = f.held {
+        return Err(format!("{} held at its bound", f.names[k]));
+    }
+    Ok(Fit {
+        names: vec!["rho_star", "A", "delta_star"],
+        chi2_red: f.chi2_red(),
+        n: f.n,
+        params: f.params,
+    })
 }
 
 /// Relaxation of ρ after a step in δ: ρ(t) = ρ∞ + (ρ0 − ρ∞) e^{−t/τ},
@@ -399,10 +407,12 @@ mod tests {
             "{f:?}"
         );
 
-        let branch = |d: f64| 0.6 * (1.0 - (1.0 - (-25.0 * (d * d - 0.26 * 0.26)).exp()).sqrt());
+        // away from the fit's start (the Letter's 0.6, 25, 0.26), so that a
+        // fit that did not move fails
+        let branch = |d: f64| 0.72 * (1.0 - (1.0 - (-18.0 * (d * d - 0.22 * 0.22)).exp()).sqrt());
         let pts: Vec<Point> = (0..15)
             .map(|k| {
-                let d = 0.27 + 0.015 * k as f64;
+                let d = 0.23 + 0.015 * k as f64;
                 Point {
                     x: Estimate { mean: d, err: 0.0 },
                     y: noisy(&mut rng, branch(d), 0.003),
@@ -410,7 +420,9 @@ mod tests {
             })
             .collect();
         let f = fit_fluid_branch(&pts, 0.9).expect("fit");
-        for (k, truth) in [0.6, 25.0, 0.26].iter().enumerate() {
+        for (k, truth) in [0.72, 18.0, 0.22].iter().enumerate() {
+            let start: f64 = [0.6, 25.0, 0.26][k];
+            assert!((truth - start).abs() > 5.0 * f.params[k].err, "{f:?}");
             assert!(
                 (f.params[k].mean - truth).abs() < 3.0 * f.params[k].err,
                 "{}: {:?}",

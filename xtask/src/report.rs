@@ -26,8 +26,25 @@ fn pm(e: &Estimate) -> String {
     }
 }
 
+/// Parameter k of a fit with the fit's χ²/ν and points.
 fn fit_param(f: &Option<Fit>, k: usize) -> String {
-    f.as_ref().map_or("–".into(), |f| pm(&f.params[k]))
+    f.as_ref().map_or("– (no fit)".into(), |f| {
+        format!(
+            "{} (χ²/ν = {:.2}, {} points)",
+            pm(&f.params[k]),
+            f.chi2_red,
+            f.n
+        )
+    })
+}
+
+/// [`fit_param`] of F's branch fit, or why it has none (on ρ*'s row).
+fn branch_param(f: &Result<Fit, String>, k: usize) -> String {
+    match (f, k) {
+        (Ok(f), _) => fit_param(&Some(f.clone()), k),
+        (Err(why), 0) => format!("– (no fit: {why})"),
+        (Err(_), _) => "–".into(),
+    }
 }
 
 /// Write report.md, summary.json and the plots.
@@ -210,9 +227,9 @@ fn letter_tables(s: &mut String, o: &Validation) {
                     format!("{} (γ̇ ≤ {g:.2})", pm(&m.params[0]))
                 })
             }),
-            ("ρ*", "0.6", |f| fit_param(&f.branch, 0)),
-            ("A", "25", |f| fit_param(&f.branch, 1)),
-            ("δ*", "0.26", |f| fit_param(&f.branch, 2)),
+            ("ρ*", "0.6", |f| branch_param(&f.branch, 0)),
+            ("A", "25", |f| branch_param(&f.branch, 1)),
+            ("δ*", "0.26", |f| branch_param(&f.branch, 2)),
         ];
         for (label, letter, cell) in rows {
             let _ = writeln!(s, "| {label} | {letter} | {} | {} |", cell(nf), cell(rf));
@@ -232,7 +249,7 @@ fn letter_tables(s: &mut String, o: &Validation) {
             ),
             Err(e) => format!("({e})"),
         };
-        let _ = writeln!(s, "| theory with the fitted F | solid unstable above 0.302; no fluid branch below 0.260 | {} | {} |\n", th(nf), th(rf));
+        let _ = writeln!(s, "| theory with the fitted F (the Letter's where the fit failed) | solid unstable above 0.302; no fluid branch below 0.260 | {} | {} |\n", th(nf), th(rf));
         // does the fitted theory bracket the measured jumps? (a quasi-static
         // ramp yields at or below the solid-stability limit and jams at or
         // above δ*; computed, not assumed)
@@ -265,9 +282,9 @@ fn letter_tables(s: &mut String, o: &Validation) {
                 ),
                 None => "δ2 undefined".into(),
             };
-            format!("{up}; {down}")
+            format!("{up}; {down} ({})", f.model_source())
         };
-        let _ = writeln!(s, "Jumps against the fitted theory (a quasi-static ramp yields at or below the solid-stability limit and jams at or above δ*): native {}; LAMMPS {}. Fits: weighted least squares with effective variance, errors scaled by √(χ²/ν) when above 1 (src/measure/fit.rs).\n", bracket(nf), bracket(rf));
+        let _ = writeln!(s, "Jumps against the theory (a quasi-static ramp yields at or below the solid-stability limit and jams at or above δ*): native {}; LAMMPS {}. Fits: weighted least squares with effective variance, errors scaled by √(χ²/ν) when above 1 (src/measure/fit.rs).\n", bracket(nf), bracket(rf));
     }
 }
 
