@@ -22,7 +22,7 @@ use super::suite::RunRecord;
 /// the box width.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LayerCase {
-    /// P_ext (1 when the scene sets none).
+    /// P_ext (`measure::pipeline::normal_load`; NaN when the scene has none).
     pub p_ext: f64,
     /// Prescribed x-velocity of the velocity-driven plate.
     pub v: f64,
@@ -34,7 +34,8 @@ impl LayerCase {
     /// The case of a scene.
     pub fn of(scene: &Scene) -> Self {
         LayerCase {
-            p_ext: scene.p_ext.unwrap_or(1.0),
+            // NaN without a normal load: the theory's layer refuses it
+            p_ext: crate::measure::pipeline::normal_load(scene).unwrap_or(f64::NAN),
             v: scene.plate_velocity(),
             lx: scene.domain.lx,
         }

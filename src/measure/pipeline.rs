@@ -27,20 +27,22 @@ pub const SLIDE_TOL: f64 = 0.018;
 /// (meff = m/2), μ of the scene, P_ext from the top plate's applied y force
 /// (−F_y / Lx), the region between the plates, bins about one diameter high,
 /// 2 d excluded at each boundary from the bulk fits.
+/// The normal load P_ext of a scene: its `p_ext`, else the first plate
+/// pushed down by a force (its force / Lx); None for a scene without one,
+/// whose stops then have no δ = −σ_yx / P_ext.
+pub fn normal_load(scene: &Scene) -> Option<f64> {
+    scene.p_ext.or_else(|| {
+        scene.plates.iter().find_map(|p| match p.drive[1] {
+            Drive::Force { force, .. } if force < 0.0 => Some(-force / scene.domain.lx),
+            _ => None,
+        })
+    })
+}
+
 pub fn settings_for(scene: &Scene) -> StopSettings {
     let m = scene.grain_mass(0.5);
     let t_c = scene.contact.collision(0.5 * m).contact_time;
-    let p_ext = scene.p_ext.unwrap_or_else(|| {
-        scene
-            .plates
-            .iter()
-            .filter_map(|p| match p.drive[1] {
-                Drive::Force { force, .. } if force < 0.0 => Some(-force / scene.domain.lx),
-                _ => None,
-            })
-            .next()
-            .unwrap_or(1.0)
-    });
+    let p_ext = normal_load(scene);
     let region = if scene.plates.len() >= 2 {
         Region::Plates
     } else {

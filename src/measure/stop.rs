@@ -22,8 +22,9 @@ pub struct StopSettings {
     pub classifier: Classifier,
     /// Time step (for reconstructed ages).
     pub dt: f64,
-    /// External pressure P_ext (δ = −σ_yx / P_ext).
-    pub p_ext: f64,
+    /// External pressure P_ext (δ = −σ_yx / P_ext; None: no normal load,
+    /// and δ is NaN).
+    pub p_ext: Option<f64>,
     /// Region.
     pub region: Region,
     /// Number of profile bins.
@@ -409,7 +410,7 @@ impl StopAccumulator {
         let est = estimate_of;
         let sigma: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma[k]));
         let sigma_fluid: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma_f[k]));
-        let p = self.settings.p_ext;
+        let p = self.settings.p_ext.unwrap_or(f64::NAN);
         let delta = Estimate {
             mean: -sigma[3].mean / p,
             err: sigma[3].err / p.abs(),

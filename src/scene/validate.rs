@@ -469,7 +469,9 @@ pub fn validate(raw: SceneFile, path: &Path) -> Result<Scene> {
     let dt = ctx.positive("dt", raw.dt)?;
     let domain = domain(&ctx, &raw.domain)?;
     let p_ext = match raw.p_ext {
-        Some(p) => Some(ctx.non_negative("p_ext", p)?),
+        // the plates' `pressure`/`shear` are in units of P_ext·Lx and δ is
+        // −σ_yx / P_ext: zero would make both meaningless
+        Some(p) => Some(ctx.positive("p_ext", p)?),
         None => None,
     };
     let contact = contact_params(&ctx, "contact", &raw.contact)?;

@@ -149,6 +149,19 @@ fn overlapping_plates_are_refused() {
     refused(&p, &["`plates[1].y`", "overlaps plate"]);
 }
 
+/// P_ext is the unit of the plates' `pressure` and the denominator of δ:
+/// zero is refused, naming the field.
+#[test]
+fn zero_p_ext_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let p = dir.path().join("no-load.toml");
+    let text = std::fs::read_to_string(crate::common::repo("scenes/couette.toml"))
+        .expect("scene")
+        .replace("p_ext = 20.0", "p_ext = 0.0");
+    std::fs::write(&p, text).expect("write");
+    refused(&p, &["`p_ext`", "> 0"]);
+}
+
 #[test]
 fn run_warns_about_dt_above_t_c_over_50() {
     let dir = tempfile::tempdir().expect("tempdir");

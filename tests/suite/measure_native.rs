@@ -305,3 +305,24 @@ fn plate_velocities_are_measured_per_stop() {
         r.height
     );
 }
+
+/// The normal load: the scene's `p_ext`, else the plate a force pushes
+/// down (force / Lx), else none (δ undefined, not −σ_yx / 1).
+#[test]
+fn the_normal_load_is_p_ext_or_the_pushing_plate_or_none() {
+    use granflow::measure::pipeline::normal_load;
+    let couette = Scene::load(&crate::common::repo("scenes/couette.toml")).expect("scene");
+    assert_eq!(normal_load(&couette), Some(20.0));
+    assert_eq!(settings_for(&couette).p_ext, Some(20.0));
+    let mut pushed = couette.clone();
+    pushed.p_ext = None;
+    let top = pushed.plates.iter().find_map(|p| match p.drive[1] {
+        granflow::scene::Drive::Force { force, .. } if force < 0.0 => Some(force),
+        _ => None,
+    });
+    let force = top.expect("couette's top plate is pushed down");
+    assert_eq!(normal_load(&pushed), Some(-force / pushed.domain.lx));
+    let head_on = Scene::load(&crate::common::repo("scenes/verify/head-on.toml")).expect("scene");
+    assert_eq!(normal_load(&head_on), None);
+    assert_eq!(settings_for(&head_on).p_ext, None);
+}
