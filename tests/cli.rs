@@ -312,7 +312,13 @@ fn theory_layer_case_a_and_bifurcation_write_results() {
     )
     .expect("valid json");
     let tau = v["solutions"][0]["tau"].as_f64().expect("tau");
-    // case (a) of the Letter with its fitted F: τ = 15.44 (docs/theory.md)
+    // a regression value, not an independent reference: this code's case (a)
+    // with the Letter's F and D = 5 gave τ = 15.44 (docs/theory.md); the
+    // solver itself is tested against a manufactured solution and its
+    // refinement order (src/theory/convergence.rs), the transient's long-time
+    // limit (src/theory/transient.rs) and the closed-form thresholds
+    // (src/theory/homogeneous.rs). This test is the CLI's plumbing: the
+    // command writes the solution the library computes
     assert!((tau - 15.44).abs() < 0.01, "tau = {tau}");
     granflow()
         .args(["theory", "bifurcation", "--out"])

@@ -96,6 +96,17 @@ fn every_letter_constant_is_a_fit_or_a_reason_for_both_engines() {
             }
         }
     }
+    // on the committed records every one of them is fitted, in every group
+    // (2026-12-24: 8 of 8 for the Couette relations, 6 of 6 for the
+    // layers); only the Cross law's constants (mu_0, mu_inf, gdot_c) fail
+    // there, with a reason, because the data reach no crossover
+    let unfitted: Vec<String> = cal
+        .constants
+        .iter()
+        .filter(|c| names.contains(&c.name.as_str()) && !c.converged)
+        .map(|c| format!("{} {} {:?}: {:?}", c.engine, c.name, c.p_ext, c.reason))
+        .collect();
+    assert!(unfitted.is_empty(), "{unfitted:#?}");
     // the fluid-branch constants respect their bounds
     for c in cal.constants.iter().filter(|c| c.converged) {
         match c.name.as_str() {

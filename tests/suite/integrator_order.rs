@@ -45,11 +45,29 @@ fn integrator_order_on_the_verification_scenes() {
             fitted_order(&rows, false),
             fitted_order(&rows, true)
         );
-        // converges: the error at dt/8 is well below the one at dt
+        // first order (contacts begin and end between steps and the Hooke
+        // force and the Coulomb cap have kinks: docs/stability.md); measured
+        // 2026-12-24: fitted orders 0.96–1.19 in x and v, errors at dt/8
+        // 0.06–0.13 of those at dt. The bounds: order ≥ 0.8 and the error at
+        // dt/8 at most twice first order's 1/8 (a kink can make one halving
+        // gain nothing, as head-on's 5e-5 → 2.5e-5 does)
         let (first, last) = (rows[0], rows[rows.len() - 1]);
+        let order_x = fitted_order(&rows, false);
+        assert!(order_x >= 0.8, "{scene}: order in x {order_x:.2}: {rows:?}");
         assert!(
-            last.err_x < 0.5 * first.err_x || first.err_x < 1e-12,
-            "{scene}: position error does not fall: {rows:?}"
+            last.err_x <= 0.25 * first.err_x,
+            "{scene}: position error at dt/8 {:.3e} against {:.3e} at dt",
+            last.err_x,
+            first.err_x
         );
+        // the velocity too, unless it is at round-off (rolling keeps its
+        // speed to 2e-10 at every dt)
+        if first.err_v > 1e-8 {
+            let order_v = fitted_order(&rows, true);
+            assert!(order_v >= 0.8, "{scene}: order in v {order_v:.2}: {rows:?}");
+            assert!(last.err_v <= 0.25 * first.err_v, "{scene}: {rows:?}");
+        } else {
+            assert!(last.err_v < 1e-8, "{scene}: {rows:?}");
+        }
     }
 }
