@@ -319,6 +319,9 @@ pub fn least_squares<M: Model>(model: &M, points: &[Point], p0: &[f64]) -> FitRe
         p: DVector::from_column_slice(p0),
         evaluations: 0,
     };
+    // patience: at most 400 × (parameters + 1) evaluations (the crate's
+    // default is 100); the fits here have 1–3 parameters and converge in
+    // tens, so the limit only stops a fit that wanders, which then fails
     let (solved, report) = LevenbergMarquardt::new()
         .with_patience(400)
         .minimize(problem);

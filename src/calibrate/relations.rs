@@ -122,6 +122,12 @@ pub fn fit_cross(points: &[Point], mu0: f64) -> FitResult {
         .collect();
     let f = best_of(fits)?;
     let gc = f.params[2];
+    // a crossover is measured only if γ̇_c is known to better than 100 %
+    // (one standard error below its value) and lies within 3× the largest
+    // rate measured: beyond that the data see only the law's linear part,
+    // which fixes no γ̇_c (on the committed full-tier records γ̇_c came out
+    // at 370–2,800 with errors of 10⁴, or negative for native's pooled fit:
+    // 2026-12-24)
     let determined = gc.err.is_finite() && gc.err < gc.mean;
     if gc.mean <= 0.0 || gc.mean > 3.0 * gmax || !determined {
         return Err(NoFit::new(format!(

@@ -63,7 +63,10 @@ pub fn fit_qy(points: &[Point]) -> Option<Fit> {
 /// μ_f's χ² flat (also the calibration's selection rule).
 pub const FLOW_Z: f64 = 5.0;
 
-/// p-value at which a low-γ̇ prefix counts as linear.
+/// p-value at which a low-γ̇ prefix counts as linear: the χ² survival
+/// probability of a straight line through the origin on the prefix. 1 %:
+/// a prefix is cut only when its curvature is unlikely to be noise (a
+/// 1-in-100 false cut per prefix tried; docs/calibration.md §3.2).
 pub const LINEAR_P: f64 = 0.01;
 
 fn origin_line() -> impl crate::fit::Model {

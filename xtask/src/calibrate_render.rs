@@ -150,7 +150,8 @@ fn layer_table(s: &mut String, cal: &Calibration) {
     }
 }
 
-/// Whether one D describes both profiles: D(ρ) and D(Vx) agree within 4σ.
+/// Whether one D describes both profiles: D(ρ) and D(Vx) agree within
+/// `Z_TOL` σ (4, the engine checks' level).
 fn one_d_verdict(p: &Prediction) -> String {
     let f = |s: &str| p.fits.iter().find(|f| f.series == s && f.converged);
     match (f("rho"), f("vx")) {
@@ -163,7 +164,7 @@ fn one_d_verdict(p: &Prediction) -> String {
                 p.constants,
                 a.d,
                 b.d,
-                if z <= 4.0 {
+                if z <= granflow::compare::ensemble::Z_TOL {
                     "one D describes both"
                 } else {
                     "no single D describes both"
