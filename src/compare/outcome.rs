@@ -109,21 +109,27 @@ pub fn grains_named(message: &str) -> Vec<u32> {
 /// The first non-finite measurement of `rows`, if any. Ratios (ρ, q, q_x,
 /// q_y) may be NaN exactly when their denominator's mean is 0 (undefined);
 /// γ̇ may be NaN when the scene has at most two flowing grains (fewer than two
-/// profile bins hold grains). Everything else must be finite.
+/// profile bins hold grains); δ is NaN when the scene has no normal load
+/// ([`crate::measure::pipeline::normal_load`]). Everything else must be
+/// finite.
 pub fn non_finite_measurement(scene: &Scene, rows: &[StopRow]) -> Option<String> {
-    non_finite_in(rows, scene.grain_count() <= 2)
+    let unloaded = crate::measure::pipeline::normal_load(scene).is_none();
+    non_finite_in(rows, scene.grain_count() <= 2, unloaded)
 }
 
-/// [`non_finite_measurement`] with γ̇ allowed to be NaN when `sparse`.
-pub fn non_finite_in(rows: &[StopRow], sparse: bool) -> Option<String> {
+/// [`non_finite_measurement`] with γ̇ allowed to be NaN when `sparse` and δ
+/// when `unloaded`.
+pub fn non_finite_in(rows: &[StopRow], sparse: bool, unloaded: bool) -> Option<String> {
     for r in rows {
         let x = &r.result;
         let mut core = vec![
             ("z", x.z.mean),
-            ("delta", x.delta.mean),
             ("nu", x.nu.mean),
             ("height", x.height.mean),
         ];
+        if !unloaded {
+            core.push(("delta", x.delta.mean));
+        }
         if !sparse {
             core.push(("gamma_dot", x.gamma_dot.mean));
         }

@@ -89,7 +89,14 @@ fn impossible_values_name_the_field_and_a_fix() {
             "dt = 1e-4",
             "dt = 1e-4\np_ext = -5.0",
             "negative-pressure.toml",
-            &["`p_ext`", "≥ 0"],
+            &["`p_ext`", "> 0"],
+        ),
+        // P_ext is the unit of the plates' `pressure` and δ's denominator
+        (
+            "dt = 1e-4",
+            "dt = 1e-4\np_ext = 0.0",
+            "zero-pressure.toml",
+            &["`p_ext`", "> 0"],
         ),
         (
             "[contact]\nmu = 0.0",
@@ -147,19 +154,6 @@ fn overlapping_plates_are_refused() {
         .replace("y = 17.4", "y = 1.0");
     std::fs::write(&p, text).expect("write");
     refused(&p, &["`plates[1].y`", "overlaps plate"]);
-}
-
-/// P_ext is the unit of the plates' `pressure` and the denominator of δ:
-/// zero is refused, naming the field.
-#[test]
-fn zero_p_ext_is_refused() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let p = dir.path().join("no-load.toml");
-    let text = std::fs::read_to_string(crate::common::repo("scenes/couette.toml"))
-        .expect("scene")
-        .replace("p_ext = 20.0", "p_ext = 0.0");
-    std::fs::write(&p, text).expect("write");
-    refused(&p, &["`p_ext`", "> 0"]);
 }
 
 #[test]

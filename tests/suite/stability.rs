@@ -56,6 +56,8 @@ struct Outcome {
     summary: Option<RunSummary>,
     rows: Vec<StopRow>,
     error: Option<Error>,
+    /// The scene has no normal load (δ undefined).
+    unloaded: bool,
     dir: tempfile::TempDir,
 }
 
@@ -88,17 +90,20 @@ fn run(sc: &Scene) -> Outcome {
     let dir = tempfile::tempdir().expect("tempdir");
     let opts = RunOptions::new(dir.path().join("run"));
     let mut meas = RunMeasure::new(sc, settings_for(sc));
+    let unloaded = granflow::measure::pipeline::normal_load(sc).is_none();
     match run_scene_with(sc, &opts, &mut meas) {
         Ok(s) => Outcome {
             summary: Some(s),
             rows: meas.finish(),
             error: None,
+            unloaded,
             dir,
         },
         Err(e) => Outcome {
             summary: None,
             rows: Vec::new(),
             error: Some(e),
+            unloaded,
             dir,
         },
     }
@@ -114,15 +119,17 @@ impl Outcome {
 /// q_y) are undefined (NaN) exactly when their denominator's mean is zero;
 /// γ̇ is undefined (NaN) when fewer than two profile bins hold grains
 /// (`sparse`: one or two grains).
-fn assert_finite_with(name: &str, rows: &[StopRow], sparse: bool) {
+fn assert_finite_with(name: &str, o: &Outcome, sparse: bool) {
+    let rows = &o.rows;
     println!("  {name}: {} stops finite", rows.len());
-    if let Some(problem) = granflow::compare::outcome::non_finite_in(rows, sparse) {
+    // δ = −σ_yx / P_ext is undefined without a normal load
+    if let Some(problem) = granflow::compare::outcome::non_finite_in(rows, sparse, o.unloaded) {
         panic!("{name}: {problem}");
     }
 }
 
-fn assert_finite(name: &str, rows: &[StopRow]) {
-    assert_finite_with(name, rows, false)
+fn assert_finite(name: &str, o: &Outcome) {
+    assert_finite_with(name, o, false)
 }
 
 /// The run completed, measured at least one stop, all finite.
@@ -132,7 +139,7 @@ fn assert_stable(name: &str, o: &Outcome) {
         panic!("{name}: expected a stable run, got: {e}");
     }
     assert!(!o.rows.is_empty(), "{name}: no stop measured");
-    assert_finite(name, &o.rows);
+    assert_finite(name, o);
     let s = o.summary.as_ref().expect("summary");
     assert!(!s.truncated);
 }
@@ -216,7 +223,7 @@ fn single_grain_and_empty_layer() {
     let o = run(&sc);
     report("single grain on a wall", &o);
     assert!(o.error.is_none(), "{:?}", o.error.map(|e| e.to_string()));
-    assert_finite_with("single grain on a wall", &o.rows, true);
+    assert_finite_with("single grain on a wall", &o, true);
     // one grain squeezed between the Couette plates: the heavy top plate
     // lands on it; runs or stops with a clear error
     let sc = scene(&couette_variant("[grains]\ncount = 1")).expect("valid");
@@ -225,7 +232,7 @@ fn single_grain_and_empty_layer() {
     if o.error.is_some() {
         assert_stopped("single grain in the Couette cell", &o, "overlap");
     } else {
-        assert_finite_with("single grain in the Couette cell", &o.rows, true);
+        assert_finite_with("single grain in the Couette cell", &o, true);
     }
     // no flowing grains: the top plate settles on the bottom one
     let sc = scene(&couette_variant("[grains]\ncount = 0")).expect("valid");
@@ -236,7 +243,7 @@ fn single_grain_and_empty_layer() {
         "empty layer: {:?}",
         o.error.map(|e| e.to_string())
     );
-    assert_finite_with("empty layer", &o.rows, true);
+    assert_finite_with("empty layer", &o, true);
 }
 
 fn pair_scene(x2: f64, v1: f64, extra: &str) -> String {
@@ -273,7 +280,7 @@ fn two_grains_exactly_touching_stay_at_rest() {
     let last = dump.rsplit("ITEM: ATOMS").next().expect("frame");
     // distance exactly r_i + r_j is not a contact (LAMMPS: rsq < radsum²)
     assert!(last.contains("1 1 4.5 5.0 0.0 0.0"), "{last}");
-    assert_finite_with("touching pair", &o.rows, true);
+    assert_finite_with("touching pair", &o, true);
 }
 
 #[test]
@@ -283,7 +290,7 @@ fn initial_overlaps_push_apart_or_are_refused() {
     let o = run(&sc);
     report("initial overlap 0.2 r", &o);
     assert!(o.error.is_none(), "{:?}", o.error.map(|e| e.to_string()));
-    assert_finite_with("initial overlap 0.2 r", &o.rows, true);
+    assert_finite_with("initial overlap 0.2 r", &o, true);
     // 0.6 r: refused at validation, naming the grain
     let e = scene(&pair_scene(5.2, 0.0, "")).expect_err("refused");
     let msg = e.to_string();
