@@ -140,6 +140,12 @@ pub fn blocking(x: &[f64]) -> Blocking {
 /// Ratio of averages r = ā / b̄ of two aligned series, with the delta-method
 /// error: SE(r) = SE of the mean of (a_t − r b_t)/b̄, by blocking.
 pub fn ratio_of_means(a: &[f64], b: &[f64]) -> Estimate {
+    ratio_of_means_blocked(a, b).0
+}
+
+/// [`ratio_of_means`] and whether its blocking error converged (false: the
+/// error is a lower bound, [`Blocking::converged`]).
+pub fn ratio_of_means_blocked(a: &[f64], b: &[f64]) -> (Estimate, bool) {
     assert_eq!(
         a.len(),
         b.len(),
@@ -149,17 +155,20 @@ pub fn ratio_of_means(a: &[f64], b: &[f64]) -> Estimate {
     let ma = a.iter().sum::<f64>() / n;
     let mb = b.iter().sum::<f64>() / n;
     if mb == 0.0 {
-        return Estimate {
+        let nan = Estimate {
             mean: f64::NAN,
             err: f64::NAN,
         };
+        return (nan, true);
     }
     let r = ma / mb;
     let u: Vec<f64> = a.iter().zip(b).map(|(x, y)| (x - r * y) / mb).collect();
-    Estimate {
+    let b = blocking(&u);
+    let e = Estimate {
         mean: r,
-        err: blocking(&u).estimate.err,
-    }
+        err: b.estimate.err,
+    };
+    (e, b.converged)
 }
 
 /// Stationarity check of a series: first half against second half, and a
@@ -276,6 +285,20 @@ mod tests {
             out.push(x);
         }
         out
+    }
+
+    #[test]
+    fn a_ratio_reports_whether_its_blocking_converged() {
+        // 2^17 independent samples: a plateau; 24 samples of a slow AR(1):
+        // none
+        let a: Vec<f64> = ar1(0.0, 1 << 17, 5).iter().map(|x| 2.0 + x).collect();
+        let b = vec![1.0; a.len()];
+        let (e, converged) = ratio_of_means_blocked(&a, &b);
+        assert!(converged && (e.mean - 2.0).abs() < 0.02, "{e:?}");
+        assert_eq!(e, ratio_of_means(&a, &b));
+        let slow: Vec<f64> = ar1(0.99, 24, 6).iter().map(|x| 2.0 + x).collect();
+        let (_, converged) = ratio_of_means_blocked(&slow, &[1.0; 24]);
+        assert!(!converged);
     }
 
     #[test]

@@ -4,7 +4,9 @@
 use super::contacts::{AgeTracker, Classifier};
 use super::frame::{bin_frame, strain_rate, total, BinSums, Layout, Tensor};
 use super::snapshot::Snapshot;
-use super::stats::{blocking, drift, nan_null, ratio_of_means, Drift, Estimate};
+use super::stats::{
+    blocking, drift, nan_null, ratio_of_means, ratio_of_means_blocked, Drift, Estimate,
+};
 
 /// How the measured region is found in each frame.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -163,6 +165,12 @@ pub struct StopResult {
     /// estimate them (fewer than [`MIN_ERROR_FRAMES`]); absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unestimated: Option<String>,
+    /// The quantities whose blocking found no plateau, so that their error
+    /// is a lower bound (`stats::Blocking::converged`; a stop of too few
+    /// frames is `unestimated` instead); absent in records made before
+    /// 2026-12-24, which did not record it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lower_bound_errors: Option<Vec<String>>,
     /// y-profile (absent in the compacted partial-window records).
     #[serde(default)]
     pub profile: Vec<ProfileBin>,
@@ -211,6 +219,7 @@ impl StopResult {
             drift_gamma_dot: drift,
             stationary: false,
             unestimated: None,
+            lower_bound_errors: None,
             profile: Vec::new(),
             rho_t: Vec::new(),
         }
@@ -407,9 +416,12 @@ impl StopAccumulator {
         if se.z.is_empty() {
             return None;
         }
-        let est = estimate_of;
-        let sigma: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma[k]));
-        let sigma_fluid: [Estimate; 4] = std::array::from_fn(|k| est(&se.sigma_f[k]));
+        let mut low = LowerBounds::default();
+        let comps = ["xx", "yy", "xy", "yx"];
+        let sigma: [Estimate; 4] =
+            std::array::from_fn(|k| low.est(&format!("sigma_{}", comps[k]), &se.sigma[k]));
+        let sigma_fluid: [Estimate; 4] =
+            std::array::from_fn(|k| low.est(&format!("sigma_f_{}", comps[k]), &se.sigma_f[k]));
         let p = self.settings.p_ext.unwrap_or(f64::NAN);
         let delta = Estimate {
             mean: -sigma[3].mean / p,
@@ -432,27 +444,70 @@ impl StopAccumulator {
                  (blocking needs a scatter, the drift test two halves); record longer"
             )
         });
+        let rho = low.ratio("rho", &se.z_solid, &se.z);
+        let z = low.est("z", &se.z);
+        let q = low.ratio("q", &se.sigma_f[3], &se.sigma[3]);
+        let q_x = low.ratio("q_x", &se.sigma_f[0], &se.sigma[0]);
+        let q_y = low.ratio("q_y", &se.sigma_f[1], &se.sigma[1]);
+        let gamma_dot = low.est("gamma_dot", &se.gamma_dot);
+        let nu = low.est("nu", &se.nu);
+        let height = low.est("height", &se.height);
+        let plate_vx = [
+            low.est("plate_vx_bottom", &se.plate_vx[0]),
+            low.est("plate_vx_top", &se.plate_vx[1]),
+        ];
         Some(StopResult {
             frames: n,
-            rho: ratio_of_means(&se.z_solid, &se.z),
-            z: est(&se.z),
-            q: ratio_of_means(&se.sigma_f[3], &se.sigma[3]),
-            q_x: ratio_of_means(&se.sigma_f[0], &se.sigma[0]),
-            q_y: ratio_of_means(&se.sigma_f[1], &se.sigma[1]),
+            rho,
+            z,
+            q,
+            q_x,
+            q_y,
             sigma,
             sigma_fluid,
             delta,
-            gamma_dot: est(&se.gamma_dot),
-            nu: est(&se.nu),
-            height: est(&se.height),
-            plate_vx: std::array::from_fn(|k| est(&se.plate_vx[k])),
+            gamma_dot,
+            nu,
+            height,
+            plate_vx,
             stationary: few.is_none() && !drift_rho.relaxing && !drift_gamma_dot.relaxing,
+            lower_bound_errors: few.is_none().then_some(low.0),
             unestimated: few,
             drift_rho,
             drift_gamma_dot,
             profile,
             rho_t: self.rho_windows(se),
         })
+    }
+}
+
+/// The names of a stop's quantities whose blocking error did not converge.
+#[derive(Default)]
+struct LowerBounds(Vec<String>);
+
+impl LowerBounds {
+    /// The blocking estimate of `x`, noting `name` when its error is a
+    /// lower bound (a NaN series, e.g. no plates, is not noted).
+    fn est(&mut self, name: &str, x: &[f64]) -> Estimate {
+        if x.is_empty() {
+            return estimate_of(x);
+        }
+        let b = blocking(x);
+        self.note(name, b.converged || !b.estimate.mean.is_finite());
+        b.estimate
+    }
+
+    /// [`ratio_of_means`], noting `name` likewise.
+    fn ratio(&mut self, name: &str, a: &[f64], b: &[f64]) -> Estimate {
+        let (e, converged) = ratio_of_means_blocked(a, b);
+        self.note(name, converged || !e.mean.is_finite());
+        e
+    }
+
+    fn note(&mut self, name: &str, fine: bool) {
+        if !fine {
+            self.0.push(name.to_string());
+        }
     }
 }
 

@@ -326,9 +326,37 @@ fn stationarity(s: &mut String, o: &Validation) {
                 .iter()
                 .map(|r| r.stops.iter().filter(|st| !st.result.stationary).count())
                 .sum();
-            let _ = writeln!(s, "- {} {}: {flagged} of {total} stops", sc.name, engine);
+            let _ = writeln!(
+                s,
+                "- {} {}: {flagged} of {total} stops; {}",
+                sc.name,
+                engine,
+                lower_bounds(recs)
+            );
         }
     }
+    let _ = writeln!(s, "\nA lower-bound error is one whose blocking found no plateau (`lower_bound_errors` in the run records, docs/measurement.md): the block error of such a stop understates its uncertainty, which the checks' ensemble error covers only through the seeds' spread (src/compare/ensemble.rs).");
+}
+
+/// How many of the runs' stops have a lower-bound error of ρ or γ̇, and of
+/// any quantity; or that the records predate the flag.
+fn lower_bounds(recs: &[granflow::compare::suite::RunRecord]) -> String {
+    let flags: Vec<&Vec<String>> = recs
+        .iter()
+        .flat_map(|r| &r.stops)
+        .filter_map(|st| st.result.lower_bound_errors.as_ref())
+        .collect();
+    if flags.is_empty() {
+        return "lower-bound errors not recorded (records before 2026-12-24)".into();
+    }
+    let of = |q: &str| flags.iter().filter(|f| f.iter().any(|x| x == q)).count();
+    let any = flags.iter().filter(|f| !f.is_empty()).count();
+    format!(
+        "lower-bound errors (blocking without a plateau) in {} of {} stops for ρ, {} for γ̇, {any} for any quantity",
+        of("rho"),
+        flags.len(),
+        of("gamma_dot")
+    )
 }
 
 /// The error-against-run-time table; returns its rows for the plots.
