@@ -402,14 +402,14 @@ pub fn layer_checks(
 /// The Letter's fits for one engine's pooled stops.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct LetterFits {
-    /// q(ρ) = (1−ρ)^a.
-    pub q: Option<Fit>,
+    /// q(ρ) = (1−ρ)^a, or why there is no fit (so for every fit here).
+    pub q: Result<Fit, String>,
     /// q_x(ρ) = (1−ρ)^b.
-    pub q_x: Option<Fit>,
+    pub q_x: Result<Fit, String>,
     /// q_y(ρ) = (1−ρ^c)^b'.
-    pub q_y: Option<Fit>,
+    pub q_y: Result<Fit, String>,
     /// μ_f from −σ^f_yx = μ_f γ̇ at small γ̇, and the largest γ̇ used.
-    pub mu_f: Option<(Fit, f64)>,
+    pub mu_f: Result<(Fit, f64), String>,
     /// ρ*, A, δ* of F from the fluid branch, or why there is no fit.
     pub branch: Result<Fit, String>,
     /// δ1 over runs.
@@ -428,7 +428,7 @@ impl LetterFits {
 
     /// The fitted μ_f, when positive.
     pub fn mu_f_value(&self) -> Option<f64> {
-        let (mu, _) = self.mu_f.as_ref()?;
+        let (mu, _) = self.mu_f.as_ref().ok()?;
         (mu.params[0].mean > 0.0).then_some(mu.params[0].mean)
     }
 

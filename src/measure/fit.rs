@@ -4,9 +4,9 @@
 //!
 //! Every fit runs on the fitting core ([`crate::fit`], docs/calibration.md
 //! §1: effective variance, convergence required, errors scaled by
-//! sqrt(χ²/ν) when > 1); None is a fit that did not converge. The
-//! calibration proper, with reasons, χ², dof and seed errors, is
-//! [`crate::calibrate`].
+//! sqrt(χ²/ν) when > 1); a fit that did not converge is Err with the
+//! fitting core's reason. The calibration proper, with χ², dof and seed
+//! errors, is [`crate::calibrate`].
 
 use super::stats::Estimate;
 
@@ -26,17 +26,17 @@ pub struct Fit {
 pub use crate::fit::Point;
 
 /// Weighted least squares for y = f(x; p) by the fitting core
-/// ([`crate::fit::least_squares`]): None when it did not converge (the
-/// reason is dropped here; `crate::calibrate` keeps it).
+/// ([`crate::fit::least_squares`]): Err with its reason when it did not
+/// converge.
 pub fn levenberg_marquardt(
     names: Vec<&'static str>,
     points: &[Point],
     p0: &[f64],
     model: impl Fn(f64, &[f64]) -> f64,
-) -> Option<Fit> {
+) -> Result<Fit, String> {
     let m = crate::fit::FnModel::new(&names, model);
-    let f = crate::fit::least_squares(&m, points, p0).ok()?;
-    Some(Fit {
+    let f = crate::fit::least_squares(&m, points, p0).map_err(|e| e.reason)?;
+    Ok(Fit {
         names,
         chi2_red: f.chi2_red(),
         n: f.n,
@@ -45,14 +45,14 @@ pub fn levenberg_marquardt(
 }
 
 /// q(ρ) = (1 − ρ)^a (also q_x with exponent b).
-pub fn fit_one_minus_rho_pow(points: &[Point]) -> Option<Fit> {
+pub fn fit_one_minus_rho_pow(points: &[Point]) -> Result<Fit, String> {
     levenberg_marquardt(vec!["a"], points, &[2.0], |rho, p| {
         (1.0 - rho).max(0.0).powf(p[0])
     })
 }
 
 /// q_y(ρ) = (1 − ρ^c)^b'.
-pub fn fit_qy(points: &[Point]) -> Option<Fit> {
+pub fn fit_qy(points: &[Point]) -> Result<Fit, String> {
     levenberg_marquardt(vec!["c", "b_prime"], points, &[1.0, 2.0], |rho, p| {
         (1.0 - rho.max(0.0).powf(p[0])).max(0.0).powf(p[1])
     })
@@ -115,11 +115,14 @@ fn flowing(points: &[Point]) -> Vec<Point> {
 /// μ_f from −σ^f_yx = μ_f γ̇ through the origin on the flowing points'
 /// lower half in γ̇ ([`fit_mu_f_typed`], the calibration's rule).
 /// Returns the fit and the largest γ̇ used.
-pub fn fit_mu_f(points: &[Point]) -> Option<(Fit, f64)> {
+pub fn fit_mu_f(points: &[Point]) -> Result<(Fit, f64), String> {
     let pts = flowing(points);
-    let gmax = low_rate_window(&pts).last().map(|p| p.x.mean)?;
-    let f = fit_mu_f_typed(&pts).ok()?;
-    Some((
+    let gmax = low_rate_window(&pts)
+        .last()
+        .map(|p| p.x.mean)
+        .ok_or("no flowing stop")?;
+    let f = fit_mu_f_typed(&pts).map_err(|e| e.reason)?;
+    Ok((
         Fit {
             names: vec!["mu_f"],
             chi2_red: f.chi2_red(),
@@ -154,7 +157,8 @@ pub fn fit_shear_thinning(points: &[Point]) -> Option<Fit> {
         &pts,
         &[mu0, mu_inf, gc],
         |g, p| p[1] * g + (p[0] - p[1]) * g / (1.0 + g / p[2].abs().max(1e-12)),
-    )?;
+    )
+    .ok()?;
     let ok = fit.params[0].mean > 0.0 && fit.params[1].mean >= 0.0 && fit.params[2].mean > 0.0;
     ok.then_some(fit)
 }
@@ -218,7 +222,8 @@ pub fn fit_relaxation(points: &[Point], min_change: f64) -> Option<Fit> {
         points,
         &[r_inf, r0, tau0],
         |t, p| p[0] + (p[1] - p[0]) * (-t / p[2].max(1e-9)).exp(),
-    )?;
+    )
+    .ok()?;
     let tau = fit.params[2];
     (tau.mean > 0.0 && tau.mean < t_end && tau.err.is_finite()).then_some(fit)
 }

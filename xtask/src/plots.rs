@@ -210,7 +210,10 @@ fn q_plots(
             line: true,
         },
     ];
-    if let Some(a) = fits.and_then(|f| f.1.q.as_ref()).map(|f| f.params[0].mean) {
+    if let Some(a) = fits
+        .and_then(|f| f.1.q.as_ref().ok())
+        .map(|f| f.params[0].mean)
+    {
         q.push(Series {
             label: format!("fit to native: (1−ρ)^{a:.2}"),
             color: NATIVE,

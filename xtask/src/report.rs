@@ -26,24 +26,18 @@ fn pm(e: &Estimate) -> String {
     }
 }
 
-/// Parameter k of a fit with the fit's χ²/ν and points.
-fn fit_param(f: &Option<Fit>, k: usize) -> String {
-    f.as_ref().map_or("– (no fit)".into(), |f| {
-        format!(
+/// Parameter k of a fit with the fit's χ²/ν and points; or why there is no
+/// fit, on the fit's first parameter's row (`first`).
+fn fit_param(f: &Result<Fit, String>, k: usize, first: bool) -> String {
+    match f {
+        Ok(f) => format!(
             "{} (χ²/ν = {:.2}, {} points)",
             pm(&f.params[k]),
             f.chi2_red,
             f.n
-        )
-    })
-}
-
-/// [`fit_param`] of F's branch fit, or why it has none (on ρ*'s row).
-fn branch_param(f: &Result<Fit, String>, k: usize) -> String {
-    match (f, k) {
-        (Ok(f), _) => fit_param(&Some(f.clone()), k),
-        (Err(why), 0) => format!("– (no fit: {why})"),
-        (Err(_), _) => "–".into(),
+        ),
+        Err(why) if first => format!("– (no fit: {why})"),
+        Err(_) => "–".into(),
     }
 }
 
@@ -218,18 +212,19 @@ fn letter_tables(s: &mut String, o: &Validation) {
         );
         type Cell = fn(&LetterFits) -> String;
         let rows: [(&str, &str, Cell); 8] = [
-            ("q = (1−ρ)^a: a", "2.5", |f| fit_param(&f.q, 0)),
-            ("q_x = (1−ρ)^b: b", "1.9", |f| fit_param(&f.q_x, 0)),
-            ("q_y = (1−ρ^c)^b': c", "1.2", |f| fit_param(&f.q_y, 0)),
-            ("q_y: b'", "1.9", |f| fit_param(&f.q_y, 1)),
-            ("μ_f (σ^f_yx = μ_f γ̇, small γ̇)", "≈ 12", |f| {
-                f.mu_f.as_ref().map_or("–".into(), |(m, g)| {
-                    format!("{} (γ̇ ≤ {g:.2})", pm(&m.params[0]))
-                })
+            ("q = (1−ρ)^a: a", "2.5", |f| fit_param(&f.q, 0, true)),
+            ("q_x = (1−ρ)^b: b", "1.9", |f| fit_param(&f.q_x, 0, true)),
+            ("q_y = (1−ρ^c)^b': c", "1.2", |f| {
+                fit_param(&f.q_y, 0, true)
             }),
-            ("ρ*", "0.6", |f| branch_param(&f.branch, 0)),
-            ("A", "25", |f| branch_param(&f.branch, 1)),
-            ("δ*", "0.26", |f| branch_param(&f.branch, 2)),
+            ("q_y: b'", "1.9", |f| fit_param(&f.q_y, 1, false)),
+            ("μ_f (σ^f_yx = μ_f γ̇, small γ̇)", "≈ 12", |f| match &f.mu_f {
+                Ok((m, g)) => format!("{} (γ̇ ≤ {g:.2})", pm(&m.params[0])),
+                Err(why) => format!("– (no fit: {why})"),
+            }),
+            ("ρ*", "0.6", |f| fit_param(&f.branch, 0, true)),
+            ("A", "25", |f| fit_param(&f.branch, 1, false)),
+            ("δ*", "0.26", |f| fit_param(&f.branch, 2, false)),
         ];
         for (label, letter, cell) in rows {
             let _ = writeln!(s, "| {label} | {letter} | {} | {} |", cell(nf), cell(rf));

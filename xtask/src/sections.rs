@@ -408,9 +408,9 @@ pub fn shear_thinning(
     let _ = writeln!(s, "\n## Beyond the Letter: rate-dependent μ_f(γ̇)\n");
     let _ = writeln!(s, "Fitted to the flowing stops (ρ < 0.95) of every native Couette ramp ({} points): Newtonian μ_f (low-γ̇ points) {}; Cross law −σ^f_yx = μ∞γ̇ + (μ0 − μ∞)γ̇/(1 + γ̇/γ̇_c): {}.\n",
         pts.len(),
-        newton.as_ref().map_or("no fit".into(), |(f, g)| format!("{:.2} ± {:.2} (γ̇ ≤ {g:.2})", f.params[0].mean, f.params[0].err)),
+        match &newton { Ok((f, g)) => format!("{:.2} ± {:.2} (γ̇ ≤ {g:.2})", f.params[0].mean, f.params[0].err), Err(why) => format!("no fit ({why})") },
         thin.as_ref().map_or("no fit".into(), cross_law));
-    let models = mu_f_laws(newton.as_ref().map(|(f, _)| f), thin.as_ref());
+    let models = mu_f_laws(newton.as_ref().ok().map(|(f, _)| f), thin.as_ref());
     let _ = writeln!(s, "Thick layers fitted with each law (the Letter's F and q otherwise; D free): RMS residual of ρ(y) and Vx(y) at the best D. A law improves a case when both residuals drop.\n\n| scene | engine | μ_f law | D | RMS ρ | RMS Vx |\n|---|---|---|---|---|---|");
     for (sc, native, reference) in o
         .stat
