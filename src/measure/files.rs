@@ -47,6 +47,21 @@ pub fn snapshot(
         c("radius")?,
         c("mass")?,
     );
+    // ids are whole numbers: a fractional one (a corrupted column) would
+    // truncate onto a valid id
+    let whole = |v: f64| v.fract() == 0.0 && v >= 0.0 && v <= u32::MAX as f64;
+    if let Some(k) = (0..grains.rows).find(|&k| !whole(grains.get(k, id))) {
+        return Err(Error::Dump {
+            file: files.0.to_path_buf(),
+            line: grains.line,
+            message: format!(
+                "frame at step {}: atom id {} in row {} is not a whole number (a corrupted dump?)",
+                grains.step,
+                grains.get(k, id),
+                k + 1
+            ),
+        });
+    }
     let mut rows: Vec<GrainRow> = (0..grains.rows)
         .map(|k| GrainRow {
             id: grains.get(k, id) as u32,
@@ -81,13 +96,14 @@ pub fn snapshot(
     let n = rows.len() as u32;
     let mut list = Vec::with_capacity(contacts.rows);
     for k in 0..contacts.rows {
-        let (a, b) = (contacts.get(k, i1) as u32, contacts.get(k, i2) as u32);
-        if a == 0 || b == 0 || a > n || b > n {
+        let (fa, fb) = (contacts.get(k, i1), contacts.get(k, i2));
+        let (a, b) = (fa as u32, fb as u32);
+        if !whole(fa) || !whole(fb) || a == 0 || b == 0 || a > n || b > n {
             return Err(Error::Dump {
                 file: files.1.to_path_buf(),
                 line: contacts.line,
                 message: format!(
-                    "contact frame at step {} names grain ids {a}, {b} outside 1..{n} (a dump from another scene?)",
+                    "contact frame at step {} names grain ids {fa}, {fb}, not whole numbers in 1..{n} (a dump from another scene?)",
                     contacts.step
                 ),
             });

@@ -287,13 +287,7 @@ fn still_plates(sys: &System) -> Vec<bool> {
 
 /// Group name of plate `p`.
 pub fn plate_group(scene: &Scene, p: usize) -> String {
-    format!("plate_{}", sanitize(&scene.plates[p].name))
-}
-
-fn sanitize(name: &str) -> String {
-    name.chars()
-        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
-        .collect()
+    format!("plate_{}", crate::scene::deck_id(&scene.plates[p].name))
 }
 
 /// Commands shared by the LAMMPS and LIGGGHTS decks: plate integration and

@@ -453,6 +453,16 @@ pub struct Scene {
     pub skin: f64,
 }
 
+/// A plate name as the reference decks' group and fix ids take it: every
+/// character but ASCII letters and digits becomes `_`. Validation refuses
+/// two plates whose names give the same id (a second `group` of one name
+/// would add to the first, and a fix of the same id replace the other's).
+pub fn deck_id(name: &str) -> String {
+    name.chars()
+        .map(|c| if c.is_ascii_alphanumeric() { c } else { '_' })
+        .collect()
+}
+
 /// Is a frame due at global step `step` on a schedule of samples every
 /// `every` steps, each preceded by an optional burst of (frames − 1) frames
 /// spaced `spacing` steps? (`every` = 0: never.)

@@ -234,9 +234,13 @@ fn drive(ctx: &Ctx, field: &str, d: &DriveFile, p_ext: Option<f64>, lx: f64) -> 
             } else {
                 0.0
             };
+            // each part is finite; their sum may still overflow
+            let force = ctx.finite(&format!("{field}.force"), force)? + pressure * load;
+            let per_delta = ctx.finite(&format!("{field}.per_delta"), per_delta)? + shear * load;
             Drive::Force {
-                force: ctx.finite(&format!("{field}.force"), force)? + pressure * load,
-                per_delta: ctx.finite(&format!("{field}.per_delta"), per_delta)? + shear * load,
+                force: ctx.finite(&format!("{field} (force + pressure·P_ext·Lx)"), force)?,
+                per_delta: ctx
+                    .finite(&format!("{field} (per_delta + shear·P_ext·Lx)"), per_delta)?,
             }
         }
         DriveFile::Fixed {} => Drive::Fixed,
@@ -351,7 +355,8 @@ impl StageCommon {
         let burst = match s.burst {
             None => None,
             Some([frames, spacing]) => {
-                if frames < 2 || spacing == 0 || (frames - 1) * spacing >= dump_every {
+                let span = (frames.saturating_sub(1)).checked_mul(spacing);
+                if frames < 2 || spacing == 0 || span.is_none_or(|s| s >= dump_every) {
                     return Err(ctx.err(
                         format!("{field}.burst"),
                         format!(
@@ -381,10 +386,19 @@ fn single_segment(
     dt: f64,
 ) -> Result<Segment> {
     let field = &stage.field;
-    if s.deltas.is_some() || s.from.is_some() || s.settle.is_some() || s.record.is_some() {
+    let ramp_keys = [
+        s.deltas.is_some(),
+        s.from.is_some(),
+        s.to.is_some(),
+        s.step.is_some(),
+        s.back_to.is_some(),
+        s.settle.is_some(),
+        s.record.is_some(),
+    ];
+    if ramp_keys.into_iter().any(|k| k) {
         return Err(ctx.err(
             field,
-            "ramp keys (deltas/from/to/step/settle/record) only belong to kind = \"ramp\"",
+            "ramp keys (deltas/from/to/step/back_to/settle/record) only belong to kind = \"ramp\"",
         ));
     }
     let duration = s
@@ -674,6 +688,17 @@ fn plate(
         return Err(ctx.err(
             format!("{f}.name"),
             format!("duplicate plate name {:?}", p.name),
+        ));
+    }
+    let id = super::deck_id(&p.name);
+    if let Some(q) = earlier.iter().find(|q| super::deck_id(&q.name) == id) {
+        return Err(ctx.err(
+            format!("{f}.name"),
+            format!(
+                "plate names {:?} and {:?} both become the reference decks' group `plate_{id}` \
+                 (letters and digits are kept, every other character becomes `_`): rename one",
+                q.name, p.name
+            ),
         ));
     }
     for q in earlier {
@@ -1001,8 +1026,20 @@ fn generated_grains(
     }
     let region_y = match g.region_y {
         Some([a, b]) => {
-            ctx.inside_y(domain, "grains.region_y", a, 0.0)?;
-            ctx.inside_y(domain, "grains.region_y", b, 0.0)?;
+            let field = "grains.region_y";
+            let (a, b) = (ctx.finite(field, a)?, ctx.finite(field, b)?);
+            ctx.inside_y(domain, field, a, 0.0)?;
+            ctx.inside_y(domain, field, b, 0.0)?;
+            // a periodic y has no walls, but the band is still in the box
+            if a < domain.ylo || b > domain.yhi {
+                return Err(ctx.err(
+                    field,
+                    format!(
+                        "[{a}, {b}] leaves the box y ∈ [{}, {}]: give a band inside it",
+                        domain.ylo, domain.yhi
+                    ),
+                ));
+            }
             [a, b]
         }
         None => band,

@@ -156,6 +156,53 @@ fn overlapping_plates_are_refused() {
     refused(&p, &["`plates[1].y`", "overlaps plate"]);
 }
 
+/// Inputs the validation let through until 2026-12-24 (a read-only audit):
+/// two plate names that become one deck group, a placement band that is not
+/// finite or leaves a periodic box, ramp keys on a hold, a burst whose span
+/// overflows.
+#[test]
+fn colliding_names_bad_bands_stray_ramp_keys_and_huge_bursts_are_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let couette =
+        std::fs::read_to_string(crate::common::repo("scenes/couette.toml")).expect("scene");
+    let write = |name: &str, text: String| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).expect("write");
+        p
+    };
+    let names = couette
+        .replace("name = \"bottom\"", "name = \"plate-a\"")
+        .replace("name = \"top\"", "name = \"plate.a\"");
+    refused(
+        &write("names.toml", names),
+        &["`plates[1].name`", "plate_plate_a", "rename one"],
+    );
+    let hold = |extra: &str| {
+        format!(
+            "dt = 1e-4\n[box]\nlx = 10.0\nly = 10.0\n[grains]\ncount = 4\n{extra}\n[walls]\nylo = 0.0\n\
+             [[protocol]]\nkind = \"hold\"\nduration = 0.01\n"
+        )
+    };
+    refused(
+        &write("nan-band.toml", hold("region_y = [1.0, nan]")),
+        &["`grains.region_y`", "finite"],
+    );
+    let periodic = hold("region_y = [2.0, 40.0]")
+        .replace("ly = 10.0\n", "ly = 10.0\nperiodic_y = true\n")
+        .replace("[walls]\nylo = 0.0\n", "");
+    refused(
+        &write("band.toml", periodic),
+        &["`grains.region_y`", "leaves the box"],
+    );
+    let to = hold("").replace("duration = 0.01\n", "duration = 0.01\nto = 0.3\n");
+    refused(&write("to.toml", to), &["`protocol[0]`", "ramp keys"]);
+    let burst = hold("").replace(
+        "duration = 0.01\n",
+        "duration = 0.01\ndump_every = 10\nburst = [3, 9223372036854775807]\n",
+    );
+    refused(&write("burst.toml", burst), &["`protocol[0].burst`"]);
+}
+
 #[test]
 fn run_warns_about_dt_above_t_c_over_50() {
     let dir = tempfile::tempdir().expect("tempdir");

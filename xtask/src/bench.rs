@@ -59,15 +59,15 @@ const REPEAT: usize = 7;
 const TUNED_SKIN: f64 = 0.3;
 
 /// Run the prep scene natively to its end and return the final system.
-fn settle(scene: &Scene) -> System {
-    let mut sys = System::new(scene).expect("initial state");
+fn settle(scene: &Scene) -> granflow::Result<System> {
+    let mut sys = System::new(scene)?;
     for seg in &scene.segments {
         sys.setup(seg.delta);
         for _ in 0..seg.steps {
             sys.step();
         }
     }
-    sys
+    Ok(sys)
 }
 
 /// A LAMMPS data file (`atom_style sphere`) of the free grains of `sys`,
@@ -192,7 +192,7 @@ fn prepare(root: &Path, dir: &Path) -> Result<()> {
     let t = Instant::now();
     // one thread: the fused serial path (the state is the same for any count)
     let pool = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
-    let sys = pool.install(|| settle(&scene));
+    let sys = pool.install(|| settle(&scene))?;
     eprintln!("bench: settled in {:.1} s", t.elapsed().as_secs_f64());
     std::fs::create_dir_all(dir)?;
     for (file, tile, steps) in [
