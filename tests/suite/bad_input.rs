@@ -783,6 +783,26 @@ fn non_finite_dump_values_are_refused_naming_file_line_and_column() {
     }
 }
 
+/// A fractional id (a corrupted id column) would truncate onto a valid id.
+#[test]
+fn fractional_dump_ids_are_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("run");
+    run_into(&small_couette(dir.path(), "small.toml", "20.0"), &run);
+    edit_dump(&run, "grains.dump", |l| {
+        let mut v: Vec<String> = l[9].split(' ').map(String::from).collect();
+        v[0] = format!("{}.5", v[0]);
+        l[9] = v.join(" ");
+    });
+    granflow()
+        .arg("measure")
+        .arg(&run)
+        .assert()
+        .failure()
+        .stderr(predicate::str::contains("grains.dump"))
+        .stderr(predicate::str::contains("not a whole number"));
+}
+
 #[test]
 fn header_only_column_swap_is_refused() {
     let dir = tempfile::tempdir().expect("tempdir");
