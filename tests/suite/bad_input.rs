@@ -761,25 +761,33 @@ fn edit_dump(run: &Path, name: &str, edit: impl Fn(&mut Vec<String>)) {
     std::fs::write(&p, lines.join("\n") + "\n").expect("write");
 }
 
+/// `measure` of `run` with field `col` of the first grain row (line 10 of
+/// grains.dump) replaced by `value(old)` fails, stderr holding `needles`.
+fn measure_refuses_row_edit(
+    run: &Path,
+    col: usize,
+    value: &dyn Fn(&str) -> String,
+    needles: &[&str],
+) {
+    edit_dump(run, "grains.dump", |l| {
+        let mut v: Vec<String> = l[9].split(' ').map(String::from).collect();
+        v[col] = value(&v[col]);
+        l[9] = v.join(" ");
+    });
+    let mut a = granflow().arg("measure").arg(run).assert().failure();
+    for n in needles {
+        a = a.stderr(predicate::str::contains(*n));
+    }
+}
+
 #[test]
 fn non_finite_dump_values_are_refused_naming_file_line_and_column() {
     let dir = tempfile::tempdir().expect("tempdir");
     let run = dir.path().join("run");
     run_into(&small_couette(dir.path(), "small.toml", "20.0"), &run);
     for bad in ["nan", "inf", "-nan"] {
-        edit_dump(&run, "grains.dump", |l| {
-            let mut v: Vec<String> = l[9].split(' ').map(String::from).collect();
-            v[2] = bad.into();
-            l[9] = v.join(" ");
-        });
-        granflow()
-            .arg("measure")
-            .arg(&run)
-            .assert()
-            .failure()
-            .stderr(predicate::str::contains("grains.dump:10"))
-            .stderr(predicate::str::contains("column 3 (`x`)"))
-            .stderr(predicate::str::contains("non-finite"));
+        let needles = ["grains.dump:10", "column 3 (`x`)", "non-finite"];
+        measure_refuses_row_edit(&run, 2, &|_| bad.to_string(), &needles);
     }
 }
 
@@ -789,18 +797,8 @@ fn fractional_dump_ids_are_refused() {
     let dir = tempfile::tempdir().expect("tempdir");
     let run = dir.path().join("run");
     run_into(&small_couette(dir.path(), "small.toml", "20.0"), &run);
-    edit_dump(&run, "grains.dump", |l| {
-        let mut v: Vec<String> = l[9].split(' ').map(String::from).collect();
-        v[0] = format!("{}.5", v[0]);
-        l[9] = v.join(" ");
-    });
-    granflow()
-        .arg("measure")
-        .arg(&run)
-        .assert()
-        .failure()
-        .stderr(predicate::str::contains("grains.dump"))
-        .stderr(predicate::str::contains("not a whole number"));
+    let needles = ["grains.dump", "not a whole number"];
+    measure_refuses_row_edit(&run, 0, &|id| format!("{id}.5"), &needles);
 }
 
 #[test]
