@@ -120,19 +120,40 @@ pub fn check(root: &Path) -> Result<Vec<String>> {
 }
 
 /// Regenerate `reference-inputs/` (removing files no scene produces);
-/// returns the number of files written.
+/// returns the number of files written. The new tree is written beside the
+/// old one (`reference-inputs.partial`) and swapped in by two renames, so a
+/// kill leaves the old tree or the new one whole, never a mix.
 pub fn write(root: &Path) -> Result<usize> {
     let want = expected(root)?;
     let dir = root.join(INPUTS_DIR);
-    if dir.exists() {
-        std::fs::remove_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+    let (tmp, old) = (
+        root.join(format!("{INPUTS_DIR}.partial")),
+        root.join(format!("{INPUTS_DIR}.old")),
+    );
+    for leftover in [&tmp, &old] {
+        if leftover.exists() {
+            std::fs::remove_dir_all(leftover).map_err(|e| Error::io(leftover, e))?;
+        }
     }
     for f in &want {
-        let p = root.join(&f.path);
+        let rel = f.path.strip_prefix(INPUTS_DIR).map_err(|_| {
+            Error::io(
+                &f.path,
+                std::io::Error::other("not under reference-inputs/"),
+            )
+        })?;
+        let p = tmp.join(rel);
         if let Some(parent) = p.parent() {
             std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
         }
         std::fs::write(&p, &f.text).map_err(|e| Error::io(&p, e))?;
+    }
+    if dir.exists() {
+        std::fs::rename(&dir, &old).map_err(|e| Error::io(&dir, e))?;
+    }
+    std::fs::rename(&tmp, &dir).map_err(|e| Error::io(&tmp, e))?;
+    if old.exists() {
+        std::fs::remove_dir_all(&old).map_err(|e| Error::io(&old, e))?;
     }
     Ok(want.len())
 }

@@ -30,6 +30,7 @@ use std::process::Command;
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use granflow::dump::writer::write_atomic;
 use granflow::engine::System;
 use granflow::reference::{write_deck, Engine};
 use granflow::run::RunSummary;
@@ -201,9 +202,12 @@ fn prepare(root: &Path, dir: &Path) -> Result<()> {
     ] {
         let stem = file.trim_end_matches(".toml");
         let data = format!("{stem}.data");
-        std::fs::write(dir.join(&data), data_file(&sys, tile, scene.domain.lx))?;
+        write_atomic(
+            &dir.join(&data),
+            data_file(&sys, tile, scene.domain.lx).as_bytes(),
+        )?;
         let text = listed_scene(&prep, &sys, tile, steps, &format!("bench-{stem}"), &data)?;
-        std::fs::write(dir.join(file), text)?;
+        write_atomic(&dir.join(file), text.as_bytes())?;
     }
     Ok(())
 }
@@ -435,7 +439,7 @@ fn lammps(scene_path: &Path, out: &Path, ranks: usize, tuned: bool) -> Result<Me
     )?;
     if tuned {
         let deck = std::fs::read_to_string(&files.deck)?;
-        std::fs::write(&files.deck, tuned_deck(&deck, TUNED_SKIN)?)?;
+        write_atomic(&files.deck, tuned_deck(&deck, TUNED_SKIN)?.as_bytes())?;
     }
     let inner = "/usr/bin/time -f %M -o peak_rss_kb.${OMPI_COMM_WORLD_RANK:-0} \
                  lmp -in in.deck -log log.lammps -screen none";
@@ -1006,7 +1010,7 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
         "records": records,
         "scaling": scaling,
     });
-    std::fs::write(o.out.join("bench.json"), serde_json::to_vec_pretty(&doc)?)?;
+    write_atomic(&o.out.join("bench.json"), &serde_json::to_vec_pretty(&doc)?)?;
     println!("{table}");
     println!("{scaling_table}");
     println!("wrote {}", o.out.join("bench.json").display());
