@@ -46,6 +46,10 @@ pub const RATIO: (f64, f64) = (0.2, 5.0);
 pub struct ChaoticVerdict {
     /// Pass.
     pub pass: bool,
+    /// Max differences over the frames before the engines' divergence.
+    pub max: Diff,
+    /// Step of the engines' divergence (None: they stay within `tol`).
+    pub divergence_step: Option<u64>,
     /// Step at which the perturbed native run leaves `tol` (None: never).
     pub perturbed_step: Option<u64>,
     /// Frames that agree before the engines' divergence.
@@ -57,7 +61,7 @@ pub struct ChaoticVerdict {
 /// The verdict on `c`, the engines' comparison, with `perturbed`, the native
 /// run against itself perturbed by [`PERTURBATION`] ([`perturbed_run`]).
 pub fn judge(c: &Comparison, tol: f64, perturbed: &Comparison) -> ChaoticVerdict {
-    let (_, div) = c.until_divergence(tol);
+    let (max, div) = c.until_divergence(tol);
     let (_, pert) = perturbed.until_divergence(tol);
     let frames_before = c
         .frames
@@ -89,6 +93,8 @@ pub fn judge(c: &Comparison, tol: f64, perturbed: &Comparison) -> ChaoticVerdict
     };
     ChaoticVerdict {
         pass: reason.is_none(),
+        max,
+        divergence_step: div,
         perturbed_step: pert,
         frames_before,
         reason,
@@ -172,9 +178,7 @@ fn against(scene: &Scene, perturb: impl Fn(&mut System)) -> Result<Comparison> {
             force: 0.0,
         })
         .collect();
-    let mut max = Diff::default();
-    frames.iter().for_each(|f| max.max_with(f));
-    Ok(Comparison { frames, max })
+    Ok(Comparison::new(frames))
 }
 
 #[cfg(test)]
@@ -182,17 +186,12 @@ mod tests {
     use super::*;
 
     fn frames(diffs: &[(u64, f64)]) -> Comparison {
-        let frames: Vec<Diff> = diffs
-            .iter()
-            .map(|&(step, pos)| Diff {
-                step,
-                pos,
-                ..Default::default()
-            })
-            .collect();
-        let mut max = Diff::default();
-        frames.iter().for_each(|f| max.max_with(f));
-        Comparison { frames, max }
+        let frames = diffs.iter().map(|&(step, pos)| Diff {
+            step,
+            pos,
+            ..Default::default()
+        });
+        Comparison::new(frames.collect())
     }
 
     /// A run that agrees to round-off and diverges exponentially from `start`

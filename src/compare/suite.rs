@@ -203,9 +203,9 @@ pub fn run_deterministic(root: &Path, d: &DetScene, live: bool, work: &Path) -> 
     )?;
     // forces are reported; the tolerance is on the trajectory (golden/README.md)
     let (max, divergence_step, verdict) = if d.chaotic {
-        let (max, div) = c.until_divergence(d.tol);
         let perturbed = roundoff::perturbed_run(&scene, roundoff::PERTURBATION)?;
-        (max, div, Some(roundoff::judge(&c, d.tol, &perturbed)))
+        let v = roundoff::judge(&c, d.tol, &perturbed);
+        (v.max, v.divergence_step, Some(v))
     } else {
         (c.max, None, None)
     };

@@ -62,6 +62,14 @@ pub struct Comparison {
 }
 
 impl Comparison {
+    /// The comparison of these per-frame differences (`max` their
+    /// component-wise maximum).
+    pub fn new(frames: Vec<Diff>) -> Self {
+        let mut max = Diff::default();
+        frames.iter().for_each(|f| max.max_with(f));
+        Comparison { frames, max }
+    }
+
     /// Max over frames up to (excluding) the first whose kinematic difference
     /// exceeds `tol`, and the step of that frame.
     pub fn until_divergence(&self, tol: f64) -> (Diff, Option<u64>) {
@@ -143,7 +151,6 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Result<Compa
     }
     let s = scales(&fa, a)?;
     let mut out = Vec::with_capacity(fa.len());
-    let mut max = Diff::default();
     for (x, y) in fa.iter().zip(&fb) {
         if x.rows != y.rows {
             return Err(mismatch(format!("grain count differs at step {}", x.step)));
@@ -151,11 +158,9 @@ pub fn compare_grains(a: &Path, b: &Path, lx: f64, forces: bool) -> Result<Compa
         let (ia, ib) = (sorted_by_id(x, a)?, sorted_by_id(y, b)?);
         let fx = Columns::of(x, a, forces)?.with_rows(x, ia);
         let fy = Columns::of(y, b, forces)?.with_rows(y, ib);
-        let d = fx.diff(&fy, lx, &s).map_err(mismatch)?;
-        max.max_with(&d);
-        out.push(d);
+        out.push(fx.diff(&fy, lx, &s).map_err(mismatch)?);
     }
-    Ok(Comparison { frames: out, max })
+    Ok(Comparison::new(out))
 }
 
 /// The columns of a grain frame that a comparison reads (forces and

@@ -486,12 +486,10 @@ impl StopAccumulator {
 struct LowerBounds(Vec<String>);
 
 impl LowerBounds {
-    /// The blocking estimate of `x`, noting `name` when its error is a
-    /// lower bound (a NaN series, e.g. no plates, is not noted).
+    /// The blocking estimate of `x` (NaN for an empty series), noting
+    /// `name` when its error is a lower bound (a NaN series, e.g. no
+    /// plates, is not noted).
     fn est(&mut self, name: &str, x: &[f64]) -> Estimate {
-        if x.is_empty() {
-            return estimate_of(x);
-        }
         let b = blocking(x);
         self.note(name, b.converged || !b.estimate.mean.is_finite());
         b.estimate
@@ -508,18 +506,6 @@ impl LowerBounds {
         if !fine {
             self.0.push(name.to_string());
         }
-    }
-}
-
-/// The blocking estimate of a series (NaN for an empty one).
-fn estimate_of(x: &[f64]) -> Estimate {
-    if x.is_empty() {
-        Estimate {
-            mean: f64::NAN,
-            err: f64::NAN,
-        }
-    } else {
-        blocking(x).estimate
     }
 }
 

@@ -1028,9 +1028,8 @@ fn generated_grains(
         Some([a, b]) => {
             let field = "grains.region_y";
             let (a, b) = (ctx.finite(field, a)?, ctx.finite(field, b)?);
-            ctx.inside_y(domain, field, a, 0.0)?;
-            ctx.inside_y(domain, field, b, 0.0)?;
-            // a periodic y has no walls, but the band is still in the box
+            // in the box, periodic y or not (a band cannot wrap); a
+            // reversed band is thinner than a grain (below)
             if a < domain.ylo || b > domain.yhi {
                 return Err(ctx.err(
                     field,
