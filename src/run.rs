@@ -667,9 +667,11 @@ pub struct Salvage {
 
 /// Keep what a killed run (no checkpoint) wrote: cut `grains.dump.partial`
 /// and `contacts.dump.partial` to the last frame named in
-/// `frames.idx.partial`, `thermo.txt.partial` to its last whole line, rename
-/// them into place and write `salvage.json`. Refused when the directory
-/// holds a checkpoint (resume it instead) or no interrupted run.
+/// `frames.idx.partial`, `thermo.txt.partial` to its last whole line, write
+/// `salvage.json` and rename them into place, the index last: a salvage
+/// killed halfway still shows as an interrupted run, and running it again
+/// completes it. Refused when the directory holds a checkpoint (resume it
+/// instead) or no interrupted run.
 pub fn salvage(dir: &Path) -> Result<Salvage> {
     let cp = checkpoint::path_in(dir);
     if cp.exists() {
@@ -694,9 +696,7 @@ pub fn salvage(dir: &Path) -> Result<Salvage> {
         None => (None, 0, 0),
     };
     let grains_bytes_cut = cut_partial(dir, "grains.dump", g_end)?;
-    if part("contacts.dump").exists() {
-        cut_partial(dir, "contacts.dump", c_end)?;
-    }
+    cut_partial(dir, "contacts.dump", c_end)?;
     cut_partial(dir, "frames.idx", index_keep as u64)?;
     let thermo = part("thermo.txt");
     let mut thermo_bytes_cut = 0;
@@ -704,12 +704,6 @@ pub fn salvage(dir: &Path) -> Result<Salvage> {
         let t = std::fs::read(&thermo).map_err(|e| Error::io(&thermo, e))?;
         let keep = t.iter().rposition(|&b| b == b'\n').map_or(0, |k| k + 1);
         thermo_bytes_cut = cut_partial(dir, "thermo.txt", keep as u64)?;
-    }
-    for name in ["grains.dump", "contacts.dump", "frames.idx", "thermo.txt"] {
-        let p = part(name);
-        if p.exists() {
-            std::fs::rename(&p, dir.join(name)).map_err(|e| Error::io(&p, e))?;
-        }
     }
     // a checkpoint that the kill interrupted while it was being written is
     // incomplete by construction (it would have been renamed into place)
@@ -728,6 +722,15 @@ pub fn salvage(dir: &Path) -> Result<Salvage> {
     let mut json = serde_json::to_vec_pretty(&report).expect("serializable");
     json.push(b'\n');
     write_atomic(&dir.join("salvage.json"), &json)?;
+    // the index moves last: while frames.idx.partial is there, salvage has
+    // not finished, and running it again completes it (every cut above is
+    // to the same length again; a file already moved is skipped)
+    for name in ["grains.dump", "contacts.dump", "thermo.txt", "frames.idx"] {
+        let p = part(name);
+        if p.exists() {
+            std::fs::rename(&p, dir.join(name)).map_err(|e| Error::io(&p, e))?;
+        }
+    }
     Ok(report)
 }
 
@@ -770,9 +773,14 @@ fn whole_index_rows(index: &str) -> (Vec<(u64, u64, u64)>, usize) {
 }
 
 /// Cut `DIR/NAME.partial` to `len` bytes (synced); returns the bytes cut.
-/// A file shorter than `len` was changed after the run: refused.
+/// A file shorter than `len` was changed after the run: refused. Absent,
+/// it is a file a salvage killed halfway has moved already (its cut was
+/// done before any move), or a contact dump the run did not write: 0.
 fn cut_partial(dir: &Path, name: &str, len: u64) -> Result<u64> {
     let p = partial(dir, name);
+    if !p.exists() && (name != "grains.dump" || dir.join(name).exists()) {
+        return Ok(0);
+    }
     let f = std::fs::OpenOptions::new()
         .write(true)
         .open(&p)

@@ -1,6 +1,6 @@
 //! The `granflow` command line.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use anyhow::{Context, Result};
@@ -8,7 +8,8 @@ use clap::{Parser, Subcommand};
 
 use granflow::measure::pipeline::{settings_for, RunMeasure};
 use granflow::reference::runner::{run_deck_with, Launcher};
-use granflow::reference::{write_deck, Engine};
+use granflow::reference::stage::Stage;
+use granflow::reference::{deck_texts, DeckFiles, DeckOptions, DeckTexts, Engine};
 use granflow::run::{run_scene, run_scene_with, write_data_file, RunOptions};
 use granflow::scene::{derived, Scene};
 
@@ -358,32 +359,57 @@ fn deck_cmd(a: DeckArgs) -> Result<()> {
         format!("unknown engine {engine:?}: use `--engine lammps` or `--engine liggghts`")
     })?;
     let sc = Scene::load(&scene)?;
-    let files = write_deck(&sc, eng, &out, &scene.display().to_string())?;
-    granflow::dump::writer::write_atomic(
-        &out.join("scene.toml"),
-        Scene::resolved_text(&scene)?.as_bytes(),
-    )?;
-    println!(
-        "wrote {} and {}",
-        files.deck.display(),
-        files.data.display()
-    );
-    if run {
-        let launcher = Launcher::choose(eng, lmp.as_deref())?;
-        let run = run_deck_with(eng, &launcher, &out, |line| {
-            if !quiet {
-                eprintln!("{}: {line}", eng.binary());
-            }
-        });
-        // lost atoms, or NaN / deep overlaps / energy growth in what
-        // the run wrote (LAMMPS does not stop on NaN by itself)
-        let report = granflow::reference::check::check_run(&sc, eng, &out, run)?;
+    let source = scene.display().to_string();
+    let texts = deck_texts(&sc, eng, &source, DeckOptions::default())?;
+    let resolved = Scene::resolved_text(&scene)?;
+    if !run {
+        let files = write_deck_files(&texts, &resolved, &out)?;
         println!(
-            "{} finished in {:.2} s; dumps in {}",
-            eng.binary(),
-            report.wall_s,
-            out.display()
+            "wrote {} and {}",
+            files.deck.display(),
+            files.data.display()
         );
+        return Ok(());
     }
+    // the run is made in OUT/.run.partial and replaces OUT's files only
+    // once it passed its checks (reference::stage)
+    let stage = Stage::begin(&out)?;
+    if stage.finished_earlier {
+        println!("moved an interrupted earlier run's files into place first");
+    }
+    write_deck_files(&texts, &resolved, stage.dir())?;
+    let launcher = Launcher::choose(eng, lmp.as_deref())?;
+    let run = run_deck_with(eng, &launcher, stage.dir(), |line| {
+        if !quiet {
+            eprintln!("{}: {line}", eng.binary());
+        }
+    });
+    // lost atoms, or NaN / deep overlaps / energy growth in what
+    // the run wrote (LAMMPS does not stop on NaN by itself)
+    let report = match granflow::reference::check::check_run(&sc, eng, stage.dir(), run) {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!(
+                "note: {} keeps its previous output; this run's files are in {}",
+                out.display(),
+                stage.dir().display()
+            );
+            return Err(e.into());
+        }
+    };
+    stage.publish()?;
+    println!(
+        "{} finished in {:.2} s; its deck, data file and dumps in {}",
+        eng.binary(),
+        report.wall_s,
+        out.display()
+    );
     Ok(())
+}
+
+/// The deck, the data file and the resolved scene in `dir`.
+fn write_deck_files(texts: &DeckTexts, resolved: &str, dir: &Path) -> Result<DeckFiles> {
+    let files = texts.write(dir)?;
+    granflow::dump::writer::write_atomic(&dir.join("scene.toml"), resolved.as_bytes())?;
+    Ok(files)
 }

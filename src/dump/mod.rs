@@ -88,13 +88,18 @@ fn is_binary_grain_dump(p: &Path) -> bool {
     })
 }
 
+/// The dumps a run directory holds (text and binary, either engine).
+pub fn dump_files(dir: &Path) -> Vec<PathBuf> {
+    let text = [GRAIN_DUMP, CONTACT_DUMP, CONTACT_IDS_DUMP].map(|f| dir.join(f));
+    let mut have = binary_grain_dumps(dir);
+    have.extend(text.into_iter().filter(|p| p.exists()));
+    have
+}
+
 /// Remove a run directory's dumps (text and binary; absent ones are fine).
 pub fn remove_dumps(dir: &Path) -> Result<()> {
-    let text = [GRAIN_DUMP, CONTACT_DUMP, CONTACT_IDS_DUMP].map(|f| dir.join(f));
-    for p in binary_grain_dumps(dir).into_iter().chain(text) {
-        if p.exists() {
-            std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
-        }
+    for p in dump_files(dir) {
+        std::fs::remove_file(&p).map_err(|e| Error::io(&p, e))?;
     }
     Ok(())
 }

@@ -453,6 +453,31 @@ fn deep_overlap(f: &Frame, cols: [usize; 4]) -> Option<(usize, usize, f64)> {
     None
 }
 
+/// The error for a grain and a contact dump of different lengths: it names
+/// the dump that ends first (`short`), after `paired` frames (the last at
+/// `last`), and the frame of `long` that has no partner.
+fn unpaired(short: &Path, long: &Path, extra: &Frame, paired: usize, last: Option<u64>) -> Error {
+    let after = match last {
+        Some(step) => format!("after {paired} frames (the last at step {step})"),
+        None => "before its first frame".into(),
+    };
+    let at = match extra.line {
+        0 => String::new(),
+        line => format!(", line {line}"),
+    };
+    Error::Dump {
+        file: short.to_path_buf(),
+        line: 0,
+        message: format!(
+            "ends {after}, but {} has a frame at step {}{at}: the two dumps are of different \
+             lengths (a truncated or killed run: a native one keeps its whole frames with \
+             `granflow salvage DIR`; otherwise rerun it)",
+            long.display(),
+            extra.step
+        ),
+    }
+}
+
 /// Measure a run directory of either engine, stop by stop.
 pub fn measure_dir(scene: &Scene, dir: &Path) -> Result<Vec<StopRow>> {
     Ok(measure_dir_fractions(scene, dir, &[])?.0)
@@ -492,19 +517,32 @@ pub fn measure_dir_inspected(
     let mut meas = RunMeasure::new(scene, settings_for(scene)).with_fractions(fractions);
     let rules = FrameRules::new(scene);
     let (mut frames, mut measured) = (0usize, 0usize);
+    let mut last_step = None;
     loop {
         let (g, c) = (grains.next(), contacts.next());
         let (g, c) = match (g, c) {
             (None, None) => break,
             (Some(g), Some(c)) => (g?, c?),
-            (Some(_), None) | (None, Some(_)) => {
-                return Err(Error::Dump {
-                    file: contacts.path().to_path_buf(),
-                    line: 0,
-                    message: "the grain and contact dumps hold different numbers of frames (a truncated run?)".into(),
-                })
+            (Some(g), None) => {
+                return Err(unpaired(
+                    contacts.path(),
+                    grains.path(),
+                    &g?,
+                    frames,
+                    last_step,
+                ))
+            }
+            (None, Some(c)) => {
+                return Err(unpaired(
+                    grains.path(),
+                    contacts.path(),
+                    &c?,
+                    frames,
+                    last_step,
+                ))
             }
         };
+        last_step = Some(g.step);
         let cpath = contacts.path().to_path_buf();
         if g.step != c.step {
             return Err(Error::Dump {

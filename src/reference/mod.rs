@@ -6,6 +6,8 @@
 //! - [`liggghts`]: LIGGGHTS 3.8 `gran model hooke tangential history` decks.
 //! - [`datafile`]: the LAMMPS data file of a scene's initial state, both ways.
 //! - [`runner`]: runs `lmp` / `liggghts`, streams progress, surfaces `ERROR` lines.
+//! - [`stage`]: a `deck --run` made beside the directory's previous output,
+//!   which it replaces only once it passed its checks.
 //!
 //! The output cadence is computed once here ([`output_plan`]) from the same
 //! rules as [`crate::run::run_scene`], so both engines write frames at the
@@ -17,6 +19,7 @@ pub mod inputs;
 pub mod lammps;
 pub mod liggghts;
 pub mod runner;
+pub mod stage;
 
 use std::path::{Path, PathBuf};
 
@@ -290,8 +293,51 @@ pub fn write_deck_with(
     source: &str,
     opts: DeckOptions,
 ) -> Result<DeckFiles> {
+    deck_texts(scene, engine, source, opts)?.write(dir)
+}
+
+/// A scene's deck and data file, generated (and the scene's memory checked)
+/// but not yet written: a caller can refuse a scene before it touches a
+/// directory.
+#[derive(Debug, Clone)]
+pub struct DeckTexts {
+    engine: Engine,
+    deck: String,
+    data: String,
+}
+
+/// The [`DeckTexts`] of a scene.
+pub fn deck_texts(
+    scene: &Scene,
+    engine: Engine,
+    source: &str,
+    opts: DeckOptions,
+) -> Result<DeckTexts> {
     crate::scene::derived::check_memory(scene)?;
     let (deck, data) = generate_with(scene, engine, source, opts)?;
+    Ok(DeckTexts { engine, deck, data })
+}
+
+impl DeckTexts {
+    /// Write `in.deck` and `data.grains` into `dir` (created).
+    pub fn write(&self, dir: &Path) -> Result<DeckFiles> {
+        create_out_dir(dir)?;
+        let deck_path = dir.join(DECK_FILE);
+        let data_path = dir.join(DATA_FILE);
+        write_atomic(&deck_path, self.deck.as_bytes())?;
+        write_atomic(&data_path, self.data.as_bytes())?;
+        Ok(DeckFiles {
+            dir: dir.to_path_buf(),
+            deck: deck_path,
+            data: data_path,
+            engine: self.engine,
+        })
+    }
+}
+
+/// Create an output directory with its parents; a path naming a file is
+/// refused with the fix.
+pub fn create_out_dir(dir: &Path) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
         return Err(Error::io(
             dir,
@@ -300,17 +346,7 @@ pub fn write_deck_with(
             ),
         ));
     }
-    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let deck_path = dir.join(DECK_FILE);
-    let data_path = dir.join(DATA_FILE);
-    write_atomic(&deck_path, deck.as_bytes())?;
-    write_atomic(&data_path, data.as_bytes())?;
-    Ok(DeckFiles {
-        dir: dir.to_path_buf(),
-        deck: deck_path,
-        data: data_path,
-        engine,
-    })
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))
 }
 
 #[cfg(test)]

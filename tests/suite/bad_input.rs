@@ -780,6 +780,50 @@ fn measure_refuses_row_edit(
     }
 }
 
+/// A dump that lost its last frame is named, with the other dump's frame
+/// that has no partner and the fix.
+#[test]
+fn dumps_of_different_lengths_name_the_shorter_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let run = dir.path().join("run");
+    run_into(&small_couette(dir.path(), "small.toml", "20.0"), &run);
+    for (short, long) in [
+        ("contacts.dump", "grains.dump"),
+        ("grains.dump", "contacts.dump"),
+    ] {
+        let cut = dir.path().join(format!("cut-{short}"));
+        std::fs::create_dir(&cut).expect("mkdir");
+        for e in std::fs::read_dir(&run).expect("dir") {
+            let p = e.expect("entry").path();
+            std::fs::copy(&p, cut.join(p.file_name().expect("name"))).expect("copy");
+        }
+        let last = std::fs::read_to_string(run.join(long)).expect("dump");
+        let line = last.lines().count()
+            - last
+                .lines()
+                .rev()
+                .position(|l| l == "ITEM: TIMESTEP")
+                .expect("frame");
+        let step: String = last.lines().nth(line).expect("step").to_string();
+        edit_dump(&cut, short, |l| {
+            let k = l
+                .iter()
+                .rposition(|l| l == "ITEM: TIMESTEP")
+                .expect("frame");
+            l.truncate(k);
+        });
+        let needles = [
+            format!("{short}: ends after 10 frames (the last at step "),
+            format!("{long} has a frame at step {step}, line {line}"),
+            "granflow salvage".to_string(),
+        ];
+        let mut a = granflow().arg("measure").arg(&cut).assert().failure();
+        for n in &needles {
+            a = a.stderr(predicate::str::contains(n.as_str()));
+        }
+    }
+}
+
 #[test]
 fn non_finite_dump_values_are_refused_naming_file_line_and_column() {
     let dir = tempfile::tempdir().expect("tempdir");

@@ -325,26 +325,50 @@ fn lammps_runs_through_nan_and_the_harness_reports_step_and_grains() {
 }
 
 /// The CLI: `granflow deck --run` on a run that blows up reports it as an
-/// error (exit status 1) naming the step, the grains and a cause.
+/// error (exit status 1) naming the step, the grains and a cause, and
+/// leaves the previous run in the directory whole.
 #[test]
 fn deck_run_reports_a_blow_up_as_an_error() {
     if !require("lmp", "deck --run error") {
         return;
     }
     let tmp = tempfile::tempdir().expect("tempdir");
+    let l = tmp.path().join("l");
+    let good = write_scene(tmp.path(), "good", &pair_scene(5.6, 1.0, 50));
+    let deck_run = |scene: &Path| {
+        granflow()
+            .arg("deck")
+            .arg(scene)
+            .args(["--run", "--quiet", "--out"])
+            .arg(&l)
+            .output()
+            .expect("deck")
+    };
+    assert!(deck_run(&good).status.success());
+    let files = [
+        "in.deck",
+        "scene.toml",
+        "grains.dump",
+        "contacts.dump",
+        "log.lammps",
+    ];
+    let before = files.map(|f| std::fs::read(l.join(f)).expect(f));
     let p = write_scene(tmp.path(), "huge", &pair_scene(7.0, 1e4, 1));
-    let o = granflow()
-        .arg("deck")
-        .arg(&p)
-        .args(["--run", "--quiet", "--out"])
-        .arg(tmp.path().join("l"))
-        .output()
-        .expect("deck");
+    let o = deck_run(&p);
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success(), "{err}");
     assert!(err.contains("unstable at step 2"), "{err}");
     assert!(err.contains("grain 1 – grain 2 at 1.000 r"), "{err}");
     assert!(err.contains("likely cause"), "{err}");
+    assert!(err.contains("keeps its previous output"), "{err}");
+    for (f, old) in files.iter().zip(&before) {
+        assert_eq!(&std::fs::read(l.join(f)).expect(f), old, "{f} changed");
+    }
+    assert!(l.join(".run.partial/log.lammps").is_file());
+    // the next run clears the failed one and replaces the good one
+    assert!(deck_run(&good).status.success());
+    assert!(!l.join(".run.partial").exists());
+    assert_eq!(std::fs::read(l.join("in.deck")).expect("deck"), before[0]);
     // lost atoms: LAMMPS' own ERROR line, with the step and the grain
     let p = write_scene(
         tmp.path(),

@@ -279,11 +279,7 @@ fn sigkilled_run_leaves_complete_indexed_frames_and_resumes_identically() {
     // salvage (a copy without its checkpoint): complete frames under the
     // final names, a torn frame after the index cut away
     let copy = dir.path().join("salvaged");
-    std::fs::create_dir(&copy).expect("mkdir");
-    for e in std::fs::read_dir(&out).expect("dir") {
-        let p = e.expect("entry").path();
-        std::fs::copy(&p, copy.join(p.file_name().expect("name"))).expect("copy");
-    }
+    copy_files(&out, &copy);
     granflow()
         .arg("salvage")
         .arg(&copy)
@@ -295,6 +291,8 @@ fn sigkilled_run_leaves_complete_indexed_frames_and_resumes_identically() {
     torn.truncate(last[1] as usize);
     torn.extend_from_slice(b"ITEM: TIMESTEP\n999999\nITEM: NUMBER OF ATOMS\n92\n1 1 0.5");
     std::fs::write(copy.join("grains.dump.partial"), &torn).expect("write");
+    let half = dir.path().join("half-salvaged");
+    copy_files(&copy, &half);
     granflow()
         .arg("salvage")
         .arg(&copy)
@@ -304,6 +302,21 @@ fn sigkilled_run_leaves_complete_indexed_frames_and_resumes_identically() {
             "kept {} complete frames",
             rows.len()
         )));
+    // a salvage killed after its cuts and two of its moves (the index
+    // moves last) still shows as interrupted; running it again completes
+    // it to the same files
+    for name in ["grains.dump", "contacts.dump"] {
+        std::fs::copy(copy.join(name), half.join(name)).expect("copy");
+        std::fs::remove_file(half.join(format!("{name}.partial"))).expect("rm");
+    }
+    run(&scene, &half, &[])
+        .failure()
+        .stderr(predicate::str::contains("granflow salvage"));
+    granflow().arg("salvage").arg(&half).assert().success();
+    for name in ["grains.dump", "contacts.dump", "thermo.txt", "frames.idx"] {
+        let read = |d: &Path| std::fs::read(d.join(name)).expect(name);
+        assert!(read(&copy) == read(&half), "{name} differs");
+    }
     let kept = std::fs::read(copy.join("grains.dump")).expect("salvaged dump");
     assert_eq!(whole_frames(&kept, "ITEM: ATOMS"), (rows.len(), kept.len()));
     let kept = std::fs::read(copy.join("contacts.dump")).expect("salvaged dump");
@@ -322,6 +335,15 @@ fn sigkilled_run_leaves_complete_indexed_frames_and_resumes_identically() {
     let reference = dir.path().join("reference");
     run(&scene, &reference, &[]).success();
     assert_identical(&reference, &out);
+}
+
+/// A new directory `to` with a copy of every file in `from`.
+fn copy_files(from: &Path, to: &Path) {
+    std::fs::create_dir(to).expect("mkdir");
+    for e in std::fs::read_dir(from).expect("dir") {
+        let p = e.expect("entry").path();
+        std::fs::copy(&p, to.join(p.file_name().expect("name"))).expect("copy");
+    }
 }
 
 /// `granflow --threads N run ...`.
