@@ -149,18 +149,18 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
                     other => bail!("unknown option {other}; usage: cargo xtask golden --bless [--scene NAME] [--engine native|lammps]"),
                 }
             }
-            let outcome = validate(root, &o, live)?;
-            let all: &[&str] = if live {
-                &["native", "lammps"]
-            } else {
-                &["native"]
+            o.check_scene()?;
+            let engines: &[&str] = match only.as_deref() {
+                None if live => &["native", "lammps"],
+                None | Some("native") => &["native"],
+                Some("lammps") if live => &["lammps"],
+                Some("lammps") => bail!(
+                    "--engine lammps: `lmp` is not on PATH, and golden LAMMPS records come \
+                     from live runs; install it with `apt-get install -y lammps liggghts`"
+                ),
+                Some(e) => bail!("--engine {e:?}: expected native or lammps"),
             };
-            let engines: Vec<&str> = all
-                .iter()
-                .copied()
-                .filter(|e| only.as_deref().is_none_or(|o| o == *e))
-                .collect();
-            let engines = &engines[..];
+            let outcome = validate(root, &o, live)?;
             let n = save_records(root, &outcome, engines)?;
             println!("blessed {n} golden records ({})", engines.join(", "));
             Ok(())

@@ -78,6 +78,32 @@ impl Opts {
             .collect()
     }
 
+    /// A `--scene` that keeps no scene of the tier is a typo, not an empty
+    /// validation: refused, naming the scenes it can select from.
+    pub fn check_scene(&self) -> Result<()> {
+        let Some(f) = &self.scene else {
+            return Ok(());
+        };
+        let stat = self
+            .set
+            .clone()
+            .unwrap_or_else(|| suite::statistical_set(self.tier));
+        let names: Vec<String> = suite::deterministic_set()
+            .into_iter()
+            .map(|d| d.name.to_string())
+            .chain(stat.into_iter().map(|s| s.name))
+            .collect();
+        if names.iter().any(|n| n.contains(f.as_str())) {
+            return Ok(());
+        }
+        bail!(
+            "--scene {f:?} matches no scene of the {} tier (NAME keeps the scenes whose name \
+             contains it); the scenes are: {}",
+            self.tier.name(),
+            names.join(", ")
+        )
+    }
+
     pub fn keep(&self, name: &str) -> bool {
         self.scene
             .as_ref()
@@ -190,5 +216,6 @@ pub fn parse(root: &Path, args: &[String]) -> Result<Opts> {
             other => bail!("unknown option {other}; {USAGE}"),
         }
     }
+    o.check_scene()?;
     Ok(o)
 }

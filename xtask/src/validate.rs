@@ -623,6 +623,15 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
                 c.tolerance
             );
         }
+        let single = outcome.stat.iter().any(|(sc, n, r)| {
+            (n.len() == 1 || r.len() == 1) && failed.iter().any(|c| c.scene == sc.name)
+        });
+        if single {
+            println!(
+                "  note: a scene with a failing check has one run of an engine: its errors carry \
+                 no seed-to-seed spread (the report's statistical tier says what that costs)"
+            );
+        }
         bail!(
             "{} of {} checks failed (the full report is written)",
             failed.len(),

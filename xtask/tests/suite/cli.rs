@@ -59,6 +59,33 @@ fn a_usage_error_is_one_message_without_a_backtrace() {
     }
 }
 
+/// A `--scene` that selects nothing, or a golden `--engine` that is not
+/// one, is refused naming what it can be, instead of an empty validation
+/// or blessing that passes.
+#[test]
+fn a_scene_filter_that_selects_nothing_and_an_unknown_engine_are_refused() {
+    for args in [
+        &["validate", "--scene", "couete", "--from-golden"][..],
+        &["golden", "--bless", "--scene", "couete"][..],
+    ] {
+        let out = xtask(args, false);
+        assert_eq!(out.status.code(), Some(1), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("--scene \"couete\" matches no scene of the quick tier")
+                && err.contains("couette-p20-quick, couette-p30-quick"),
+            "{args:?}: {err}"
+        );
+    }
+    let out = xtask(&["golden", "--bless", "--engine", "lamps"], false);
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--engine \"lamps\": expected native or lammps"),
+        "{err}"
+    );
+}
+
 /// `validate --from-golden` reports the committed records without running
 /// them: the relaxation scene's checks come out of golden/quick in seconds,
 /// and the report says where the records came from.
