@@ -63,6 +63,12 @@ pub fn ensemble(runs: &[Estimate]) -> Option<EnsembleEstimate> {
 
 /// z above which two ensembles disagree. 4σ: with ~100 checks per
 /// validation the family-wise false-alarm rate of Gaussian errors is 0.6%.
+/// Where an error is the spread of a few seeds, z is Student-t like with
+/// about n − 1 degrees of freedom a side, and its tails are heavier: the
+/// two-sided rate beyond 4 is 1.6 % a check for 3 seeds a side (Welch: 4
+/// dof), 5.7 % at 2 dof (two seeds a side) and 16 % at 1 (one side's
+/// spread of two seeds alone). That is the price of few seeds; with one run
+/// a side the error has no spread at all, which the report states.
 pub const Z_TOL: f64 = 4.0;
 
 /// Outcome of comparing two ensembles.
