@@ -449,6 +449,47 @@ mod tests {
         assert_eq!((bins[1].z, bins[2].z), (1.0, 0.0));
     }
 
+    /// The kinetic part against its closed form: two grains of mass m at
+    /// V̄ ± (u, w) give K = 2m [[u², uw], [uw, w²]], in the fluid part, and a
+    /// plate grain in the same bin adds nothing, to the mean flow either.
+    #[test]
+    fn kinetic_stress_about_the_bin_flow_has_its_closed_form() {
+        let (u, w, m) = (0.3, -0.7, 1.0);
+        let mut plate = grain(3, 2, [2.0, 5.0], [50.0, 9.0]);
+        plate.mass = 40.0;
+        let frame = Snapshot {
+            step: 0,
+            geom: geom(),
+            grains: vec![
+                grain(1, 1, [4.0, 3.0], [1.0 + u, 2.0 + w]),
+                grain(2, 1, [6.0, 7.0], [1.0 - u, 2.0 - w]),
+                plate,
+            ],
+            contacts: vec![],
+        };
+        let layout = Layout {
+            y0: 0.0,
+            y1: 10.0,
+            nbins: 1,
+            lx: 10.0,
+        };
+        let bins = bin_frame(&frame, &layout, &CLS, &[]);
+        let want = [[u * u, u * w], [u * w, w * w]].map(|r| r.map(|x| 2.0 * m * x / 100.0));
+        let (fluid, solid, all) = (
+            bins[0].stress_fluid(),
+            bins[0].stress_solid(),
+            bins[0].stress(),
+        );
+        for a in 0..2 {
+            for b in 0..2 {
+                assert!((fluid[a][b] - want[a][b]).abs() < 1e-15, "{fluid:?}");
+                assert!((all[a][b] - want[a][b]).abs() < 1e-15, "{all:?}");
+                assert_eq!(solid[a][b], 0.0);
+            }
+        }
+        assert_eq!(bins[0].velocity(), [1.0, 2.0]);
+    }
+
     #[test]
     fn rigid_translation_has_no_kinetic_stress_and_uniform_shear_has_known_rate() {
         let mut grains = Vec::new();

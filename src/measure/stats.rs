@@ -295,7 +295,18 @@ mod tests {
         let b = vec![1.0; a.len()];
         let (e, converged) = ratio_of_means_blocked(&a, &b);
         assert!(converged && (e.mean - 2.0).abs() < 0.02, "{e:?}");
-        assert_eq!(e, ratio_of_means(&a, &b));
+        // the delta method: a_t = 2 b_t + x_t with b_t = 1 + y_t / 2 (x, y
+        // independent, unit variance) has a − r b ≈ x, so SE(r) = 1/√n / b̄
+        let n = 1 << 17;
+        let (x, y) = (ar1(0.0, n, 7), ar1(0.0, n, 8));
+        let b: Vec<f64> = y.iter().map(|y| 1.0 + 0.5 * y).collect();
+        let a: Vec<f64> = b.iter().zip(&x).map(|(b, x)| 2.0 * b + x).collect();
+        let (e, converged) = ratio_of_means_blocked(&a, &b);
+        let truth = 1.0 / (n as f64).sqrt();
+        assert!(
+            converged && (e.err / truth - 1.0).abs() < 0.1,
+            "{e:?} against {truth}"
+        );
         let slow: Vec<f64> = ar1(0.99, 24, 6).iter().map(|x| 2.0 + x).collect();
         let (_, converged) = ratio_of_means_blocked(&slow, &[1.0; 24]);
         assert!(!converged);

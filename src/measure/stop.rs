@@ -456,7 +456,7 @@ impl StopAccumulator {
             low.est("plate_vx_bottom", &se.plate_vx[0]),
             low.est("plate_vx_top", &se.plate_vx[1]),
         ];
-        Some(StopResult {
+        let mut result = StopResult {
             frames: n,
             rho,
             z,
@@ -477,7 +477,42 @@ impl StopAccumulator {
             drift_gamma_dot,
             profile,
             rho_t: self.rho_windows(se),
-        })
+        };
+        if result.unestimated.is_some() {
+            result.forget_errors();
+        }
+        Some(result)
+    }
+}
+
+impl StopResult {
+    /// Null every error and profile drift of an unestimated stop: blocking
+    /// two or three frames returns the largest level's error (|x1 − x2|/2
+    /// for two), a number without a scatter behind it that a fit would
+    /// weigh like any other, and one frame has no halves to drift between.
+    fn forget_errors(&mut self) {
+        let mut estimates: Vec<&mut Estimate> = vec![
+            &mut self.rho,
+            &mut self.z,
+            &mut self.q,
+            &mut self.q_x,
+            &mut self.q_y,
+            &mut self.delta,
+            &mut self.gamma_dot,
+            &mut self.nu,
+            &mut self.height,
+        ];
+        estimates.extend(self.sigma.iter_mut());
+        estimates.extend(self.sigma_fluid.iter_mut());
+        estimates.extend(self.plate_vx.iter_mut());
+        for bin in &mut self.profile {
+            estimates.extend([&mut bin.rho, &mut bin.vx, &mut bin.nu]);
+            bin.rho_drift = f64::NAN;
+            bin.vx_drift = f64::NAN;
+        }
+        for e in estimates {
+            e.err = f64::NAN;
+        }
     }
 }
 

@@ -82,8 +82,9 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
     assert!((be.rho.mean - br.rho.mean).abs() <= 0.005);
 
     let mut errors = Vec::new();
+    let exact: Vec<_> = exact.iter().map(|a| a.finish().expect("frames")).collect();
     for (k, &every) in intervals.iter().enumerate() {
-        let e = exact[k].finish().expect("frames");
+        let e = &exact[k];
         let r = rec[k].finish().expect("frames");
         let err = r.rho.mean - e.rho.mean;
         println!(
@@ -94,8 +95,14 @@ fn reconstructed_contact_ages_converge_to_exact_as_the_dump_interval_falls() {
             r.rho.mean
         );
         errors.push(err.abs());
-        // the exact-age result does not depend on the interval beyond its error
-        assert!(e.rho.err > 0.0);
+        // the exact-age result does not depend on the interval beyond its
+        // error (the samples are of one trajectory: 3 of the coarser one's
+        // errors, not of the combined two, bound the difference)
+        let d = e.rho.mean - exact[0].rho.mean;
+        assert!(
+            e.rho.err > 0.0 && d.abs() <= 3.0 * e.rho.err,
+            "every {every}: {d:+.4}"
+        );
     }
     // Two effects: the reconstructed age is a lower bound (contacts look
     // younger, ρ lower), and a contact that breaks and re-forms between two
