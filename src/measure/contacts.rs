@@ -1,6 +1,7 @@
 //! Contact classes (the Letter's definition, docs/physics.md §3.1): a contact is
-//! solid-like if the two grains have stayed together longer than the
-//! collision time t_c without sliding (|Ft| < μ|Fn|); fluid-like otherwise.
+//! solid-like if it is older than the collision time t_c (its age counts from
+//! when it formed) and not sliding (|Ft| < μ|Fn|) at the sampled frame;
+//! fluid-like otherwise.
 //!
 //! The native engine knows each contact's exact age and sliding flag. From
 //! dumps (LAMMPS), the age is reconstructed from consecutive frames of the

@@ -103,11 +103,14 @@ pub fn fit_mu_f_typed(points: &[Point]) -> crate::fit::FitResult {
 /// whose γ̇ is indistinguishable from zero (a jammed or creeping layer)
 /// carries no viscosity information, and its tiny errors would dominate a
 /// weighted fit (on the quick Couette ramps such a stop, γ̇ = 3e-4 with
-/// −σ^f_yx = −0.02, drove the fitted μ_f negative).
+/// −σ^f_yx = −0.02, drove the fitted μ_f negative). A stop without errors
+/// (fewer frames than errors need) is left out: its weight is unknown, and
+/// the fit refuses a non-finite error (`f64::max` would have made it 0).
 fn flowing(points: &[Point]) -> Vec<Point> {
     points
         .iter()
         .copied()
+        .filter(|p| p.x.err.is_finite() && p.y.err.is_finite())
         .filter(|p| p.x.mean > 0.0 && p.x.mean > FLOW_Z * p.x.err.max(0.0))
         .collect()
 }
@@ -463,6 +466,12 @@ mod tests {
         let (f, gmax) = fit_mu_f(&pts).expect("fit");
         assert!((f.params[0].mean - 12.0).abs() < 0.05, "{f:?}");
         assert!(gmax <= 0.61, "used up to {gmax}");
+        // a stop without errors (too few frames) is left out, not the fit
+        let mut with_unestimated = pts.clone();
+        with_unestimated[2].x.err = f64::NAN;
+        with_unestimated[3].y.err = f64::NAN;
+        let (g, _) = fit_mu_f(&with_unestimated).expect("fit without them");
+        assert!((g.params[0].mean - 12.0).abs() < 0.05, "{g:?}");
     }
 
     #[test]

@@ -23,10 +23,6 @@ use crate::table::Table;
 /// tests/suite/measure_native.rs checks the ρ this gives against the exact flags.
 pub const SLIDE_TOL: f64 = 0.018;
 
-/// Measurement settings for a scene: t_c of a pair of mean grains
-/// (meff = m/2), μ of the scene, P_ext from the top plate's applied y force
-/// (−F_y / Lx), the region between the plates, bins about one diameter high,
-/// 2 d excluded at each boundary from the bulk fits.
 /// The normal load P_ext of a scene: its `p_ext`, else the first plate
 /// pushed down by a force (its force / Lx); None for a scene without one,
 /// whose stops then have no δ = −σ_yx / P_ext.
@@ -39,6 +35,10 @@ pub fn normal_load(scene: &Scene) -> Option<f64> {
     })
 }
 
+/// Measurement settings for a scene: t_c of a pair of mean grains
+/// (meff = m/2), μ of the scene, P_ext from [`normal_load`], the region
+/// between the plates, bins about one diameter high, 2 d excluded at each
+/// boundary from the bulk fits.
 pub fn settings_for(scene: &Scene) -> StopSettings {
     let m = scene.grain_mass(0.5);
     let t_c = scene.contact.collision(0.5 * m).contact_time;
