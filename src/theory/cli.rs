@@ -142,8 +142,10 @@ fn check_layer_args(
         }
     }
     for (name, v) in drives {
-        if let Some(v) = v.filter(|v| !v.is_finite()) {
-            anyhow::bail!("{name} must be finite, got {v}");
+        if let Some(v) = v.filter(|v| !(v.is_finite() && *v > 0.0)) {
+            anyhow::bail!(
+                "{name} must be a finite number > 0 (the top plate drives the layer in +x), got {v}"
+            );
         }
     }
     if n > MAX_LAYER_N {

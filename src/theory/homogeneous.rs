@@ -17,7 +17,7 @@
 //! solver started at 1 never leaves it. Two models are provided ([`FluctuationKind`]):
 //! - `Floor` (default, `eps = 1e-3`): the state is projected onto `ρ ≤ 1 − ε` after every
 //!   step (RK4): the solid is "almost" jammed, a fraction ε of contacts is always fluid.
-//!   Deterministic; the up-jump then happens once the growth `∫ −∂_ρF(1) dt` of the
+//!   Deterministic; the up-jump then happens once the growth `∫ ∂_ρF(1) dt` (= `∫ −G(1) dt`) of the
 //!   perturbation ε reaches O(1): `δ_up ≈ δ_solid + sqrt(2 r ln(u_m/ε)/κ)`,
 //!   `κ = −∂_δ G(1)|δ_solid`, `u_m = 1 − mark` (dynamic bifurcation delay).
 //! - `Noise`: Euler–Maruyama for `dρ = F dt + a dW` with a seeded RNG, reflected at
@@ -694,6 +694,37 @@ mod tests {
         assert!(bt[1].rate_minus.unwrap().abs() < 1e-12);
         let rr = relaxation_rates(&m, 0.28);
         assert!(rr.solid.unwrap() > 0.0 && rr.fluid.unwrap().1 > 0.0);
+    }
+
+    /// The relaxation rates against their closed forms (model.rs's module
+    /// doc): on the fluid branch λ = 2ρ*(1 − ρ−)√(1 − s), on the solid
+    /// λ = G(1) = (1 − ρ*)² − ρ*²(1 − s) where that is positive, with
+    /// s = exp[−A(δ² − δ*²)] and ρ− = ρ*(1 − √(1 − s)).
+    #[test]
+    fn relaxation_rates_have_their_closed_forms() {
+        let m = ModelParams::default();
+        let (rs, a, ds) = (m.rho_star, m.big_a, m.delta_star);
+        for delta in [0.27, 0.29, 0.31, 0.36] {
+            let s = (-a * (delta * delta - ds * ds)).exp();
+            let root = (1.0 - s).sqrt();
+            let minus = rs * (1.0 - root);
+            let g1 = (1.0 - rs).powi(2) - rs * rs * (1.0 - s);
+            let rr = relaxation_rates(&m, delta);
+            let (x, lf) = rr.fluid.expect("the fluid branch exists above δ*");
+            assert!((x - minus).abs() < 1e-14, "ρ− at {delta}");
+            let want = 2.0 * rs * (1.0 - minus) * root;
+            assert!(
+                (lf - want).abs() < 1e-13 * want.max(1.0),
+                "λ fluid at {delta}: {lf} vs {want}"
+            );
+            match rr.solid {
+                Some(ls) => assert!(g1 > 0.0 && (ls - g1).abs() < 1e-13, "λ solid at {delta}"),
+                None => assert!(g1 <= 0.0, "the solid is stable at {delta}: G(1) = {g1}"),
+            }
+        }
+        // below δ* there is no fluid branch, and the solid relaxes at G(1)
+        let rr = relaxation_rates(&m, 0.2);
+        assert!(rr.fluid.is_none() && rr.solid.is_some_and(|l| l > 0.0));
     }
 
     #[test]

@@ -20,7 +20,8 @@
 //!   leading eigenvalue; both are reported when both are stable (hysteresis).
 //! - Velocity control: the fluid branch, parametrized by V, is a single curve from
 //!   (V → 0, τ → τ_c) through a fold at τ_fold (minimum of τ along it) to V → ∞, and V is
-//!   monotone along it (checked by [`Layer::trace_branch`]). Hence for each V > 0 there
+//!   monotone along it (traced by [`Layer::trace_branch`], which follows V and so would
+//!   not see a fold in V, and never failed on 1e-5 ≤ V ≤ 1e3). Hence for each V > 0 there
 //!   is exactly one solution with Vx(H) = V, found by a bordered Newton method in
 //!   (ρ, τ). For V above the fold value it is the force-stable solution; below it, it is
 //!   on the force-unstable part of the branch (τ_fold < τ < τ_c), flagged in
@@ -33,6 +34,13 @@ use super::error::{TheoryError, TheoryResult};
 use super::homogeneous::{delta_maxwell_closed, Stability};
 use super::model::ModelParams;
 use super::numeric::{brent_min, brent_root, solve_tridiagonal, sym_tridiag_max_eig};
+
+/// How far (max-norm) a Newton candidate of the monotone pseudo-transient
+/// method may lie from the iterate it started from: the iterate is then
+/// near a steady state (residual below 1e-3 or hardly moving), so the
+/// state it approaches is within this, while ρ ≡ 1 is O(1) away from a
+/// fluid iterate.
+const NEWTON_NEAR: f64 = 0.05;
 
 /// Geometry and solver settings of the thick layer.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -712,8 +720,15 @@ impl Layer {
                 last_try = step;
                 cand.copy_from_slice(&rho);
                 if let Ok(it) = self.newton_force(s, &mut cand, w) {
+                    // the steady state the iterate approaches from below, not
+                    // another one Newton jumped to (ρ ≡ 1 is above every
+                    // iterate and stable below τ_c)
                     let above = cand.iter().zip(&rho).all(|(c, r)| *c >= r - 1e-7);
-                    if above && self.lambda_max(tau, &cand) <= 1e-9 {
+                    let near = cand
+                        .iter()
+                        .zip(&rho)
+                        .all(|(c, r)| (c - r).abs() <= NEWTON_NEAR);
+                    if above && near && self.lambda_max(tau, &cand) <= 1e-9 {
                         return Ok((cand.clone(), step + 1 + it));
                     }
                 }
@@ -727,13 +742,16 @@ impl Layer {
     }
 
     /// Steady states at given τ (force-driven plate): the most fluid one and the solid one, with stability.
+    /// Which fluid state is returned: the fast path's, when Newton from the Maxwell-front guess
+    /// converges to a fluid, linearly stable state (that it is the most fluid one is not checked
+    /// there), else the monotone pseudo-transient method's (`ptc_minimal`).
     pub fn solve_force(&self, tau: f64) -> TheoryResult<ForceSolutions> {
         Self::check_tau(tau)?;
         let n = self.n();
         let s = self.s_profile(tau);
         let mut w = Work::new(n);
-        // Fast path: Newton from the Maxwell-front guess, accepted only if it is a stable fluid state
-        // that the monotone construction would also reach (checked: lies above the constant sub-solution).
+        // Fast path: Newton from the Maxwell-front guess, accepted if it is a fluid, linearly
+        // stable state
         let mut fluid: Option<(Vec<f64>, usize)> = None;
         let mut rho = self.maxwell_guess(tau);
         if rho.iter().any(|&r| r < 1.0 - 1e-6) {

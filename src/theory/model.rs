@@ -29,15 +29,14 @@
 //! and for `ρ < ρ−`, where `F > 0`, `dρ/dt = −F < 0` drives ρ below 0 without
 //! bound: there is no bounded stable fluid state at all. Hence the Letter's `−F` is a sign
 //! slip for *this* `F` (it holds for `F` defined as the derivative of the free
-//! energy, `F_Letter = −F_fit`); this module always integrates
-//! **`Dρ/Dt = D∇²ρ + F(ρ, δ)`** (docs/physics.md §5.2), see [`OP_SIGN`].
+//! energy, `F_Letter = −F_fit`); every solver of this module integrates
+//! **`Dρ/Dt = D∇²ρ + F(ρ, δ)`** (docs/physics.md §5.2) with [`ModelParams::f`]
+//! and [`ModelParams::df_drho`] as they stand (the ramp test in
+//! homogeneous.rs fails with the other sign: its jumps would not happen).
 
 use serde::{Deserialize, Serialize};
 
 use super::error::{TheoryError, TheoryResult};
-
-/// Sign σ in `Dρ/Dt = D∇²ρ + σ F(ρ, δ)` used by every solver (derivation in the module doc).
-pub const OP_SIGN: f64 = 1.0;
 
 /// Shear-thinning law `μ_f(γ̇) = μ_∞ + (μ_f − μ_∞) / (1 + (γ̇/γ̇_c)^n)` (beyond the Letter).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -266,12 +265,6 @@ impl ModelParams {
     pub fn df_ddelta(&self, rho: f64, delta: f64) -> f64 {
         let rs = self.rho_star;
         -2.0 * self.big_a * delta * rs * rs * self.s(delta) * (1.0 - rho)
-    }
-
-    /// Right-hand side σF of the homogeneous OP equation, σ = [`OP_SIGN`].
-    #[inline]
-    pub fn rate(&self, rho: f64, delta: f64) -> f64 {
-        OP_SIGN * self.f(rho, delta)
     }
 
     /// The non-trivial roots ρ± of F at δ (closed form, Letter Eq. FF).

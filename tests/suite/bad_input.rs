@@ -950,6 +950,24 @@ fn theory_layer_refuses_bad_parameters_before_making_its_directory() {
         );
         assert!(!out.exists(), "{args:?}: no output directory");
     }
+    // the drive: positive and finite, and one of the three given
+    for (args, needle) in [
+        (vec!["--v", "0"], "--v must be a finite number > 0"),
+        (vec!["--v=-5"], "--v must be a finite number > 0"),
+        (vec!["--force=-750"], "--force must be a finite number > 0"),
+        (vec!["--tau", "inf"], "--tau must be a finite number > 0"),
+        (vec![], "required arguments were not provided"),
+    ] {
+        granflow()
+            .args(["theory", "layer", "--d", "5", "--p-ext", "50"])
+            .args(&args)
+            .arg("--out")
+            .arg(&out)
+            .assert()
+            .failure()
+            .stderr(predicate::str::contains(needle));
+        assert!(!out.exists(), "{args:?}: no output directory");
+    }
 }
 
 #[test]
