@@ -190,3 +190,50 @@ fn every_golden_record_round_trips_through_the_typed_record() {
         "{n} golden records, {exact} byte for byte"
     );
 }
+
+/// Momentum balance, a physical check of the measurement on both engines'
+/// records: in a stationary Couette stop the bulk shear stress carries the
+/// plates' imposed one, so the measured δ = −σ_yx / P_ext is δ_set (the
+/// plate forces) within its error. On the full tier's stationary stops
+/// (363 of 666, 2026-12-24) the largest |z| is 2.2; 4 is the statistical
+/// tier's rule (src/compare/ensemble.rs). The quick tier's 2 τ stops are
+/// left out: its drift test passes stops that still accelerate (|z| up to
+/// 7.7 on stops it calls stationary), where the layer's momentum change
+/// takes part of the plates' force.
+#[test]
+fn stationary_couette_stops_carry_the_imposed_shear_stress() {
+    let root = crate::common::root().join("golden/full");
+    let mut checked = 0;
+    for scene in std::fs::read_dir(&root).expect("golden/full") {
+        let dir = scene.expect("entry").path();
+        if !dir
+            .file_name()
+            .is_some_and(|n| n.to_string_lossy().starts_with("couette-"))
+        {
+            continue;
+        }
+        for file in std::fs::read_dir(&dir).expect("scene dir") {
+            let path = file.expect("entry").path();
+            let text = std::fs::read_to_string(&path).expect("record");
+            let record = suite::RunRecord::from_json(&text).expect("typed record");
+            for s in record.stops.iter().filter(|s| s.result.stationary) {
+                let d = &s.result.delta;
+                let z = (d.mean - s.delta_set) / d.err;
+                assert!(
+                    d.err > 0.0 && z.abs() <= 4.0,
+                    "{} segment {}: δ = {} ± {} against δ_set = {} (z = {z:.2})",
+                    path.display(),
+                    s.segment,
+                    d.mean,
+                    d.err,
+                    s.delta_set
+                );
+                checked += 1;
+            }
+        }
+    }
+    assert!(
+        checked >= 300,
+        "only {checked} stationary stops in golden/full"
+    );
+}
