@@ -193,12 +193,22 @@ mod tests {
         }
     }
 
-    /// Benchmark: the steady layer solve at n = 1000 (run with `--nocapture` to see the number).
+    /// The steady layer solve at n = 1000, timed (run with `--nocapture` to see
+    /// the number; speed is reported, not asserted): the solutions are checked
+    /// (V reached, and at τ = 15.44 the fluid state of case (a) with its V = 5).
     #[test]
     fn bench_steady_solve_n1000() {
         let l = case_a().with_n(1000).unwrap();
-        let (_, tv) = best_time(5, || l.solve_velocity(5.0)).unwrap();
-        let (_, tf) = best_time(5, || l.solve_force(15.44)).unwrap();
+        let (sv, tv) = best_time(5, || l.solve_velocity(5.0)).unwrap();
+        let (sf, tf) = best_time(5, || l.solve_force(15.44)).unwrap();
+        assert!((sv.v_top - 5.0).abs() < 1e-8, "{}", sv.v_top);
+        let fluid = sf.fluid.expect("a fluid state at τ = 15.44");
+        assert!(
+            (fluid.v_top - 5.0).abs() < 0.05 && (sv.tau - 15.44).abs() < 0.01,
+            "{} {}",
+            fluid.v_top,
+            sv.tau
+        );
         println!(
             "steady layer solve n=1000 (release): velocity-driven {:.3} ms, force-driven {:.3} ms",
             tv * 1e3,

@@ -1173,20 +1173,67 @@ mod tests {
         let big = l.solve_velocity(1e6).unwrap();
         assert!((big.v_top / 1e6 - 1.0).abs() < 1e-9);
         assert!((big.tau - 1e6 * 12.0 / 100.0).abs() < 1e-3 * big.tau);
-        // δ exactly at the thresholds (top of the layer)
+        // δ exactly at the thresholds (top of the layer): the solid is stable
+        // below τ_c and marginal at it; a fluid state, where one is
+        // returned, is fluid, stable (force drive) and above the fold
+        let (tau_fold, _) = l.tau_fold(1e-3, 1e2).unwrap();
         for tau in [
             50.0 * l.model.delta_star,
             50.0 * super::super::homogeneous::delta_solid_closed(&l.model).unwrap(),
             tau_c,
         ] {
             let fs = l.solve_force(tau).unwrap();
-            assert!(fs.solid.rho.iter().all(|r| r.is_finite()));
+            if tau < tau_c {
+                assert_eq!(fs.solid.stability, Stability::Stable, "solid at τ = {tau}");
+            } else {
+                assert!(
+                    fs.solid.lambda_max.abs() < 1e-6,
+                    "λ of the solid at τ_c: {}",
+                    fs.solid.lambda_max
+                );
+            }
+            if let Some(f) = &fs.fluid {
+                assert!(
+                    f.rho.iter().any(|&r| r < 0.99),
+                    "a fluid state at τ = {tau}"
+                );
+                assert!(
+                    f.lambda_max <= 1e-9 && tau >= tau_fold - 1e-6,
+                    "fluid at τ = {tau}"
+                );
+            }
         }
+        // above the fold and below τ_c the fluid state exists beside the solid
+        let mid = 0.5 * (tau_fold + tau_c);
+        let fs = l.solve_force(mid).unwrap();
+        let f = fs.fluid.expect("a fluid state between τ_fold and τ_c");
+        assert_eq!(
+            (f.stability, fs.solid.stability),
+            (Stability::Stable, Stability::Stable)
+        );
         // invalid inputs are errors, not NaN
         assert!(l.solve_velocity(0.0).is_err());
         assert!(l.solve_velocity(f64::NAN).is_err());
         assert!(l.solve_force(-1.0).is_err());
         assert!(Layer::new(ModelParams::default(), LayerParams::default(), 0.0, 5.0).is_err());
+    }
+
+    /// Without gravity δ = τ/P_ext is uniform and the no-flux Laplacian's
+    /// constant mode leads, so the solid loses stability exactly where the
+    /// homogeneous solid does: τ_c = P_ext δ_solid (closed form).
+    #[test]
+    fn without_gravity_tau_c_is_p_ext_times_delta_solid() {
+        let geom = LayerParams {
+            g: 0.0,
+            ..LayerParams::default()
+        };
+        let l = Layer::new(ModelParams::default(), geom, 50.0, 5.0).unwrap();
+        let want = 50.0 * super::super::homogeneous::delta_solid_closed(&l.model).unwrap();
+        let tau_c = l.tau_solid_threshold().unwrap();
+        assert!(
+            (tau_c - want).abs() < 1e-9 * want,
+            "τ_c = {tau_c} against {want}"
+        );
     }
 
     #[test]
