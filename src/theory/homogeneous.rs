@@ -190,11 +190,17 @@ pub fn thresholds(m: &ModelParams) -> TheoryResult<Thresholds> {
     };
     let (a, b) = bracket_up(min_g, 0.0, 0.01, 10.0).ok_or(TheoryError::NoBracket("δ_fluid"))?;
     let delta_fluid_numeric = brent_root(min_g, a, b, 1e-15, 200)?;
-    // δ_solid numerically: the growth rate of ρ = 1 changes sign.
+    // δ_solid numerically: the growth rate of ρ = 1 changes sign, searched up
+    // to twice the closed form's value where there is one (which can lie
+    // beyond 10 for small A), and up to 10 otherwise; no sign change there
+    // while the closed form has one is an error, not "never unstable"
     let rate1 = |delta: f64| m.df_drho(1.0, delta);
-    let delta_solid_numeric = match bracket_up(rate1, 0.0, 0.01, 10.0) {
-        Some((a, b)) => Some(brent_root(rate1, a, b, 1e-15, 200)?),
-        None => None,
+    let closed = delta_solid_closed(m);
+    let hi = closed.map_or(10.0, |c| (2.0 * c).max(10.0));
+    let delta_solid_numeric = match (bracket_up(rate1, 0.0, 0.01, hi), closed) {
+        (Some((a, b)), _) => Some(brent_root(rate1, a, b, 1e-15, 200)?),
+        (None, Some(_)) => return Err(TheoryError::NoBracket("δ_solid")),
+        (None, None) => None,
     };
     // Maxwell point numerically.
     let area = |delta: f64| -> f64 {
@@ -205,7 +211,7 @@ pub fn thresholds(m: &ModelParams) -> TheoryResult<Thresholds> {
     let dl = delta_fluid_numeric;
     let (a, b) = bracket_up(area, dl, 1e-4, 10.0).ok_or(TheoryError::NoBracket("δ_Maxwell"))?;
     let delta_maxwell_numeric = brent_root(area, a, b, 1e-15, 200)?;
-    let delta_solid_closed = delta_solid_closed(m);
+    let delta_solid_closed = closed;
     Ok(Thresholds {
         delta_fluid_closed: delta_fluid_closed(m),
         delta_fluid_numeric,
@@ -251,6 +257,13 @@ impl Default for FluctuationParams {
         }
     }
 }
+
+/// Steps one ramp may take at least ([`RampParams::validate`]).
+const MAX_RAMP_STEPS: f64 = 1e8;
+/// Samples one ramp may record.
+const MAX_RAMP_SAMPLES: f64 = 1e7;
+/// Seeds of one noise row of the sensitivity table.
+const MAX_NOISE_SEEDS: usize = 10_000;
 
 /// Parameters of the quasi-static ramp δ(t) up and down, and of its sensitivity table.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
@@ -313,14 +326,47 @@ impl RampParams {
                 "need 0 ≤ delta_min < delta_max",
             );
         }
-        if !(self.rate > 0.0 && self.rate.is_finite()) {
-            return bad("ramp.rate", self.rate, "must be > 0");
-        }
         if !(self.dt_max > 0.0 && self.dt_max.is_finite()) {
             return bad("ramp.dt_max", self.dt_max, "must be > 0");
         }
         if self.record_step.is_nan() || self.record_step <= 0.0 {
             return bad("ramp.record_step", self.record_step, "must be > 0");
+        }
+        // a ramp takes at least 2 (δmax − δmin)/(rate dt_max) steps and records
+        // 2 (δmax − δmin)/record_step samples: bounded, so that a mistyped value
+        // is refused at once instead of running for hours (the defaults:
+        // 32,000 steps, the slowest sensitivity row 320,000; 320 samples)
+        let span = 2.0 * (self.delta_max - self.delta_min);
+        let rates = std::iter::once(("ramp.rate", self.rate)).chain(
+            self.sensitivity_rates
+                .iter()
+                .map(|&r| ("ramp.sensitivity_rates", r)),
+        );
+        for (name, rate) in rates {
+            if !(rate > 0.0 && rate.is_finite()) {
+                return bad(name, rate, "must be > 0");
+            }
+            if span / (rate * self.dt_max) > MAX_RAMP_STEPS {
+                return bad(
+                    name,
+                    rate,
+                    "the ramp would take more than 1e8 steps of dt_max: raise the rate or dt_max",
+                );
+            }
+        }
+        if span / self.record_step > MAX_RAMP_SAMPLES {
+            return bad(
+                "ramp.record_step",
+                self.record_step,
+                "the ramp would record more than 1e7 samples: raise record_step",
+            );
+        }
+        if self.noise_seeds > MAX_NOISE_SEEDS {
+            return bad(
+                "ramp.noise_seeds",
+                self.noise_seeds as f64,
+                "at most 10,000 seeds per noise row",
+            );
         }
         let f = &self.fluctuation;
         if !(f.eps >= 0.0 && f.eps < 0.5) {
@@ -725,6 +771,46 @@ mod tests {
         // below δ* there is no fluid branch, and the solid relaxes at G(1)
         let rr = relaxation_rates(&m, 0.2);
         assert!(rr.fluid.is_none() && rr.solid.is_some_and(|l| l > 0.0));
+    }
+
+    /// δ_solid beyond the old search limit of 10 (small A: ρ* = 0.51, A = 0.02
+    /// gives 11.3 in closed form) is found numerically too.
+    #[test]
+    fn delta_solid_beyond_ten_is_found() {
+        let m = ModelParams {
+            rho_star: 0.51,
+            big_a: 0.02,
+            ..Default::default()
+        };
+        let t = thresholds(&m).unwrap();
+        let (c, n) = (
+            t.delta_solid_closed.unwrap(),
+            t.delta_solid_numeric.unwrap(),
+        );
+        assert!(c > 10.0 && (c - n).abs() < 1e-9 * c, "{c} vs {n}");
+    }
+
+    /// A ramp that would run for hours is refused at once, naming the field.
+    #[test]
+    fn ramps_beyond_the_step_sample_and_seed_limits_are_refused() {
+        type Edit = fn(&mut RampParams);
+        let cases: [(&str, Edit); 4] = [
+            ("ramp.rate", |p| p.rate = 1e-9),
+            ("ramp.sensitivity_rates", |p| {
+                p.sensitivity_rates = vec![5e-4, 1e-10]
+            }),
+            ("ramp.record_step", |p| p.record_step = 1e-9),
+            ("ramp.noise_seeds", |p| p.noise_seeds = 1_000_000),
+        ];
+        for (field, edit) in cases {
+            let mut p = RampParams::default();
+            edit(&mut p);
+            match p.validate() {
+                Err(TheoryError::InvalidParam { name, .. }) => assert_eq!(name, field),
+                other => panic!("{field}: {other:?}"),
+            }
+        }
+        assert!(RampParams::default().validate().is_ok());
     }
 
     #[test]
