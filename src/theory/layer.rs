@@ -902,23 +902,40 @@ impl Layer {
     }
 
     /// Estimate τ for plate velocity V from the Maxwell-front guess (monotone in τ; Brent).
+    /// Where the velocity is undefined above some τ (a shear-thinning law with a stress
+    /// maximum), the bracket stops at the largest τ that has one; a V beyond that τ's
+    /// velocity is [`TheoryError::NoSolution`] naming the largest reachable V.
     fn tau_guess(&self, v: f64) -> TheoryResult<f64> {
-        let vg = |tau: f64| -> f64 {
+        let v_top = |tau: f64| -> TheoryResult<f64> {
             let rho = self.maxwell_guess(tau);
-            match self.velocity(tau, &rho) {
-                Ok((_, vx)) => vx[vx.len() - 1] - v,
-                Err(_) => f64::INFINITY,
-            }
+            self.velocity(tau, &rho).map(|(_, vx)| vx[vx.len() - 1])
         };
         let mut hi = self.p_ext * delta_maxwell_closed(&self.model);
+        let mut defined = 0.0;
         let mut k = 0;
-        while vg(hi) < 0.0 {
+        loop {
+            match v_top(hi) {
+                Ok(vt) if vt >= v => break,
+                Ok(_) => defined = hi,
+                Err(e) => {
+                    hi = self.last_defined(defined, hi, &v_top).ok_or(e)?;
+                    let vmax = v_top(hi)?;
+                    if vmax < v {
+                        return Err(TheoryError::NoSolution(format!(
+                            "plate velocity {v:.4e} is beyond the largest this law reaches \
+                             ({vmax:.4e} at τ = {hi:.4e}: the fluid stress cannot grow further)"
+                        )));
+                    }
+                    break;
+                }
+            }
             hi *= 2.0;
             k += 1;
             if k > 2000 || !hi.is_finite() {
                 return Err(TheoryError::NoBracket("τ for the requested V"));
             }
         }
+        let vg = |tau: f64| v_top(tau).map_or(f64::INFINITY, |vt| vt - v);
         let mut lo = 0.5 * hi;
         let mut k = 0;
         while vg(lo) > 0.0 {
@@ -929,6 +946,25 @@ impl Layer {
             }
         }
         brent_root(vg, lo, hi, 1e-10 * hi, 200)
+    }
+
+    /// The largest τ in (a, b] at which `v_top` is defined, by bisection from
+    /// `a` (defined, or 0) to `b` (undefined); None when none is found.
+    fn last_defined(
+        &self,
+        mut a: f64,
+        mut b: f64,
+        v_top: &dyn Fn(f64) -> TheoryResult<f64>,
+    ) -> Option<f64> {
+        for _ in 0..100 {
+            let m = 0.5 * (a + b);
+            if v_top(m).is_ok() {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        (a > 0.0).then_some(a)
     }
 
     /// Velocity-driven plate: the unique point of the fluid branch with Vx(H) = V (module doc).
@@ -1216,6 +1252,29 @@ mod tests {
         assert!(l.solve_velocity(f64::NAN).is_err());
         assert!(l.solve_force(-1.0).is_err());
         assert!(Layer::new(ModelParams::default(), LayerParams::default(), 0.0, 5.0).is_err());
+    }
+
+    /// A shear-thinning law with a stress maximum (μ_∞ = 0, n = 2): a V the
+    /// layer can reach is solved, one beyond the largest is `NoSolution`
+    /// naming it (it was a bracket error on an infinite endpoint).
+    #[test]
+    fn a_velocity_beyond_a_stress_maximum_is_named() {
+        let m = ModelParams {
+            shear_thinning: Some(crate::theory::model::ShearThinning {
+                gdot_c: 1.0,
+                n: 2.0,
+                mu_inf: 0.0,
+            }),
+            ..Default::default()
+        };
+        let l = Layer::new(m, LayerParams::default(), 50.0, 5.0).unwrap();
+        let ok = l.solve_velocity(1.0).unwrap();
+        assert!((ok.v_top - 1.0).abs() < 1e-8, "{}", ok.v_top);
+        let err = l.solve_velocity(1e4).unwrap_err();
+        assert!(
+            matches!(&err, TheoryError::NoSolution(m) if m.contains("beyond the largest")),
+            "{err}"
+        );
     }
 
     /// Without gravity δ = τ/P_ext is uniform and the no-flux Laplacian's
