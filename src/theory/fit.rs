@@ -77,7 +77,8 @@ pub struct DFit {
     pub d: f64,
     /// Gauss–Newton standard error of D.
     pub sigma_gn: f64,
-    /// Curvature standard error of D.
+    /// Curvature standard error of D (NaN where χ² is infinite on either side of the
+    /// step: no fluid state there).
     pub sigma_curvature: f64,
     /// χ² at the minimum.
     pub chi2: f64,
@@ -211,8 +212,19 @@ pub fn fit_d(
     let r0 = residuals_of(&sol, data);
     let c0: f64 = r0.iter().map(|x| x * x).sum();
     let hd = opts.rel_step * d;
-    let rp = residuals_of(&warm.model_at(template, drive, d + hd)?, data);
-    let rm = residuals_of(&warm.model_at(template, drive, d - hd)?, data);
+    // the derivative is of the fluid state's residuals: a neighbour that fell
+    // back to the solid (model_at's fallback) would make it a jump
+    let fluid_at = |d: f64| -> TheoryResult<Vec<f64>> {
+        let s = warm.model_at(template, drive, d)?;
+        if s.branch != Branch::Fluid {
+            return Err(TheoryError::NoSolution(format!(
+                "no fluid state at D = {d:.4e} beside the best fit: its error is undefined"
+            )));
+        }
+        Ok(residuals_of(&s, data))
+    };
+    let rp = fluid_at(d + hd)?;
+    let rm = fluid_at(d - hd)?;
     evals.set(evals.get() + 3);
     let jtj: f64 = rp
         .iter()
@@ -229,7 +241,11 @@ pub fn fit_d(
     let cp = chi2(d + hc);
     let cm = chi2(d - hc);
     let curv = (cp - 2.0 * c0 + cm) / (hc * hc);
-    let sigma_curvature = if curv > 0.0 {
+    // an infinite χ² on either side (no fluid state there) is no curvature:
+    // NaN, not an error of 0
+    let sigma_curvature = if !(cp.is_finite() && cm.is_finite()) {
+        f64::NAN
+    } else if curv > 0.0 {
         (2.0 * s2 / curv).sqrt()
     } else {
         f64::INFINITY
