@@ -35,6 +35,11 @@ use super::homogeneous::{delta_maxwell_closed, Stability};
 use super::model::ModelParams;
 use super::numeric::{brent_min, brent_root, solve_tridiagonal, sym_tridiag_max_eig};
 
+/// The largest round-off floor of the residual a layer may have
+/// ([`Layer::tol_eff`]): 1e-4, a thousandth of F's scale; D = 10 at the
+/// CLI's largest grid (n = 200,000) has 2.3e-6.
+const MAX_TOL_FLOOR: f64 = 1e-4;
+
 /// How far (max-norm) a Newton candidate of the monotone pseudo-transient
 /// method may lie from the iterate it started from: the iterate is then
 /// near a steady state (residual below 1e-3 or hardly moving), so the
@@ -294,6 +299,16 @@ impl Layer {
         }
         let n = geom.n;
         let h = geom.height / (n - 1) as f64;
+        // the residual's round-off floor (tol_eff) grows with D/h²: above
+        // MAX_TOL_FLOOR (F is O(0.1)) a start could pass for converged
+        if 64.0 * f64::EPSILON * (4.0 * d / (h * h) + 1.0) > MAX_TOL_FLOOR {
+            return Err(TheoryError::InvalidParam {
+                name: "d",
+                value: d,
+                reason: "D/h² is so large that round-off in D ρ'' exceeds 1e-4 of a residual of \
+                         F (O(0.1)): use a smaller D or fewer grid points",
+            });
+        }
         let y: Vec<f64> = (0..n).map(|i| i as f64 * h).collect();
         let sigma_yy = y
             .iter()
@@ -1252,6 +1267,13 @@ mod tests {
         assert!(l.solve_velocity(f64::NAN).is_err());
         assert!(l.solve_force(-1.0).is_err());
         assert!(Layer::new(ModelParams::default(), LayerParams::default(), 0.0, 5.0).is_err());
+        // a D whose round-off floor would pass the start for converged
+        let huge = Layer::new(ModelParams::default(), LayerParams::default(), 50.0, 1e12);
+        assert!(matches!(
+            huge,
+            Err(TheoryError::InvalidParam { name: "d", .. })
+        ));
+        assert!(Layer::new(ModelParams::default(), LayerParams::default(), 50.0, 1e4).is_ok());
     }
 
     /// A shear-thinning law with a stress maximum (μ_∞ = 0, n = 2): a V the
