@@ -172,6 +172,52 @@ fn branch_and_force(frame: &Snapshot, c: &ContactRow) -> ([f64; 2], [f64; 2]) {
     )
 }
 
+/// One contact's branch segment [ya, yb] (in y) with its d ⊗ F.
+struct Branch {
+    ya: f64,
+    yb: f64,
+    d: [f64; 2],
+    f: [f64; 2],
+    solid: bool,
+}
+
+impl Branch {
+    /// Add d ⊗ F to the bins the segment crosses, each by the fraction of
+    /// the segment's length inside it (the part outside the region adds
+    /// nothing).
+    fn share(&self, bins: &mut [BinSums], layout: &Layout) {
+        let nb = bins.len();
+        let (ya, yb) = (self.ya, self.yb);
+        let lo_k = layout.bin_of(ya.min(yb).max(layout.y0));
+        let hi_k = layout.bin_of(ya.max(yb).min(layout.y1));
+        let (Some(lo_k), Some(hi_k)) = (lo_k, hi_k) else {
+            return;
+        };
+        for (k, b) in bins.iter_mut().enumerate().take(hi_k + 1).skip(lo_k) {
+            let (lo, hi) = layout.edges(k);
+            let hi = if k == nb - 1 {
+                hi + f64::EPSILON * hi.abs().max(1.0)
+            } else {
+                hi
+            };
+            let w = fraction(ya, yb, lo, hi);
+            if w == 0.0 {
+                continue;
+            }
+            let t = if self.solid {
+                &mut b.w_solid
+            } else {
+                &mut b.w_fluid
+            };
+            for (row, da) in t.iter_mut().zip(self.d) {
+                for (v, fe) in row.iter_mut().zip(self.f) {
+                    *v += w * da * fe;
+                }
+            }
+        }
+    }
+}
+
 /// Per-bin sums of one frame. `ages[k]` is the age of `frame.contacts[k]`.
 pub fn bin_frame(
     frame: &Snapshot,
@@ -206,6 +252,13 @@ pub fn bin_frame(
             }
         }
     }
+    // a region that is the periodic box takes each contact's branch parts
+    // beyond an edge back in, shifted by the box height
+    let ly = frame.geom.yhi - frame.geom.ylo;
+    let wraps = frame.geom.periodic_y
+        && (layout.y0 - frame.geom.ylo).abs() <= 1e-12 * ly
+        && (layout.y1 - frame.geom.yhi).abs() <= 1e-12 * ly;
+    let shifts: &[f64] = if wraps { &[0.0, -ly, ly] } else { &[0.0] };
     for (c, &age) in frame.contacts.iter().zip(ages) {
         let g2 = frame.grain(c.id2);
         let (d, f) = branch_and_force(frame, c);
@@ -213,38 +266,27 @@ pub fn bin_frame(
         // branch segment from x2 to x2 + d (unwrapped in y when periodic)
         let ya = g2.x[1];
         let yb = g2.x[1] + d[1];
-        if let Some(k) = layout.bin_of(0.5 * (ya + yb)) {
+        let mid = 0.5 * (ya + yb);
+        let mid = if wraps {
+            layout.y0 + (mid - layout.y0).rem_euclid(ly)
+        } else {
+            mid
+        };
+        if let Some(k) = layout.bin_of(mid) {
             bins[k].z += 1.0;
             if solid {
                 bins[k].z_solid += 1.0;
             }
         }
-        let lo_k = layout.bin_of(ya.min(yb).max(layout.y0));
-        let hi_k = layout.bin_of(ya.max(yb).min(layout.y1));
-        let (Some(lo_k), Some(hi_k)) = (lo_k, hi_k) else {
-            continue;
-        };
-        for (k, b) in bins.iter_mut().enumerate().take(hi_k + 1).skip(lo_k) {
-            let (lo, hi) = layout.edges(k);
-            let hi = if k == nb - 1 {
-                hi + f64::EPSILON * hi.abs().max(1.0)
-            } else {
-                hi
+        for &shift in shifts {
+            let branch = Branch {
+                ya: ya + shift,
+                yb: yb + shift,
+                d,
+                f,
+                solid,
             };
-            let w = fraction(ya, yb, lo, hi);
-            if w == 0.0 {
-                continue;
-            }
-            let t = if solid {
-                &mut b.w_solid
-            } else {
-                &mut b.w_fluid
-            };
-            for a in 0..2 {
-                for e in 0..2 {
-                    t[a][e] += w * d[a] * f[e];
-                }
-            }
+            branch.share(&mut bins, layout);
         }
     }
     bins
@@ -447,6 +489,60 @@ mod tests {
         assert!((total(&bins).w_fluid[1][1] - w).abs() < 1e-12);
         // counted once, in the bin of the midpoint y = 1.9
         assert_eq!((bins[1].z, bins[2].z), (1.0, 0.0));
+    }
+
+    /// A contact across the periodic boundary keeps its whole d ⊗ F: the
+    /// part of its branch beyond the bottom is binned at the top.
+    #[test]
+    fn a_contact_across_the_periodic_boundary_keeps_its_whole_stress() {
+        let mut g = geom();
+        g.periodic_y = true;
+        let frame = Snapshot {
+            step: 0,
+            geom: g,
+            grains: vec![
+                grain(1, 1, [5.0, 9.7], [0.0, 0.0]),
+                grain(2, 1, [5.0, 0.3], [0.0, 0.0]),
+            ],
+            contacts: vec![ContactRow {
+                id1: 1,
+                id2: 2,
+                normal: 8.0,
+                ft: [0.0, 0.0],
+                age: Some(0.0),
+                sliding: None,
+            }],
+        };
+        let layout = Layout {
+            y0: 0.0,
+            y1: 10.0,
+            nbins: 2,
+            lx: 10.0,
+        };
+        let bins = bin_frame(&frame, &layout, &CLS, &[0.0]);
+        // d = (0, −0.6) by the minimum image, F = 8 d/|d|: d_y F_y = 4.8,
+        // half of the branch on each side of y = 0
+        assert!(
+            (bins[0].w_fluid[1][1] - 2.4).abs() < 1e-12,
+            "{:?}",
+            bins[0].w_fluid
+        );
+        assert!(
+            (bins[1].w_fluid[1][1] - 2.4).abs() < 1e-12,
+            "{:?}",
+            bins[1].w_fluid
+        );
+        // counted once, at its midpoint y = 0 (bin 0)
+        assert_eq!(bins[0].z + bins[1].z, 1.0);
+        // a region inside the box is not wrapped: the part beyond it is out
+        let inner = Layout {
+            y0: 0.0,
+            y1: 5.0,
+            nbins: 1,
+            lx: 10.0,
+        };
+        let bins = bin_frame(&frame, &inner, &CLS, &[0.0]);
+        assert!((bins[0].w_fluid[1][1] - 2.4).abs() < 1e-12);
     }
 
     /// The kinetic part against its closed form: two grains of mass m at
