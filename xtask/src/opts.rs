@@ -216,6 +216,9 @@ pub fn parse(root: &Path, args: &[String]) -> Result<Opts> {
             other => bail!("unknown option {other}; {USAGE}"),
         }
     }
-    o.check_scene()?;
+    // collected and single jobs take their scenes from the jobs' list
+    if !matches!(o.mode, Mode::Collect(_) | Mode::RunJob(..)) {
+        o.check_scene()?;
+    }
     Ok(o)
 }
