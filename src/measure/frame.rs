@@ -391,6 +391,37 @@ mod tests {
         }
     }
 
+    /// Grains 1 and 2 at x = 5 and heights `y`, touching as (id1, id2) with
+    /// a normal force of 8 and no tangential one.
+    fn pair_in_contact(geom: BoxGeom, y: [f64; 2], (id1, id2): (u32, u32)) -> Snapshot {
+        Snapshot {
+            step: 0,
+            geom,
+            grains: vec![
+                grain(1, 1, [5.0, y[0]], [0.0, 0.0]),
+                grain(2, 1, [5.0, y[1]], [0.0, 0.0]),
+            ],
+            contacts: vec![ContactRow {
+                id1,
+                id2,
+                normal: 8.0,
+                ft: [0.0, 0.0],
+                age: Some(0.0),
+                sliding: None,
+            }],
+        }
+    }
+
+    /// The region [0, y1] of a 10-wide box in `nbins` bins.
+    fn layout(y1: f64, nbins: usize) -> Layout {
+        Layout {
+            y0: 0.0,
+            y1,
+            nbins,
+            lx: 10.0,
+        }
+    }
+
     const CLS: Classifier = Classifier {
         t_c: 0.005,
         mu: 0.5,
@@ -459,29 +490,8 @@ mod tests {
 
     #[test]
     fn contact_stress_is_shared_by_branch_length_between_bins() {
-        let frame = Snapshot {
-            step: 0,
-            geom: geom(),
-            grains: vec![
-                grain(1, 1, [5.0, 1.5], [0.0, 0.0]),
-                grain(2, 1, [5.0, 2.3], [0.0, 0.0]),
-            ],
-            contacts: vec![ContactRow {
-                id1: 2,
-                id2: 1,
-                normal: 8.0,
-                ft: [0.0, 0.0],
-                age: Some(0.0),
-                sliding: None,
-            }],
-        };
-        let layout = Layout {
-            y0: 0.0,
-            y1: 4.0,
-            nbins: 4,
-            lx: 10.0,
-        };
-        let bins = bin_frame(&frame, &layout, &CLS, &[0.0]);
+        let frame = pair_in_contact(geom(), [1.5, 2.3], (2, 1));
+        let bins = bin_frame(&frame, &layout(4.0, 4), &CLS, &[0.0]);
         // segment y ∈ [1.5, 2.3]: 0.5/0.8 in bin 1, 0.3/0.8 in bin 2
         let w = 0.8 * 8.0;
         assert!((bins[1].w_fluid[1][1] - w * 0.5 / 0.8).abs() < 1e-12);
@@ -497,29 +507,8 @@ mod tests {
     fn a_contact_across_the_periodic_boundary_keeps_its_whole_stress() {
         let mut g = geom();
         g.periodic_y = true;
-        let frame = Snapshot {
-            step: 0,
-            geom: g,
-            grains: vec![
-                grain(1, 1, [5.0, 9.7], [0.0, 0.0]),
-                grain(2, 1, [5.0, 0.3], [0.0, 0.0]),
-            ],
-            contacts: vec![ContactRow {
-                id1: 1,
-                id2: 2,
-                normal: 8.0,
-                ft: [0.0, 0.0],
-                age: Some(0.0),
-                sliding: None,
-            }],
-        };
-        let layout = Layout {
-            y0: 0.0,
-            y1: 10.0,
-            nbins: 2,
-            lx: 10.0,
-        };
-        let bins = bin_frame(&frame, &layout, &CLS, &[0.0]);
+        let frame = pair_in_contact(g, [9.7, 0.3], (1, 2));
+        let bins = bin_frame(&frame, &layout(10.0, 2), &CLS, &[0.0]);
         // d = (0, −0.6) by the minimum image, F = 8 d/|d|: d_y F_y = 4.8,
         // half of the branch on each side of y = 0
         assert!(
@@ -535,13 +524,7 @@ mod tests {
         // counted once, at its midpoint y = 0 (bin 0)
         assert_eq!(bins[0].z + bins[1].z, 1.0);
         // a region inside the box is not wrapped: the part beyond it is out
-        let inner = Layout {
-            y0: 0.0,
-            y1: 5.0,
-            nbins: 1,
-            lx: 10.0,
-        };
-        let bins = bin_frame(&frame, &inner, &CLS, &[0.0]);
+        let bins = bin_frame(&frame, &layout(5.0, 1), &CLS, &[0.0]);
         assert!((bins[0].w_fluid[1][1] - 2.4).abs() < 1e-12);
     }
 

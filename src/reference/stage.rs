@@ -157,14 +157,20 @@ mod tests {
         assert_eq!(read(&out.join("notes.txt")), "the user's");
     }
 
-    #[test]
-    fn a_published_run_replaces_the_earlier_one_and_nothing_else() {
+    /// OUT with an earlier run, and a new run staged beside it.
+    fn staged() -> (tempfile::TempDir, PathBuf, Stage) {
         let tmp = tempfile::tempdir().expect("tempdir");
         let out = tmp.path().join("out");
         earlier_run(&out);
         let stage = Stage::begin(&out).expect("begin");
         assert!(!stage.finished_earlier);
         new_run(&stage);
+        (tmp, out, stage)
+    }
+
+    #[test]
+    fn a_published_run_replaces_the_earlier_one_and_nothing_else() {
+        let (_tmp, out, stage) = staged();
         // until the publish, OUT is the earlier run
         assert_eq!(read(&out.join("grains.dump")), "old grains");
         stage.publish().expect("publish");
@@ -174,11 +180,7 @@ mod tests {
 
     #[test]
     fn a_failed_run_leaves_the_earlier_one_and_is_cleared_next_time() {
-        let tmp = tempfile::tempdir().expect("tempdir");
-        let out = tmp.path().join("out");
-        earlier_run(&out);
-        let stage = Stage::begin(&out).expect("begin");
-        new_run(&stage);
+        let (_tmp, out, stage) = staged();
         drop(stage); // failed: never published
         assert_eq!(read(&out.join("grains.dump")), "old grains");
         assert_eq!(read(&out.join("log.liggghts")), "old log");
@@ -190,11 +192,7 @@ mod tests {
 
     #[test]
     fn a_publish_killed_halfway_is_finished_by_the_next_begin() {
-        let tmp = tempfile::tempdir().expect("tempdir");
-        let out = tmp.path().join("out");
-        earlier_run(&out);
-        let stage = Stage::begin(&out).expect("begin");
-        new_run(&stage);
+        let (_tmp, out, stage) = staged();
         // the state a kill leaves after the list was written, the stale
         // text grain dump removed and the deck moved
         let list = "contacts.dump\ngrains.0000.bin\nin.deck\nlog.lammps\n";

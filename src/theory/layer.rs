@@ -1276,20 +1276,21 @@ mod tests {
         assert!(Layer::new(ModelParams::default(), LayerParams::default(), 50.0, 1e4).is_ok());
     }
 
+    /// Case (a)'s layer (P_ext = 50, D = 5) with a shear-thinning law.
+    fn thinning_layer(gdot_c: f64, n: f64, mu_inf: f64) -> Layer {
+        let m = ModelParams {
+            shear_thinning: Some(super::super::model::ShearThinning { gdot_c, n, mu_inf }),
+            ..Default::default()
+        };
+        Layer::new(m, LayerParams::default(), 50.0, 5.0).unwrap()
+    }
+
     /// A shear-thinning law with a stress maximum (μ_∞ = 0, n = 2): a V the
     /// layer can reach is solved, one beyond the largest is `NoSolution`
     /// naming it (it was a bracket error on an infinite endpoint).
     #[test]
     fn a_velocity_beyond_a_stress_maximum_is_named() {
-        let m = ModelParams {
-            shear_thinning: Some(crate::theory::model::ShearThinning {
-                gdot_c: 1.0,
-                n: 2.0,
-                mu_inf: 0.0,
-            }),
-            ..Default::default()
-        };
-        let l = Layer::new(m, LayerParams::default(), 50.0, 5.0).unwrap();
+        let l = thinning_layer(1.0, 2.0, 0.0);
         let ok = l.solve_velocity(1.0).unwrap();
         assert!((ok.v_top - 1.0).abs() < 1e-8, "{}", ok.v_top);
         let err = l.solve_velocity(1e4).unwrap_err();
@@ -1341,15 +1342,7 @@ mod tests {
 
     #[test]
     fn shear_thinning_layer() {
-        let m = ModelParams {
-            shear_thinning: Some(super::super::model::ShearThinning {
-                gdot_c: 0.5,
-                n: 0.8,
-                mu_inf: 1.0,
-            }),
-            ..Default::default()
-        };
-        let l = Layer::new(m, LayerParams::default(), 50.0, 5.0).unwrap();
+        let l = thinning_layer(0.5, 0.8, 1.0);
         let sol = l.solve_velocity(5.0).unwrap();
         assert!((sol.v_top - 5.0).abs() < 1e-9);
         let newt = case_a(401, 5.0).solve_velocity(5.0).unwrap();
