@@ -332,14 +332,12 @@ pub fn statistical_set(tier: Tier) -> Vec<StatScene> {
             ),
             s("thick-a", "scenes/letter/thick-a.toml", vec![1, 2], Layer),
             s("thick-b", "scenes/letter/thick-b.toml", vec![1, 2], Layer),
-            // the 20,000-grain variant: seed 1 (≈ 1.3 h of LAMMPS). golden/full
-            // also holds native seed 2 (run as an emitted job), which the
-            // calibration reads; list seed 2 here once LAMMPS' lands, so
-            // that `validate --full --from-golden` finds every record
+            // the 20,000-grain variant: two seeds (≈ 1.5 h of LAMMPS each;
+            // seed 2 run as emitted jobs)
             s(
                 "thick-a-20k",
                 "scenes/letter/thick-a-20k.toml",
-                vec![1],
+                vec![1, 2],
                 Layer,
             ),
             s(
