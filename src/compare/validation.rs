@@ -72,6 +72,16 @@ impl Side {
 }
 
 impl Validation {
+    /// The statistical scenes where an engine has a single run: their
+    /// errors carry no seed-to-seed spread (src/compare/ensemble.rs).
+    pub fn single_run_scenes(&self) -> Vec<&str> {
+        self.stat
+            .iter()
+            .filter(|(_, n, r)| n.len() == 1 || r.len() == 1)
+            .map(|(sc, _, _)| sc.name.as_str())
+            .collect()
+    }
+
     /// The Letter's fits of a ramp scene on one side.
     pub fn fits_of(&self, scene: &str, side: Side) -> Option<&LetterFits> {
         self.fits

@@ -417,11 +417,10 @@ impl StopAccumulator {
             return None;
         }
         let mut low = LowerBounds::default();
-        let comps = ["xx", "yy", "xy", "yx"];
         let sigma: [Estimate; 4] =
-            std::array::from_fn(|k| low.est(&format!("sigma_{}", comps[k]), &se.sigma[k]));
+            std::array::from_fn(|k| low.est(&format!("sigma_{}", COMPONENTS[k]), &se.sigma[k]));
         let sigma_fluid: [Estimate; 4] =
-            std::array::from_fn(|k| low.est(&format!("sigma_f_{}", comps[k]), &se.sigma_f[k]));
+            std::array::from_fn(|k| low.est(&format!("sigma_f_{}", COMPONENTS[k]), &se.sigma_f[k]));
         let p = self.settings.p_ext.unwrap_or(f64::NAN);
         let delta = Estimate {
             mean: -sigma[3].mean / p,

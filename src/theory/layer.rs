@@ -40,6 +40,26 @@ use super::numeric::{brent_min, brent_root, solve_tridiagonal, sym_tridiag_max_e
 /// CLI's largest grid (n = 200,000) has 2.3e-6.
 const MAX_TOL_FLOOR: f64 = 1e-4;
 
+/// The largest τ in (a, b] at which `v_top` is defined, by bisection from
+/// `a` (defined, or 0) to `b` (undefined); None when none is found.
+fn last_defined(mut a: f64, mut b: f64, v_top: &dyn Fn(f64) -> TheoryResult<f64>) -> Option<f64> {
+    for _ in 0..100 {
+        let m = 0.5 * (a + b);
+        if v_top(m).is_ok() {
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    (a > 0.0).then_some(a)
+}
+
+/// The round-off floor of the steady residual D ρ'' + F on a grid of
+/// spacing `h`: 64 ε (4D/h² + 1), the three-point Laplacian's cancellation.
+fn roundoff_floor(d: f64, h: f64) -> f64 {
+    64.0 * f64::EPSILON * (4.0 * d / (h * h) + 1.0)
+}
+
 /// How far (max-norm) a Newton candidate of the monotone pseudo-transient
 /// method may lie from the iterate it started from: the iterate is then
 /// near a steady state (residual below 1e-3 or hardly moving), so the
@@ -301,7 +321,7 @@ impl Layer {
         let h = geom.height / (n - 1) as f64;
         // the residual's round-off floor (tol_eff) grows with D/h²: above
         // MAX_TOL_FLOOR (F is O(0.1)) a start could pass for converged
-        if 64.0 * f64::EPSILON * (4.0 * d / (h * h) + 1.0) > MAX_TOL_FLOOR {
+        if roundoff_floor(d, h) > MAX_TOL_FLOOR {
             return Err(TheoryError::InvalidParam {
                 name: "d",
                 value: d,
@@ -447,8 +467,7 @@ impl Layer {
 
     /// Effective residual tolerance: the user tolerance, floored at round-off of D(Lρ).
     pub(super) fn tol_eff(&self) -> f64 {
-        let c = self.d / (self.h * self.h);
-        self.geom.tol.max(64.0 * f64::EPSILON * (4.0 * c + 1.0))
+        self.geom.tol.max(roundoff_floor(self.d, self.h))
     }
 
     /// Newton solve of the steady problem at fixed τ from `rho` (overwritten); returns iterations.
@@ -933,7 +952,7 @@ impl Layer {
                 Ok(vt) if vt >= v => break,
                 Ok(_) => defined = hi,
                 Err(e) => {
-                    hi = self.last_defined(defined, hi, &v_top).ok_or(e)?;
+                    hi = last_defined(defined, hi, &v_top).ok_or(e)?;
                     let vmax = v_top(hi)?;
                     if vmax < v {
                         return Err(TheoryError::NoSolution(format!(
@@ -961,25 +980,6 @@ impl Layer {
             }
         }
         brent_root(vg, lo, hi, 1e-10 * hi, 200)
-    }
-
-    /// The largest τ in (a, b] at which `v_top` is defined, by bisection from
-    /// `a` (defined, or 0) to `b` (undefined); None when none is found.
-    fn last_defined(
-        &self,
-        mut a: f64,
-        mut b: f64,
-        v_top: &dyn Fn(f64) -> TheoryResult<f64>,
-    ) -> Option<f64> {
-        for _ in 0..100 {
-            let m = 0.5 * (a + b);
-            if v_top(m).is_ok() {
-                a = m;
-            } else {
-                b = m;
-            }
-        }
-        (a > 0.0).then_some(a)
     }
 
     /// Velocity-driven plate: the unique point of the fluid branch with Vx(H) = V (module doc).

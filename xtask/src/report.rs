@@ -287,12 +287,7 @@ fn letter_tables(s: &mut String, o: &Validation) {
 fn statistical(s: &mut String, o: &Validation) {
     let _ = writeln!(s, "## Statistical tier (ensembles over seeds)\n");
     let _ = writeln!(s, "Each engine's value is the mean over its seeds; its error is sqrt(max(spread², block error²)/n) (src/compare/ensemble.rs), where a run's error of ρ, γ̇ and the profile bins also carries its drift (half the difference of the half-window means, in quadrature) so that a still-relaxing stop is not compared on its block error alone. z = |a − b|/sqrt(σa² + σb²); a check passes with z ≤ 4 (family-wise false-alarm rate 0.6% over 100 checks of Gaussian errors; where an error is the spread of a few seeds z has heavier, Student-t tails: 1.6% a check beyond 4 with 3 seeds a side) or a difference below the measured absolute floor (golden/README.md). A stop quantity or profile bin that one engine has no estimate of fails; a relaxation time or jump point that only one engine's runs gave (a fit needs a measurable change of ρ, a jump a crossing) is judged by Fisher's exact test on the runs with an estimate, failing at p < 6.3e-5 (that of z > 4; with three runs a side p ≥ 0.1, no evidence either way).\n");
-    let single: Vec<&str> = o
-        .stat
-        .iter()
-        .filter(|(_, n, r)| n.len() == 1 || r.len() == 1)
-        .map(|(sc, _, _)| sc.name.as_str())
-        .collect();
+    let single = o.single_run_scenes();
     if !single.is_empty() {
         let _ = writeln!(s, "**One run of an engine** in {}: its errors are within-run only and carry no seed-to-seed spread, so a stop near a transition (where seeds of one engine yield or jam at different δ) or a jammed quantity that differs packing by packing (ν, the bulk ρ(y) bins) can fail without any engine difference. Two or more seeds per engine compare there (the quick tier has 2–3, the full tier 5; docs/letter-scenes.md, golden/README.md).\n", single.join(", "));
     }

@@ -623,9 +623,10 @@ pub fn run(root: &Path, args: &[String]) -> Result<()> {
                 c.tolerance
             );
         }
-        let single = outcome.stat.iter().any(|(sc, n, r)| {
-            (n.len() == 1 || r.len() == 1) && failed.iter().any(|c| c.scene == sc.name)
-        });
+        let single = outcome
+            .single_run_scenes()
+            .into_iter()
+            .any(|sc| failed.iter().any(|c| c.scene == sc));
         if single {
             println!(
                 "  note: a scene with a failing check has one run of an engine: its errors carry \
