@@ -51,7 +51,38 @@ pub(super) struct Finish<'a> {
     pub next: Option<&'a Initial<'a>>,
 }
 
+/// Grains of a block of [`Finish::free_grains`]: the finish and the next
+/// step's first half walk a block in turn while its columns are in the
+/// core's cache (the 20k layer's columns are ≈ 2 MB, beyond its L2; the
+/// timing: docs/performance.md, "The finish and the next first half by
+/// blocks").
+const FINISH_BLOCK: usize = 2048;
+
 impl Finish<'_> {
+    /// The free grains of `cols` (a part of the grains, free ones first):
+    /// [`Finish::apply`] and then, with [`Finish::next`], the next step's
+    /// first half of the same grains, block by block (each grain's
+    /// operations and their order are those of two whole passes, and the
+    /// largest displacement and the escape flag do not depend on the order
+    /// of the grains); returns the deepest wall overlap / radius and the
+    /// first half's `(moved, escaped)`.
+    fn free_grains(&self, mut cols: GrainCols) -> (f64, Option<(f64, bool)>) {
+        let Some(next) = self.next else {
+            return (self.apply(&mut cols), None);
+        };
+        let free = (self.n_free.max(cols.lo) - cols.lo).min(cols.len());
+        let (mut rest, _) = cols.split_at(free);
+        let (mut deepest, mut moved) = (0.0, (0.0, false));
+        while rest.len() > 0 {
+            let k = FINISH_BLOCK.min(rest.len());
+            let (mut block, tail) = rest.split_at(k);
+            deepest = max_nan(deepest, self.apply(&mut block));
+            moved = keep_larger(moved, next.part(block, false));
+            rest = tail;
+        }
+        (deepest, Some(moved))
+    }
+
     /// The free grains of `cols`: gravity, wall and kick on each in turn;
     /// returns the deepest wall overlap / radius.
     fn apply(&self, cols: &mut GrainCols) -> f64 {
@@ -126,11 +157,7 @@ impl WallPass<'_> {
 /// The serial gather: the touching pairs of the one chunk in pair order,
 /// from the forces the integration zeroed, then the free grains' finish.
 /// Returns the deepest wall overlap / radius.
-pub(super) fn serial(
-    mut cols: GrainCols,
-    c: &Contacts,
-    finish: &Finish,
-) -> (f64, Option<(f64, bool)>) {
+pub(super) fn serial(cols: GrainCols, c: &Contacts, finish: &Finish) -> (f64, Option<(f64, bool)>) {
     let touch = &c.touch[0];
     let (f, torque) = (&mut *cols.f, &mut *cols.torque);
     for (&k, o) in touch.k.iter().zip(&touch.out) {
@@ -141,10 +168,9 @@ pub(super) fn serial(
         torque[i] -= o.lever_i * o.n_cross_fs;
         torque[j] -= o.lever_j * o.n_cross_fs;
     }
-    let deepest = finish.apply(&mut cols);
     // the plates' part of the next step's first half follows their finish
     // (System::compute_forces_kick)
-    (deepest, finish.next.map(|next| next.part(cols, false)))
+    finish.free_grains(cols)
 }
 
 /// Add the force of a touching pair to those of its grains `i`, `j` that
@@ -193,12 +219,19 @@ pub(super) fn parallel(
     let done = par_map(work, |(part, mut cols)| {
         let start = Instant::now();
         sum_part(&mut cols, c, part);
-        let deepest = finish.apply(&mut cols);
         let plates_here = part == parts - 1 && own_plates;
+        let (deepest, moved) = finish.free_grains(cols.reborrow());
         if let Some(drive) = finish.plates.filter(|_| plates_here) {
             drive.finish(finish.kick, &mut cols);
         }
-        let moved = finish.next.map(|next| next.part(cols, plates_here));
+        let moved = match (finish.next, moved) {
+            (Some(next), Some(m)) if plates_here => {
+                let free = (finish.n_free.max(cols.lo) - cols.lo).min(cols.len());
+                let (_, plate_cols) = cols.split_at(free);
+                Some(keep_larger(m, next.plates(plate_cols)))
+            }
+            _ => moved,
+        };
         c.clock.add(part, start.elapsed());
         (deepest, moved)
     });
