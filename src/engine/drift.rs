@@ -72,6 +72,17 @@ impl DriftPass {
     /// The pass over `p`: returns the largest squared displacement from the
     /// build positions and whether a grain escaped.
     pub fn run(&self, p: Part) -> (f64, bool) {
+        self.run_as::<true>(p)
+    }
+
+    /// The same pass for grains that translate only (a plate's, every axis
+    /// under `fix nve`): ω is neither read nor kicked, the torque is zeroed.
+    pub fn translate(&self, p: Part) -> (f64, bool) {
+        self.run_as::<false>(p)
+    }
+
+    /// The pass, with the rotation's half kick if `ROT`.
+    fn run_as<const ROT: bool>(&self, p: Part) -> (f64, bool) {
         let n = p.x.len();
         assert!(
             [p.v.len(), p.w.len(), p.f.len(), p.t.len()]
@@ -83,13 +94,18 @@ impl DriftPass {
         #[cfg(target_arch = "x86_64")]
         if super::vector_kernels(super::Simd::Avx2) {
             // SAFETY: AVX2 is present and the lengths are equal (asserted)
-            return unsafe { self.run_avx2(p) };
+            return unsafe { self.run_avx2::<ROT>(p) };
         }
-        self.scalar(p, 0, (0.0, false))
+        self.scalar::<ROT>(p, 0, (0.0, false))
     }
 
     /// Grains `from..` of `p`, continuing `(moved, bad)`.
-    fn scalar(&self, p: Part, from: usize, (mut moved, mut bad): (f64, bool)) -> (f64, bool) {
+    fn scalar<const ROT: bool>(
+        &self,
+        p: Part,
+        from: usize,
+        (mut moved, mut bad): (f64, bool),
+    ) -> (f64, bool) {
         let (geo, dt) = (self.geo, self.dt);
         let Part {
             x,
@@ -108,7 +124,11 @@ impl DriftPass {
             .zip(f[from..].iter_mut().zip(&mut t[from..]))
             .zip(dtfm[from..].iter().zip(&dtir[from..]).zip(&x0[from..]))
         {
-            half_kick(v, w, f, *t, dtfm, dtir);
+            if ROT {
+                half_kick(v, w, f, *t, dtfm, dtir);
+            } else {
+                *v += *f * dtfm;
+            }
             *f = Vector::zeros();
             *t = 0.0;
             *x += *v * dt;
@@ -127,7 +147,7 @@ impl DriftPass {
     /// AVX2 is present; all slices of `p` have one length.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2(&self, p: Part) -> (f64, bool) {
+    unsafe fn run_avx2<const ROT: bool>(&self, p: Part) -> (f64, bool) {
         use std::arch::x86_64::*;
         let n = p.x.len();
         let geo = self.geo;
@@ -168,12 +188,14 @@ impl DriftPass {
                 let f = _mm256_loadu_pd(fp.add(o));
                 let v = _mm256_add_pd(_mm256_loadu_pd(vp.add(o)), _mm256_mul_pd(f, d4));
                 _mm256_storeu_pd(vp.add(o), v);
-                let t = _mm_loadu_pd(tp.add(s));
-                let w = _mm_add_pd(
-                    _mm_loadu_pd(wp.add(s)),
-                    _mm_mul_pd(_mm_loadu_pd(dtirp.add(s)), t),
-                );
-                _mm_storeu_pd(wp.add(s), w);
+                if ROT {
+                    let t = _mm_loadu_pd(tp.add(s));
+                    let w = _mm_add_pd(
+                        _mm_loadu_pd(wp.add(s)),
+                        _mm_mul_pd(_mm_loadu_pd(dtirp.add(s)), t),
+                    );
+                    _mm_storeu_pd(wp.add(s), w);
+                }
                 _mm256_storeu_pd(fp.add(o), zero);
                 _mm_storeu_pd(tp.add(s), _mm_setzero_pd());
                 let mut x = _mm256_add_pd(_mm256_loadu_pd(xp.add(o)), _mm256_mul_pd(v, dt));
@@ -215,7 +237,7 @@ impl DriftPass {
         let m = lanes
             .iter()
             .fold(0.0, |m: f64, &d| if d > m { d } else { m });
-        self.scalar(p, n / 2 * 2, (m, bad))
+        self.scalar::<ROT>(p, n / 2 * 2, (m, bad))
     }
 }
 
@@ -335,47 +357,52 @@ mod tests {
                     ylo,
                     yhi,
                 };
-                let run = |vector_path: bool| {
-                    let (mut x, mut v, mut w, mut f, mut t) =
-                        (x.clone(), v.clone(), w.clone(), f.clone(), t.clone());
-                    let part = Part {
-                        x: &mut x,
-                        v: &mut v,
-                        w: &mut w,
-                        f: &mut f,
-                        t: &mut t,
-                        dtfm: &dtfm,
-                        dtir: &dtir,
-                        x0: &x0,
+                for rot in [true, false] {
+                    let run = |vector_path: bool| {
+                        let (mut x, mut v, mut w, mut f, mut t) =
+                            (x.clone(), v.clone(), w.clone(), f.clone(), t.clone());
+                        let part = Part {
+                            x: &mut x,
+                            v: &mut v,
+                            w: &mut w,
+                            f: &mut f,
+                            t: &mut t,
+                            dtfm: &dtfm,
+                            dtir: &dtir,
+                            x0: &x0,
+                        };
+                        let r = match (vector_path, rot) {
+                            (true, true) => k.run(part),
+                            (true, false) => k.translate(part),
+                            (false, true) => k.scalar::<true>(part, 0, (0.0, false)),
+                            (false, false) => k.scalar::<false>(part, 0, (0.0, false)),
+                        };
+                        (r, x, v, w, f, t)
                     };
-                    let r = if vector_path {
-                        k.run(part)
-                    } else {
-                        k.scalar(part, 0, (0.0, false))
+                    let (a, b) = (run(false), run(true));
+                    let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
+                        v.iter().map(|v| (v.x.to_bits(), v.y.to_bits())).collect()
                     };
-                    (r, x, v, w, f, t)
-                };
-                let (a, b) = (run(false), run(true));
-                let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
-                    v.iter().map(|v| (v.x.to_bits(), v.y.to_bits())).collect()
-                };
-                assert_eq!(a.0 .0.to_bits(), b.0 .0.to_bits(), "moved");
-                assert_eq!(a.0 .1, b.0 .1, "escaped");
-                // the NaN grain leaves the rest alone
-                let finite = |v: &[Vector]| {
-                    bits(v)
-                        .into_iter()
-                        .enumerate()
-                        .filter(|(k, _)| k % 50 != 10)
-                        .collect::<Vec<_>>()
-                };
-                assert_eq!(finite(&a.1), finite(&b.1), "positions");
-                assert_eq!(bits(&a.2), bits(&b.2), "velocities");
-                let sb = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-                assert_eq!(sb(&a.3), sb(&b.3), "spins");
-                assert_eq!(bits(&a.4), bits(&b.4));
-                assert_eq!(sb(&a.5), sb(&b.5));
-                assert!(a.0 .1, "the NaN and the far grain escape");
+                    assert_eq!(a.0 .0.to_bits(), b.0 .0.to_bits(), "moved");
+                    assert_eq!(a.0 .1, b.0 .1, "escaped");
+                    // the NaN grain leaves the rest alone
+                    let finite = |v: &[Vector]| {
+                        bits(v)
+                            .into_iter()
+                            .enumerate()
+                            .filter(|(k, _)| k % 50 != 10)
+                            .collect::<Vec<_>>()
+                    };
+                    assert_eq!(finite(&a.1), finite(&b.1), "positions");
+                    assert_eq!(bits(&a.2), bits(&b.2), "velocities");
+                    let sb = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(sb(&a.3), sb(&b.3), "spins");
+                    assert_eq!(bits(&a.4), bits(&b.4));
+                    assert_eq!(sb(&a.5), sb(&b.5));
+                    assert!(a.0 .1, "the NaN and the far grain escape");
+                    // without the rotation the spins are untouched
+                    assert_eq!(rot, sb(&a.3) != sb(&w), "spins kicked iff rot");
+                }
             }
         }
     }

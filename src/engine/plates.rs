@@ -7,7 +7,7 @@
 
 use super::columns::GrainCols;
 use super::contacts::Contacts;
-use super::drift::DriftPass;
+use super::drift::{DriftPass, Part};
 use super::state::Grains;
 use crate::math::Vector;
 use crate::scene::{Drive, Plate};
@@ -63,54 +63,89 @@ fn wrap_exact(x: f64, l: f64) -> f64 {
 /// prescribed velocity and position or the `fix nve` half kick and drift,
 /// then the wrap, the rebuild test's displacement, the monitor's position
 /// test, and the forces and torques zeroed (a grain's operations are those
-/// of a loop per axis, in its order; grains are independent). Returns the
-/// largest squared displacement and whether a grain escaped.
+/// of a loop per axis, in its order; grains are independent). A plate with
+/// no prescribed axis takes the free grains' pass without the rotation
+/// ([`DriftPass::translate`]: the same operations, vectorised). Returns
+/// the largest squared displacement and whether a grain escaped.
 pub(super) fn initial(
     plates: &[PlateBody],
     step: u64,
     drift: &DriftPass,
-    cols: GrainCols,
+    mut cols: GrainCols,
+) -> (f64, bool) {
+    let (mut moved, mut bad) = (0.0, false);
+    for plate in plates {
+        let r = plate.range.start - cols.lo..plate.range.end - cols.lo;
+        let (d, escaped) = if plate
+            .spec
+            .drive
+            .iter()
+            .any(|d| matches!(d, Drive::Velocity(_)))
+        {
+            by_axis(plate, step, drift, &mut cols, r)
+        } else {
+            drift.translate(Part {
+                x: &mut cols.x[r.clone()],
+                v: &mut cols.v[r.clone()],
+                w: &mut cols.omega[r.clone()],
+                f: &mut cols.f[r.clone()],
+                t: &mut cols.torque[r.clone()],
+                dtfm: &cols.dtfm[r.clone()],
+                dtir: &cols.dtir[r.clone()],
+                x0: &cols.x0[r],
+            })
+        };
+        moved = if d > moved { d } else { moved };
+        bad |= escaped;
+    }
+    (moved, bad)
+}
+
+/// [`initial`] for `plate`, grains `r` of `cols`, axis by axis.
+fn by_axis(
+    plate: &PlateBody,
+    step: u64,
+    drift: &DriftPass,
+    cols: &mut GrainCols,
+    r: std::ops::Range<usize>,
 ) -> (f64, bool) {
     let (mut moved, mut bad) = (0.0, false);
     let (geo, dt) = (drift.geo, drift.dt);
-    for plate in plates {
-        let elapsed = (step - plate.origin_step) as f64 * dt;
-        let r = plate.range.start - cols.lo..plate.range.end - cols.lo;
-        let prescribed = plate.spec.drive.map(|d| match d {
-            Drive::Velocity(vc) => Some(vc),
-            _ => None,
-        });
-        let n = r.len();
-        let (x, v) = (&mut cols.x[r.clone()], &mut cols.v[r.clone()]);
-        let (f, torque) = (&mut cols.f[r.clone()], &mut cols.torque[r.clone()]);
-        let (dtfm, x0, origin) = (&cols.dtfm[r.clone()], &cols.x0[r], &plate.origin[..n]);
-        for k in 0..n {
-            let (mut xk, mut vk) = (x[k], v[k]);
-            for (c, drive) in prescribed.iter().enumerate() {
-                match *drive {
-                    // fix move linear: x = x_origin + V·(t − t_origin); the
-                    // prescribed position can be many periods away: wrap
-                    // it fully (fmod is exact)
-                    Some(vc) => {
-                        vk[c] = vc;
-                        let xc = origin[k][c] + vc * elapsed;
-                        xk[c] = if c == 0 { wrap_exact(xc, geo.lx) } else { xc };
-                    }
-                    // fix nve
-                    None => {
-                        vk[c] += dtfm[k] * f[k][c];
-                        xk[c] += dt * vk[c];
-                    }
+    let elapsed = (step - plate.origin_step) as f64 * dt;
+    let prescribed = plate.spec.drive.map(|d| match d {
+        Drive::Velocity(vc) => Some(vc),
+        _ => None,
+    });
+    let n = r.len();
+    let (x, v) = (&mut cols.x[r.clone()], &mut cols.v[r.clone()]);
+    let (f, torque) = (&mut cols.f[r.clone()], &mut cols.torque[r.clone()]);
+    let (dtfm, x0, origin) = (&cols.dtfm[r.clone()], &cols.x0[r], &plate.origin[..n]);
+    for k in 0..n {
+        let (mut xk, mut vk) = (x[k], v[k]);
+        for (c, drive) in prescribed.iter().enumerate() {
+            match *drive {
+                // fix move linear: x = x_origin + V·(t − t_origin); the
+                // prescribed position can be many periods away: wrap
+                // it fully (fmod is exact)
+                Some(vc) => {
+                    vk[c] = vc;
+                    let xc = origin[k][c] + vc * elapsed;
+                    xk[c] = if c == 0 { wrap_exact(xc, geo.lx) } else { xc };
+                }
+                // fix nve
+                None => {
+                    vk[c] += dtfm[k] * f[k][c];
+                    xk[c] += dt * vk[c];
                 }
             }
-            geo.wrap(&mut xk);
-            let d = geo.delta(&xk, &x0[k]).norm_squared();
-            moved = if d > moved { d } else { moved };
-            bad |= drift.escaped(&xk);
-            (x[k], v[k]) = (xk, vk);
-            f[k] = Vector::zeros();
-            torque[k] = 0.0;
         }
+        geo.wrap(&mut xk);
+        let d = geo.delta(&xk, &x0[k]).norm_squared();
+        moved = if d > moved { d } else { moved };
+        bad |= drift.escaped(&xk);
+        (x[k], v[k]) = (xk, vk);
+        f[k] = Vector::zeros();
+        torque[k] = 0.0;
     }
     (moved, bad)
 }
@@ -177,6 +212,7 @@ impl PlateDrive<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::engine::columns::GrainCols;
     use crate::engine::System;
     use crate::scene::Scene;
 
@@ -211,6 +247,80 @@ mod tests {
                 "{x:e}"
             );
         }
+    }
+
+    /// A plate with every axis under fix nve takes the free grains' pass
+    /// without the rotation: the bits of the axis-by-axis loop, on the
+    /// Couette cell's plates (force-driven x, fixed or force-driven y) with
+    /// the forces of a flowing step, some grains moved across the box's
+    /// x edges and one out of the monitor's bounds.
+    #[test]
+    fn a_plate_under_fix_nve_gets_the_axis_loop_bits_from_the_free_grains_pass() {
+        let path = std::path::Path::new(env!("GRANFLOW_REPO_ROOT")).join("scenes/couette.toml");
+        let scene = Scene::load(&path).expect("scene");
+        let mut sys = System::new(&scene).expect("system");
+        sys.setup(0.3);
+        for _ in 0..50 {
+            sys.step();
+        }
+        let mut rng = crate::rng::SplitMix64::new(11);
+        let n_free = sys.consts.n_free;
+        let lx = sys.params.geo.lx;
+        for i in n_free..sys.grains.len() {
+            sys.grains.f[i] = Vector::new(rng.range(-50.0, 50.0), rng.range(-50.0, 50.0));
+            sys.grains.torque[i] = rng.range(-1.0, 1.0);
+            sys.grains.v[i] = Vector::new(rng.range(-5.0, 5.0), rng.range(-1.0, 1.0));
+        }
+        sys.grains.x[n_free].x = lx - 1e-12;
+        sys.grains.v[n_free].x = 3.0;
+        sys.grains.x[n_free + 1].x = 1e-12;
+        sys.grains.v[n_free + 1].x = -3.0;
+        sys.grains.x[n_free + 2].y = 1e9;
+        let drift = DriftPass {
+            geo: sys.params.geo,
+            dt: sys.params.dt,
+            ylo: -1e6,
+            yhi: 1e6,
+        };
+        let run = |fast: bool| {
+            let mut g = sys.grains.clone();
+            let mut cols = GrainCols::new(&mut g, &sys.consts, &sys.x_at_build, &mut []);
+            let (_, mut plate_cols) = cols.reborrow().split_at(n_free);
+            let mut out = Vec::new();
+            for plate in &sys.plates {
+                assert!(plate
+                    .spec
+                    .drive
+                    .iter()
+                    .all(|d| !matches!(d, Drive::Velocity(_))));
+                let r = plate.range.start - n_free..plate.range.end - n_free;
+                out.push(if fast {
+                    initial(
+                        std::slice::from_ref(plate),
+                        sys.step,
+                        &drift,
+                        plate_cols.reborrow(),
+                    )
+                } else {
+                    by_axis(plate, sys.step, &drift, &mut plate_cols, r)
+                });
+            }
+            let bits = |v: &[Vector]| {
+                v.iter()
+                    .flat_map(|p| [p.x.to_bits(), p.y.to_bits()])
+                    .collect::<Vec<_>>()
+            };
+            let t = g.torque.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
+            let w = g.omega.iter().map(|t| t.to_bits()).collect::<Vec<_>>();
+            let res = out
+                .iter()
+                .map(|(m, b)| (m.to_bits(), *b))
+                .collect::<Vec<_>>();
+            (bits(&g.x), bits(&g.v), bits(&g.f), t, w, res)
+        };
+        let (fast, slow) = (run(true), run(false));
+        assert!(fast.5.iter().any(|r| r.1), "the far grain escaped");
+        assert!(fast == slow);
     }
 
     /// A plate pulled at prescribed velocity over many box lengths stays in
