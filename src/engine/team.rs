@@ -77,6 +77,19 @@ const SLOW_SLACK: Duration = Duration::from_micros(20);
 /// the run; docs/performance.md, "Late regions").
 const LATE_REGIONS: u32 = 2;
 
+/// The share of a window's time that its late regions must have cost the
+/// caller (its waits and the helpers' items it ran) before the governor
+/// doubts the team: the team's margin. A probe runs a whole window on the
+/// caller alone, and the caller alone can win it only if the team lost
+/// more than the margin by which it must win ([`TEAM_MARGIN`]): a team that
+/// pays is faster than the caller alone by more than the margin when on
+/// time, so late regions that cost less leave it faster. On an idle 2-vCPU
+/// host the 5k bench layer's windows (≈ 1,500 steps in 40 ms) held two
+/// late regions costing 0.1–0.4 ms, and their probes, each a window at
+/// 1.7× the team's time per step, cost 8–15 % of the run
+/// (docs/performance.md, "Late regions that cost nothing").
+const LATE_SHARE: f64 = TEAM_MARGIN;
+
 /// Regions the caller runs alone after the first late region.
 const SOLO_FIRST: u32 = 4;
 
@@ -314,6 +327,8 @@ struct Window {
     time: Duration,
     /// Regions of the window in which a helper was late.
     late: u32,
+    /// What they cost the caller beyond its own parts.
+    lost: Duration,
 }
 
 impl Window {
@@ -411,7 +426,7 @@ impl Team {
         // helpers past their spin have parked by design: the wake-up makes
         // this region late, not the host
         let parked = self.hot_until.get().is_none_or(|t| Instant::now() > t);
-        let late = self.run(
+        let lost = self.run(
             &|t| (t..n).step_by(size).filter(|&k| claim(k)).count(),
             &|| {
                 (0..n)
@@ -421,7 +436,7 @@ impl Team {
             },
         );
         self.hot_until.set(Some(Instant::now() + SPIN));
-        self.after_region(late && !parked);
+        self.after_region(lost.filter(|_| !parked));
         out.into_iter()
             .map(|r| {
                 r.into_inner()
@@ -472,9 +487,10 @@ impl Team {
         }
         let mut g = self.governor.get();
         let was = g.mode;
+        let costly = w.lost.as_secs_f64() > LATE_SHARE * w.time.as_secs_f64();
         g.window(
             w.time.as_secs_f64() / f64::from(w.steps),
-            w.late >= LATE_REGIONS,
+            w.late >= LATE_REGIONS && costly,
         );
         self.governor.set(g);
         if was == g.mode {
@@ -512,12 +528,14 @@ impl Team {
         self.hot_until.set(Some(Instant::now() + WARM_SPIN));
     }
 
-    /// The solo rule after a region in which the helpers were `late` or not.
-    fn after_region(&self, late: bool) {
+    /// The solo rule after a region in which the helpers were late (what
+    /// it cost the caller) or not.
+    fn after_region(&self, late: Option<Duration>) {
         let b = self.backoff.get();
-        if late {
+        if let Some(lost) = late {
             let mut w = self.window.get();
             w.late += 1;
+            w.lost += lost;
             self.window.set(w);
             self.solo.set(b);
             self.backoff.set((b * 2).min(SOLO_MAX));
@@ -529,9 +547,14 @@ impl Team {
     /// `job(t)` on every helper t that starts it while the region is open,
     /// `job(0)` and then `steal()` on the caller; returns, when all are
     /// done, whether a helper was late (the caller ran one of its items, or
-    /// waited for it longer than its own part took), re-raising a panic of
-    /// any.
-    fn run(&self, job: &(dyn Fn(usize) -> usize + Sync), steal: &dyn Fn() -> usize) -> bool {
+    /// waited for it longer than its own part took) and if so what that
+    /// cost the caller (the time from the end of its own part to the
+    /// region's), re-raising a panic of any.
+    fn run(
+        &self,
+        job: &(dyn Fn(usize) -> usize + Sync),
+        steal: &dyn Fn() -> usize,
+    ) -> Option<Duration> {
         let sh = &*self.shared;
         // SAFETY (of the erased lifetime): helpers take the job only while
         // the region is open and count themselves in `active` as they do;
@@ -546,6 +569,7 @@ impl Team {
         sh.notify();
         let start = Instant::now();
         let mine = catch_unwind(AssertUnwindSafe(|| job(0)));
+        let mine_took = start.elapsed();
         let stolen = catch_unwind(AssertUnwindSafe(steal));
         *lock(&sh.job) = None;
         let own = start.elapsed();
@@ -557,7 +581,7 @@ impl Team {
         if let Some(p) = theirs {
             resume_unwind(p);
         }
-        stolen > 0 || slow
+        (stolen > 0 || slow).then(|| start.elapsed() - mine_took)
     }
 }
 
@@ -825,24 +849,45 @@ mod tests {
         assert_eq!(team.solo.get(), 0);
     }
 
+    /// The last step of a window of `team` with `late` late regions that
+    /// cost `lost` of its [`WINDOW_TIME`]; the governor after it.
+    fn last_step(team: &Team, late: u32, lost: Duration) -> Governor {
+        team.governor.set(Governor::new());
+        team.window.set(Window {
+            skip: 0,
+            steps: WINDOW_STEPS - 1,
+            time: WINDOW_TIME,
+            late,
+            lost,
+        });
+        team.step_done(Duration::from_micros(100));
+        team.governor.get()
+    }
+
     #[test]
     fn one_late_region_in_a_window_does_not_doubt_the_team() {
         let team = Team::new(2);
-        // the last step of a window with `late` late regions
-        let last_step = |late: u32| {
-            team.window.set(Window {
-                skip: 0,
-                steps: WINDOW_STEPS - 1,
-                time: WINDOW_TIME,
-                late,
-            });
-            team.step_done(Duration::from_micros(100));
-            team.governor.get()
-        };
-        let g = last_step(LATE_REGIONS - 1);
+        let costly = WINDOW_TIME / 5;
+        let g = last_step(&team, LATE_REGIONS - 1, costly);
         assert_eq!((g.mode, g.phase), (Mode::Team, Phase::Steady));
-        let g = last_step(LATE_REGIONS);
+        let g = last_step(&team, LATE_REGIONS, costly);
         assert_eq!(g.mode, Mode::Inline, "a probe alone: {g:?}");
+        assert!(matches!(g.phase, Phase::Probe { .. }), "{g:?}");
+    }
+
+    /// Late regions that cost the caller less than the team's margin of
+    /// the window cannot make the caller alone win a probe: none is made.
+    #[test]
+    fn late_regions_that_cost_less_than_the_margin_do_not_doubt_the_team() {
+        let team = Team::new(2);
+        let window = WINDOW_TIME + Duration::from_micros(100);
+        let share = |f: f64| Duration::from_secs_f64(f * window.as_secs_f64());
+        // the 5k bench layer's windows on an idle host: 0.1-0.4 ms of 40
+        for lost in [share(0.0), share(0.01), share(0.99 * LATE_SHARE)] {
+            let g = last_step(&team, 7, lost);
+            assert_eq!((g.mode, g.phase), (Mode::Team, Phase::Steady), "{lost:?}");
+        }
+        let g = last_step(&team, LATE_REGIONS, share(1.01 * LATE_SHARE));
         assert!(matches!(g.phase, Phase::Probe { .. }), "{g:?}");
     }
 
