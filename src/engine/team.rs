@@ -28,7 +28,8 @@
 //! - waits spin for at most [`SPIN`], then park;
 //! - a [`Governor`] fed the engine's step times ([`step_done`]) decides
 //!   window by window whether the regions run on the team at all: while
-//!   helpers are late ([`LATE_REGIONS`] late regions in a window) it
+//!   helpers are late ([`LATE_REGIONS`] late regions in a window that cost
+//!   the caller more than [`LATE_SHARE`] of it) it
 //!   measures a window of steps on the caller alone against one on the
 //!   team and keeps the winner for a while, the team only if faster by more
 //!   than [`TEAM_MARGIN`] (a host with one core taken runs one thread
