@@ -54,8 +54,8 @@ pub(super) struct Finish<'a> {
 /// Grains of a block of [`Finish::free_grains`]: the finish and the next
 /// step's first half walk a block in turn while its columns are in the
 /// core's cache (the 20k layer's columns are ≈ 2 MB, beyond its L2; the
-/// timing: docs/performance.md, "The finish and the next first half by
-/// blocks").
+/// timing: docs/performance.md, "A new host with AVX-512", the finish by
+/// blocks).
 const FINISH_BLOCK: usize = 2048;
 
 impl Finish<'_> {

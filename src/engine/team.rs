@@ -88,7 +88,8 @@ const LATE_REGIONS: u32 = 2;
 /// host the 5k bench layer's windows (≈ 1,500 steps in 40 ms) held two
 /// late regions costing 0.1–0.4 ms, and their probes, each a window at
 /// 1.7× the team's time per step, cost 8–15 % of the run
-/// (docs/performance.md, "Late regions that cost nothing").
+/// (docs/performance.md, "A new host with AVX-512", late regions that
+/// cost nothing).
 const LATE_SHARE: f64 = TEAM_MARGIN;
 
 /// Regions the caller runs alone after the first late region.
