@@ -347,6 +347,12 @@ fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], k
     let mut h = 0;
     for &p in prev {
         let k = p as usize - base;
+        // most contacts go on touching with no new one between them: the
+        // next hit is this pair
+        if hits.get(h).is_some_and(|&x| x as usize == k) {
+            h += 1;
+            continue;
+        }
         while h < hits.len() && (hits[h] as usize) < k {
             h += 1;
         }
