@@ -195,6 +195,17 @@ impl PlateDrive<'_> {
                 Drive::Velocity(_) => None,
             });
             let kicked = [0, 1].map(|c| kick && !matches!(drive[c], Drive::Velocity(_)));
+            if let ([Some(fx), Some(fy)], [true, true]) = (set, kicked) {
+                // both axes set and kicked (a force-driven or fixed plate in
+                // a step): each grain's two axes in one vector operation,
+                // the same IEEE operations as the loop below
+                let fc = Vector::new(fx, fy);
+                for (k, fk) in f.iter_mut().enumerate() {
+                    *fk = fc;
+                    v[k] += fc * dtfm[k];
+                }
+                continue;
+            }
             for k in 0..f.len() {
                 for c in 0..2 {
                     if let Some(fc) = set[c] {
