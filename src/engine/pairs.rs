@@ -344,11 +344,26 @@ where
 /// pair's shear until the next rebuild, see [`Contacts::rebuild`]. Both
 /// lists ascend, so a merge finds them (per contact, not per candidate).
 fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], keep_shear: bool) {
-    let mut h = 0;
-    for &p in prev {
-        let k = p as usize - base;
-        // most contacts go on touching with no new one between them: the
-        // next hit is this pair
+    let (mut h, mut t) = (0, 0);
+    // most contacts go on touching with no new one between them: a run of
+    // eight of the last list that is the next eight hits is passed at once
+    // (a comparison the compiler makes one vector operation)
+    const RUN: usize = 8;
+    let b = base as u32;
+    while t < prev.len() {
+        if let (Some(p8), Some(h8)) = (prev.get(t..t + RUN), hits.get(h..h + RUN)) {
+            let mut same = true;
+            for q in 0..RUN {
+                same &= p8[q].wrapping_sub(b) == h8[q];
+            }
+            if same {
+                (t, h) = (t + RUN, h + RUN);
+                continue;
+            }
+        }
+        let k = prev[t] as usize - base;
+        t += 1;
+        // the next hit is this pair
         if hits.get(h).is_some_and(|&x| x as usize == k) {
             h += 1;
             continue;
@@ -356,7 +371,10 @@ fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], k
         while h < hits.len() && (hits[h] as usize) < k {
             h += 1;
         }
-        if h == hits.len() || hits[h] as usize != k {
+        if h < hits.len() && hits[h] as usize == k {
+            // still touching, after new contacts: the lists align again
+            h += 1;
+        } else {
             let slot = &mut slots[k];
             if !keep_shear {
                 slot.shear = Vector::zeros();
@@ -490,6 +508,45 @@ mod tests {
             (1..=3).contains(&cb[1]),
             "the first run ends within the dense chunks: {cb:?}"
         );
+    }
+
+    /// Long lists that mostly agree (the runs of eight passed at once),
+    /// with pairs coming apart and new ones between them at random: the
+    /// pairs reset are exactly those of the last list not hit now.
+    #[test]
+    fn long_touching_lists_reset_exactly_the_pairs_that_came_apart() {
+        let mut rng = crate::rng::SplitMix64::new(3);
+        let touched = PairSlot {
+            shear: Vector::new(1e-3, -2e-3),
+            start: 4,
+        };
+        for case in 0..200 {
+            let (base, m) = (1000 * case, 600);
+            let (mut prev, mut hits) = (Vec::new(), Vec::new());
+            // a gone or new pair about once in `1 / p` contacts, in bursts
+            let p = [0.0, 0.01, 0.05, 0.3][case % 4];
+            for k in 0..m {
+                let r = rng.range(0.0, 1.0);
+                if r < 0.5 {
+                    continue;
+                }
+                let gone = rng.range(0.0, 1.0) < p;
+                let new = rng.range(0.0, 1.0) < p;
+                if !new {
+                    prev.push((base + k) as u32);
+                }
+                if !gone {
+                    hits.push(k as u32);
+                }
+            }
+            let mut slots = vec![touched; m];
+            reset_gone(&prev, base, &hits, &mut slots, false);
+            for (k, s) in slots.iter().enumerate() {
+                let was = prev.contains(&((base + k) as u32));
+                let is = hits.contains(&(k as u32));
+                assert_eq!(s.start == NOT_TOUCHING, was && !is, "case {case}, pair {k}");
+            }
+        }
     }
 
     #[test]
