@@ -452,6 +452,38 @@ mod tests {
             // the scalar tail continues the deepest in order; here the NaN
             // of contact 77 leads both
             assert!(deep_s.is_nan() && deep_v.is_nan());
+            // the blocks before it: the lanes' deepest is the scalar one
+            let head = 76;
+            let deep_head = out_s[..head].iter().zip(&hits).fold(0.0, |d, (o, h)| {
+                max_nan(d, o.overlap * consts[h.k as usize].inv_rmin)
+            });
+            let mut slots_w = slots0.clone();
+            let mut out_w = vec![ContactForce::default(); head];
+            let (done_w, deep_w) = unsafe {
+                let law = FourLanes {
+                    params: p,
+                    dt,
+                    step,
+                };
+                let mut pcols = PairCols {
+                    base: 0,
+                    indexed: Some(g.len()),
+                    pairs: &pairs,
+                    cut_sq: &cut_sq,
+                    consts: &consts,
+                    slots: &mut slots_w,
+                };
+                let hits = Hits {
+                    k: &cols.k[..head],
+                    dx: &cols.dx[..head],
+                    dy: &cols.dy[..head],
+                    rsq: &cols.rsq[..head],
+                };
+                hooke_law_x4(&law, &g, &mut pcols, hits, &mut out_w)
+            };
+            assert_eq!(done_w, head);
+            assert!(deep_head > 0.0, "{deep_head}");
+            assert_eq!(deep_w.to_bits(), deep_head.to_bits(), "μ = {mu}");
         }
         // the cases the masks stand for were all met
         assert!(slid > 20, "only {slid} sliding contacts");
