@@ -393,10 +393,10 @@ mod tests {
                     o
                 })
                 .collect();
-            // four lanes
-            let mut slots_v = slots0.clone();
-            let mut out_v = vec![ContactForce::default(); m];
-            let (done, deep_v) = unsafe {
+            // four lanes over the first `n` hits: (done, deepest, outputs, slots)
+            let lanes_over = |n: usize| {
+                let mut slots = slots0.clone();
+                let mut out = vec![ContactForce::default(); n];
                 let law = FourLanes {
                     params: p,
                     dt,
@@ -408,21 +408,20 @@ mod tests {
                     pairs: &pairs,
                     cut_sq: &cut_sq,
                     consts: &consts,
-                    slots: &mut slots_v,
+                    slots: &mut slots,
                 };
-                hooke_law_x4(
-                    &law,
-                    &g,
-                    &mut pcols,
-                    Hits {
-                        k: &cols.k,
-                        dx: &cols.dx,
-                        dy: &cols.dy,
-                        rsq: &cols.rsq,
-                    },
-                    &mut out_v,
-                )
+                let hits = Hits {
+                    k: &cols.k[..n],
+                    dx: &cols.dx[..n],
+                    dy: &cols.dy[..n],
+                    rsq: &cols.rsq[..n],
+                };
+                // SAFETY: AVX2 is present (checked above); the pairs index
+                // `g`'s grains and every hit is one of them
+                let (done, deep) = unsafe { hooke_law_x4(&law, &g, &mut pcols, hits, &mut out) };
+                (done, deep, out, slots)
             };
+            let (done, deep_v, out_v, slots_v) = lanes_over(m);
             assert_eq!(done, m / 4 * 4);
             let bits = |o: &ContactForce| {
                 [
@@ -457,30 +456,7 @@ mod tests {
             let deep_head = out_s[..head].iter().zip(&hits).fold(0.0, |d, (o, h)| {
                 max_nan(d, o.overlap * consts[h.k as usize].inv_rmin)
             });
-            let mut slots_w = slots0.clone();
-            let mut out_w = vec![ContactForce::default(); head];
-            let (done_w, deep_w) = unsafe {
-                let law = FourLanes {
-                    params: p,
-                    dt,
-                    step,
-                };
-                let mut pcols = PairCols {
-                    base: 0,
-                    indexed: Some(g.len()),
-                    pairs: &pairs,
-                    cut_sq: &cut_sq,
-                    consts: &consts,
-                    slots: &mut slots_w,
-                };
-                let hits = Hits {
-                    k: &cols.k[..head],
-                    dx: &cols.dx[..head],
-                    dy: &cols.dy[..head],
-                    rsq: &cols.rsq[..head],
-                };
-                hooke_law_x4(&law, &g, &mut pcols, hits, &mut out_w)
-            };
+            let (done_w, deep_w, _, _) = lanes_over(head);
             assert_eq!(done_w, head);
             assert!(deep_head > 0.0, "{deep_head}");
             assert_eq!(deep_w.to_bits(), deep_head.to_bits(), "μ = {mu}");
