@@ -363,16 +363,12 @@ fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], k
         }
         let k = prev[t] as usize - base;
         t += 1;
-        // the next hit is this pair
-        if hits.get(h).is_some_and(|&x| x as usize == k) {
-            h += 1;
-            continue;
-        }
+        // past the new contacts before this pair
         while h < hits.len() && (hits[h] as usize) < k {
             h += 1;
         }
         if h < hits.len() && hits[h] as usize == k {
-            // still touching, after new contacts: the lists align again
+            // still touching: past it, the lists align again
             h += 1;
         } else {
             let slot = &mut slots[k];
