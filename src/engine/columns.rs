@@ -72,6 +72,12 @@ impl<'a> GrainCols<'a> {
         self.x.len()
     }
 
+    /// How many of these grains, from the first, are free: those below
+    /// `n_free` (free grains come first, the plates' follow).
+    pub fn free_len(&self, n_free: usize) -> usize {
+        n_free.clamp(self.lo, self.lo + self.len()) - self.lo
+    }
+
     /// The first `k` grains and the rest.
     pub fn split_at(self, k: usize) -> (Self, Self) {
         let (x, xb) = self.x.split_at_mut(k);

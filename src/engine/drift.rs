@@ -14,7 +14,6 @@
 //! the same (`tests::two_lanes_give_the_scalar_pass_to_the_bit`). A pair
 //! with a coordinate outside the box takes the scalar wrap.
 
-#[cfg(target_arch = "x86_64")]
 use super::columns::GrainCols;
 use super::neighbor::Periodic;
 use crate::math::Vector;
@@ -32,6 +31,12 @@ pub(super) fn half_kick(
 ) {
     *v += f * dtfm;
     *w += dtirotate * t;
+}
+
+/// The larger displacement (the first unless the second is larger, so a
+/// NaN never wins) and either escape flag: two results of the pass joined.
+pub(super) fn keep_larger(a: (f64, bool), d: (f64, bool)) -> (f64, bool) {
+    (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1)
 }
 
 /// The constants of the pass.
@@ -56,6 +61,22 @@ pub(super) struct Part<'a> {
     pub dtfm: &'a [f64],
     pub dtir: &'a [f64],
     pub x0: &'a [Vector],
+}
+
+impl<'a> Part<'a> {
+    /// The pass's columns of the grains `cols`.
+    pub fn of(cols: GrainCols<'a>) -> Self {
+        Part {
+            x: cols.x,
+            v: cols.v,
+            w: cols.omega,
+            f: cols.f,
+            t: cols.torque,
+            dtfm: cols.dtfm,
+            dtir: cols.dtir,
+            x0: cols.x0,
+        }
+    }
 }
 
 // the two-lane loads read a slice of vectors as contiguous f64

@@ -10,8 +10,8 @@
 use super::columns::GrainCols;
 use super::contact::{hooke_history, ContactForce, Kinematics};
 use super::contacts::Contacts;
-use super::drift::half_kick;
-use super::integrate::{keep_larger, Initial};
+use super::drift::{half_kick, keep_larger};
+use super::integrate::Initial;
 use super::plates::{self, PlateDrive};
 use super::slots::{PairSlot, NOT_TOUCHING};
 #[cfg(target_arch = "x86_64")]
@@ -70,7 +70,7 @@ impl Finish<'_> {
         let Some(next) = self.next else {
             return (self.apply(&mut cols), None);
         };
-        let free = (self.n_free.max(cols.lo) - cols.lo).min(cols.len());
+        let free = cols.free_len(self.n_free);
         let (mut rest, _) = cols.split_at(free);
         let (mut deepest, mut moved) = (0.0, (0.0, false));
         while rest.len() > 0 {
@@ -226,7 +226,7 @@ pub(super) fn parallel(
         }
         let moved = match (finish.next, moved) {
             (Some(next), Some(m)) if plates_here => {
-                let free = (finish.n_free.max(cols.lo) - cols.lo).min(cols.len());
+                let free = cols.free_len(finish.n_free);
                 let (_, plate_cols) = cols.split_at(free);
                 Some(keep_larger(m, next.plates(plate_cols)))
             }

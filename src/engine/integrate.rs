@@ -7,7 +7,7 @@
 
 use super::balance::PartClock;
 use super::columns::{GrainCols, Integration};
-use super::drift::{DriftPass, Part};
+use super::drift::{keep_larger, DriftPass, Part};
 use super::par_map;
 use super::plates::{self, PlateBody};
 use super::state::{Grains, Group};
@@ -44,12 +44,6 @@ pub(super) struct Initial<'a> {
     pub plates: &'a [PlateBody],
     /// The step being taken.
     pub step: u64,
-}
-
-/// The larger displacement (the first unless the second is larger, so a
-/// NaN never wins) and either escape flag.
-pub(super) fn keep_larger(a: (f64, bool), d: (f64, bool)) -> (f64, bool) {
-    (if d.0 > a.0 { d.0 } else { a.0 }, a.1 | d.1)
 }
 
 impl Initial<'_> {
@@ -92,16 +86,7 @@ impl Initial<'_> {
 
     /// The drift pass over free grains `cols`.
     fn free(&self, cols: GrainCols) -> (f64, bool) {
-        self.drift.run(Part {
-            x: cols.x,
-            v: cols.v,
-            w: cols.omega,
-            f: cols.f,
-            t: cols.torque,
-            dtfm: cols.dtfm,
-            dtir: cols.dtir,
-            x0: cols.x0,
-        })
+        self.drift.run(Part::of(cols))
     }
 
     /// The free grains of `cols` (a part of the grains, free ones first)
@@ -109,7 +94,7 @@ impl Initial<'_> {
     /// share of [`Initial::run`] (the gather's, when it does the next
     /// step's first half).
     pub(super) fn part(&self, cols: GrainCols, plates: bool) -> (f64, bool) {
-        let free = self.n_free.clamp(cols.lo, cols.lo + cols.len()) - cols.lo;
+        let free = cols.free_len(self.n_free);
         let (free, rest) = cols.split_at(free);
         let moved = self.free(free);
         if plates && rest.len() > 0 {

@@ -378,7 +378,7 @@ impl System {
             drive.finish(kick, &mut cols);
             if let (Some(next), Some(m)) = (&next, moved) {
                 let (_, plate_cols) = cols.split_at(n_free);
-                moved = Some(integrate::keep_larger(m, next.plates(plate_cols)));
+                moved = Some(drift::keep_larger(m, next.plates(plate_cols)));
             }
         }
         if let Some(m) = moved {

@@ -7,7 +7,7 @@
 
 use super::columns::GrainCols;
 use super::contacts::Contacts;
-use super::drift::{DriftPass, Part};
+use super::drift::{keep_larger, DriftPass, Part};
 use super::state::Grains;
 use crate::math::Vector;
 use crate::scene::{Drive, Plate};
@@ -73,10 +73,10 @@ pub(super) fn initial(
     drift: &DriftPass,
     mut cols: GrainCols,
 ) -> (f64, bool) {
-    let (mut moved, mut bad) = (0.0, false);
+    let mut moved = (0.0, false);
     for plate in plates {
         let r = plate.range.start - cols.lo..plate.range.end - cols.lo;
-        let (d, escaped) = if plate
+        let d = if plate
             .spec
             .drive
             .iter()
@@ -84,6 +84,8 @@ pub(super) fn initial(
         {
             by_axis(plate, step, drift, &mut cols, r)
         } else {
+            // the plate's rows of the pass's columns (sliced directly:
+            // splitting every column of `cols` twice costs more, per step)
             drift.translate(Part {
                 x: &mut cols.x[r.clone()],
                 v: &mut cols.v[r.clone()],
@@ -95,10 +97,9 @@ pub(super) fn initial(
                 x0: &cols.x0[r],
             })
         };
-        moved = if d > moved { d } else { moved };
-        bad |= escaped;
+        moved = keep_larger(moved, d);
     }
-    (moved, bad)
+    moved
 }
 
 /// [`initial`] for `plate`, grains `r` of `cols`, axis by axis.
