@@ -29,8 +29,11 @@ pub struct Kinematics {
     pub radius_j: f64,
 }
 
-/// Result of one contact evaluation.
+/// Result of one contact evaluation. `repr(C)` in this field order: the
+/// four-lane law stores four contacts' records as rows of a transposed
+/// register block (hooke_x4.rs, whose `RECORD_LAYOUT` checks the offsets).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[repr(C)]
 pub struct ContactForce {
     /// Total force on i (−force on j).
     pub force: Vector,
@@ -44,11 +47,11 @@ pub struct ContactForce {
     pub normal: f64,
     /// Tangential force on i after the Coulomb cap.
     pub tangential: Vector,
-    /// The Coulomb cap was hit (the contact is sliding).
-    pub sliding: bool,
     /// Overlap r_i + r_j − r (R − distance for a wall), read by the run's
     /// per-step instability scan.
     pub overlap: f64,
+    /// The Coulomb cap was hit (the contact is sliding).
+    pub sliding: bool,
 }
 
 /// Evaluate the Hookean contact with shear history for a touching pair.

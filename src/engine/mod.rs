@@ -23,6 +23,8 @@ mod gather;
 mod hooke_x4;
 pub mod init;
 mod integrate;
+#[cfg(target_arch = "x86_64")]
+mod lanes;
 pub mod neighbor;
 mod pairs;
 mod plates;
@@ -445,7 +447,7 @@ pub const PARALLEL_PAIRS: usize = 2048;
 pub(crate) enum Simd {
     /// The four-lane law and distance pass, and the two-grain passes.
     Avx2,
-    /// The eight-lane distance pass.
+    /// The eight-lane distance pass and law.
     Avx512f,
 }
 

@@ -421,9 +421,12 @@ where
     let mut done = 0;
     #[cfg(target_arch = "x86_64")]
     if let Some(lanes) = &law.x4 {
-        if vector_kernels(Simd::Avx2) {
-            // SAFETY: AVX2 is present; the bounds are those of `assert_bounds`,
-            // and `touch.out` has one entry per hit
+        // SAFETY: the instruction sets are present; the bounds are those of
+        // `assert_bounds`, and `touch.out` has one entry per hit
+        if vector_kernels(Simd::Avx512f) {
+            (done, deepest) =
+                unsafe { hooke_x4::hooke_law_x8(lanes, gr, cols, hits, &mut touch.out) };
+        } else if vector_kernels(Simd::Avx2) {
             (done, deepest) =
                 unsafe { hooke_x4::hooke_law_x4(lanes, gr, cols, hits, &mut touch.out) };
         }
