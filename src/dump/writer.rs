@@ -6,6 +6,7 @@ use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -224,7 +225,17 @@ pub struct DumpOffsets {
 /// next call. The text is the same either way.
 #[derive(Debug)]
 pub struct DumpWriter {
+    /// The files. The writer thread holds the lock while it writes a frame,
+    /// so the stepping thread takes it only to report on the files (after a
+    /// drain) or when `failed` is set: a frame handed over never waits for
+    /// the frame before it (the lock taken per frame had the stepping
+    /// thread block on one frame in five of the Couette bench run,
+    /// docs/performance.md, "The dump writer's lock").
     out: Arc<Mutex<Output>>,
+    /// Set by the writer thread once it has stored an error in `out`.
+    failed: Arc<AtomicBool>,
+    /// Whether a contacts dump is written (fixed at creation).
+    contacts: bool,
     enabled: bool,
     values: ContactValues,
     background: bool,
@@ -501,7 +512,12 @@ pub const INDEX_HEADER: &str = "# step grains_dump_end_byte contacts_dump_end_by
 
 /// The writer thread: write each frame, keep the first error (later frames
 /// are dropped so that the files end at the last whole frame).
-fn write_frames(out: &Mutex<Output>, rx: Receiver<Msg>, back: SyncSender<Frame>) {
+fn write_frames(
+    out: &Mutex<Output>,
+    failed: &AtomicBool,
+    rx: Receiver<Msg>,
+    back: SyncSender<Frame>,
+) {
     for msg in rx {
         match msg {
             Msg::Frame(f) => {
@@ -509,6 +525,7 @@ fn write_frames(out: &Mutex<Output>, rx: Receiver<Msg>, back: SyncSender<Frame>)
                 if o.error.is_none() {
                     if let Err(e) = o.write(&f, false) {
                         o.error = Some(e);
+                        failed.store(true, Ordering::Release);
                     }
                 }
                 drop(o);
@@ -524,7 +541,9 @@ fn write_frames(out: &Mutex<Output>, rx: Receiver<Msg>, back: SyncSender<Frame>)
 impl DumpWriter {
     fn with_output(out: Output, enabled: bool, frames: u64, last_step: Option<u64>) -> Self {
         DumpWriter {
+            contacts: out.contacts.is_some(),
             out: Arc::new(Mutex::new(out)),
+            failed: Arc::new(AtomicBool::new(false)),
             enabled,
             values: ContactValues::Applied,
             background: false,
@@ -591,8 +610,12 @@ impl DumpWriter {
         }
     }
 
-    /// The writer thread's first error so far, taken.
+    /// The writer thread's first error so far, taken (the lock only once
+    /// the thread has failed, or to report a foreground write's error).
     fn take_error(&self) -> Result<()> {
+        if self.worker.is_some() && !self.failed.load(Ordering::Acquire) {
+            return Ok(());
+        }
         match lock(&self.out).error.take() {
             Some(e) => Err(e),
             None => Ok(()),
@@ -637,7 +660,7 @@ impl DumpWriter {
     /// Write the current state as one frame of each dump.
     pub fn frame(&mut self, sys: &System) -> Result<()> {
         if self.enabled {
-            let contacts = lock(&self.out).contacts.is_some();
+            let contacts = self.contacts;
             let mut f = self
                 .spare
                 .take()
@@ -662,10 +685,10 @@ impl DumpWriter {
         if self.worker.is_none() {
             let (tx, rx) = sync_channel(2);
             let (back_tx, back) = sync_channel(2);
-            let out = Arc::clone(&self.out);
+            let (out, failed) = (Arc::clone(&self.out), Arc::clone(&self.failed));
             let handle = std::thread::Builder::new()
                 .name("granflow-dumps".into())
-                .spawn(move || write_frames(&out, rx, back_tx))
+                .spawn(move || write_frames(&out, &failed, rx, back_tx))
                 .map_err(|e| Error::io(Path::new("grains.dump"), e))?;
             self.worker = Some(Worker { tx, back, handle });
         }
@@ -728,6 +751,35 @@ mod tests {
 
     /// The dumps (and golden/) were written with ryu's format; zmij gives
     /// the same digits and differs only in writing `e+`.
+    /// A write that fails on the writer thread (here: a grains file opened
+    /// read-only) is reported by the stepping thread's next call that
+    /// checks, naming the file, although the stepping thread no longer
+    /// takes the files' lock per frame.
+    #[test]
+    fn an_error_of_the_writer_thread_is_reported_naming_the_file() {
+        let root = Path::new(env!("GRANFLOW_REPO_ROOT"));
+        let scene = crate::scene::Scene::load(&root.join("scenes/couette.toml")).expect("scene");
+        let sys = System::new(&scene).expect("system");
+        assert!(!sys.steps_in_parallel());
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("grains.dump");
+        std::fs::write(&path, b"").expect("file");
+        let bad = AtomicFile {
+            path: path.clone(),
+            tmp: path.clone(),
+            w: BufWriter::new(File::open(&path).expect("read-only")),
+            written: 0,
+        };
+        let out = Output::new(Some(bad), None, None, scene.domain);
+        let mut w = DumpWriter::with_output(out, true, 0, None).in_background(true);
+        w.frame(&sys).expect("the first frame is handed over");
+        assert!(w.worker.is_some(), "written on the writer thread");
+        let e = w.check().expect_err("the writer thread's error");
+        assert!(e.to_string().contains("grains.dump"), "{e}");
+        // taken once: the files stay as the failed frame left them
+        assert!(w.check().is_ok());
+    }
+
     #[test]
     fn floats_are_written_as_ryu_wrote_them() {
         let mut r = ryu::Buffer::new();
