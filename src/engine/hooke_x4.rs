@@ -17,9 +17,9 @@
 //! grains' and pairs' values are gathered, and the records stored, four
 //! contacts at a time ([`X4`]), and an odd last block runs on four lanes.
 //! Eight lanes share the chain's latency (lanes.rs): on the Couette bench
-//! cell at two workers the step took 0.98 of its time with four lanes on
-//! AVX2, and 0.95 on AVX-512 (docs/performance.md, "The law on eight
-//! lanes").
+//! cell at two workers two AVX2 blocks in step took 0.98 of the time of
+//! one block at a time, and the AVX-512 register 0.95 of the four-lane
+//! law's (docs/performance.md, "The law on eight lanes").
 //!
 //! [`hooke_history`]: super::contact::hooke_history
 
