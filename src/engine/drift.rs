@@ -201,36 +201,44 @@ impl DriftPass {
         let zero = _mm256_setzero_pd();
         let mut moved = zero;
         let mut bad = false;
-        for b in 0..n / 2 {
-            let (o, s) = (4 * b, 2 * b);
-            // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
-            unsafe {
-                let d4 = spread(dtfmp.add(s));
-                let f = _mm256_loadu_pd(fp.add(o));
-                let v = _mm256_add_pd(_mm256_loadu_pd(vp.add(o)), _mm256_mul_pd(f, d4));
-                _mm256_storeu_pd(vp.add(o), v);
-                if ROT {
-                    let t = _mm_loadu_pd(tp.add(s));
-                    let w = _mm_add_pd(
-                        _mm_loadu_pd(wp.add(s)),
-                        _mm_mul_pd(_mm_loadu_pd(dtirp.add(s)), t),
+        // block b's half kick, zeroing and drift; its new positions and
+        // whether both are inside the box (the wrap's fast test)
+        macro_rules! kick_drift {
+            ($b:expr) => {{
+                let (o, s) = (4 * $b, 2 * $b);
+                // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
+                unsafe {
+                    let d4 = spread(dtfmp.add(s));
+                    let f = _mm256_loadu_pd(fp.add(o));
+                    let v = _mm256_add_pd(_mm256_loadu_pd(vp.add(o)), _mm256_mul_pd(f, d4));
+                    _mm256_storeu_pd(vp.add(o), v);
+                    if ROT {
+                        let t = _mm_loadu_pd(tp.add(s));
+                        let w = _mm_add_pd(
+                            _mm_loadu_pd(wp.add(s)),
+                            _mm_mul_pd(_mm_loadu_pd(dtirp.add(s)), t),
+                        );
+                        _mm_storeu_pd(wp.add(s), w);
+                    }
+                    _mm256_storeu_pd(fp.add(o), zero);
+                    _mm_storeu_pd(tp.add(s), _mm_setzero_pd());
+                    let x = _mm256_add_pd(_mm256_loadu_pd(xp.add(o)), _mm256_mul_pd(v, dt));
+                    let inside = _mm256_and_pd(
+                        _mm256_cmp_pd::<_CMP_GE_OQ>(x, lo),
+                        _mm256_cmp_pd::<_CMP_LT_OQ>(x, hi),
                     );
-                    _mm_storeu_pd(wp.add(s), w);
+                    _mm256_storeu_pd(xp.add(o), x);
+                    (x, _mm256_movemask_pd(inside) == 0b1111)
                 }
-                _mm256_storeu_pd(fp.add(o), zero);
-                _mm_storeu_pd(tp.add(s), _mm_setzero_pd());
-                let mut x = _mm256_add_pd(_mm256_loadu_pd(xp.add(o)), _mm256_mul_pd(v, dt));
-                let inside = _mm256_and_pd(
-                    _mm256_cmp_pd::<_CMP_GE_OQ>(x, lo),
-                    _mm256_cmp_pd::<_CMP_LT_OQ>(x, hi),
-                );
-                _mm256_storeu_pd(xp.add(o), x);
-                if _mm256_movemask_pd(inside) != 0b1111 {
-                    geo.wrap(&mut *(xp.add(o) as *mut Vector));
-                    geo.wrap(&mut *(xp.add(o + 2) as *mut Vector));
-                    x = _mm256_loadu_pd(xp.add(o));
-                }
-                let d = _mm256_sub_pd(x, _mm256_loadu_pd(x0p.add(o)));
+            }};
+        }
+        // block b's displacement since the build and escape test, from its
+        // (wrapped) positions `x`
+        macro_rules! moved_bad {
+            ($b:expr, $x:expr) => {{
+                let x = $x;
+                // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
+                let d = _mm256_sub_pd(x, unsafe { _mm256_loadu_pd(x0p.add(4 * $b)) });
                 let shift = _mm256_or_pd(
                     _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, half), len),
                     _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d, nhalf), nlen),
@@ -238,7 +246,10 @@ impl DriftPass {
                 let d = _mm256_sub_pd(d, shift);
                 let sq = _mm256_mul_pd(d, d);
                 let rsq = _mm256_hadd_pd(sq, sq);
-                moved = _mm256_blendv_pd(moved, rsq, _mm256_cmp_pd::<_CMP_GT_OQ>(rsq, moved));
+                // rsq where rsq > moved, else moved (a NaN rsq keeps moved):
+                // what `maxpd` returns, one operation on the chain from
+                // block to block instead of a comparison and a blend
+                moved = _mm256_max_pd(rsq, moved);
                 // escaped: x + y not finite (|x + y| ≤ MAX fails), or y out
                 // of the monitor's bounds (lanes 1 and 3 hold y)
                 let sum = _mm256_hadd_pd(x, x);
@@ -250,6 +261,34 @@ impl DriftPass {
                     ),
                 );
                 bad |= _mm256_movemask_pd(good) & 0b1010 != 0b1010;
+            }};
+        }
+        // the wrap of a grain outside the box is a call, which would make
+        // every register of the loop around it a spill (`moved` among them,
+        // a chain through memory from block to block: a quarter of this
+        // pass's samples on the Couette cell, docs/performance.md, "The
+        // drift's registers"): the blocks run in an inner loop without it,
+        // which leaves to wrap a block outside
+        let (nb, mut b) = (n / 2, 0);
+        while b < nb {
+            while b < nb {
+                let (x, inside) = kick_drift!(b);
+                if !inside {
+                    break;
+                }
+                moved_bad!(b, x);
+                b += 1;
+            }
+            if b < nb {
+                // SAFETY: grains 2b, 2b + 1 < n of every slice
+                let x = unsafe {
+                    let o = 4 * b;
+                    geo.wrap(&mut *(xp.add(o) as *mut Vector));
+                    geo.wrap(&mut *(xp.add(o + 2) as *mut Vector));
+                    _mm256_loadu_pd(xp.add(o))
+                };
+                moved_bad!(b, x);
+                b += 1;
             }
         }
         let mut lanes = [0.0; 4];
