@@ -79,6 +79,22 @@ impl<'a> Part<'a> {
     }
 }
 
+/// What the fused finish ([`DriftPass::finish_and_run`]) adds: gravity
+/// and the grains' masses.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Fin<'a> {
+    pub gravity: Option<f64>,
+    pub mass: &'a [f64],
+}
+
+impl Fin<'_> {
+    /// No finish (the pass alone).
+    const NONE: Fin<'static> = Fin {
+        gravity: None,
+        mass: &[],
+    };
+}
+
 // the two-lane loads read a slice of vectors as contiguous f64
 const _: () = assert!(std::mem::size_of::<Vector>() == 16);
 
@@ -115,9 +131,36 @@ impl DriftPass {
         #[cfg(target_arch = "x86_64")]
         if super::vector_kernels(super::Simd::Avx2) {
             // SAFETY: AVX2 is present and the lengths are equal (asserted)
-            return unsafe { self.run_avx2::<ROT>(p) };
+            return unsafe { self.run_avx2::<ROT, false>(p, Fin::NONE) };
         }
         self.scalar::<ROT>(p, 0, (0.0, false))
+    }
+
+    /// The finish of the last force evaluation without walls (gravity with
+    /// `fin`, the final half kick) and then the pass, of free grains `p`
+    /// of an even count, in one AVX2 loop; `None` (nothing done) without
+    /// AVX2. The same operations in the same order as `Finish::apply`
+    /// followed by [`DriftPass::run`] (the finish's force is the one this
+    /// pass kicks with and then zeroes).
+    pub fn finish_and_run(&self, fin: Fin, p: Part) -> Option<(f64, bool)> {
+        let n = p.x.len();
+        assert!(
+            n.is_multiple_of(2) && fin.mass.len() == n,
+            "fused finish of an odd part or other masses"
+        );
+        assert!(
+            [p.v.len(), p.w.len(), p.f.len(), p.t.len()]
+                .iter()
+                .chain(&[p.dtfm.len(), p.dtir.len(), p.x0.len()])
+                .all(|&l| l == n),
+            "integration part of unequal lengths"
+        );
+        #[cfg(target_arch = "x86_64")]
+        if super::vector_kernels(super::Simd::Avx2) {
+            // SAFETY: AVX2 is present and the lengths are equal (asserted)
+            return Some(unsafe { self.run_avx2::<true, true>(p, fin) });
+        }
+        None
     }
 
     /// Grains `from..` of `p`, continuing `(moved, bad)`.
@@ -161,16 +204,23 @@ impl DriftPass {
         (moved, bad)
     }
 
-    /// Two grains per AVX2 register, the odd one scalar.
+    /// Two grains per AVX2 register, the odd one scalar. With `FIN`, each
+    /// block first ends the last force evaluation as the finish does
+    /// (gravity on f.y with `fin`'s masses, the final half kick; gather.rs
+    /// `Finish::apply`), then takes this pass, all in registers: `p` has
+    /// an even number of grains then.
     ///
     /// # Safety
     ///
-    /// AVX2 is present; all slices of `p` have one length.
+    /// AVX2 is present; all slices of `p` (and `fin`'s masses) have one
+    /// length.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
-    unsafe fn run_avx2<const ROT: bool>(&self, p: Part) -> (f64, bool) {
+    unsafe fn run_avx2<const ROT: bool, const FIN: bool>(&self, p: Part, fin: Fin) -> (f64, bool) {
         use std::arch::x86_64::*;
         let n = p.x.len();
+        let massp = fin.mass.as_ptr();
+        let neg_g = _mm256_set1_pd(-fin.gravity.unwrap_or(0.0));
         let geo = self.geo;
         let (xp, vp, fp) = (
             p.x.as_mut_ptr() as *mut f64,
@@ -209,15 +259,27 @@ impl DriftPass {
                 // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
                 unsafe {
                     let d4 = spread(dtfmp.add(s));
-                    let f = _mm256_loadu_pd(fp.add(o));
-                    let v = _mm256_add_pd(_mm256_loadu_pd(vp.add(o)), _mm256_mul_pd(f, d4));
+                    let mut f = _mm256_loadu_pd(fp.add(o));
+                    let mut v = _mm256_loadu_pd(vp.add(o));
+                    let mut w = _mm_loadu_pd(wp.add(s));
+                    let t = _mm_loadu_pd(tp.add(s));
+                    let dtir = _mm_loadu_pd(dtirp.add(s));
+                    if FIN {
+                        // the finish: y lanes only (adding +0 to an x of −0
+                        // would change it); f is zeroed below, so not stored
+                        if fin.gravity.is_some() {
+                            let g = _mm256_add_pd(f, _mm256_mul_pd(spread(massp.add(s)), neg_g));
+                            f = _mm256_blend_pd::<0b1010>(f, g);
+                        }
+                        v = _mm256_add_pd(v, _mm256_mul_pd(f, d4));
+                        w = _mm_add_pd(w, _mm_mul_pd(dtir, t));
+                    }
+                    v = _mm256_add_pd(v, _mm256_mul_pd(f, d4));
                     _mm256_storeu_pd(vp.add(o), v);
                     if ROT {
-                        let t = _mm_loadu_pd(tp.add(s));
-                        let w = _mm_add_pd(
-                            _mm_loadu_pd(wp.add(s)),
-                            _mm_mul_pd(_mm_loadu_pd(dtirp.add(s)), t),
-                        );
+                        w = _mm_add_pd(w, _mm_mul_pd(dtir, t));
+                    }
+                    if ROT || FIN {
                         _mm_storeu_pd(wp.add(s), w);
                     }
                     _mm256_storeu_pd(fp.add(o), zero);
@@ -369,7 +431,9 @@ mod tests {
 
     /// Random grains, some about to leave the box on either side or far
     /// outside it, one NaN: positions, velocities, spins, the displacement
-    /// and the escape flag agree with the scalar pass to the bit.
+    /// and the escape flag agree with the scalar pass to the bit, and so do
+    /// those of the finish fused with the pass with the scalar finish and
+    /// then the pass.
     #[test]
     fn two_lanes_give_the_scalar_pass_to_the_bit() {
         #[cfg(target_arch = "x86_64")]
@@ -404,6 +468,7 @@ mod tests {
         let t: Vec<f64> = (0..n).map(|_| rng.range(-50.0, 50.0)).collect();
         let dtfm: Vec<f64> = (0..n).map(|_| rng.range(1e-5, 1e-4)).collect();
         let dtir: Vec<f64> = (0..n).map(|_| rng.range(1e-4, 1e-3)).collect();
+        let mass: Vec<f64> = (0..n).map(|_| rng.range(0.5, 2.0)).collect();
         for periodic_y in [false, true] {
             for (ylo, yhi) in [(f64::NEG_INFINITY, f64::INFINITY), (-20.0, 30.0)] {
                 let k = DriftPass {
@@ -462,6 +527,64 @@ mod tests {
                     assert!(a.0 .1, "the NaN and the far grain escape");
                     // without the rotation the spins are untouched
                     assert_eq!(rot, sb(&a.3) != sb(&w), "spins kicked iff rot");
+                }
+                // the finish fused with the pass (an even count of grains)
+                // against the scalar finish and then the scalar pass
+                let m = n - 1;
+                for gravity in [None, Some(9.81)] {
+                    let run = |fused: bool| {
+                        let (mut x, mut v, mut w, mut f, mut t) = (
+                            x[..m].to_vec(),
+                            v[..m].to_vec(),
+                            w[..m].to_vec(),
+                            f[..m].to_vec(),
+                            t[..m].to_vec(),
+                        );
+                        if !fused {
+                            for l in 0..m {
+                                if let Some(g) = gravity {
+                                    f[l].y += mass[l] * -g;
+                                }
+                                half_kick(&mut v[l], &mut w[l], &f[l], t[l], dtfm[l], dtir[l]);
+                            }
+                        }
+                        let part = Part {
+                            x: &mut x,
+                            v: &mut v,
+                            w: &mut w,
+                            f: &mut f,
+                            t: &mut t,
+                            dtfm: &dtfm[..m],
+                            dtir: &dtir[..m],
+                            x0: &x0[..m],
+                        };
+                        let r = if fused {
+                            let fin = Fin {
+                                gravity,
+                                mass: &mass[..m],
+                            };
+                            k.finish_and_run(fin, part).expect("AVX2 is present")
+                        } else {
+                            k.scalar::<true>(part, 0, (0.0, false))
+                        };
+                        (r, x, v, w, f, t)
+                    };
+                    let (a, b) = (run(false), run(true));
+                    let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
+                        v.iter()
+                            .enumerate()
+                            .filter(|(k, _)| k % 50 != 10)
+                            .map(|(_, v)| (v.x.to_bits(), v.y.to_bits()))
+                            .collect()
+                    };
+                    let sb = |s: &[f64]| s.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(a.0 .0.to_bits(), b.0 .0.to_bits(), "fused: moved");
+                    assert_eq!(a.0 .1, b.0 .1, "fused: escaped");
+                    assert_eq!(bits(&a.1), bits(&b.1), "fused: positions");
+                    assert_eq!(bits(&a.2), bits(&b.2), "fused: velocities");
+                    assert_eq!(sb(&a.3), sb(&b.3), "fused: spins");
+                    assert_eq!(bits(&a.4), bits(&b.4), "fused: forces");
+                    assert_eq!(sb(&a.5), sb(&b.5), "fused: torques");
                 }
             }
         }

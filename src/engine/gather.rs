@@ -75,12 +75,34 @@ impl Finish<'_> {
         let (mut deepest, mut moved) = (0.0, (0.0, false));
         while rest.len() > 0 {
             let k = FINISH_BLOCK.min(rest.len());
-            let (mut block, tail) = rest.split_at(k);
-            deepest = max_nan(deepest, self.apply(&mut block));
-            moved = keep_larger(moved, next.part(block, false));
+            let (block, tail) = rest.split_at(k);
+            let (d, m) = self.then_first_half(block, next);
+            deepest = max_nan(deepest, d);
+            moved = keep_larger(moved, m);
             rest = tail;
         }
         (deepest, Some(moved))
+    }
+
+    /// [`Finish::apply`] and the next step's first half of the free grains
+    /// `block`: without walls, on AVX2, in one loop for an even number of
+    /// them (`Initial::finish_free`: the grains' values stay in registers
+    /// between the two; docs/performance.md, "The finish and the first
+    /// half in one loop"), the odd one after; else one pass after the other.
+    fn then_first_half(&self, mut block: GrainCols, next: &Initial) -> (f64, (f64, bool)) {
+        #[cfg(target_arch = "x86_64")]
+        if self.walls.is_none() && self.kick && block.len() >= 2 && vector_kernels(Simd::Avx2) {
+            let even = block.len() / 2 * 2;
+            let (head, mut odd) = block.split_at(even);
+            let moved = next.finish_free(self.gravity, head);
+            let moved = moved.expect("the fused finish runs where AVX2 is present");
+            if odd.len() == 0 {
+                return (0.0, moved);
+            }
+            let deepest = self.apply(&mut odd);
+            return (deepest, keep_larger(moved, next.part(odd, false)));
+        }
+        (self.apply(&mut block), next.part(block, false))
     }
 
     /// The free grains of `cols`: gravity, wall and kick on each in turn;

@@ -7,7 +7,7 @@
 
 use super::balance::PartClock;
 use super::columns::{GrainCols, Integration};
-use super::drift::{keep_larger, DriftPass, Part};
+use super::drift::{keep_larger, DriftPass, Fin, Part};
 use super::par_map;
 use super::plates::{self, PlateBody};
 use super::state::{Grains, Group};
@@ -87,6 +87,16 @@ impl Initial<'_> {
     /// The drift pass over free grains `cols`.
     fn free(&self, cols: GrainCols) -> (f64, bool) {
         self.drift.run(Part::of(cols))
+    }
+
+    /// The finish of the last evaluation without walls (`gravity`, the
+    /// final half kick) fused with the drift pass, over free grains `cols`
+    /// of an even count ([`DriftPass::finish_and_run`]; `None` without
+    /// AVX2, nothing done).
+    pub(super) fn finish_free(&self, gravity: Option<f64>, cols: GrainCols) -> Option<(f64, bool)> {
+        let mass = cols.mass;
+        self.drift
+            .finish_and_run(Fin { gravity, mass }, Part::of(cols))
     }
 
     /// The free grains of `cols` (a part of the grains, free ones first)
