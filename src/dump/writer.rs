@@ -753,8 +753,9 @@ mod tests {
     /// the same digits and differs only in writing `e+`.
     /// A write that fails on the writer thread (here: a grains file opened
     /// read-only) is reported by the stepping thread's next call that
-    /// checks, naming the file, although the stepping thread no longer
-    /// takes the files' lock per frame.
+    /// checks (the frame handed over, or the next check), naming the file,
+    /// although the stepping thread no longer takes the files' lock per
+    /// frame.
     #[test]
     fn an_error_of_the_writer_thread_is_reported_naming_the_file() {
         let root = Path::new(env!("GRANFLOW_REPO_ROOT"));
@@ -772,9 +773,14 @@ mod tests {
         };
         let out = Output::new(Some(bad), None, None, scene.domain);
         let mut w = DumpWriter::with_output(out, true, 0, None).in_background(true);
-        w.frame(&sys).expect("the first frame is handed over");
+        // the writer thread may fail the frame before `frame` returns (then
+        // `frame` reports it) or after (then the next check does)
+        let first = w.frame(&sys);
         assert!(w.worker.is_some(), "written on the writer thread");
-        let e = w.check().expect_err("the writer thread's error");
+        let e = match first {
+            Err(e) => e,
+            Ok(()) => w.check().expect_err("the writer thread's error"),
+        };
         assert!(e.to_string().contains("grains.dump"), "{e}");
         // taken once: the files stay as the failed frame left them
         assert!(w.check().is_ok());
