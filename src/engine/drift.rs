@@ -95,6 +95,22 @@ impl Fin<'_> {
     };
 }
 
+impl Part<'_> {
+    /// The number of grains; panics unless every column has it (the
+    /// vector passes read them unchecked).
+    fn len(&self) -> usize {
+        let n = self.x.len();
+        assert!(
+            [self.v.len(), self.w.len(), self.f.len(), self.t.len()]
+                .iter()
+                .chain(&[self.dtfm.len(), self.dtir.len(), self.x0.len()])
+                .all(|&l| l == n),
+            "integration part of unequal lengths"
+        );
+        n
+    }
+}
+
 // the two-lane loads read a slice of vectors as contiguous f64
 const _: () = assert!(std::mem::size_of::<Vector>() == 16);
 
@@ -120,14 +136,8 @@ impl DriftPass {
 
     /// The pass, with the rotation's half kick if `ROT`.
     fn run_as<const ROT: bool>(&self, p: Part) -> (f64, bool) {
-        let n = p.x.len();
-        assert!(
-            [p.v.len(), p.w.len(), p.f.len(), p.t.len()]
-                .iter()
-                .chain(&[p.dtfm.len(), p.dtir.len(), p.x0.len()])
-                .all(|&l| l == n),
-            "integration part of unequal lengths"
-        );
+        // the columns' lengths, checked
+        p.len();
         #[cfg(target_arch = "x86_64")]
         if super::vector_kernels(super::Simd::Avx2) {
             // SAFETY: AVX2 is present and the lengths are equal (asserted)
@@ -143,17 +153,10 @@ impl DriftPass {
     /// followed by [`DriftPass::run`] (the finish's force is the one this
     /// pass kicks with and then zeroes).
     pub fn finish_and_run(&self, fin: Fin, p: Part) -> Option<(f64, bool)> {
-        let n = p.x.len();
+        let n = p.len();
         assert!(
             n.is_multiple_of(2) && fin.mass.len() == n,
             "fused finish of an odd part or other masses"
-        );
-        assert!(
-            [p.v.len(), p.w.len(), p.f.len(), p.t.len()]
-                .iter()
-                .chain(&[p.dtfm.len(), p.dtir.len(), p.x0.len()])
-                .all(|&l| l == n),
-            "integration part of unequal lengths"
         );
         #[cfg(target_arch = "x86_64")]
         if super::vector_kernels(super::Simd::Avx2) {
