@@ -116,14 +116,51 @@ pub const SERIAL_MPI_ENV: [(&str, &str); 2] = [
     ("OMPI_MCA_pml", "ob1"),
 ];
 
-/// Apply [`SERIAL_MPI_ENV`] to a serial engine's command.
-pub fn serial_mpi_start(cmd: &mut Command) -> &mut Command {
+/// The Open MPI setting of the base of a process's session directory.
+const SESSION_BASE: &str = "OMPI_MCA_orte_tmpdir_base";
+
+/// The session directory base of one serial engine start, removed (with
+/// what Open MPI left in it) when dropped: keep it until the engine has
+/// exited.
+#[derive(Debug)]
+pub struct MpiSession(Option<PathBuf>);
+
+impl Drop for MpiSession {
+    fn drop(&mut self) {
+        if let Some(d) = &self.0 {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+}
+
+/// Apply [`SERIAL_MPI_ENV`] to a serial engine's command, and give the
+/// start a session directory base of its own (unless the environment sets
+/// one): Open MPI 4.1 singletons started at once share
+/// `/tmp/ompi.<host>.<uid>`, which one of them may remove as another
+/// creates its directory in it, and the second fails in `MPI_Init`
+/// ("ORTE_ERROR_LOG ... session_dir.c at line 107"): 2 of 630 trivial decks
+/// started six at a time, none of 600 with a base each (docs/reference.md,
+/// "Launching LAMMPS (MPI)"). A base that cannot be made leaves Open MPI's
+/// default.
+pub fn serial_mpi_start(cmd: &mut Command) -> MpiSession {
     for (k, v) in SERIAL_MPI_ENV {
         if std::env::var_os(k).is_none() {
             cmd.env(k, v);
         }
     }
-    cmd
+    if std::env::var_os(SESSION_BASE).is_some() {
+        return MpiSession(None);
+    }
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let base = std::env::temp_dir().join(format!("granflow-mpi-{}-{n}", std::process::id()));
+    match std::fs::create_dir_all(&base) {
+        Ok(()) => {
+            cmd.env(SESSION_BASE, &base);
+            MpiSession(Some(base))
+        }
+        Err(_) => MpiSession(None),
+    }
 }
 
 /// Identity of a reference engine as `launcher` starts it, for the reuse of
@@ -146,11 +183,9 @@ pub fn engine_id(engine: Engine, launcher: &Launcher) -> String {
         return id.clone();
     }
     let help = find_binary(engine.binary()).and_then(|bin| {
-        let out = serial_mpi_start(&mut Command::new(bin))
-            .arg("-h")
-            .stdin(Stdio::null())
-            .output()
-            .ok()?;
+        let mut cmd = Command::new(bin);
+        let _session = serial_mpi_start(&mut cmd);
+        let out = cmd.arg("-h").stdin(Stdio::null()).output().ok()?;
         Some(out.stdout)
     });
     let id = match help {
@@ -206,9 +241,8 @@ pub fn run_deck_with(
     let log = format!("log.{}", engine.name());
     let started = std::time::Instant::now();
     let mut cmd = Command::new(&exe);
-    if launcher.words == [engine.binary()] {
-        serial_mpi_start(&mut cmd);
-    }
+    // kept until the engine has exited
+    let _session = (launcher.words == [engine.binary()]).then(|| serial_mpi_start(&mut cmd));
     let mut child = cmd
         .current_dir(dir)
         .args(&launcher.words[1..])

@@ -340,14 +340,15 @@ fn committed_lammps_decks_parse() {
         for f in ["in.deck", "data.grains"] {
             std::fs::copy(src.join(f), tmp.path().join(f)).expect("copy");
         }
-        let out =
-            granflow::reference::runner::serial_mpi_start(&mut std::process::Command::new("lmp"))
-                .current_dir(tmp.path())
-                .args([
-                    "-in", "in.deck", "-skiprun", "-log", "none", "-screen", "none",
-                ])
-                .output()
-                .expect("lmp");
+        let mut cmd = std::process::Command::new("lmp");
+        let _session = granflow::reference::runner::serial_mpi_start(&mut cmd);
+        let out = cmd
+            .current_dir(tmp.path())
+            .args([
+                "-in", "in.deck", "-skiprun", "-log", "none", "-screen", "none",
+            ])
+            .output()
+            .expect("lmp");
         assert!(out.status.success(), "{}: lmp failed", deck.display());
     }
 }
@@ -1065,4 +1066,55 @@ drive_y = { mode = \"force\", force = -40.0 }\n";
         "{:?}",
         c.max
     );
+}
+
+/// A serial engine start gets a session directory base of its own, which
+/// Open MPI 4.1 uses for the singleton's session directory (an `ompi.*`
+/// entry appears in it while `lmp` runs) and which is removed once the
+/// guard is dropped; singletons sharing the default `/tmp/ompi.<host>.<uid>`
+/// failed in `MPI_Init` when started at once (`runner::serial_mpi_start`).
+#[test]
+fn a_serial_engine_start_keeps_its_open_mpi_session_to_itself() {
+    if !require("lmp", "Open MPI session directory") {
+        return;
+    }
+    if std::env::var_os("OMPI_MCA_orte_tmpdir_base").is_some() {
+        eprintln!("the environment sets OMPI_MCA_orte_tmpdir_base: the harness keeps it");
+        return;
+    }
+    let tmp = tempfile::tempdir().expect("tempdir");
+    std::fs::write(tmp.path().join("in.deck"), "shell sleep 1\n").expect("deck");
+    let mut cmd = std::process::Command::new("lmp");
+    let session = granflow::reference::runner::serial_mpi_start(&mut cmd);
+    let base = cmd
+        .get_envs()
+        .find(|(k, _)| *k == "OMPI_MCA_orte_tmpdir_base")
+        .and_then(|(_, v)| v)
+        .map(std::path::PathBuf::from)
+        .expect("a session base of this start's own");
+    assert!(base.is_dir(), "{} made before the start", base.display());
+    let mut child = cmd
+        .current_dir(tmp.path())
+        .args(["-in", "in.deck", "-log", "none", "-screen", "none"])
+        .spawn()
+        .expect("lmp");
+    let mut used = false;
+    for _ in 0..100 {
+        let entries = std::fs::read_dir(&base).expect("base").flatten();
+        used |= entries
+            .into_iter()
+            .any(|e| e.file_name().to_string_lossy().starts_with("ompi."));
+        if used || child.try_wait().expect("lmp").is_some() {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    assert!(child.wait().expect("lmp").success(), "lmp failed");
+    assert!(
+        used,
+        "Open MPI made no session directory in {}",
+        base.display()
+    );
+    drop(session);
+    assert!(!base.exists(), "{} left behind", base.display());
 }
