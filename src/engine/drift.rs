@@ -8,11 +8,13 @@
 //! Also the pass after the forces without walls: gravity and the final
 //! half kick ([`gravity_kick_avx2`]).
 //!
-//! On x86-64 with AVX2 two grains share each register (a `Vector` is two
-//! contiguous f64, so the x, v and f arrays load as they lie); each lane
-//! performs the scalar pass's IEEE operations in its order, so the bits are
-//! the same (`tests::two_lanes_give_the_scalar_pass_to_the_bit`). A pair
-//! with a coordinate outside the box takes the scalar wrap.
+//! On x86-64 with AVX2 two grains share each register, with AVX-512 four
+//! (a `Vector` is two contiguous f64, so the x, v and f arrays load as they
+//! lie); each lane performs the scalar pass's IEEE operations in its order,
+//! so the bits are the same (`tests::two_lanes_give_the_scalar_pass_to_the_bit`
+//! runs both widths). A block with a coordinate outside the box takes the
+//! scalar wrap. Without walls the finish and the next first half can run as
+//! one loop ([`DriftPass::finish_and_run`]).
 
 use super::columns::GrainCols;
 use super::neighbor::Periodic;
@@ -95,6 +97,43 @@ impl Fin<'_> {
     };
 }
 
+impl<'a> Part<'a> {
+    /// Grains `..k` and the rest.
+    fn split_at(self, k: usize) -> (Part<'a>, Part<'a>) {
+        let (x, xb) = self.x.split_at_mut(k);
+        let (v, vb) = self.v.split_at_mut(k);
+        let (w, wb) = self.w.split_at_mut(k);
+        let (f, fb) = self.f.split_at_mut(k);
+        let (t, tb) = self.t.split_at_mut(k);
+        let (dtfm, db) = self.dtfm.split_at(k);
+        let (dtir, ib) = self.dtir.split_at(k);
+        let (x0, x0b) = self.x0.split_at(k);
+        let rest = Part {
+            x: xb,
+            v: vb,
+            w: wb,
+            f: fb,
+            t: tb,
+            dtfm: db,
+            dtir: ib,
+            x0: x0b,
+        };
+        (
+            Part {
+                x,
+                v,
+                w,
+                f,
+                t,
+                dtfm,
+                dtir,
+                x0,
+            },
+            rest,
+        )
+    }
+}
+
 impl Part<'_> {
     /// The number of grains; panics unless every column has it (the
     /// vector passes read them unchecked).
@@ -139,6 +178,11 @@ impl DriftPass {
         // the columns' lengths, checked
         p.len();
         #[cfg(target_arch = "x86_64")]
+        if super::vector_kernels(super::Simd::Avx512f) {
+            // SAFETY: AVX-512F is present and the lengths are equal (asserted)
+            return unsafe { self.run_avx512::<ROT, false>(p, Fin::NONE) };
+        }
+        #[cfg(target_arch = "x86_64")]
         if super::vector_kernels(super::Simd::Avx2) {
             // SAFETY: AVX2 is present and the lengths are equal (asserted)
             return unsafe { self.run_avx2::<ROT, false>(p, Fin::NONE) };
@@ -158,6 +202,11 @@ impl DriftPass {
             n.is_multiple_of(2) && fin.mass.len() == n,
             "fused finish of an odd part or other masses"
         );
+        #[cfg(target_arch = "x86_64")]
+        if super::vector_kernels(super::Simd::Avx512f) {
+            // SAFETY: AVX-512F is present and the lengths are equal (asserted)
+            return Some(unsafe { self.run_avx512::<true, true>(p, fin) });
+        }
         #[cfg(target_arch = "x86_64")]
         if super::vector_kernels(super::Simd::Avx2) {
             // SAFETY: AVX2 is present and the lengths are equal (asserted)
@@ -364,6 +413,150 @@ impl DriftPass {
             .fold(0.0, |m: f64, &d| if d > m { d } else { m });
         self.scalar::<ROT>(p, n / 2 * 2, (m, bad))
     }
+
+    /// [`DriftPass::run_avx2`] on four grains per AVX-512 register, the
+    /// grains after the last four on the AVX2 pass: the same operations
+    /// lane by lane (a pair's |d|² and x + y as the sum of its lane and the
+    /// other, which is the AVX2 pass's horizontal sum: addition commutes).
+    ///
+    /// # Safety
+    ///
+    /// AVX-512F is present; as [`DriftPass::run_avx2`].
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f")]
+    unsafe fn run_avx512<const ROT: bool, const FIN: bool>(
+        &self,
+        p: Part,
+        fin: Fin,
+    ) -> (f64, bool) {
+        use std::arch::x86_64::*;
+        let nb = p.x.len() / 4;
+        let (p, tail) = p.split_at(4 * nb);
+        let (fin, fin_tail) = match FIN {
+            true => {
+                let (a, b) = fin.mass.split_at(4 * nb);
+                (Fin { mass: a, ..fin }, Fin { mass: b, ..fin })
+            }
+            false => (fin, fin),
+        };
+        let geo = self.geo;
+        let (xp, vp, fp) = (
+            p.x.as_mut_ptr() as *mut f64,
+            p.v.as_mut_ptr() as *mut f64,
+            p.f.as_mut_ptr() as *mut f64,
+        );
+        let x0p = p.x0.as_ptr() as *const f64;
+        let (wp, tp) = (p.w.as_mut_ptr(), p.t.as_mut_ptr());
+        let (dtfmp, dtirp, massp) = (p.dtfm.as_ptr(), p.dtir.as_ptr(), fin.mass.as_ptr());
+        let pair = |a: f64, b: f64| _mm512_set_pd(b, a, b, a, b, a, b, a);
+        let dt = _mm512_set1_pd(self.dt);
+        let neg_g = _mm512_set1_pd(-fin.gravity.unwrap_or(0.0));
+        // as run_avx2's
+        let (ylo, yhi, hy, ly) = if geo.periodic_y {
+            (geo.ylo, geo.ylo + geo.ly, 0.5 * geo.ly, geo.ly)
+        } else {
+            (f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY, 0.0)
+        };
+        let (lo, hi) = (pair(0.0, ylo), pair(0.0 + geo.lx, yhi));
+        let (half, len) = (pair(0.5 * geo.lx, hy), pair(geo.lx, ly));
+        let (nhalf, nlen) = (pair(-(0.5 * geo.lx), -hy), pair(-geo.lx, -ly));
+        let (elo, ehi) = (_mm512_set1_pd(self.ylo), _mm512_set1_pd(self.yhi));
+        let fmax = _mm512_set1_pd(f64::MAX);
+        let zero = _mm512_setzero_pd();
+        let mut moved = zero;
+        let mut bad = false;
+        const Y: __mmask8 = 0b1010_1010;
+        macro_rules! kick_drift {
+            ($b:expr) => {{
+                let (o, s) = (8 * $b, 4 * $b);
+                // SAFETY: grains 4b..4b + 4 < n of every slice (equal lengths)
+                unsafe {
+                    let d8 = spread4(dtfmp.add(s));
+                    let mut f = _mm512_loadu_pd(fp.add(o));
+                    let mut v = _mm512_loadu_pd(vp.add(o));
+                    let mut w = _mm256_loadu_pd(wp.add(s));
+                    let t = _mm256_loadu_pd(tp.add(s));
+                    let dtir = _mm256_loadu_pd(dtirp.add(s));
+                    if FIN {
+                        if fin.gravity.is_some() {
+                            let g = _mm512_add_pd(f, _mm512_mul_pd(spread4(massp.add(s)), neg_g));
+                            f = _mm512_mask_blend_pd(Y, f, g);
+                        }
+                        v = _mm512_add_pd(v, _mm512_mul_pd(f, d8));
+                        w = _mm256_add_pd(w, _mm256_mul_pd(dtir, t));
+                    }
+                    v = _mm512_add_pd(v, _mm512_mul_pd(f, d8));
+                    _mm512_storeu_pd(vp.add(o), v);
+                    if ROT {
+                        w = _mm256_add_pd(w, _mm256_mul_pd(dtir, t));
+                    }
+                    if ROT || FIN {
+                        _mm256_storeu_pd(wp.add(s), w);
+                    }
+                    _mm512_storeu_pd(fp.add(o), zero);
+                    _mm256_storeu_pd(tp.add(s), _mm256_setzero_pd());
+                    let x = _mm512_add_pd(_mm512_loadu_pd(xp.add(o)), _mm512_mul_pd(v, dt));
+                    let inside = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, lo)
+                        & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, hi);
+                    _mm512_storeu_pd(xp.add(o), x);
+                    (x, inside == 0xff)
+                }
+            }};
+        }
+        macro_rules! moved_bad {
+            ($b:expr, $x:expr) => {{
+                let x = $x;
+                // SAFETY: grains 4b..4b + 4 < n of every slice (equal lengths)
+                let d = _mm512_sub_pd(x, unsafe { _mm512_loadu_pd(x0p.add(8 * $b)) });
+                let over = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, half);
+                let under = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, nhalf);
+                let shift = _mm512_mask_blend_pd(under, _mm512_maskz_mov_pd(over, len), nlen);
+                let d = _mm512_sub_pd(d, shift);
+                let sq = _mm512_mul_pd(d, d);
+                let rsq = _mm512_add_pd(sq, _mm512_permute_pd::<0x55>(sq));
+                moved = _mm512_max_pd(rsq, moved);
+                let sum = _mm512_add_pd(x, _mm512_permute_pd::<0x55>(x));
+                let good = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_abs_pd(sum), fmax)
+                    & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, elo)
+                    & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, ehi);
+                bad |= good & Y != Y;
+            }};
+        }
+        // the wrap outside the inner loop, as in run_avx2
+        let mut b = 0;
+        while b < nb {
+            while b < nb {
+                let (x, inside) = kick_drift!(b);
+                if !inside {
+                    break;
+                }
+                moved_bad!(b, x);
+                b += 1;
+            }
+            if b < nb {
+                // SAFETY: grains 4b..4b + 4 < n of every slice
+                let x = unsafe {
+                    for g in 0..4 {
+                        geo.wrap(&mut *(xp.add(8 * b + 2 * g) as *mut Vector));
+                    }
+                    _mm512_loadu_pd(xp.add(8 * b))
+                };
+                moved_bad!(b, x);
+                b += 1;
+            }
+        }
+        let mut lanes = [0.0; 8];
+        // SAFETY: eight f64
+        unsafe { _mm512_storeu_pd(lanes.as_mut_ptr(), moved) };
+        let m = lanes
+            .iter()
+            .fold(0.0, |m: f64, &d| if d > m { d } else { m });
+        // SAFETY: AVX2 is present (AVX-512F implies it); the tail's lengths
+        // are equal, and even with `FIN`
+        keep_larger((m, bad), unsafe {
+            self.run_avx2::<ROT, FIN>(tail, fin_tail)
+        })
+    }
 }
 
 /// Lanes (a, a, b, b) from the two f64 at `p`.
@@ -378,6 +571,23 @@ unsafe fn spread(p: *const f64) -> std::arch::x86_64::__m256d {
     use std::arch::x86_64::*;
     // SAFETY: the caller's
     unsafe { _mm256_permute4x64_pd::<0x50>(_mm256_castpd128_pd256(_mm_loadu_pd(p))) }
+}
+
+/// Four grains' scalars at `p`, each in both lanes of its grain's vector.
+///
+/// # Safety
+///
+/// AVX-512F is present (this inlines into its kernel) and `p` points to
+/// four readable f64.
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+unsafe fn spread4(p: *const f64) -> std::arch::x86_64::__m512d {
+    use std::arch::x86_64::*;
+    // SAFETY: the caller's
+    unsafe {
+        let idx = _mm512_set_epi64(3, 3, 2, 2, 1, 1, 0, 0);
+        _mm512_permutexvar_pd(idx, _mm512_castpd256_pd512(_mm256_loadu_pd(p)))
+    }
 }
 
 /// The free grains' end of a force evaluation without walls, two grains
@@ -438,6 +648,7 @@ mod tests {
     /// those of the finish fused with the pass with the scalar finish and
     /// then the pass.
     #[test]
+    #[cfg(target_arch = "x86_64")]
     fn two_lanes_give_the_scalar_pass_to_the_bit() {
         #[cfg(target_arch = "x86_64")]
         if !is_x86_feature_detected!("avx2") {
@@ -485,8 +696,17 @@ mod tests {
                     ylo,
                     yhi,
                 };
-                for rot in [true, false] {
-                    let run = |vector_path: bool| {
+                // the scalar pass and each vector pass this CPU has
+                let mut paths = vec![0, 2];
+                if is_x86_feature_detected!("avx512f") {
+                    paths.push(4);
+                }
+                for (rot, lanes) in [true, false]
+                    .into_iter()
+                    .flat_map(|r| paths[1..].iter().map(move |&l| (r, l)))
+                {
+                    // SAFETY (the vector passes): the CPU has them (above)
+                    let run = |lanes: usize| {
                         let (mut x, mut v, mut w, mut f, mut t) =
                             (x.clone(), v.clone(), w.clone(), f.clone(), t.clone());
                         let part = Part {
@@ -499,15 +719,17 @@ mod tests {
                             dtir: &dtir,
                             x0: &x0,
                         };
-                        let r = match (vector_path, rot) {
-                            (true, true) => k.run(part),
-                            (true, false) => k.translate(part),
-                            (false, true) => k.scalar::<true>(part, 0, (0.0, false)),
-                            (false, false) => k.scalar::<false>(part, 0, (0.0, false)),
+                        let r = match (lanes, rot) {
+                            (0, true) => k.scalar::<true>(part, 0, (0.0, false)),
+                            (0, false) => k.scalar::<false>(part, 0, (0.0, false)),
+                            (2, true) => unsafe { k.run_avx2::<true, false>(part, Fin::NONE) },
+                            (2, false) => unsafe { k.run_avx2::<false, false>(part, Fin::NONE) },
+                            (_, true) => unsafe { k.run_avx512::<true, false>(part, Fin::NONE) },
+                            (_, false) => unsafe { k.run_avx512::<false, false>(part, Fin::NONE) },
                         };
                         (r, x, v, w, f, t)
                     };
-                    let (a, b) = (run(false), run(true));
+                    let (a, b) = (run(0), run(lanes));
                     let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
                         v.iter().map(|v| (v.x.to_bits(), v.y.to_bits())).collect()
                     };
@@ -534,7 +756,10 @@ mod tests {
                 // the finish fused with the pass (an even count of grains)
                 // against the scalar finish and then the scalar pass
                 let m = n - 1;
-                for gravity in [None, Some(9.81)] {
+                for (gravity, lanes) in [None, Some(9.81)]
+                    .into_iter()
+                    .flat_map(|g| paths[1..].iter().map(move |&l| (g, l)))
+                {
                     let run = |fused: bool| {
                         let (mut x, mut v, mut w, mut f, mut t) = (
                             x[..m].to_vec(),
@@ -566,7 +791,13 @@ mod tests {
                                 gravity,
                                 mass: &mass[..m],
                             };
-                            k.finish_and_run(fin, part).expect("AVX2 is present")
+                            // SAFETY: the CPU has the pass (above)
+                            unsafe {
+                                match lanes {
+                                    2 => k.run_avx2::<true, true>(part, fin),
+                                    _ => k.run_avx512::<true, true>(part, fin),
+                                }
+                            }
                         } else {
                             k.scalar::<true>(part, 0, (0.0, false))
                         };

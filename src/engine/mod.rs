@@ -447,7 +447,7 @@ pub const PARALLEL_PAIRS: usize = 2048;
 pub(crate) enum Simd {
     /// The four-lane law and distance pass, and the two-grain passes.
     Avx2,
-    /// The eight-lane distance pass and law.
+    /// The eight-lane distance pass and law, the four-grain drift pass.
     Avx512f,
 }
 
