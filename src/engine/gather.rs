@@ -85,8 +85,8 @@ impl Finish<'_> {
     }
 
     /// [`Finish::apply`] and the next step's first half of the free grains
-    /// `block`: without walls, on AVX2, in one loop for an even number of
-    /// them (`Initial::finish_free`: the grains' values stay in registers
+    /// `block`: without walls, on AVX2 (or AVX-512), in one loop for an even
+    /// number of them (`Initial::finish_free`: the grains' values stay in registers
     /// between the two; docs/performance.md, "The finish and the first
     /// half in one loop"), the odd one after; else one pass after the other.
     fn then_first_half(&self, mut block: GrainCols, next: &Initial) -> (f64, (f64, bool)) {
