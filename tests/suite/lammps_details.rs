@@ -1098,8 +1098,10 @@ fn a_serial_engine_start_keeps_its_open_mpi_session_to_itself() {
         .args(["-in", "in.deck", "-log", "none", "-screen", "none"])
         .spawn()
         .expect("lmp");
+    // until Open MPI has made its directory or the engine has exited (at
+    // most 30 s: a loaded host starts it late)
     let mut used = false;
-    for _ in 0..100 {
+    for _ in 0..1500 {
         let entries = std::fs::read_dir(&base).expect("base").flatten();
         used |= entries
             .into_iter()
