@@ -79,26 +79,9 @@ impl<'a> Part<'a> {
             x0: cols.x0,
         }
     }
-}
 
-/// What the fused finish ([`DriftPass::finish_and_run`]) adds: gravity
-/// and the grains' masses.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Fin<'a> {
-    pub gravity: Option<f64>,
-    pub mass: &'a [f64],
-}
-
-impl Fin<'_> {
-    /// No finish (the pass alone).
-    const NONE: Fin<'static> = Fin {
-        gravity: None,
-        mass: &[],
-    };
-}
-
-impl<'a> Part<'a> {
     /// Grains `..k` and the rest.
+    #[cfg(target_arch = "x86_64")]
     fn split_at(self, k: usize) -> (Part<'a>, Part<'a>) {
         let (x, xb) = self.x.split_at_mut(k);
         let (v, vb) = self.v.split_at_mut(k);
@@ -132,9 +115,7 @@ impl<'a> Part<'a> {
             rest,
         )
     }
-}
 
-impl Part<'_> {
     /// The number of grains; panics unless every column has it (the
     /// vector passes read them unchecked).
     fn len(&self) -> usize {
@@ -148,6 +129,46 @@ impl Part<'_> {
         );
         n
     }
+}
+
+/// What the fused finish ([`DriftPass::finish_and_run`]) adds: gravity
+/// and the grains' masses.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Fin<'a> {
+    pub gravity: Option<f64>,
+    pub mass: &'a [f64],
+}
+
+impl Fin<'_> {
+    /// No finish (the pass alone).
+    #[cfg(target_arch = "x86_64")]
+    const NONE: Fin<'static> = Fin {
+        gravity: None,
+        mass: &[],
+    };
+}
+
+/// The box as the vector passes test it, per axis (x, y): the wrap's fast
+/// test (`Periodic::wrap`) keeps x in [0, lx) and a periodic y in [ylo,
+/// ylo + ly); a non-periodic y is never wrapped and only a non-finite one
+/// fails (−∞, ∞) and takes the scalar path, which leaves it as it is. The
+/// minimum image (`MinImage`) shifts by `len` beyond `half` (a non-periodic
+/// y never: half length +∞).
+#[cfg(target_arch = "x86_64")]
+#[derive(Debug, Clone, Copy)]
+struct BoxAxes {
+    lo: [f64; 2],
+    hi: [f64; 2],
+    half: [f64; 2],
+    len: [f64; 2],
+}
+
+/// The largest of the lanes' displacements (`>`: a NaN never wins), from 0.
+#[cfg(target_arch = "x86_64")]
+fn largest(lanes: &[f64]) -> f64 {
+    lanes
+        .iter()
+        .fold(0.0, |m: f64, &d| if d > m { d } else { m })
 }
 
 // the two-lane loads read a slice of vectors as contiguous f64
@@ -171,6 +192,23 @@ impl DriftPass {
     /// under `fix nve`): ω is neither read nor kicked, the torque is zeroed.
     pub fn translate(&self, p: Part) -> (f64, bool) {
         self.run_as::<false>(p)
+    }
+
+    /// The box's axes as the vector passes test them.
+    #[cfg(target_arch = "x86_64")]
+    fn box_axes(&self) -> BoxAxes {
+        let geo = self.geo;
+        let (ylo, yhi, hy, ly) = if geo.periodic_y {
+            (geo.ylo, geo.ylo + geo.ly, 0.5 * geo.ly, geo.ly)
+        } else {
+            (f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY, 0.0)
+        };
+        BoxAxes {
+            lo: [0.0, ylo],
+            hi: [0.0 + geo.lx, yhi],
+            half: [0.5 * geo.lx, hy],
+            len: [geo.lx, ly],
+        }
     }
 
     /// The pass, with the rotation's half kick if `ROT`.
@@ -282,20 +320,11 @@ impl DriftPass {
         let x0p = p.x0.as_ptr() as *const f64;
         let (wp, tp) = (p.w.as_mut_ptr(), p.t.as_mut_ptr());
         let (dtfmp, dtirp) = (p.dtfm.as_ptr(), p.dtir.as_ptr());
-        let pair = |a: f64, b: f64| _mm256_set_pd(b, a, b, a);
+        let pair = |[a, b]: [f64; 2]| _mm256_set_pd(b, a, b, a);
         let dt = _mm256_set1_pd(self.dt);
-        // the wrap's fast test (Periodic::wrap): x in [0, lx), a periodic y
-        // in [ylo, ylo + ly); a non-periodic y is never wrapped, and only a
-        // non-finite one fails (−∞, ∞) and takes the scalar path, which
-        // leaves it as it is
-        let (ylo, yhi, hy, ly) = if geo.periodic_y {
-            (geo.ylo, geo.ylo + geo.ly, 0.5 * geo.ly, geo.ly)
-        } else {
-            (f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY, 0.0)
-        };
-        let (lo, hi) = (pair(0.0, ylo), pair(0.0 + geo.lx, yhi));
-        // the minimum image of MinImage, per lane
-        let (half, len) = (pair(0.5 * geo.lx, hy), pair(geo.lx, ly));
+        let bx = self.box_axes();
+        let (lo, hi) = (pair(bx.lo), pair(bx.hi));
+        let (half, len) = (pair(bx.half), pair(bx.len));
         let sign = _mm256_set1_pd(-0.0);
         let (nhalf, nlen) = (_mm256_xor_pd(half, sign), _mm256_xor_pd(len, sign));
         let (elo, ehi) = (_mm256_set1_pd(self.ylo), _mm256_set1_pd(self.yhi));
@@ -408,10 +437,7 @@ impl DriftPass {
         let mut lanes = [0.0; 4];
         // SAFETY: four f64
         unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), moved) };
-        let m = lanes
-            .iter()
-            .fold(0.0, |m: f64, &d| if d > m { d } else { m });
-        self.scalar::<ROT>(p, n / 2 * 2, (m, bad))
+        self.scalar::<ROT>(p, n / 2 * 2, (largest(&lanes), bad))
     }
 
     /// [`DriftPass::run_avx2`] on four grains per AVX-512 register, the
@@ -448,18 +474,13 @@ impl DriftPass {
         let x0p = p.x0.as_ptr() as *const f64;
         let (wp, tp) = (p.w.as_mut_ptr(), p.t.as_mut_ptr());
         let (dtfmp, dtirp, massp) = (p.dtfm.as_ptr(), p.dtir.as_ptr(), fin.mass.as_ptr());
-        let pair = |a: f64, b: f64| _mm512_set_pd(b, a, b, a, b, a, b, a);
+        let pair = |[a, b]: [f64; 2]| _mm512_set_pd(b, a, b, a, b, a, b, a);
         let dt = _mm512_set1_pd(self.dt);
         let neg_g = _mm512_set1_pd(-fin.gravity.unwrap_or(0.0));
-        // as run_avx2's
-        let (ylo, yhi, hy, ly) = if geo.periodic_y {
-            (geo.ylo, geo.ylo + geo.ly, 0.5 * geo.ly, geo.ly)
-        } else {
-            (f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY, 0.0)
-        };
-        let (lo, hi) = (pair(0.0, ylo), pair(0.0 + geo.lx, yhi));
-        let (half, len) = (pair(0.5 * geo.lx, hy), pair(geo.lx, ly));
-        let (nhalf, nlen) = (pair(-(0.5 * geo.lx), -hy), pair(-geo.lx, -ly));
+        let bx = self.box_axes();
+        let (lo, hi) = (pair(bx.lo), pair(bx.hi));
+        let (half, len) = (pair(bx.half), pair(bx.len));
+        let (nhalf, nlen) = (pair(bx.half.map(|h| -h)), pair(bx.len.map(|l| -l)));
         let (elo, ehi) = (_mm512_set1_pd(self.ylo), _mm512_set1_pd(self.yhi));
         let fmax = _mm512_set1_pd(f64::MAX);
         let zero = _mm512_setzero_pd();
@@ -548,9 +569,7 @@ impl DriftPass {
         let mut lanes = [0.0; 8];
         // SAFETY: eight f64
         unsafe { _mm512_storeu_pd(lanes.as_mut_ptr(), moved) };
-        let m = lanes
-            .iter()
-            .fold(0.0, |m: f64, &d| if d > m { d } else { m });
+        let m = largest(&lanes);
         // SAFETY: AVX2 is present (AVX-512F implies it); the tail's lengths
         // are equal, and even with `FIN`
         keep_larger((m, bad), unsafe {

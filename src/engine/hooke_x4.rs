@@ -297,8 +297,6 @@ impl Sources<'_> {
         let mut k = [0; 4];
         let (mut i, mut j) = ([0; 4], [0; 4]);
         let mut c = [&consts[0]; 4];
-        // (plain loops: closures would not inherit this function's AVX2
-        // and stay out of line)
         // SAFETY (all unchecked reads): the caller's
         unsafe {
             for l in 0..4 {
