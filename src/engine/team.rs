@@ -9,7 +9,10 @@
 //! quarter of the second core idle (docs/performance.md). MPI ranks poll
 //! instead. The team's helpers do the same: between regions they spin on an
 //! epoch counter (parking only after [`SPIN`] without work), so a region
-//! starts within a cache-line transfer.
+//! starts within a cache-line transfer. A region takes no lock: on the
+//! 2-vCPU host a region of two equal items costs the caller ≈ 0.55–0.65 µs
+//! more than one item alone, against 0.7–1.0 µs with the former mutexes
+//! (and ≈ 0.25 µs for a bare spin handshake); docs/performance.md.
 //!
 //! A busy host deschedules helpers. Three rules keep the caller from
 //! waiting for a thread that does not run (docs/performance.md, "The team
@@ -39,9 +42,9 @@
 //! t mod size, or on the caller, and returns the results in item order, so
 //! what each part computes, and every result, is independent of the team.
 
-use std::cell::Cell;
+use std::cell::{Cell, UnsafeCell};
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -145,22 +148,46 @@ pub(crate) fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// The current region's job, the caller's closure with its lifetime erased:
 /// given the thread, it runs that thread's unclaimed items and returns how
 /// many it ran.
-#[derive(Clone, Copy)]
-struct Job(*const (dyn Fn(usize) -> usize + Sync));
+type Job<'a> = dyn Fn(usize) -> usize + Sync + 'a;
 
-// SAFETY: the closure is Sync, and `Team::run` does not return (or unwind)
-// before every helper that took it has finished with it.
-unsafe impl Send for Job {}
+/// A value alone on its cache line (two lines: the adjacent-line
+/// prefetcher pairs them), so that the caller's writes to one of the
+/// region's words do not take another's line from the helper spinning on
+/// it.
+#[repr(align(128))]
+struct Line<T>(T);
+
+impl<T> std::ops::Deref for Line<T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        &self.0
+    }
+}
+
+/// The region's opening: the epoch and the job on one cache line, which
+/// only the caller writes (twice a region) and the helpers read.
+struct Open {
+    /// The regions' counter: odd while a region is open, even once the
+    /// caller has closed it.
+    epoch: AtomicU64,
+    /// The open region's job: a pointer to the caller's `&Job` on its
+    /// stack, written before the epoch opens the region (the epoch's
+    /// release publishes it) and read only by helpers counted in `active`.
+    job: AtomicPtr<&'static Job<'static>>,
+}
 
 struct Shared {
-    /// Incremented to start a region.
-    epoch: AtomicU64,
-    /// The open region's epoch and job; `None` once the caller has closed
-    /// it. A helper takes the job and counts itself in `active` under this
-    /// lock, so after closing, `active` only falls.
-    job: Mutex<Option<(u64, Job)>>,
-    /// Helpers running a job.
-    active: AtomicUsize,
+    /// A helper counts itself in `active` and then reads the epoch again:
+    /// if the region is still open it runs the job, and the caller, which
+    /// closes the region before it waits for `active` to reach zero, waits
+    /// for it (both sides sequentially consistent: either the caller sees
+    /// the count or the helper sees the region closed). A region thus costs
+    /// the cache-line transfers of `open`, `active` and the items' claims,
+    /// and no lock.
+    open: Line<Open>,
+    /// Helpers running a job, or checking whether the region they saw is
+    /// still open.
+    active: Line<AtomicUsize>,
     /// Incremented to make parked helpers spin again (the next region
     /// tries them).
     warm: AtomicU64,
@@ -342,6 +369,47 @@ impl Window {
     }
 }
 
+/// One item of a region: claimed once (by whoever swaps the flag first),
+/// its result written by the claimer and read by the caller after the
+/// region, when no helper is active (`active`'s release and acquire order
+/// the write before the read).
+struct Slot<T, R> {
+    claimed: AtomicBool,
+    item: UnsafeCell<Option<T>>,
+    out: UnsafeCell<Option<R>>,
+}
+
+// SAFETY: `item` and `out` are touched only by the thread that won the
+// claim, and then by the caller once the region has ended.
+unsafe impl<T: Send, R: Send> Sync for Slot<T, R> {}
+
+impl<T, R> Slot<T, R> {
+    fn new(item: T) -> Slot<T, R> {
+        Slot {
+            claimed: AtomicBool::new(false),
+            item: UnsafeCell::new(Some(item)),
+            out: UnsafeCell::new(None),
+        }
+    }
+
+    /// Run `f` on the item if no thread has claimed it yet.
+    fn claim(&self, f: &impl Fn(T) -> R) -> bool {
+        if self.claimed.load(Ordering::Relaxed) || self.claimed.swap(true, Ordering::AcqRel) {
+            return false;
+        }
+        // SAFETY: this thread won the claim (see the type)
+        let item = unsafe { (*self.item.get()).take() }.expect("a claimed item is there");
+        let r = f(item);
+        // SAFETY: as above; the caller reads `out` only after the region
+        unsafe { *self.out.get() = Some(r) };
+        true
+    }
+
+    fn result(self) -> R {
+        self.out.into_inner().expect("every item ran")
+    }
+}
+
 /// A team of `size` threads: the caller of [`Team::map`] and `size − 1`
 /// helpers.
 pub struct Team {
@@ -372,9 +440,11 @@ impl Team {
     /// start (results do not depend on the team's size).
     pub fn new(size: usize) -> Team {
         let shared = Arc::new(Shared {
-            epoch: AtomicU64::new(0),
-            job: Mutex::new(None),
-            active: AtomicUsize::new(0),
+            open: Line(Open {
+                epoch: AtomicU64::new(0),
+                job: AtomicPtr::new(std::ptr::null_mut()),
+            }),
+            active: Line(AtomicUsize::new(0)),
             warm: AtomicU64::new(0),
             panicked: Mutex::new(None),
             stop: AtomicBool::new(false),
@@ -418,17 +488,14 @@ impl Team {
             return items.into_iter().map(f).collect();
         }
         let (n, size) = (items.len(), self.size);
-        let slots: Vec<Mutex<Option<T>>> = items.into_iter().map(|t| Mutex::new(Some(t))).collect();
-        let out: Vec<Mutex<Option<R>>> = (0..n).map(|_| Mutex::new(None)).collect();
+        let slots: Vec<Slot<T, R>> = items.into_iter().map(Slot::new).collect();
         // item k, if nobody has claimed it yet
-        let claim = |k: usize| {
-            let item = lock(&slots[k]).take();
-            item.map(|item| *lock(&out[k]) = Some(f(item))).is_some()
-        };
+        let claim = |k: usize| slots[k].claim(&f);
+        let start = Instant::now();
         // helpers past their spin have parked by design: the wake-up makes
         // this region late, not the host
-        let parked = self.hot_until.get().is_none_or(|t| Instant::now() > t);
-        let lost = self.run(
+        let parked = self.hot_until.get().is_none_or(|t| start > t);
+        let (lost, end) = self.run(
             &|t| (t..n).step_by(size).filter(|&k| claim(k)).count(),
             &|| {
                 (0..n)
@@ -436,16 +503,11 @@ impl Team {
                     .filter(|&k| claim(k))
                     .count()
             },
+            start,
         );
-        self.hot_until.set(Some(Instant::now() + SPIN));
+        self.hot_until.set(Some(end + SPIN));
         self.after_region(lost.filter(|_| !parked));
-        out.into_iter()
-            .map(|r| {
-                r.into_inner()
-                    .unwrap_or_else(|e| e.into_inner())
-                    .expect("every item ran")
-            })
-            .collect()
+        slots.into_iter().map(Slot::result).collect()
     }
 
     /// A fresh governor, window and solo rule for a new run (see [`start`];
@@ -551,39 +613,44 @@ impl Team {
     /// done, whether a helper was late (the caller ran one of its items, or
     /// waited for it longer than its own part took) and if so what that
     /// cost the caller (the time from the end of its own part to the
-    /// region's), re-raising a panic of any.
+    /// region's), and when the region ended; re-raises a panic of any.
     fn run(
         &self,
-        job: &(dyn Fn(usize) -> usize + Sync),
+        job: &Job<'_>,
         steal: &dyn Fn() -> usize,
-    ) -> Option<Duration> {
+        start: Instant,
+    ) -> (Option<Duration>, Instant) {
         let sh = &*self.shared;
-        // SAFETY (of the erased lifetime): helpers take the job only while
-        // the region is open and count themselves in `active` as they do;
-        // this function closes the region and waits for `active` to reach
-        // zero before it returns or unwinds.
-        let ptr: *const (dyn Fn(usize) -> usize + Sync + '_) = job;
-        #[allow(clippy::missing_transmute_annotations)]
-        let erased = Job(unsafe { std::mem::transmute(ptr) });
-        let epoch = sh.epoch.load(Ordering::Acquire) + 1;
-        *lock(&sh.job) = Some((epoch, erased));
-        sh.epoch.store(epoch, Ordering::Release);
+        // SAFETY (of the erased lifetime): helpers read the job only while
+        // counted in `active` and after seeing the region still open; this
+        // function closes the region and waits for `active` to reach zero
+        // before it returns or unwinds.
+        let erased: &'static Job<'static> =
+            unsafe { std::mem::transmute::<&Job<'_>, &'static Job<'static>>(job) };
+        sh.open.job.store(
+            (&erased as *const &'static Job<'static>).cast_mut(),
+            Ordering::Relaxed,
+        );
+        let epoch = sh.open.epoch.load(Ordering::Relaxed) + 1;
+        debug_assert!(epoch % 2 == 1, "a region opened inside another");
+        sh.open.epoch.store(epoch, Ordering::SeqCst);
         sh.notify();
-        let start = Instant::now();
         let mine = catch_unwind(AssertUnwindSafe(|| job(0)));
-        let mine_took = start.elapsed();
+        let mine_took = Instant::now();
         let stolen = catch_unwind(AssertUnwindSafe(steal));
-        *lock(&sh.job) = None;
-        let own = start.elapsed();
-        sh.wait_until(SPIN, || sh.active.load(Ordering::Acquire) == 0);
-        let waited = start.elapsed() - own;
-        let slow = waited > own + SLOW_SLACK;
+        sh.open.epoch.store(epoch + 1, Ordering::SeqCst);
+        sh.wait_until(SPIN, || sh.active.load(Ordering::SeqCst) == 0);
+        let end = Instant::now();
         let theirs = lock(&sh.panicked).take();
         let stolen = mine.and(stolen).unwrap_or_else(|p| resume_unwind(p));
         if let Some(p) = theirs {
             resume_unwind(p);
         }
-        (stolen > 0 || slow).then(|| start.elapsed() - mine_took)
+        // a region in which nothing was stolen: the caller's own part ended
+        // when its steal found nothing to take
+        let (own, waited) = (mine_took - start, end - mine_took);
+        let slow = waited > own + SLOW_SLACK;
+        ((stolen > 0 || slow).then(|| end - mine_took), end)
     }
 }
 
@@ -594,7 +661,8 @@ fn helper(t: usize, sh: &Shared) {
     loop {
         let spin = if warmed { WARM_SPIN } else { SPIN };
         sh.wait_until(spin, || {
-            sh.epoch.load(Ordering::Acquire) != seen
+            let e = sh.open.epoch.load(Ordering::Acquire);
+            (e != seen && e % 2 == 1)
                 || sh.warm.load(Ordering::Acquire) != warm
                 || sh.stop.load(Ordering::Acquire)
         });
@@ -602,30 +670,29 @@ fn helper(t: usize, sh: &Shared) {
             return;
         }
         let now = sh.warm.load(Ordering::Acquire);
-        let epoch = sh.epoch.load(Ordering::Acquire);
-        warmed = now != warm && epoch == seen;
-        (warm, seen) = (now, epoch);
+        let epoch = sh.open.epoch.load(Ordering::Acquire);
+        let open = epoch != seen && epoch % 2 == 1;
+        warmed = now != warm && !open;
+        warm = now;
+        if !open {
+            continue;
+        }
+        seen = epoch;
         #[cfg(test)]
         while sh.hold.load(Ordering::Acquire) {
             std::thread::yield_now();
         }
-        let job = {
-            let open = lock(&sh.job);
-            open.inspect(|_| {
-                sh.active.fetch_add(1, Ordering::AcqRel);
-            })
-        };
-        if let Some((epoch, Job(f))) = job {
-            seen = epoch;
-            // SAFETY: see `Team::run`: the closure lives until `active`
-            // reaches zero, which needs this thread's decrement below.
-            let f = unsafe { &*f };
+        sh.active.fetch_add(1, Ordering::SeqCst);
+        if sh.open.epoch.load(Ordering::SeqCst) == epoch {
+            // SAFETY: see `Team::run`: the job lives until `active` reaches
+            // zero, which needs this thread's decrement below.
+            let f: &Job<'_> = unsafe { *sh.open.job.load(Ordering::Relaxed) };
             if let Err(p) = catch_unwind(AssertUnwindSafe(|| f(t))) {
                 *lock(&sh.panicked) = Some(p);
             }
-            if sh.active.fetch_sub(1, Ordering::AcqRel) == 1 {
-                sh.notify();
-            }
+        }
+        if sh.active.fetch_sub(1, Ordering::AcqRel) == 1 {
+            sh.notify();
         }
     }
 }
@@ -796,6 +863,35 @@ mod tests {
         // the region did not wait for the held helper (it spins for ever)
         assert!(t.elapsed() < Duration::from_secs(5));
         team.shared.hold.store(false, Ordering::Release);
+    }
+
+    /// A helper released after its region closed must not run that
+    /// region's job (its closure and items are gone): every item of every
+    /// region runs exactly once, whether the helper was held through a
+    /// region, released in the middle of one, or on time.
+    #[test]
+    fn a_late_helper_never_runs_a_closed_region_and_no_item_runs_twice() {
+        let team = Team::new(2);
+        for round in 0..3000u64 {
+            // hold the helper through some regions, release it inside others
+            let held = round % 7 == 3;
+            team.shared.hold.store(held, Ordering::Release);
+            let runs: Vec<AtomicUsize> = (0..4).map(|_| AtomicUsize::new(0)).collect();
+            let out = team.map((0..4).collect(), |k: usize| {
+                if held && k == 0 {
+                    team.shared.hold.store(false, Ordering::Release);
+                }
+                runs[k].fetch_add(1, Ordering::Relaxed);
+                round * 10 + k as u64
+            });
+            assert_eq!(out, (0..4).map(|k| round * 10 + k).collect::<Vec<_>>());
+            assert!(
+                runs.iter().all(|r| r.load(Ordering::Relaxed) == 1),
+                "round {round}: {runs:?}"
+            );
+            // the solo rule would keep the helper out of most regions
+            team.solo.set(0);
+        }
     }
 
     #[test]
