@@ -327,11 +327,13 @@ impl DriftPass {
         let (half, len) = (pair(bx.half), pair(bx.len));
         let sign = _mm256_set1_pd(-0.0);
         let (nhalf, nlen) = (_mm256_xor_pd(half, sign), _mm256_xor_pd(len, sign));
-        let (elo, ehi) = (_mm256_set1_pd(self.ylo), _mm256_set1_pd(self.yhi));
-        let fmax = _mm256_set1_pd(f64::MAX);
         let zero = _mm256_setzero_pd();
         let mut moved = zero;
-        let mut bad = false;
+        let (mut sum, mut least, mut most) = (
+            zero,
+            _mm256_set1_pd(f64::INFINITY),
+            _mm256_set1_pd(f64::NEG_INFINITY),
+        );
         // block b's half kick, zeroing and drift; its new positions and
         // whether both are inside the box (the wrap's fast test)
         macro_rules! kick_drift {
@@ -395,15 +397,10 @@ impl DriftPass {
                 moved = _mm256_max_pd(rsq, moved);
                 // escaped: x + y not finite (|x + y| ≤ MAX fails), or y out
                 // of the monitor's bounds (lanes 1 and 3 hold y)
-                let sum = _mm256_hadd_pd(x, x);
-                let good = _mm256_and_pd(
-                    _mm256_cmp_pd::<_CMP_LE_OQ>(_mm256_andnot_pd(sign, sum), fmax),
-                    _mm256_and_pd(
-                        _mm256_cmp_pd::<_CMP_GE_OQ>(x, elo),
-                        _mm256_cmp_pd::<_CMP_LE_OQ>(x, ehi),
-                    ),
-                );
-                bad |= _mm256_movemask_pd(good) & 0b1010 != 0b1010;
+                // the escape test's running sum and extremes (Escape2)
+                sum = _mm256_add_pd(sum, x);
+                least = _mm256_min_pd(least, x);
+                most = _mm256_max_pd(most, x);
             }};
         }
         // the wrap of a grain outside the box is a call, which would make
@@ -435,9 +432,38 @@ impl DriftPass {
             }
         }
         let mut lanes = [0.0; 4];
-        // SAFETY: four f64
-        unsafe { _mm256_storeu_pd(lanes.as_mut_ptr(), moved) };
+        let mut run = [[0.0; 4]; 3];
+        // SAFETY: four f64 each
+        unsafe {
+            _mm256_storeu_pd(lanes.as_mut_ptr(), moved);
+            for (to, v) in run.iter_mut().zip([sum, least, most]) {
+                _mm256_storeu_pd(to.as_mut_ptr(), v);
+            }
+        }
+        let bad = self.escaped_of(&run, &p.x[..2 * nb]);
         self.scalar::<ROT>(p, n / 2 * 2, (largest(&lanes), bad))
+    }
+
+    /// Whether a grain of `x` escaped ([`DriftPass::escaped`]), from the
+    /// vector passes' running sum, minimum and maximum of its coordinates'
+    /// lanes (`run`; a grain's y in the odd lanes), exactly: a NaN or
+    /// infinite coordinate makes the sum non-finite, and when every
+    /// coordinate lies within ±2^1022 no x + y overflows, so a finite sum
+    /// with small extremes leaves only the bounds of y to test; otherwise
+    /// (a non-finite sum, or huge coordinates) the grains are tested one by
+    /// one. Three vector operations a block instead of the test's ten
+    /// (docs/performance.md, "The drift's escape test").
+    fn escaped_of<const L: usize>(&self, run: &[[f64; L]; 3], x: &[Vector]) -> bool {
+        let [sum, least, most] = run;
+        const SMALL: f64 = 4.49423283715579e307; // 2^1022
+        let finite = sum.iter().all(|s| s.abs() <= f64::MAX);
+        let small = least.iter().all(|&v| v >= -SMALL) && most.iter().all(|&v| v <= SMALL);
+        if !(finite && small) {
+            return x.iter().any(|x| self.escaped(x));
+        }
+        !(1..L)
+            .step_by(2)
+            .all(|l| least[l] >= self.ylo && most[l] <= self.yhi)
     }
 
     /// [`DriftPass::run_avx2`] on four grains per AVX-512 register, the
@@ -481,11 +507,13 @@ impl DriftPass {
         let (lo, hi) = (pair(bx.lo), pair(bx.hi));
         let (half, len) = (pair(bx.half), pair(bx.len));
         let (nhalf, nlen) = (pair(bx.half.map(|h| -h)), pair(bx.len.map(|l| -l)));
-        let (elo, ehi) = (_mm512_set1_pd(self.ylo), _mm512_set1_pd(self.yhi));
-        let fmax = _mm512_set1_pd(f64::MAX);
         let zero = _mm512_setzero_pd();
         let mut moved = zero;
-        let mut bad = false;
+        let (mut sum, mut least, mut most) = (
+            zero,
+            _mm512_set1_pd(f64::INFINITY),
+            _mm512_set1_pd(f64::NEG_INFINITY),
+        );
         const Y: __mmask8 = 0b1010_1010;
         macro_rules! kick_drift {
             ($b:expr) => {{
@@ -536,11 +564,10 @@ impl DriftPass {
                 let sq = _mm512_mul_pd(d, d);
                 let rsq = _mm512_add_pd(sq, _mm512_permute_pd::<0x55>(sq));
                 moved = _mm512_max_pd(rsq, moved);
-                let sum = _mm512_add_pd(x, _mm512_permute_pd::<0x55>(x));
-                let good = _mm512_cmp_pd_mask::<_CMP_LE_OQ>(_mm512_abs_pd(sum), fmax)
-                    & _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, elo)
-                    & _mm512_cmp_pd_mask::<_CMP_LE_OQ>(x, ehi);
-                bad |= good & Y != Y;
+                // the escape test's running sum and extremes, as run_avx2's
+                sum = _mm512_add_pd(sum, x);
+                least = _mm512_min_pd(least, x);
+                most = _mm512_max_pd(most, x);
             }};
         }
         // the wrap outside the inner loop, as in run_avx2
@@ -567,9 +594,15 @@ impl DriftPass {
             }
         }
         let mut lanes = [0.0; 8];
-        // SAFETY: eight f64
-        unsafe { _mm512_storeu_pd(lanes.as_mut_ptr(), moved) };
-        let m = largest(&lanes);
+        let mut run = [[0.0; 8]; 3];
+        // SAFETY: eight f64 each
+        unsafe {
+            _mm512_storeu_pd(lanes.as_mut_ptr(), moved);
+            for (to, v) in run.iter_mut().zip([sum, least, most]) {
+                _mm512_storeu_pd(to.as_mut_ptr(), v);
+            }
+        }
+        let (m, bad) = (largest(&lanes), self.escaped_of(&run, &p.x[..4 * nb]));
         // SAFETY: AVX2 is present (AVX-512F implies it); the tail's lengths
         // are equal, and even with `FIN`
         keep_larger((m, bad), unsafe {
@@ -660,6 +693,96 @@ mod tests {
     use super::*;
     use crate::math::vector;
     use crate::rng::SplitMix64;
+
+    /// The vector passes' escape flag (a running sum and extremes, then
+    /// the bounds, or grain by grain: `escaped_of`) is the scalar test's for
+    /// one odd grain anywhere among quiet ones: below or above the bounds,
+    /// NaN or infinite in x or y, or huge but finite (x + y near overflow).
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn the_vector_passes_find_the_escapes_the_scalar_test_finds() {
+        if !is_x86_feature_detected!("avx2") {
+            eprintln!("no AVX2 on this CPU: the vector passes never run here");
+            return;
+        }
+        let lx = 20.0;
+        let odd = [
+            None,
+            Some(vector(3.0, -20.5)),
+            Some(vector(3.0, 30.5)),
+            Some(vector(3.0, -20.0)),
+            Some(vector(f64::NAN, 1.0)),
+            Some(vector(3.0, f64::NAN)),
+            Some(vector(3.0, f64::INFINITY)),
+            Some(vector(f64::NEG_INFINITY, 1.0)),
+            Some(vector(3.0, f64::MAX)),
+            Some(vector(3.0, -f64::MAX)),
+            Some(vector(19.0, 1.7e308)),
+        ];
+        let mut found = 0;
+        for n in [7, 21] {
+            for at in [0, 3, n - 1] {
+                for &grain in &odd {
+                    for (ylo, yhi) in [(f64::NEG_INFINITY, f64::INFINITY), (-20.0, 30.0)] {
+                        let k = DriftPass {
+                            geo: Periodic {
+                                lx,
+                                ly: 10.0,
+                                ylo: 0.0,
+                                periodic_y: false,
+                            },
+                            dt: 1e-3,
+                            ylo,
+                            yhi,
+                        };
+                        let mut x: Vec<Vector> =
+                            (0..n).map(|g| vector(0.5 + g as f64 * 0.9, 1.0)).collect();
+                        if let Some(o) = grain {
+                            x[at] = o;
+                        }
+                        let run = |lanes: usize| {
+                            let mut x = x.clone();
+                            let (mut v, mut f) =
+                                (vec![Vector::zeros(); n], vec![Vector::zeros(); n]);
+                            let (mut w, mut t) = (vec![0.0; n], vec![0.0; n]);
+                            let (dtfm, dtir, x0) = (vec![1e-4; n], vec![1e-3; n], x.clone());
+                            let part = Part {
+                                x: &mut x,
+                                v: &mut v,
+                                w: &mut w,
+                                f: &mut f,
+                                t: &mut t,
+                                dtfm: &dtfm,
+                                dtir: &dtir,
+                                x0: &x0,
+                            };
+                            // SAFETY: the CPU has the pass (checked)
+                            match lanes {
+                                0 => k.scalar::<true>(part, 0, (0.0, false)).1,
+                                2 => unsafe { k.run_avx2::<true, false>(part, Fin::NONE) }.1,
+                                _ => unsafe { k.run_avx512::<true, false>(part, Fin::NONE) }.1,
+                            }
+                        };
+                        let scalar = run(0);
+                        found += usize::from(scalar);
+                        let mut paths = vec![2];
+                        if is_x86_feature_detected!("avx512f") {
+                            paths.push(4);
+                        }
+                        for lanes in paths {
+                            assert_eq!(
+                                run(lanes),
+                                scalar,
+                                "{lanes} lanes, {n} grains, {grain:?} at {at}, y in {ylo}..{yhi}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        // the cases are not all of one kind
+        assert!(found > 20 && found < 6 * 11 * 2, "{found} escapes");
+    }
 
     /// Random grains, some about to leave the box on either side or far
     /// outside it, one NaN: positions, velocities, spins, the displacement
