@@ -231,13 +231,17 @@ fn hooke<V: Lanes>(c: &Params<V>, p: &PairLanes<V>) -> LawLanes<V> {
     }
     // vt − wr × del, with wr × del = (−wr·dy, wr·dx)
     let (vtrx, vtry) = (vtx - -wr * dy, vty - wr * dx);
+    // the slip of a sliding contact's rescale, computed as early as its
+    // inputs allow: its two divisions then share the divider with the
+    // square root and divisions above, not with the chain at the end
+    let damp_t = p.meff * c.gamma_t;
+    let (slipx, slipy) = (vtrx * damp_t / c.kt, vtry * damp_t / c.kt);
     // history: increment, |shear|², projection
     let (sx, sy) = (p.sx + vtrx * c.dt, p.sy + vtry * c.dt);
     let shear_sq = sx * sx + sy * sy;
     let rsht = (sx * dx + sy * dy) * rsqinv;
     let (sx, sy) = (sx - dx * rsht, sy - dy * rsht);
     // tangential force and the Coulomb cap
-    let damp_t = p.meff * c.gamma_t;
     let fsx = -(sx * c.kt + vtrx * damp_t);
     let fsy = -(sy * c.kt + vtry * damp_t);
     let fn_max = c.mu * (ccel * r).abs();
@@ -248,7 +252,6 @@ fn hooke<V: Lanes>(c: &Params<V>, p: &PairLanes<V>) -> LawLanes<V> {
     let rescale = V::both(sliding, nonzero);
     let drop = V::only_first(sliding, nonzero);
     let ratio = fn_max / fs_mag;
-    let (slipx, slipy) = (vtrx * damp_t / c.kt, vtry * damp_t / c.kt);
     let sx = sx.replace_where(rescale, (sx + slipx) * ratio - slipx);
     let sy = sy.replace_where(rescale, (sy + slipy) * ratio - slipy);
     let fsx = fsx.replace_where(rescale, fsx * ratio).zero_where(drop);
