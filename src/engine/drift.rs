@@ -694,6 +694,70 @@ mod tests {
     use crate::math::vector;
     use crate::rng::SplitMix64;
 
+    /// The tests' pass: a box of width `lx` and height 10 from y = 0,
+    /// dt = 10⁻³, the monitor's bounds of y `(ylo, yhi)`.
+    #[cfg(target_arch = "x86_64")]
+    fn drift_pass(lx: f64, periodic_y: bool, (ylo, yhi): (f64, f64)) -> DriftPass {
+        DriftPass {
+            geo: Periodic {
+                lx,
+                ly: 10.0,
+                ylo: 0.0,
+                periodic_y,
+            },
+            dt: 1e-3,
+            ylo,
+            yhi,
+        }
+    }
+
+    /// The columns of the grains a pass moves.
+    #[cfg(target_arch = "x86_64")]
+    #[derive(Clone)]
+    struct Cols {
+        x: Vec<Vector>,
+        v: Vec<Vector>,
+        w: Vec<f64>,
+        f: Vec<Vector>,
+        t: Vec<f64>,
+    }
+
+    /// The pass of `k` over `c` on `lanes` lanes (0: the scalar pass; 2:
+    /// AVX2; else AVX-512), with the rotation or not: its result and the
+    /// columns after it. The caller has checked that the CPU has the pass.
+    #[cfg(target_arch = "x86_64")]
+    fn pass(
+        k: &DriftPass,
+        lanes: usize,
+        rot: bool,
+        mut c: Cols,
+        dtfm: &[f64],
+        dtir: &[f64],
+        x0: &[Vector],
+    ) -> ((f64, bool), Cols) {
+        let (x, v, w, f, t) = (&mut c.x, &mut c.v, &mut c.w, &mut c.f, &mut c.t);
+        let part = Part {
+            x,
+            v,
+            w,
+            f,
+            t,
+            dtfm,
+            dtir,
+            x0,
+        };
+        // SAFETY (the vector passes): the caller's
+        let r = match (lanes, rot) {
+            (0, true) => k.scalar::<true>(part, 0, (0.0, false)),
+            (0, false) => k.scalar::<false>(part, 0, (0.0, false)),
+            (2, true) => unsafe { k.run_avx2::<true, false>(part, Fin::NONE) },
+            (2, false) => unsafe { k.run_avx2::<false, false>(part, Fin::NONE) },
+            (_, true) => unsafe { k.run_avx512::<true, false>(part, Fin::NONE) },
+            (_, false) => unsafe { k.run_avx512::<false, false>(part, Fin::NONE) },
+        };
+        (r, c)
+    }
+
     /// The vector passes' escape flag (a running sum and extremes, then
     /// the bounds, or grain by grain: `escaped_of`) is the scalar test's for
     /// one odd grain anywhere among quiet ones: below or above the bounds,
@@ -724,45 +788,22 @@ mod tests {
             for at in [0, 3, n - 1] {
                 for &grain in &odd {
                     for (ylo, yhi) in [(f64::NEG_INFINITY, f64::INFINITY), (-20.0, 30.0)] {
-                        let k = DriftPass {
-                            geo: Periodic {
-                                lx,
-                                ly: 10.0,
-                                ylo: 0.0,
-                                periodic_y: false,
-                            },
-                            dt: 1e-3,
-                            ylo,
-                            yhi,
-                        };
+                        let k = drift_pass(lx, false, (ylo, yhi));
                         let mut x: Vec<Vector> =
                             (0..n).map(|g| vector(0.5 + g as f64 * 0.9, 1.0)).collect();
                         if let Some(o) = grain {
                             x[at] = o;
                         }
-                        let run = |lanes: usize| {
-                            let mut x = x.clone();
-                            let (mut v, mut f) =
-                                (vec![Vector::zeros(); n], vec![Vector::zeros(); n]);
-                            let (mut w, mut t) = (vec![0.0; n], vec![0.0; n]);
-                            let (dtfm, dtir, x0) = (vec![1e-4; n], vec![1e-3; n], x.clone());
-                            let part = Part {
-                                x: &mut x,
-                                v: &mut v,
-                                w: &mut w,
-                                f: &mut f,
-                                t: &mut t,
-                                dtfm: &dtfm,
-                                dtir: &dtir,
-                                x0: &x0,
-                            };
-                            // SAFETY: the CPU has the pass (checked)
-                            match lanes {
-                                0 => k.scalar::<true>(part, 0, (0.0, false)).1,
-                                2 => unsafe { k.run_avx2::<true, false>(part, Fin::NONE) }.1,
-                                _ => unsafe { k.run_avx512::<true, false>(part, Fin::NONE) }.1,
-                            }
+                        let cols = Cols {
+                            x: x.clone(),
+                            v: vec![Vector::zeros(); n],
+                            w: vec![0.0; n],
+                            f: vec![Vector::zeros(); n],
+                            t: vec![0.0; n],
                         };
+                        let (dtfm, dtir) = (vec![1e-4; n], vec![1e-3; n]);
+                        let run =
+                            |lanes| pass(&k, lanes, true, cols.clone(), &dtfm, &dtir, &x).0 .1;
                         let scalar = run(0);
                         found += usize::from(scalar);
                         let mut paths = vec![2];
@@ -827,17 +868,7 @@ mod tests {
         let mass: Vec<f64> = (0..n).map(|_| rng.range(0.5, 2.0)).collect();
         for periodic_y in [false, true] {
             for (ylo, yhi) in [(f64::NEG_INFINITY, f64::INFINITY), (-20.0, 30.0)] {
-                let k = DriftPass {
-                    geo: Periodic {
-                        lx,
-                        ly: 10.0,
-                        ylo: 0.0,
-                        periodic_y,
-                    },
-                    dt: 1e-3,
-                    ylo,
-                    yhi,
-                };
+                let k = drift_pass(lx, periodic_y, (ylo, yhi));
                 // the scalar pass and each vector pass this CPU has
                 let mut paths = vec![0, 2];
                 if is_x86_feature_detected!("avx512f") {
@@ -847,29 +878,16 @@ mod tests {
                     .into_iter()
                     .flat_map(|r| paths[1..].iter().map(move |&l| (r, l)))
                 {
-                    // SAFETY (the vector passes): the CPU has them (above)
                     let run = |lanes: usize| {
-                        let (mut x, mut v, mut w, mut f, mut t) =
-                            (x.clone(), v.clone(), w.clone(), f.clone(), t.clone());
-                        let part = Part {
-                            x: &mut x,
-                            v: &mut v,
-                            w: &mut w,
-                            f: &mut f,
-                            t: &mut t,
-                            dtfm: &dtfm,
-                            dtir: &dtir,
-                            x0: &x0,
+                        let cols = Cols {
+                            x: x.clone(),
+                            v: v.clone(),
+                            w: w.clone(),
+                            f: f.clone(),
+                            t: t.clone(),
                         };
-                        let r = match (lanes, rot) {
-                            (0, true) => k.scalar::<true>(part, 0, (0.0, false)),
-                            (0, false) => k.scalar::<false>(part, 0, (0.0, false)),
-                            (2, true) => unsafe { k.run_avx2::<true, false>(part, Fin::NONE) },
-                            (2, false) => unsafe { k.run_avx2::<false, false>(part, Fin::NONE) },
-                            (_, true) => unsafe { k.run_avx512::<true, false>(part, Fin::NONE) },
-                            (_, false) => unsafe { k.run_avx512::<false, false>(part, Fin::NONE) },
-                        };
-                        (r, x, v, w, f, t)
+                        let (r, c) = pass(&k, lanes, rot, cols, &dtfm, &dtir, &x0);
+                        (r, c.x, c.v, c.w, c.f, c.t)
                     };
                     let (a, b) = (run(0), run(lanes));
                     let bits = |v: &[Vector]| -> Vec<(u64, u64)> {
