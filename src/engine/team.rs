@@ -131,6 +131,15 @@ const SETTLE_STEPS: u32 = 4;
 /// slower mode then costs at most one window in [`EXPLOIT_MAX`].
 const EXPLOIT_FIRST: u32 = 8;
 const EXPLOIT_MAX: u32 = 256;
+/// The first keep of the caller alone when it wins a comparison it did not
+/// win the last time: shorter than the team's, because a team window hit
+/// by a moment in which the host takes a vCPU loses its comparison by far,
+/// and a run then kept to one thread for eight windows (320 ms, most of a
+/// bench run) although the team was faster in the windows around it
+/// (docs/performance.md, "The governor under a noisy host"). A host whose
+/// cores are taken for good pays one more probe of the team (keeps of 2, 8,
+/// 32, ... windows instead of 8, 32, ...).
+const INLINE_FIRST: u32 = 2;
 /// Windows a run on a busy host ([`start`]) stays on the caller alone before
 /// it first tries the team (≈ 1.3 s at [`WINDOW_TIME`]). Beside two busy
 /// processes on two cores, the 5k layer's 2-thread median went from 0.974 s
@@ -326,10 +335,10 @@ impl Governor {
                 } else {
                     Mode::Inline
                 };
-                self.keep = if winner == self.last_winner {
-                    (self.keep * 4).min(EXPLOIT_MAX)
-                } else {
-                    EXPLOIT_FIRST
+                self.keep = match winner {
+                    _ if winner == self.last_winner => (self.keep * 4).min(EXPLOIT_MAX),
+                    Mode::Team => EXPLOIT_FIRST,
+                    Mode::Inline => INLINE_FIRST,
                 };
                 self.last_winner = winner;
                 self.mode = winner;
@@ -1011,6 +1020,28 @@ mod tests {
             .iter()
             .all(|&m| m == Mode::Team));
         assert_eq!(g.phase, Phase::Steady);
+    }
+
+    #[test]
+    fn one_noisy_team_window_costs_the_team_two_windows_not_eight() {
+        let mut g = Governor::new();
+        // a team window hit by a taken vCPU (late, and slower than alone)
+        g.window(2.0, true);
+        assert_eq!(g.mode, Mode::Inline, "the probe alone");
+        g.window(1.0, false);
+        // the caller alone won: kept INLINE_FIRST windows, then the team is
+        // probed again and (twice as fast, on time) wins and stays
+        let modes = drive(&mut g, INLINE_FIRST as usize + 4, 0.5, 1.0, false);
+        let alone = modes.iter().take_while(|&&m| m == Mode::Inline).count();
+        assert_eq!(alone, INLINE_FIRST as usize);
+        assert!(modes[alone..].iter().all(|&m| m == Mode::Team));
+        // alone winning again keeps it four times as long each time
+        let mut g = Governor::new();
+        let modes = drive(&mut g, 1 + 1 + 2 + 1 + 8 + 1, 2.0, 1.0, true);
+        let team_at: Vec<usize> = (0..modes.len())
+            .filter(|&k| modes[k] == Mode::Team)
+            .collect();
+        assert_eq!(team_at, vec![0, 4, 13], "{modes:?}");
     }
 
     #[test]
