@@ -749,8 +749,6 @@ mod tests {
         s
     }
 
-    /// The dumps (and golden/) were written with ryu's format; zmij gives
-    /// the same digits and differs only in writing `e+`.
     /// A write that fails on the writer thread (here: a grains file opened
     /// read-only) is reported by the stepping thread's next call that
     /// checks (the frame handed over, or the next check), naming the file,
@@ -786,6 +784,8 @@ mod tests {
         assert!(w.check().is_ok());
     }
 
+    /// The dumps (and golden/) were written with ryu's format; zmij gives
+    /// the same digits and differs only in writing `e+`.
     #[test]
     fn floats_are_written_as_ryu_wrote_them() {
         let mut r = ryu::Buffer::new();

@@ -395,9 +395,8 @@ impl DriftPass {
                 // what `maxpd` returns, one operation on the chain from
                 // block to block instead of a comparison and a blend
                 moved = _mm256_max_pd(rsq, moved);
-                // escaped: x + y not finite (|x + y| ≤ MAX fails), or y out
-                // of the monitor's bounds (lanes 1 and 3 hold y)
-                // the escape test's running sum and extremes (Escape2)
+                // the escape test's running sum and extremes, decided after
+                // the loop (`escaped_of`; lanes 1 and 3 hold y)
                 sum = _mm256_add_pd(sum, x);
                 least = _mm256_min_pd(least, x);
                 most = _mm256_max_pd(most, x);
@@ -431,17 +430,14 @@ impl DriftPass {
                 b += 1;
             }
         }
-        let mut lanes = [0.0; 4];
-        let mut run = [[0.0; 4]; 3];
+        let mut run = [[0.0; 4]; 4];
         // SAFETY: four f64 each
-        unsafe {
-            _mm256_storeu_pd(lanes.as_mut_ptr(), moved);
-            for (to, v) in run.iter_mut().zip([sum, least, most]) {
-                _mm256_storeu_pd(to.as_mut_ptr(), v);
-            }
+        for (to, v) in run.iter_mut().zip([moved, sum, least, most]) {
+            unsafe { _mm256_storeu_pd(to.as_mut_ptr(), v) };
         }
-        let bad = self.escaped_of(&run, &p.x[..2 * nb]);
-        self.scalar::<ROT>(p, n / 2 * 2, (largest(&lanes), bad))
+        let [moved, sum, least, most] = run;
+        let bad = self.escaped_of(&[sum, least, most], &p.x[..2 * nb]);
+        self.scalar::<ROT>(p, n / 2 * 2, (largest(&moved), bad))
     }
 
     /// Whether a grain of `x` escaped ([`DriftPass::escaped`]), from the
@@ -455,7 +451,8 @@ impl DriftPass {
     /// (docs/performance.md, "The drift's escape test").
     fn escaped_of<const L: usize>(&self, run: &[[f64; L]; 3], x: &[Vector]) -> bool {
         let [sum, least, most] = run;
-        const SMALL: f64 = 4.49423283715579e307; // 2^1022
+        // just below 2^1022: two such coordinates sum to at most MAX / 2
+        const SMALL: f64 = f64::MAX / 4.0;
         let finite = sum.iter().all(|s| s.abs() <= f64::MAX);
         let small = least.iter().all(|&v| v >= -SMALL) && most.iter().all(|&v| v <= SMALL);
         if !(finite && small) {
@@ -593,16 +590,16 @@ impl DriftPass {
                 b += 1;
             }
         }
-        let mut lanes = [0.0; 8];
-        let mut run = [[0.0; 8]; 3];
+        let mut run = [[0.0; 8]; 4];
         // SAFETY: eight f64 each
-        unsafe {
-            _mm512_storeu_pd(lanes.as_mut_ptr(), moved);
-            for (to, v) in run.iter_mut().zip([sum, least, most]) {
-                _mm512_storeu_pd(to.as_mut_ptr(), v);
-            }
+        for (to, v) in run.iter_mut().zip([moved, sum, least, most]) {
+            unsafe { _mm512_storeu_pd(to.as_mut_ptr(), v) };
         }
-        let (m, bad) = (largest(&lanes), self.escaped_of(&run, &p.x[..4 * nb]));
+        let [moved, sum, least, most] = run;
+        let (m, bad) = (
+            largest(&moved),
+            self.escaped_of(&[sum, least, most], &p.x[..4 * nb]),
+        );
         // SAFETY: AVX2 is present (AVX-512F implies it); the tail's lengths
         // are equal, and even with `FIN`
         keep_larger((m, bad), unsafe {
