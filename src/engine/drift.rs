@@ -10,13 +10,17 @@
 //!
 //! On x86-64 with AVX2 two grains share each register, with AVX-512 four
 //! (a `Vector` is two contiguous f64, so the x, v and f arrays load as they
-//! lie); each lane performs the scalar pass's IEEE operations in its order,
+//! lie), one kernel written over `grain_lanes.rs`' lane types
+//! ([`DriftPass::lanes`]); each lane performs the scalar pass's IEEE
+//! operations in its order,
 //! so the bits are the same (`tests::two_lanes_give_the_scalar_pass_to_the_bit`
 //! runs both widths). A block with a coordinate outside the box takes the
 //! scalar wrap. Without walls the finish and the next first half can run as
 //! one loop ([`DriftPass::finish_and_run`]).
 
 use super::columns::GrainCols;
+#[cfg(target_arch = "x86_64")]
+use super::grain_lanes::{GrainLanes, G2, G4};
 use super::neighbor::Periodic;
 use crate::math::Vector;
 
@@ -165,6 +169,7 @@ struct BoxAxes {
 
 /// The largest of the lanes' displacements (`>`: a NaN never wins), from 0.
 #[cfg(target_arch = "x86_64")]
+#[inline(always)]
 fn largest(lanes: &[f64]) -> f64 {
     lanes
         .iter()
@@ -294,179 +299,24 @@ impl DriftPass {
         (moved, bad)
     }
 
-    /// Two grains per AVX2 register, the odd one scalar. With `FIN`, each
-    /// block first ends the last force evaluation as the finish does
-    /// (gravity on f.y with `fin`'s masses, the final half kick; gather.rs
-    /// `Finish::apply`), then takes this pass, all in registers: `p` has
-    /// an even number of grains then.
+    /// Two grains per AVX2 register ([`DriftPass::lanes`]), the odd one
+    /// scalar.
     ///
     /// # Safety
     ///
-    /// AVX2 is present; all slices of `p` (and `fin`'s masses) have one
-    /// length.
+    /// AVX2 is present; all slices of `p` (and `fin`'s masses, with `FIN`)
+    /// have one length.
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2<const ROT: bool, const FIN: bool>(&self, p: Part, fin: Fin) -> (f64, bool) {
-        use std::arch::x86_64::*;
-        let n = p.x.len();
-        let massp = fin.mass.as_ptr();
-        let neg_g = _mm256_set1_pd(-fin.gravity.unwrap_or(0.0));
-        let geo = self.geo;
-        let (xp, vp, fp) = (
-            p.x.as_mut_ptr() as *mut f64,
-            p.v.as_mut_ptr() as *mut f64,
-            p.f.as_mut_ptr() as *mut f64,
-        );
-        let x0p = p.x0.as_ptr() as *const f64;
-        let (wp, tp) = (p.w.as_mut_ptr(), p.t.as_mut_ptr());
-        let (dtfmp, dtirp) = (p.dtfm.as_ptr(), p.dtir.as_ptr());
-        let pair = |[a, b]: [f64; 2]| _mm256_set_pd(b, a, b, a);
-        let dt = _mm256_set1_pd(self.dt);
-        let bx = self.box_axes();
-        let (lo, hi) = (pair(bx.lo), pair(bx.hi));
-        let (half, len) = (pair(bx.half), pair(bx.len));
-        let sign = _mm256_set1_pd(-0.0);
-        let (nhalf, nlen) = (_mm256_xor_pd(half, sign), _mm256_xor_pd(len, sign));
-        let zero = _mm256_setzero_pd();
-        let mut moved = zero;
-        let (mut sum, mut least, mut most) = (
-            zero,
-            _mm256_set1_pd(f64::INFINITY),
-            _mm256_set1_pd(f64::NEG_INFINITY),
-        );
-        // block b's half kick, zeroing and drift; its new positions and
-        // whether both are inside the box (the wrap's fast test)
-        macro_rules! kick_drift {
-            ($b:expr) => {{
-                let (o, s) = (4 * $b, 2 * $b);
-                // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
-                unsafe {
-                    let d4 = spread(dtfmp.add(s));
-                    let mut f = _mm256_loadu_pd(fp.add(o));
-                    let mut v = _mm256_loadu_pd(vp.add(o));
-                    let mut w = _mm_loadu_pd(wp.add(s));
-                    let t = _mm_loadu_pd(tp.add(s));
-                    let dtir = _mm_loadu_pd(dtirp.add(s));
-                    if FIN {
-                        // the finish: y lanes only (adding +0 to an x of −0
-                        // would change it); f is zeroed below, so not stored
-                        if fin.gravity.is_some() {
-                            let g = _mm256_add_pd(f, _mm256_mul_pd(spread(massp.add(s)), neg_g));
-                            f = _mm256_blend_pd::<0b1010>(f, g);
-                        }
-                        v = _mm256_add_pd(v, _mm256_mul_pd(f, d4));
-                        w = _mm_add_pd(w, _mm_mul_pd(dtir, t));
-                    }
-                    v = _mm256_add_pd(v, _mm256_mul_pd(f, d4));
-                    _mm256_storeu_pd(vp.add(o), v);
-                    if ROT {
-                        w = _mm_add_pd(w, _mm_mul_pd(dtir, t));
-                    }
-                    if ROT || FIN {
-                        _mm_storeu_pd(wp.add(s), w);
-                    }
-                    _mm256_storeu_pd(fp.add(o), zero);
-                    _mm_storeu_pd(tp.add(s), _mm_setzero_pd());
-                    let x = _mm256_add_pd(_mm256_loadu_pd(xp.add(o)), _mm256_mul_pd(v, dt));
-                    let inside = _mm256_and_pd(
-                        _mm256_cmp_pd::<_CMP_GE_OQ>(x, lo),
-                        _mm256_cmp_pd::<_CMP_LT_OQ>(x, hi),
-                    );
-                    _mm256_storeu_pd(xp.add(o), x);
-                    (x, _mm256_movemask_pd(inside) == 0b1111)
-                }
-            }};
-        }
-        // block b's displacement since the build and escape test, from its
-        // (wrapped) positions `x`
-        macro_rules! moved_bad {
-            ($b:expr, $x:expr) => {{
-                let x = $x;
-                // SAFETY: grains 2b, 2b + 1 < n of every slice (equal lengths)
-                let d = _mm256_sub_pd(x, unsafe { _mm256_loadu_pd(x0p.add(4 * $b)) });
-                let shift = _mm256_or_pd(
-                    _mm256_and_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(d, half), len),
-                    _mm256_and_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(d, nhalf), nlen),
-                );
-                let d = _mm256_sub_pd(d, shift);
-                let sq = _mm256_mul_pd(d, d);
-                let rsq = _mm256_hadd_pd(sq, sq);
-                // rsq where rsq > moved, else moved (a NaN rsq keeps moved):
-                // what `maxpd` returns, one operation on the chain from
-                // block to block instead of a comparison and a blend
-                moved = _mm256_max_pd(rsq, moved);
-                // the escape test's running sum and extremes, decided after
-                // the loop (`escaped_of`; lanes 1 and 3 hold y)
-                sum = _mm256_add_pd(sum, x);
-                least = _mm256_min_pd(least, x);
-                most = _mm256_max_pd(most, x);
-            }};
-        }
-        // the wrap of a grain outside the box is a call, which would make
-        // every register of the loop around it a spill (`moved` among them,
-        // a chain through memory from block to block: a quarter of this
-        // pass's samples on the Couette cell, docs/performance.md, "The
-        // drift's registers"): the blocks run in an inner loop without it,
-        // which leaves to wrap a block outside
-        let (nb, mut b) = (n / 2, 0);
-        while b < nb {
-            while b < nb {
-                let (x, inside) = kick_drift!(b);
-                if !inside {
-                    break;
-                }
-                moved_bad!(b, x);
-                b += 1;
-            }
-            if b < nb {
-                // SAFETY: grains 2b, 2b + 1 < n of every slice
-                let x = unsafe {
-                    let o = 4 * b;
-                    geo.wrap(&mut *(xp.add(o) as *mut Vector));
-                    geo.wrap(&mut *(xp.add(o + 2) as *mut Vector));
-                    _mm256_loadu_pd(xp.add(o))
-                };
-                moved_bad!(b, x);
-                b += 1;
-            }
-        }
-        let mut run = [[0.0; 4]; 4];
-        // SAFETY: four f64 each
-        for (to, v) in run.iter_mut().zip([moved, sum, least, most]) {
-            unsafe { _mm256_storeu_pd(to.as_mut_ptr(), v) };
-        }
-        let [moved, sum, least, most] = run;
-        let bad = self.escaped_of(&[sum, least, most], &p.x[..2 * nb]);
-        self.scalar::<ROT>(p, n / 2 * 2, (largest(&moved), bad))
+        // SAFETY: the caller's
+        let mut p = p;
+        let (done, moved) = unsafe { self.lanes::<G2, ROT, FIN>(&mut p, fin) };
+        self.scalar::<ROT>(p, done, moved)
     }
 
-    /// Whether a grain of `x` escaped ([`DriftPass::escaped`]), from the
-    /// vector passes' running sum, minimum and maximum of its coordinates'
-    /// lanes (`run`; a grain's y in the odd lanes), exactly: a NaN or
-    /// infinite coordinate makes the sum non-finite, and when every
-    /// coordinate lies within ±2^1022 no x + y overflows, so a finite sum
-    /// with small extremes leaves only the bounds of y to test; otherwise
-    /// (a non-finite sum, or huge coordinates) the grains are tested one by
-    /// one. Three vector operations a block instead of the test's ten
-    /// (docs/performance.md, "The drift's escape test").
-    fn escaped_of<const L: usize>(&self, run: &[[f64; L]; 3], x: &[Vector]) -> bool {
-        let [sum, least, most] = run;
-        // just below 2^1022: two such coordinates sum to at most MAX / 2
-        const SMALL: f64 = f64::MAX / 4.0;
-        let finite = sum.iter().all(|s| s.abs() <= f64::MAX);
-        let small = least.iter().all(|&v| v >= -SMALL) && most.iter().all(|&v| v <= SMALL);
-        if !(finite && small) {
-            return x.iter().any(|x| self.escaped(x));
-        }
-        !(1..L)
-            .step_by(2)
-            .all(|l| least[l] >= self.ylo && most[l] <= self.yhi)
-    }
-
-    /// [`DriftPass::run_avx2`] on four grains per AVX-512 register, the
-    /// grains after the last four on the AVX2 pass: the same operations
-    /// lane by lane (a pair's |d|² and x + y as the sum of its lane and the
-    /// other, which is the AVX2 pass's horizontal sum: addition commutes).
+    /// Four grains per AVX-512 register ([`DriftPass::lanes`]), the grains
+    /// after the last four on the AVX2 pass.
     ///
     /// # Safety
     ///
@@ -478,16 +328,43 @@ impl DriftPass {
         p: Part,
         fin: Fin,
     ) -> (f64, bool) {
-        use std::arch::x86_64::*;
-        let nb = p.x.len() / 4;
-        let (p, tail) = p.split_at(4 * nb);
-        let (fin, fin_tail) = match FIN {
-            true => {
-                let (a, b) = fin.mass.split_at(4 * nb);
-                (Fin { mass: a, ..fin }, Fin { mass: b, ..fin })
-            }
-            false => (fin, fin),
+        // SAFETY: the caller's
+        let mut p = p;
+        let (done, moved) = unsafe { self.lanes::<G4, ROT, FIN>(&mut p, fin) };
+        let (_, tail) = p.split_at(done);
+        let fin_tail = match FIN {
+            true => Fin {
+                mass: &fin.mass[done..],
+                ..fin
+            },
+            false => fin,
         };
+        // SAFETY: AVX2 is present (AVX-512F implies it); the tail's lengths
+        // are equal, and even with `FIN`
+        keep_larger(moved, unsafe { self.run_avx2::<ROT, FIN>(tail, fin_tail) })
+    }
+
+    /// The pass over the first `W::G · ⌊n / W::G⌋` grains of `p`, `W::G`
+    /// grains a register; returns their number and their largest squared
+    /// displacement and escape flag. With `FIN`, each block first ends the
+    /// last force evaluation as the finish does (gravity on f.y with
+    /// `fin`'s masses, the final half kick; gather.rs `Finish::apply`),
+    /// then takes this pass, all in registers.
+    ///
+    /// # Safety
+    ///
+    /// The CPU has `W`'s instruction set; all slices of `p` (and `fin`'s
+    /// masses, with `FIN`) have one length.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn lanes<W: GrainLanes, const ROT: bool, const FIN: bool>(
+        &self,
+        p: &mut Part,
+        fin: Fin,
+    ) -> (usize, (f64, bool)) {
+        let n = p.x.len();
+        let g = W::G;
+        let massp = fin.mass.as_ptr();
         let geo = self.geo;
         let (xp, vp, fp) = (
             p.x.as_mut_ptr() as *mut f64,
@@ -496,115 +373,129 @@ impl DriftPass {
         );
         let x0p = p.x0.as_ptr() as *const f64;
         let (wp, tp) = (p.w.as_mut_ptr(), p.t.as_mut_ptr());
-        let (dtfmp, dtirp, massp) = (p.dtfm.as_ptr(), p.dtir.as_ptr(), fin.mass.as_ptr());
-        let pair = |[a, b]: [f64; 2]| _mm512_set_pd(b, a, b, a, b, a, b, a);
-        let dt = _mm512_set1_pd(self.dt);
-        let neg_g = _mm512_set1_pd(-fin.gravity.unwrap_or(0.0));
+        let (dtfmp, dtirp) = (p.dtfm.as_ptr(), p.dtir.as_ptr());
         let bx = self.box_axes();
-        let (lo, hi) = (pair(bx.lo), pair(bx.hi));
-        let (half, len) = (pair(bx.half), pair(bx.len));
-        let (nhalf, nlen) = (pair(bx.half.map(|h| -h)), pair(bx.len.map(|l| -l)));
-        let zero = _mm512_setzero_pd();
-        let mut moved = zero;
-        let (mut sum, mut least, mut most) = (
-            zero,
-            _mm512_set1_pd(f64::INFINITY),
-            _mm512_set1_pd(f64::NEG_INFINITY),
-        );
-        const Y: __mmask8 = 0b1010_1010;
-        macro_rules! kick_drift {
-            ($b:expr) => {{
-                let (o, s) = (8 * $b, 4 * $b);
-                // SAFETY: grains 4b..4b + 4 < n of every slice (equal lengths)
-                unsafe {
-                    let d8 = spread4(dtfmp.add(s));
-                    let mut f = _mm512_loadu_pd(fp.add(o));
-                    let mut v = _mm512_loadu_pd(vp.add(o));
-                    let mut w = _mm256_loadu_pd(wp.add(s));
-                    let t = _mm256_loadu_pd(tp.add(s));
-                    let dtir = _mm256_loadu_pd(dtirp.add(s));
+        // SAFETY (every block below): the caller's; grains g·b..g·b + g < n
+        // of every slice (equal lengths)
+        unsafe {
+            let neg_g = W::splat(-fin.gravity.unwrap_or(0.0));
+            let dt = W::splat(self.dt);
+            let (lo, hi) = (W::axes(bx.lo), W::axes(bx.hi));
+            let (half, len) = (W::axes(bx.half), W::axes(bx.len));
+            let (nhalf, nlen) = (W::axes(bx.half.map(|h| -h)), W::axes(bx.len.map(|l| -l)));
+            let zero = W::zero();
+            let mut moved = zero;
+            let (mut sum, mut least, mut most) =
+                (zero, W::splat(f64::INFINITY), W::splat(f64::NEG_INFINITY));
+            // block b's half kick, zeroing and drift; its new positions and
+            // whether they are inside the box (the wrap's fast test)
+            // (macros, not closures: a closure is a function of its own,
+            // without the kernel's instruction set, and its lane operations
+            // would not inline)
+            macro_rules! kick_drift {
+                ($b:expr) => {{
+                    let (o, s) = (2 * g * $b, g * $b);
+                    let d = W::spread(dtfmp.add(s));
+                    let mut f = W::load(fp.add(o));
+                    let mut v = W::load(vp.add(o));
+                    let mut w = W::load_half(wp.add(s));
+                    let t = W::load_half(tp.add(s));
+                    let dtir = W::load_half(dtirp.add(s));
                     if FIN {
+                        // the finish: y lanes only (adding +0 to an x of −0
+                        // would change it); f is zeroed below, so not stored
                         if fin.gravity.is_some() {
-                            let g = _mm512_add_pd(f, _mm512_mul_pd(spread4(massp.add(s)), neg_g));
-                            f = _mm512_mask_blend_pd(Y, f, g);
+                            f = f.y_from(f.add(W::spread(massp.add(s)).mul(neg_g)));
                         }
-                        v = _mm512_add_pd(v, _mm512_mul_pd(f, d8));
-                        w = _mm256_add_pd(w, _mm256_mul_pd(dtir, t));
+                        v = v.add(f.mul(d));
+                        w = W::half_kick(w, dtir, t);
                     }
-                    v = _mm512_add_pd(v, _mm512_mul_pd(f, d8));
-                    _mm512_storeu_pd(vp.add(o), v);
+                    v = v.add(f.mul(d));
+                    v.store(vp.add(o));
                     if ROT {
-                        w = _mm256_add_pd(w, _mm256_mul_pd(dtir, t));
+                        w = W::half_kick(w, dtir, t);
                     }
                     if ROT || FIN {
-                        _mm256_storeu_pd(wp.add(s), w);
+                        W::store_half(w, wp.add(s));
                     }
-                    _mm512_storeu_pd(fp.add(o), zero);
-                    _mm256_storeu_pd(tp.add(s), _mm256_setzero_pd());
-                    let x = _mm512_add_pd(_mm512_loadu_pd(xp.add(o)), _mm512_mul_pd(v, dt));
-                    let inside = _mm512_cmp_pd_mask::<_CMP_GE_OQ>(x, lo)
-                        & _mm512_cmp_pd_mask::<_CMP_LT_OQ>(x, hi);
-                    _mm512_storeu_pd(xp.add(o), x);
-                    (x, inside == 0xff)
-                }
-            }};
-        }
-        macro_rules! moved_bad {
-            ($b:expr, $x:expr) => {{
-                let x = $x;
-                // SAFETY: grains 4b..4b + 4 < n of every slice (equal lengths)
-                let d = _mm512_sub_pd(x, unsafe { _mm512_loadu_pd(x0p.add(8 * $b)) });
-                let over = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(d, half);
-                let under = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(d, nhalf);
-                let shift = _mm512_mask_blend_pd(under, _mm512_maskz_mov_pd(over, len), nlen);
-                let d = _mm512_sub_pd(d, shift);
-                let sq = _mm512_mul_pd(d, d);
-                let rsq = _mm512_add_pd(sq, _mm512_permute_pd::<0x55>(sq));
-                moved = _mm512_max_pd(rsq, moved);
-                // the escape test's running sum and extremes, as run_avx2's
-                sum = _mm512_add_pd(sum, x);
-                least = _mm512_min_pd(least, x);
-                most = _mm512_max_pd(most, x);
-            }};
-        }
-        // the wrap outside the inner loop, as in run_avx2
-        let mut b = 0;
-        while b < nb {
+                    zero.store(fp.add(o));
+                    W::store_half_zero(tp.add(s));
+                    let x = W::load(xp.add(o)).add(v.mul(dt));
+                    x.store(xp.add(o));
+                    (x, x.within(lo, hi))
+                }};
+            }
+            // block b's displacement since the build and the escape test's
+            // running sum and extremes (decided after the loop,
+            // `escaped_of`), from its (wrapped) positions `x`
+            macro_rules! moved_bad {
+                ($b:expr, $x:expr) => {{
+                    let x: W = $x;
+                    let d = x.sub(W::load(x0p.add(2 * g * $b)));
+                    let d = d.sub(d.image_shift(half, nhalf, len, nlen));
+                    // rsq where rsq > moved, else moved (a NaN rsq keeps
+                    // moved): what `maxpd` returns, one operation on the chain
+                    // from block to block instead of a comparison and a blend
+                    moved = d.mul(d).grain_sum().max(moved);
+                    sum = sum.add(x);
+                    least = least.min(x);
+                    most = most.max(x);
+                }};
+            }
+            // the wrap of a grain outside the box is a call, which would
+            // make every register of the loop around it a spill (`moved`
+            // among them, a chain through memory from block to block: a
+            // quarter of this pass's samples on the Couette cell,
+            // docs/performance.md, "The drift's registers"): the blocks
+            // run in an inner loop without it, which leaves to wrap a
+            // block outside
+            let (nb, mut b) = (n / g, 0);
             while b < nb {
-                let (x, inside) = kick_drift!(b);
-                if !inside {
-                    break;
-                }
-                moved_bad!(b, x);
-                b += 1;
-            }
-            if b < nb {
-                // SAFETY: grains 4b..4b + 4 < n of every slice
-                let x = unsafe {
-                    for g in 0..4 {
-                        geo.wrap(&mut *(xp.add(8 * b + 2 * g) as *mut Vector));
+                while b < nb {
+                    let (x, inside) = kick_drift!(b);
+                    if !inside {
+                        break;
                     }
-                    _mm512_loadu_pd(xp.add(8 * b))
-                };
-                moved_bad!(b, x);
-                b += 1;
+                    moved_bad!(b, x);
+                    b += 1;
+                }
+                if b < nb {
+                    let o = 2 * g * b;
+                    for k in 0..g {
+                        geo.wrap(&mut *(xp.add(o + 2 * k) as *mut Vector));
+                    }
+                    moved_bad!(b, W::load(xp.add(o)));
+                    b += 1;
+                }
             }
+            let l = 2 * g;
+            let (sum, least, most) = (sum.lanes(), least.lanes(), most.lanes());
+            let bad = self.escaped_of([&sum[..l], &least[..l], &most[..l]], &p.x[..g * nb]);
+            (g * nb, (largest(&moved.lanes()[..l]), bad))
         }
-        let mut run = [[0.0; 8]; 4];
-        // SAFETY: eight f64 each
-        for (to, v) in run.iter_mut().zip([moved, sum, least, most]) {
-            unsafe { _mm512_storeu_pd(to.as_mut_ptr(), v) };
+    }
+
+    /// Whether a grain of `x` escaped ([`DriftPass::escaped`]), from the
+    /// vector passes' running sum, minimum and maximum of its coordinates'
+    /// lanes (`run`; a grain's y in the odd lanes), exactly: a NaN or
+    /// infinite coordinate makes the sum non-finite, and when every
+    /// coordinate lies within ±2^1022 no x + y overflows, so a finite sum
+    /// with small extremes leaves only the bounds of y to test; otherwise
+    /// (a non-finite sum, or huge coordinates) the grains are tested one by
+    /// one. Three vector operations a block instead of the test's ten
+    /// (docs/performance.md, "The drift's escape test").
+    #[inline(always)]
+    fn escaped_of(&self, [sum, least, most]: [&[f64]; 3], x: &[Vector]) -> bool {
+        // just below 2^1022: two such coordinates sum to at most MAX / 2
+        const SMALL: f64 = f64::MAX / 4.0;
+        let finite = sum.iter().all(|s| s.abs() <= f64::MAX);
+        let small = least.iter().all(|&v| v >= -SMALL) && most.iter().all(|&v| v <= SMALL);
+        if !(finite && small) {
+            return x.iter().any(|x| self.escaped(x));
         }
-        let [moved, sum, least, most] = run;
-        let (m, bad) = (
-            largest(&moved),
-            self.escaped_of(&[sum, least, most], &p.x[..4 * nb]),
-        );
-        // SAFETY: AVX2 is present (AVX-512F implies it); the tail's lengths
-        // are equal, and even with `FIN`
-        keep_larger((m, bad), unsafe {
-            self.run_avx2::<ROT, FIN>(tail, fin_tail)
-        })
+        !(1..sum.len())
+            .step_by(2)
+            .all(|l| least[l] >= self.ylo && most[l] <= self.yhi)
     }
 }
 
@@ -617,26 +508,8 @@ impl DriftPass {
 #[target_feature(enable = "avx2")]
 #[inline]
 unsafe fn spread(p: *const f64) -> std::arch::x86_64::__m256d {
-    use std::arch::x86_64::*;
     // SAFETY: the caller's
-    unsafe { _mm256_permute4x64_pd::<0x50>(_mm256_castpd128_pd256(_mm_loadu_pd(p))) }
-}
-
-/// Four grains' scalars at `p`, each in both lanes of its grain's vector.
-///
-/// # Safety
-///
-/// AVX-512F is present (this inlines into its kernel) and `p` points to
-/// four readable f64.
-#[cfg(target_arch = "x86_64")]
-#[inline(always)]
-unsafe fn spread4(p: *const f64) -> std::arch::x86_64::__m512d {
-    use std::arch::x86_64::*;
-    // SAFETY: the caller's
-    unsafe {
-        let idx = _mm512_set_epi64(3, 3, 2, 2, 1, 1, 0, 0);
-        _mm512_permutexvar_pd(idx, _mm512_castpd256_pd512(_mm256_loadu_pd(p)))
-    }
+    unsafe { G2::spread(p) }.0
 }
 
 /// The free grains' end of a force evaluation without walls, two grains

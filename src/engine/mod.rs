@@ -20,6 +20,8 @@ mod distance;
 mod drift;
 mod gather;
 #[cfg(target_arch = "x86_64")]
+mod grain_lanes;
+#[cfg(target_arch = "x86_64")]
 mod hooke_x4;
 pub mod init;
 mod integrate;
