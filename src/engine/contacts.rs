@@ -32,12 +32,15 @@ impl Touching {
     /// Set `far` for a chunk whose part ends before grain `end` (`pairs`:
     /// the chunk's pairs, the first of index `base`).
     pub(super) fn mark_far(&mut self, pairs: &[(u32, u32)], base: usize, end: usize) {
-        self.far.clear();
+        // every position is written at the list's end, which advances only
+        // for a far pair (no branch: which pairs are far is data-dependent)
+        self.far.resize(self.k.len() + 1, 0);
+        let mut n = 0;
         for (pos, &k) in self.k.iter().enumerate() {
-            if pairs[k as usize - base].1 as usize >= end {
-                self.far.push(pos as u32);
-            }
+            self.far[n] = pos as u32;
+            n += usize::from(pairs[k as usize - base].1 as usize >= end);
         }
+        self.far.truncate(n);
     }
 }
 
@@ -59,6 +62,11 @@ pub struct Contacts {
     cut_sq: Vec<f64>,
     /// Per pair: the constants of the contact law.
     consts: Vec<PairConst>,
+    /// Per chunk of [`PAIR_CHUNK`] pairs: the largest second grain of its
+    /// pairs (set with the constants by `reindex`). A part of the grains
+    /// that ends beyond it holds both grains of every pair of the chunk
+    /// whose first grain it holds: the passes skip the far test there.
+    reach: Vec<u32>,
     /// Where the grain parts of the parallel passes start (see
     /// [`super::part_bounds`]; set by each parallel pair pass).
     pub(super) parts: Vec<usize>,
@@ -156,6 +164,12 @@ impl Contacts {
         let n = radius.len();
         self.cut_sq.clear();
         self.consts.clear();
+        self.reach.clear();
+        self.reach.extend(
+            self.pairs
+                .chunks(PAIR_CHUNK)
+                .map(|c| c.iter().map(|p| p.1).max().unwrap_or(0)),
+        );
         for &(i, j) in &self.pairs {
             let (i, j) = (i as usize, j as usize);
             // the bound that the distance pass relies on
@@ -202,6 +216,13 @@ impl Contacts {
     }
 }
 
+/// Whether a chunk whose largest second grain is `reach` has every pair's
+/// second grain below `end`.
+#[inline]
+pub(super) fn reaches_within(reach: u32, end: usize) -> bool {
+    (reach as usize) < end
+}
+
 /// Wall history per grain (only the nearer plane acts, as in LAMMPS).
 #[derive(Debug, Clone, Default)]
 pub struct WallContacts {
@@ -212,7 +233,8 @@ pub struct WallContacts {
 impl Contacts {
     /// The pair columns, all hit rows and the touching lists of the last
     /// evaluation (`touch[..n_touch]`), borrowed at once for a pair pass.
-    pub(super) fn pass_cols(&mut self) -> (PairCols<'_>, HitCols<'_>, &mut [Touching]) {
+    /// Also each chunk's reach (`reach`).
+    pub(super) fn pass_cols(&mut self) -> (PairCols<'_>, HitCols<'_>, &mut [Touching], &[u32]) {
         let cols = PairCols {
             base: 0,
             indexed: self.indexed,
@@ -221,7 +243,18 @@ impl Contacts {
             consts: &self.consts,
             slots: &mut self.slots,
         };
-        (cols, self.hits.cols(), &mut self.touch[..self.n_touch])
+        (
+            cols,
+            self.hits.cols(),
+            &mut self.touch[..self.n_touch],
+            &self.reach,
+        )
+    }
+
+    /// Whether every pair of chunk `c` has its second grain below `end`
+    /// (false before `reindex`).
+    pub(super) fn within(&self, c: usize, end: usize) -> bool {
+        self.reach.get(c).is_some_and(|&r| reaches_within(r, end))
     }
 }
 

@@ -281,10 +281,23 @@ fn sum_part(cols: &mut GrainCols, c: &Contacts, part: usize) {
     // its own chunks: a ≤ i < j, and i = b only for a grain whose pairs
     // run on into the next part's chunks
     let below = |g: u32| Some(g as usize).filter(|&g| g < b);
-    for touch in &c.touch[c.part_chunks[part]..c.part_chunks[part + 1]] {
-        for (&k, o) in touch.k.iter().zip(&touch.out) {
-            let (i, j) = c.pairs()[k as usize];
-            add(cols, o, below(i), below(j));
+    for ci in c.part_chunks[part]..c.part_chunks[part + 1] {
+        let touch = &c.touch[ci];
+        let pairs = touch.k.iter().map(|&k| c.pairs()[k as usize]);
+        if c.within(ci, b) {
+            // both grains of every pair are this part's
+            let (f, torque) = (&mut *cols.f, &mut *cols.torque);
+            for ((i, j), o) in pairs.zip(&touch.out) {
+                let (i, j) = (i as usize - a, j as usize - a);
+                f[i] += o.force;
+                f[j] -= o.force;
+                torque[i] -= o.lever_i * o.n_cross_fs;
+                torque[j] -= o.lever_j * o.n_cross_fs;
+            }
+        } else {
+            for ((i, j), o) in pairs.zip(&touch.out) {
+                add(cols, o, below(i), below(j));
+            }
         }
     }
 }
@@ -298,7 +311,10 @@ mod tests {
 
     /// The parallel gather against the serial sums in pair order, to the
     /// bit, with 1 to 4 parts: grains whose pairs straddle two chunks and
-    /// two parts, parts of no chunk, grains of no pair.
+    /// two parts, parts of no chunk, grains of no pair; pairs to any later
+    /// grain, and near pairs with a few to the last grains (as a packing
+    /// in rows with its plates last), so that chunks within their part
+    /// (summed without the far test) and chunks reaching beyond it both run.
     #[test]
     fn parallel_gather_sums_every_grain_in_pair_order() {
         let mut rng = crate::rng::SplitMix64::new(7);
@@ -311,6 +327,35 @@ mod tests {
                 }
             }
         }
+        let within = gather_of(n, pairs, &mut rng);
+        assert!(within.iter().all(|&w| w == 0), "random pairs reach far");
+        let n = 1600;
+        let mut pairs = Vec::new();
+        for i in 0..1500u32 {
+            for j in i + 1..i + 7 {
+                if rng.range(0.0, 1.0) < 0.7 {
+                    pairs.push((i, j));
+                }
+            }
+            if i < 150 {
+                pairs.push((i, 1500 + i % 100));
+            }
+        }
+        let within = gather_of(n, pairs, &mut rng);
+        assert!(within[1] > 0 && within[3] > 0, "near pairs: {within:?}");
+        // a chain: each part's last chunk ends with a pair to the next
+        // part's first grain, the largest second grain a chunk within its
+        // part could not have
+        let chain = (0..4999u32).map(|i| (i, i + 1)).collect();
+        let within = gather_of(5000, chain, &mut rng);
+        assert!(within[1] > 0, "a chain: {within:?}");
+    }
+
+    /// [`parallel_gather_sums_every_grain_in_pair_order`] for one pair
+    /// list of `n` grains; returns, per part count 1..=4, the chunks of
+    /// parts but the last (which ends with the grains) whose pairs all lie
+    /// within their part.
+    fn gather_of(n: usize, pairs: Vec<(u32, u32)>, rng: &mut crate::rng::SplitMix64) -> Vec<usize> {
         let chunks = pairs.len().div_ceil(PAIR_CHUNK);
         assert!(chunks >= 4, "several chunks");
         let mut g = Grains::default();
@@ -319,6 +364,8 @@ mod tests {
         }
         let mut c = Contacts::default();
         c.set_pairs(pairs);
+        c.reindex(&g.radius, &g.mass);
+        let mut within = Vec::new();
         let v = |rng: &mut crate::rng::SplitMix64| {
             crate::math::vector(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0))
         };
@@ -329,7 +376,7 @@ mod tests {
                     if rng.range(0.0, 1.0) < 0.5 {
                         t.k.push(k as u32);
                         t.out.push(ContactForce {
-                            force: v(&mut rng),
+                            force: v(rng),
                             n_cross_fs: rng.range(-1.0, 1.0),
                             lever_i: rng.range(0.3, 0.7),
                             lever_j: rng.range(0.3, 0.7),
@@ -361,14 +408,17 @@ mod tests {
                 .map(|&q| c.pairs().get(q * PAIR_CHUNK).map_or(n, |p| p.0 as usize))
                 .collect();
             c.parts[0] = 0;
+            let mut inside = 0;
             for t in 0..parts {
                 for ci in cb[t]..cb[t + 1] {
                     let hi = ((ci + 1) * PAIR_CHUNK).min(c.pairs().len());
                     let pairs = c.pairs()[ci * PAIR_CHUNK..hi].to_vec();
                     let end = c.parts[t + 1];
                     c.touch[ci].mark_far(&pairs, ci * PAIR_CHUNK, end);
+                    inside += usize::from(t + 1 < parts && c.within(ci, end));
                 }
             }
+            within.push(inside);
             c.part_chunks = cb;
             g.f.iter_mut().for_each(|f| *f = Vector::zeros());
             g.torque.iter_mut().for_each(|t| *t = 0.0);
@@ -402,5 +452,6 @@ mod tests {
                 assert_eq!(t[i].to_bits(), t0[i].to_bits(), "{parts} parts: grain {i}");
             }
         }
+        within
     }
 }

@@ -9,7 +9,7 @@
 
 use super::columns::PairCols;
 use super::contact::{hooke_history, liggghts_hooke, ContactForce, Kinematics, PairState};
-use super::contacts::{Contacts, Touching, PAIR_CHUNK};
+use super::contacts::{reaches_within, Contacts, Touching, PAIR_CHUNK};
 use super::distance::{distance_pass, Hit, HitCols, Hits};
 use super::neighbor::Periodic;
 use super::slots::{PairConst, PairSlot, NOT_TOUCHING};
@@ -191,6 +191,8 @@ struct Chunks<'a> {
     pairs: PairCols<'a>,
     hits: HitCols<'a>,
     touch: &'a mut [Touching],
+    /// Each chunk's largest second grain (`Contacts::pass_cols`).
+    reach: &'a [u32],
     end: Option<usize>,
 }
 
@@ -201,16 +203,19 @@ impl Chunks<'_> {
         let (pa, pb) = self.pairs.split_at(np);
         let (ha, hb) = self.hits.split_at(q * per);
         let (ta, tb) = self.touch.split_at_mut(q);
+        let (ra, rb) = self.reach.split_at(q.min(self.reach.len()));
         let a = Chunks {
             pairs: pa,
             hits: ha,
             touch: ta,
+            reach: ra,
             end: self.end,
         };
         let b = Chunks {
             pairs: pb,
             hits: hb,
             touch: tb,
+            reach: rb,
             end: self.end,
         };
         (a, b)
@@ -238,11 +243,12 @@ where
         if c.n_touch != 1 {
             c.split_touching(1);
         }
-        let (pairs, hits, touch) = c.pass_cols();
+        let (pairs, hits, touch, _) = c.pass_cols();
         self.chunk(Chunks {
             pairs,
             hits,
             touch,
+            reach: &[],
             end: None,
         })
     }
@@ -274,11 +280,12 @@ where
         c.parts[0] = 0;
         c.part_chunks.clone_from(&cb);
         let ends = c.parts[1..].to_vec();
-        let (pairs, hits, touch) = c.pass_cols();
+        let (pairs, hits, touch, reach) = c.pass_cols();
         let mut rest = Chunks {
             pairs,
             hits,
             touch,
+            reach,
             end: None,
         };
         let mut work = Vec::with_capacity(parts);
@@ -319,6 +326,7 @@ where
             mut pairs,
             mut hits,
             touch,
+            reach,
             end,
         } = ch;
         let touch = &mut touch[0];
@@ -330,8 +338,13 @@ where
         let keep_shear = self.law.keep_shear;
         reset_gone(&touch.k, pairs.base, rows.k, pairs.slots, keep_shear);
         let deepest = law_pass(self.g, &mut pairs, rows, touch, self.law);
-        if let Some(end) = end {
-            touch.mark_far(pairs.pairs, pairs.base, end);
+        match end {
+            // no pair of the chunk reaches past its part's grains
+            Some(end) if reach.first().is_some_and(|&r| reaches_within(r, end)) => {
+                touch.far.clear()
+            }
+            Some(end) => touch.mark_far(pairs.pairs, pairs.base, end),
+            None => {}
         }
         deepest
     }
