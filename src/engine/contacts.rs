@@ -132,6 +132,8 @@ impl Contacts {
     pub(crate) fn set_pairs(&mut self, pairs: Vec<(u32, u32)>) {
         self.pairs = pairs;
         self.indexed = None;
+        // no chunk is known to lie within a part until `reindex`
+        self.reach.clear();
     }
 
     /// Regroup the touching list into `chunks` lists, chunk c holding the
