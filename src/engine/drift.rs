@@ -309,8 +309,8 @@ impl DriftPass {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2")]
     unsafe fn run_avx2<const ROT: bool, const FIN: bool>(&self, p: Part, fin: Fin) -> (f64, bool) {
-        // SAFETY: the caller's
         let mut p = p;
+        // SAFETY: the caller's
         let (done, moved) = unsafe { self.lanes::<G2, ROT, FIN>(&mut p, fin) };
         self.scalar::<ROT>(p, done, moved)
     }
@@ -328,8 +328,8 @@ impl DriftPass {
         p: Part,
         fin: Fin,
     ) -> (f64, bool) {
-        // SAFETY: the caller's
         let mut p = p;
+        // SAFETY: the caller's
         let (done, moved) = unsafe { self.lanes::<G4, ROT, FIN>(&mut p, fin) };
         let (_, tail) = p.split_at(done);
         let fin_tail = match FIN {
