@@ -229,7 +229,9 @@ unsafe fn eight_lanes_in<const PY: bool>(
     let sign = _mm512_set1_pd(-0.0);
     let (nhx, nhy) = (_mm512_xor_pd(hx, sign), _mm512_xor_pd(hy, sign));
     let (nlx, nly) = (_mm512_xor_pd(lx, sign), _mm512_xor_pd(ly, sign));
-    let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    // the candidates' indices k0..k0 + 8, advanced by 8 a block
+    let mut ks = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+    let eight = _mm256_set1_epi32(8);
     let (kp, dxp, dyp, rp) = hits.ptrs();
     let mut n = 0;
     for b in 0..blocks {
@@ -269,7 +271,6 @@ unsafe fn eight_lanes_in<const PY: bool>(
             // touching: not rsq ≥ cut (NaN counts)
             let cut = _mm512_loadu_pd(cut_sq.as_ptr().add(k0));
             let t = _mm512_cmp_pd_mask::<_CMP_NGE_UQ>(rsq, cut);
-            let ks = _mm256_add_epi32(lane, _mm256_set1_epi32(k0 as i32));
             _mm256_storeu_si256(
                 kp.add(n) as *mut __m256i,
                 _mm512_castsi512_si256(_mm512_maskz_compress_epi32(
@@ -280,11 +281,27 @@ unsafe fn eight_lanes_in<const PY: bool>(
             _mm512_storeu_pd(dxp.add(n), _mm512_maskz_compress_pd(t, dx));
             _mm512_storeu_pd(dyp.add(n), _mm512_maskz_compress_pd(t, dy));
             _mm512_storeu_pd(rp.add(n), _mm512_maskz_compress_pd(t, rsq));
-            n += t.count_ones() as usize;
+            ks = _mm256_add_epi32(ks, eight);
+            n += TOUCHING[t as usize] as usize;
         }
     }
     (8 * blocks, n)
 }
+
+/// The number of touching lanes of each touching mask: a load where the
+/// count of set bits would be a POPCNT, which AVX2 and AVX-512F do not
+/// imply (without it the count of an 8-bit mask compiles to six
+/// instructions, of a 4-bit one to five).
+#[cfg(target_arch = "x86_64")]
+const TOUCHING: [u8; 256] = {
+    let mut t = [0; 256];
+    let mut m = 0;
+    while m < 256 {
+        t[m] = (m as u8).count_ones() as u8;
+        m += 1;
+    }
+    t
+};
 
 /// For each 4-bit touching mask, the 32-bit lanes that move the touching
 /// doubles of a 4-double register to its front, in lane order
@@ -370,7 +387,9 @@ unsafe fn four_lanes_in<const PY: bool>(
         .image_axes()
         .map(|(h, l)| (_mm256_set1_pd(h), _mm256_set1_pd(l)));
     let (kp, dxp, dyp, rp) = hits.ptrs();
-    let lane = _mm256_setr_epi32(0, 1, 2, 3, 0, 0, 0, 0);
+    // the candidates' indices k0..k0 + 4 (lanes 0..4), advanced by 4 a block
+    let mut ks = _mm256_setr_epi32(0, 1, 2, 3, 0, 0, 0, 0);
+    let four = _mm256_setr_epi32(4, 4, 4, 4, 0, 0, 0, 0);
     let mut n = 0;
     for b in 0..blocks {
         let k0 = 4 * b;
@@ -403,12 +422,12 @@ unsafe fn four_lanes_in<const PY: bool>(
             _mm256_storeu_pd(dyp.add(n), pack(dy));
             _mm256_storeu_pd(rp.add(n), pack(rsq));
             let pk = _mm256_loadu_si256(PACK.indices.get_unchecked(t).as_ptr() as *const __m256i);
-            let ks = _mm256_add_epi32(lane, _mm256_set1_epi32(k0 as i32));
             _mm_storeu_si128(
                 kp.add(n) as *mut __m128i,
                 _mm256_castsi256_si128(_mm256_permutevar8x32_epi32(ks, pk)),
             );
-            n += t.count_ones() as usize;
+            ks = _mm256_add_epi32(ks, four);
+            n += TOUCHING[t] as usize;
         }
     }
     (4 * blocks, n)
