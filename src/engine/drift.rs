@@ -152,12 +152,14 @@ impl Fin<'_> {
     };
 }
 
-/// The box as the vector passes test it, per axis (x, y): the wrap's fast
-/// test (`Periodic::wrap`) keeps x in [0, lx) and a periodic y in [ylo,
-/// ylo + ly); a non-periodic y is never wrapped and only a non-finite one
-/// fails (−∞, ∞) and takes the scalar path, which leaves it as it is. The
-/// minimum image (`MinImage`) shifts by `len` beyond `half` (a non-periodic
-/// y never: half length +∞).
+/// The box as the vector passes test it, per axis (x, y). The fast test:
+/// a block whose coordinates all lie in [`lo`, `hi`) needs neither the wrap
+/// (`Periodic::wrap` keeps x in [0, lx) and a periodic y in [ylo, ylo +
+/// ly)) nor the monitor's escape test (a non-periodic y within the
+/// monitor's bounds, every coordinate finite and small enough that no
+/// x + y overflows); any other block takes the scalar wrap and the scalar
+/// escape test, grain by grain. The minimum image (`MinImage`) shifts by
+/// `len` beyond `half` (a non-periodic y never: half length +∞).
 #[cfg(target_arch = "x86_64")]
 #[derive(Debug, Clone, Copy)]
 struct BoxAxes {
@@ -206,11 +208,16 @@ impl DriftPass {
         let (ylo, yhi, hy, ly) = if geo.periodic_y {
             (geo.ylo, geo.ylo + geo.ly, 0.5 * geo.ly, geo.ly)
         } else {
-            (f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY, 0.0)
+            (self.ylo, self.yhi, f64::INFINITY, 0.0)
         };
+        // a coordinate within ±2^1022 (just below): no x + y of two overflows
+        const SMALL: f64 = f64::MAX / 4.0;
+        let (lo, hi) = ([0.0, ylo], [0.0 + geo.lx, yhi]);
+        let small = lo.iter().chain(&hi).all(|c| c.abs() <= SMALL);
         BoxAxes {
-            lo: [0.0, ylo],
-            hi: [0.0 + geo.lx, yhi],
+            // a box too large for that: every block takes the scalar tests
+            lo: if small { lo } else { [f64::INFINITY; 2] },
+            hi,
             half: [0.5 * geo.lx, hy],
             len: [geo.lx, ly],
         }
@@ -385,10 +392,9 @@ impl DriftPass {
             let (nhalf, nlen) = (W::axes(bx.half.map(|h| -h)), W::axes(bx.len.map(|l| -l)));
             let zero = W::zero();
             let mut moved = zero;
-            let (mut sum, mut least, mut most) =
-                (zero, W::splat(f64::INFINITY), W::splat(f64::NEG_INFINITY));
+            let mut bad = false;
             // block b's half kick, zeroing and drift; its new positions and
-            // whether they are inside the box (the wrap's fast test)
+            // whether they pass the fast test (`BoxAxes`)
             // (macros, not closures: a closure is a function of its own,
             // without the kernel's instruction set, and its lane operations
             // would not inline)
@@ -425,9 +431,8 @@ impl DriftPass {
                     (x, x.within(lo, hi))
                 }};
             }
-            // block b's displacement since the build and the escape test's
-            // running sum and extremes (decided after the loop,
-            // `escaped_of`), from its (wrapped) positions `x`
+            // block b's displacement since the build, from its (wrapped)
+            // positions `x`
             macro_rules! moved_bad {
                 ($b:expr, $x:expr) => {{
                     let x: W = $x;
@@ -437,9 +442,6 @@ impl DriftPass {
                     // moved): what `maxpd` returns, one operation on the chain
                     // from block to block instead of a comparison and a blend
                     moved = d.mul(d).grain_sum().max(moved);
-                    sum = sum.add(x);
-                    least = least.min(x);
-                    most = most.max(x);
                 }};
             }
             // the wrap of a grain outside the box is a call, which would
@@ -462,40 +464,16 @@ impl DriftPass {
                 if b < nb {
                     let o = 2 * g * b;
                     for k in 0..g {
-                        geo.wrap(&mut *(xp.add(o + 2 * k) as *mut Vector));
+                        let x = &mut *(xp.add(o + 2 * k) as *mut Vector);
+                        geo.wrap(x);
+                        bad |= self.escaped(x);
                     }
                     moved_bad!(b, W::load(xp.add(o)));
                     b += 1;
                 }
             }
-            let l = 2 * g;
-            let (sum, least, most) = (sum.lanes(), least.lanes(), most.lanes());
-            let bad = self.escaped_of([&sum[..l], &least[..l], &most[..l]], &p.x[..g * nb]);
-            (g * nb, (largest(&moved.lanes()[..l]), bad))
+            (g * nb, (largest(&moved.lanes()[..2 * g]), bad))
         }
-    }
-
-    /// Whether a grain of `x` escaped ([`DriftPass::escaped`]), from the
-    /// vector passes' running sum, minimum and maximum of its coordinates'
-    /// lanes (`run`; a grain's y in the odd lanes), exactly: a NaN or
-    /// infinite coordinate makes the sum non-finite, and when every
-    /// coordinate lies within ±2^1022 no x + y overflows, so a finite sum
-    /// with small extremes leaves only the bounds of y to test; otherwise
-    /// (a non-finite sum, or huge coordinates) the grains are tested one by
-    /// one. Three vector operations a block instead of the test's ten
-    /// (docs/performance.md, "The drift's escape test").
-    #[inline(always)]
-    fn escaped_of(&self, [sum, least, most]: [&[f64]; 3], x: &[Vector]) -> bool {
-        // just below 2^1022: two such coordinates sum to at most MAX / 2
-        const SMALL: f64 = f64::MAX / 4.0;
-        let finite = sum.iter().all(|s| s.abs() <= f64::MAX);
-        let small = least.iter().all(|&v| v >= -SMALL) && most.iter().all(|&v| v <= SMALL);
-        if !(finite && small) {
-            return x.iter().any(|x| self.escaped(x));
-        }
-        !(1..sum.len())
-            .step_by(2)
-            .all(|l| least[l] >= self.ylo && most[l] <= self.yhi)
     }
 }
 
@@ -628,10 +606,12 @@ mod tests {
         (r, c)
     }
 
-    /// The vector passes' escape flag (a running sum and extremes, then
-    /// the bounds, or grain by grain: `escaped_of`) is the scalar test's for
-    /// one odd grain anywhere among quiet ones: below or above the bounds,
-    /// NaN or infinite in x or y, or huge but finite (x + y near overflow).
+    /// The vector passes' escape flag (the fast test of `BoxAxes`, then the
+    /// scalar test for a block that fails it) is the scalar test's for one
+    /// odd grain anywhere among quiet ones: below or above the bounds, NaN
+    /// or infinite in x or y, huge but finite (x + y near overflow), and in
+    /// a box too large for the fast test, within its bounds with an x + y
+    /// that overflows.
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn the_vector_passes_find_the_escapes_the_scalar_test_finds() {
@@ -652,12 +632,20 @@ mod tests {
             Some(vector(3.0, f64::MAX)),
             Some(vector(3.0, -f64::MAX)),
             Some(vector(19.0, 1.7e308)),
+            // finite, within a huge box's bounds, and x + y overflows
+            Some(vector(1.6e308, 1.6e308)),
+        ];
+        // the last box is too large for the fast test (`BoxAxes`)
+        let boxes = [
+            (lx, f64::NEG_INFINITY, f64::INFINITY),
+            (lx, -20.0, 30.0),
+            (1.7e308, -1.7e308, 1.7e308),
         ];
         let mut found = 0;
         for n in [7, 21] {
             for at in [0, 3, n - 1] {
                 for &grain in &odd {
-                    for (ylo, yhi) in [(f64::NEG_INFINITY, f64::INFINITY), (-20.0, 30.0)] {
+                    for &(lx, ylo, yhi) in &boxes {
                         let k = drift_pass(lx, false, (ylo, yhi));
                         let mut x: Vec<Vector> =
                             (0..n).map(|g| vector(0.5 + g as f64 * 0.9, 1.0)).collect();
@@ -692,7 +680,10 @@ mod tests {
             }
         }
         // the cases are not all of one kind
-        assert!(found > 20 && found < 6 * 11 * 2, "{found} escapes");
+        assert!(
+            found > 20 && found < 6 * odd.len() * boxes.len(),
+            "{found} escapes"
+        );
     }
 
     /// Random grains, some about to leave the box on either side or far

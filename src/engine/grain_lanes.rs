@@ -83,8 +83,6 @@ pub(super) trait GrainLanes: Copy {
     /// `maxpd`: `self` where `self > o`, else `o` (so a NaN in `self`
     /// gives `o`).
     fn max(self, o: Self) -> Self;
-    /// `minpd`: `self` where `self < o`, else `o`.
-    fn min(self, o: Self) -> Self;
     /// The x lanes of `self` and the y lanes of `o`.
     fn y_from(self, o: Self) -> Self;
     /// Every lane within `[lo, hi)` (false for NaN).
@@ -165,10 +163,6 @@ impl GrainLanes for G2 {
     #[inline(always)]
     fn max(self, o: G2) -> G2 {
         G2(unsafe { _mm256_max_pd(self.0, o.0) })
-    }
-    #[inline(always)]
-    fn min(self, o: G2) -> G2 {
-        G2(unsafe { _mm256_min_pd(self.0, o.0) })
     }
     #[inline(always)]
     fn y_from(self, o: G2) -> G2 {
@@ -276,10 +270,6 @@ impl GrainLanes for G4 {
     #[inline(always)]
     fn max(self, o: G4) -> G4 {
         G4(unsafe { _mm512_max_pd(self.0, o.0) })
-    }
-    #[inline(always)]
-    fn min(self, o: G4) -> G4 {
-        G4(unsafe { _mm512_min_pd(self.0, o.0) })
     }
     #[inline(always)]
     fn y_from(self, o: G4) -> G4 {
