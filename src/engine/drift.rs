@@ -14,8 +14,9 @@
 //! ([`DriftPass::lanes`]); each lane performs the scalar pass's IEEE
 //! operations in its order,
 //! so the bits are the same (`tests::two_lanes_give_the_scalar_pass_to_the_bit`
-//! runs both widths). A block with a coordinate outside the box takes the
-//! scalar wrap. Without walls the finish and the next first half can run as
+//! runs both widths). A block that fails the fast test (a coordinate
+//! outside the box or the monitor's bounds, `BoxAxes`) takes the scalar
+//! wrap and the scalar escape test. Without walls the finish and the next first half can run as
 //! one loop ([`DriftPass::finish_and_run`]).
 
 use super::columns::GrainCols;
@@ -477,19 +478,6 @@ impl DriftPass {
     }
 }
 
-/// Lanes (a, a, b, b) from the two f64 at `p`.
-///
-/// # Safety
-///
-/// AVX2 is present; `p` points to two readable f64.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[inline]
-unsafe fn spread(p: *const f64) -> std::arch::x86_64::__m256d {
-    // SAFETY: the caller's
-    unsafe { G2::spread(p) }.0
-}
-
 /// The free grains' end of a force evaluation without walls, two grains
 /// per AVX2 register: gravity (`f.y += m·(−g)`, x untouched), then the
 /// final half kick, the scalar `Finish`'s operations (gather.rs) in
@@ -516,14 +504,14 @@ pub(super) unsafe fn gravity_kick_avx2(gravity: Option<f64>, cols: GrainCols) ->
         unsafe {
             let mut f4 = _mm256_loadu_pd(fp.add(o));
             if gravity.is_some() {
-                let g = _mm256_add_pd(f4, _mm256_mul_pd(spread(mass.as_ptr().add(s)), neg_g));
+                let g = _mm256_add_pd(f4, _mm256_mul_pd(G2::spread(mass.as_ptr().add(s)).0, neg_g));
                 // y lanes only: adding +0 to an x of −0 would change it
                 f4 = _mm256_blend_pd::<0b1010>(f4, g);
                 _mm256_storeu_pd(fp.add(o), f4);
             }
             let v4 = _mm256_add_pd(
                 _mm256_loadu_pd(vp.add(o)),
-                _mm256_mul_pd(f4, spread(dtfm.as_ptr().add(s))),
+                _mm256_mul_pd(f4, G2::spread(dtfm.as_ptr().add(s)).0),
             );
             _mm256_storeu_pd(vp.add(o), v4);
             let w2 = _mm_add_pd(

@@ -9,7 +9,7 @@
 
 use super::columns::GrainCols;
 use super::contact::{hooke_history, ContactForce, Kinematics};
-use super::contacts::Contacts;
+use super::contacts::{Contacts, Touching};
 use super::drift::{half_kick, keep_larger};
 use super::integrate::Initial;
 use super::plates::{self, PlateDrive};
@@ -179,20 +179,35 @@ impl WallPass<'_> {
 /// The serial gather: the touching pairs of the one chunk in pair order,
 /// from the forces the integration zeroed, then the free grains' finish.
 /// Returns the deepest wall overlap / radius.
-pub(super) fn serial(cols: GrainCols, c: &Contacts, finish: &Finish) -> (f64, Option<(f64, bool)>) {
-    let touch = &c.touch[0];
+pub(super) fn serial(
+    mut cols: GrainCols,
+    c: &Contacts,
+    finish: &Finish,
+) -> (f64, Option<(f64, bool)>) {
+    add_all(&mut cols, 0, c, &c.touch[0]);
+    // the plates' part of the next step's first half follows their finish
+    // (System::compute_forces_kick)
+    finish.free_grains(cols)
+}
+
+/// Add the forces of the touching pairs `touch` (of `c`'s list) to those
+/// of their grains, in pair order; both grains of every pair are among
+/// `cols`' (the serial gather's one chunk, or a parallel part's chunk that
+/// lies within the part), whose first is grain `lo` (passed, not read from
+/// `cols`, so that the serial gather's 0 is a constant: 5 % fewer
+/// instructions there).
+#[inline(always)]
+fn add_all(cols: &mut GrainCols, lo: usize, c: &Contacts, touch: &Touching) {
+    debug_assert_eq!(lo, cols.lo);
     let (f, torque) = (&mut *cols.f, &mut *cols.torque);
     for (&k, o) in touch.k.iter().zip(&touch.out) {
         let (i, j) = c.pairs()[k as usize];
-        let (i, j) = (i as usize, j as usize);
+        let (i, j) = (i as usize - lo, j as usize - lo);
         f[i] += o.force;
         f[j] -= o.force;
         torque[i] -= o.lever_i * o.n_cross_fs;
         torque[j] -= o.lever_j * o.n_cross_fs;
     }
-    // the plates' part of the next step's first half follows their finish
-    // (System::compute_forces_kick)
-    finish.free_grains(cols)
 }
 
 /// Add the force of a touching pair to those of its grains `i`, `j` that
@@ -283,21 +298,14 @@ fn sum_part(cols: &mut GrainCols, c: &Contacts, part: usize) {
     let below = |g: u32| Some(g as usize).filter(|&g| g < b);
     for ci in c.part_chunks[part]..c.part_chunks[part + 1] {
         let touch = &c.touch[ci];
-        let pairs = touch.k.iter().map(|&k| c.pairs()[k as usize]);
         if c.within(ci, b) {
             // both grains of every pair are this part's
-            let (f, torque) = (&mut *cols.f, &mut *cols.torque);
-            for ((i, j), o) in pairs.zip(&touch.out) {
-                let (i, j) = (i as usize - a, j as usize - a);
-                f[i] += o.force;
-                f[j] -= o.force;
-                torque[i] -= o.lever_i * o.n_cross_fs;
-                torque[j] -= o.lever_j * o.n_cross_fs;
-            }
-        } else {
-            for ((i, j), o) in pairs.zip(&touch.out) {
-                add(cols, o, below(i), below(j));
-            }
+            add_all(cols, a, c, touch);
+            continue;
+        }
+        for (&k, o) in touch.k.iter().zip(&touch.out) {
+            let (i, j) = c.pairs()[k as usize];
+            add(cols, o, below(i), below(j));
         }
     }
 }
