@@ -11,6 +11,7 @@ use super::columns::PairCols;
 use super::contact::ContactForce;
 use super::distance::{HitCols, HitList};
 use super::slots::{PairConst, PairSlot, WallSlot};
+use std::ops::Range;
 
 /// Pairs per chunk of the pair pass (the unit of its parallel runs and of
 /// the touching lists).
@@ -62,11 +63,15 @@ pub struct Contacts {
     cut_sq: Vec<f64>,
     /// Per pair: the constants of the contact law.
     consts: Vec<PairConst>,
-    /// Per chunk of [`PAIR_CHUNK`] pairs: the largest second grain of its
-    /// pairs (set with the constants by `reindex`). A part of the grains
-    /// that ends beyond it holds both grains of every pair of the chunk
-    /// whose first grain it holds: the passes skip the far test there.
+    /// Per chunk of [`PAIR_CHUNK`] pairs: the largest grain of its pairs
+    /// (the second, as i < j; set with the constants by `reindex`). A part
+    /// of the grains that ends beyond it holds both grains of every pair of
+    /// the chunk whose first grain it holds: the passes skip the far test
+    /// there.
     reach: Vec<u32>,
+    /// Per chunk: the smallest grain of its pairs (with `reach`, the span
+    /// of the chunk's grains that [`Contacts::grain_span`] gives).
+    floor: Vec<u32>,
     /// Where the grain parts of the parallel passes start (see
     /// [`super::part_bounds`]; set by each parallel pair pass).
     pub(super) parts: Vec<usize>,
@@ -134,6 +139,7 @@ impl Contacts {
         self.indexed = None;
         // no chunk is known to lie within a part until `reindex`
         self.reach.clear();
+        self.floor.clear();
     }
 
     /// Regroup the touching list into `chunks` lists, chunk c holding the
@@ -167,11 +173,13 @@ impl Contacts {
         self.cut_sq.clear();
         self.consts.clear();
         self.reach.clear();
-        self.reach.extend(
-            self.pairs
-                .chunks(PAIR_CHUNK)
-                .map(|c| c.iter().map(|p| p.1).max().unwrap_or(0)),
-        );
+        self.floor.clear();
+        for c in self.pairs.chunks(PAIR_CHUNK) {
+            self.reach
+                .push(c.iter().map(|p| p.0.max(p.1)).max().unwrap_or(0));
+            self.floor
+                .push(c.iter().map(|p| p.0.min(p.1)).min().unwrap_or(0));
+        }
         for &(i, j) in &self.pairs {
             let (i, j) = (i as usize, j as usize);
             // the bound that the distance pass relies on
@@ -258,6 +266,29 @@ impl Contacts {
     pub(super) fn within(&self, c: usize, end: usize) -> bool {
         self.reach.get(c).is_some_and(|&r| reaches_within(r, end))
     }
+
+    /// The smallest and the largest grain of the pairs `k`: the chunk's
+    /// span where they lie in one chunk, else `0..indexed`; `None` before
+    /// `reindex`, for no pair, or beyond the pair list. The bound of the
+    /// gather's unchecked sums (`gather::add_all`).
+    pub(super) fn grain_span(&self, k: Range<usize>) -> Option<(usize, usize)> {
+        let n = self.indexed?;
+        if k.is_empty() || k.end > self.pairs.len() {
+            return None;
+        }
+        let c = k.start / PAIR_CHUNK;
+        if c == (k.end - 1) / PAIR_CHUNK {
+            let (lo, hi) = (*self.floor.get(c)?, *self.reach.get(c)?);
+            return Some((lo as usize, hi as usize));
+        }
+        Some((0, n.checked_sub(1)?))
+    }
+
+    /// The pairs of chunk `c` (of [`PAIR_CHUNK`]; the last may be short).
+    pub(super) fn chunk_pairs(&self, c: usize) -> Range<usize> {
+        let m = self.pairs.len();
+        (c * PAIR_CHUNK).min(m)..((c + 1) * PAIR_CHUNK).min(m)
+    }
 }
 
 #[cfg(test)]
@@ -292,6 +323,33 @@ mod tests {
         );
         let back: Vec<(usize, f64)> = c.touching_forces().map(|(k, o)| (k, o.normal)).collect();
         assert_eq!(back, ks.map(|k| (k as usize, k as f64)));
+    }
+
+    /// The grain span of a run of pairs: its chunk's smallest and largest
+    /// grain where it lies in one chunk, all grains across chunks, nothing
+    /// before `reindex`, for no pair or beyond the list.
+    #[test]
+    fn grain_span_bounds_the_grains_of_a_run_of_pairs() {
+        let n = 3000;
+        let mut pairs: Vec<(u32, u32)> = (0..2 * PAIR_CHUNK as u32).map(|i| (i, i + 3)).collect();
+        pairs.push((5, 2999));
+        let mut c = Contacts::default();
+        c.set_pairs(pairs);
+        assert_eq!(c.grain_span(0..4), None, "before reindex");
+        let (radius, mass) = (vec![0.5; n], vec![1.0; n]);
+        c.reindex(&radius, &mass);
+        let chunk = PAIR_CHUNK;
+        assert_eq!(c.grain_span(10..12), Some((0, chunk + 2)));
+        assert_eq!(c.grain_span(chunk..chunk + 1), Some((chunk, 2 * chunk + 2)));
+        assert_eq!(c.grain_span(chunk - 1..chunk + 1), Some((0, n - 1)));
+        // the last, short chunk holds the pair to the last grain
+        assert_eq!(c.grain_span(2 * chunk..2 * chunk + 1), Some((5, 2999)));
+        assert_eq!(c.chunk_pairs(2), 2 * chunk..2 * chunk + 1);
+        assert_eq!(c.chunk_pairs(3), 2 * chunk + 1..2 * chunk + 1);
+        assert_eq!(c.grain_span(3..3), None, "no pair");
+        assert_eq!(c.grain_span(0..2 * chunk + 2), None, "beyond the list");
+        c.set_pairs(vec![(0, 1)]);
+        assert_eq!(c.grain_span(0..1), None, "a new list before reindex");
     }
 
     /// A rebuild keeps the history and last forces of the touching pairs

@@ -19,6 +19,7 @@ use super::{drift, vector_kernels, Simd};
 use super::{max_nan, par_map};
 use crate::math::Vector;
 use crate::scene::Walls;
+use std::ops::Range;
 use std::time::Instant;
 
 /// The walls of a force evaluation (`fix wall/gran hooke/history`): the
@@ -184,30 +185,60 @@ pub(super) fn serial(
     c: &Contacts,
     finish: &Finish,
 ) -> (f64, Option<(f64, bool)>) {
-    add_all(&mut cols, 0, c, &c.touch[0]);
+    let summed = add_all(&mut cols, 0, c, &c.touch[0], 0..c.pairs().len());
+    assert!(summed, "touching pairs beyond the grains of the gather");
     // the plates' part of the next step's first half follows their finish
     // (System::compute_forces_kick)
     finish.free_grains(cols)
 }
 
-/// Add the forces of the touching pairs `touch` (of `c`'s list) to those
-/// of their grains, in pair order; both grains of every pair are among
-/// `cols`' (the serial gather's one chunk, or a parallel part's chunk that
-/// lies within the part), whose first is grain `lo` (passed, not read from
-/// `cols`, so that the serial gather's 0 is a constant: 5 % fewer
-/// instructions there).
+/// Add the forces of the touching pairs `touch` (of `c`'s list, each one
+/// of the pairs `span`) to those of their grains, in pair order, when both
+/// grains of every pair of `span` are among `cols`' (the serial gather's
+/// one chunk, or a parallel part's chunk that lies within the part), whose
+/// first is grain `lo` (passed, not read from `cols`, so that the serial
+/// gather's 0 is a constant: 5 % fewer instructions there). That is
+/// checked once, from the span of those pairs' grains
+/// ([`Contacts::grain_span`]), so the loop indexes the grains unchecked
+/// and checks only that each pair is one of `span` (the bounds checks were
+/// 12 of its 41 instructions a contact: docs/performance.md, "The gather's
+/// bounds checks"). Returns false, having added nothing, where those
+/// grains are not all `cols`'; panics if a pair lies outside `span`.
 #[inline(always)]
-fn add_all(cols: &mut GrainCols, lo: usize, c: &Contacts, touch: &Touching) {
+fn add_all(
+    cols: &mut GrainCols,
+    lo: usize,
+    c: &Contacts,
+    touch: &Touching,
+    span: Range<usize>,
+) -> bool {
     debug_assert_eq!(lo, cols.lo);
     let (f, torque) = (&mut *cols.f, &mut *cols.torque);
-    for (&k, o) in touch.k.iter().zip(&touch.out) {
-        let (i, j) = c.pairs()[k as usize];
-        let (i, j) = (i as usize - lo, j as usize - lo);
-        f[i] += o.force;
-        f[j] -= o.force;
-        torque[i] -= o.lever_i * o.n_cross_fs;
-        torque[j] -= o.lever_j * o.n_cross_fs;
+    if touch.k.is_empty() {
+        return true;
     }
+    let len = f.len().min(torque.len());
+    let inside = c
+        .grain_span(span.clone())
+        .is_some_and(|(g_lo, g_hi)| g_lo >= lo && g_hi - lo < len);
+    if !inside {
+        return false;
+    }
+    let base = span.start;
+    let pairs = &c.pairs()[span];
+    for (&k, o) in touch.k.iter().zip(&touch.out) {
+        let (i, j) = pairs[(k as usize).wrapping_sub(base)];
+        let (i, j) = (i as usize - lo, j as usize - lo);
+        // SAFETY: both grains of each pair of `span` lie in lo..lo + len
+        // (grain_span)
+        unsafe {
+            *f.get_unchecked_mut(i) += o.force;
+            *f.get_unchecked_mut(j) -= o.force;
+            *torque.get_unchecked_mut(i) -= o.lever_i * o.n_cross_fs;
+            *torque.get_unchecked_mut(j) -= o.lever_j * o.n_cross_fs;
+        }
+    }
+    true
 }
 
 /// Add the force of a touching pair to those of its grains `i`, `j` that
@@ -298,9 +329,8 @@ fn sum_part(cols: &mut GrainCols, c: &Contacts, part: usize) {
     let below = |g: u32| Some(g as usize).filter(|&g| g < b);
     for ci in c.part_chunks[part]..c.part_chunks[part + 1] {
         let touch = &c.touch[ci];
-        if c.within(ci, b) {
-            // both grains of every pair are this part's
-            add_all(cols, a, c, touch);
+        // both grains of every pair are this part's
+        if c.within(ci, b) && add_all(cols, a, c, touch, c.chunk_pairs(ci)) {
             continue;
         }
         for (&k, o) in touch.k.iter().zip(&touch.out) {
@@ -357,6 +387,53 @@ mod tests {
         let chain = (0..4999u32).map(|i| (i, i + 1)).collect();
         let within = gather_of(5000, chain, &mut rng);
         assert!(within[1] > 0, "a chain: {within:?}");
+    }
+
+    /// The unchecked sums take a chunk only if its grains are all the
+    /// part's: a part that does not hold them gets nothing added and
+    /// `false` (the checked sums follow), and a touching pair outside the
+    /// run of pairs given panics instead of writing out of bounds.
+    #[test]
+    fn add_all_sums_only_grains_of_its_part() {
+        let n = 40;
+        let mut g = Grains::default();
+        for _ in 0..n {
+            g.push(Group::Free, Vector::zeros(), Vector::zeros(), 0.0, 0.5, 1.0);
+        }
+        let mut c = Contacts::default();
+        c.set_pairs((0..n as u32 - 1).map(|i| (i, i + 1)).collect());
+        c.reindex(&g.radius, &g.mass);
+        let out = ContactForce {
+            force: crate::math::vector(1.0, -2.0),
+            n_cross_fs: 0.5,
+            lever_i: 0.5,
+            lever_j: 0.5,
+            ..ContactForce::default()
+        };
+        let touch = Touching {
+            k: vec![2, 30],
+            out: vec![out; 2],
+            far: Vec::new(),
+        };
+        let (k, x0) = (Integration::new(&g, 1e-4), g.x.clone());
+        let mut cols = GrainCols::new(&mut g, &k, &x0, &mut []);
+        let (_, mut part) = cols.reborrow().split_at(20);
+        let span = 0..c.pairs().len();
+        assert!(
+            !add_all(&mut part, 20, &c, &touch, span.clone()),
+            "grains 2, 3 are not the part's"
+        );
+        assert!(part.f.iter().all(|f| *f == Vector::zeros()));
+        assert!(add_all(&mut cols, 0, &c, &touch, span));
+        assert_eq!(
+            (cols.f[2], cols.f[3], cols.f[31]),
+            (out.force, -out.force, -out.force)
+        );
+        assert_eq!(cols.torque[30], -0.25);
+        let outside = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            add_all(&mut cols, 0, &c, &touch, 0..10)
+        }));
+        assert!(outside.is_err(), "pair 30 lies outside 0..10");
     }
 
     /// [`parallel_gather_sums_every_grain_in_pair_order`] for one pair
