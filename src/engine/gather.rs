@@ -243,16 +243,25 @@ fn add_all(
 
 /// Add the force of a touching pair to those of its grains `i`, `j` that
 /// the part `cols` sums (`None`: another part's).
-#[inline]
-fn add(cols: &mut GrainCols, o: &ContactForce, i: Option<usize>, j: Option<usize>) {
+///
+/// # Safety
+///
+/// `i` and `j`, where given, lie in `cols.lo..cols.lo + n`, where `n` is
+/// at most the length of `cols.f` and of `cols.torque`.
+#[inline(always)]
+unsafe fn add(cols: &mut GrainCols, o: &ContactForce, i: Option<usize>, j: Option<usize>) {
     let a = cols.lo;
-    if let Some(i) = i {
-        cols.f[i - a] += o.force;
-        cols.torque[i - a] -= o.lever_i * o.n_cross_fs;
-    }
-    if let Some(j) = j {
-        cols.f[j - a] -= o.force;
-        cols.torque[j - a] -= o.lever_j * o.n_cross_fs;
+    let (f, torque) = (&mut *cols.f, &mut *cols.torque);
+    // SAFETY: the caller's
+    unsafe {
+        if let Some(i) = i {
+            *f.get_unchecked_mut(i - a) += o.force;
+            *torque.get_unchecked_mut(i - a) -= o.lever_i * o.n_cross_fs;
+        }
+        if let Some(j) = j {
+            *f.get_unchecked_mut(j - a) -= o.force;
+            *torque.get_unchecked_mut(j - a) -= o.lever_j * o.n_cross_fs;
+        }
     }
 }
 
@@ -313,29 +322,46 @@ pub(super) fn parallel(
 }
 
 /// The pair sums of the grains of part `part` (`cols`), in pair order.
+/// The grains are indexed unchecked: each is filtered to `a..b`, the
+/// part's grains (b − a its columns' length), before it is added
+/// (docs/performance.md, "The gather's bounds checks").
 fn sum_part(cols: &mut GrainCols, c: &Contacts, part: usize) {
-    let (a, b) = (cols.lo, cols.lo + cols.len());
+    let n = cols.len();
+    assert!(
+        cols.f.len() == n && cols.torque.len() == n,
+        "a part's columns of one length"
+    );
+    let (a, b) = (cols.lo, cols.lo + n);
     let mine = |g: u32| Some(g as usize).filter(|g| (a..b).contains(g));
     // the pairs of earlier parts that reach these grains, in pair order
     for touch in &c.touch[..c.part_chunks[part]] {
         for &pos in &touch.far {
             let (k, o) = (touch.k[pos as usize], &touch.out[pos as usize]);
             let (i, j) = c.pairs()[k as usize];
-            add(cols, o, mine(i), mine(j));
+            // SAFETY: `mine` gives grains in a..b
+            unsafe { add(cols, o, mine(i), mine(j)) };
         }
     }
     // its own chunks: a ≤ i < j, and i = b only for a grain whose pairs
     // run on into the next part's chunks
     let below = |g: u32| Some(g as usize).filter(|&g| g < b);
     for ci in c.part_chunks[part]..c.part_chunks[part + 1] {
-        let touch = &c.touch[ci];
+        let (touch, span) = (&c.touch[ci], c.chunk_pairs(ci));
         // both grains of every pair are this part's
-        if c.within(ci, b) && add_all(cols, a, c, touch, c.chunk_pairs(ci)) {
+        if c.within(ci, b) && add_all(cols, a, c, touch, span.clone()) {
             continue;
         }
+        let from_a = c.grain_span(span.clone()).is_some_and(|(lo, _)| lo >= a);
+        assert!(
+            from_a || touch.k.is_empty(),
+            "chunk {ci} of part {part} holds grains before the part's"
+        );
+        let (base, pairs) = (span.start, &c.pairs()[span]);
         for (&k, o) in touch.k.iter().zip(&touch.out) {
-            let (i, j) = c.pairs()[k as usize];
-            add(cols, o, below(i), below(j));
+            let (i, j) = pairs[(k as usize).wrapping_sub(base)];
+            // SAFETY: every grain of the chunk's pairs is at least a
+            // (from_a), and `below` gives those below b
+            unsafe { add(cols, o, below(i), below(j)) };
         }
     }
 }
@@ -434,6 +460,33 @@ mod tests {
             add_all(&mut cols, 0, &c, &touch, 0..10)
         }));
         assert!(outside.is_err(), "pair 30 lies outside 0..10");
+    }
+
+    /// A part whose chunk holds grains before the part's first (a pair list
+    /// cut wrongly) panics instead of indexing before its columns.
+    #[test]
+    fn a_part_refuses_a_chunk_of_earlier_grains() {
+        let n = 40;
+        let mut g = Grains::default();
+        for _ in 0..n {
+            g.push(Group::Free, Vector::zeros(), Vector::zeros(), 0.0, 0.5, 1.0);
+        }
+        let mut c = Contacts::default();
+        c.set_pairs((0..n as u32 - 1).map(|i| (i, i + 1)).collect());
+        c.reindex(&g.radius, &g.mass);
+        c.touch = vec![Touching {
+            k: vec![2],
+            out: vec![ContactForce::default()],
+            far: Vec::new(),
+        }];
+        c.n_touch = 1;
+        (c.parts, c.part_chunks) = (vec![0, 20, n], vec![0, 0, 1]);
+        let (k, x0) = (Integration::new(&g, 1e-4), g.x.clone());
+        let mut cols = GrainCols::new(&mut g, &k, &x0, &mut []);
+        let (_, mut part) = cols.reborrow().split_at(20);
+        let refused =
+            std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| sum_part(&mut part, &c, 1)));
+        assert!(refused.is_err(), "grains 2 and 3 lie before part 1");
     }
 
     /// [`parallel_gather_sums_every_grain_in_pair_order`] for one pair
