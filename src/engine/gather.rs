@@ -415,13 +415,8 @@ mod tests {
         assert!(within[1] > 0, "a chain: {within:?}");
     }
 
-    /// The unchecked sums take a chunk only if its grains are all the
-    /// part's: a part that does not hold them gets nothing added and
-    /// `false` (the checked sums follow), and a touching pair outside the
-    /// run of pairs given panics instead of writing out of bounds.
-    #[test]
-    fn add_all_sums_only_grains_of_its_part() {
-        let n = 40;
+    /// `n` free grains and their chain of pairs (i, i + 1), indexed.
+    fn chain_of(n: usize) -> (usize, Grains, Contacts) {
         let mut g = Grains::default();
         for _ in 0..n {
             g.push(Group::Free, Vector::zeros(), Vector::zeros(), 0.0, 0.5, 1.0);
@@ -429,6 +424,16 @@ mod tests {
         let mut c = Contacts::default();
         c.set_pairs((0..n as u32 - 1).map(|i| (i, i + 1)).collect());
         c.reindex(&g.radius, &g.mass);
+        (n, g, c)
+    }
+
+    /// The unchecked sums take a chunk only if its grains are all the
+    /// part's: a part that does not hold them gets nothing added and
+    /// `false` (the checked sums follow), and a touching pair outside the
+    /// run of pairs given panics instead of writing out of bounds.
+    #[test]
+    fn add_all_sums_only_grains_of_its_part() {
+        let (_, mut g, c) = chain_of(40);
         let out = ContactForce {
             force: crate::math::vector(1.0, -2.0),
             n_cross_fs: 0.5,
@@ -466,14 +471,7 @@ mod tests {
     /// cut wrongly) panics instead of indexing before its columns.
     #[test]
     fn a_part_refuses_a_chunk_of_earlier_grains() {
-        let n = 40;
-        let mut g = Grains::default();
-        for _ in 0..n {
-            g.push(Group::Free, Vector::zeros(), Vector::zeros(), 0.0, 0.5, 1.0);
-        }
-        let mut c = Contacts::default();
-        c.set_pairs((0..n as u32 - 1).map(|i| (i, i + 1)).collect());
-        c.reindex(&g.radius, &g.mass);
+        let (n, mut g, mut c) = chain_of(40);
         c.touch = vec![Touching {
             k: vec![2],
             out: vec![ContactForce::default()],
