@@ -31,7 +31,7 @@ use super::distance::Hits;
 use super::lanes::{Lanes, X4x2, X4, X8};
 use super::max_nan;
 use super::pairs::FourLanes;
-use super::slots::{PairSlot, NOT_TOUCHING};
+use super::slots::PairSlot;
 use super::state::Grains;
 use crate::math::Vector;
 use crate::scene::ContactParams;
@@ -271,7 +271,7 @@ fn hooke<V: Lanes>(c: &Params<V>, p: &PairLanes<V>) -> LawLanes<V> {
 }
 
 /// Hits `at..at + 4`: their pair indices, 1 / the smaller radius, and the
-/// law's inputs; a pair that starts touching gets `start = step`.
+/// law's inputs.
 struct Block {
     k: [usize; 4],
     inv_rmin: X4,
@@ -284,7 +284,6 @@ struct Sources<'a> {
     pairs: &'a [(u32, u32)],
     consts: &'a [super::slots::PairConst],
     hits: Hits<'a>,
-    step: u64,
 }
 
 impl Sources<'_> {
@@ -307,10 +306,6 @@ impl Sources<'_> {
                 let &(a, b) = pairs.get_unchecked(k[l]);
                 (i[l], j[l]) = (a as usize, b as usize);
                 c[l] = consts.get_unchecked(k[l]);
-                let s = slots.get_unchecked_mut(k[l]);
-                if s.start == NOT_TOUCHING {
-                    s.start = self.step;
-                }
             }
             let v = |n: usize| g.v.get_unchecked(n);
             let (vix, viy) = lanes_of([v(i[0]), v(i[1]), v(i[2]), v(i[3])]);
@@ -537,7 +532,6 @@ unsafe fn law_blocks<W: Wide>(
         pairs: cols.pairs,
         consts: cols.consts,
         hits,
-        step: law.step,
     };
     let slots = &mut *cols.slots;
     assert!(out.len() >= 4 * blocks);
@@ -663,7 +657,11 @@ mod tests {
                     1 | 2 => vector(rng.range(-1e-3, 1e-3), rng.range(-1e-3, 1e-3)),
                     _ => vector(rng.range(-0.05, 0.05), rng.range(-0.05, 0.05)),
                 },
-                start: if k % 3 == 0 { NOT_TOUCHING } else { 5 },
+                start: if k % 3 == 0 {
+                    super::super::slots::NOT_TOUCHING
+                } else {
+                    5
+                },
             })
             .collect();
         let cols = HitList {
@@ -679,7 +677,7 @@ mod tests {
                 limit_damping: limit,
                 ..ContactParams::SILBERT
             };
-            let (dt, step) = (1e-4, 9);
+            let dt = 1e-4;
             // scalar, as the law pass runs it
             let mut slots_s = slots0.clone();
             let mut deep_s = 0.0;
@@ -700,9 +698,6 @@ mod tests {
                         mass_j: g.mass[j],
                     };
                     let slot = &mut slots_s[k];
-                    if slot.start == NOT_TOUCHING {
-                        slot.start = step;
-                    }
                     let kin = lammps_kinematics(&consts[k], &s, h);
                     let o = hooke_history(&p, &kin, &mut slot.shear, dt, true);
                     deep_s = max_nan(deep_s, o.overlap * consts[k].inv_rmin);
@@ -713,11 +708,7 @@ mod tests {
             let lanes_over = |kernel: Kernel, n: usize| {
                 let mut slots = slots0.clone();
                 let mut out = vec![ContactForce::default(); n];
-                let law = FourLanes {
-                    params: p,
-                    dt,
-                    step,
-                };
+                let law = FourLanes { params: p, dt };
                 let mut pcols = PairCols {
                     base: 0,
                     indexed: Some(g.len()),
@@ -766,7 +757,8 @@ mod tests {
                         slots_v[k].shear.map(canonical),
                         "history of {k}"
                     );
-                    assert_eq!(slots_s[k].start, slots_v[k].start);
+                    // the start of a contact is the merge's (pairs::mark_changes)
+                    assert_eq!(slots0[k].start, slots_v[k].start);
                     slid += out_s[k].sliding as usize;
                 }
                 // the scalar tail continues the deepest in order; here the NaN

@@ -85,7 +85,6 @@ fn chunk_bounds(c: &Contacts, chunks: usize, shares: &[f64]) -> (Vec<usize>, Vec
 pub(super) struct FourLanes {
     pub params: ContactParams,
     pub dt: f64,
-    pub step: u64,
 }
 
 /// A contact law for the pair pass: `eval(pair constants, the two grains'
@@ -95,6 +94,9 @@ struct Law<L> {
     eval: L,
     keep_shear: bool,
     x4: Option<FourLanes>,
+    /// The step of this evaluation: a pair that starts touching gets it
+    /// as its `start` ([`mark_changes`]).
+    step: u64,
 }
 
 /// The kinematics of a touching pair for the LAMMPS law (the rolling term
@@ -120,7 +122,7 @@ pub(super) fn lammps_kinematics(k: &PairConst, s: &PairState, h: &Hit) -> Kinema
 ///
 /// Two passes over the candidates: a tight distance pass that lists the
 /// touching ones (the pairs that came apart are then found per contact by
-/// [`reset_gone`]), then the contact law over that list only (most
+/// [`mark_changes`]), then the contact law over that list only (most
 /// candidates are apart, and the law's square roots and divisions pipeline
 /// better in a loop of their own). Each slot sees the same operations as in
 /// a single pass, so the result is the same to the bit.
@@ -137,20 +139,14 @@ pub(super) fn pair_forces(
         ContactModel::LammpsHooke => {
             let p = params.contact;
             let eval = |k: &PairConst, s: &PairState, h: &Hit, slot: &mut PairSlot| {
-                if slot.start == NOT_TOUCHING {
-                    slot.start = step;
-                }
                 hooke_history(&p, &lammps_kinematics(k, s, h), &mut slot.shear, dt, update)
             };
-            let x4 = (update && p.mu != 0.0).then_some(FourLanes {
-                params: p,
-                dt,
-                step,
-            });
+            let x4 = (update && p.mu != 0.0).then_some(FourLanes { params: p, dt });
             let law = Law {
                 eval,
                 keep_shear: false,
                 x4,
+                step,
             };
             Pass { g, geo, law: &law }.run(contacts, par)
         }
@@ -162,15 +158,13 @@ pub(super) fn pair_forces(
                     rsq: h.rsq,
                     ..s
                 };
-                if slot.start == NOT_TOUCHING {
-                    slot.start = step;
-                }
                 liggghts_hooke(&mat, mu, limit, &s, &mut slot.shear, dt, update)
             };
             let law = Law {
                 eval,
                 keep_shear: true,
                 x4: None,
+                step,
             };
             Pass { g, geo, law: &law }.run(contacts, par)
         }
@@ -336,7 +330,8 @@ where
         );
         let rows = hits.rows(nh);
         let keep_shear = self.law.keep_shear;
-        reset_gone(&touch.k, pairs.base, rows.k, pairs.slots, keep_shear);
+        let step = self.law.step;
+        mark_changes(&touch.k, pairs.base, rows.k, pairs.slots, keep_shear, step);
         let deepest = law_pass(self.g, &mut pairs, rows, touch, self.law);
         match end {
             // no pair of the chunk reaches past its part's grains
@@ -350,19 +345,34 @@ where
     }
 }
 
-/// Reset the slots of the pairs that came apart: those of the last
-/// evaluation's touching list `prev` (indices from `base`, the chunk's first
-/// pair) that are not among this pass's `hits`. This is the only reset of
-/// the history in LAMMPS; LIGGGHTS 3.8 (`keep_shear`) keeps a separated
-/// pair's shear until the next rebuild, see [`Contacts::rebuild`]. Both
-/// lists ascend, so a merge finds them (per contact, not per candidate).
-fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], keep_shear: bool) {
+/// The slots of the pairs whose contact ended or began: those of the last
+/// evaluation's touching list `prev` (indices from `base`, the chunk's
+/// first pair) that are not among this pass's `hits` are reset, and the
+/// hits not in `prev` that are not yet touching get `start = step` (every
+/// pair of `prev` already has its start, so the law need not test it).
+/// The reset is the only one of the history in LAMMPS; LIGGGHTS 3.8
+/// (`keep_shear`) keeps a separated pair's shear until the next rebuild,
+/// see [`Contacts::rebuild`]. Both lists ascend, so a merge finds them (per
+/// contact, not per candidate).
+fn mark_changes(
+    prev: &[u32],
+    base: usize,
+    hits: &[u32],
+    slots: &mut [PairSlot],
+    keep_shear: bool,
+    step: u64,
+) {
     let (mut h, mut t) = (0, 0);
     // most contacts go on touching with no new one between them: a run of
     // eight of the last list that is the next eight hits is passed at once
     // (a comparison the compiler makes one vector operation)
     const RUN: usize = 8;
     let b = base as u32;
+    let begin = |slot: &mut PairSlot| {
+        if slot.start == NOT_TOUCHING {
+            slot.start = step;
+        }
+    };
     while t < prev.len() {
         if let (Some(p8), Some(h8)) = (prev.get(t..t + RUN), hits.get(h..h + RUN)) {
             let mut same = true;
@@ -378,6 +388,7 @@ fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], k
         t += 1;
         // past the new contacts before this pair
         while h < hits.len() && (hits[h] as usize) < k {
+            begin(&mut slots[hits[h] as usize]);
             h += 1;
         }
         if h < hits.len() && hits[h] as usize == k {
@@ -390,6 +401,10 @@ fn reset_gone(prev: &[u32], base: usize, hits: &[u32], slots: &mut [PairSlot], k
             }
             slot.start = NOT_TOUCHING;
         }
+    }
+    // the new contacts after the last list's
+    for &k in &hits[h..] {
+        begin(&mut slots[k as usize]);
     }
 }
 
@@ -551,12 +566,20 @@ mod tests {
                     hits.push(k as u32);
                 }
             }
-            let mut slots = vec![touched; m];
-            reset_gone(&prev, base, &hits, &mut slots, false);
+            // a pair of the last list is touching, any other is not
+            let was = |k: usize| prev.contains(&((base + k) as u32));
+            let mut slots: Vec<PairSlot> = (0..m)
+                .map(|k| if was(k) { touched } else { PairSlot::default() })
+                .collect();
+            mark_changes(&prev, base, &hits, &mut slots, false, 11);
             for (k, s) in slots.iter().enumerate() {
-                let was = prev.contains(&((base + k) as u32));
                 let is = hits.contains(&(k as u32));
-                assert_eq!(s.start == NOT_TOUCHING, was && !is, "case {case}, pair {k}");
+                let start = match (was(k), is) {
+                    (true, true) => touched.start,
+                    (false, true) => 11,
+                    _ => NOT_TOUCHING,
+                };
+                assert_eq!(s.start, start, "case {case}, pair {k}");
             }
         }
     }
@@ -572,7 +595,7 @@ mod tests {
         let hits = [3, 5, 7];
         for keep_shear in [false, true] {
             let mut slots = vec![touched; 8];
-            reset_gone(&prev, 100, &hits, &mut slots, keep_shear);
+            mark_changes(&prev, 100, &hits, &mut slots, keep_shear, 11);
             for (k, s) in slots.iter().enumerate() {
                 let reset = k == 1 || k == 4;
                 assert_eq!(s.start == NOT_TOUCHING, reset, "slot {k}");
