@@ -349,12 +349,7 @@ impl Sources<'_> {
 /// The CPU has AVX2; `out` is valid for writing four records and every
 /// `b.k[l]` is below `slots.len()`.
 #[inline(always)]
-unsafe fn store(
-    out: *mut ContactForce,
-    slots: &mut [PairSlot],
-    b: &Block,
-    r: &LawLanes<X4>,
-) -> [f64; 4] {
+unsafe fn store(out: *mut ContactForce, slots: &mut [PairSlot], b: &Block, r: &LawLanes<X4>) -> X4 {
     let p = &b.lanes;
     // SAFETY: the caller's; `RECORD_LAYOUT`
     unsafe {
@@ -382,7 +377,26 @@ unsafe fn store(
         let shear = |l: usize| first.add(b.k[l]) as *mut f64;
         store_rows2([shear(0), shear(1), shear(2), shear(3)], r.sx, r.sy);
     }
-    lanes(r.overlap * b.inv_rmin)
+    r.overlap * b.inv_rmin
+}
+
+/// [`max_nan`] lane by lane: each lane of `acc` is the deepest of its
+/// lane's contacts so far (a NaN stays; else `d` where it is larger or
+/// NaN). The lanes' deepest joined by [`max_nan`] is the contacts' in any
+/// order, up to which NaN a NaN is (ARCHITECTURE.md, "Vector kernels").
+///
+/// # Safety
+///
+/// The CPU has AVX2.
+#[inline(always)]
+unsafe fn deeper(acc: X4, d: X4) -> X4 {
+    let (a, d) = (acc.0, d.0);
+    let stays = _mm256_cmp_pd::<_CMP_UNORD_Q>(a, a);
+    let larger = _mm256_or_pd(
+        _mm256_cmp_pd::<_CMP_GT_OQ>(d, a),
+        _mm256_cmp_pd::<_CMP_UNORD_Q>(d, d),
+    );
+    X4(_mm256_blendv_pd(a, d, _mm256_andnot_pd(stays, larger)))
 }
 
 /// A type of eight lanes the law runs on two blocks of four at once.
@@ -536,15 +550,11 @@ unsafe fn law_blocks<W: Wide>(
     let slots = &mut *cols.slots;
     assert!(out.len() >= 4 * blocks);
     let out = out.as_mut_ptr();
-    let mut deepest = 0.0;
-    let mut fold = |d: [f64; 4]| {
-        for d in d {
-            deepest = max_nan(deepest, d);
-        }
-    };
     // SAFETY (every block, gather and store): this function's contract;
     // blocks `..blocks` lie within the hits and `out`
     unsafe {
+        let mut deepest = X4(_mm256_setzero_pd());
+        let mut fold = |d: X4| deepest = deeper(deepest, d);
         let wide = Params::<W>::of(&law.params, law.dt);
         for b in (0..blocks / 2).map(|q| 2 * q) {
             let (x, y) = (src.block(slots, 4 * b), src.block(slots, 4 * b + 4));
@@ -558,8 +568,8 @@ unsafe fn law_blocks<W: Wide>(
             let one = Params::<X4>::of(&law.params, law.dt);
             fold(store(out.add(4 * b), slots, &x, &hooke(&one, &x.lanes)));
         }
+        (4 * blocks, lanes(deepest).into_iter().fold(0.0, max_nan))
     }
-    (4 * blocks, deepest)
 }
 
 #[cfg(test)]
