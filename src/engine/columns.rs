@@ -151,6 +151,8 @@ pub(super) struct PairCols<'a> {
     /// ([`super::Contacts::reindex`]; `None`: not indexed).
     pub indexed: Option<usize>,
     pub pairs: &'a [(u32, u32)],
+    /// The pairs' position offsets (2i, 2j: `distance::offsets_of`).
+    pub offsets: &'a [(u32, u32)],
     /// (r_i + r_j)².
     pub cut_sq: &'a [f64],
     pub consts: &'a [PairConst],
@@ -166,6 +168,7 @@ impl PairCols<'_> {
     /// The first `k` pairs and the rest.
     pub fn split_at(self, k: usize) -> (Self, Self) {
         let (pairs, pb) = self.pairs.split_at(k);
+        let (offsets, ob) = self.offsets.split_at(k);
         let (cut_sq, cb) = self.cut_sq.split_at(k);
         let (consts, kb) = self.consts.split_at(k);
         let (slots, sb) = self.slots.split_at_mut(k);
@@ -173,6 +176,7 @@ impl PairCols<'_> {
             base: self.base,
             indexed: self.indexed,
             pairs,
+            offsets,
             cut_sq,
             consts,
             slots,
@@ -181,6 +185,7 @@ impl PairCols<'_> {
             base: self.base + k,
             indexed: self.indexed,
             pairs: pb,
+            offsets: ob,
             cut_sq: cb,
             consts: kb,
             slots: sb,

@@ -9,7 +9,7 @@
 use super::balance::PartClock;
 use super::columns::PairCols;
 use super::contact::ContactForce;
-use super::distance::{HitCols, HitList};
+use super::distance::{offsets_of, HitCols, HitList};
 use super::slots::{PairConst, PairSlot, WallSlot};
 use std::ops::Range;
 
@@ -59,8 +59,11 @@ pub struct Contacts {
     /// One slot per pair.
     pub slots: Vec<PairSlot>,
     /// Per pair: (r_i + r_j)², the contact test's threshold (apart from the
-    /// other constants: it is all the distance pass reads).
+    /// other constants: with `offsets`, all the distance pass reads).
     cut_sq: Vec<f64>,
+    /// Per pair: its grains' position offsets (2i, 2j), made by `reindex`
+    /// from the pairs it checked (`distance::offsets_of`).
+    offsets: Vec<(u32, u32)>,
     /// Per pair: the constants of the contact law.
     consts: Vec<PairConst>,
     /// Per chunk of [`PAIR_CHUNK`] pairs: the largest grain of its pairs
@@ -140,6 +143,7 @@ impl Contacts {
         // no chunk is known to lie within a part until `reindex`
         self.reach.clear();
         self.floor.clear();
+        self.offsets.clear();
     }
 
     /// Regroup the touching list into `chunks` lists, chunk c holding the
@@ -196,6 +200,7 @@ impl Contacts {
                 inv_rmin: 1.0 / radius[i].min(radius[j]),
             });
         }
+        self.offsets = offsets_of(&self.pairs);
         self.indexed = Some(n);
     }
 
@@ -249,6 +254,7 @@ impl Contacts {
             base: 0,
             indexed: self.indexed,
             pairs: &self.pairs,
+            offsets: &self.offsets,
             cut_sq: &self.cut_sq,
             consts: &self.consts,
             slots: &mut self.slots,

@@ -15,6 +15,21 @@
 use super::neighbor::{MinImage, Periodic};
 use crate::math::Vector;
 
+/// The pairs as the distance pass reads them: for pair (i, j) the offsets
+/// (2i, 2j) of its grains' positions among the positions' f64 (a position
+/// is two), so that the kernels address a position with the index as it
+/// lies instead of shifting it first (eight of 55 instructions a block of
+/// four: docs/performance.md, "The distance pass's offsets").
+pub(super) fn offsets_of(pairs: &[(u32, u32)]) -> Vec<(u32, u32)> {
+    pairs
+        .iter()
+        .map(|&(i, j)| {
+            let off = |g: u32| g.checked_mul(2).expect("grain index beyond 2^31");
+            (off(i), off(j))
+        })
+        .collect()
+}
+
 /// A candidate pair found touching: its index in its chunk, branch vector
 /// x_i − x_j and |del|².
 #[derive(Debug, Clone, Copy, Default)]
@@ -126,14 +141,15 @@ impl Hits<'_> {
     }
 }
 
-/// The distance pass over a chunk of pairs: writes the touching ones
-/// (indices into `pairs`) to the front of `hits` and returns their number.
+/// The distance pass over a chunk of pairs, given by their position
+/// offsets ([`offsets_of`]): writes the touching ones (indices into the
+/// chunk) to the front of `hits` and returns their number.
 /// NaN counts as touching, so that the law propagates it to the monitor.
 #[inline(never)]
 pub(super) fn distance_pass(
     x: &[Vector],
     geo: &Periodic,
-    pairs: &[(u32, u32)],
+    offsets: &[(u32, u32)],
     indexed: Option<usize>,
     cut_sq: &[f64],
     hits: &mut HitCols,
@@ -141,7 +157,7 @@ pub(super) fn distance_pass(
     // every candidate is written at the end of the hits, which only advance
     // for a touching one (branch-free: touching or not is data-dependent
     // and mispredicts); hence one row more than pairs
-    let m = pairs.len();
+    let m = offsets.len();
     assert!(cut_sq.len() == m);
     assert!(hits.k.len() > m && hits.dx.len() > m && hits.dy.len() > m && hits.rsq.len() > m);
     assert!(
@@ -153,20 +169,21 @@ pub(super) fn distance_pass(
     #[cfg(target_arch = "x86_64")]
     if super::vector_kernels(super::Simd::Avx512f) {
         // SAFETY: AVX-512 F is present; the bounds are those asserted above
-        (from, n) = unsafe { eight_lanes(x, geo, pairs, cut_sq, hits) };
+        (from, n) = unsafe { eight_lanes(x, geo, offsets, cut_sq, hits) };
     } else if super::vector_kernels(super::Simd::Avx2) {
         // SAFETY: AVX2 is present; the bounds are those asserted above
-        (from, n) = unsafe { four_lanes(x, geo, pairs, cut_sq, hits) };
+        (from, n) = unsafe { four_lanes(x, geo, offsets, cut_sq, hits) };
     }
     let image = MinImage::new(geo);
     for k in from..m {
-        // SAFETY: i, j < `indexed` ≤ x.len() (checked by `Contacts::reindex`
-        // for this list, asserted above); n ≤ k < m < each column's length,
-        // k < m = cut_sq.len() (asserted above). The bounds checks cost
-        // ≈ 15% of this pass.
+        // SAFETY: the offsets are 2i, 2j of i, j < `indexed` ≤ x.len()
+        // (made by `Contacts::reindex` from the pairs it checked; asserted
+        // above); n ≤ k < m < each column's length, k < m = cut_sq.len()
+        // (asserted above). The bounds checks cost ≈ 15% of this pass.
         unsafe {
-            let &(i, j) = pairs.get_unchecked(k);
-            let (xi, xj) = (x.get_unchecked(i as usize), x.get_unchecked(j as usize));
+            let &(i2, j2) = offsets.get_unchecked(k);
+            let (i, j) = (i2 as usize / 2, j2 as usize / 2);
+            let (xi, xj) = (x.get_unchecked(i), x.get_unchecked(j));
             let (del, rsq) = image.delta_sq(xi, xj);
             let touching = 1 - (rsq >= *cut_sq.get_unchecked(k)) as usize;
             *hits.k.get_unchecked_mut(n) = k as u32;
@@ -179,29 +196,29 @@ pub(super) fn distance_pass(
     n
 }
 
-/// Candidates `0..8 q` of [`distance_pass`] (q = pairs.len() / 8), eight
-/// at a time; returns `(8 q, hits written)`.
+/// Candidates `0..8 q` of [`distance_pass`] (q = offsets.len() / 8),
+/// eight at a time; returns `(8 q, hits written)`.
 ///
 /// # Safety
 ///
-/// AVX-512 F is present; every index in `pairs` is below `x.len()`;
-/// `cut_sq` has one entry per pair and each hit column more rows than
-/// there are pairs.
+/// AVX-512 F is present; every offset in `offsets` is even and below
+/// `2 x.len()`; `cut_sq` has one entry per pair and each hit column more
+/// rows than there are pairs.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn eight_lanes(
     x: &[Vector],
     geo: &Periodic,
-    pairs: &[(u32, u32)],
+    offsets: &[(u32, u32)],
     cut_sq: &[f64],
     hits: &mut HitCols,
 ) -> (usize, usize) {
     // SAFETY: the caller's
     unsafe {
         if geo.periodic_y {
-            eight_lanes_in::<true>(x, geo, pairs, cut_sq, hits)
+            eight_lanes_in::<true>(x, geo, offsets, cut_sq, hits)
         } else {
-            eight_lanes_in::<false>(x, geo, pairs, cut_sq, hits)
+            eight_lanes_in::<false>(x, geo, offsets, cut_sq, hits)
         }
     }
 }
@@ -216,12 +233,12 @@ unsafe fn eight_lanes(
 unsafe fn eight_lanes_in<const PY: bool>(
     x: &[Vector],
     geo: &Periodic,
-    pairs: &[(u32, u32)],
+    offsets: &[(u32, u32)],
     cut_sq: &[f64],
     hits: &mut HitCols,
 ) -> (usize, usize) {
     use std::arch::x86_64::*;
-    let blocks = pairs.len() / 8;
+    let blocks = offsets.len() / 8;
     let xp = x.as_ptr() as *const f64;
     let [(hx, lx), (hy, ly)] = geo
         .image_axes()
@@ -236,17 +253,17 @@ unsafe fn eight_lanes_in<const PY: bool>(
     let mut n = 0;
     for b in 0..blocks {
         let k0 = 8 * b;
-        // SAFETY: k0 + 7 < pairs.len(); the indices are below x.len(); the
+        // SAFETY: k0 + 7 < offsets.len(); the offsets are below 2 x.len(); the
         // packed stores write 8 rows from n ≤ k0, so below k0 + 8 ≤ the
         // number of pairs < each column's length
         unsafe {
             // eight branch vectors x_i − x_j, each as the scalar pass forms it
             let mut d = [_mm_setzero_pd(); 8];
             for (l, d) in d.iter_mut().enumerate() {
-                let &(i, j) = pairs.get_unchecked(k0 + l);
+                let &(i2, j2) = offsets.get_unchecked(k0 + l);
                 *d = _mm_sub_pd(
-                    _mm_loadu_pd(xp.add(2 * i as usize)),
-                    _mm_loadu_pd(xp.add(2 * j as usize)),
+                    _mm_loadu_pd(xp.add(i2 as usize)),
+                    _mm_loadu_pd(xp.add(j2 as usize)),
                 );
             }
             // as columns: (x0 y0 x1 y1 x2 y2 x3 y3), (x4 ... y7) -> x, y
@@ -336,29 +353,29 @@ const PACK: PackTables = {
     t
 };
 
-/// Candidates `0..4 q` of [`distance_pass`] (q = pairs.len() / 4), four
-/// at a time with AVX2; returns `(4 q, hits written)`.
+/// Candidates `0..4 q` of [`distance_pass`] (q = offsets.len() / 4),
+/// four at a time with AVX2; returns `(4 q, hits written)`.
 ///
 /// # Safety
 ///
-/// AVX2 is present; every index in `pairs` is below `x.len()`; `cut_sq`
-/// has one entry per pair and each hit column more rows than there are
-/// pairs.
+/// AVX2 is present; every offset in `offsets` is even and below
+/// `2 x.len()`; `cut_sq` has one entry per pair and each hit column more
+/// rows than there are pairs.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn four_lanes(
     x: &[Vector],
     geo: &Periodic,
-    pairs: &[(u32, u32)],
+    offsets: &[(u32, u32)],
     cut_sq: &[f64],
     hits: &mut HitCols,
 ) -> (usize, usize) {
     // SAFETY: the caller's
     unsafe {
         if geo.periodic_y {
-            four_lanes_in::<true>(x, geo, pairs, cut_sq, hits)
+            four_lanes_in::<true>(x, geo, offsets, cut_sq, hits)
         } else {
-            four_lanes_in::<false>(x, geo, pairs, cut_sq, hits)
+            four_lanes_in::<false>(x, geo, offsets, cut_sq, hits)
         }
     }
 }
@@ -376,12 +393,12 @@ unsafe fn four_lanes(
 unsafe fn four_lanes_in<const PY: bool>(
     x: &[Vector],
     geo: &Periodic,
-    pairs: &[(u32, u32)],
+    offsets: &[(u32, u32)],
     cut_sq: &[f64],
     hits: &mut HitCols,
 ) -> (usize, usize) {
     use std::arch::x86_64::*;
-    let blocks = pairs.len() / 4;
+    let blocks = offsets.len() / 4;
     let xp = x.as_ptr() as *const f64;
     let [(hx, lx), (hy, ly)] = geo
         .image_axes()
@@ -393,16 +410,16 @@ unsafe fn four_lanes_in<const PY: bool>(
     let mut n = 0;
     for b in 0..blocks {
         let k0 = 4 * b;
-        // SAFETY: k0 + 3 < pairs.len(); the indices are below x.len(); the
+        // SAFETY: k0 + 3 < offsets.len(); the offsets are below 2 x.len(); the
         // packed stores write 4 rows from n ≤ k0, so below k0 + 4 ≤ the
         // number of pairs < each column's length; the tables have 16 rows
         unsafe {
             // four branch vectors x_i − x_j, each as the scalar pass forms it
             let d = |l: usize| {
-                let &(i, j) = pairs.get_unchecked(k0 + l);
+                let &(i2, j2) = offsets.get_unchecked(k0 + l);
                 _mm_sub_pd(
-                    _mm_loadu_pd(xp.add(2 * i as usize)),
-                    _mm_loadu_pd(xp.add(2 * j as usize)),
+                    _mm_loadu_pd(xp.add(i2 as usize)),
+                    _mm_loadu_pd(xp.add(j2 as usize)),
                 )
             };
             // (x0 y0 | x2 y2), (x1 y1 | x3 y3) -> (x0 x1 | x2 x3), (y0 y1 | y2 y3)
@@ -494,10 +511,10 @@ mod tests {
         let (from, mut m) = match lanes {
             #[cfg(target_arch = "x86_64")]
             // SAFETY: the caller checked the instruction set; indices < x.len()
-            4 => unsafe { four_lanes(x, geo, pairs, cut_sq, &mut cols) },
+            4 => unsafe { four_lanes(x, geo, &offsets_of(pairs), cut_sq, &mut cols) },
             #[cfg(target_arch = "x86_64")]
             // SAFETY: as above
-            8 => unsafe { eight_lanes(x, geo, pairs, cut_sq, &mut cols) },
+            8 => unsafe { eight_lanes(x, geo, &offsets_of(pairs), cut_sq, &mut cols) },
             _ => (0, 0),
         };
         let image = MinImage::new(geo);
@@ -597,7 +614,8 @@ mod tests {
         };
         let mut h = HitList::default();
         h.reserve_rows(pairs.len() + 1);
-        let got = distance_pass(&x, &geo, &pairs, Some(x.len()), &cut_sq, &mut h.cols());
+        let offsets = offsets_of(&pairs);
+        let got = distance_pass(&x, &geo, &offsets, Some(x.len()), &cut_sq, &mut h.cols());
         let cols = h.cols();
         let r = cols.rows(got);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();

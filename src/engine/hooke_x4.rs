@@ -723,6 +723,7 @@ mod tests {
                     base: 0,
                     indexed: Some(g.len()),
                     pairs: &pairs,
+                    offsets: &super::super::distance::offsets_of(&pairs),
                     cut_sq: &cut_sq,
                     consts: &consts,
                     slots: &mut slots,

@@ -326,7 +326,7 @@ where
         let touch = &mut touch[0];
         let p = &pairs;
         let nh = distance_pass(
-            &self.g.x, &self.geo, p.pairs, p.indexed, p.cut_sq, &mut hits,
+            &self.g.x, &self.geo, p.offsets, p.indexed, p.cut_sq, &mut hits,
         );
         let rows = hits.rows(nh);
         let keep_shear = self.law.keep_shear;
