@@ -281,7 +281,11 @@ struct Block {
 /// The columns a block reads.
 struct Sources<'a> {
     g: &'a Grains,
-    pairs: &'a [(u32, u32)],
+    /// The pairs' grains as offsets 2i, 2j (`distance::offsets_of`): the
+    /// loads below address with them as they lie (a position is 16 bytes,
+    /// a scalar 8, and x86 scales an index by at most 8), which saves the
+    /// shifts of the grain indices.
+    offsets: &'a [(u32, u32)],
     consts: &'a [super::slots::PairConst],
     hits: Hits<'a>,
 }
@@ -295,7 +299,7 @@ impl Sources<'_> {
     /// [`hooke_law_x4`]'s contract hold (`slots` is `cols.slots`).
     #[inline(always)]
     unsafe fn block(&self, slots: &mut [PairSlot], at: usize) -> Block {
-        let (g, pairs, consts, hits) = (self.g, self.pairs, self.consts, &self.hits);
+        let (g, offsets, consts, hits) = (self.g, self.offsets, self.consts, &self.hits);
         let mut k = [0; 4];
         let (mut i, mut j) = ([0; 4], [0; 4]);
         let mut c = [&consts[0]; 4];
@@ -303,15 +307,22 @@ impl Sources<'_> {
         unsafe {
             for l in 0..4 {
                 k[l] = *hits.k.get_unchecked(at + l) as usize;
-                let &(a, b) = pairs.get_unchecked(k[l]);
+                let &(a, b) = offsets.get_unchecked(k[l]);
                 (i[l], j[l]) = (a as usize, b as usize);
                 c[l] = consts.get_unchecked(k[l]);
             }
-            let v = |n: usize| g.v.get_unchecked(n);
+            // grain g's velocity at f64 offset 2g, its scalars at byte 8g
+            // = 4 · 2g
+            let (vp, rp, wp) = (
+                g.v.as_ptr() as *const f64,
+                g.radius.as_ptr() as *const u8,
+                g.omega.as_ptr() as *const u8,
+            );
+            let v = |o: usize| &*(vp.add(o) as *const Vector);
             let (vix, viy) = lanes_of([v(i[0]), v(i[1]), v(i[2]), v(i[3])]);
             let (vjx, vjy) = lanes_of([v(j[0]), v(j[1]), v(j[2]), v(j[3])]);
-            let r = |n: usize| *g.radius.get_unchecked(n);
-            let w = |n: usize| *g.omega.get_unchecked(n);
+            let r = |o: usize| *(rp.add(4 * o) as *const f64);
+            let w = |o: usize| *(wp.add(4 * o) as *const f64);
             let s = |n: usize| &slots.get_unchecked(n).shear;
             let (sx, sy) = lanes_of([s(k[0]), s(k[1]), s(k[2]), s(k[3])]);
             Block {
@@ -484,19 +495,20 @@ impl Wide for X8 {
     }
 }
 
-/// The contact law (`law`: its parameters, dt, step) for hits `..4 q`
+/// The contact law (`law`: its parameters and dt) for hits `..4 q`
 /// (q = hits.len() / 4) of the pairs `cols`, written to `out[..4 q]` with
-/// the pairs' shear history updated and `start` set for new contacts;
-/// returns the number done and the deepest overlap / smaller radius of
-/// them, NaN first (as [`max_nan`] over them in order). Two blocks of four
+/// the pairs' shear history updated; returns the number done and the
+/// deepest overlap / smaller radius of them (as [`max_nan`] over them, up
+/// to which NaN a NaN is). Two blocks of four
 /// at a time as eight AVX2 lanes in step ([`X4x2`]), a last one alone.
 ///
 /// # Safety
 ///
 /// The CPU has AVX2 ([`super::vector_kernels`]); every `hits.k[n]` is below
-/// `cols.pairs.len()` = `cols.consts.len()` = `cols.slots.len()`; every
-/// index in `cols.pairs` is below the length of each of `g.v`, `g.omega`,
-/// `g.radius`; `out` is at least as long as `hits`.
+/// `cols.pairs.len()` = `cols.offsets.len()` = `cols.consts.len()` =
+/// `cols.slots.len()`; every index in `cols.pairs` is below the length of
+/// each of `g.v`, `g.omega`, `g.radius`, and `cols.offsets` holds the
+/// pairs' doubled indices (2i, 2j); `out` is at least as long as `hits`.
 #[target_feature(enable = "avx2")]
 pub(super) unsafe fn hooke_law_x4(
     law: &FourLanes,
@@ -543,7 +555,7 @@ unsafe fn law_blocks<W: Wide>(
     let blocks = hits.len() / 4;
     let src = Sources {
         g,
-        pairs: cols.pairs,
+        offsets: cols.offsets,
         consts: cols.consts,
         hits,
     };

@@ -421,7 +421,7 @@ fn assert_bounds(gr: &Grains, cols: &PairCols, hits: &Hits) {
         "pair list indexed for more grains than these"
     );
     let m = cols.pairs.len();
-    assert!(cols.consts.len() == m && cols.slots.len() == m);
+    assert!(cols.consts.len() == m && cols.slots.len() == m && cols.offsets.len() == m);
     assert!(hits.k.iter().fold(0, |a, &k| a.max(k as usize)) < m || hits.len() == 0);
 }
 
