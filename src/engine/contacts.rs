@@ -135,6 +135,12 @@ impl Contacts {
         &self.pairs
     }
 
+    /// The pairs as their grains' offsets (2i, 2j) (after `reindex`;
+    /// `distance::offsets_of`).
+    pub(super) fn offsets(&self) -> &[(u32, u32)] {
+        &self.offsets
+    }
+
     /// Replace the pair list; [`Contacts::reindex`] must follow before a
     /// force evaluation.
     pub(crate) fn set_pairs(&mut self, pairs: Vec<(u32, u32)>) {

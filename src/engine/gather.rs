@@ -225,17 +225,24 @@ fn add_all(
         return false;
     }
     let base = span.start;
-    let pairs = &c.pairs()[span];
+    // the pairs as their grains' offsets 2g (`Contacts::offsets`): from
+    // them a force (two f64) is at f64 offset 2g − 2 lo, a torque at byte
+    // 4 · (2g − 2 lo), addresses x86 forms without shifting the index
+    let offsets = &c.offsets()[span];
+    let (fp, tp) = (f.as_mut_ptr() as *mut f64, torque.as_mut_ptr() as *mut u8);
+    let lo2 = 2 * lo;
     for (&k, o) in touch.k.iter().zip(&touch.out) {
-        let (i, j) = pairs[(k as usize).wrapping_sub(base)];
-        let (i, j) = (i as usize - lo, j as usize - lo);
+        let (i, j) = offsets[(k as usize).wrapping_sub(base)];
+        let (i, j) = (i as usize - lo2, j as usize - lo2);
         // SAFETY: both grains of each pair of `span` lie in lo..lo + len
-        // (grain_span)
+        // (grain_span), so 2g − 2 lo < 2 len
         unsafe {
-            *f.get_unchecked_mut(i) += o.force;
-            *f.get_unchecked_mut(j) -= o.force;
-            *torque.get_unchecked_mut(i) -= o.lever_i * o.n_cross_fs;
-            *torque.get_unchecked_mut(j) -= o.lever_j * o.n_cross_fs;
+            let force = |g: usize| &mut *(fp.add(g) as *mut Vector);
+            let torque = |g: usize| &mut *(tp.add(4 * g) as *mut f64);
+            *force(i) += o.force;
+            *force(j) -= o.force;
+            *torque(i) -= o.lever_i * o.n_cross_fs;
+            *torque(j) -= o.lever_j * o.n_cross_fs;
         }
     }
     true
