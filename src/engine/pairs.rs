@@ -422,7 +422,31 @@ fn assert_bounds(gr: &Grains, cols: &PairCols, hits: &Hits) {
     );
     let m = cols.pairs.len();
     assert!(cols.consts.len() == m && cols.slots.len() == m && cols.offsets.len() == m);
-    assert!(hits.k.iter().fold(0, |a, &k| a.max(k as usize)) < m || hits.len() == 0);
+    assert!((largest(hits.k) as usize) < m || hits.len() == 0);
+}
+
+/// The largest of `k` (0 if empty): on AVX2 eight at a time (`vpmaxud`;
+/// the baseline's SSE2 has no unsigned 32-bit maximum, and its emulation
+/// cost four instructions an index: docs/performance.md, "The
+/// distance pass's offsets").
+fn largest(k: &[u32]) -> u32 {
+    #[cfg(target_arch = "x86_64")]
+    if vector_kernels(Simd::Avx2) {
+        // SAFETY: AVX2 is present
+        return unsafe { largest_avx2(k) };
+    }
+    k.iter().copied().fold(0, u32::max)
+}
+
+/// [`largest`] compiled for AVX2.
+///
+/// # Safety
+///
+/// AVX2 is present.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn largest_avx2(k: &[u32]) -> u32 {
+    k.iter().copied().fold(0, u32::max)
 }
 
 /// The contact law over the hits of one chunk of pairs `cols`, written to
@@ -580,6 +604,23 @@ mod tests {
                     _ => NOT_TOUCHING,
                 };
                 assert_eq!(s.start, start, "case {case}, pair {k}");
+            }
+        }
+    }
+
+    /// The largest hit index, on whichever kernel this CPU runs, is the
+    /// scalar one: empty, short and long lists, the largest anywhere.
+    #[test]
+    fn largest_hit_is_the_scalar_maximum() {
+        let mut rng = crate::rng::SplitMix64::new(9);
+        assert_eq!(largest(&[]), 0);
+        for n in [1, 7, 8, 9, 31, 1000] {
+            for at in [0, n / 2, n - 1] {
+                let mut k: Vec<u32> = (0..n).map(|_| rng.range(0.0, 1e6) as u32).collect();
+                k[at] = u32::MAX - 1;
+                assert_eq!(largest(&k), u32::MAX - 1, "n {n}, at {at}");
+                k[at] = 0;
+                assert_eq!(largest(&k), k.iter().copied().fold(0, u32::max));
             }
         }
     }
