@@ -432,6 +432,10 @@ impl<'a> Run<'a> {
             self.outs.thermo.flush()?;
             let p = self.monitor.energy_check(&self.sys);
             self.check(p)?;
+            // the old copy goes first: one copy of the state at a time
+            // (two were the 20k layer's peak memory, above LAMMPS':
+            // docs/performance.md, "Peak memory: one copy of the last good state")
+            self.last_good = None;
             self.last_good = Some(self.snapshot());
         }
         if self.checkpoint_at(step) {
