@@ -273,12 +273,6 @@ impl Contacts {
         )
     }
 
-    /// Whether every pair of chunk `c` has its second grain below `end`
-    /// (false before `reindex`).
-    pub(super) fn within(&self, c: usize, end: usize) -> bool {
-        self.reach.get(c).is_some_and(|&r| reaches_within(r, end))
-    }
-
     /// The smallest and the largest grain of the pairs `k`: the chunk's
     /// span where they lie in one chunk, else `0..indexed`; `None` before
     /// `reindex`, for no pair, or beyond the pair list. The bound of the

@@ -354,8 +354,8 @@ fn sum_part(cols: &mut GrainCols, c: &Contacts, part: usize) {
     let below = |g: u32| Some(g as usize).filter(|&g| g < b);
     for ci in c.part_chunks[part]..c.part_chunks[part + 1] {
         let (touch, span) = (&c.touch[ci], c.chunk_pairs(ci));
-        // both grains of every pair are this part's
-        if c.within(ci, b) && add_all(cols, a, c, touch, span.clone()) {
+        // both grains of every pair are this part's (add_all checks it)
+        if add_all(cols, a, c, touch, span.clone()) {
             continue;
         }
         let from_a = c.grain_span(span.clone()).is_some_and(|(lo, _)| lo >= a);
@@ -558,7 +558,9 @@ mod tests {
                     let pairs = c.pairs()[ci * PAIR_CHUNK..hi].to_vec();
                     let end = c.parts[t + 1];
                     c.touch[ci].mark_far(&pairs, ci * PAIR_CHUNK, end);
-                    inside += usize::from(t + 1 < parts && c.within(ci, end));
+                    let span = c.grain_span(c.chunk_pairs(ci));
+                    let within = span.is_some_and(|(_, hi)| hi < end);
+                    inside += usize::from(t + 1 < parts && within);
                 }
             }
             within.push(inside);
